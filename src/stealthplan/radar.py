@@ -1,0 +1,174 @@
+"""Radar sites and the terrain-masked risk field (paper section 2.2, eqs. 5-9).
+
+Risk of radar i at a point p where the UAV flies at altitude z(p) (SPEC section 3)::
+
+    rho_i(p) = alpha_i * V_i(p) * (R_max_i / R_i(p))**4
+
+with R_i the 3-D range (eq. 5) and V_i the terrain line of sight. By eqs. 6-7 the ratio
+``(R_max / R)**4`` is the received energy S over the radar's minimum detectable energy S_min,
+so ``rho_i >= 1`` means "detectable". ``rho = sum_i rho_i`` is the integrand of eq. 9.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .terrain import Terrain, bilinear
+from .viewshed import viewshed
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Ranges below this (m) are clamped: a radar exactly on a node must not divide by zero.
+MIN_RANGE_M = 1.0
+
+
+def detection_range_m(
+    *, power_w: float, gain: float, aperture_m2: float, dwell_s: float, min_signal_j: float,
+    rcs_m2: float
+) -> float:
+    """Maximum detection range R_max (m) from the radar range equation, eq. 7.
+
+    ``R_max = (P_avg G sigma A_e t_ot / ((4 pi)^2 S_min))^(1/4)``; the paper prints
+    ``(4 pi^2)``, a typo for the ``(4 pi)^2`` of the standard range equation [21].
+    """
+    num = power_w * gain * rcs_m2 * aperture_m2 * dwell_s
+    return float((num / ((4.0 * math.pi) ** 2 * min_signal_j)) ** 0.25)
+
+
+@dataclass(frozen=True)
+class Radar:
+    """A radar site in the local frame, with its detection range R_max (eq. 7)."""
+
+    x_m: float
+    y_m: float
+    range_m: float
+    height_agl_m: float = 10.0
+    weight: float = 1.0
+    masking: bool = True
+    name: str = "radar"
+
+
+@dataclass(frozen=True, eq=False)
+class RiskField:
+    """The masked risk field on the terrain grid at the flight altitude.
+
+    ``rho`` (float32, rows x cols) is sum_i rho_i at cell centres; ``high_risk`` marks cells
+    where any single rho_i >= ``high_risk_ratio``; ``visible_bits`` packs V_i per radar
+    (``np.packbits`` along the flattened grid) so 20 radars on an SRTM tile stay small.
+    """
+
+    terrain: Terrain
+    radars: tuple[Radar, ...]
+    altitude_m: FloatArray  # z(p) per cell, m AMSL
+    rho: npt.NDArray[np.float32]
+    high_risk: BoolArray
+    visible_bits: npt.NDArray[np.uint8]
+    antenna_alt_m: tuple[float, ...]
+    high_risk_ratio: float
+
+    def visible(self, i: int) -> BoolArray:
+        """V_i on the grid (bool, rows x cols)."""
+        rows, cols = self.terrain.shape
+        bits = np.unpackbits(self.visible_bits[i], count=rows * cols)
+        return bits.reshape(rows, cols).astype(bool)
+
+    def sample(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
+        """rho bilinear between cell centres: the field the search's eq. 11 edge costs use."""
+        return bilinear(self.rho, *self.terrain.fractional_index(x_m, y_m))
+
+    def altitude_at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
+        """Flight altitude z(p) (m AMSL), bilinear."""
+        return bilinear(self.altitude_m, *self.terrain.fractional_index(x_m, y_m))
+
+    def is_high_risk(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> BoolArray:
+        """True where the point's cell is high-risk (or the point is off the grid)."""
+        row, col = self.terrain.cell_of(x_m, y_m)
+        rows, cols = self.terrain.shape
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        out = np.ones(np.shape(row), dtype=bool)
+        out[inside] = self.high_risk[row[inside], col[inside]]
+        return out
+
+    def per_radar_at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
+        """Exact rho_i at points (radars x points): analytic 3-D range, V_i of the point's cell."""
+        x = np.atleast_1d(np.asarray(x_m, dtype=np.float64))
+        y = np.atleast_1d(np.asarray(y_m, dtype=np.float64))
+        z = self.altitude_at(x, y)
+        row, col = self.terrain.cell_of(x, y)
+        rows, cols = self.terrain.shape
+        row = np.clip(row, 0, rows - 1)
+        col = np.clip(col, 0, cols - 1)
+        flat = row * cols + col
+        out = np.zeros((len(self.radars), x.size), dtype=np.float64)
+        for i, r in enumerate(self.radars):
+            d2 = (x - r.x_m) ** 2 + (y - r.y_m) ** 2 + (z - self.antenna_alt_m[i]) ** 2
+            d2 = np.maximum(d2, MIN_RANGE_M**2)
+            ratio = r.weight * (r.range_m**2 / d2) ** 2
+            if r.masking:
+                byte = self.visible_bits[i][flat >> 3]
+                vis = (byte >> (7 - (flat & 7))) & 1
+                ratio = ratio * vis
+            out[i] = ratio
+        return out
+
+    def rho_at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
+        """Exact rho = sum_i rho_i at points (eq. 9 integrand), for exposure integrals."""
+        if not self.radars:
+            return np.zeros(np.size(np.asarray(x_m)), dtype=np.float64)
+        out: FloatArray = self.per_radar_at(x_m, y_m).sum(axis=0)
+        return out
+
+
+def risk_field(
+    terrain: Terrain,
+    radars: tuple[Radar, ...] | list[Radar],
+    altitude_m: FloatArray,
+    *,
+    high_risk_ratio: float = 1.0,
+    curvature: bool = True,
+) -> RiskField:
+    """Masked risk field of ``radars`` over ``terrain`` for a UAV at ``altitude_m`` (eqs. 5-9).
+
+    ``altitude_m`` is z(p) per cell (m AMSL). A running sum keeps memory at one float32 grid
+    plus one bit per radar and cell.
+    """
+    radars = tuple(radars)
+    rows, cols = terrain.shape
+    c = terrain.cell_size_m
+    rho = np.zeros((rows, cols), dtype=np.float32)
+    high = np.zeros((rows, cols), dtype=bool)
+    bits = np.zeros((len(radars), (rows * cols + 7) // 8), dtype=np.uint8)
+    ant: list[float] = []
+    x = (np.arange(cols, dtype=np.float64) + 0.5) * c
+    y = (rows - np.arange(rows, dtype=np.float64) - 0.5) * c
+    for i, r in enumerate(radars):
+        ground = float(terrain.sample(r.x_m, r.y_m))
+        if not math.isfinite(ground):
+            ground = 0.0
+        alt = ground + r.height_agl_m
+        ant.append(alt)
+        dz2 = (altitude_m - alt) ** 2
+        d2 = (x[None, :] - r.x_m) ** 2 + (y[:, None] - r.y_m) ** 2 + dz2
+        np.maximum(d2, MIN_RANGE_M**2, out=d2)
+        ratio = r.weight * (r.range_m**2 / d2) ** 2
+        if r.masking:
+            fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+            vis = viewshed(
+                terrain.elevation_m, c, float(fr), float(fc), alt, altitude_m,
+                curvature=curvature,
+            )
+            ratio = np.where(vis, ratio, 0.0)
+        else:
+            vis = np.ones((rows, cols), dtype=bool)
+        bits[i] = np.packbits(vis.ravel())
+        rho += ratio.astype(np.float32)
+        high |= ratio >= high_risk_ratio
+    return RiskField(
+        terrain=terrain, radars=radars, altitude_m=altitude_m, rho=rho, high_risk=high,
+        visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
+    )
