@@ -62,3 +62,22 @@ class MissionItem:
 def deg_to_e7(deg: float) -> int:
     """Degrees to int32 degE7, rounded to nearest (not truncated)."""
     return int(round(deg * 1e7))
+
+
+@dataclass(frozen=True)
+class Mission:
+    """What goes to the vehicle: the mission list plus optional fence and rally lists.
+
+    ``items`` is exactly the list transferred as MAV_MISSION_TYPE_MISSION: for ArduPilot it
+    starts with the home item at seq 0; for PX4 it does not. ``home_*`` is the planned home
+    (ground AMSL), written as ``plannedHomePosition`` in .plan files.
+    """
+
+    items: tuple[MissionItem, ...]
+    home_lat_deg: float = 0.0
+    home_lon_deg: float = 0.0
+    home_alt_m: float = 0.0
+    fence: tuple[MissionItem, ...] = ()
+    rally: tuple[MissionItem, ...] = ()
+    autopilot: str = "ardupilot"  # "ardupilot" | "px4"
+    vehicle: str = "fixed_wing"
