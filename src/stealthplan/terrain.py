@@ -8,7 +8,9 @@ south-west corner is the local origin. NODATA cells are NaN and never flyable.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
@@ -122,3 +124,281 @@ def bilinear(grid: npt.NDArray[np.floating], fr: FloatArray, fc: FloatArray) -> 
     bot = g[r1, c0] * (1.0 - tc) + g[r1, c1] * tc
     out: FloatArray = np.asarray(top * (1.0 - tr) + bot * tr, dtype=np.float64)
     return out
+
+
+# --------------------------------------------------------------------------- synthetic
+
+def synthetic_terrain(
+    kind: str, *, seed: int, size: tuple[int, int], cell_size_m: float, frame: LocalFrame,
+    base_m: float = 200.0, relief_m: float = 500.0,
+) -> Terrain:
+    """Deterministic synthetic DEM: ``hills`` (Gaussian bumps), ``ridges`` (folded ridges
+    across the area) or ``valley`` (a winding valley between high ground). Same seed, same grid.
+    """
+    rows, cols = size
+    rng = np.random.default_rng(seed)
+    v = np.linspace(0.0, 1.0, rows)[:, None] * (rows / max(rows, cols))
+    u = np.linspace(0.0, 1.0, cols)[None, :] * (cols / max(rows, cols))
+    if kind == "hills":
+        z = np.zeros((rows, cols))
+        for _ in range(14):
+            cu, cv = rng.uniform(0.0, u.max()), rng.uniform(0.0, v.max())
+            s = rng.uniform(0.04, 0.14)
+            z += rng.uniform(0.3, 1.0) * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * s * s))
+    elif kind == "ridges":
+        angle = rng.uniform(0.0, np.pi)
+        t = u * np.cos(angle) + v * np.sin(angle)
+        n = u * -np.sin(angle) + v * np.cos(angle)
+        phase = rng.uniform(0.0, 2 * np.pi)
+        z = np.abs(np.sin(3.0 * np.pi * t + 0.6 * np.sin(4.0 * np.pi * n + phase)))
+        z = z**2
+    elif kind == "valley":
+        phase = rng.uniform(0.0, 2 * np.pi)
+        centre = 0.5 * v.max() + 0.18 * np.sin(2.5 * np.pi * u + phase)
+        z = np.clip(np.abs(v - centre) / 0.35, 0.0, 1.0) ** 1.5
+    else:
+        raise ValueError(f"unknown synthetic terrain kind {kind!r}")
+    z = z + 0.06 * _smooth_noise(rng, rows, cols)
+    z = (z - z.min()) / max(float(np.ptp(z)), 1e-12)
+    return Terrain(elevation_m=base_m + relief_m * z, cell_size_m=float(cell_size_m), frame=frame)
+
+
+def _smooth_noise(rng: np.random.Generator, rows: int, cols: int) -> FloatArray:
+    """Band-limited noise in [-1, 1] (a few octaves of upsampled random grids)."""
+    from scipy.ndimage import zoom
+
+    out = np.zeros((rows, cols))
+    for octave, amp in ((4, 1.0), (8, 0.5), (16, 0.25)):
+        coarse = rng.uniform(-1.0, 1.0, (octave + 1, octave + 1))
+        out += amp * zoom(coarse, (rows / (octave + 1), cols / (octave + 1)), order=1)[:rows, :cols]
+    m = float(np.max(np.abs(out))) or 1.0
+    return out / m
+
+
+# --------------------------------------------------------------------------- files
+
+def load_terrain_file(
+    path: str | Path, *, origin: tuple[float, float] | None = None,
+    cell_size_m: float | None = None, max_cells: int | None = None,
+) -> Terrain:
+    """Load a DEM: GeoTIFF (any CRS), ESRI ASCII ``.asc`` or ``.npz``.
+
+    ``origin`` (lat, lon) of the south-west corner is required for unreferenced grids.
+    ``max_cells`` refuses a grid larger than that before its elevations are read.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".npz":
+        return _load_npz(p, origin=origin, cell_size_m=cell_size_m, max_cells=max_cells)
+    if suffix == ".asc":
+        return _load_asc(p, origin=origin, max_cells=max_cells)
+    return _load_raster(p, origin=origin, max_cells=max_cells)
+
+
+def _check_cells(p: Path, rows: int, cols: int, max_cells: int | None) -> None:
+    if max_cells is not None and rows * cols > max_cells:
+        from .errors import ResourceError
+
+        raise ResourceError(
+            f"{p}: grid of {rows} x {cols} = {rows * cols:,} cells exceeds the memory limit "
+            f"({max_cells:,} cells); coarsen the DEM (e.g. gdalwarp -tr with a larger cell "
+            "size) or raise --max-memory"
+        )
+
+
+def _finish(p: Path, elev: FloatArray, cell: float, frame: LocalFrame) -> Terrain:
+    from .errors import TerrainError
+
+    if elev.ndim != 2 or min(elev.shape) < 2:
+        raise TerrainError(f"elevation grid must be 2-D with at least 2x2 cells, got shape "
+                           f"{elev.shape}", file=str(p))
+    if not np.isfinite(elev).any():
+        raise TerrainError("every cell is NODATA", file=str(p))
+    if not (math.isfinite(cell) and cell > 0):
+        raise TerrainError(f"cell size must be > 0, got {cell}", file=str(p))
+    return Terrain(elevation_m=elev, cell_size_m=float(cell), frame=frame)
+
+
+def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float | None,
+              max_cells: int | None) -> Terrain:
+    import zipfile
+
+    from .errors import TerrainError
+
+    try:
+        with np.load(p, allow_pickle=False) as data:
+            if "elevation_m" not in data.files:
+                raise TerrainError("missing array 'elevation_m'", file=str(p), key="elevation_m")
+            arr = data["elevation_m"]
+            if arr.ndim != 2:
+                raise TerrainError(f"must be 2-D (rows, cols), got shape {arr.shape}",
+                                   file=str(p), key="elevation_m")
+            _check_cells(p, int(arr.shape[0]), int(arr.shape[1]), max_cells)
+            if not np.issubdtype(arr.dtype, np.number):
+                raise TerrainError(f"must be numeric, got {arr.dtype}", file=str(p),
+                                   key="elevation_m")
+            elev = np.asarray(arr, dtype=np.float64)
+            cell = cell_size_m
+            if "cell_size_m" in data.files:
+                c = data["cell_size_m"]
+                if c.size != 1 or not np.issubdtype(c.dtype, np.number):
+                    raise TerrainError("must be one number", file=str(p), key="cell_size_m")
+                cell = float(c)
+            nodata = float(data["nodata"]) if "nodata" in data.files else None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        if isinstance(exc, TerrainError):
+            raise
+        raise TerrainError(f"not a readable .npz archive ({exc})", file=str(p)) from None
+    if cell is None:
+        raise TerrainError("missing 'cell_size_m' (in the archive or terrain.cell_size_m)",
+                           file=str(p), key="cell_size_m")
+    if not (math.isfinite(cell) and cell > 0):
+        raise TerrainError(f"must be > 0, got {cell}", file=str(p), key="cell_size_m")
+    if nodata is not None:
+        elev[elev == nodata] = np.nan
+    elev[~np.isfinite(elev)] = np.nan
+    if origin is None:
+        raise TerrainError("an .npz grid has no geographic reference: set terrain.origin "
+                           "= { lat = ..., lon = ... } (its south-west corner)", file=str(p))
+    return _finish(p, elev, cell, LocalFrame.centred(*origin))
+
+
+def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | None) -> Terrain:
+    from .errors import TerrainError
+
+    try:
+        text = p.read_text(encoding="ascii", errors="strict")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TerrainError(f"not a readable ESRI ASCII grid ({exc})", file=str(p)) from None
+    lines = text.splitlines()
+    header: dict[str, float] = {}
+    i = 0
+    while i < len(lines) and lines[i].strip() and lines[i].strip()[0].isalpha():
+        parts = lines[i].split()
+        if len(parts) != 2:
+            raise TerrainError(f"malformed header line {lines[i]!r}", file=str(p),
+                               key=f"line {i + 1}")
+        try:
+            header[parts[0].lower()] = float(parts[1])
+        except ValueError:
+            raise TerrainError(f"header value is not a number: {parts[1]!r}", file=str(p),
+                               key=parts[0].lower()) from None
+        i += 1
+    for k in ("ncols", "nrows", "cellsize"):
+        if k not in header:
+            raise TerrainError("missing header key", file=str(p), key=k)
+    nrows, ncols, cell = int(header["nrows"]), int(header["ncols"]), header["cellsize"]
+    if nrows < 2 or ncols < 2:
+        raise TerrainError(f"grid must be at least 2x2, got {nrows}x{ncols}", file=str(p),
+                           key="nrows")
+    _check_cells(p, nrows, ncols, max_cells)
+    try:
+        values = np.array(" ".join(lines[i:]).split(), dtype=np.float64)
+    except ValueError:
+        raise TerrainError("grid values are not all numbers", file=str(p),
+                           key=f"line {i + 1}") from None
+    if values.size != nrows * ncols:
+        raise TerrainError(f"expected {nrows * ncols} values ({nrows} x {ncols}), got "
+                           f"{values.size}", file=str(p), key="nrows")
+    elev = values.reshape(nrows, ncols)
+    if "nodata_value" in header:
+        elev[elev == header["nodata_value"]] = np.nan
+    elev[~np.isfinite(elev)] = np.nan
+    prj = p.with_suffix(".prj")
+    if prj.is_file():
+        from pyproj import CRS
+
+        try:
+            crs = CRS.from_user_input(prj.read_text())
+        except Exception as exc:  # pyproj raises CRSError and friends
+            raise TerrainError(f"unusable CRS in {prj.name}: {exc}", file=str(p)) from None
+        from .geodesy import is_metric_projected
+
+        if not is_metric_projected(crs):
+            raise TerrainError(f"the CRS in {prj.name} is not projected in metres; use a "
+                               "GeoTIFF for geographic grids", file=str(p))
+        x0 = header.get("xllcorner", header.get("xllcenter", 0.0) - cell / 2)
+        y0 = header.get("yllcorner", header.get("yllcenter", 0.0) - cell / 2)
+        return _finish(p, elev, cell, LocalFrame(crs.to_wkt(), x0, y0))
+    if origin is None:
+        raise TerrainError("an .asc grid without a .prj has no geographic reference: set "
+                           "terrain.origin = { lat = ..., lon = ... }", file=str(p))
+    return _finish(p, elev, cell, LocalFrame.centred(*origin))
+
+
+def _load_raster(p: Path, *, origin: tuple[float, float] | None,
+                 max_cells: int | None) -> Terrain:
+    import rasterio
+    from rasterio.errors import RasterioError
+    from rasterio.warp import Resampling, reproject, transform_bounds
+
+    from .errors import TerrainError
+    from .geodesy import aeqd_crs, is_metric_projected
+
+    try:
+        ds = rasterio.open(p)
+    except (RasterioError, OSError) as exc:
+        raise TerrainError(f"not a readable raster ({exc})", file=str(p)) from None
+    with ds:
+        if ds.count < 1:
+            raise TerrainError("raster has no bands", file=str(p))
+        t = ds.transform
+        if t.b != 0 or t.d != 0:
+            raise TerrainError("rotated rasters are not supported; warp it north-up first "
+                               "(gdalwarp)", file=str(p))
+        if ds.crs is None:
+            raise TerrainError("raster has no CRS; assign one (gdal_edit.py -a_srs) or convert "
+                               "it to .asc with terrain.origin", file=str(p))
+        from pyproj import CRS
+
+        try:
+            src_crs = CRS.from_user_input(ds.crs.to_wkt())
+        except Exception as exc:  # pyproj CRSError
+            raise TerrainError(f"unusable CRS: {exc}", file=str(p)) from None
+        dx, dy = abs(t.a), abs(t.e)
+        square = abs(dx - dy) <= 1e-6 * max(dx, dy)
+        if is_metric_projected(src_crs) and square:
+            _check_cells(p, ds.height, ds.width, max_cells)
+            try:
+                band = ds.read(1, masked=True).astype(np.float64)
+            except (RasterioError, OSError) as exc:
+                raise TerrainError(f"cannot read band 1 ({exc})", file=str(p)) from None
+            elev = np.ma.filled(band, np.nan)
+            if t.e > 0:  # south-up raster: make rows run north to south
+                elev = elev[::-1]
+            left, bottom = ds.bounds.left, ds.bounds.bottom
+            elev[~np.isfinite(elev)] = np.nan
+            return _finish(p, elev, dx, LocalFrame(src_crs.to_wkt(), left, bottom))
+        # Geographic (or non-square / non-metre): resample once to a local AEQD grid.
+        w, s, e, n = transform_bounds(ds.crs, "EPSG:4326", *ds.bounds, densify_pts=21)
+        if e < w:  # crosses the antimeridian
+            e += 360.0
+        lat0, lon0 = (s + n) / 2.0, (w + e) / 2.0
+        dst_crs = aeqd_crs(lat0, lon0)
+        if src_crs.is_geographic:
+            lat_c = math.radians(lat0)
+            cell = math.sqrt((dx * 111_320.0 * math.cos(lat_c)) * (dy * 110_574.0))
+        else:
+            unit = src_crs.axis_info[0].unit_conversion_factor or 1.0
+            cell = math.sqrt(dx * dy) * unit
+        from rasterio.crs import CRS as RioCRS
+
+        dst_rio = RioCRS.from_wkt(dst_crs.to_wkt())
+        xmin, ymin, xmax, ymax = transform_bounds(ds.crs, dst_rio, *ds.bounds, densify_pts=51)
+        cols = max(2, int(math.ceil((xmax - xmin) / cell)))
+        rows = max(2, int(math.ceil((ymax - ymin) / cell)))
+        _check_cells(p, rows, cols, max_cells)
+        from rasterio.transform import from_origin
+
+        dst_t = from_origin(xmin, ymin + rows * cell, cell, cell)
+        dst = np.full((rows, cols), np.nan, dtype=np.float64)
+        try:
+            src = ds.read(1, masked=True).astype(np.float64)
+            reproject(
+                source=np.ma.filled(src, np.nan), destination=dst, src_transform=t,
+                src_crs=ds.crs, src_nodata=np.nan, dst_transform=dst_t, dst_crs=dst_rio,
+                dst_nodata=np.nan, resampling=Resampling.bilinear,
+            )
+        except (RasterioError, OSError, ValueError) as exc:
+            raise TerrainError(f"cannot resample to a metric grid ({exc})", file=str(p)) from None
+        return _finish(p, dst, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))

@@ -1,0 +1,120 @@
+"""Figures (Agg backend): the paper's Figures 7, 9 and 10, plus a route profile."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import numpy.typing as npt
+from matplotlib.colors import LogNorm
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _cumlen(xy: FloatArray) -> FloatArray:
+    d = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+def _densify(xy: FloatArray, step_m: float) -> FloatArray:
+    s = _cumlen(xy)
+    if s[-1] <= 0:
+        return xy
+    t = np.linspace(0.0, s[-1], max(2, int(s[-1] / step_m) + 1))
+    return np.column_stack([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
+
+
+def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
+              spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
+              title: str = "") -> None:
+    """Map (contours, radars, masked coverage, start, goal, grid path, spline, waypoints) and
+    the route profile (terrain and flight altitude, risk along the route)."""
+    terrain = world.terrain
+    risk = world.risk
+    km = 1e-3
+    rows, cols = terrain.shape
+    extent = (0.0, terrain.width_m * km, 0.0, terrain.height_m * km)
+    fig = plt.figure(figsize=(11, 11.5))
+    gs = fig.add_gridspec(2, 1, height_ratios=[3.2, 1.0], hspace=0.18)
+    ax = fig.add_subplot(gs[0])
+    elev = terrain.elevation_m
+    ax.imshow(np.ma.masked_invalid(elev), extent=extent, cmap="terrain", origin="upper",
+              alpha=0.55, interpolation="nearest")
+    x = (np.arange(cols) + 0.5) * terrain.cell_size_m * km
+    y = (rows - np.arange(rows) - 0.5) * terrain.cell_size_m * km
+    finite = np.isfinite(elev)
+    if finite.any():
+        lo, hi = np.nanmin(elev), np.nanmax(elev)
+        if hi > lo:
+            cs = ax.contour(x, y, np.where(finite, elev, lo), levels=12, colors="0.35",
+                            linewidths=0.5)
+            ax.clabel(cs, fontsize=6, fmt="%.0f")
+    unfly = ~world.flyable
+    ax.imshow(np.ma.masked_where(~unfly, unfly.astype(float)), extent=extent, origin="upper",
+              cmap="Greys", vmin=0, vmax=1.6, alpha=0.6, interpolation="nearest")
+    rho = np.asarray(risk.rho, dtype=float)
+    if risk.radars and np.any(rho > 0):
+        pos = rho[rho > 0]
+        vmin = max(float(np.percentile(pos, 5)), 1e-4)
+        im = ax.imshow(np.ma.masked_less_equal(rho, vmin), extent=extent, origin="upper",
+                       cmap="Reds", norm=LogNorm(vmin=vmin, vmax=max(float(rho.max()), vmin * 10)),
+                       alpha=0.45, interpolation="nearest")
+        fig.colorbar(im, ax=ax, fraction=0.035, pad=0.01,
+                     label="risk rho = sum alpha (R_max/R)^4 (masked)")
+        hr = risk.high_risk
+        if hr.any():
+            ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
+    for r in risk.radars:
+        ax.plot(r.x_m * km, r.y_m * km, marker="^", ms=11, color="red", mec="k", ls="none")
+        ax.annotate(r.name, (r.x_m * km, r.y_m * km), textcoords="offset points",
+                    xytext=(6, 6), fontsize=7)
+    ax.plot(grid_xy_m[:, 0] * km, grid_xy_m[:, 1] * km, "--", color="royalblue", lw=1.2,
+            label=f"grid path (A*, w={world.scenario.search.w:g})")
+    if spline_xy_m is not None:
+        ax.plot(spline_xy_m[:, 0] * km, spline_xy_m[:, 1] * km, "-", color="k", lw=1.8,
+                label="B-spline trajectory")
+    if waypoints_xy_m is not None and len(waypoints_xy_m):
+        ax.plot(waypoints_xy_m[:, 0] * km, waypoints_xy_m[:, 1] * km, "o", ms=3.5,
+                mfc="yellow", mec="k", ls="none", label=f"waypoints ({len(waypoints_xy_m)})")
+    sx, sy = world.start_xy_m
+    gx, gy = world.goal_xy_m
+    ax.plot(sx * km, sy * km, "o", ms=13, mfc="none", mec="red", mew=2.2, label="start")
+    ax.plot(gx * km, gy * km, "*", ms=17, color="gold", mec="k", label="goal")
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    f = world.scenario.flight
+    ax.set_title(title or f"{world.scenario.name}: threshold {f.threshold_altitude_m:g} m AMSL "
+                 f"(grey: unflyable, red: radar risk, dark red: high-risk outline)", fontsize=10)
+    ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
+
+    prof = fig.add_subplot(gs[1])
+    route = spline_xy_m if spline_xy_m is not None else grid_xy_m
+    dense = _densify(route, max(terrain.cell_size_m / 3, 1.0))
+    s = _cumlen(dense) * km
+    ground = terrain.sample(dense[:, 0], dense[:, 1])
+    alt = risk.altitude_at(dense[:, 0], dense[:, 1])
+    prof.fill_between(s, np.nan_to_num(ground, nan=0.0), color="saddlebrown", alpha=0.35,
+                      label="terrain under route")
+    prof.plot(s, alt, color="k", lw=1.2, label="flight altitude z(p)")
+    prof.axhline(f.threshold_altitude_m, color="0.3", ls=":", lw=1, label="threshold")
+    prof.axhline(f.threshold_altitude_m - f.clearance_m, color="orange", ls=":", lw=1,
+                 label="threshold - clearance")
+    prof.set_xlabel("distance along route (km)")
+    prof.set_ylabel("m AMSL")
+    prof.set_xlim(0, max(float(s[-1]), 1e-3))
+    prof.legend(loc="upper left", fontsize=7, ncol=2)
+    if risk.radars:
+        tw = prof.twinx()
+        tw.plot(s, risk.rho_at(dense[:, 0], dense[:, 1]), color="red", lw=1.0)
+        tw.set_ylabel("risk rho", color="red")
+        tw.set_ylim(bottom=0)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)

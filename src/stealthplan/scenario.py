@@ -1,0 +1,429 @@
+"""Scenario files (SPEC section 2): TOML -> frozen, validated dataclasses.
+
+The only module that knows the file format. Every rule raises :class:`ScenarioError` naming
+the file and the dotted key; unknown keys are rejected so that a typo is never silently
+ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from .errors import ScenarioError
+
+SYNTHETIC_KINDS = ("hills", "ridges", "valley")
+ALTITUDE_FRAMES = ("amsl", "relative", "terrain")
+END_ACTIONS = ("rtl", "loiter", "land", "none")
+AUTOPILOTS = ("ardupilot", "px4")
+EQ7_KEYS = ("power_w", "gain", "aperture_m2", "dwell_s", "min_signal_j", "rcs_m2")
+
+
+@dataclass(frozen=True)
+class Position:
+    """A point given either as WGS84 ``lat_deg``/``lon_deg`` or local ``x_m``/``y_m``."""
+
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    x_m: float | None = None
+    y_m: float | None = None
+
+    @property
+    def is_geographic(self) -> bool:
+        return self.lat_deg is not None
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """Where the elevation model comes from: a file, or a seeded synthetic generator."""
+
+    file: Path | None = None
+    synthetic: str | None = None
+    seed: int = 0
+    size: tuple[int, int] = (200, 200)
+    cell_size_m: float = 30.0
+    origin: Position | None = None
+    base_m: float = 200.0
+    relief_m: float = 500.0
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """The aircraft's flight envelope (eq. 1) and the user threshold (section 4)."""
+
+    threshold_altitude_m: float
+    clearance_m: float = 30.0
+    altitude_frame: Literal["amsl", "relative", "terrain"] = "amsl"
+    terrain_agl_m: float | None = None
+    speed_mps: float = 25.0
+    max_bank_deg: float = 30.0
+
+
+@dataclass(frozen=True)
+class RadarSpec:
+    """One radar site (section 2.2); ``detection_range_m`` is R_max (eq. 7)."""
+
+    position: Position
+    detection_range_m: float
+    height_agl_m: float = 10.0
+    weight: float = 1.0
+    masking: bool = True
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    """Weights of eq. 10 and eq. 11."""
+
+    w: float = 0.2
+    risk_weight: float = 50.0
+    node_risk_weight: float = 1.0
+    high_risk_ratio: float = 1.0
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """Waypoint sampling and the mission's shape."""
+
+    tolerance_m: float = 5.0
+    max_spacing_m: float = 1000.0
+    end: Literal["rtl", "loiter", "land", "none"] = "rtl"
+    autopilot: Literal["ardupilot", "px4"] = "ardupilot"
+    fence: bool = False
+    takeoff_alt_m: float = 30.0
+
+
+@dataclass(frozen=True)
+class AircraftSpec:
+    """Optional radar signature: nominal RCS and an aspect/bank RCS table (eqs. 2-4)."""
+
+    rcs_m2: float = 1.0
+    rcs_table: Path | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One mission, as described by one scenario file."""
+
+    name: str
+    source: str
+    terrain: TerrainSpec
+    flight: FlightSpec
+    start: Position
+    goal: Position
+    radars: tuple[RadarSpec, ...] = ()
+    search: SearchSpec = SearchSpec()
+    mission: MissionSpec = MissionSpec()
+    aircraft: AircraftSpec = AircraftSpec()
+
+
+class _Reader:
+    """Typed access to one TOML table, tracking the dotted key for messages."""
+
+    def __init__(self, data: Mapping[str, Any], prefix: str, file: str) -> None:
+        self.data = data
+        self.prefix = prefix
+        self.file = file
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}{name}"
+
+    def fail(self, name: str, message: str) -> ScenarioError:
+        return ScenarioError(message, file=self.file, key=self.key(name))
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def raw(self, name: str) -> Any:
+        self.used.add(name)
+        return self.data[name]
+
+    def number(self, name: str, default: float | None = None, *, gt: float | None = None,
+               ge: float | None = None, le: float | None = None,
+               lt: float | None = None) -> float:
+        if name not in self.data:
+            if default is None:
+                raise self.fail(name, "missing (a number is required)")
+            return default
+        v = self.raw(name)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise self.fail(name, f"must be a number, got {_show(v)}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.fail(name, f"must be finite, got {v}")
+        if gt is not None and not v > gt:
+            raise self.fail(name, f"must be > {_fmt(gt)}, got {_fmt(v)}")
+        if ge is not None and not v >= ge:
+            raise self.fail(name, f"must be >= {_fmt(ge)}, got {_fmt(v)}")
+        if lt is not None and not v < lt:
+            raise self.fail(name, f"must be < {_fmt(lt)}, got {_fmt(v)}")
+        if le is not None and not v <= le:
+            raise self.fail(name, f"must be <= {_fmt(le)}, got {_fmt(v)}")
+        return v
+
+    def optional_number(self, name: str, *, gt: float | None = None,
+                        ge: float | None = None) -> float | None:
+        if name not in self.data:
+            return None
+        return self.number(name, gt=gt, ge=ge)
+
+    def integer(self, name: str, default: int, *, ge: int | None = None) -> int:
+        if name not in self.data:
+            return default
+        v = self.raw(name)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(name, f"must be an integer, got {_show(v)}")
+        if ge is not None and v < ge:
+            raise self.fail(name, f"must be >= {ge}, got {v}")
+        return int(v)
+
+    def boolean(self, name: str, default: bool) -> bool:
+        if name not in self.data:
+            return default
+        v = self.raw(name)
+        if not isinstance(v, bool):
+            raise self.fail(name, f"must be true or false, got {_show(v)}")
+        return v
+
+    def string(self, name: str, default: str | None = None,
+               choices: tuple[str, ...] | None = None) -> str:
+        if name not in self.data:
+            if default is None:
+                raise self.fail(name, "missing (a string is required)")
+            return default
+        v = self.raw(name)
+        if not isinstance(v, str):
+            raise self.fail(name, f"must be a string, got {_show(v)}")
+        if choices is not None and v not in choices:
+            raise self.fail(name, f"must be one of {', '.join(map(repr, choices))}, got {v!r}")
+        return v
+
+    def table(self, name: str) -> _Reader:
+        v = self.raw(name)
+        if not isinstance(v, dict):
+            raise self.fail(name, f"must be a table, got {_show(v)}")
+        return _Reader(v, f"{self.key(name)}.", self.file)
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise self.fail(unknown[0], "unknown key (check the spelling; see SPEC section 2)")
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}"
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return repr(v)
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, list):
+        return "an array"
+    return f"{type(v).__name__} {v!r}"
+
+
+def _position(r: _Reader) -> Position:
+    geo = r.has("lat") or r.has("lon")
+    local = r.has("x_m") or r.has("y_m")
+    if geo and local:
+        raise r.fail("lat" if r.has("lat") else "lon",
+                     "give either lat/lon or x_m/y_m, not both")
+    if geo:
+        lat = r.number("lat", ge=-90.0, le=90.0)
+        lon = r.number("lon", ge=-180.0, le=360.0)
+        return Position(lat_deg=lat, lon_deg=((lon + 180.0) % 360.0) - 180.0)
+    if local:
+        return Position(x_m=r.number("x_m"), y_m=r.number("y_m"))
+    raise ScenarioError("missing position: give lat and lon, or x_m and y_m",
+                        file=r.file, key=r.prefix.rstrip("."))
+
+
+def _terrain(r: _Reader, base: Path) -> TerrainSpec:
+    has_file, has_syn = r.has("file"), r.has("synthetic")
+    if has_file == has_syn:
+        raise r.fail("file", "give exactly one of 'file' or 'synthetic'")
+    origin = None
+    if r.has("origin"):
+        o = r.table("origin")
+        origin = _position(o)
+        if not origin.is_geographic:
+            raise o.fail("lat", "origin must be given as lat/lon")
+        o.finish()
+    if has_file:
+        rel = r.string("file")
+        if not rel:
+            raise r.fail("file", "must not be empty")
+        path = (base / rel).resolve()
+        if not path.is_file():
+            raise r.fail("file", f"no such file: {rel}")
+        cell = r.optional_number("cell_size_m", gt=0.0)
+        spec = TerrainSpec(file=path, origin=origin, cell_size_m=cell or 0.0)
+        r.finish()
+        return spec
+    kind = r.string("synthetic", choices=SYNTHETIC_KINDS)
+    seed = r.integer("seed", 0, ge=0)
+    size = (200, 200)
+    if r.has("size"):
+        v = r.raw("size")
+        if (not isinstance(v, list) or len(v) != 2
+                or not all(isinstance(n, int) and not isinstance(n, bool) for n in v)):
+            raise r.fail("size", f"must be [rows, cols] (two integers), got {_show(v)}")
+        if min(v) < 2:
+            raise r.fail("size", f"rows and cols must be >= 2, got {v}")
+        size = (int(v[0]), int(v[1]))
+    cell = r.number("cell_size_m", 30.0, gt=0.0)
+    base_m = r.number("base_m", 200.0)
+    relief = r.number("relief_m", 500.0, ge=0.0)
+    r.finish()
+    return TerrainSpec(synthetic=kind, seed=seed, size=size, cell_size_m=cell, origin=origin,
+                       base_m=base_m, relief_m=relief)
+
+
+def _flight(r: _Reader) -> FlightSpec:
+    threshold = r.number("threshold_altitude_m")
+    clearance = r.number("clearance_m", 30.0, ge=0.0)
+    frame = r.string("altitude_frame", "amsl", ALTITUDE_FRAMES)
+    agl = r.optional_number("terrain_agl_m", gt=0.0)
+    if frame == "terrain" and agl is None:
+        raise r.fail("terrain_agl_m", "required when altitude_frame = \"terrain\"")
+    if frame != "terrain" and agl is not None:
+        raise r.fail("terrain_agl_m", "only used with altitude_frame = \"terrain\"")
+    speed = r.number("speed_mps", 25.0, gt=0.0, le=400.0)
+    bank = r.number("max_bank_deg", 30.0, gt=0.0, lt=90.0)
+    r.finish()
+    return FlightSpec(threshold_altitude_m=threshold, clearance_m=clearance,
+                      altitude_frame=frame, terrain_agl_m=agl,  # type: ignore[arg-type]
+                      speed_mps=speed, max_bank_deg=bank)
+
+
+def _radar(r: _Reader, index: int) -> RadarSpec:
+    from .radar import detection_range_m
+
+    pos = _position(r)
+    height = r.number("height_agl_m", 10.0, ge=0.0)
+    present = [k for k in EQ7_KEYS if r.has(k)]
+    if r.has("detection_range_m"):
+        if present:
+            raise r.fail(present[0], "give detection_range_m or the eq. 7 parameters, not both")
+        rng = r.number("detection_range_m", gt=0.0)
+    elif present:
+        missing = [k for k in EQ7_KEYS if not r.has(k)]
+        if missing:
+            raise r.fail(missing[0], "missing: the eq. 7 parameters need all of "
+                         + ", ".join(EQ7_KEYS))
+        vals = {k: r.number(k, gt=0.0) for k in EQ7_KEYS}
+        rng = detection_range_m(**vals)
+        if not math.isfinite(rng) or rng <= 0:
+            raise r.fail("power_w", f"eq. 7 gives an unusable detection range {rng}")
+    else:
+        raise r.fail("detection_range_m", "missing: give detection_range_m or the eq. 7 "
+                     "parameters (" + ", ".join(EQ7_KEYS) + ")")
+    weight = r.number("weight", 1.0, ge=0.0)
+    masking = r.boolean("masking", True)
+    name = r.string("name", f"radar {index + 1}")
+    r.finish()
+    return RadarSpec(position=pos, detection_range_m=rng, height_agl_m=height, weight=weight,
+                     masking=masking, name=name)
+
+
+def _search(r: _Reader) -> SearchSpec:
+    spec = SearchSpec(
+        w=r.number("w", 0.2, ge=0.0, le=1.0),
+        risk_weight=r.number("risk_weight", 50.0, ge=0.0),
+        node_risk_weight=r.number("node_risk_weight", 1.0, ge=0.0),
+        high_risk_ratio=r.number("high_risk_ratio", 1.0, gt=0.0),
+    )
+    r.finish()
+    return spec
+
+
+def _mission(r: _Reader) -> MissionSpec:
+    tol = r.number("tolerance_m", 5.0, gt=0.0)
+    spacing = r.number("max_spacing_m", 1000.0, gt=0.0)
+    if spacing < tol:
+        raise r.fail("max_spacing_m", f"must be >= tolerance_m ({_fmt(tol)}), got {_fmt(spacing)}")
+    spec = MissionSpec(
+        tolerance_m=tol, max_spacing_m=spacing,
+        end=r.string("end", "rtl", END_ACTIONS),  # type: ignore[arg-type]
+        autopilot=r.string("autopilot", "ardupilot", AUTOPILOTS),  # type: ignore[arg-type]
+        fence=r.boolean("fence", False),
+        takeoff_alt_m=r.number("takeoff_alt_m", 30.0, gt=0.0),
+    )
+    r.finish()
+    return spec
+
+
+def _aircraft(r: _Reader, base: Path) -> AircraftSpec:
+    rcs = r.number("rcs_m2", 1.0, gt=0.0)
+    table = None
+    if r.has("rcs_table"):
+        rel = r.string("rcs_table")
+        table = (base / rel).resolve()
+        if not table.is_file():
+            raise r.fail("rcs_table", f"no such file: {rel}")
+    r.finish()
+    return AircraftSpec(rcs_m2=rcs, rcs_table=table)
+
+
+def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Scenario:
+    """Validate a parsed TOML mapping into a :class:`Scenario`; paths relative to ``base_dir``."""
+    r = _Reader(data, "", source)
+    name = r.string("name", Path(source).stem)
+    for required in ("terrain", "flight", "start", "goal"):
+        if not r.has(required):
+            raise r.fail(required, "missing table")
+    terrain = _terrain(r.table("terrain"), base_dir)
+    flight = _flight(r.table("flight"))
+    start_r, goal_r = r.table("start"), r.table("goal")
+    start, goal = _position(start_r), _position(goal_r)
+    start_r.finish()
+    goal_r.finish()
+    radars: list[RadarSpec] = []
+    if r.has("radar"):
+        v = r.raw("radar")
+        if not isinstance(v, list):
+            raise r.fail("radar", "must be an array of tables ([[radar]])")
+        for i, item in enumerate(v):
+            if not isinstance(item, dict):
+                raise ScenarioError("must be a table", file=source, key=f"radar[{i}]")
+            radars.append(_radar(_Reader(item, f"radar[{i}].", source), i))
+    search = _search(r.table("search")) if r.has("search") else SearchSpec()
+    mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
+    aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
+    if (terrain.file is None and terrain.origin is None
+            and (start.is_geographic or goal.is_geographic
+                 or any(rd.position.is_geographic for rd in radars))):
+        raise ScenarioError("required: positions are given as lat/lon but synthetic terrain has "
+                            "no geographic origin", file=source, key="terrain.origin")
+    r.finish()
+    return Scenario(name=name, source=source, terrain=terrain, flight=flight, start=start,
+                    goal=goal, radars=tuple(radars), search=search, mission=mission,
+                    aircraft=aircraft)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file (SPEC section 2)."""
+    p = Path(path)
+    src = str(path)
+    try:
+        text = p.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError("no such file", file=src) from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read: {exc.strerror}", file=src) from None
+    try:
+        data = tomllib.loads(text.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError("not UTF-8 text", file=src) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"invalid TOML: {exc}", file=src) from None
+    return parse_scenario(data, source=src, base_dir=p.parent.resolve())
