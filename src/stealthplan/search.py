@@ -137,7 +137,7 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     if wh != 0.0:
         f0 += wh * (cell * math.sqrt(float((sr - gr) ** 2 + (start - sr * cols - gc) ** 2)))
     if node_c != 0.0:
-        f0 += node_c * float(rho[start])
+        f0 += node_c * np.float64(rho[start])
     hk[0] = f0
     hs[0] = 0
     hn[0] = start
@@ -160,7 +160,7 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
         ur = u // cols
         uc = u - ur * cols
         gu = g[u]
-        ru = float(rho[u])
+        ru = np.float64(rho[u])
         for k in range(8):
             vr = ur + dr_[k]
             vc = uc + dc_[k]
@@ -174,10 +174,11 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
                 s2 = vr * cols + uc
                 if not passable[s1] or not passable[s2]:
                     continue  # no corner cutting
-                mean = (35.0 * (ru + float(rho[v])) + 19.0 * (float(rho[s1]) + float(rho[s2])))
+                rv = np.float64(rho[v])
+                mean = 35.0 * (ru + rv) + 19.0 * (np.float64(rho[s1]) + np.float64(rho[s2]))
                 cost = diag * (1.0 + lam * (mean / 108.0))
             else:
-                cost = cell * (1.0 + lam * (0.5 * (ru + float(rho[v]))))
+                cost = cell * (1.0 + lam * (0.5 * (ru + np.float64(rho[v]))))
             t = gu + cost
             if t < g[v]:
                 g[v] = t
@@ -186,7 +187,7 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
                 if wh != 0.0:
                     f += wh * (cell * math.sqrt(float((vr - gr) ** 2 + (vc - gc) ** 2)))
                 if node_c != 0.0:
-                    f += node_c * float(rho[v])
+                    f += node_c * np.float64(rho[v])
                 if size == cap:
                     cap *= 2
                     nk = np.empty(cap, dtype=np.float64)
@@ -221,7 +222,7 @@ def _first_bad_rho(passable, rho):  # type: ignore[no-untyped-def]
     # -1 if rho is finite and >= 0 on every passable cell, else the first offending index.
     for i in range(passable.size):
         if passable[i]:
-            r = float(rho[i])
+            r = np.float64(rho[i])
             if not (r >= 0.0 and r < np.inf):
                 return i
     return -1

@@ -1,0 +1,392 @@
+"""Tests of the weighted A* of eq. 10 (search.py) against an independently built graph."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse.csgraph import dijkstra
+
+from stealthplan.errors import NoPathError
+from stealthplan.search import EDGE_OFFSETS, GridPath, edge_costs, search
+from stealthplan.terrain import bilinear
+
+CELL = 10.0
+FORWARD = ((0, 1), (1, 0), (1, 1), (1, -1))
+SAMPLES = (1.0 / 6.0, 0.5, 5.0 / 6.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# reference graph: built straight from SPEC section 3, sampling rho bilinearly (no closed form)
+
+
+def reference_edges(
+    passable: np.ndarray, rho: np.ndarray, cell: float, lam: float
+) -> dict[tuple[int, int], float]:
+    """{(flat a, flat b): cost} for both directions of every edge of the search graph."""
+    rows, cols = passable.shape
+    edges: dict[tuple[int, int], float] = {}
+    ii, jj = np.nonzero(passable)
+    for dr, dc in FORWARD:
+        vi, vj = ii + dr, jj + dc
+        inside = (vi >= 0) & (vi < rows) & (vj >= 0) & (vj < cols)
+        a_i, a_j, b_i, b_j = ii[inside], jj[inside], vi[inside], vj[inside]
+        ok = passable[b_i, b_j]
+        if dr and dc:  # the two cells a diagonal passes between
+            ok &= passable[a_i, b_j] & passable[b_i, a_j]
+        a_i, a_j, b_i, b_j = a_i[ok], a_j[ok], b_i[ok], b_j[ok]
+        length = cell * math.hypot(dr, dc)
+        mean = sum(bilinear(rho, a_i + t * dr, a_j + t * dc) for t in SAMPLES) / 3.0
+        cost = length * (1.0 + lam * mean)
+        fa, fb = a_i * cols + a_j, b_i * cols + b_j
+        for x, y, c in zip(fa.tolist(), fb.tolist(), cost.tolist(), strict=True):
+            edges[(x, y)] = c
+            edges[(y, x)] = c
+    return edges
+
+
+def reference_distance(
+    passable: np.ndarray, rho: np.ndarray, cell: float, lam: float, start: tuple[int, int]
+) -> np.ndarray:
+    """Dijkstra distances (rows, cols) from start on the reference graph (scipy csgraph)."""
+    rows, cols = passable.shape
+    edges = reference_edges(passable, rho, cell, lam)
+    n = rows * cols
+    if edges:
+        src, dst = np.array(list(edges)).T
+        mat = sp.csr_array((np.array(list(edges.values())), (src, dst)), shape=(n, n))
+    else:
+        mat = sp.csr_array((n, n))
+    dist = dijkstra(mat, directed=True, indices=start[0] * cols + start[1])
+    return np.asarray(dist).reshape(rows, cols)
+
+
+def assert_valid_path(
+    path: GridPath, passable: np.ndarray, rho: np.ndarray, lam: float,
+    start: tuple[int, int], goal: tuple[int, int],
+) -> None:
+    """Consecutive cells 8-adjacent, all passable, no corner cut, cost = sum of edge costs."""
+    cells = path.cells
+    rows, cols = passable.shape
+    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+    assert passable[cells[:, 0], cells[:, 1]].all()
+    steps = np.diff(cells, axis=0)
+    assert (np.abs(steps).max(axis=1) == 1).all() if len(steps) else True
+    for (r, c), (dr, dc) in zip(cells[:-1], steps, strict=True):
+        if dr and dc:
+            assert passable[r, c + dc] and passable[r + dr, c], "corner cut"
+    edges = reference_edges(passable, rho, CELL, lam)
+    flat = cells[:, 0] * cols + cells[:, 1]
+    total = sum(edges[(int(a), int(b))] for a, b in zip(flat[:-1], flat[1:], strict=True))
+    assert path.path_cost == pytest.approx(total, rel=1e-9, abs=1e-12)
+    expected_xy = np.stack([(cells[:, 1] + 0.5) * CELL, (rows - cells[:, 0] - 0.5) * CELL], 1)
+    np.testing.assert_allclose(path.xy_m, expected_xy)
+    seg = np.hypot(*np.diff(expected_xy, axis=0).T).sum() if len(cells) > 1 else 0.0
+    assert path.length_m == pytest.approx(seg)
+
+
+def random_grid(
+    seed: int, shape: tuple[int, int] = (50, 50), obstacles: float = 0.25
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int], tuple[int, int]]:
+    rng = np.random.default_rng(seed)
+    passable = rng.random(shape) >= obstacles
+    rho = rng.random(shape) * rng.uniform(0.0, 3.0)
+    start, goal = (0, 0), (shape[0] - 1, shape[1] - 1)
+    passable[:3, :3] = passable[-3:, -3:] = True  # so corners are rarely walled in
+    return passable, rho, start, goal
+
+
+def radar_grid(
+    shape: tuple[int, int] = (90, 90), seed: int = 3
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int], tuple[int, int]]:
+    """A Table-1-like scenario: a few radars (1/R^4 risk), high-risk cores excluded."""
+    rng = np.random.default_rng(seed)
+    rows, cols = shape
+    r, c = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    rho = np.zeros(shape)
+    for _ in range(4):
+        rr, rc = rng.uniform(0.2, 0.8, 2) * (rows, cols)
+        dist = np.hypot(r - rr, c - rc) + 1.0
+        rho += (rng.uniform(8.0, 14.0) / dist) ** 4
+    passable = (rho < 1.0) & (rng.random(shape) >= 0.05)  # high risk and scattered peaks
+    start, goal = (2, 2), (rows - 3, cols - 3)
+    passable[start] = passable[goal] = True
+    return passable, rho, start, goal
+
+
+def run(passable: np.ndarray, rho: np.ndarray, start: tuple[int, int], goal: tuple[int, int],
+        w: float, *, lam: float = 1.0, beta: float = 0.0, plain: bool = False) -> GridPath:
+    return search(passable, rho, CELL, start, goal, w=w, risk_weight=lam,
+                  node_risk_weight=beta, plain_astar=plain)
+
+
+# ---------------------------------------------------------------------------------------------
+# the edge rule
+
+
+def test_edge_costs_closed_form_equals_direct_bilinear_sampling() -> None:
+    rng = np.random.default_rng(11)
+    shape = (9, 13)
+    rho = rng.random(shape) * 4.0
+    passable = rng.random(shape) > 0.2
+    lam = 2.5
+    costs = edge_costs(rho, passable, CELL, risk_weight=lam)
+    assert costs.shape == (4, *shape)
+    ref = reference_edges(passable, rho, CELL, lam)
+    cols = shape[1]
+    n_edges = 0
+    for k, (dr, dc) in enumerate(EDGE_OFFSETS):
+        for i in range(shape[0]):
+            for j in range(shape[1]):
+                key = (i * cols + j, (i + dr) * cols + (j + dc))
+                inside = 0 <= i + dr < shape[0] and 0 <= j + dc < shape[1]
+                if inside and key in ref:
+                    assert costs[k, i, j] == pytest.approx(ref[key], rel=1e-12)
+                    n_edges += 1
+                else:
+                    assert costs[k, i, j] == np.inf
+    assert 2 * n_edges == len(ref)
+
+
+def test_diagonal_weights_35_19_over_108() -> None:
+    # One 2x2 block, one rho cell at a time: the diagonal mean picks out its weight.
+    passable = np.ones((2, 2), dtype=bool)
+    for cell, weight in (((0, 0), 35), ((1, 1), 35), ((0, 1), 19), ((1, 0), 19)):
+        rho = np.zeros((2, 2))
+        rho[cell] = 1.0
+        direct = sum(bilinear(rho, np.array([t]), np.array([t]))[0] for t in SAMPLES) / 3.0
+        assert direct == pytest.approx(weight / 108.0, rel=1e-12)
+        se = edge_costs(rho, passable, 1.0, risk_weight=1.0)[2, 0, 0]
+        assert se == pytest.approx(math.sqrt(2.0) * (1.0 + weight / 108.0), rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# optimality and the w = 0.5 / A* identity
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_w1_matches_scipy_dijkstra_and_path_is_valid(seed: int) -> None:
+    rng = np.random.default_rng(100 + seed)
+    shape = (int(rng.integers(30, 61)), int(rng.integers(30, 61)))
+    passable, rho, start, goal = random_grid(seed, shape)
+    lam = float(rng.uniform(0.0, 5.0))
+    dist = reference_distance(passable, rho, CELL, lam, start)
+    if not np.isfinite(dist[goal]):
+        with pytest.raises(NoPathError):
+            run(passable, rho, start, goal, 1.0, lam=lam)
+        return
+    path = run(passable, rho, start, goal, 1.0, lam=lam)
+    assert path.path_cost == pytest.approx(dist[goal], rel=1e-9)
+    assert_valid_path(path, passable, rho, lam, start, goal)
+    # Dijkstra closes every node strictly cheaper than the goal before the goal.
+    assert path.explored_nodes >= int((dist < dist[goal]).sum()) + 1
+    assert path.explored_nodes <= int(np.isfinite(dist).sum())
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_w_half_explores_exactly_what_astar_explores(seed: int) -> None:
+    passable, rho, start, goal = random_grid(seed, (45, 55), obstacles=0.2)
+    dist = reference_distance(passable, rho, CELL, 1.0, start)
+    if not np.isfinite(dist[goal]):
+        pytest.fail("seeded grid unexpectedly disconnected; pick another seed")
+    astar = run(passable, rho, start, goal, 0.0, plain=True)
+    half = run(passable, rho, start, goal, 0.5)
+    assert half.explored_nodes == astar.explored_nodes
+    np.testing.assert_array_equal(half.cells, astar.cells)
+    assert half.path_cost == astar.path_cost
+    # h is admissible and consistent (every edge costs >= its length): A* is optimal.
+    assert astar.path_cost == pytest.approx(dist[goal], rel=1e-9)
+    # ... and explores no more than Dijkstra does.
+    assert astar.explored_nodes <= run(passable, rho, start, goal, 1.0).explored_nodes
+
+
+def test_w_half_equals_astar_with_ties_on_a_uniform_grid() -> None:
+    # rho = 0 and no obstacles: f values tie massively, the tie-break must match too.
+    passable = np.ones((40, 40), dtype=bool)
+    passable[10:30, 20] = False
+    rho = np.zeros((40, 40))
+    astar = run(passable, rho, (0, 0), (39, 39), 0.0, plain=True)
+    half = run(passable, rho, (0, 0), (39, 39), 0.5)
+    assert half.explored_nodes == astar.explored_nodes
+    np.testing.assert_array_equal(half.cells, astar.cells)
+
+
+OPEN_SEEDS = range(8)
+
+
+def test_w_below_half_explores_fewer_nodes_than_astar() -> None:
+    ratios = []
+    for seed in OPEN_SEEDS:
+        passable, rho, start, goal = random_grid(seed, (60, 60), obstacles=0.1)
+        astar = run(passable, rho, start, goal, 0.0, plain=True).explored_nodes
+        for w in (0.2, 0.3):
+            greedy = run(passable, rho, start, goal, w)
+            assert greedy.explored_nodes < astar, (seed, w)
+            assert_valid_path(greedy, passable, rho, 1.0, start, goal)
+            ratios.append(greedy.explored_nodes / astar)
+    assert float(np.mean(ratios)) < 0.5
+
+
+def test_w0_greedy_on_open_grid_walks_the_diagonal() -> None:
+    # f = h: each step takes the neighbour nearest the goal, nothing else is closed.
+    n = 25
+    passable = np.ones((n, n), dtype=bool)
+    path = run(passable, np.zeros((n, n)), (0, 0), (n - 1, n - 1), 0.0)
+    assert path.explored_nodes == n
+    np.testing.assert_array_equal(path.cells, np.stack([np.arange(n)] * 2, axis=1))
+    assert path.path_cost == pytest.approx((n - 1) * CELL * math.sqrt(2.0))
+
+
+def test_table1_trend_explored_nodes_grow_with_w() -> None:
+    passable, rho, start, goal = radar_grid()
+    lam = 20.0
+    results = {w: run(passable, rho, start, goal, w, lam=lam) for w in (0.5, 0.7, 0.9, 1.0)}
+    explored = [results[w].explored_nodes for w in sorted(results)]
+    assert explored == sorted(explored), explored
+    assert explored[-1] > explored[0]
+    optimum = reference_distance(passable, rho, CELL, lam, start)[goal]
+    assert results[1.0].path_cost == pytest.approx(optimum, rel=1e-9)
+    for path in results.values():
+        assert path.path_cost >= optimum * (1 - 1e-12)
+        assert_valid_path(path, passable, rho, lam, start, goal)
+
+
+def test_node_risk_term_steers_but_keeps_a_valid_path() -> None:
+    passable, rho, start, goal = radar_grid()
+    plain = run(passable, rho, start, goal, 0.2, lam=20.0, beta=0.0)
+    steered = run(passable, rho, start, goal, 0.2, lam=20.0, beta=50.0)
+    assert_valid_path(steered, passable, rho, 20.0, start, goal)
+    # beta only changes the expansion order, not the edge costs.
+    assert not np.array_equal(plain.cells, steered.cells) or (
+        plain.explored_nodes != steered.explored_nodes
+    )
+    # plain A* ignores beta
+    a = run(passable, rho, start, goal, 0.2, lam=20.0, beta=50.0, plain=True)
+    b = run(passable, rho, start, goal, 0.9, lam=20.0, beta=0.0, plain=True)
+    assert a.explored_nodes == b.explored_nodes and a.path_cost == b.path_cost
+
+
+def test_float32_rho_gives_the_float64_result() -> None:
+    passable, rho, start, goal = random_grid(4, (40, 40), obstacles=0.15)
+    rho32 = rho.astype(np.float32)
+    a = run(passable, rho32, start, goal, 0.3, beta=1.0)
+    b = run(passable, rho32.astype(np.float64), start, goal, 0.3, beta=1.0)
+    assert a.explored_nodes == b.explored_nodes and a.path_cost == b.path_cost
+    np.testing.assert_array_equal(a.cells, b.cells)
+
+
+# ---------------------------------------------------------------------------------------------
+# edge cases and errors
+
+
+def test_unreachable_goal_raises_no_path_with_region_size() -> None:
+    passable = np.ones((20, 20), dtype=bool)
+    passable[:, 10] = False  # a wall splits the grid into two 20x10 halves
+    with pytest.raises(NoPathError, match="200"):
+        run(passable, np.zeros((20, 20)), (5, 2), (5, 15), 1.0)
+
+
+def test_diagonal_gap_is_no_passage() -> None:
+    # Two cells touching only at a corner: 8-connected, yet no edge (no corner cutting).
+    passable = np.array([[True, False], [False, True]])
+    with pytest.raises(NoPathError):
+        run(passable, np.zeros((2, 2)), (0, 0), (1, 1), 1.0)
+
+
+@pytest.mark.parametrize("which", ["start", "goal"])
+def test_impassable_endpoint_raises_naming_it(which: str) -> None:
+    passable = np.ones((5, 5), dtype=bool)
+    blocked = (0, 0) if which == "start" else (4, 4)
+    passable[blocked] = False
+    with pytest.raises(NoPathError, match=which):
+        run(passable, np.zeros((5, 5)), (0, 0), (4, 4), 0.5)
+
+
+@pytest.mark.parametrize("cell", [(-1, 0), (0, 5), (5, 0)])
+def test_endpoint_outside_grid_raises_no_path(cell: tuple[int, int]) -> None:
+    with pytest.raises(NoPathError, match="outside"):
+        run(np.ones((5, 5), dtype=bool), np.zeros((5, 5)), cell, (2, 2), 0.5)
+
+
+def test_start_equals_goal_is_a_one_cell_path() -> None:
+    passable = np.ones((3, 3), dtype=bool)
+    path = run(passable, np.ones((3, 3)), (1, 1), (1, 1), 0.2)
+    assert path.cells.tolist() == [[1, 1]]
+    assert path.path_cost == 0.0 and path.length_m == 0.0 and path.explored_nodes == 1
+    np.testing.assert_allclose(path.xy_m, [[15.0, 15.0]])
+
+
+def test_two_cell_path() -> None:
+    passable = np.ones((3, 3), dtype=bool)
+    rho = np.arange(9.0).reshape(3, 3)
+    path = run(passable, rho, (0, 0), (1, 1), 1.0, lam=2.0)
+    assert path.cells.tolist() == [[0, 0], [1, 1]]
+    expected = CELL * math.sqrt(2.0) * (1.0 + 2.0 * (35.0 * (0 + 4) + 19.0 * (1 + 3)) / 108.0)
+    assert path.path_cost == pytest.approx(expected, rel=1e-12)
+    assert path.length_m == pytest.approx(CELL * math.sqrt(2.0))
+
+
+@pytest.mark.parametrize("shape", [(1, 12), (12, 1)])
+def test_single_row_or_column_grid(shape: tuple[int, int]) -> None:
+    passable = np.ones(shape, dtype=bool)
+    rho = np.linspace(0.0, 1.0, 12).reshape(shape)
+    end = (shape[0] - 1, shape[1] - 1)
+    path = run(passable, rho, (0, 0), end, 0.7, lam=3.0)
+    assert len(path.cells) == 12
+    assert path.path_cost == pytest.approx(CELL * 11 * (1.0 + 3.0 * 0.5))
+    passable.reshape(-1)[6] = False
+    with pytest.raises(NoPathError):
+        run(passable, rho, (0, 0), end, 0.7)
+
+
+def test_bad_arguments_are_value_errors() -> None:
+    p = np.ones((4, 4), dtype=bool)
+    z = np.zeros((4, 4))
+    with pytest.raises(ValueError, match="'w'"):
+        search(p, z, 1.0, (0, 0), (3, 3), w=1.5, risk_weight=1.0, node_risk_weight=0.0)
+    with pytest.raises(ValueError, match="shape"):
+        search(p, np.zeros((4, 5)), 1.0, (0, 0), (3, 3), w=1, risk_weight=1.0,
+               node_risk_weight=0.0)
+    bad = z.copy()
+    bad[2, 2] = -1.0
+    with pytest.raises(ValueError, match="rho"):
+        search(p, bad, 1.0, (0, 0), (3, 3), w=1, risk_weight=1.0, node_risk_weight=0.0)
+    bad[2, 2] = np.nan
+    p2 = p.copy()
+    p2[2, 2] = False  # NaN risk on an excluded cell is fine
+    search(p2, bad, 1.0, (0, 0), (3, 3), w=1, risk_weight=1.0, node_risk_weight=0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# property: paths never cut corners nor touch impassable cells
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    rows=st.integers(1, 12), cols=st.integers(1, 12), seed=st.integers(0, 2**32 - 1),
+    obstacles=st.floats(0.0, 0.5), w=st.sampled_from([0.0, 0.3, 0.5, 0.8, 1.0]),
+    beta=st.sampled_from([0.0, 2.0]), plain=st.booleans(),
+)
+def test_property_paths_are_valid_and_failures_are_real(
+    rows: int, cols: int, seed: int, obstacles: float, w: float, beta: float, plain: bool
+) -> None:
+    rng = np.random.default_rng(seed)
+    passable = rng.random((rows, cols)) >= obstacles
+    rho = rng.random((rows, cols)) * 2.0
+    start = (int(rng.integers(rows)), int(rng.integers(cols)))
+    goal = (int(rng.integers(rows)), int(rng.integers(cols)))
+    passable[start] = passable[goal] = True
+    dist = reference_distance(passable, rho, CELL, 1.5, start)
+    if not np.isfinite(dist[goal]):
+        with pytest.raises(NoPathError):
+            run(passable, rho, start, goal, w, lam=1.5, beta=beta, plain=plain)
+        return
+    path = run(passable, rho, start, goal, w, lam=1.5, beta=beta, plain=plain)
+    assert_valid_path(path, passable, rho, 1.5, start, goal)
+    assert path.path_cost >= dist[goal] * (1 - 1e-12)
+    if plain or (w == 1.0 and beta == 0.0):
+        assert path.path_cost == pytest.approx(dist[goal], rel=1e-9)
