@@ -397,7 +397,10 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
             reproject(
                 source=np.ma.filled(src, np.nan), destination=dst, src_transform=t,
                 src_crs=ds.crs, src_nodata=np.nan, dst_transform=dst_t, dst_crs=dst_rio,
-                dst_nodata=np.nan, resampling=Resampling.bilinear,
+                dst_nodata=np.nan, resampling=Resampling.bilinear, num_threads=2,
+                # exact per-pixel transforms: the default approximation (0.125 px)
+                # shifts a 90 m grid by up to ~10 m
+                ERROR_THRESHOLD=0,
             )
         except (RasterioError, OSError, ValueError) as exc:
             raise TerrainError(f"cannot resample to a metric grid ({exc})", file=str(p)) from None

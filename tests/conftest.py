@@ -1,0 +1,66 @@
+"""Shared test helpers: scenario files written to tmp dirs and the CLI run in-process."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+BASE_SCENARIO = """\
+name = "t"
+[terrain]
+synthetic = "hills"
+seed = 3
+size = [60, 60]
+cell_size_m = 50.0
+origin = { lat = 36.5, lon = -84.4 }
+[flight]
+threshold_altitude_m = 560.0
+clearance_m = 20.0
+speed_mps = 20.0
+max_bank_deg = 35.0
+[start]
+x_m = 300.0
+y_m = 300.0
+[goal]
+x_m = 2700.0
+y_m = 2700.0
+"""
+
+
+@pytest.fixture
+def base_scenario() -> str:
+    """A small valid synthetic scenario (TOML text) to derive cases from."""
+    return BASE_SCENARIO
+
+
+@pytest.fixture
+def write_scenario(tmp_path: Path) -> Callable[[str], Path]:
+    """Write TOML text to tmp_path/scenario.toml and return its path."""
+
+    def _write(text: str, name: str = "scenario.toml") -> Path:
+        p = tmp_path / name
+        p.write_text(text)
+        return p
+
+    return _write
+
+
+@pytest.fixture
+def run_cli(capsys: pytest.CaptureFixture[str]) -> Callable[..., tuple[int, str, str]]:
+    """Run ``stealthplan ARGS`` in-process; returns (exit code, stdout, stderr)."""
+    from stealthplan.cli import main
+
+    def _run(*args: str) -> tuple[int, str, str]:
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:  # argparse
+            code = int(exc.code or 0)
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return _run
