@@ -1,0 +1,1053 @@
+"""The risk-aware cubic B-spline trajectory of paper section 5.2, made flyable by check and repair.
+
+Pipeline (SPEC section 3): the grid path is string-pulled into straight edges that stay over
+passable cells (flyable and not high-risk) and never cost more (length + lambda * exposure)
+than the grid steps they replace; each edge gets a risk-minimising middle knot (eq. 11); a
+clamped cubic B-spline (eq. 12 knot vector, Listing 2 blending on its uniform spans) is laid
+over that polyline and faired by a penalty optimisation (turn radius, cell clearance, exposure);
+the result is checked densely and returned only if flyable, else :class:`NoPathError`.
+
+Flyability of a point means: its cell, and every cell within a small box around it, is
+passable (so a densely sampled curve never crosses an impassable cell between samples), and
+the curvature ``kappa = |x'y'' - y'x''| / |v|^3`` is at most ``1 / R_min`` with
+``R_min = v^2 / (g tan(max_bank))`` (eq. 1: lateral acceleration ``|u| <= U = g tan(max_bank)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+from scipy import sparse
+from scipy.ndimage import distance_transform_edt
+from scipy.optimize import minimize
+
+from .errors import NoPathError
+from .radar import RiskField
+from .terrain import Terrain
+
+if TYPE_CHECKING:
+    from .rcs import RcsTable
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Standard gravity (m/s^2).
+G_MPS2 = 9.80665
+
+#: The uniform cubic B-spline blending matrix of Listing 2 (rows: t^3, t^2, t, 1).
+BLENDING = np.array(
+    [[-1.0, 3.0, -3.0, 1.0], [3.0, -6.0, 3.0, 0.0], [-3.0, 0.0, 3.0, 0.0], [1.0, 4.0, 1.0, 0.0]]
+) / 6.0
+
+DEGREE = 3
+
+
+@dataclass(frozen=True)
+class FlightLimits:
+    """The aircraft's flight envelope for planning (scenario ``[flight]``)."""
+
+    speed_mps: float
+    max_bank_deg: float
+    threshold_m: float
+    clearance_m: float
+
+    def __post_init__(self) -> None:
+        if not (self.speed_mps > 0 and math.isfinite(self.speed_mps)):
+            raise ValueError(f"invalid value for 'speed_mps'; must be > 0, got {self.speed_mps}")
+        if not 0.0 < self.max_bank_deg < 90.0:
+            raise ValueError(
+                f"invalid value for 'max_bank_deg'; must be in (0, 90), got {self.max_bank_deg}"
+            )
+
+    @property
+    def max_lateral_accel_mps2(self) -> float:
+        """U = g tan(max_bank) (eq. 1), m/s^2."""
+        return G_MPS2 * math.tan(math.radians(self.max_bank_deg))
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        """v^2 / U (m): the tightest turn the aircraft can fly (eq. 1)."""
+        return self.speed_mps**2 / self.max_lateral_accel_mps2
+
+
+# --------------------------------------------------------------------------------------------
+# B-spline machinery
+# --------------------------------------------------------------------------------------------
+
+
+def clamped_knots(n_ctrl: int) -> FloatArray:
+    """Eq. 12 knot vector for ``n_ctrl`` control points and parameters u_hat_j = j, j = 0..n.
+
+    ``u_0 = u_1 = u_2 = u_hat_0``, ``u_{j+3} = u_hat_j``, ``u_{n+4..n+6} = u_hat_n`` with
+    ``n = n_ctrl - 3``: end knots of multiplicity four, so the curve starts and ends exactly
+    at the first and last control points; interior spans are uniform (Listing 2 applies).
+    """
+    if n_ctrl < 4:
+        raise ValueError(f"a cubic B-spline needs >= 4 control points, got {n_ctrl}")
+    n = n_ctrl - 3
+    u_hat = np.arange(n + 1, dtype=np.float64)
+    return np.concatenate([np.full(3, u_hat[0]), u_hat, np.full(3, u_hat[-1])])
+
+
+def _find_span(knots: FloatArray, n_ctrl: int, u: FloatArray) -> npt.NDArray[np.intp]:
+    span = np.searchsorted(knots, u, side="right") - 1
+    return np.clip(span, DEGREE, n_ctrl - 1).astype(np.intp)
+
+
+def basis_derivatives(
+    knots: FloatArray, span: npt.NDArray[np.intp], u: FloatArray, nders: int
+) -> FloatArray:
+    """Non-zero cubic basis functions and derivatives: (nders+1, 4, len(u)).
+
+    Vectorised Cox-de Boor (Piegl & Tiller, algorithm A2.3); entry [k, r] multiplies control
+    point ``span - 3 + r`` in the k-th derivative.
+    """
+    p = DEGREE
+    m = u.shape[0]
+    ndu = np.zeros((p + 1, p + 1, m))
+    ndu[0, 0] = 1.0
+    left = np.zeros((p + 1, m))
+    right = np.zeros((p + 1, m))
+    for j in range(1, p + 1):
+        left[j] = u - knots[span + 1 - j]
+        right[j] = knots[span + j] - u
+        saved = np.zeros(m)
+        for r in range(j):
+            ndu[j, r] = right[r + 1] + left[j - r]
+            temp = ndu[r, j - 1] / ndu[j, r]
+            ndu[r, j] = saved + right[r + 1] * temp
+            saved = left[j - r] * temp
+        ndu[j, j] = saved
+    ders = np.zeros((nders + 1, p + 1, m))
+    for j in range(p + 1):
+        ders[0, j] = ndu[j, p]
+    for r in range(p + 1):
+        a = np.zeros((2, p + 1, m))
+        a[0, 0] = 1.0
+        s1, s2 = 0, 1
+        for k in range(1, nders + 1):
+            d = np.zeros(m)
+            rk, pk = r - k, p - k
+            if r >= k:
+                a[s2, 0] = a[s1, 0] / ndu[pk + 1, rk]
+                d = a[s2, 0] * ndu[rk, pk]
+            j1 = 1 if rk >= -1 else -rk
+            j2 = k - 1 if r - 1 <= pk else p - r
+            for j in range(j1, j2 + 1):
+                a[s2, j] = (a[s1, j] - a[s1, j - 1]) / ndu[pk + 1, rk + j]
+                d = d + a[s2, j] * ndu[rk + j, pk]
+            if r <= pk:
+                a[s2, k] = -a[s1, k - 1] / ndu[pk + 1, r]
+                d = d + a[s2, k] * ndu[r, pk]
+            ders[k, r] = d
+            s1, s2 = s2, s1
+    factor = float(p)
+    for k in range(1, nders + 1):
+        ders[k] *= factor
+        factor *= p - k
+    return ders
+
+
+def _uniform_spans(knots: FloatArray, n_ctrl: int) -> BoolArray:
+    """Per span index (0..n_ctrl-1): True where the six knots around it are equally spaced."""
+    out = np.zeros(n_ctrl, dtype=bool)
+    for s in range(DEGREE, n_ctrl):
+        k = knots[s - 2: s + 4]
+        h = np.diff(k)
+        out[s] = bool(h[0] > 0 and np.allclose(h, h[0], rtol=0.0, atol=1e-12 * max(1.0, h[0])))
+    return out
+
+
+def blend_uniform(t: FloatArray, p4: FloatArray, *, order: int = 0) -> FloatArray:
+    """Listing 2: ``S(t) = [t^3 t^2 t 1] M [p_{i-1} p_i p_{i+1} p_{i+2}]``, t in [0, 1].
+
+    ``p4`` is (k, 4, 2), the four control points of each span; ``order`` differentiates in t.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    one, zero = np.ones_like(t), np.zeros_like(t)
+    if order == 0:
+        tv = np.stack([t**3, t**2, t, one], axis=-1)
+    elif order == 1:
+        tv = np.stack([3 * t**2, 2 * t, one, zero], axis=-1)
+    elif order == 2:
+        tv = np.stack([6 * t, 2 * one, zero, zero], axis=-1)
+    else:
+        raise ValueError("order must be 0, 1 or 2")
+    w = tv @ BLENDING  # (k, 4)
+    out: FloatArray = np.einsum("kj,kjd->kd", w, p4)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A clamped cubic B-spline in local metres; parameter u runs over [u_min, u_max]."""
+
+    control_points_xy_m: FloatArray  # (m+1, 2)
+    knots: FloatArray  # (m+5,)
+    degree: int = DEGREE
+
+    def __post_init__(self) -> None:
+        n = self.control_points_xy_m.shape[0]
+        if self.degree != DEGREE:
+            raise ValueError("only cubic B-splines are supported")
+        if self.knots.shape != (n + DEGREE + 1,):
+            raise ValueError(f"{n} control points need {n + DEGREE + 1} knots")
+
+    @classmethod
+    def from_control_points(cls, ctrl: npt.ArrayLike) -> Trajectory:
+        """Spline on the eq. 12 knot vector (uniform interior, clamped ends)."""
+        p = np.array(ctrl, dtype=np.float64)
+        return cls(p, clamped_knots(p.shape[0]))
+
+    @property
+    def n_ctrl(self) -> int:
+        return int(self.control_points_xy_m.shape[0])
+
+    @property
+    def u_min(self) -> float:
+        return float(self.knots[DEGREE])
+
+    @property
+    def u_max(self) -> float:
+        return float(self.knots[self.n_ctrl])
+
+    @property
+    def start_xy_m(self) -> FloatArray:
+        return self.control_points_xy_m[0].copy()
+
+    @property
+    def goal_xy_m(self) -> FloatArray:
+        return self.control_points_xy_m[-1].copy()
+
+    @cached_property
+    def _uniform(self) -> BoolArray:
+        return _uniform_spans(self.knots, self.n_ctrl)
+
+    def _eval(self, u: npt.ArrayLike, order: int) -> FloatArray:
+        uu = np.atleast_1d(np.asarray(u, dtype=np.float64))
+        if np.any((uu < self.u_min - 1e-12) | (uu > self.u_max + 1e-12)):
+            raise ValueError(f"u outside [{self.u_min}, {self.u_max}]")
+        uu = np.clip(uu, self.u_min, self.u_max)
+        span = _find_span(self.knots, self.n_ctrl, uu)
+        idx = span[:, None] - DEGREE + np.arange(DEGREE + 1)[None, :]
+        p4 = self.control_points_xy_m[idx]  # (k, 4, 2)
+        out = np.empty((uu.size, 2))
+        uni = self._uniform[span]
+        if np.any(uni):  # Listing 2's matrix form on uniform spans
+            s = span[uni]
+            h = self.knots[s + 1] - self.knots[s]
+            t = (uu[uni] - self.knots[s]) / h
+            out[uni] = blend_uniform(t, p4[uni], order=order) / (h**order)[:, None]
+        if not np.all(uni):
+            nu = ~uni
+            b = basis_derivatives(self.knots, span[nu], uu[nu], order)[order]  # (4, k)
+            out[nu] = np.einsum("rk,krd->kd", b, p4[nu])
+        return out
+
+    def evaluate(self, u: npt.ArrayLike) -> FloatArray:
+        """Curve points (k, 2) in local metres at parameters ``u``."""
+        return self._eval(u, 0)
+
+    def derivative(self, u: npt.ArrayLike, order: int = 1) -> FloatArray:
+        """d^order C / du^order (k, 2) at ``u`` (order 1 or 2)."""
+        if order not in (1, 2):
+            raise ValueError("order must be 1 or 2")
+        return self._eval(u, order)
+
+    def curvature(self, u: npt.ArrayLike) -> FloatArray:
+        """Signed curvature (1/m, positive turning left): (x'y'' - y'x'') / |v|^3."""
+        v = self.derivative(u, 1)
+        a = self.derivative(u, 2)
+        sp = np.hypot(v[:, 0], v[:, 1])
+        out: FloatArray = (v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]) / np.maximum(sp, 1e-300) ** 3
+        return out
+
+    def heading_rad(self, u: npt.ArrayLike) -> FloatArray:
+        """Heading phi (rad, mathematical: from east, counter-clockwise) at ``u``."""
+        v = self.derivative(u, 1)
+        out: FloatArray = np.arctan2(v[:, 1], v[:, 0])
+        return out
+
+    def sample_params(self, step_m: float) -> FloatArray:
+        """Parameters whose curve points are at most ``step_m`` apart, ends included."""
+        if not step_m > 0:
+            raise ValueError(f"step_m must be > 0, got {step_m}")
+        p = self.control_points_xy_m
+        seg = np.hypot(*np.diff(p, axis=0).T)
+        parts = []
+        for s in range(DEGREE, self.n_ctrl):
+            a, b = self.knots[s], self.knots[s + 1]
+            if b <= a:
+                continue
+            # A B-spline span is no longer than its local control polygon.
+            bound = float(seg[s - DEGREE: s].sum())
+            k = max(2, int(math.ceil(bound / step_m)))
+            parts.append(np.linspace(a, b, k + 1)[:-1])
+        parts.append(np.array([self.u_max]))
+        return np.concatenate(parts)
+
+    def sample(self, step_m: float) -> FloatArray:
+        """Dense curve points (N, 2), consecutive points at most ``step_m`` apart."""
+        return self.evaluate(self.sample_params(step_m))
+
+    @cached_property
+    def length_m(self) -> float:
+        """Arc length (m), 8-point Gauss-Legendre per span."""
+        xg, wg = np.polynomial.legendre.leggauss(8)
+        total = 0.0
+        for s in range(DEGREE, self.n_ctrl):
+            a, b = self.knots[s], self.knots[s + 1]
+            if b <= a:
+                continue
+            u = 0.5 * (b - a) * xg + 0.5 * (a + b)
+            v = self.derivative(u, 1)
+            total += 0.5 * (b - a) * float(np.dot(wg, np.hypot(v[:, 0], v[:, 1])))
+        return float(total)
+
+
+# --------------------------------------------------------------------------------------------
+# Cell-level flyability
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One flyability failure: ``kind`` in {"turn_radius", "terrain", "high_risk",
+    "impassable", "off_grid"}, at local (x_m, y_m); ``value``/``limit`` in the kind's unit
+    (turn radius m, terrain m AMSL)."""
+
+    kind: str
+    x_m: float
+    y_m: float
+    value: float
+    limit: float
+    detail: str
+
+
+def _box_cells_ok(
+    passable: BoolArray, terrain: Terrain, x: FloatArray, y: FloatArray, half_m: float
+) -> tuple[BoolArray, npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """Per point: every cell meeting the square of half-width ``half_m`` around it is passable.
+
+    Returns (ok, row, col) with row/col the first failing cell (or the point's own cell).
+    """
+    rows, cols = terrain.shape
+    ok = np.ones(x.shape, dtype=bool)
+    bad_r, bad_c = terrain.cell_of(x, y)
+    for dx in (-half_m, half_m):
+        for dy in (-half_m, half_m):
+            r, k = terrain.cell_of(x + dx, y + dy)
+            inside = (r >= 0) & (r < rows) & (k >= 0) & (k < cols)
+            good = np.zeros(x.shape, dtype=bool)
+            good[inside] = passable[r[inside], k[inside]]
+            newly = ok & ~good
+            bad_r = np.where(newly, r, bad_r)
+            bad_c = np.where(newly, k, bad_c)
+            ok &= good
+    return ok, bad_r, bad_c
+
+
+def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+    """[start, stop) index runs where ``mask`` is True."""
+    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(),
+                    strict=True))
+
+
+def _cell_violations(
+    x: FloatArray, y: FloatArray, half_m: float, *, terrain: Terrain, risk: RiskField,
+    passable: BoolArray, limits: FlightLimits,
+) -> list[Violation]:
+    ok, br, bc = _box_cells_ok(passable, terrain, x, y, half_m)
+    out: list[Violation] = []
+    rows, cols = terrain.shape
+    ceiling = limits.threshold_m - limits.clearance_m
+    for a, b in _runs(~ok):
+        i = a + (b - a) // 2
+        r, k = int(br[i]), int(bc[i])
+        if not (0 <= r < rows and 0 <= k < cols):
+            out.append(Violation("off_grid", float(x[i]), float(y[i]), math.nan, math.nan,
+                                 "leaves the terrain grid"))
+            continue
+        elev = float(terrain.elevation_m[r, k])
+        if not (elev <= ceiling):
+            out.append(Violation("terrain", float(x[i]), float(y[i]), elev, ceiling,
+                                 f"terrain {elev:.1f} m above threshold - clearance "
+                                 f"{ceiling:.1f} m"))
+        elif bool(risk.high_risk[r, k]):
+            out.append(Violation("high_risk", float(x[i]), float(y[i]),
+                                 float(risk.rho[r, k]), risk.high_risk_ratio,
+                                 "enters a high-risk cell"))
+        else:
+            out.append(Violation("impassable", float(x[i]), float(y[i]), math.nan, math.nan,
+                                 "enters an impassable cell"))
+    return out
+
+
+def default_step_m(terrain: Terrain, limits: FlightLimits) -> float:
+    """Check step (m): fine against both the cell size and the turn radius."""
+    return float(min(terrain.cell_size_m / 8.0, limits.min_turn_radius_m / 16.0))
+
+
+def check_flyable(
+    path: Trajectory | npt.ArrayLike,
+    *,
+    terrain: Terrain,
+    risk: RiskField,
+    passable: BoolArray,
+    limits: FlightLimits,
+    step_m: float | None = None,
+    check_turn: bool | None = None,
+    radius_margin: float = 1.0,
+) -> list[Violation]:
+    """Dense flyability check of a trajectory or a polyline (N, 2); [] when flyable.
+
+    Points are taken at most ``step_m`` apart; each must have every cell within half a step
+    passable, so nothing between samples is missed. Turn radius is checked on trajectories
+    (analytic curvature) and, if ``check_turn``, on polylines (circumradius of vertex
+    triples); it must be >= ``radius_margin * limits.min_turn_radius_m``.
+    """
+    step = default_step_m(terrain, limits) if step_m is None else float(step_m)
+    out: list[Violation] = []
+    r_min = limits.min_turn_radius_m * radius_margin
+    if isinstance(path, Trajectory):
+        u = path.sample_params(step)
+        pts = path.evaluate(u)
+        gap = float(np.max(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
+        out += _cell_violations(pts[:, 0], pts[:, 1], 0.5 * gap + 1e-6, terrain=terrain,
+                                risk=risk, passable=passable, limits=limits)
+        if check_turn is None or check_turn:
+            kappa = np.abs(path.curvature(u))
+            bad = kappa * r_min > 1.0
+            for a, b in _runs(bad):
+                i = a + int(np.argmax(kappa[a:b]))
+                rad = 1.0 / kappa[i]
+                out.append(Violation("turn_radius", float(pts[i, 0]), float(pts[i, 1]), rad,
+                                     r_min, f"turn radius {rad:.1f} m < {r_min:.1f} m"))
+        return out
+    poly = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    dense = densify(poly, step)
+    out += _cell_violations(dense[:, 0], dense[:, 1], 0.5 * step + 1e-6, terrain=terrain,
+                            risk=risk, passable=passable, limits=limits)
+    if check_turn and len(poly) >= 3:
+        rad = circumradius(poly)
+        for a, b in _runs(rad < r_min):
+            i = a + int(np.argmin(rad[a:b]))
+            out.append(Violation("turn_radius", float(poly[i + 1, 0]), float(poly[i + 1, 1]),
+                                 float(rad[i]), r_min,
+                                 f"turn radius {rad[i]:.1f} m < {r_min:.1f} m"))
+    return out
+
+
+def circumradius(poly: FloatArray) -> FloatArray:
+    """Radius (m) of the circle through each vertex triple (inf where collinear)."""
+    a = poly[:-2]
+    b = poly[1:-1]
+    c = poly[2:]
+    ab = np.hypot(*(b - a).T)
+    bc = np.hypot(*(c - b).T)
+    ca = np.hypot(*(a - c).T)
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = ab * bc * ca / (2.0 * cross)
+    out: FloatArray = np.where(cross > 0, r, np.inf)
+    return out
+
+
+def densify(poly: FloatArray, step_m: float) -> FloatArray:
+    """Polyline points with extra points so consecutive ones are <= ``step_m`` apart."""
+    if len(poly) < 2:
+        return poly.copy()
+    pieces = []
+    for a, b in zip(poly[:-1], poly[1:], strict=True):
+        n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / step_m)))
+        t = np.arange(n)[:, None] / n
+        pieces.append(a + t * (b - a))
+    pieces.append(poly[-1:])
+    return np.concatenate(pieces)
+
+
+# --------------------------------------------------------------------------------------------
+# Exposure (eq. 9)
+# --------------------------------------------------------------------------------------------
+
+
+def _simpson_weights(n: int) -> FloatArray:
+    """Composite Simpson weights for n (even) intervals of unit width."""
+    w = np.ones(n + 1)
+    w[1:-1:2] = 4.0
+    w[2:-1:2] = 2.0
+    out: FloatArray = w / 3.0
+    return out
+
+
+def exposure(
+    path: Trajectory | npt.ArrayLike, risk: RiskField, *, step_m: float | None = None
+) -> float:
+    """Exposure J = integral of rho ds along a polyline (N, 2) or a trajectory (eq. 9), m.
+
+    Composite Simpson on every segment (polyline) or span (trajectory) with sub-steps of at
+    most ``step_m`` (default an eighth of a cell), rho exact (``RiskField.rho_at``).
+    """
+    step = risk.terrain.cell_size_m / 8.0 if step_m is None else float(step_m)
+    if isinstance(path, Trajectory):
+        u, w = _trajectory_quadrature(path, step)
+        pts = path.evaluate(u)
+        v = path.derivative(u, 1)
+        return float(np.dot(w * np.hypot(v[:, 0], v[:, 1]), risk.rho_at(pts[:, 0], pts[:, 1])))
+    poly = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    pts_l, w_l = [], []
+    for a, b in zip(poly[:-1], poly[1:], strict=True):
+        length = float(np.hypot(*(b - a)))
+        if length == 0.0:
+            continue
+        n = 2 * max(1, int(math.ceil(length / (2.0 * step))))
+        t = np.linspace(0.0, 1.0, n + 1)[:, None]
+        pts_l.append(a + t * (b - a))
+        w_l.append(_simpson_weights(n) * (length / n))
+    if not pts_l:
+        return 0.0
+    pts = np.concatenate(pts_l)
+    w = np.concatenate(w_l)
+    return float(np.dot(w, risk.rho_at(pts[:, 0], pts[:, 1])))
+
+
+def _trajectory_quadrature(traj: Trajectory, step_m: float) -> tuple[FloatArray, FloatArray]:
+    """Simpson nodes and weights in u over every span, sub-steps <= ``step_m`` along the curve."""
+    p = traj.control_points_xy_m
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    us, ws = [], []
+    for s in range(DEGREE, traj.n_ctrl):
+        a, b = traj.knots[s], traj.knots[s + 1]
+        if b <= a:
+            continue
+        bound = float(seg[s - DEGREE: s].sum())
+        n = 2 * max(1, int(math.ceil(bound / (2.0 * step_m))))
+        us.append(np.linspace(a, b, n + 1))
+        ws.append(_simpson_weights(n) * ((b - a) / n))
+    return np.concatenate(us), np.concatenate(ws)
+
+
+def exposure_rcs(
+    traj: Trajectory, risk: RiskField, rcs: RcsTable, *, speed_mps: float,
+    step_m: float | None = None,
+) -> float:
+    """Exposure with each radar's term scaled by sigma(aspect_i, bank) / sigma_nominal (m).
+
+    Aspect ``lambda_i = theta_i - phi + pi`` (eq. 2: theta_i the azimuth of the aircraft from
+    radar i, phi the heading), so 0 deg is radar dead ahead; bank ``tan(mu) = v^2 kappa / g``
+    (eq. 3), positive in right turns. Received energy is linear in sigma (eq. 6), hence the
+    linear scaling of rho_i.
+    """
+    step = risk.terrain.cell_size_m / 8.0 if step_m is None else float(step_m)
+    u, w = _trajectory_quadrature(traj, step)
+    pts = traj.evaluate(u)
+    v = traj.derivative(u, 1)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    phi = np.arctan2(v[:, 1], v[:, 0])
+    bank_deg = np.degrees(np.arctan(-(speed_mps**2) * traj.curvature(u) / G_MPS2))
+    if not risk.radars:
+        return 0.0
+    per = risk.per_radar_at(pts[:, 0], pts[:, 1])  # (radars, N)
+    total = np.zeros(len(u))
+    for i, r in enumerate(risk.radars):
+        theta = np.arctan2(pts[:, 1] - r.y_m, pts[:, 0] - r.x_m)
+        aspect_deg = np.degrees(theta - phi + math.pi)
+        total += per[i] * rcs.ratio(aspect_deg, bank_deg)
+    return float(np.dot(w * speed, total))
+
+
+# --------------------------------------------------------------------------------------------
+# Edges: line-of-sight shortcutting and the eq. 11 middle-knot search
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _bilinear1(grid: np.ndarray, fr: float, fc: float) -> float:
+    rows, cols = grid.shape
+    fr = min(max(fr, 0.0), rows - 1.0)
+    fc = min(max(fc, 0.0), cols - 1.0)
+    r0 = min(int(math.floor(fr)), max(rows - 2, 0))
+    c0 = min(int(math.floor(fc)), max(cols - 2, 0))
+    r1 = min(r0 + 1, rows - 1)
+    c1 = min(c0 + 1, cols - 1)
+    tr = fr - r0
+    tc = fc - c0
+    top = grid[r0, c0] * (1.0 - tc) + grid[r0, c1] * tc
+    bot = grid[r1, c0] * (1.0 - tc) + grid[r1, c1] * tc
+    return float(top * (1.0 - tr) + bot * tr)
+
+
+@njit(cache=True)
+def _cell_ok(passable: np.ndarray, x: float, y: float, cell: float) -> bool:
+    rows, cols = passable.shape
+    r = int(math.floor(rows - y / cell))
+    c = int(math.floor(x / cell))
+    if r < 0 or r >= rows or c < 0 or c >= cols:
+        return False
+    return bool(passable[r, c])
+
+
+@njit(cache=True)
+def _segment_clear(passable: np.ndarray, x0: float, y0: float, x1: float, y1: float,
+                   cell: float) -> bool:
+    """Every cell within 1/16 cell of the segment is passable (box test at 1/8-cell steps)."""
+    length = math.hypot(x1 - x0, y1 - y0)
+    h = cell / 8.0
+    n = max(1, int(math.ceil(length / h)))
+    hw = 0.5 * length / n + 1e-6
+    for i in range(n + 1):
+        t = i / n
+        x = x0 + t * (x1 - x0)
+        y = y0 + t * (y1 - y0)
+        if not (_cell_ok(passable, x - hw, y - hw, cell)
+                and _cell_ok(passable, x + hw, y - hw, cell)
+                and _cell_ok(passable, x - hw, y + hw, cell)
+                and _cell_ok(passable, x + hw, y + hw, cell)):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _segment_cost(rho: np.ndarray, x0: float, y0: float, x1: float, y1: float,
+                  cell: float, lam: float) -> float:
+    """length + lam * integral of bilinear rho ds (trapezoid at 1/4-cell steps)."""
+    rows = rho.shape[0]
+    length = math.hypot(x1 - x0, y1 - y0)
+    n = max(1, int(math.ceil(length / (cell / 4.0))))
+    acc = 0.0
+    for i in range(n + 1):
+        t = i / n
+        x = x0 + t * (x1 - x0)
+        y = y0 + t * (y1 - y0)
+        v = _bilinear1(rho, rows - 0.5 - y / cell, x / cell - 0.5)
+        acc += v * (0.5 if (i == 0 or i == n) else 1.0)
+    return length * (1.0 + lam * acc / n)
+
+
+@njit(cache=True)
+def _shortcut(xy: np.ndarray, passable: np.ndarray, rho: np.ndarray, cell: float,
+              lam: float) -> np.ndarray:
+    """Greedy string pulling: from each kept vertex, the farthest later vertex reachable by a
+    clear segment whose cost is no more than the grid steps it replaces."""
+    n = xy.shape[0]
+    prefix = np.zeros(n)
+    for i in range(1, n):
+        prefix[i] = prefix[i - 1] + _segment_cost(rho, xy[i - 1, 0], xy[i - 1, 1], xy[i, 0],
+                                                  xy[i, 1], cell, lam)
+    keep = np.zeros(n, dtype=np.int64)
+    m = 0
+    keep[m] = 0
+    i = 0
+    while i < n - 1:
+        best = i + 1
+        for j in range(i + 2, n):
+            if not _segment_clear(passable, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell):
+                break
+            c = _segment_cost(rho, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell, lam)
+            if c <= (prefix[j] - prefix[i]) * (1.0 + 1e-9) + 1e-9:
+                best = j
+        m += 1
+        keep[m] = best
+        i = best
+    return keep[: m + 1]
+
+
+def shortcut_path(
+    grid_path_xy_m: FloatArray, *, risk: RiskField, passable: BoolArray, risk_weight: float
+) -> FloatArray:
+    """Line-of-sight reduction of a grid path to straight edges (vertices (k, 2)).
+
+    An edge replaces grid steps only if every cell it touches is passable and its cost
+    ``L + lambda * integral rho ds`` does not exceed theirs.
+    """
+    xy = np.ascontiguousarray(grid_path_xy_m, dtype=np.float64)
+    rho = np.ascontiguousarray(risk.rho, dtype=np.float64)
+    keep = _shortcut(xy, np.ascontiguousarray(passable), rho, float(risk.terrain.cell_size_m),
+                     float(risk_weight))
+    out: FloatArray = xy[keep]
+    return out
+
+
+def edge_risk_cost(
+    a: npt.ArrayLike, b: npt.ArrayLike, risk: RiskField, *, risk_weight: float
+) -> float:
+    """Eq. 11 edge cost ``L * (1 + lambda * mean(rho at L/6, L/2, 5L/6))`` (m).
+
+    rho at a point is ``sum_j alpha_j (R_max_j / d_j)^4`` (eq. 11's ``alpha_j / d^4`` in the
+    normalised units of SPEC section 3), taken bilinear from the risk grid as the search does.
+    """
+    pa = np.asarray(a, dtype=np.float64)
+    pb = np.asarray(b, dtype=np.float64)
+    length = float(np.hypot(*(pb - pa)))
+    t = np.array([1.0 / 6.0, 0.5, 5.0 / 6.0])[:, None]
+    pts = pa + t * (pb - pa)
+    rho = risk.sample(pts[:, 0], pts[:, 1])
+    return length * (1.0 + risk_weight * float(np.mean(rho)))
+
+
+def middle_knots(
+    vertices: FloatArray, *, risk: RiskField, passable: BoolArray, risk_weight: float,
+    max_offset_cells: int = 6,
+) -> FloatArray:
+    """Section 5.2's middle-knot search: per edge, the point near it minimising eq. 11.
+
+    Candidates lie at a third, half and two thirds of the edge, offset perpendicular by
+    whole cells; a candidate must keep both half-edges clear, and is taken only if it lowers
+    the edge's dense cost (length + lambda * exposure) too. Returns the polyline with the
+    chosen middle knots inserted (edges without a better candidate stay straight).
+    """
+    cell = float(risk.terrain.cell_size_m)
+    rho = np.ascontiguousarray(risk.rho, dtype=np.float64)
+    pas = np.ascontiguousarray(passable)
+    out = [vertices[0]]
+    for a, b in zip(vertices[:-1], vertices[1:], strict=True):
+        d = b - a
+        length = float(np.hypot(*d))
+        if length < 3.0 * cell or not risk.radars:
+            out.append(b)
+            continue
+        n = np.array([-d[1], d[0]]) / length
+        best = edge_risk_cost(a, b, risk, risk_weight=risk_weight)
+        best_pt = None
+        for frac in (1.0 / 3.0, 0.5, 2.0 / 3.0):
+            for k in range(-max_offset_cells, max_offset_cells + 1):
+                if k == 0:
+                    continue
+                m = a + frac * d + k * cell * n
+                c = (edge_risk_cost(a, m, risk, risk_weight=risk_weight)
+                     + edge_risk_cost(m, b, risk, risk_weight=risk_weight))
+                if c < best and _segment_clear(pas, a[0], a[1], m[0], m[1], cell) and \
+                        _segment_clear(pas, m[0], m[1], b[0], b[1], cell):
+                    best, best_pt = c, m
+        if best_pt is not None:
+            dense_old = _segment_cost(rho, a[0], a[1], b[0], b[1], cell, risk_weight)
+            dense_new = (_segment_cost(rho, a[0], a[1], best_pt[0], best_pt[1], cell, risk_weight)
+                         + _segment_cost(rho, best_pt[0], best_pt[1], b[0], b[1], cell,
+                                         risk_weight))
+            if dense_new < dense_old:
+                out.append(best_pt)
+        out.append(b)
+    return np.array(out)
+
+
+# --------------------------------------------------------------------------------------------
+# Fairing: penalty optimisation of the control points
+# --------------------------------------------------------------------------------------------
+
+
+def resample_polyline(poly: FloatArray, spacing_m: float) -> FloatArray:
+    """Points along ``poly`` at equal arc-length spacing close to ``spacing_m``, ends exact;
+    at least four points."""
+    seg = np.hypot(*np.diff(poly, axis=0).T)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    total = float(s[-1])
+    n = max(3, int(math.ceil(total / spacing_m)))
+    q = np.linspace(0.0, total, n + 1)
+    out = np.column_stack([np.interp(q, s, poly[:, 0]), np.interp(q, s, poly[:, 1])])
+    out[0], out[-1] = poly[0], poly[-1]
+    return out
+
+
+class _Grid:
+    """A grid field in local metres with bilinear value and gradient, padded beyond the edge."""
+
+    def __init__(self, values: FloatArray, cell: float, rows: int, pad: int) -> None:
+        self.v = values
+        self.cell = cell
+        self.rows = rows
+        self.pad = pad
+
+    def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        c = self.cell
+        gr, gc = self.v.shape
+        fr = np.clip(self.rows - 0.5 - y / c + self.pad, 0.0, gr - 1.000001)
+        fc = np.clip(x / c - 0.5 + self.pad, 0.0, gc - 1.000001)
+        r0 = np.floor(fr).astype(np.intp)
+        c0 = np.floor(fc).astype(np.intp)
+        tr = fr - r0
+        tc = fc - c0
+        g = self.v
+        v00, v01 = g[r0, c0], g[r0, c0 + 1]
+        v10, v11 = g[r0 + 1, c0], g[r0 + 1, c0 + 1]
+        top = v00 * (1 - tc) + v01 * tc
+        bot = v10 * (1 - tc) + v11 * tc
+        val = top * (1 - tr) + bot * tr
+        d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
+        d_fr = bot - top
+        return val, d_fc / c, -d_fr / c
+
+
+def _signed_clearance(passable: BoolArray, cell: float, pad: int) -> FloatArray:
+    """Approximate signed distance (m) to the impassable region: > 0 inside passable cells,
+    zero on the boundary between cell centres; the grid beyond the edge counts as impassable."""
+    p = np.pad(passable, pad, constant_values=False)
+    d_free = distance_transform_edt(p)
+    d_obst = distance_transform_edt(~p)
+    out: FloatArray = np.where(p, d_free - 0.5, -(d_obst - 0.5)) * cell
+    return out
+
+
+@dataclass
+class _Fairing:
+    """Objective of the control-point optimisation (all terms dimensionless)."""
+
+    b0: sparse.csr_matrix
+    b1: sparse.csr_matrix
+    b2: sparse.csr_matrix
+    du: FloatArray
+    p0: FloatArray
+    sdf: _Grid
+    rho: _Grid
+    kappa_t: float
+    margin_m: float
+    spacing_m: float
+    risk_weight: float
+    length_ref_m: float
+    w_con: float = 1.0
+
+    def __call__(self, z: FloatArray) -> tuple[float, FloatArray]:
+        p = self.p0.copy()
+        p[1:-1] = z.reshape(-1, 2)
+        x = self.b0 @ p
+        v = self.b1 @ p
+        a = self.b2 @ p
+        sp = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)
+        w = self.du
+        ns = len(w) / max(1, p.shape[0] - 3)  # samples per span, to make sums per span
+        gx = np.zeros_like(x)
+        gv = np.zeros_like(v)
+        ga = np.zeros_like(a)
+        # Path cost (length + lambda * exposure), the search's objective, relative to L0.
+        rho, rdx, rdy = self.rho(x[:, 0], x[:, 1])
+        rho = np.maximum(rho, 0.0)
+        lam = self.risk_weight
+        f = float(np.sum((1.0 + lam * rho) * sp * w)) / self.length_ref_m
+        gx[:, 0] += lam * rdx * sp * w / self.length_ref_m
+        gx[:, 1] += lam * rdy * sp * w / self.length_ref_m
+        gv += ((1.0 + lam * rho) * w / sp)[:, None] * v / self.length_ref_m
+        # Turn radius: squared hinge on |kappa| above the target.
+        cr = v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]
+        kap = cr / sp**3
+        hk = np.maximum(np.abs(kap) - self.kappa_t, 0.0)
+        wc = self.w_con / ns
+        f += wc * float(np.sum((hk / self.kappa_t) ** 2))
+        dk = 2.0 * wc * hk / self.kappa_t**2 * np.sign(kap)
+        gv[:, 0] += dk * (a[:, 1] / sp**3 - 3.0 * cr * v[:, 0] / sp**5)
+        gv[:, 1] += dk * (-a[:, 0] / sp**3 - 3.0 * cr * v[:, 1] / sp**5)
+        ga[:, 0] += dk * (-v[:, 1] / sp**3)
+        ga[:, 1] += dk * (v[:, 0] / sp**3)
+        # Keep parametric speed away from zero (cusps have unbounded curvature).
+        vmin = 0.3 * self.spacing_m
+        hv = np.maximum(vmin - sp, 0.0)
+        f += wc * float(np.sum((hv / vmin) ** 2))
+        gv -= (2.0 * wc * hv / vmin**2 / sp)[:, None] * v
+        # Clearance from impassable cells.
+        sd, sdx, sdy = self.sdf(x[:, 0], x[:, 1])
+        ho = np.maximum(self.margin_m - sd, 0.0)
+        f += wc * float(np.sum((ho / self.margin_m) ** 2))
+        go = -2.0 * wc * ho / self.margin_m**2
+        gx[:, 0] += go * sdx
+        gx[:, 1] += go * sdy
+        # Mild fairness (second differences of the control polygon).
+        d2 = p[:-2] - 2.0 * p[1:-1] + p[2:]
+        ws = 1e-3 / self.spacing_m**2
+        f += ws * float(np.sum(d2**2))
+        gp = self.b0.T @ gx + self.b1.T @ gv + self.b2.T @ ga
+        gd = 2.0 * ws * d2
+        gp[:-2] += gd
+        gp[1:-1] -= 2.0 * gd
+        gp[2:] += gd
+        return f, np.asarray(gp[1:-1]).ravel()
+
+
+def _design_matrices(
+    knots: FloatArray, n_ctrl: int, per_span: int
+) -> tuple[sparse.csr_matrix, sparse.csr_matrix, sparse.csr_matrix, FloatArray]:
+    us, dus = [], []
+    for s in range(DEGREE, n_ctrl):
+        a, b = knots[s], knots[s + 1]
+        if b > a:
+            us.append(a + (np.arange(per_span) + 0.5) * (b - a) / per_span)
+            dus.append(np.full(per_span, (b - a) / per_span))
+    u = np.concatenate(us)
+    span = _find_span(knots, n_ctrl, u)
+    ders = basis_derivatives(knots, span, u, 2)  # (3, 4, N)
+    rows = np.repeat(np.arange(u.size), 4)
+    cols = (span[:, None] - DEGREE + np.arange(4)[None, :]).ravel()
+    mats = [sparse.csr_matrix((ders[k].T.ravel(), (rows, cols)), shape=(u.size, n_ctrl))
+            for k in range(3)]
+    return mats[0], mats[1], mats[2], np.concatenate(dus)
+
+
+def _fair(
+    ctrl0: FloatArray, *, sdf: _Grid, rho: _Grid, kappa_t: float, margin_m: float,
+    spacing_m: float, risk_weight: float, accept: object, rounds: int = 6,
+) -> tuple[FloatArray, bool]:
+    """Optimise interior control points with rising constraint weights until ``accept``."""
+    assert callable(accept)
+    n = ctrl0.shape[0]
+    knots = clamped_knots(n)
+    b0, b1, b2, du = _design_matrices(knots, n, 8)
+    length0 = float(np.sum(np.hypot(*np.diff(ctrl0, axis=0).T)))
+    obj = _Fairing(b0, b1, b2, du, ctrl0.copy(), sdf, rho, kappa_t, margin_m, spacing_m,
+                   risk_weight, max(length0, 1.0))
+    z = ctrl0[1:-1].ravel().copy()
+    if accept(ctrl0):
+        return ctrl0, True
+    w = 1.0
+    for _ in range(rounds):
+        obj.w_con = w
+        res = minimize(obj, z, jac=True, method="L-BFGS-B",
+                       options={"maxiter": 400, "maxcor": 20})
+        z = np.asarray(res.x)
+        p = ctrl0.copy()
+        p[1:-1] = z.reshape(-1, 2)
+        if accept(p):
+            return p, True
+        w *= 10.0
+    return p, False
+
+
+# --------------------------------------------------------------------------------------------
+# The planner
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class TrajectoryReport:
+    """SPEC section 5 ``trajectory`` figures (m; exposure in m per eq. 9)."""
+
+    length_m: float
+    exposure: float
+    straight_line_exposure: float
+    grid_path_exposure: float
+    min_turn_radius_m: float  # the aircraft's limit, v^2 / (g tan(max_bank))
+    required_turn_radius_m: float  # tightest turn along the trajectory (inf if straight)
+    max_terrain_under_path_m: float  # highest terrain cell the trajectory passes over
+    intrudes_high_risk: bool
+    grid_path_length_m: float
+    edges: int
+    control_points: int
+    exposure_rcs: float | None = None
+
+    def as_dict(self) -> dict[str, float | int | bool | None]:
+        """JSON-safe mapping (non-finite numbers become None)."""
+        out: dict[str, float | int | bool | None] = {}
+        for k, v in self.__dict__.items():
+            out[k] = None if isinstance(v, float) and not math.isfinite(v) else v
+        return out
+
+
+def plan_trajectory(
+    grid_path_xy_m: npt.ArrayLike,
+    *,
+    terrain: Terrain,
+    risk: RiskField,
+    passable: BoolArray,
+    limits: FlightLimits,
+    rcs: RcsTable | None = None,
+    risk_weight: float = 50.0,
+) -> tuple[Trajectory, TrajectoryReport]:
+    """Flyable risk-aware cubic B-spline along a grid path (section 5.2), with its report.
+
+    Raises :class:`NoPathError` naming the place and the reason if no flyable spline is found.
+    """
+    xy = np.asarray(grid_path_xy_m, dtype=np.float64).reshape(-1, 2)
+    if len(xy) < 2:
+        raise ValueError("a grid path needs at least a start and a goal")
+    keep = np.concatenate([[True], np.any(np.diff(xy, axis=0) != 0, axis=1)])
+    xy = xy[keep]
+    if len(xy) < 2:
+        raise NoPathError("start and goal coincide: nothing to fly")
+    passable = np.asarray(passable, dtype=bool)
+    bad = check_flyable(xy, terrain=terrain, risk=risk, passable=passable, limits=limits,
+                        check_turn=False)
+    if bad:
+        v = bad[0]
+        raise NoPathError(f"grid path not flyable at ({v.x_m:.0f}, {v.y_m:.0f}) m: {v.detail}")
+
+    cell = float(terrain.cell_size_m)
+    r_min = limits.min_turn_radius_m
+    edges = shortcut_path(xy, risk=risk, passable=passable, risk_weight=risk_weight)
+    safe = middle_knots(edges, risk=risk, passable=passable, risk_weight=risk_weight)
+
+    pad = 2
+    sdf = _Grid(_signed_clearance(passable, cell, pad), cell, terrain.shape[0], pad)
+    rho = _Grid(np.pad(risk.rho.astype(np.float64), pad, mode="edge"), cell, terrain.shape[0],
+                pad)
+    step = default_step_m(terrain, limits)
+    margin = 1.02
+
+    def violations(p: FloatArray) -> list[Violation]:
+        return check_flyable(Trajectory.from_control_points(p), terrain=terrain, risk=risk,
+                             passable=passable, limits=limits, step_m=step,
+                             radius_margin=margin)
+
+    def accept(p: FloatArray) -> bool:
+        return not violations(p)
+
+    spacing = float(np.clip(0.5 * r_min, 0.5 * cell, 3.0 * cell))
+    total = float(np.sum(np.hypot(*np.diff(safe, axis=0).T)))
+    spacing = max(spacing, total / 1500.0)  # bound the problem size on very long routes
+    ctrl = resample_polyline(safe, spacing)
+    ok = False
+    for attempt in range(2):
+        ctrl, ok = _fair(ctrl, sdf=sdf, rho=rho, kappa_t=0.9 / r_min, margin_m=0.3 * cell,
+                         spacing_m=spacing, risk_weight=risk_weight, accept=accept)
+        if ok or attempt == 1:
+            break
+        # Finer control polygon (more freedom near tight spots), restarted from the safe path.
+        spacing *= 0.5
+        ctrl = resample_polyline(safe, spacing)
+    if not ok:
+        viol = violations(ctrl)
+        worst = viol[0]
+        kinds = sorted({v.kind for v in viol})
+        raise NoPathError(
+            f"no flyable trajectory: at ({worst.x_m:.0f}, {worst.y_m:.0f}) m {worst.detail}"
+            f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
+            f"{r_min:.0f} m, cell {cell:.0f} m"
+        )
+    traj = Trajectory.from_control_points(ctrl)
+    return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
+                                   rcs=rcs, edges=len(edges) - 1)
+
+
+def trajectory_report(
+    traj: Trajectory, grid_path_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField,
+    limits: FlightLimits, rcs: RcsTable | None = None, edges: int = 0,
+) -> TrajectoryReport:
+    """The SPEC section 5 figures of a trajectory, integrated independently of its planning."""
+    step = default_step_m(terrain, limits)
+    u = traj.sample_params(step)
+    pts = traj.evaluate(u)
+    kappa = float(np.max(np.abs(traj.curvature(u))))
+    row, col = terrain.cell_of(pts[:, 0], pts[:, 1])
+    rows, cols = terrain.shape
+    row = np.clip(row, 0, rows - 1)
+    col = np.clip(col, 0, cols - 1)
+    grid = np.asarray(grid_path_xy_m, dtype=np.float64)
+    ends = np.array([traj.start_xy_m, traj.goal_xy_m])
+    return TrajectoryReport(
+        length_m=traj.length_m,
+        exposure=exposure(traj, risk),
+        straight_line_exposure=exposure(ends, risk),
+        grid_path_exposure=exposure(grid, risk),
+        min_turn_radius_m=limits.min_turn_radius_m,
+        required_turn_radius_m=(1.0 / kappa) if kappa > 0 else math.inf,
+        max_terrain_under_path_m=float(np.max(terrain.elevation_m[row, col])),
+        intrudes_high_risk=bool(np.any(risk.is_high_risk(pts[:, 0], pts[:, 1]))),
+        grid_path_length_m=float(np.sum(np.hypot(*np.diff(grid, axis=0).T))),
+        edges=edges,
+        control_points=traj.n_ctrl,
+        exposure_rcs=(exposure_rcs(traj, risk, rcs, speed_mps=limits.speed_mps)
+                      if rcs is not None else None),
+    )
