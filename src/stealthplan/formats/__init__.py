@@ -1,0 +1,78 @@
+"""Mission and map file formats: ``waypoints`` (QGC WPL 110), ``plan`` (QGroundControl JSON),
+``geojson`` (RFC 7946). Each module is a ``read()``/``write()`` pair; writes are atomic.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from ..errors import InputError
+from ..mission import Mission
+
+__all__ = ["atomic_write_bytes", "read_mission", "read_text"]
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically: a temp file in the same directory, then
+    ``os.replace``, so readers never see a partial file."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                               dir=target.parent if str(target.parent) else ".")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def read_text(path: str | os.PathLike[str]) -> str:
+    """A UTF-8 text file's content; :class:`InputError` if unreadable, empty or not UTF-8."""
+    name = str(path)
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=name) from exc
+    if not data.strip():
+        raise InputError("file is empty", file=name, key="line 1")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start})", file=name) from exc
+
+
+def format_float(x: float) -> str:
+    """Shortest text that parses back to exactly ``x``, without exponent ("25.0", "-1.5")."""
+    if math.isnan(x):
+        return "nan"
+    r = repr(float(x))
+    if "e" not in r and "E" not in r:
+        return r
+    import numpy as np  # only for the rare exponent case
+
+    return str(np.format_float_positional(x, unique=True, trim="0"))
+
+
+def read_mission(path: str | os.PathLike[str], *, autopilot: str = "ardupilot") -> Mission:
+    """Read a .waypoints or .plan file by its suffix (``autopilot`` applies to .waypoints,
+    whose files do not record it; .plan carries firmwareType)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".plan":
+        from .plan import read as read_plan
+
+        return read_plan(path)
+    if suffix in (".waypoints", ".txt", ".mission"):
+        from .waypoints import read as read_waypoints
+
+        return read_waypoints(path, autopilot=autopilot)
+    raise InputError(f"unknown mission file type {suffix!r} (expected .waypoints or .plan)",
+                     file=str(path))
