@@ -1,0 +1,22 @@
+"""The scripted fake vehicle (mission server, faults, bank-to-turn flight) and the tlog
+replay stub. Tests and ``stealthplan fake-vehicle`` use the same code."""
+
+from .faults import FaultScript, LinkFaults, VehicleFaults, load_script, parse_script
+from .flight import Flight, FlightParams, TrackPoint, write_track_csv, write_track_geojson
+from .server import FakeVehicle, TlogWriter, run_vehicle
+
+__all__ = [
+    "FakeVehicle",
+    "FaultScript",
+    "Flight",
+    "FlightParams",
+    "LinkFaults",
+    "TlogWriter",
+    "TrackPoint",
+    "VehicleFaults",
+    "load_script",
+    "parse_script",
+    "run_vehicle",
+    "write_track_csv",
+    "write_track_geojson",
+]

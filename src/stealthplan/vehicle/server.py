@@ -1,0 +1,506 @@
+"""The fake vehicle: an ArduPilot-like fixed wing speaking the vehicle side of the MAVLink
+mission protocol over a real pymavlink connection, with scripted faults and optional flight.
+
+Mission server behaviour follows ArduPilot's MissionItemProtocol: items are pulled one by
+one, the awaited item is re-requested every ``rerequest_s`` and the upload cancelled
+(MAV_MISSION_OPERATION_CANCELLED) after ``give_up_s`` without one; an out-of-order item gets
+MAV_MISSION_INVALID_SEQUENCE; an item while no upload runs gets MAV_MISSION_ERROR.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, BinaryIO
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from .faults import FaultScript, FaultyPipe
+from .flight import Flight, FlightParams, write_track_csv, write_track_geojson
+
+if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect("ardupilotmega")
+
+mavlink: Any = mavutil.mavlink
+
+MAV_TYPE_FIXED_WING = 1
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+PLANE_MODE_MANUAL = 0
+PLANE_MODE_AUTO = 10
+MAV_CMD_MISSION_START = 300
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
+
+ACCEPTED = 0
+ERROR = 1
+NO_SPACE = 4
+INVALID_SEQUENCE = 13
+DENIED = 14
+CANCELLED = 15
+
+
+@dataclass
+class _Upload:
+    mission_type: int
+    count: int
+    sysid: int
+    compid: int
+    items: list[MissionItem] = field(default_factory=list)
+    last_item_t: float = 0.0
+    last_request_t: float = 0.0
+
+    @property
+    def next_seq(self) -> int:
+        return len(self.items)
+
+
+class TlogWriter:
+    """pymavlink tlog: each message as an 8-byte big-endian usec timestamp + raw bytes."""
+
+    def __init__(self, path: str | Path) -> None:
+        self._fh: BinaryIO = open(path, "wb")
+        self._lock = threading.Lock()
+
+    def write(self, msg: Any) -> None:
+        buf = msg.get_msgbuf()
+        with self._lock:
+            self._fh.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+
+    def close(self) -> None:
+        with self._lock:
+            self._fh.close()
+
+
+class FakeVehicle:
+    """The scripted fake vehicle. ``start()`` runs it in a thread; ``run()`` in the caller's.
+
+    ``missions`` holds the stored lists by mission type; ``flight`` the current flight.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        script: FaultScript | None = None,
+        fly: bool = False,
+        autostart: bool = False,
+        time_scale: float = 1.0,
+        flight_params: FlightParams | None = None,
+        system_id: int = 1,
+        component_id: int = 1,
+        track_out: str | Path | None = None,
+        record: str | Path | None = None,
+        on_event: Callable[[str], None] | None = None,
+    ) -> None:
+        self.url = url
+        self.script = script or FaultScript()
+        self.fly = fly
+        self.autostart = autostart
+        self.time_scale = time_scale
+        self.flight_params = flight_params or FlightParams()
+        self.track_out = Path(track_out) if track_out is not None else None
+        self.on_event = on_event
+        self.conn = mavutil.mavlink_connection(
+            url, source_system=system_id, source_component=component_id
+        )
+        self._rng = random.Random(self.script.seed)
+        self._in = FaultyPipe(self.script.to_vehicle, self._rng)
+        self._out = FaultyPipe(self.script.from_vehicle, self._rng)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._recorder = TlogWriter(record) if record is not None else None
+        self.missions: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self.current_seq = 0
+        self.flight: Flight | None = None
+        self.flight_done = threading.Event()
+        self.uploads_completed = 0
+        self.reboots = 0
+        self.events: list[str] = []
+        self._rx: _Upload | None = None
+        self._rebooted_once = False
+        self._booting_until = 0.0
+        self._boot_t0 = time.monotonic()
+        self._last_hb = -1e9
+        self._last_pos = -1e9
+        self._last_real = time.monotonic()
+        self._flying = False
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> FakeVehicle:
+        self._thread = threading.Thread(target=self.run, name="fake-vehicle", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
+
+    def __enter__(self) -> FakeVehicle:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def mission(self, mission_type: int = MAV_MISSION_TYPE_MISSION) -> list[MissionItem]:
+        """A copy of the stored list of ``mission_type``."""
+        with self._lock:
+            return list(self.missions[mission_type])
+
+    def _event(self, text: str) -> None:
+        self.events.append(text)
+        if self.on_event is not None:
+            self.on_event(text)
+
+    def run(self, duration_s: float | None = None) -> None:
+        """Serve until ``stop()`` (or ``duration_s`` seconds)."""
+        end = None if duration_s is None else time.monotonic() + duration_s
+        while not self._stop.is_set() and (end is None or time.monotonic() < end):
+            try:
+                self._tick()
+            except OSError:
+                time.sleep(0.01)  # tcp peer gone; pymavlink reconnects on next recv
+
+    # ------------------------------------------------------------------ I/O with faults
+
+    def _send(self, name: str, *args: Any) -> None:
+        msg = getattr(self.conn.mav, f"{name}_encode")(*args)
+        self._out.push(msg, time.monotonic())
+
+    def _flush_out(self, now: float) -> None:
+        for msg in self._out.pop_ready(now):
+            if now < self._booting_until:
+                continue
+            self.conn.mav.send(msg)
+            if self._recorder is not None:
+                self._recorder.write(msg)
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        msg = self.conn.recv_match(blocking=True, timeout=0.005)
+        got = 0
+        while msg is not None and got < 64:
+            if msg.get_type() != "BAD_DATA":
+                self._in.push(msg, time.monotonic())
+            got += 1
+            msg = self.conn.recv_match(blocking=False)
+        now = time.monotonic()
+        if got == 0:
+            self._in.flush_held(now)
+            self._out.flush_held(now)
+        for m in self._in.pop_ready(now):
+            if now < self._booting_until:
+                continue  # a rebooting vehicle hears nothing
+            if self._recorder is not None:
+                self._recorder.write(m)
+            self._handle(m, now)
+        self._periodic(now)
+        self._flush_out(now)
+
+    # ------------------------------------------------------------------ periodic
+
+    def _boot_ms(self, now: float) -> int:
+        return int((now - self._boot_t0) * 1000)
+
+    def _periodic(self, now: float) -> None:
+        if now < self._booting_until:
+            return
+        if now - self._last_hb >= 1.0:
+            self._last_hb = now
+            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            if self._flying:
+                base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            self._send("heartbeat", MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                       PLANE_MODE_AUTO if self._flying else PLANE_MODE_MANUAL,
+                       mavlink.MAV_STATE_ACTIVE if self._flying else mavlink.MAV_STATE_STANDBY)
+            self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
+            if self._flying or self.flight is not None:
+                self._send("mission_current", self.current_seq,
+                           len(self.missions[MAV_MISSION_TYPE_MISSION]))
+        rx = self._rx
+        if rx is not None and not self.script.vehicle.silent:
+            v = self.script.vehicle
+            if now - rx.last_item_t > v.give_up_s:
+                self._rx = None
+                self._event(f"upload of {rx.count} items cancelled after {v.give_up_s} s")
+                self._send("mission_ack", rx.sysid, rx.compid, CANCELLED, rx.mission_type)
+            elif now - rx.last_request_t > v.rerequest_s:
+                self._request(rx, now)
+        self._fly(now)
+
+    def _fly(self, now: float) -> None:
+        real_dt = now - self._last_real
+        self._last_real = now
+        if not self._flying or self.flight is None:
+            return
+        f = self.flight
+        for seq in f.step(real_dt * self.time_scale):
+            self._send("mission_item_reached", seq)
+        if f.seq != self.current_seq and not f.done:
+            self.current_seq = f.seq
+            self._send("mission_current", f.seq, len(f.items))
+        if now - self._last_pos >= 0.1 or f.done:
+            self._last_pos = now
+            lat, lon = f.latlon()
+            hdg = f.heading_deg
+            vx = f.v_mps * math.cos(f.phi_rad)  # east
+            vy = f.v_mps * math.sin(f.phi_rad)  # north
+            self._send("global_position_int", self._boot_ms(now),
+                       int(round(lat * 1e7)), int(round(lon * 1e7)),
+                       int(round(f.alt_m * 1000)), int(round((f.alt_m - f.home_alt_m) * 1000)),
+                       int(round(vy * 100)), int(round(vx * 100)), 0, int(round(hdg * 100)))
+        if f.done:
+            self._flying = False
+            self._event(f"flight done after {f.t_s:.1f} s simulated")
+            if self.track_out is not None:
+                self.write_track(self.track_out)
+            self.flight_done.set()
+
+    def write_track(self, stem: str | Path) -> tuple[Path, Path]:
+        """Write the flown track as ``stem.geojson`` and ``stem.csv``."""
+        assert self.flight is not None
+        stem = Path(stem)
+        gj, cs = stem.with_suffix(".geojson"), stem.with_suffix(".csv")
+        write_track_geojson(self.flight.track, gj, max_bank_deg=self.flight_params.max_bank_deg)
+        write_track_csv(self.flight.track, cs)
+        return gj, cs
+
+    def start_flight(self) -> bool:
+        items = self.missions[MAV_MISSION_TYPE_MISSION]
+        if not self.fly or len(items) < 2:
+            return False
+        self.flight = Flight(items, self.flight_params)
+        self.current_seq = self.flight.seq
+        self._flying = True
+        self.flight_done.clear()
+        self._event("flight started")
+        return True
+
+    # ------------------------------------------------------------------ mission server
+
+    def _request(self, rx: _Upload, now: float) -> None:
+        rx.last_request_t = now
+        name = "mission_request" if self.script.vehicle.legacy_requests else "mission_request_int"
+        self._send(name, rx.sysid, rx.compid, rx.next_seq, rx.mission_type)
+
+    def _ack(self, m: Any, code: int, mission_type: int) -> None:
+        self._send("mission_ack", m.get_srcSystem(), m.get_srcComponent(), code, mission_type)
+
+    def _reboot(self, now: float) -> None:
+        v = self.script.vehicle
+        self.reboots += 1
+        self._rx = None
+        self._flying = False
+        self._in.clear()
+        self._out.clear()
+        self._booting_until = now + v.reboot_s
+        self._boot_t0 = now + v.reboot_s
+        self._last_hb = -1e9
+        self._event("rebooting")
+
+    def _handle(self, m: Any, now: float) -> None:
+        t = m.get_type()
+        if t == "HEARTBEAT":
+            return
+        if getattr(m, "target_system", None) not in (None, 0, self.conn.mav.srcSystem):
+            return
+        v = self.script.vehicle
+        mt = int(getattr(m, "mission_type", 0))
+        if t == "COMMAND_LONG":
+            self._command(m, now)
+            return
+        if t == "MISSION_SET_CURRENT":
+            self._set_current(int(m.seq))
+            return
+        if v.silent or not t.startswith("MISSION_") or mt not in self.missions:
+            return
+        if t == "MISSION_COUNT":
+            self._on_count(m, mt, now)
+        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self._on_item(m, mt, now)
+        elif t == "MISSION_REQUEST_LIST":
+            if self._rx is not None:
+                self._ack(m, DENIED, mt)
+                return
+            self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
+                       len(self.missions[mt]), mt)
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if self._rx is not None:
+                self._ack(m, DENIED, mt)
+                return
+            seq = int(m.seq)
+            items = self.missions[mt]
+            if not 0 <= seq < len(items):
+                self._ack(m, INVALID_SEQUENCE, mt)
+                return
+            it = items[seq]
+            current = 1 if (mt == MAV_MISSION_TYPE_MISSION and seq == self.current_seq) else 0
+            if t == "MISSION_REQUEST":
+                self._send("mission_item", m.get_srcSystem(), m.get_srcComponent(), seq,
+                           it.frame, it.command, current, it.autocontinue, it.param1,
+                           it.param2, it.param3, it.param4, it.lat_e7 / 1e7, it.lon_e7 / 1e7,
+                           it.alt_m, mt)
+            else:
+                self._send("mission_item_int", m.get_srcSystem(), m.get_srcComponent(), seq,
+                           it.frame, it.command, current, it.autocontinue, it.param1,
+                           it.param2, it.param3, it.param4, it.lat_e7, it.lon_e7, it.alt_m,
+                           mt)
+        elif t == "MISSION_CLEAR_ALL":
+            if self._rx is not None:
+                self._ack(m, ERROR, mt)
+                return
+            with self._lock:
+                self.missions[mt] = []
+            self._ack(m, ACCEPTED, mt)
+        # MISSION_ACK from the GCS ends a download: nothing to do.
+
+    def _on_count(self, m: Any, mt: int, now: float) -> None:
+        v = self.script.vehicle
+        rx = self._rx
+        if rx is not None and (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
+            self._ack(m, DENIED, mt)
+            return
+        count = int(m.count)
+        if count > v.max_items:
+            self._rx = None
+            self._ack(m, NO_SPACE, mt)
+            return
+        if v.storage == "in_place":
+            with self._lock:
+                self.missions[mt] = self.missions[mt][:count]
+        if count == 0:
+            self._rx = None
+            with self._lock:
+                self.missions[mt] = []
+            self._ack(m, ACCEPTED, mt)
+            return
+        self._rx = _Upload(mt, count, m.get_srcSystem(), m.get_srcComponent(),
+                           last_item_t=now, last_request_t=now)
+        self._request(self._rx, now)
+
+    def _on_item(self, m: Any, mt: int, now: float) -> None:
+        v = self.script.vehicle
+        rx = self._rx
+        if rx is None or rx.mission_type != mt:
+            self._ack(m, ERROR, mt)
+            return
+        seq = int(m.seq)
+        if seq != rx.next_seq:
+            self._ack(m, INVALID_SEQUENCE, mt)
+            return
+        if (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
+            self._ack(m, DENIED, mt)
+            return
+        if v.reboot_at is not None and seq == v.reboot_at and not self._rebooted_once:
+            self._rebooted_once = True
+            self._reboot(now)
+            return
+        if v.nack_at is not None and seq == v.nack_at and mt == v.nack_mission_type:
+            self._rx = None
+            self._ack(m, v.nack_code, mt)
+            return
+        if m.get_type() == "MISSION_ITEM":
+            lat_e7, lon_e7 = int(round(m.x * 1e7)), int(round(m.y * 1e7))
+        else:
+            lat_e7, lon_e7 = int(m.x), int(m.y)
+        item = MissionItem(
+            seq=seq, command=int(m.command), frame=int(m.frame), param1=float(m.param1),
+            param2=float(m.param2), param3=float(m.param3), param4=float(m.param4),
+            lat_e7=lat_e7, lon_e7=lon_e7, alt_m=float(m.z), current=0,
+            autocontinue=int(m.autocontinue), mission_type=mt,
+        )
+        rx.items.append(item)
+        rx.last_item_t = now
+        if v.storage == "in_place":
+            with self._lock:
+                stored = self.missions[mt]
+                if seq < len(stored):
+                    stored[seq] = item
+                else:
+                    stored.append(item)
+        if rx.next_seq >= rx.count:
+            with self._lock:
+                self.missions[mt] = [replace(it) for it in rx.items]
+            self._rx = None
+            self.uploads_completed += 1
+            self._event(f"accepted {rx.count} items of mission_type {mt}")
+            self._ack(m, ACCEPTED, mt)
+            if mt == MAV_MISSION_TYPE_MISSION and self.autostart and self.fly:
+                self.start_flight()
+        else:
+            self._request(rx, now)
+
+    def _set_current(self, seq: int) -> None:
+        items = self.missions[MAV_MISSION_TYPE_MISSION]
+        if not 0 <= seq < max(len(items), 1):
+            self._send("statustext", mavlink.MAV_SEVERITY_WARNING,
+                       f"mission item {seq} does not exist".encode())
+            return
+        self.current_seq = seq
+        if self.flight is not None and self._flying:
+            self.flight.seq = seq
+        self._send("mission_current", seq, len(items))
+
+    def _command(self, m: Any, now: float) -> None:
+        cmd = int(m.command)
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        if cmd == MAV_CMD_MISSION_START:
+            ok = self.start_flight() if not self._flying else True
+            result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_DO_SET_MISSION_CURRENT:
+            self._set_current(int(m.param1))
+            result = mavlink.MAV_RESULT_ACCEPTED
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self._send("command_ack", cmd, result, 0, 0, src[0], src[1])
+
+
+def run_vehicle(
+    url: str,
+    *,
+    script: FaultScript | None = None,
+    fly: bool = False,
+    autostart: bool = False,
+    time_scale: float = 1.0,
+    flight_params: FlightParams | None = None,
+    track_out: str | Path | None = None,
+    record: str | Path | None = None,
+    duration_s: float | None = None,
+    exit_after_flight: bool = False,
+    on_event: Callable[[str], None] | None = None,
+) -> FakeVehicle:
+    """Run the fake vehicle in this thread until interrupted (or ``duration_s``, or, with
+    ``exit_after_flight``, the end of a flight). Returns the vehicle for inspection."""
+    v = FakeVehicle(url, script=script, fly=fly, autostart=autostart, time_scale=time_scale,
+                    flight_params=flight_params, track_out=track_out, record=record,
+                    on_event=on_event)
+    end = None if duration_s is None else time.monotonic() + duration_s
+    try:
+        while end is None or time.monotonic() < end:
+            v.run(duration_s=0.5)
+            if exit_after_flight and v.flight_done.is_set():
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        v.stop()
+    return v
