@@ -1,0 +1,278 @@
+"""Geofences from the high-risk mask: simplified polygons that contain every high-risk cell.
+
+Each 8-connected region of high-risk cells becomes one exclusion polygon (its outer boundary;
+holes are dropped, which only excludes more), so the autopilot itself refuses to enter radar
+coverage. The boundary is traced with contourpy on the mask, simplified by Douglas-Peucker
+with tolerance t, then offset outward by t plus a quarter cell (mitred corners, squared
+where a miter would spike), which puts it around every cell the simplification could have
+cut. Containment is then verified exactly (every boundary cell's corners inside, no edge
+crossing a cell, the polygon simple), as is clearance from the flight polyline when given;
+t is doubled while the polygon has too many vertices and halved while it touches the path.
+Polygons are in local metres (x east, y north of the grid's south-west corner).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import contourpy
+import numpy as np
+import numpy.typing as npt
+from matplotlib.path import Path as MplPath
+from scipy import ndimage
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True, eq=False)
+class FenceResult:
+    """Exclusion polygons (each (K, 2) local metres, counter-clockwise, not closed), the
+    tolerance each was simplified with, and how many regions got no polygon because every
+    candidate touched the flight path (the path then flies through a hole of the region)."""
+
+    polygons_xy_m: tuple[FloatArray, ...]
+    tolerances_m: tuple[float, ...]
+    skipped_regions: int = 0
+
+
+def _area2(p: FloatArray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _dp_open(p: FloatArray, tol: float) -> list[int]:
+    """Douglas-Peucker on an open chain; indices kept (ends included)."""
+    keep = [0, len(p) - 1]
+    stack = [(0, len(p) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b <= a + 1:
+            continue
+        seg = p[b] - p[a]
+        rel = p[a + 1:b] - p[a]
+        L = float(np.hypot(*seg))
+        if L == 0.0:
+            d = np.hypot(rel[:, 0], rel[:, 1])
+        else:
+            d = np.abs(seg[0] * rel[:, 1] - seg[1] * rel[:, 0]) / L
+        k = int(np.argmax(d))
+        if d[k] > tol:
+            m = a + 1 + k
+            keep.append(m)
+            stack.append((a, m))
+            stack.append((m, b))
+    return sorted(set(keep))
+
+
+def simplify_ring(ring: FloatArray, tol: float) -> FloatArray:
+    """Douglas-Peucker on a closed ring (not repeated at the end), split at two far vertices."""
+    p = np.asarray(ring, dtype=np.float64)
+    if len(p) <= 3:
+        return p.copy()
+    far = int(np.argmax(np.hypot(*(p - p[0]).T)))
+    a = _dp_open(p[: far + 1], tol)
+    b = _dp_open(np.vstack([p[far:], p[:1]]), tol)
+    idx = a + [far + k for k in b[1:-1]]
+    out: FloatArray = p[idx]
+    return out
+
+
+def offset_ring(ring: FloatArray, d: float) -> FloatArray:
+    """Counter-clockwise ring moved outward by ``d`` (m): mitred, squared past a 2x miter."""
+    p = np.asarray(ring, dtype=np.float64)
+    e_in = p - np.roll(p, 1, axis=0)  # edge arriving at each vertex
+    e_out = np.roll(p, -1, axis=0) - p
+    t1 = e_in / np.hypot(e_in[:, 0], e_in[:, 1])[:, None]
+    t2 = e_out / np.hypot(e_out[:, 0], e_out[:, 1])[:, None]
+    n1 = np.column_stack([t1[:, 1], -t1[:, 0]])  # outward normal of a CCW ring
+    n2 = np.column_stack([t2[:, 1], -t2[:, 0]])
+    out: list[FloatArray] = []
+    for k in range(len(p)):
+        c = float(np.dot(n1[k], n2[k]))
+        if 1.0 + c > 0.5:  # miter length d * sqrt(2 / (1 + c)) <= 2d
+            out.append(p[k] + d * (n1[k] + n2[k]) / (1.0 + c))
+        else:
+            out.append(p[k] + d * n1[k] + d * t1[k])
+            out.append(p[k] + d * n2[k] - d * t2[k])
+    return np.array(out)
+
+
+def _cross(o: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    r: FloatArray = (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (
+        a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
+    return r
+
+
+def segments_intersect(p1: FloatArray, p2: FloatArray, q1: FloatArray,
+                       q2: FloatArray) -> npt.NDArray[np.bool_]:
+    """Pairwise closed-segment intersection, (M,) x (V,) -> (M, V) (touching counts)."""
+    a, b = p1[:, None, :], p2[:, None, :]
+    c, d = q1[None, :, :], q2[None, :, :]
+    d1, d2 = _cross(c, d, a), _cross(c, d, b)
+    d3, d4 = _cross(a, b, c), _cross(a, b, d)
+    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    # Collinear pairs need overlapping extents as well.
+    col = (d1 == 0) & (d2 == 0)
+    ox = (np.minimum(a[..., 0], b[..., 0]) <= np.maximum(c[..., 0], d[..., 0])) & (
+        np.minimum(c[..., 0], d[..., 0]) <= np.maximum(a[..., 0], b[..., 0]))
+    oy = (np.minimum(a[..., 1], b[..., 1]) <= np.maximum(c[..., 1], d[..., 1])) & (
+        np.minimum(c[..., 1], d[..., 1]) <= np.maximum(a[..., 1], b[..., 1]))
+    out: npt.NDArray[np.bool_] = np.where(col, ox & oy, proper)
+    return out
+
+
+def is_simple(poly: FloatArray) -> bool:
+    """True if no two non-adjacent edges of the closed polygon meet."""
+    n = len(poly)
+    if n < 3:
+        return False
+    a, b = poly, np.roll(poly, -1, axis=0)
+    hit = segments_intersect(a, b, a, b)
+    i, j = np.triu_indices(n, k=2)
+    adjacent = (i == 0) & (j == n - 1)
+    return not bool(np.any(hit[i[~adjacent], j[~adjacent]]))
+
+
+def _edges_hit_boxes(poly: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
+    """Does any polygon edge meet any closed axis-aligned box [lo, hi]? (Liang-Barsky)"""
+    a = poly[:, None, :]
+    dvec = (np.roll(poly, -1, axis=0) - poly)[:, None, :]
+    t0 = np.zeros((poly.shape[0], lo.shape[0]))
+    t1 = np.ones_like(t0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for ax in (0, 1):
+            dd = dvec[..., ax]
+            ta = (lo[None, :, ax] - a[..., ax]) / dd
+            tb = (hi[None, :, ax] - a[..., ax]) / dd
+            tmin, tmax = np.minimum(ta, tb), np.maximum(ta, tb)
+            par = dd == 0
+            inside = (a[..., ax] >= lo[None, :, ax]) & (a[..., ax] <= hi[None, :, ax])
+            tmin = np.where(par, np.where(inside, -np.inf, np.inf), tmin)
+            tmax = np.where(par, np.where(inside, np.inf, -np.inf), tmax)
+            t0 = np.maximum(t0, tmin)
+            t1 = np.minimum(t1, tmax)
+    return bool(np.any(t0 <= t1))
+
+
+def contains_cells(poly: FloatArray, rows: npt.NDArray[np.intp], cols: npt.NDArray[np.intp], *,
+                   n_rows: int, cell_size_m: float) -> bool:
+    """Exact: every cell square (row, col) lies inside the simple polygon ``poly``."""
+    c = cell_size_m
+    x0, y0 = cols * c, (n_rows - rows - 1) * c
+    corners = np.concatenate([np.column_stack([x0 + dx, y0 + dy])
+                              for dx in (0.0, c) for dy in (0.0, c)])
+    if not np.all(MplPath(poly).contains_points(corners)):
+        return False
+    lo = np.column_stack([x0, y0]).astype(np.float64)
+    for k in range(0, len(lo), 2048):  # chunks bound memory to edges x 2048
+        if _edges_hit_boxes(poly, lo[k:k + 2048], lo[k:k + 2048] + c):
+            return False
+    return True
+
+
+def clear_of(poly: FloatArray, path_xy: FloatArray) -> bool:
+    """True if the polyline ``path_xy`` neither enters nor touches the polygon."""
+    if path_xy.shape[0] == 0:
+        return True
+    if np.any(MplPath(poly).contains_points(path_xy)):
+        return False
+    if path_xy.shape[0] < 2:
+        return True
+    hit = segments_intersect(path_xy[:-1], path_xy[1:], poly, np.roll(poly, -1, axis=0))
+    return not bool(np.any(hit))
+
+
+def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -> FloatArray:
+    """Traced outer boundary of one region (CCW, local metres), corners cut by <= cell/4."""
+    up = np.kron(np.pad(region, 1).astype(np.float64), np.ones((2, 2)))
+    q = np.arange(up.shape[0])
+    k = np.arange(up.shape[1])
+    x = (c0 - 1 + (k + 0.5) / 2.0) * cell
+    y = (n_rows - (r0 - 1) - (q + 0.5) / 2.0) * cell
+    lines = contourpy.contour_generator(x, y, up, line_type="Separate").lines(0.5)
+    rings = [np.asarray(ln)[:-1] for ln in lines if len(ln) >= 4]
+    ring = max(rings, key=lambda r: abs(_area2(r)))
+    return ring if _area2(ring) > 0 else ring[::-1]
+
+
+def fence_polygons(
+    high_risk: npt.ArrayLike,
+    *,
+    cell_size_m: float,
+    tolerance_m: float,
+    max_vertices: int = 48,
+    max_total_vertices: int | None = None,
+    keep_clear_xy: npt.ArrayLike | None = None,
+) -> FenceResult:
+    """Exclusion polygons around the high-risk cells (bool mask, rows north to south).
+
+    Each polygon contains every cell of its region (verified exactly), has at most
+    ``max_vertices`` vertices and, if ``keep_clear_xy`` ((M, 2) local metres, the flight
+    polyline) is given, neither contains nor touches it. With ``max_total_vertices`` (the
+    autopilot's fence storage: PX4 keeps 64 fence points by default) the tolerance is doubled
+    until the total fits; if it never does, the last (coarsest) attempt is returned and the
+    caller can compare its vertex count. See the module docstring.
+    """
+    res = _fence_polygons(high_risk, cell_size_m=cell_size_m, tolerance_m=tolerance_m,
+                          max_vertices=max_vertices, keep_clear_xy=keep_clear_xy)
+    t = tolerance_m
+    for _ in range(8):
+        if max_total_vertices is None or sum(map(len, res.polygons_xy_m)) <= max_total_vertices:
+            break
+        t *= 2.0
+        res = _fence_polygons(high_risk, cell_size_m=cell_size_m, tolerance_m=t,
+                              max_vertices=max_vertices, keep_clear_xy=keep_clear_xy)
+    return res
+
+
+def _fence_polygons(
+    high_risk: npt.ArrayLike,
+    *,
+    cell_size_m: float,
+    tolerance_m: float,
+    max_vertices: int,
+    keep_clear_xy: npt.ArrayLike | None,
+) -> FenceResult:
+    mask = np.asarray(high_risk, dtype=bool)
+    if mask.ndim != 2:
+        raise ValueError(f"high_risk must be 2-D, got shape {mask.shape}")
+    if not (cell_size_m > 0 and tolerance_m > 0 and max_vertices >= 4):
+        raise ValueError("cell_size_m and tolerance_m must be > 0, max_vertices >= 4")
+    path = (np.zeros((0, 2)) if keep_clear_xy is None
+            else np.asarray(keep_clear_xy, dtype=np.float64).reshape(-1, 2))
+    n_rows = mask.shape[0]
+    labels, n = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
+    boxes = ndimage.find_objects(labels)
+    # Coarser first for the vertex budget, then finer to get clear of the path.
+    schedule = [tolerance_m * 2.0**k for k in range(0, 9)] + [
+        tolerance_m * 2.0**-k for k in range(1, 5)]
+    polys: list[FloatArray] = []
+    tols: list[float] = []
+    skipped = 0
+    for lab, box in enumerate(boxes, start=1):
+        if box is None:
+            continue
+        region = labels[box] == lab
+        r0, c0 = box[0].start, box[1].start
+        edge = region & ~ndimage.binary_erosion(region, border_value=0)
+        er, ec = np.nonzero(edge)
+        ring = _outer_ring(region, r0, c0, n_rows, cell_size_m)
+        found = False
+        for t in schedule:
+            poly = offset_ring(simplify_ring(ring, t), t + 0.25 * cell_size_m)
+            if len(poly) > max_vertices:
+                continue
+            if not (is_simple(poly) and _area2(poly) > 0 and contains_cells(
+                    poly, er + r0, ec + c0, n_rows=n_rows, cell_size_m=cell_size_m)):
+                continue
+            if not clear_of(poly, path):
+                continue
+            polys.append(poly)
+            tols.append(t)
+            found = True
+            break
+        if not found:
+            skipped += 1
+    return FenceResult(polygons_xy_m=tuple(polys), tolerances_m=tuple(tols),
+                       skipped_regions=skipped)
