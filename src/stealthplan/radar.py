@@ -12,10 +12,13 @@ so ``rho_i >= 1`` means "detectable". ``rho = sum_i rho_i`` is the integrand of 
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from .terrain import Terrain, bilinear
 from .viewshed import viewshed
@@ -124,6 +127,34 @@ class RiskField:
         return out
 
 
+@njit(cache=True, nogil=True)
+def _accumulate(rho, high, bits, vis, alt, cell, rx, ry, rz, range_m, weight,  # type: ignore[no-untyped-def]
+                ratio_threshold, masking):
+    """Add one radar's rho_i to ``rho`` (in place), mark high-risk cells, set V_i bits."""
+    rows, cols = rho.shape
+    rmax2 = range_m * range_m
+    min2 = MIN_RANGE_M * MIN_RANGE_M
+    for r in range(rows):
+        y = (rows - r - 0.5) * cell
+        dy2 = (y - ry) * (y - ry)
+        base = r * cols
+        for c in range(cols):
+            if masking and not vis[r, c]:
+                continue
+            x = (c + 0.5) * cell
+            dz = alt[r, c] - rz
+            d2 = (x - rx) * (x - rx) + dy2 + dz * dz
+            if d2 < min2:
+                d2 = min2
+            q = rmax2 / d2
+            ratio = weight * q * q
+            idx = base + c
+            bits[idx >> 3] |= np.uint8(1 << (7 - (idx & 7)))
+            rho[r, c] += ratio
+            if ratio >= ratio_threshold:
+                high[r, c] = True
+
+
 def risk_field(
     terrain: Terrain,
     radars: tuple[Radar, ...] | list[Radar],
@@ -131,44 +162,52 @@ def risk_field(
     *,
     high_risk_ratio: float = 1.0,
     curvature: bool = True,
+    workers: int | None = None,
 ) -> RiskField:
     """Masked risk field of ``radars`` over ``terrain`` for a UAV at ``altitude_m`` (eqs. 5-9).
 
-    ``altitude_m`` is z(p) per cell (m AMSL). A running sum keeps memory at one float32 grid
-    plus one bit per radar and cell.
+    ``altitude_m`` is z(p) per cell (m AMSL). Radars are processed in parallel threads (the
+    compiled kernels release the GIL), each adding into its own float32 running sum: memory
+    stays at a few grids plus one bit per radar and cell, never a radars x cells stack.
     """
     radars = tuple(radars)
     rows, cols = terrain.shape
     c = terrain.cell_size_m
-    rho = np.zeros((rows, cols), dtype=np.float32)
-    high = np.zeros((rows, cols), dtype=bool)
     bits = np.zeros((len(radars), (rows * cols + 7) // 8), dtype=np.uint8)
     ant: list[float] = []
-    x = (np.arange(cols, dtype=np.float64) + 0.5) * c
-    y = (rows - np.arange(rows, dtype=np.float64) - 0.5) * c
-    for i, r in enumerate(radars):
+    for r in radars:
         ground = float(terrain.sample(r.x_m, r.y_m))
-        if not math.isfinite(ground):
-            ground = 0.0
-        alt = ground + r.height_agl_m
-        ant.append(alt)
-        dz2 = (altitude_m - alt) ** 2
-        d2 = (x[None, :] - r.x_m) ** 2 + (y[:, None] - r.y_m) ** 2 + dz2
-        np.maximum(d2, MIN_RANGE_M**2, out=d2)
-        ratio = r.weight * (r.range_m**2 / d2) ** 2
-        if r.masking:
-            fr, fc = terrain.fractional_index(r.x_m, r.y_m)
-            vis = viewshed(
-                terrain.elevation_m, c, float(fr), float(fc), alt, altitude_m,
-                curvature=curvature,
-            )
-            ratio = np.where(vis, ratio, 0.0)
-        else:
-            vis = np.ones((rows, cols), dtype=bool)
-        bits[i] = np.packbits(vis.ravel())
-        rho += ratio.astype(np.float32)
-        high |= ratio >= high_risk_ratio
+        ant.append((ground if math.isfinite(ground) else 0.0) + r.height_agl_m)
+    alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
+    no_vis = np.ones((1, 1), dtype=np.bool_)
+    n_workers = max(1, min(workers or os.cpu_count() or 1, len(radars), 2))
+
+    def run(indices: list[int]) -> tuple[npt.NDArray[np.float32], BoolArray]:
+        rho = np.zeros((rows, cols), dtype=np.float32)
+        high = np.zeros((rows, cols), dtype=bool)
+        for i in indices:
+            r = radars[i]
+            if r.masking:
+                fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+                vis = viewshed(terrain.elevation_m, c, float(fr), float(fc), ant[i], alt,
+                               curvature=curvature)
+            else:
+                vis = no_vis
+            _accumulate(rho, high, bits[i], vis, alt, c, r.x_m, r.y_m, ant[i], r.range_m,
+                        r.weight, high_risk_ratio, r.masking)
+        return rho, high
+
+    chunks = [list(range(k, len(radars), n_workers)) for k in range(n_workers)]
+    if n_workers == 1:
+        parts = [run(chunks[0])]
+    else:
+        with ThreadPoolExecutor(max_workers=n_workers) as pool:
+            parts = list(pool.map(run, chunks))
+    rho, high = parts[0]
+    for extra_rho, extra_high in parts[1:]:
+        rho += extra_rho
+        high |= extra_high
     return RiskField(
-        terrain=terrain, radars=radars, altitude_m=altitude_m, rho=rho, high_risk=high,
+        terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
         visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
     )
