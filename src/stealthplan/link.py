@@ -201,11 +201,12 @@ class Link:
             return msg
 
     def _note_boot_time(self, msg: Any) -> None:
-        """Count vehicle reboots: time since boot going backwards by more than a second."""
+        """Count vehicle reboots: time since boot going backwards (by > 0.2 s, more than a
+        delayed packet can explain)."""
         boot_ms = getattr(msg, "time_boot_ms", None)
         if boot_ms is None or msg.get_type() not in ("SYSTEM_TIME", "GLOBAL_POSITION_INT"):
             return
-        if self._boot_ms is not None and boot_ms + 1000 < self._boot_ms:
+        if self._boot_ms is not None and boot_ms + 200 < self._boot_ms:
             self.stats.reboots_seen += 1
         self._boot_ms = int(boot_ms)
 
@@ -558,7 +559,7 @@ def upload(
     if verify or ack_lost:
         got = download(
             link, mission_type=mission_type, timeout_s=max(budget.left(), 5.0),
-            list_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s, retries=retries,
+            count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s, retries=retries,
         )
         want = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
         diff = compare_items(want, got, check_home=check_home)
@@ -589,7 +590,7 @@ def download(
     *,
     mission_type: int = MAV_MISSION_TYPE_MISSION,
     timeout_s: float | None = None,
-    list_timeout_s: float = DEFAULT_TIMEOUT_S,
+    count_timeout_s: float = DEFAULT_TIMEOUT_S,
     item_timeout_s: float = DEFAULT_ITEM_TIMEOUT_S,
     retries: int = DEFAULT_RETRIES,
     progress: Progress | None = None,
@@ -635,7 +636,7 @@ def download(
         lambda m: m.get_type() == "MISSION_COUNT" and _type_of(m) == mission_type
         and _is_for_us(link, m),
         lambda: link.send("mission_request_list", mission_type),
-        list_timeout_s, "MISSION_COUNT", None,
+        count_timeout_s, "MISSION_COUNT", None,
     )
     n = int(count_msg.count)
     out: list[MissionItem] = []
@@ -821,7 +822,7 @@ def _after_failure(
     def holds() -> str:
         try:
             got = download(link, mission_type=mission_type, timeout_s=30.0,
-                           list_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s,
+                           count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s,
                            retries=retries)
         except LinkError as err:
             return f"a read-back failed too ({err}), so what it holds is unknown"

@@ -20,6 +20,7 @@ A script looks like::
     rerequest_s = 1.0      # ArduPilot re-requests the awaited item after 1 s ...
     give_up_s = 8.0        # ... and cancels the upload after 8 s without an item
     storage = "atomic"     # or "in_place": items written as they arrive (ArduPilot)
+    corrupt_at = 3         # store item 3 with its latitude 100 degE7 off (yet ACK it)
 """
 
 from __future__ import annotations
@@ -76,6 +77,7 @@ class VehicleFaults:
     rerequest_s: float = 1.0
     give_up_s: float = 8.0
     storage: str = "atomic"
+    corrupt_at: int | None = None
 
 
 @dataclass(frozen=True)
@@ -136,7 +138,7 @@ def _vehicle(path: str, table: Any) -> VehicleFaults:
         k = f"vehicle.{key}"
         if key == "max_items":
             out[key] = _int(path, k, value, lo=0)
-        elif key in ("nack_at", "reboot_at"):
+        elif key in ("nack_at", "reboot_at", "corrupt_at"):
             out[key] = _int(path, k, value, lo=0)
         elif key == "nack_code":
             if isinstance(value, str):

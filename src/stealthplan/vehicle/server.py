@@ -126,6 +126,7 @@ class FakeVehicle:
         self.flight_done = threading.Event()
         self.uploads_completed = 0
         self.reboots = 0
+        self.gcs_heartbeats = 0
         self.events: list[str] = []
         self._rx: _Upload | None = None
         self._rebooted_once = False
@@ -320,6 +321,8 @@ class FakeVehicle:
     def _handle(self, m: Any, now: float) -> None:
         t = m.get_type()
         if t == "HEARTBEAT":
+            if int(m.type) == 6:  # MAV_TYPE_GCS
+                self.gcs_heartbeats += 1
             return
         if getattr(m, "target_system", None) not in (None, 0, self.conn.mav.srcSystem):
             return
@@ -428,6 +431,8 @@ class FakeVehicle:
             lat_e7=lat_e7, lon_e7=lon_e7, alt_m=float(m.z), current=0,
             autocontinue=int(m.autocontinue), mission_type=mt,
         )
+        if v.corrupt_at is not None and seq == v.corrupt_at:
+            item = replace(item, lat_e7=item.lat_e7 + 100)
         rx.items.append(item)
         rx.last_item_t = now
         if v.storage == "in_place":

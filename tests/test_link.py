@@ -1,0 +1,406 @@
+"""The ground-station link against the fake vehicle over real loopback sockets (udp, tcp).
+
+Every outcome is either success with exactly the uploaded content on the vehicle, or a
+LinkError that names what failed; never success with different content.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from stealthplan import link
+from stealthplan.errors import InputError, LinkError
+from stealthplan.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    MAV_CMD_NAV_RALLY_POINT,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_MISSION_TYPE_RALLY,
+    Mission,
+    MissionItem,
+    deg_to_e7,
+)
+from stealthplan.vehicle import FakeVehicle, FaultScript, load_script, parse_script
+
+FIXTURES = Path(__file__).resolve().parent.parent / "sitl_fixtures"
+
+# Short protocol timeouts keep the suite fast; the vehicle re-requests as ArduPilot does,
+# only quicker.
+FAST = {"item_timeout_s": 0.08, "count_timeout_s": 0.3, "retries": 5}
+
+
+def fast_vehicle(script: FaultScript) -> FaultScript:
+    return replace(script, vehicle=replace(script.vehicle, rerequest_s=0.3, give_up_s=3.0))
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def make_items(n: int, *, lat0: float = 36.52, lon0: float = -84.38) -> list[MissionItem]:
+    """An ArduPilot-layout mission: home, takeoff, change speed, waypoints, RTL."""
+    out = [
+        MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL,
+                    lat_e7=deg_to_e7(lat0), lon_e7=deg_to_e7(lon0), alt_m=312.5),
+        MissionItem(seq=1, command=MAV_CMD_NAV_TAKEOFF, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    param1=12.0, alt_m=80.0),
+        MissionItem(seq=2, command=MAV_CMD_DO_CHANGE_SPEED, frame=MAV_FRAME_MISSION,
+                    param1=0.0, param2=25.0, param3=-1.0),
+    ]
+    for i in range(3, n - 1):
+        out.append(MissionItem(
+            seq=i, command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            lat_e7=deg_to_e7(lat0 + 0.0013 * i), lon_e7=deg_to_e7(lon0 + 0.00091 * i * (-1) ** i),
+            alt_m=80.0 + 0.37 * i, param2=0.1 * i,
+        ))
+    out.append(MissionItem(seq=n - 1, command=MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                           frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT))
+    return out[:n]
+
+
+def fence_items() -> list[MissionItem]:
+    pts = [(36.50, -84.40), (36.50, -84.30), (36.60, -84.30), (36.60, -84.40)]
+    return [MissionItem(seq=i, command=MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                        frame=MAV_FRAME_GLOBAL_INT, param1=4.0, lat_e7=deg_to_e7(a),
+                        lon_e7=deg_to_e7(b), mission_type=MAV_MISSION_TYPE_FENCE)
+            for i, (a, b) in enumerate(pts)]
+
+
+def rally_items() -> list[MissionItem]:
+    return [MissionItem(seq=0, command=MAV_CMD_NAV_RALLY_POINT,
+                        frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat_e7=deg_to_e7(36.55),
+                        lon_e7=deg_to_e7(-84.35), alt_m=120.0,
+                        mission_type=MAV_MISSION_TYPE_RALLY)]
+
+
+def assert_holds_exactly(vehicle: FakeVehicle, items: list[MissionItem], mtype: int) -> None:
+    held = vehicle.mission(mtype)
+    assert len(held) == len(items)
+    for a, b in zip(items, held, strict=True):
+        assert (a.command, a.frame, a.lat_e7, a.lon_e7, a.autocontinue) == (
+            b.command, b.frame, b.lat_e7, b.lon_e7, b.autocontinue)
+        assert abs(a.alt_m - b.alt_m) < 1e-4
+        for p in ("param1", "param2", "param3", "param4"):
+            assert abs(getattr(a, p) - getattr(b, p)) < 1e-5
+
+
+@pytest.fixture
+def udp_vehicle():
+    started: list[FakeVehicle] = []
+
+    def make(script: FaultScript | None = None, **kw: object) -> tuple[FakeVehicle, str]:
+        port = free_port()
+        v = FakeVehicle(f"udpin:127.0.0.1:{port}",
+                        script=fast_vehicle(script or FaultScript()), **kw).start()
+        started.append(v)
+        return v, f"udpout:127.0.0.1:{port}"
+
+    yield make
+    for v in started:
+        v.stop()
+
+
+# ------------------------------------------------------------------ end to end
+
+
+def test_upload_mission_fence_rally_verify_download_udp(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle()
+    items = make_items(30)
+    mission = Mission(items=tuple(items), fence=tuple(fence_items()), rally=tuple(rally_items()))
+    seen: list[tuple[int, int]] = []
+    report = link.upload_mission(url, mission, progress=lambda s, n: seen.append((s, n)), **FAST)
+    assert [r.mission_type for r in report.results] == [0, 1, 2]
+    assert all(r.verified for r in report.results)
+    assert report.items == 35
+    assert seen[-1] == (35, 35) and all(n == 35 for _, n in seen)
+    assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
+    assert_holds_exactly(vehicle, fence_items(), MAV_MISSION_TYPE_FENCE)
+    assert_holds_exactly(vehicle, rally_items(), MAV_MISSION_TYPE_RALLY)
+    with link.connect(url, timeout_s=5) as conn:
+        assert (conn.target_system, conn.target_component) == (1, 1)
+        assert conn.vehicle_heartbeat.type == 1  # MAV_TYPE_FIXED_WING
+        got = link.download(conn, **FAST)
+        assert link.compare_items(items, got) is None
+        assert [it.seq for it in got] == list(range(30))
+        link.clear(conn, MAV_MISSION_TYPE_FENCE)
+        assert vehicle.mission(MAV_MISSION_TYPE_FENCE) == []
+        assert link.download(conn, mission_type=MAV_MISSION_TYPE_FENCE, **FAST) == []
+        link.set_current(conn, 4)
+        assert vehicle.current_seq == 4
+
+
+def test_upload_over_tcp() -> None:
+    port = free_port(socket.SOCK_STREAM)
+    with FakeVehicle(f"tcpin:127.0.0.1:{port}", script=fast_vehicle(FaultScript())) as vehicle:
+        items = make_items(12)
+        with link.connect(f"tcp:127.0.0.1:{port}", timeout_s=5) as conn:
+            result = link.upload(conn, items, **FAST)
+        assert result.verified and result.count == 12 and result.requests == 12
+        assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
+
+
+def test_empty_upload_clears(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle()
+    with link.connect(url, timeout_s=5) as conn:
+        link.upload(conn, make_items(6), **FAST)
+        assert len(vehicle.mission()) == 6
+        link.upload(conn, [], **FAST)
+    assert vehicle.mission() == []
+
+
+def test_connect_times_out_without_vehicle() -> None:
+    with pytest.raises(LinkError) as err:
+        link.connect(f"udpout:127.0.0.1:{free_port()}", timeout_s=0.5)
+    assert err.value.stage == "connect" and err.value.result == "timeout"
+    assert "heartbeat" in str(err.value)
+
+
+def test_explicit_target_ids_are_used(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle()
+    with pytest.raises(LinkError):
+        link.connect(url, timeout_s=0.5, target_system=7)  # nobody is system 7
+    with link.connect(url, timeout_s=5, target_system=1, target_component=1) as conn:
+        link.upload(conn, make_items(5), **FAST)
+    assert len(vehicle.mission()) == 5
+
+
+# ------------------------------------------------------------------ fault matrix
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_lossy_link_gives_exact_mission_or_clear_error(udp_vehicle, seed: int) -> None:
+    script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=seed)
+    vehicle, url = udp_vehicle(script)
+    items = make_items(25)
+    with link.connect(url, timeout_s=10) as conn:
+        try:
+            result = link.upload(conn, items, **FAST)
+        except LinkError as exc:  # allowed, but it must say what happened
+            assert exc.stage and exc.result and str(exc)
+            return
+    assert result.verified
+    assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
+    assert vehicle._in.dropped + vehicle._out.dropped > 0  # the faults were really there
+
+
+NACK_CODES = [c for c in range(1, 16) if c not in (4, 13)]
+
+
+@pytest.mark.parametrize("code", NACK_CODES)
+def test_each_nack_code_is_fatal_and_named(udp_vehicle, code: int) -> None:
+    script = parse_script({"vehicle": {"nack_at": 4, "nack_code": code}})
+    vehicle, url = udp_vehicle(script)
+    previous = make_items(6, lat0=35.0)
+    with link.connect(url, timeout_s=5) as conn:
+        vehicle.script = FaultScript()  # let the first upload through
+        link.upload(conn, previous, **FAST)
+        vehicle.script = fast_vehicle(script)
+        with pytest.raises(LinkError) as err:
+            link.upload(conn, make_items(10), **FAST)
+    name = link.result_name(code)
+    assert err.value.result == name
+    assert err.value.seq == 4 and err.value.stage == "item"
+    assert name in str(err.value) and "item 4" in str(err.value)
+    assert "previous mission" in str(err.value)
+    assert_holds_exactly(vehicle, previous, MAV_MISSION_TYPE_MISSION)
+
+
+def test_scripted_invalid_sequence_nack_does_not_pass_as_success(udp_vehicle) -> None:
+    # A vehicle that answers INVALID_SEQUENCE and then drops the transfer: the GCS goes on
+    # (ArduPilot sends that code mid-transfer) but must not report success.
+    vehicle, url = udp_vehicle(parse_script({"vehicle": {"nack_at": 3, "nack_code": 13}}))
+    with link.connect(url, timeout_s=5) as conn, pytest.raises(LinkError) as err:
+        link.upload(conn, make_items(8), **FAST)
+    assert err.value.seq == 3
+    assert vehicle.mission() == []
+
+
+def test_nack_fixture_names_code_and_item(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle(load_script(FIXTURES / "nack_param1.toml"))
+    with pytest.raises(LinkError) as err:
+        link.upload_mission(url, Mission(items=tuple(make_items(12))), **FAST)
+    msg = str(err.value)
+    assert "vehicle rejected mission item 7 (MAV_MISSION_INVALID_PARAM1)" in msg
+    assert "read back, the vehicle holds 0 mission items" in msg
+
+
+def test_no_space(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle(load_script(FIXTURES / "no_space.toml"))
+    with link.connect(url, timeout_s=5) as conn:
+        link.upload(conn, make_items(50), **FAST)  # exactly at the limit
+        with pytest.raises(LinkError) as err:
+            link.upload(conn, make_items(51), **FAST)
+    assert err.value.result == "MAV_MISSION_NO_SPACE" and err.value.stage == "count"
+    assert "no space for 51" in str(err.value)
+    assert len(vehicle.mission()) == 50
+
+
+def test_reboot_mid_transfer_reports_what_vehicle_holds(udp_vehicle) -> None:
+    script = load_script(FIXTURES / "reboot_40.toml")
+    script = replace(script, vehicle=replace(script.vehicle, reboot_at=8, reboot_s=0.3))
+    vehicle, url = udp_vehicle(script)
+    with link.connect(url, timeout_s=5) as conn:
+        time.sleep(1.3)  # a vehicle that has been up a while (boot time > 1 s)
+        with pytest.raises(LinkError) as err:
+            link.upload_mission(conn, Mission(items=tuple(make_items(15))), **FAST)
+    msg = str(err.value)
+    assert vehicle.reboots == 1
+    assert "rebooted" in msg and "item 8" in msg
+    assert "the vehicle holds 0 mission items" in msg
+    assert vehicle.mission() == []
+
+
+def test_reboot_with_in_place_storage_and_clear_on_failure(udp_vehicle) -> None:
+    script = parse_script({"vehicle": {"storage": "in_place", "nack_at": 5,
+                                       "nack_code": "MAV_MISSION_INVALID_PARAM7"}})
+    vehicle, url = udp_vehicle(script)
+    with link.connect(url, timeout_s=5) as conn:
+        with pytest.raises(LinkError) as err:
+            link.upload_mission(conn, Mission(items=tuple(make_items(9))), **FAST)
+        # In-place storage kept the 5 items before the rejected one: the read-back says so
+        # instead of the protocol's promise that the previous mission is kept.
+        assert "the vehicle holds 5 mission items" in str(err.value)
+        assert len(vehicle.mission()) == 5
+        with pytest.raises(LinkError) as err2:
+            link.upload_mission(conn, Mission(items=tuple(make_items(9))),
+                                clear_on_failure=True, **FAST)
+    assert "cleared the mission, then read back, the vehicle holds 0 mission items" in str(
+        err2.value)
+    assert vehicle.mission() == []
+
+
+def test_legacy_mission_request(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle(load_script(FIXTURES / "legacy_requests.toml"))
+    items = make_items(20)
+    with link.connect(url, timeout_s=5) as conn:
+        result = link.upload(conn, items, **FAST)
+    assert result.verified and result.requests >= 20
+    assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
+
+
+def test_silent_vehicle_times_out_and_heartbeats_keep_going(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle(load_script(FIXTURES / "silent.toml"))
+    with link.connect(url, timeout_s=5) as conn:
+        before = vehicle.gcs_heartbeats
+        t0 = time.monotonic()
+        with pytest.raises(LinkError) as err:
+            link.upload(conn, make_items(5), count_timeout_s=0.5, retries=4)
+        elapsed = time.monotonic() - t0
+    assert err.value.stage == "count" and err.value.result == "timeout"
+    assert "no answer to MISSION_COUNT after 4 retries" in str(err.value)
+    # about 2.5 s of transfer: GCS heartbeats went on at 1 Hz meanwhile
+    assert vehicle.gcs_heartbeats - before >= int(elapsed) - 1 >= 1
+
+
+def test_overall_timeout_bounds_upload(udp_vehicle) -> None:
+    script = parse_script({"link": {"drop": 0.5}, "seed": 5})
+    vehicle, url = udp_vehicle(script)
+    with link.connect(url, timeout_s=10) as conn:
+        t0 = time.monotonic()
+        with pytest.raises(LinkError) as err:
+            link.upload(conn, make_items(200), timeout_s=1.0, **FAST)
+        assert time.monotonic() - t0 < 5.0
+    assert err.value.result == "timeout"
+    assert "timed out after 1 s" in str(err.value) or "retries" in str(err.value)
+
+
+def test_verify_catches_what_the_ack_hides(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle(load_script(FIXTURES / "corrupt_storage.toml"))
+    items = make_items(8)
+    with link.connect(url, timeout_s=5) as conn:
+        with pytest.raises(LinkError) as err:
+            link.upload(conn, items, **FAST)
+        assert err.value.stage == "verify" and err.value.result == "mismatch"
+        assert err.value.seq == 3 and "lat_e7" in str(err.value)
+        # --no-verify trusts the ACK, which is all it promises
+        assert not link.upload(conn, items, verify=False, **FAST).verified
+
+
+# ------------------------------------------------------------------ comparison rules
+
+
+def _wp(**kw: object) -> MissionItem:
+    base = dict(seq=1, command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                lat_e7=365200000, lon_e7=-843800000, alt_m=100.0, param2=2.5)
+    base.update(kw)
+    return MissionItem(**base)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("a,b", [(MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT),
+                                 (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT),
+                                 (MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)])
+def test_equivalent_frames_match(a: int, b: int) -> None:
+    assert link.item_difference(_wp(frame=a), _wp(frame=b)) is None
+
+
+def test_tolerances() -> None:
+    ref = _wp()
+    assert link.item_difference(ref, _wp(frame=MAV_FRAME_GLOBAL_INT)) is not None
+    assert link.item_difference(ref, _wp(lat_e7=365200001)) is None
+    assert "lat_e7" in (link.item_difference(ref, _wp(lat_e7=365200002)) or "")
+    assert "lon_e7" in (link.item_difference(ref, _wp(lon_e7=-843800002)) or "")
+    assert link.item_difference(ref, _wp(alt_m=100.009)) is None
+    assert "altitude" in (link.item_difference(ref, _wp(alt_m=100.02)) or "")
+    assert link.item_difference(_wp(param2=0.1), _wp(param2=float.fromhex("0x1.99999ap-4")))\
+        is None  # the same float32
+    assert "param2" in (link.item_difference(ref, _wp(param2=2.5001)) or "")
+    assert "command" in (link.item_difference(ref, _wp(command=17)) or "")
+    assert link.compare_items([ref], [ref, ref]) == (1, "the vehicle holds 2 items, the file has 1")
+
+
+# ------------------------------------------------------------------ fault scripts
+
+
+def test_fixture_scripts_all_load() -> None:
+    names = sorted(p.stem for p in FIXTURES.glob("*.toml"))
+    assert {"lossy_20", "nack_param1", "no_space", "reboot_40", "legacy_requests",
+            "silent"} <= set(names)
+    for p in FIXTURES.glob("*.toml"):
+        assert load_script(p).name == p.stem
+    assert load_script(FIXTURES / "nack_param1.toml").vehicle.nack_code == 6
+
+
+@pytest.mark.parametrize("text,key", [
+    ("[link]\ndrop = 1.5\n", "link.drop"),
+    ("[link]\nloss = 0.1\n", "link.loss"),
+    ("[to_vehicle]\nduplicate = 'x'\n", "to_vehicle.duplicate"),
+    ("[vehicle]\nnack_code = 'MAV_MISSION_BOGUS'\n", "vehicle.nack_code"),
+    ("[vehicle]\nnack_at = -1\n", "vehicle.nack_at"),
+    ("[vehicle]\nstorage = 'ram'\n", "vehicle.storage"),
+    ("[vehicle]\nsilent = 1\n", "vehicle.silent"),
+    ("colour = 'red'\n", "colour"),
+])
+def test_bad_scripts_name_file_and_key(tmp_path: Path, text: str, key: str) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(InputError) as err:
+        load_script(p)
+    assert err.value.file == str(p) and err.value.key == key
+    assert str(err.value).startswith(f"{p}: {key}: ")
+
+
+def test_unreadable_script(tmp_path: Path) -> None:
+    with pytest.raises(InputError) as err:
+        load_script(tmp_path / "missing.toml")
+    assert err.value.file == str(tmp_path / "missing.toml")
+    (tmp_path / "x.toml").write_text("seed = = 3")
+    with pytest.raises(InputError):
+        load_script(tmp_path / "x.toml")
