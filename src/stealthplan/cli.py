@@ -11,6 +11,7 @@ import contextlib
 import json
 import os
 import shutil
+import signal
 import sys
 import tempfile
 import threading
@@ -294,10 +295,18 @@ COMMANDS: dict[str, Callable[[argparse.Namespace, Console], int]] = {
 }
 
 
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``stealthplan`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM (a killed job) unwinds like Ctrl-C, so atomic outputs are cleaned up
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     con = Console(quiet=args.quiet, verbose=args.verbose)
     handler = COMMANDS.get(args.command) or getattr(args, "handler", None)
     assert handler is not None
@@ -313,6 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         con.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

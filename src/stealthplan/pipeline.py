@@ -219,10 +219,10 @@ def run_search(world: World, *, w: float | None = None, plain_astar: bool = Fals
 
 
 def grid_path_exposure(world: World, path: GridPath) -> float:
-    """Exposure (eq. 9) along the grid path's cell-centre polyline, integrated at <= 1/4 cell."""
-    from .exposure import polyline_exposure
+    """Exposure (eq. 9) along the grid path's cell-centre polyline."""
+    from .trajectory import exposure
 
-    return polyline_exposure(path.xy_m, world.risk, step_m=world.terrain.cell_size_m / 4)
+    return exposure(path.xy_m, world.risk)
 
 
 @dataclass(frozen=True)
@@ -248,3 +248,117 @@ def sweep(scenario: Scenario, ws: Sequence[float], *, max_memory_bytes: int | No
         rows.append(SweepRow(w=w, explored_nodes=path.explored_nodes, path_cost=path.path_cost,
                              exposure=grid_path_exposure(world, path), length_m=path.length_m))
     return rows
+
+
+def _grid_route(world: World, path: GridPath) -> FloatArray:
+    """The grid path's polyline with its ends moved from cell centres to the exact start and
+    goal (each lies inside its end cell, so the end segments stay in passable cells)."""
+    xy = np.array(path.xy_m, dtype=np.float64)
+    xy[0] = world.start_xy_m
+    xy[-1] = world.goal_xy_m
+    if len(xy) == 1:
+        xy = np.vstack([xy, xy])
+        xy[-1] = world.goal_xy_m
+    return xy
+
+
+def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
+                 on_stage: StageCallback | None = None) -> PlanResult:
+    """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
+    flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
+    from .fence import high_risk_polygons
+    from .mission import (
+        MissionSettings,
+        acceptance_radii,
+        build_mission,
+        sample_waypoints,
+    )
+    from .rcs import read_rcs_csv
+    from .trajectory import FlightLimits, check_flyable, plan_trajectory
+
+    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+    timings = dict(world.timings_s)
+    f = scenario.flight
+    with _stage("search", timings, on_stage):
+        path = run_search(world)
+    limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
+                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    with _stage("trajectory", timings, on_stage):
+        rcs = None
+        if scenario.aircraft.rcs_table is not None:
+            rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
+        traj, trep = plan_trajectory(
+            _grid_route(world, path), terrain=world.terrain, risk=world.risk,
+            passable=world.passable, limits=limits, rcs=rcs,
+            risk_weight=scenario.search.risk_weight)
+    with _stage("export", timings, on_stage):
+        m = scenario.mission
+        terrain = world.terrain
+
+        def segment_ok(a: FloatArray, b: FloatArray) -> bool:
+            return not check_flyable(np.vstack([a, b]), terrain=terrain, risk=world.risk,
+                                     passable=world.passable, limits=limits, check_turn=False)
+
+        step = min(1.0, m.tolerance_m / 4.0)
+        dense = traj.sample(step)
+        wps = sample_waypoints(dense, tolerance_m=m.tolerance_m, max_spacing_m=m.max_spacing_m,
+                               segment_ok=segment_ok)
+        radii = acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m)
+        frame = terrain.frame
+        lat, lon = frame.to_wgs84(wps[:, 0], wps[:, 1])
+        home_lat, home_lon = frame.point_to_wgs84(*world.start_xy_m)
+        home_ground = float(terrain.sample(*world.start_xy_m))
+        fences_xy: list[FloatArray] = []
+        fences_ll: list[FloatArray] = []
+        if m.fence and world.risk.high_risk.any():
+            fences_xy = high_risk_polygons(world.risk.high_risk, terrain.cell_size_m)
+            for poly in fences_xy:
+                pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
+                fences_ll.append(np.column_stack([pl, po]))
+        settings = MissionSettings(
+            altitude_frame=f.altitude_frame, threshold_m=f.threshold_altitude_m,
+            terrain_agl_m=f.terrain_agl_m, speed_mps=f.speed_mps, end=m.end,
+            autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
+        mission = build_mission(
+            np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
+            home_ground_m=home_ground, waypoint_ground_m=terrain.sample(wps[:, 0], wps[:, 1]),
+            acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
+    report = build_report(world, path, trep, mission, wps, timings)
+    return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
+                      mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
+                      report=report)
+
+
+def _json_float(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def build_report(world: World, path: GridPath, trep: Any, mission: Any, wps: FloatArray,
+                 timings: dict[str, float]) -> dict[str, Any]:
+    """report.json (SPEC section 5)."""
+    from .mission import MAV_CMD_NAV_WAYPOINT
+
+    sc = world.scenario
+    nav = [it for it in mission.items if it.command == MAV_CMD_NAV_WAYPOINT]
+    t = trep.as_dict()
+    legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
+    return {
+        "scenario": sc.name,
+        "search": {
+            "w": sc.search.w, "explored_nodes": int(path.explored_nodes),
+            "path_cost": _json_float(path.path_cost), "path_length_m": _json_float(path.length_m),
+            "cells": int(len(path.cells)), "grid_shape": list(world.terrain.shape),
+            "cell_size_m": world.terrain.cell_size_m,
+            "passable_cells": int(world.passable.sum()),
+            "high_risk_cells": int(world.risk.high_risk.sum()),
+        },
+        "trajectory": t,
+        "mission": {
+            "items": len(mission.items), "waypoints": len(nav),
+            "frame": int(nav[0].frame) if nav else None,
+            "altitude_m": float(nav[0].alt_m) if nav else None,
+            "autopilot": mission.autopilot, "fence_items": len(mission.fence),
+            "max_leg_m": float(legs.max()), "tolerance_m": sc.mission.tolerance_m,
+        },
+        "timings_s": {k: round(v, 4) for k, v in timings.items()},
+    }

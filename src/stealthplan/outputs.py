@@ -1,0 +1,92 @@
+"""Writing a plan's files (SPEC section 4) into a directory (the CLI makes it atomic)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .pipeline import PlanResult
+
+
+def fields_arrays(result: PlanResult) -> dict[str, Any]:
+    """The arrays of fields.npz, named as SPEC section 4 names them."""
+    w = result.world
+    n = len(w.risk.radars)
+    rows, cols = w.terrain.shape
+    visible = np.zeros((n, rows, cols), dtype=bool)
+    for i in range(n):
+        visible[i] = w.risk.visible(i)
+    return {
+        "elevation_m": w.terrain.elevation_m,
+        "flyable": w.flyable,
+        "rho": w.risk.rho,
+        "visible": visible,
+        "transform": np.array(w.terrain.transform, dtype=np.float64),
+        "crs_wkt": np.array(w.terrain.frame.crs_wkt),
+    }
+
+
+def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = False,
+                       plot: bool = True, kml: bool = False) -> list[Path]:
+    """Write mission.waypoints, mission.plan, path.geojson, report.json, plot.png (and
+    fields.npz, the fence file, mission.kml when asked) into ``out``; returns the paths."""
+    from .formats import geojson, plan, waypoints
+
+    w = result.world
+    frame = w.terrain.frame
+    written: list[Path] = []
+    p = out / "mission.waypoints"
+    waypoints.write(p, result.mission)
+    written.append(p)
+    if result.mission.fence:
+        p = out / "mission.fence.waypoints"
+        waypoints.write_fence(p, result.mission)
+        written.append(p)
+    p = out / "mission.plan"
+    plan.write(p, result.mission)
+    written.append(p)
+
+    spline_xy = result.trajectory.sample(max(w.terrain.cell_size_m / 4.0, 1.0))
+    p = out / "path.geojson"
+    geojson.write_plan_geojson(
+        p, frame=frame, grid_path_xy_m=result.grid_path.xy_m, spline_xy_m=spline_xy,
+        waypoints_xy_m=result.waypoints_xy_m, mission=result.mission,
+        start_xy_m=w.start_xy_m, goal_xy_m=w.goal_xy_m, radars=w.risk.radars,
+        high_risk_polygons_xy_m=_outline_polygons(result))
+    written.append(p)
+
+    p = out / "report.json"
+    p.write_text(json.dumps(result.report, indent=2, allow_nan=False) + "\n")
+    written.append(p)
+    if plot:
+        from .plot import plot_plan
+
+        p = out / "plot.png"
+        plot_plan(p, world=w, grid_xy_m=result.grid_path.xy_m, spline_xy_m=spline_xy,
+                  waypoints_xy_m=result.waypoints_xy_m)
+        written.append(p)
+    if save_fields:
+        p = out / "fields.npz"
+        np.savez_compressed(p, **fields_arrays(result))
+        written.append(p)
+    if kml:
+        from .formats import kml as kml_format
+
+        p = out / "mission.kml"
+        kml_format.write(p, result.mission, name=w.scenario.name)
+        written.append(p)
+    return written
+
+
+def _outline_polygons(result: PlanResult) -> list[np.ndarray]:
+    if result.fence_polygons_xy_m:
+        return result.fence_polygons_xy_m
+    hr = result.world.risk.high_risk
+    if not hr.any():
+        return []
+    from .fence import high_risk_polygons
+
+    return high_risk_polygons(hr, result.world.terrain.cell_size_m)

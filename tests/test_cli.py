@@ -1,0 +1,179 @@
+"""The CLI end to end on small scenarios: files of SPEC section 4, report keys, atomicity."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavwp
+
+from conftest import BASE_SCENARIO
+
+RADARS = """
+[[radar]]
+name = "west"
+x_m = 900.0
+y_m = 2100.0
+height_agl_m = 15.0
+detection_range_m = 500.0
+
+[[radar]]
+name = "south"
+x_m = 2000.0
+y_m = 1000.0
+height_agl_m = 15.0
+detection_range_m = 450.0
+"""
+
+REPORT_KEYS = {
+    "search": {"w", "explored_nodes", "path_cost", "path_length_m"},
+    "trajectory": {"length_m", "exposure", "straight_line_exposure", "min_turn_radius_m",
+                   "required_turn_radius_m", "max_terrain_under_path_m", "intrudes_high_risk"},
+    "mission": {"items", "frame", "altitude_m"},
+    "timings_s": {"terrain", "risk", "search", "trajectory", "export"},
+}
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    from stealthplan.cli import main
+
+    d = tmp_path_factory.mktemp("plan")
+    sc = d / "s.toml"
+    sc.write_text(BASE_SCENARIO + RADARS)
+    out = d / "out"
+    assert main(["plan", str(sc), "--out", str(out), "--save-fields", "-q"]) == 0
+    return sc, out
+
+
+def test_plan_writes_every_file(planned: tuple[Path, Path]) -> None:
+    _, out = planned
+    names = {p.name for p in out.iterdir()}
+    assert {"mission.waypoints", "mission.plan", "path.geojson", "report.json", "plot.png",
+            "fields.npz"} <= names
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".out.")]
+
+
+def test_report_has_spec_keys(planned: tuple[Path, Path]) -> None:
+    _, out = planned
+    report = json.loads((out / "report.json").read_text())
+    assert report["scenario"] == "t"
+    for part, keys in REPORT_KEYS.items():
+        assert keys <= set(report[part]), (part, keys - set(report[part]))
+    t = report["trajectory"]
+    assert t["intrudes_high_risk"] is False
+    assert t["max_terrain_under_path_m"] <= 560.0 - 20.0 + 1e-6
+    assert report["search"]["explored_nodes"] > 0
+
+
+def test_waypoints_load_in_pymavlink(planned: tuple[Path, Path]) -> None:
+    _, out = planned
+    report = json.loads((out / "report.json").read_text())
+    loader = mavwp.MAVWPLoader()
+    n = loader.load(str(out / "mission.waypoints"))
+    assert n == report["mission"]["items"]
+    home = loader.wp(0)
+    assert home.seq == 0 and abs(home.x - 36.5) < 0.1
+    nav = [loader.wp(i) for i in range(n) if loader.wp(i).command == 16]
+    assert nav and all(w.frame == 0 and w.z == pytest.approx(560.0) for w in nav)
+
+
+def test_fields_npz_matches_spec(planned: tuple[Path, Path]) -> None:
+    _, out = planned
+    with np.load(out / "fields.npz") as f:
+        assert set(f.files) == {"elevation_m", "flyable", "rho", "visible", "transform",
+                                "crs_wkt"}
+        rows, cols = f["elevation_m"].shape
+        assert (rows, cols) == (60, 60)
+        assert f["visible"].shape == (2, rows, cols) and f["visible"].dtype == bool
+        assert f["flyable"].shape == (rows, cols)
+        assert tuple(f["transform"]) == (0.0, 50.0, 0.0, 3000.0, 0.0, -50.0)
+        assert "PROJCRS" in str(f["crs_wkt"]) or "PROJCS" in str(f["crs_wkt"])
+
+
+def test_geojson_is_rfc7946(planned: tuple[Path, Path]) -> None:
+    _, out = planned
+    gj = json.loads((out / "path.geojson").read_text())
+    assert gj["type"] == "FeatureCollection"
+    coords = [c for f in gj["features"] if f["geometry"]["type"] == "LineString"
+              for c in f["geometry"]["coordinates"]]
+    assert coords
+    lon, lat = np.array(coords)[:, 0], np.array(coords)[:, 1]
+    assert np.all((lon > -84.5) & (lon < -84.3)) and np.all((lat > 36.45) & (lat < 36.6))
+
+
+def test_sweep_formats(write_scenario, run_cli) -> None:
+    sc = write_scenario(BASE_SCENARIO + RADARS)
+    code, out, _ = run_cli("sweep", sc, "--w", "0,0.5,1", "--format", "json")
+    assert code == 0
+    rows = json.loads(out)
+    assert [r["w"] for r in rows] == [None, 0.0, 0.5, 1.0]
+    assert set(rows[0]) == {"w", "explored_nodes", "path_cost", "exposure", "length_m"}
+    # w = 1 is the optimum of the graph: no row is cheaper
+    assert rows[-1]["path_cost"] <= min(r["path_cost"] for r in rows) + 1e-9
+    code, out, _ = run_cli("sweep", sc, "--w", "0.2", "--format", "csv")
+    assert code == 0 and out.splitlines()[0] == "w,explored_nodes,path_cost,exposure,length_m"
+    code, out, _ = run_cli("sweep", sc, "--w", "0.2")
+    assert code == 0 and "w is not used" in out
+
+
+def test_failed_plan_leaves_existing_output_untouched(write_scenario, run_cli,
+                                                      tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("old")
+    # the goal sits on a radar: exit 2, naming the radar
+    bad = BASE_SCENARIO.replace("x_m = 2700.0\ny_m = 2700.0", "x_m = 900.0\ny_m = 2100.0")
+    code, _, err = run_cli("plan", write_scenario(bad + RADARS), "--out", out)
+    assert code == 2 and "goal" in err and "'west'" in err
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "scenario.toml"]
+
+
+def test_no_path_exit_3(write_scenario, run_cli, tmp_path: Path) -> None:
+    # a wall of radars across the map: the goal is unreachable
+    wall = "".join(f"\n[[radar]]\nx_m = {x:.1f}\ny_m = 1500.0\ndetection_range_m = 350.0\n"
+                   f"masking = false\n" for x in np.arange(0.0, 3001.0, 250.0))
+    code, _, err = run_cli("plan", write_scenario(BASE_SCENARIO + wall), "--out",
+                           tmp_path / "o")
+    assert code == 3, err
+    assert "stealthplan: error:" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_replanning_replaces_output(write_scenario, run_cli, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "stale.txt").write_text("x")
+    code, _, err = run_cli("plan", write_scenario(BASE_SCENARIO), "--out", out, "--no-plot")
+    assert code == 0, err
+    assert "stale.txt" not in {p.name for p in out.iterdir()}
+    assert (out / "mission.plan").is_file()
+
+
+@pytest.mark.slow
+def test_sigint_mid_plan_leaves_nothing(tmp_path: Path) -> None:
+    big = BASE_SCENARIO.replace("size = [60, 60]", "size = [1500, 1500]").replace(
+        "cell_size_m = 50.0", "cell_size_m = 2.0")
+    sc = tmp_path / "big.toml"
+    sc.write_text(big + RADARS.replace("detection_range_m = 500.0", "detection_range_m = 50.0")
+                  .replace("detection_range_m = 450.0", "detection_range_m = 40.0"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "stealthplan.cli", "plan", str(sc), "--out",
+                             str(out)], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    time.sleep(2.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    if proc.returncode == 0:  # finished before the signal: nothing to test on this machine
+        pytest.fail("plan finished before SIGINT; make the scenario larger")
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
