@@ -64,51 +64,135 @@ class GridPath:
 # compiled kernel
 
 
-@njit(cache=True, nogil=True)
-def _sift_up(hk, hs, hn, i, k, s, v):  # type: ignore[no-untyped-def]
+# Heap entries are (f, tie): tie = (insertion counter << _NODE_BITS) | node, so comparing ties
+# compares insertion order, and the node rides along in the same int64.
+_NODE_BITS = 30
+_NODE_MASK = (1 << _NODE_BITS) - 1
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _sift_up(hk, ht, i, k, t):  # type: ignore[no-untyped-def]
     while i > 0:
         p = (i - 1) >> 2
         pk = hk[p]
-        if k < pk or (k == pk and s < hs[p]):
+        if k < pk or (k == pk and t < ht[p]):
             hk[i] = pk
-            hs[i] = hs[p]
-            hn[i] = hn[p]
+            ht[i] = ht[p]
             i = p
         else:
             break
     hk[i] = k
-    hs[i] = s
-    hn[i] = v
+    ht[i] = t
 
 
-@njit(cache=True, nogil=True)
-def _sift_down(hk, hs, hn, size, k, s, v):  # type: ignore[no-untyped-def]
-    # Place (k, s, v) starting from the root hole of a heap of `size` entries.
+@njit(cache=True, nogil=True, inline="always")
+def _pop_root(hk, ht, size):  # type: ignore[no-untyped-def]
+    # Remove the root of a 4-ary heap that now holds `size` entries plus the last one at
+    # index `size`: walk the hole down to a leaf along the smallest children, then sift the
+    # last entry up from there (Floyd's bottom-up variant: fewer comparisons, as the last
+    # entry almost always belongs near the bottom).
     i = 0
     while True:
         c = 4 * i + 1
-        if c >= size:
-            break
-        m = c
-        mk = hk[c]
-        ms = hs[c]
-        end = min(c + 4, size)
-        for j in range(c + 1, end):
-            jk = hk[j]
-            if jk < mk or (jk == mk and hs[j] < ms):
-                m = j
-                mk = jk
-                ms = hs[j]
-        if mk < k or (mk == k and ms < s):
-            hk[i] = mk
-            hs[i] = ms
-            hn[i] = hn[m]
-            i = m
+        if c + 3 < size:
+            m = c
+            mk = hk[c]
+            mt = ht[c]
+            for j in range(c + 1, c + 4):
+                jk = hk[j]
+                if jk < mk or (jk == mk and ht[j] < mt):
+                    m = j
+                    mk = jk
+                    mt = ht[j]
+        elif c < size:
+            m = c
+            mk = hk[c]
+            mt = ht[c]
+            for j in range(c + 1, size):
+                jk = hk[j]
+                if jk < mk or (jk == mk and ht[j] < mt):
+                    m = j
+                    mk = jk
+                    mt = ht[j]
         else:
             break
-    hk[i] = k
-    hs[i] = s
-    hn[i] = v
+        hk[i] = mk
+        ht[i] = mt
+        i = m
+    _sift_up(hk, ht, i, hk[size], ht[size])
+
+
+@njit(cache=True, nogil=True)
+def _expand(  # type: ignore[no-untyped-def]
+    g, rp, parent, hk, ht, size, seq, pc, goal, gr, gc, cell, wg, wh, node_c, lam
+):
+    """The Listing 1 loop over prepared state, until the goal is closed, the queue runs dry, or
+    the heap has no room for another node's eight pushes (the caller then grows it and calls
+    again: the heap arrays are never reassigned in here, which keeps the loop lean).
+
+    Returns (status, size, seq, explored here, g_goal): status 1 found, 0 exhausted, 2 full.
+    """
+    mask = np.int64(_NODE_MASK)
+    cap = hk.shape[0]
+    diag = cell * 1.4142135623730951
+    # Neighbour order: the four axis steps, then the diagonals (fixed: reproducible searches).
+    dr_ = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64)
+    dc_ = np.array([0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64)
+    off = dr_ * pc + dc_
+    explored = 0
+    ur = 0
+    uc = 0
+    while size > 0:
+        if size + 8 > cap:
+            return 2, size, seq, explored, np.inf
+        u = ht[0] & mask
+        size -= 1
+        if size > 0:
+            _pop_root(hk, ht, size)
+        gu = g[u]
+        if gu == -np.inf:
+            continue  # a stale entry: u was closed through a better one
+        g[u] = -np.inf
+        explored += 1
+        if u == goal:
+            return 1, size, seq, explored, gu
+        if wh != 0.0:
+            ur = u // pc
+            uc = u - ur * pc
+        ru = np.float64(rp[u])
+        for k in range(8):
+            v = u + off[k]
+            gv = g[v]
+            if not gv > gu:
+                continue  # impassable (NaN), closed (-inf), or no cheaper via u (costs > 0)
+            if k >= 4:
+                s1 = u + dc_[k]
+                s2 = u + dr_[k] * pc
+                g1 = g[s1]
+                g2 = g[s2]
+                if g1 != g1 or g2 != g2:
+                    continue  # a side cell is impassable: no corner cutting
+                mean = 35.0 * (ru + np.float64(rp[v])) + 19.0 * (
+                    np.float64(rp[s1]) + np.float64(rp[s2])
+                )
+                cost = diag * (1.0 + lam * (mean / 108.0))
+            else:
+                cost = cell * (1.0 + lam * (0.5 * (ru + np.float64(rp[v]))))
+            t = gu + cost
+            if t < gv:
+                g[v] = t
+                parent[v] = u
+                f = wg * t
+                if wh != 0.0:
+                    dr = ur + dr_[k] - gr
+                    dc = uc + dc_[k] - gc
+                    f += wh * (cell * math.sqrt(float(dr * dr + dc * dc)))
+                if node_c != 0.0:
+                    f += node_c * np.float64(rp[v])
+                _sift_up(hk, ht, size, f, (seq << _NODE_BITS) | v)
+                size += 1
+                seq += 1
+    return 0, size, seq, explored, np.inf
 
 
 @njit(cache=True, nogil=True)
@@ -116,105 +200,70 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam
 ):
     """Listing 1 on the flat grid. Returns (found, explored, g_goal, path as flat indices)."""
-    n = rows * cols
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int32)
-    closed = np.zeros(n, dtype=np.uint8)
+    # Work on a grid padded by one impassable cell all round: no bounds checks per neighbour.
+    pc = cols + 2
+    n = (rows + 2) * pc
+    # One array holds g and the node state, so the inner loop needs a single load per
+    # neighbour: NaN = impassable (every comparison fails), +inf = not reached yet,
+    # -inf = closed (never improvable), else the tentative g of an open node.
+    g = np.full(n, np.nan)
+    rp = np.zeros(n, dtype=rho.dtype)
+    for r in range(rows):
+        for c in range(cols):
+            if passable[r * cols + c]:
+                q = (r + 1) * pc + c + 1
+                g[q] = np.inf
+                rp[q] = rho[r * cols + c]
+    parent = np.empty(n, dtype=np.int32)
+    gr = goal // cols + 1
+    gc = goal % cols + 1
+    s0 = (start // cols + 1) * pc + start % cols + 1
+    g0 = gr * pc + gc
+
     cap = 4096
     hk = np.empty(cap, dtype=np.float64)
-    hs = np.empty(cap, dtype=np.int64)
-    hn = np.empty(cap, dtype=np.int32)
-    gr = goal // cols
-    gc = goal - gr * cols
-    diag = cell * 1.4142135623730951
-    # Neighbour order: the four axis steps, then the diagonals (fixed: reproducible searches).
-    dr_ = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64)
-    dc_ = np.array([0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64)
-
-    g[start] = 0.0
-    sr = start // cols
+    ht = np.empty(cap, dtype=np.int64)
+    g[s0] = 0.0
+    parent[s0] = -1
     f0 = 0.0
     if wh != 0.0:
-        f0 += wh * (cell * math.sqrt(float((sr - gr) ** 2 + (start - sr * cols - gc) ** 2)))
+        sr = s0 // pc
+        f0 += wh * (cell * math.sqrt(float((sr - gr) ** 2 + (s0 - sr * pc - gc) ** 2)))
     if node_c != 0.0:
-        f0 += node_c * np.float64(rho[start])
+        f0 += node_c * np.float64(rp[s0])
     hk[0] = f0
-    hs[0] = 0
-    hn[0] = start
+    ht[0] = s0
     size = 1
-    seq = 1
+    seq = np.int64(1)
     explored = 0
-    found = False
-    while size > 0:
-        u = np.int64(hn[0])
-        size -= 1
-        if size > 0:
-            _sift_down(hk, hs, hn, size, hk[size], hs[size], hn[size])
-        if closed[u]:
-            continue  # a stale entry: u was closed through a better one
-        closed[u] = 1
-        explored += 1
-        if u == goal:
-            found = True
+    while True:
+        status, size, seq, done, g_goal = _expand(
+            g, rp, parent, hk, ht, size, seq, pc, g0, gr, gc, cell, wg, wh, node_c, lam
+        )
+        explored += done
+        if status != 2:
             break
-        ur = u // cols
-        uc = u - ur * cols
-        gu = g[u]
-        ru = np.float64(rho[u])
-        for k in range(8):
-            vr = ur + dr_[k]
-            vc = uc + dc_[k]
-            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
-                continue
-            v = vr * cols + vc
-            if not passable[v] or closed[v]:
-                continue
-            if k >= 4:
-                s1 = ur * cols + vc
-                s2 = vr * cols + uc
-                if not passable[s1] or not passable[s2]:
-                    continue  # no corner cutting
-                rv = np.float64(rho[v])
-                mean = 35.0 * (ru + rv) + 19.0 * (np.float64(rho[s1]) + np.float64(rho[s2]))
-                cost = diag * (1.0 + lam * (mean / 108.0))
-            else:
-                cost = cell * (1.0 + lam * (0.5 * (ru + np.float64(rho[v]))))
-            t = gu + cost
-            if t < g[v]:
-                g[v] = t
-                parent[v] = u
-                f = wg * t
-                if wh != 0.0:
-                    f += wh * (cell * math.sqrt(float((vr - gr) ** 2 + (vc - gc) ** 2)))
-                if node_c != 0.0:
-                    f += node_c * np.float64(rho[v])
-                if size == cap:
-                    cap *= 2
-                    nk = np.empty(cap, dtype=np.float64)
-                    ns = np.empty(cap, dtype=np.int64)
-                    nn = np.empty(cap, dtype=np.int32)
-                    nk[:size] = hk[:size]
-                    ns[:size] = hs[:size]
-                    nn[:size] = hn[:size]
-                    hk = nk
-                    hs = ns
-                    hn = nn
-                _sift_up(hk, hs, hn, size, f, seq, np.int32(v))
-                size += 1
-                seq += 1
-    if not found:
+        cap *= 2
+        nk = np.empty(cap, dtype=np.float64)
+        nt = np.empty(cap, dtype=np.int64)
+        nk[:size] = hk[:size]
+        nt[:size] = ht[:size]
+        hk = nk
+        ht = nt
+    if status == 0:
         return False, explored, np.inf, np.empty(0, dtype=np.int64)
     m = 1
-    p = goal
-    while p != start:
+    p = g0
+    while p != s0:
         p = np.int64(parent[p])
         m += 1
     path = np.empty(m, dtype=np.int64)
-    p = goal
+    p = g0
     for i in range(m - 1, -1, -1):
-        path[i] = p
+        # back to the caller's unpadded flat index
+        path[i] = (p // pc - 1) * cols + (p % pc - 1)
         p = np.int64(parent[p])
-    return True, explored, g[goal], path
+    return True, explored, g_goal, path
 
 
 @njit(cache=True, nogil=True)
@@ -284,8 +333,8 @@ def search(
             f"invalid value for 'node_risk_weight'; must be >= 0, got {node_risk_weight}"
         )
     rows, cols = passable.shape
-    if rows * cols >= 2**31:
-        raise ValueError(f"grid of {rows}x{cols} cells exceeds the int32 parent index range")
+    if rows * cols > _NODE_MASK:
+        raise ValueError(f"grid of {rows}x{cols} cells exceeds the 2**30-cell index range")
     sr, sc = _check_cell("start", start, passable)
     gr, gc = _check_cell("goal", goal, passable)
 
