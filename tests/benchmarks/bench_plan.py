@@ -1,0 +1,105 @@
+"""End-to-end benchmark (issue 7, bar 3): `stealthplan plan` on an SRTM1-sized tile.
+
+Writes a 3601 x 3601 EPSG:4326 GeoTIFF (1 arc-second, seeded fractal terrain) and a scenario
+with 20 terrain-masked radars, then runs the real CLI in a subprocess twice with a fresh numba
+cache directory: the first run pays the JIT compilation, the second shows the cached cost.
+Prints wall time, per-stage timings from report.json, peak RSS, and the ratio to the bar.
+
+    PYTHONPATH=src python3 tests/benchmarks/bench_plan.py [--size 3601] [--radars 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BAR_S = 15.0
+BAR_RSS_GB = 2.0
+
+
+def make_tile(path: Path, n: int, seed: int) -> None:
+    import rasterio
+    from rasterio.transform import from_origin
+    from scipy.ndimage import zoom
+
+    rng = np.random.default_rng(seed)
+    z = np.zeros((n, n))
+    for octave, amp in ((6, 1.0), (24, 0.45), (96, 0.18), (384, 0.06)):
+        coarse = rng.normal(size=(octave + 1, octave + 1))
+        z += amp * zoom(coarse, n / (octave + 1), order=1)[:n, :n]
+    z = 150.0 + 900.0 * (z - z.min()) / np.ptp(z)
+    half = 0.5 / 3600
+    t = from_origin(-84.5 - half, 37.0 + half, 1 / 3600, 1 / 3600)
+    with rasterio.open(path, "w", driver="GTiff", height=n, width=n, count=1, dtype="int16",
+                       crs="EPSG:4326", transform=t, nodata=-32768, compress="deflate",
+                       tiled=True) as ds:
+        ds.write(z.astype(np.int16), 1)
+
+
+def make_scenario(path: Path, tif: Path, radars: int, seed: int) -> None:
+    rng = np.random.default_rng(seed + 1)
+    lines = [f'name = "bench-{radars}"', "[terrain]", f'file = "{tif.name}"',
+             "[flight]", "threshold_altitude_m = 640.0", "clearance_m = 30.0",
+             "speed_mps = 25.0", "max_bank_deg = 30.0",
+             "[start]", "lat = 36.03", "lon = -84.47", "[goal]", "lat = 36.97", "lon = -83.53"]
+    for i in range(radars):
+        lat, lon = rng.uniform(36.15, 36.85), rng.uniform(-84.35, -83.65)
+        lines += ["[[radar]]", f'name = "r{i}"', f"lat = {lat:.5f}", f"lon = {lon:.5f}",
+                  "height_agl_m = 20.0", f"detection_range_m = {rng.uniform(3000, 8000):.0f}"]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def run(scenario: Path, out: Path, cache: Path) -> tuple[float, int, dict[str, float]]:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    cmd = [sys.executable, "-c",
+           "import resource, sys; from stealthplan.cli import main; rc = main(sys.argv[1:]); "
+           "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); "
+           "sys.exit(rc)", "plan", str(scenario), "--out", str(out), "-q"]
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise SystemExit(f"plan failed ({p.returncode}):\n{p.stderr}")
+    rss_kb = int(p.stderr.strip().splitlines()[-1])
+    report = json.loads((out / "report.json").read_text())
+    return wall, rss_kb, report["timings_s"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", type=int, default=3601)
+    ap.add_argument("--radars", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=7)
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        tif = tmp / "tile.tif"
+        make_tile(tif, a.size, a.seed)
+        sc = tmp / "bench.toml"
+        make_scenario(sc, tif, a.radars, a.seed)
+        cache = tmp / "numba-cache"
+        print(f"tile {a.size} x {a.size} (EPSG:4326, 1 arc-second), {a.radars} masked radars, "
+              f"{os.cpu_count()} cores")
+        for label in ("cold (JIT compile + cache write)", "warm (cached JIT)"):
+            wall, rss_kb, t = run(sc, tmp / "out", cache)
+            stages = ", ".join(f"{k} {v:.2f}" for k, v in t.items())
+            print(f"{label:34s} wall {wall:6.2f} s  peak RSS {rss_kb / 2**20:5.2f} GiB  "
+                  f"[{stages}]")
+        print(f"warm wall / {BAR_S:.0f} s bar = {wall / BAR_S:.2f}; "
+              f"peak RSS / {BAR_RSS_GB:.0f} GiB bar = {rss_kb / 2**20 / BAR_RSS_GB:.2f}")
+        share = (t.get("trajectory", 0.0) + t.get("export", 0.0)) / max(sum(t.values()), 1e-9)
+        print(f"trajectory + export share of the stage total: {100 * share:.1f} %")
+        _ = resource  # the child reports its own peak RSS
+
+
+if __name__ == "__main__":
+    main()
