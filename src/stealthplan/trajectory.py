@@ -757,19 +757,20 @@ def resample_polyline(poly: FloatArray, spacing_m: float) -> FloatArray:
 
 
 class _Grid:
-    """A grid field in local metres with bilinear value and gradient, padded beyond the edge."""
+    """A grid field in local metres with bilinear value and gradient; ``x0_m``/``ytop_m`` are
+    the west and north edges of the grid, ``h_m`` its cell size; clamped beyond the edge."""
 
-    def __init__(self, values: FloatArray, cell: float, rows: int, pad: int) -> None:
+    def __init__(self, values: FloatArray, h_m: float, x0_m: float, ytop_m: float) -> None:
         self.v = values
-        self.cell = cell
-        self.rows = rows
-        self.pad = pad
+        self.h = h_m
+        self.x0 = x0_m
+        self.ytop = ytop_m
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        c = self.cell
+        h = self.h
         gr, gc = self.v.shape
-        fr = np.clip(self.rows - 0.5 - y / c + self.pad, 0.0, gr - 1.000001)
-        fc = np.clip(x / c - 0.5 + self.pad, 0.0, gc - 1.000001)
+        fr = np.clip((self.ytop - y) / h - 0.5, 0.0, gr - 1.000001)
+        fc = np.clip((x - self.x0) / h - 0.5, 0.0, gc - 1.000001)
         r0 = np.floor(fr).astype(np.intp)
         c0 = np.floor(fc).astype(np.intp)
         tr = fr - r0
@@ -782,17 +783,40 @@ class _Grid:
         val = top * (1 - tr) + bot * tr
         d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
         d_fr = bot - top
-        return val, d_fc / c, -d_fr / c
+        return val, d_fc / h, -d_fr / h
 
 
-def _signed_clearance(passable: BoolArray, cell: float, pad: int) -> FloatArray:
-    """Approximate signed distance (m) to the impassable region: > 0 inside passable cells,
-    zero on the boundary between cell centres; the grid beyond the edge counts as impassable."""
-    p = np.pad(passable, pad, constant_values=False)
-    d_free = distance_transform_edt(p)
-    d_obst = distance_transform_edt(~p)
-    out: FloatArray = np.where(p, d_free - 0.5, -(d_obst - 0.5)) * cell
-    return out
+def _clearance_field(
+    passable: BoolArray, cell: float, xy_m: FloatArray, buffer_m: float,
+    max_subcells: int = 3_000_000,
+) -> _Grid:
+    """Signed distance (m) to the impassable cells around a polyline's bounding box.
+
+    > 0 inside passable cells, 0 on their boundary; beyond the grid counts as impassable.
+    Computed on cells split k x k (k <= 4) so convex obstacle corners are not rounded off
+    by more than a fraction of a sub-cell, as a cell-centre distance transform would.
+    """
+    rows, cols = passable.shape
+    lo = np.min(xy_m, axis=0) - buffer_m
+    hi = np.max(xy_m, axis=0) + buffer_m
+    c0 = int(math.floor(lo[0] / cell)) - 1
+    c1 = int(math.ceil(hi[0] / cell)) + 1
+    r0 = int(math.floor(rows - hi[1] / cell)) - 1
+    r1 = int(math.ceil(rows - lo[1] / cell)) + 1
+    win = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+    ra, rb = max(r0, 0), min(r1, rows)
+    ca, cb = max(c0, 0), min(c1, cols)
+    if ra < rb and ca < cb:
+        win[ra - r0: rb - r0, ca - c0: cb - c0] = passable[ra:rb, ca:cb]
+    k = 4
+    while k > 1 and win.size * k * k > max_subcells:
+        k -= 1
+    fine = np.repeat(np.repeat(win, k, axis=0), k, axis=1)
+    d_free = distance_transform_edt(fine)
+    d_obst = distance_transform_edt(~fine)
+    h = cell / k
+    sdf: FloatArray = np.where(fine, d_free - 0.5, -(d_obst - 0.5)) * h
+    return _Grid(sdf, h, c0 * cell, (rows - r0) * cell)
 
 
 @dataclass
@@ -974,15 +998,37 @@ def plan_trajectory(
         v = bad[0]
         raise NoPathError(f"grid path not flyable at ({v.x_m:.0f}, {v.y_m:.0f}) m: {v.detail}")
 
-    cell = float(terrain.cell_size_m)
-    r_min = limits.min_turn_radius_m
     edges = shortcut_path(xy, risk=risk, passable=passable, risk_weight=risk_weight)
     safe = middle_knots(edges, risk=risk, passable=passable, risk_weight=risk_weight)
 
+    ctrl, viol = fit_spline(safe, terrain=terrain, risk=risk, passable=passable, limits=limits,
+                            risk_weight=risk_weight)
+    if viol:
+        worst = viol[0]
+        kinds = sorted({v.kind for v in viol})
+        raise NoPathError(
+            f"no flyable trajectory: at ({worst.x_m:.0f}, {worst.y_m:.0f}) m {worst.detail}"
+            f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
+            f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m"
+        )
+    traj = Trajectory.from_control_points(ctrl)
+    return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
+                                   rcs=rcs, edges=len(edges) - 1)
+
+
+def fit_spline(
+    safe_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
+    limits: FlightLimits, risk_weight: float,
+) -> tuple[FloatArray, list[Violation]]:
+    """Control points of a faired spline over a safe polyline and its remaining violations
+    (empty when flyable with a 2 % turn-radius margin)."""
+    safe = safe_xy_m
+    cell = float(terrain.cell_size_m)
+    r_min = limits.min_turn_radius_m
     pad = 2
-    sdf = _Grid(_signed_clearance(passable, cell, pad), cell, terrain.shape[0], pad)
-    rho = _Grid(np.pad(risk.rho.astype(np.float64), pad, mode="edge"), cell, terrain.shape[0],
-                pad)
+    sdf = _clearance_field(passable, cell, safe, 2.0 * r_min + 4.0 * cell)
+    rho = _Grid(np.pad(risk.rho.astype(np.float64), pad, mode="edge"), cell, -pad * cell,
+                (terrain.shape[0] + pad) * cell)
     step = default_step_m(terrain, limits)
     margin = 1.02
 
@@ -1007,18 +1053,7 @@ def plan_trajectory(
         # Finer control polygon (more freedom near tight spots), restarted from the safe path.
         spacing *= 0.5
         ctrl = resample_polyline(safe, spacing)
-    if not ok:
-        viol = violations(ctrl)
-        worst = viol[0]
-        kinds = sorted({v.kind for v in viol})
-        raise NoPathError(
-            f"no flyable trajectory: at ({worst.x_m:.0f}, {worst.y_m:.0f}) m {worst.detail}"
-            f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
-            f"{r_min:.0f} m, cell {cell:.0f} m"
-        )
-    traj = Trajectory.from_control_points(ctrl)
-    return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
-                                   rcs=rcs, edges=len(edges) - 1)
+    return ctrl, ([] if ok else violations(ctrl))
 
 
 def trajectory_report(
