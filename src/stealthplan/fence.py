@@ -2,12 +2,14 @@
 
 Each 8-connected region of high-risk cells becomes one exclusion polygon (its outer boundary;
 holes are dropped, which only excludes more), so the autopilot itself refuses to enter radar
-coverage. The boundary is traced with contourpy on the mask, simplified by Douglas-Peucker
-with tolerance t, then offset outward by t plus a quarter cell (mitred corners, squared
-where a miter would spike), which puts it around every cell the simplification could have
-cut. Containment is then verified exactly (every boundary cell's corners inside, no edge
-crossing a cell, the polygon simple), as is clearance from the flight polyline when given;
-t is doubled while the polygon has too many vertices and halved while it touches the path.
+coverage. The boundary is traced with contourpy (the 0.5 level of the region blurred by one
+cell, after filling holes and diagonal-only contacts: the mid-line of the cell staircase),
+simplified by Douglas-Peucker with tolerance t, then offset outward (mitred corners, squared
+where a miter would spike) by the smallest distance that brings every boundary cell corner
+inside. Containment is then verified exactly (every boundary
+cell's corners inside, no edge crossing a cell, the polygon simple), as is clearance from
+the flight polyline when given; t grows while the polygon has too many vertices and shrinks
+while it touches the path.
 Polygons are in local metres (x east, y north of the grid's south-west corner).
 """
 
@@ -183,17 +185,52 @@ def clear_of(poly: FloatArray, path_xy: FloatArray) -> bool:
     return not bool(np.any(hit))
 
 
+def _close_diagonals(region: BoolArray) -> BoolArray:
+    """Fill every 2x2 block whose cells touch only diagonally, so the traced boundary has no
+    saddle (where a contour may split one region into two rings). Only adds cells."""
+    r = region.copy()
+    while True:
+        a, b, c, d = r[:-1, :-1], r[:-1, 1:], r[1:, :-1], r[1:, 1:]
+        saddle = (a & d & ~b & ~c) | (b & c & ~a & ~d)
+        if not saddle.any():
+            return r
+        for dr in (0, 1):
+            for dc in (0, 1):
+                r[dr:dr + saddle.shape[0], dc:dc + saddle.shape[1]] |= saddle
+
+
 def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -> FloatArray:
-    """Traced outer boundary of one region (CCW, local metres), corners cut by <= cell/4."""
-    up = np.kron(np.pad(region, 1).astype(np.float64), np.ones((2, 2)))
-    q = np.arange(up.shape[0])
-    k = np.arange(up.shape[1])
-    x = (c0 - 1 + (k + 0.5) / 2.0) * cell
-    y = (n_rows - (r0 - 1) - (q + 0.5) / 2.0) * cell
-    lines = contourpy.contour_generator(x, y, up, line_type="Separate").lines(0.5)
+    """A smooth outer boundary of one region (CCW, local metres): the 0.5 contour of the
+    region (holes and diagonal-only contacts filled) blurred by one cell, which follows the
+    mid-line of the cell staircase. Containment comes from the offset applied afterwards."""
+    z = np.pad(_close_diagonals(ndimage.binary_fill_holes(region)), 3).astype(np.float64)
+    z = ndimage.gaussian_filter(z, sigma=1.0, mode="constant")
+    x = (c0 - 3 + np.arange(z.shape[1]) + 0.5) * cell
+    y = (n_rows - (r0 - 3) - np.arange(z.shape[0]) - 0.5) * cell
+    lines = contourpy.contour_generator(x, y, z, line_type="Separate").lines(0.5)
     rings = [np.asarray(ln)[:-1] for ln in lines if len(ln) >= 4]
+    if not rings:  # a lone cell blurs below 0.5: trace the cell's own diamond instead
+        return np.array([[(c0 + 0.5) * cell, (n_rows - r0 - 1) * cell],
+                         [(c0 + 1) * cell, (n_rows - r0 - 0.5) * cell],
+                         [(c0 + 0.5) * cell, (n_rows - r0) * cell],
+                         [c0 * cell, (n_rows - r0 - 0.5) * cell]])
     ring = max(rings, key=lambda r: abs(_area2(r)))
     return ring if _area2(ring) > 0 else ring[::-1]
+
+
+def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
+    """Largest distance (m) of the points outside ``poly`` from its boundary (0 if none)."""
+    out = pts[~MplPath(poly).contains_points(pts)]
+    if len(out) == 0:
+        return 0.0
+    a = poly
+    ab = np.roll(poly, -1, axis=0) - a
+    best = np.full(len(out), np.inf)
+    for k in range(len(a)):
+        L2 = float(ab[k] @ ab[k])
+        t = np.clip((out - a[k]) @ ab[k] / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(out))
+        best = np.minimum(best, np.hypot(*(out - a[k] - t[:, None] * ab[k]).T))
+    return float(best.max())
 
 
 def fence_polygons(
@@ -245,8 +282,8 @@ def _fence_polygons(
     labels, n = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
     boxes = ndimage.find_objects(labels)
     # Coarser first for the vertex budget, then finer to get clear of the path.
-    schedule = [tolerance_m * 2.0**k for k in range(0, 9)] + [
-        tolerance_m * 2.0**-k for k in range(1, 5)]
+    schedule = [tolerance_m * 2.0 ** (k / 2) for k in range(0, 17)] + [
+        tolerance_m * 2.0 ** (-k / 2) for k in range(1, 9)]
     polys: list[FloatArray] = []
     tols: list[float] = []
     skipped = 0
@@ -259,19 +296,30 @@ def _fence_polygons(
         er, ec = np.nonzero(edge)
         ring = _outer_ring(region, r0, c0, n_rows, cell_size_m)
         found = False
+        cs = cell_size_m
+        x0, y0 = (ec + c0) * cs, (n_rows - (er + r0) - 1) * cs
+        corners = np.concatenate([np.column_stack([x0 + dx, y0 + dy])
+                                  for dx in (0.0, cs) for dy in (0.0, cs)])
         for t in schedule:
-            poly = offset_ring(simplify_ring(ring, t), t + 0.25 * cell_size_m)
-            if len(poly) > max_vertices:
+            q = simplify_ring(ring, t)
+            if len(q) < 3 or _area2(q) <= 0:
                 continue
-            if not (is_simple(poly) and _area2(poly) > 0 and contains_cells(
-                    poly, er + r0, ec + c0, n_rows=n_rows, cell_size_m=cell_size_m)):
-                continue
-            if not clear_of(poly, path):
-                continue
-            polys.append(poly)
-            tols.append(t)
-            found = True
-            break
+            # The smallest outward offset that brings every boundary corner inside, grown a
+            # little until the exact containment check passes.
+            d = _outside_distance(q, corners) + 1e-6 * cs
+            for _ in range(4):
+                poly = offset_ring(q, d)
+                ok = (len(poly) <= max_vertices and is_simple(poly) and _area2(poly) > 0
+                      and contains_cells(poly, er + r0, ec + c0, n_rows=n_rows,
+                                         cell_size_m=cs))
+                if ok or len(poly) > max_vertices:
+                    break
+                d = d * 1.1 + 0.01 * cs
+            if ok and clear_of(poly, path):
+                polys.append(poly)
+                tols.append(t)
+                found = True
+                break
         if not found:
             skipped += 1
     return FenceResult(polygons_xy_m=tuple(polys), tolerances_m=tuple(tols),
