@@ -1,0 +1,269 @@
+"""Recorded-message stub: play the vehicle side of a tlog back over a loopback socket and
+check, field by field, that the ground station sends what the recording holds.
+
+A recording is a pymavlink tlog (8-byte big-endian usec timestamp + raw MAVLink packet per
+message) holding both directions, as the fake vehicle's ``record=`` option writes it.
+HEARTBEAT and SYSTEM_TIME are left out of the comparison (they follow the clock, not the
+protocol); the replay vehicle sends its own 1 Hz heartbeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+from ..mission import Mission, MissionItem
+from .faults import FaultScript, parse_script
+from .server import FakeVehicle
+
+if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect("ardupilotmega")
+
+_CLOCK_MESSAGES = {"HEARTBEAT", "SYSTEM_TIME", "BAD_DATA"}
+
+
+@dataclass(frozen=True)
+class Recorded:
+    """One recorded message: time (s), direction, the parsed message."""
+
+    t_s: float
+    from_vehicle: bool
+    msg: Any
+
+
+def read_tlog(path: str | Path, *, vehicle_system: int = 1) -> list[Recorded]:
+    """All messages of a tlog but the clock-driven ones, in recorded order."""
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    try:
+        while (m := log.recv_msg()) is not None:
+            if m.get_type() in _CLOCK_MESSAGES:
+                continue
+            out.append(Recorded(float(getattr(m, "_timestamp", 0.0)),
+                                m.get_srcSystem() == vehicle_system, m))
+    finally:
+        log.close()
+    return out
+
+
+def recorded_uploads(path: str | Path, *, vehicle_system: int = 1) -> dict[int, list[MissionItem]]:
+    """The item lists the ground station sent in a recording, by mission type."""
+    from ..link import item_from_msg
+
+    counts: dict[int, int] = {}
+    items: dict[int, dict[int, MissionItem]] = {}
+    for r in read_tlog(path, vehicle_system=vehicle_system):
+        t = r.msg.get_type()
+        mt = int(getattr(r.msg, "mission_type", 0))
+        if r.from_vehicle:
+            continue
+        if t == "MISSION_COUNT":
+            counts.setdefault(mt, int(r.msg.count))
+            items.setdefault(mt, {})
+        elif t == "MISSION_ITEM_INT":
+            items.setdefault(mt, {}).setdefault(int(r.msg.seq), item_from_msg(r.msg))
+    return {mt: [items[mt][i] for i in sorted(items[mt])] for mt in counts}
+
+
+def _fields(msg: Any) -> dict[str, Any]:
+    d = msg.to_dict()
+    d.pop("mavpackettype", None)
+    d["_src"] = (msg.get_srcSystem(), msg.get_srcComponent())
+    return d
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return bool(a == b)
+
+
+@dataclass
+class ReplayResult:
+    """What a replay found: messages compared, mismatches (index, type, field, want, got)."""
+
+    compared: int = 0
+    expected: int = 0
+    mismatches: list[tuple[int, str, str, Any, Any]] = field(default_factory=list)
+    missing: int = 0
+    done: bool = False
+
+
+class ReplayVehicle:
+    """Plays the vehicle side of a recording over ``url``; ``result`` says how the ground
+    station's messages compared with the recorded ones."""
+
+    def __init__(self, url: str, recording: Sequence[Recorded] | str | Path, *,
+                 step_timeout_s: float = 3.0, vehicle_system: int = 1,
+                 vehicle_component: int = 1) -> None:
+        self.events = (read_tlog(recording, vehicle_system=vehicle_system)
+                       if isinstance(recording, str | Path) else list(recording))
+        self.conn = mavutil.mavlink_connection(url, source_system=vehicle_system,
+                                               source_component=vehicle_component)
+        self.step_timeout_s = step_timeout_s
+        self.result = ReplayResult(expected=sum(not e.from_vehicle for e in self.events))
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._hb: threading.Thread | None = None
+
+    def start(self) -> ReplayVehicle:
+        self._hb = threading.Thread(target=self._heartbeats, daemon=True)
+        self._hb.start()
+        self._thread = threading.Thread(target=self._play, daemon=True)
+        self._thread.start()
+        return self
+
+    def wait(self, timeout_s: float) -> bool:
+        assert self._thread is not None
+        self._thread.join(timeout_s)
+        return self.result.done
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in (self._thread, self._hb):
+            if t is not None:
+                t.join(timeout=5.0)
+        self.conn.close()
+
+    def __enter__(self) -> ReplayVehicle:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _send(self, msg: Any) -> None:
+        with self._lock:
+            self.conn.mav.send(msg)
+
+    def _heartbeats(self) -> None:
+        mav = self.conn.mav
+        while not self._stop.is_set():
+            with self._lock:
+                mav.heartbeat_send(1, 3, mav_custom_mode_flag(), 0, 3)  # fixed wing, ArduPilot
+            self._stop.wait(1.0)
+
+    def _next_from_gcs(self, timeout_s: float) -> Any:
+        deadline = time.monotonic() + timeout_s
+        while not self._stop.is_set():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            m = self.conn.recv_match(blocking=True, timeout=min(left, 0.1))
+            if m is not None and m.get_type() not in _CLOCK_MESSAGES:
+                return m
+        return None
+
+    def _play(self) -> None:
+        res = self.result
+        for i, ev in enumerate(self.events):
+            if self._stop.is_set():
+                return
+            if ev.from_vehicle:
+                self._send(ev.msg)
+                continue
+            got = self._next_from_gcs(self.step_timeout_s)
+            if got is None:
+                res.missing = res.expected - res.compared
+                return
+            res.compared += 1
+            want = _fields(ev.msg)
+            have = _fields(got)
+            if got.get_type() != ev.msg.get_type():
+                res.mismatches.append((i, ev.msg.get_type(), "type", ev.msg.get_type(),
+                                       got.get_type()))
+                continue
+            for key, value in want.items():
+                if not _same(value, have.get(key)):
+                    res.mismatches.append((i, ev.msg.get_type(), key, value, have.get(key)))
+        res.done = True
+
+
+def mav_custom_mode_flag() -> int:
+    return int(mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+
+
+# ---------------------------------------------------------------------- making recordings
+
+
+def fixture_mission(n: int = 20) -> list[MissionItem]:
+    """The mission the shipped recordings upload (deterministic, ArduPilot layout)."""
+    from ..mission import deg_to_e7
+
+    lat0, lon0 = 36.52, -84.38
+    out = [MissionItem(seq=0, command=16, frame=0, lat_e7=deg_to_e7(lat0),
+                       lon_e7=deg_to_e7(lon0), alt_m=312.5),
+           MissionItem(seq=1, command=22, frame=6, param1=12.0, alt_m=80.0),
+           MissionItem(seq=2, command=178, frame=2, param2=25.0, param3=-1.0)]
+    for i in range(3, n - 1):
+        out.append(MissionItem(seq=i, command=16, frame=6, lat_e7=deg_to_e7(lat0 + 0.001 * i),
+                               lon_e7=deg_to_e7(lon0 + 0.0007 * i), alt_m=80.0 + 0.25 * i))
+    out.append(MissionItem(seq=n - 1, command=20, frame=6))
+    return out
+
+
+def fixture_fence() -> list[MissionItem]:
+    from ..mission import deg_to_e7
+
+    pts = [(36.50, -84.40), (36.50, -84.30), (36.60, -84.30), (36.60, -84.40)]
+    return [MissionItem(seq=i, command=5001, frame=5, param1=4.0, lat_e7=deg_to_e7(a),
+                        lon_e7=deg_to_e7(b), mission_type=1) for i, (a, b) in enumerate(pts)]
+
+
+# name -> (fault script, the plan uploaded, whether the upload is expected to fail)
+SESSIONS: dict[str, tuple[dict[str, Any], Callable[[], Mission], bool]] = {
+    "upload_verify": ({}, lambda: Mission(items=tuple(fixture_mission(20))), False),
+    "legacy_requests": ({"vehicle": {"legacy_requests": True}},
+                        lambda: Mission(items=tuple(fixture_mission(12))), False),
+    "duplicated_requests": ({"seed": 4, "from_vehicle": {"duplicate": 0.3}},
+                            lambda: Mission(items=tuple(fixture_mission(15))), False),
+    "mission_and_fence": ({}, lambda: Mission(items=tuple(fixture_mission(8)),
+                                              fence=tuple(fixture_fence())), False),
+    "nack_item7": ({"vehicle": {"nack_at": 7, "nack_code": "MAV_MISSION_INVALID_PARAM1"}},
+                   lambda: Mission(items=tuple(fixture_mission(12))), True),
+}
+
+
+def record_session(name: str, out: str | Path, *, port: int) -> None:
+    """Record session ``name`` between our uploader and the fake vehicle into ``out``."""
+    from ..errors import LinkError
+    from ..link import connect, upload_mission
+
+    script_table, make, fails = SESSIONS[name]
+    script: FaultScript = parse_script(script_table, path=f"<session {name}>")
+    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=script, record=out), \
+            connect(f"udpout:127.0.0.1:{port}", timeout_s=5.0) as conn:
+        try:
+            upload_mission(conn, make())
+        except LinkError:
+            if not fails:
+                raise
+        else:
+            if fails:
+                raise RuntimeError(f"session {name} was expected to fail")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Regenerate sitl_fixtures/*.tlog: python -m stealthplan.vehicle.replay OUTDIR."""
+    ap = argparse.ArgumentParser(description=main.__doc__)
+    ap.add_argument("outdir", type=Path)
+    ap.add_argument("--port", type=int, default=14600)
+    args = ap.parse_args(argv)
+    for i, name in enumerate(SESSIONS):
+        record_session(name, args.outdir / f"{name}.tlog", port=args.port + i)
+
+
+if __name__ == "__main__":
+    main()
