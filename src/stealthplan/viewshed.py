@@ -28,6 +28,13 @@ EARTH_RADIUS_M = 6371000.0
 
 #: Ray density at the far edge of each cone (rays per cell across the ray direction).
 RAYS_PER_CELL = 1.0
+#: Distance (cells) within which rays also sample terrain half way between grid lines,
+#: where the tangent changes fastest; beyond it the difference is negligible.
+HALF_REACH = 32.0
+
+#: Distance (cells) within which they sample every 1/8 cell: close to the antenna a small
+#: bump makes a large angle.
+NEAR_REACH = 6.0
 
 #: "No horizon yet": a finite stand-in for -inf so interpolation never makes 0 * inf = NaN.
 _NO_HORIZON = -1.0e30
@@ -90,57 +97,67 @@ def viewshed(
     vis = np.empty((rows, cols), dtype=np.bool_)
     _sweep(
         elev, float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m),
-        tz_grid, tz_scalar, use_scalar, curv_per_m2, vis, RAYS_PER_CELL,
+        tz_grid, tz_scalar, use_scalar, curv_per_m2, vis, RAYS_PER_CELL, HALF_REACH,
     )
     return vis
 
 
 @njit(cache=True)
-def _line_terrain(
-    elev: npt.NDArray[np.floating], along_rows: bool, i: int, x: float, i2: int,
+def _take_line(
+    elev: npt.NDArray[np.floating], along_rows: bool, i: int, i2: int, f: float, dm: float,
+    on: float, slope_step: float, n_rays: int, j_lo: int, j_hi: int, horizon: FloatArray,
+    inv_stretch: FloatArray, stretch2: FloatArray, obs: float, curv_cell2: float,
     own_major: int, own_minor: int,
-) -> float:
-    """Terrain at minor coordinate ``x`` on the major line midway between lines ``i`` and
-    ``i2`` (the same line when equal): linear along each line, clamped like terrain.bilinear.
+) -> None:
+    """Rays ``j_lo..j_hi`` take in the terrain where they cross major coordinate
+    ``i + f (i2 - i)`` (``f`` in [0, 1), lines i and i2 adjacent), at major distance ``dm``.
 
-    NaN where NODATA contributes or the point lies in the antenna's own cell (never blocks).
+    Terrain is linear along each line and between the two (bilinear), clamped like
+    terrain.bilinear; NaN (NODATA) and the antenna's own cell never raise a horizon.
     """
-    if i2 == i:
-        if i == own_major and int(math.floor(x + 0.5)) == own_minor:
-            return math.nan
-    elif int(math.floor(0.5 * (i + i2) + 0.5)) == own_major and (
-        int(math.floor(x + 0.5)) == own_minor
-    ):
-        return math.nan
-    n_minor = elev.shape[0] if not along_rows else elev.shape[1]
-    x = min(max(x, 0.0), n_minor - 1.0)
-    n0 = min(int(x), max(n_minor - 2, 0))
-    n1 = min(n0 + 1, n_minor - 1)
-    t = x - n0
-    if along_rows:
-        a0, a1, b0, b1 = elev[i, n0], elev[i, n1], elev[i2, n0], elev[i2, n1]
-    else:
-        a0, a1, b0, b1 = elev[n0, i], elev[n1, i], elev[n0, i2], elev[n1, i2]
-    za = a0 + t * (a1 - a0) if t > 0.0 else a0 + 0.0
-    if i2 == i:
-        return float(za)
-    zb = b0 + t * (b1 - b0) if t > 0.0 else b0 + 0.0
-    return float(0.5 * (za + zb))
+    n_minor = elev.shape[1] if along_rows else elev.shape[0]
+    n_top = max(n_minor - 2, 0)
+    pair = f > 0.0
+    check_own = int(math.floor(i + f * (i2 - i) + 0.5)) == own_major
+    inv_dm = 1.0 / dm
+    drop = curv_cell2 * dm * dm  # curvature drop (m) on the axis, times stretch^2 off it
+    x_step = slope_step * dm
+    g = 1.0 - f
+    for j in range(j_lo, j_hi + 1):
+        x = on + (j - n_rays) * x_step  # minor coordinate of the crossing
+        if check_own and int(math.floor(x + 0.5)) == own_minor:
+            continue
+        x = min(max(x, 0.0), n_minor - 1.0)
+        n0 = min(int(x), n_top)
+        n1 = min(n0 + 1, n_minor - 1)
+        t = x - n0
+        if along_rows:
+            z = elev[i, n0] * (1.0 - t) + elev[i, n1] * t
+            if pair:
+                z = g * z + f * (elev[i2, n0] * (1.0 - t) + elev[i2, n1] * t)
+        else:
+            z = elev[n0, i] * (1.0 - t) + elev[n1, i] * t
+            if pair:
+                z = g * z + f * (elev[n0, i2] * (1.0 - t) + elev[n1, i2] * t)
+        tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
+        if tan > horizon[j]:  # False for NaN: NODATA never blocks
+            horizon[j] = tan
 
 
 @njit(cache=True)
 def _cone(
     elev: npt.NDArray[np.floating], cell_m: float, ro: float, co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
-    along_rows: bool, step: int, rays_per_cell: float,
+    along_rows: bool, step: int, rays_per_cell: float, half_reach: float,
 ) -> None:
     """Sweep one cone (E, W, S or N: ``along_rows`` picks the major axis, ``step`` its sign).
 
     Lines of the major axis are visited outward. The state is the running horizon tangent of
     a fan of rays from the antenna, evenly spaced in slope so that neighbours are at most
     ``1 / rays_per_cell`` cells apart at the far edge. A cell takes the horizon of the two
-    rays bracketing it at the previous line (linear in slope); then every ray adds the
-    terrain where it crosses this line (linear between the two cells it passes between).
+    rays bracketing it at the previous line (linear in slope); then every ray takes in the
+    terrain where it crosses this line, and, nearer than ``half_reach`` cells where the
+    tangent changes fastest, half way back to the previous line too.
     """
     rows, cols = elev.shape
     if along_rows:
@@ -161,10 +178,13 @@ def _cone(
     n_rays = int(math.ceil(reach * rays_per_cell))  # rays each side of the axis
     slope_step = 1.0 / n_rays
     horizon = np.full(2 * n_rays + 1, _NO_HORIZON, dtype=np.float64)
-    stretch = np.empty(2 * n_rays + 1, dtype=np.float64)  # ray length per major cell
+    inv_stretch = np.empty(2 * n_rays + 1, dtype=np.float64)  # major cells per ray cell
+    stretch2 = np.empty(2 * n_rays + 1, dtype=np.float64)
     for j in range(2 * n_rays + 1):
         s = (j - n_rays) * slope_step
-        stretch[j] = math.sqrt(1.0 + s * s)
+        stretch2[j] = 1.0 + s * s
+        inv_stretch[j] = 1.0 / math.sqrt(stretch2[j])
+    curv_cell2 = curv * cell_m * cell_m
     i = first
     while (i - last) * step <= 0:
         dm = abs(i - om)
@@ -172,12 +192,13 @@ def _cone(
         if dm >= 1.0:
             lo = max(int(math.ceil(on - dm)), 0)
             hi = min(int(math.floor(on + dm)), n_minor - 1)
+            scale = n_rays / dm
             for n in range(lo, hi + 1):
                 dn = n - on
                 if along_rows and abs(dn) >= dm:
                     continue  # the diagonals belong to the east/west cones
-                u = (dn / dm + 1.0) * n_rays
-                j0 = min(int(math.floor(u)), 2 * n_rays - 1)
+                u = dn * scale + n_rays
+                j0 = min(int(u), 2 * n_rays - 1)
                 w = u - j0
                 h = horizon[j0] + w * (horizon[j0 + 1] - horizon[j0])
                 if along_rows:
@@ -185,31 +206,26 @@ def _cone(
                 else:
                     r, c = n, i
                 tz = tz_scalar if use_scalar else tz_grid[r, c]
-                dist = math.sqrt(dm * dm + dn * dn)
-                drop = curv * (dist * cell_m) ** 2  # apparent lowering by earth curvature
-                # not (<) so that a NaN target counts as visible
-                vis[r, c] = not ((tz - drop - obs) / dist < h)
-        # 2) every ray that crosses this line inside the grid takes in its terrain, here and
-        # half way back to the previous line (bilinear there), so rays sample every half cell.
+                dist2 = dm * dm + dn * dn
+                # target tangent >= horizon, times the distance; not (<) so NaN is visible
+                vis[r, c] = not (tz - curv_cell2 * dist2 - obs < h * math.sqrt(dist2))
+        # 2) the rays crossing this line inside the grid (or within a cell of it) take it in.
         j_lo = max(int(math.floor((-1.0 - on) / dm * n_rays)) + n_rays + 1, 0)
         j_hi = min(int(math.ceil((n_minor - on) / dm * n_rays)) + n_rays - 1, 2 * n_rays)
-        half = dm > 0.5 and 0 <= i - step < n_major
-        for j in range(j_lo, j_hi + 1):
-            s = (j - n_rays) * slope_step
-            if half:
-                dh = dm - 0.5
-                z = _line_terrain(elev, along_rows, i, on + s * dh, i - step, own_major, own_minor)
-                if z == z:
-                    d = dh * stretch[j]
-                    tan = (z - curv * (d * cell_m) ** 2 - obs) / d
-                    if tan > horizon[j]:
-                        horizon[j] = tan
-            z = _line_terrain(elev, along_rows, i, on + s * dm, i, own_major, own_minor)
-            if z == z:
-                d = dm * stretch[j]
-                tan = (z - curv * (d * cell_m) ** 2 - obs) / d
-                if tan > horizon[j]:
-                    horizon[j] = tan
+        # Sub-steps between this line and the previous one: the tangent z / d changes fastest
+        # near the antenna, so there the rays sample every 1/8 cell, then every 1/2 cell.
+        sub = 1
+        if 0 <= i - step < n_major:
+            if dm < NEAR_REACH + 1.0:
+                sub = 8
+            elif dm < half_reach:
+                sub = 2
+        for k in range(sub - 1, -1, -1):
+            f = k / sub
+            if dm - f > 0.0:
+                _take_line(elev, along_rows, i, i - step, f, dm - f, on, slope_step, n_rays,
+                           j_lo, j_hi, horizon, inv_stretch, stretch2, obs, curv_cell2,
+                           own_major, own_minor)
         i += step
 
 
@@ -217,14 +233,14 @@ def _cone(
 def _sweep(
     elev: npt.NDArray[np.floating], cell_m: float, ro: float, co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
-    rays_per_cell: float,
+    rays_per_cell: float, half_reach: float,
 ) -> None:
     """Fill ``vis``: four cones, then the antenna's own cell and its 8 neighbours."""
     rows, cols = elev.shape
     for along_rows in (False, True):
         for step in (1, -1):
             _cone(elev, cell_m, ro, co, obs, tz_grid, tz_scalar, use_scalar, curv, vis,
-                  along_rows, step, rays_per_cell)
+                  along_rows, step, rays_per_cell, half_reach)
     r_own = int(math.floor(ro + 0.5))
     c_own = int(math.floor(co + 0.5))
     for r in range(max(r_own - 1, 0), min(r_own + 2, rows)):
