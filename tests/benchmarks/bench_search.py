@@ -92,6 +92,16 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def _peak_rss_bytes() -> int:
+    # VmHWM is this process's own high-water mark; ru_maxrss would also count the parent's
+    # RSS at fork time, which exec does not reset.
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def child(method: str, folder: str) -> None:
     """Run one method on the saved grid; print its peak memory above the loaded grid."""
     passable = np.load(os.path.join(folder, "passable.npy"))
@@ -109,7 +119,7 @@ def child(method: str, folder: str) -> None:
 
         rss0 = _rss_bytes()
         run_mcp(mcp_costs(passable, rho), start, goal)  # includes building its cost array
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = _peak_rss_bytes()
     print(json.dumps({"peak_extra_mb": (peak - rss0) / 2**20}))
 
 
