@@ -1,0 +1,476 @@
+"""Trajectory (paper section 5.2): B-spline maths against scipy, exposure against closed form,
+and flyability of planned trajectories checked independently (scipy's BSpline, own cell test)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.interpolate import BSpline
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from stealthplan.errors import NoPathError
+from stealthplan.geodesy import LocalFrame
+from stealthplan.radar import Radar, RiskField, risk_field
+from stealthplan.rcs import read_rcs_csv
+from stealthplan.terrain import Terrain
+from stealthplan.trajectory import (
+    BLENDING,
+    FlightLimits,
+    Trajectory,
+    blend_uniform,
+    check_flyable,
+    clamped_knots,
+    edge_risk_cost,
+    exposure,
+    exposure_rcs,
+    middle_knots,
+    plan_trajectory,
+    shortcut_path,
+)
+
+FRAME = LocalFrame.centred(36.5, -84.4)
+RCS = Path(__file__).parent / "data" / "rcs"
+
+
+# ---------------------------------------------------------------------------------------------
+# helpers: synthetic terrain, an independent grid-path search, an independent flyability test
+
+
+def hills(seed: int, n: int, cell: float, bumps: int = 10) -> Terrain:
+    """Gaussian hills on a 200 m plain (m AMSL)."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:n, 0:n].astype(float)
+    z = np.full((n, n), 200.0)
+    for _ in range(bumps):
+        cr, cc = rng.uniform(0, n, 2)
+        s = rng.uniform(0.04, 0.12) * n
+        z += rng.uniform(100, 400) * np.exp(-((yy - cr) ** 2 + (xx - cc) ** 2) / (2 * s * s))
+    return Terrain(elevation_m=z, cell_size_m=cell, frame=FRAME)
+
+
+def flat(n: int, cell: float, elev: float = 100.0) -> Terrain:
+    return Terrain(elevation_m=np.full((n, n), elev), cell_size_m=cell, frame=FRAME)
+
+
+def grid_path(passable: np.ndarray, rho: np.ndarray, cell: float, start: tuple[int, int],
+              goal: tuple[int, int], lam: float = 50.0) -> np.ndarray | None:
+    """Shortest path (SPEC edge rule: diagonals need both side cells) by scipy's Dijkstra."""
+    rows, cols = passable.shape
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    src, dst, cost = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r0, r1 = max(0, -dr), rows - max(0, dr)
+        c0, c1 = max(0, -dc), cols - max(0, dc)
+        a = (slice(r0, r1), slice(c0, c1))
+        b = (slice(r0 + dr, r1 + dr), slice(c0 + dc, c1 + dc))
+        ok = passable[a] & passable[b]
+        if dr and dc:
+            ok &= passable[r0 + dr: r1 + dr, c0:c1] & passable[r0:r1, c0 + dc: c1 + dc]
+        length = cell * math.hypot(dr, dc)
+        w = length * (1.0 + lam * 0.5 * (rho[a] + rho[b]))
+        src.append(idx[a][ok])
+        dst.append(idx[b][ok])
+        cost.append(w[ok])
+    s, d, c = np.concatenate(src), np.concatenate(dst), np.concatenate(cost)
+    g = coo_matrix((c, (s, d)), shape=(rows * cols, rows * cols)).tocsr()
+    dist, pred = dijkstra(g, directed=False, indices=idx[start], return_predecessors=True)
+    if not np.isfinite(dist[idx[goal]]):
+        return None
+    node = idx[goal]
+    cells = [node]
+    while node != idx[start]:
+        node = pred[node]
+        cells.append(node)
+    rc = np.array(cells[::-1])
+    r, k = rc // cols, rc % cols
+    return np.column_stack([(k + 0.5) * cell, (rows - r - 0.5) * cell])
+
+
+def independent_check(traj: Trajectory, passable: np.ndarray, cell: float,
+                      r_min: float, step_m: float) -> list[str]:
+    """Sample with scipy's BSpline at ``step_m`` and test each point's cell and curvature."""
+    spl = BSpline(traj.knots, traj.control_points_xy_m, 3)
+    d1, d2 = spl.derivative(1), spl.derivative(2)
+    # Parameter step from a bound on the speed (|C'| <= 3 max|P_i+1 - P_i| / min knot span).
+    dp = np.max(np.hypot(*np.diff(traj.control_points_xy_m, axis=0).T))
+    vmax = 3.0 * dp / np.min(np.diff(np.unique(traj.knots)))
+    u = np.linspace(traj.knots[0], traj.knots[-1],
+                    int(math.ceil((traj.knots[-1] - traj.knots[0]) * vmax / step_m)) + 1)
+    p, v, a = spl(u), d1(u), d2(u)
+    rows, cols = passable.shape
+    r = np.floor(rows - p[:, 1] / cell).astype(int)
+    k = np.floor(p[:, 0] / cell).astype(int)
+    problems = []
+    inside = (r >= 0) & (r < rows) & (k >= 0) & (k < cols)
+    if not inside.all():
+        problems.append("off grid")
+    elif not passable[r, k].all():
+        i = int(np.flatnonzero(~passable[r, k])[0])
+        problems.append(f"impassable cell at {p[i]}")
+    kappa = np.abs(v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]) / np.hypot(v[:, 0], v[:, 1]) ** 3
+    if kappa.max() * r_min > 1.0:
+        problems.append(f"turn radius {1 / kappa.max():.1f} < {r_min:.1f}")
+    return problems
+
+
+def scenario(seed: int, n: int, cell: float, n_radars: int, masking: bool
+             ) -> tuple[Terrain, RiskField, np.ndarray, FlightLimits]:
+    rng = np.random.default_rng(seed + 1000)
+    t = hills(seed, n, cell)
+    thr = float(np.quantile(t.elevation_m, 0.7)) + 20.0
+    lim = FlightLimits(speed_mps=float(rng.uniform(18, 30)),
+                       max_bank_deg=float(rng.uniform(25, 45)), threshold_m=thr, clearance_m=20.0)
+    w = n * cell
+    radars = [Radar(x_m=float(rng.uniform(0.1, 0.9) * w), y_m=float(rng.uniform(0.1, 0.9) * w),
+                    range_m=float(rng.uniform(0.1, 0.25) * w), height_agl_m=10.0,
+                    masking=masking) for _ in range(n_radars)]
+    risk = risk_field(t, radars, np.full(t.shape, thr))
+    passable = t.flyable(threshold_m=thr, clearance_m=20.0) & ~risk.high_risk
+    return t, risk, passable, lim
+
+
+def corners(passable: np.ndarray) -> tuple[tuple[int, int], tuple[int, int]] | None:
+    """Passable cells nearest the south-west and north-east corners."""
+    cells = np.argwhere(passable)
+    if len(cells) < 2:
+        return None
+    n = passable.shape[0]
+    s = cells[np.argmin(((cells - [n - 3, 2]) ** 2).sum(1))]
+    g = cells[np.argmin(((cells - [2, n - 3]) ** 2).sum(1))]
+    return (int(s[0]), int(s[1])), (int(g[0]), int(g[1]))
+
+
+# ---------------------------------------------------------------------------------------------
+# B-spline maths
+
+
+def test_knot_vector_is_eq12() -> None:
+    k = clamped_knots(7)  # n = 4 interpolation parameters u_hat = 0..4
+    assert k.tolist() == [0, 0, 0, 0, 1, 2, 3, 4, 4, 4, 4]
+    assert len(k) == 7 + 4  # n_knot = m + 4 with m + 1 = 7 control points
+    with pytest.raises(ValueError):
+        clamped_knots(3)
+
+
+ctrl_strategy = st.integers(4, 14).flatmap(
+    lambda n: st.lists(st.tuples(st.floats(-5e3, 5e3), st.floats(-5e3, 5e3)),
+                       min_size=n, max_size=n))
+
+
+@settings(max_examples=40, deadline=None)
+@given(pts=ctrl_strategy, seed=st.integers(0, 2**31))
+def test_evaluation_matches_scipy_bspline(pts: list[tuple[float, float]], seed: int) -> None:
+    ctrl = np.array(pts)
+    traj = Trajectory.from_control_points(ctrl)
+    spl = BSpline(traj.knots, ctrl, 3)
+    u = np.concatenate([np.random.default_rng(seed).uniform(traj.u_min, traj.u_max, 50),
+                        np.unique(traj.knots)])
+    assert np.allclose(traj.evaluate(u), spl(u), rtol=0, atol=1e-9)
+    assert np.allclose(traj.derivative(u, 1), spl.derivative(1)(u), rtol=0, atol=1e-9)
+    assert np.allclose(traj.derivative(u, 2), spl.derivative(2)(u), rtol=0, atol=1e-9)
+    # Clamped ends: start and goal exact.
+    assert np.array_equal(traj.evaluate([traj.u_min])[0], ctrl[0])
+    assert np.allclose(traj.evaluate([traj.u_max])[0], ctrl[-1], rtol=0, atol=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(pts=ctrl_strategy, seed=st.integers(0, 2**31))
+def test_non_uniform_knots_match_scipy(pts: list[tuple[float, float]], seed: int) -> None:
+    """The general Cox-de Boor path (non-uniform spans, no Listing 2 shortcut)."""
+    ctrl = np.array(pts)
+    rng = np.random.default_rng(seed)
+    inner = np.sort(rng.uniform(0.0, 10.0, ctrl.shape[0] - 4))
+    knots = np.concatenate([[0.0] * 4, inner, [10.0] * 4])
+    if np.any(np.diff(np.unique(knots)) < 1e-3):
+        return
+    traj = Trajectory(ctrl, knots)
+    spl = BSpline(knots, ctrl, 3)
+    u = rng.uniform(0.0, 10.0, 60)
+    assert np.allclose(traj.evaluate(u), spl(u), rtol=0, atol=1e-9)
+    assert np.allclose(traj.derivative(u, 2), spl.derivative(2)(u), rtol=0, atol=1e-8)
+
+
+def test_listing2_blending_matrix_is_uniform_bspline() -> None:
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-100, 100, (4, 2))
+    spl = BSpline(np.arange(-3.0, 5.0), p, 3)  # uniform knots; span [0, 1] uses all four
+    t = np.linspace(0, 1, 11)
+    got = blend_uniform(t, np.broadcast_to(p, (11, 4, 2)))
+    assert np.allclose(got, spl(t), rtol=0, atol=1e-9)
+    got1 = blend_uniform(t, np.broadcast_to(p, (11, 4, 2)), order=1)
+    assert np.allclose(got1, spl.derivative(1)(t), rtol=0, atol=1e-9)
+    assert np.allclose(BLENDING.sum(axis=1)[-1], 1.0)  # partition of unity at t = 0
+
+
+def jumps_at(traj: Trajectory, k: float, eps: float = 1e-7) -> list[float]:
+    """|f(k + eps) - f(k - eps)| for the curve and its first two derivatives."""
+    out = []
+    for order in (0, 1, 2):
+        f = traj.evaluate if order == 0 else (lambda u, o=order: traj.derivative(u, o))
+        out.append(float(np.max(np.abs(f([k + eps]) - f([k - eps])))))
+    return out
+
+
+@settings(max_examples=20, deadline=None)
+@given(pts=ctrl_strategy)
+def test_c2_continuity_at_knots(pts: list[tuple[float, float]]) -> None:
+    ctrl = np.array(pts)
+    traj = Trajectory.from_control_points(ctrl)
+    scale = max(1.0, float(np.abs(ctrl).max()))
+    # Continuous functions move by O(eps * |next derivative|) ~ 1e-7 * 100 * scale at most;
+    # a jump would be O(scale).
+    for k in np.unique(traj.knots)[1:-1]:
+        assert max(jumps_at(traj, float(k))) <= 1e-4 * scale, k
+
+
+def test_c2_check_detects_a_double_knot() -> None:
+    """Negative control: a double interior knot makes the spline only C1 there."""
+    ctrl = np.array([[0, 0], [100, 50], [200, -80], [300, 120], [400, 0], [500, 10.0]])
+    traj = Trajectory(ctrl, np.array([0, 0, 0, 0, 1, 1, 2, 2, 2, 2.0]))
+    j0, j1, j2 = jumps_at(traj, 1.0)
+    assert j0 < 1e-3 and j1 < 1e-3 and j2 > 1.0
+
+
+def test_sample_spacing_and_length() -> None:
+    ctrl = np.array([[0, 0], [100, 0], [200, 0], [300, 0], [400, 0.0]])
+    traj = Trajectory.from_control_points(ctrl)
+    pts = traj.sample(7.0)
+    assert np.max(np.hypot(*np.diff(pts, axis=0).T)) <= 7.0 + 1e-9
+    assert traj.length_m == pytest.approx(400.0, rel=1e-12)
+    circle = np.column_stack([np.cos(np.linspace(0, np.pi, 40)), np.sin(np.linspace(0, np.pi, 40))])
+    c = Trajectory.from_control_points(500.0 * circle)
+    u = np.linspace(c.u_min + 5, c.u_max - 5, 50)
+    assert np.allclose(np.abs(c.curvature(u)), 1 / 500.0, rtol=2e-3)  # ~ a circle of 500 m
+    assert np.all(c.curvature(u) > 0)  # counter-clockwise = left turn = positive
+
+
+def test_flight_limits() -> None:
+    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=500.0, clearance_m=30.0)
+    assert lim.min_turn_radius_m == pytest.approx(625.0 / (9.80665 * math.tan(math.pi / 6)))
+    with pytest.raises(ValueError):
+        FlightLimits(speed_mps=25.0, max_bank_deg=90.0, threshold_m=1.0, clearance_m=0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# exposure, eq. 9
+
+
+def closed_form(r: Radar, ant_z: float, fly_z: float, a: np.ndarray, b: np.ndarray) -> float:
+    """alpha R^4 * integral ds / (h^2 + s^2)^2 along the segment a-b."""
+    d = (b - a) / np.hypot(*(b - a))
+    rel = np.array([r.x_m, r.y_m]) - a
+    s0 = -float(rel @ d)
+    s1 = s0 + float(np.hypot(*(b - a)))
+    perp = float(rel[0] * d[1] - rel[1] * d[0])
+    h2 = perp**2 + (fly_z - ant_z) ** 2
+    h = math.sqrt(h2)
+
+    def f(s: float) -> float:
+        return s / (2 * h2 * (h2 + s * s)) + math.atan(s / h) / (2 * h2 * h)
+
+    return r.weight * r.range_m**4 * (f(s1) - f(s0))
+
+
+@pytest.mark.parametrize("perp_m", [150.0, 600.0, 2500.0])
+def test_exposure_closed_form_single_radar(perp_m: float) -> None:
+    t = flat(100, 40.0)
+    radar = Radar(x_m=2000.0, y_m=1000.0 + perp_m, range_m=1500.0, height_agl_m=20.0,
+                  weight=0.7, masking=False)
+    fly_z = 250.0
+    risk = risk_field(t, [radar], np.full(t.shape, fly_z))
+    a, b = np.array([100.0, 1000.0]), np.array([3900.0, 1000.0])
+    want = closed_form(radar, 120.0, fly_z, a, b)
+    assert exposure(np.array([a, b]), risk, step_m=2.0) == pytest.approx(want, rel=1e-6)
+    # The same line as a spline (collinear, evenly spaced control points).
+    traj = Trajectory.from_control_points(np.linspace(a, b, 30))
+    assert exposure(traj, risk, step_m=2.0) == pytest.approx(want, rel=1e-6)
+    # A polyline split in two pieces integrates the same.
+    mid = np.array([1234.5, 1000.0])
+    assert exposure(np.array([a, mid, b]), risk, step_m=2.0) == pytest.approx(want, rel=1e-6)
+
+
+def test_exposure_rcs_scaling_and_aspect() -> None:
+    t = flat(80, 50.0)
+    radar = Radar(x_m=3500.0, y_m=2000.0, range_m=2000.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 300.0))
+    towards = Trajectory.from_control_points(np.linspace([500.0, 2000.0], [3000.0, 2000.0], 20))
+    away = Trajectory.from_control_points(np.linspace([3000.0, 2000.0], [500.0, 2000.0], 20))
+    base = exposure(towards, risk)
+    assert exposure(away, risk) == pytest.approx(base, rel=1e-9)
+    table = read_rcs_csv(RCS / "aspect.csv", nominal_m2=0.05)  # nose-on = nominal
+    # Flying straight at the radar it sees the nose (aspect 0): ratio 1.
+    assert exposure_rcs(towards, risk, table, speed_mps=25.0) == pytest.approx(base, rel=1e-6)
+    # Flying away it sees the tail (aspect 180): 0.08 / 0.05.
+    got = exposure_rcs(away, risk, table, speed_mps=25.0)
+    assert got == pytest.approx(base * 0.08 / 0.05, rel=1e-6)
+
+
+def test_exposure_rcs_bank_follows_curvature() -> None:
+    t = flat(80, 50.0)
+    radar = Radar(x_m=2000.0, y_m=2000.0, range_m=1500.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 300.0))
+    ang = np.linspace(0, 1.5 * np.pi, 60)
+    # Counter-clockwise circle of 800 m around the radar: the radar is always 90 deg left.
+    ccw = Trajectory.from_control_points(2000.0 + 800.0 * np.column_stack([np.cos(ang),
+                                                                           np.sin(ang)]))
+    table = read_rcs_csv(RCS / "aspect_bank.csv", nominal_m2=1.0)
+    u = np.linspace(ccw.u_min + 3, ccw.u_max - 3, 20)
+    # Left turn: bank = atan(-v^2 kappa / g) < 0; mirrored -> sigma(-90, +bank).
+    mu = np.degrees(np.arctan(25.0**2 * ccw.curvature(u) / 9.80665))
+    assert np.all(mu > 0)
+    got = exposure_rcs(ccw, risk, table, speed_mps=25.0)
+    plain = exposure(ccw, risk)
+    lo, hi = float(table.sigma(-90.0, 0.0)), float(table.sigma(-90.0, 30.0))
+    # Radar at aspect +90 (theta - phi + pi = +90 deg on a left circle), bank negative ->
+    # sigma(90, -mu) = sigma(-90, mu), between the bank-0 and bank-30 values.
+    assert lo * plain * 0.99 < got < hi * plain * 1.01
+
+
+# ---------------------------------------------------------------------------------------------
+# edges and middle knots
+
+
+def test_shortcut_keeps_passable_and_lowers_cost() -> None:
+    t, risk, passable, lim = scenario(4, 70, 40.0, 2, False)
+    se = corners(passable)
+    assert se is not None
+    xy = grid_path(passable, risk.rho.astype(float), 40.0, *se)
+    if xy is None:
+        pytest.fail("test scenario has no grid path; pick another seed")
+    edges = shortcut_path(xy, risk=risk, passable=passable, risk_weight=50.0)
+    assert len(edges) < len(xy)
+    assert np.array_equal(edges[0], xy[0]) and np.array_equal(edges[-1], xy[-1])
+    assert all(any(np.array_equal(e, p) for p in xy) for e in edges)  # vertices of the grid path
+    assert check_flyable(edges, terrain=t, risk=risk, passable=passable, limits=lim,
+                         step_m=1.0, check_turn=False) == []
+
+
+def test_middle_knot_moves_away_from_radar() -> None:
+    t = flat(80, 50.0)
+    radar = Radar(x_m=2000.0, y_m=1600.0, range_m=500.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 300.0))
+    passable = ~risk.high_risk
+    a, b = np.array([500.0, 2000.0]), np.array([3500.0, 2000.0])
+    out = middle_knots(np.array([a, b]), risk=risk, passable=passable, risk_weight=500.0)
+    assert len(out) == 3
+    assert out[1][1] > 2000.0  # pushed north, away from the radar south of the edge
+    before = edge_risk_cost(a, b, risk, risk_weight=500.0)
+    after = (edge_risk_cost(a, out[1], risk, risk_weight=500.0)
+             + edge_risk_cost(out[1], b, risk, risk_weight=500.0))
+    assert after < before
+    # eq. 11 by hand: L * (1 + lambda * mean of rho at L/6, L/2, 5L/6).
+    pts = a + np.array([[1 / 6], [0.5], [5 / 6]]) * (b - a)
+    by_hand = 3000.0 * (1 + 500.0 * np.mean(risk.sample(pts[:, 0], pts[:, 1])))
+    assert before == pytest.approx(by_hand, rel=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# flyability checks and planning
+
+
+def test_check_flyable_reports_what_and_where() -> None:
+    t = flat(60, 30.0)
+    e = t.elevation_m.copy()
+    e[20:25, 28:32] = 900.0  # a tower block of 4 x 5 cells near (885, 1065)
+    t = Terrain(elevation_m=e, cell_size_m=30.0, frame=FRAME)
+    radar = Radar(x_m=300.0, y_m=300.0, range_m=200.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 150.0))
+    lim = FlightLimits(speed_mps=20.0, max_bank_deg=30.0, threshold_m=150.0, clearance_m=50.0)
+    passable = t.flyable(threshold_m=150.0, clearance_m=50.0) & ~risk.high_risk
+    assert risk.high_risk.any()
+    across = Trajectory.from_control_points(np.linspace([100.0, 1050.0], [1700.0, 1050.0], 12))
+    v = check_flyable(across, terrain=t, risk=risk, passable=passable, limits=lim)
+    assert [x.kind for x in v] == ["terrain"]
+    assert 840 <= v[0].x_m <= 960 and v[0].value == 900.0
+    radar_hit = Trajectory.from_control_points(np.linspace([100.0, 300.0], [1700.0, 300.0], 12))
+    v = check_flyable(radar_hit, terrain=t, risk=risk, passable=passable, limits=lim)
+    assert [x.kind for x in v] == ["high_risk"] and abs(v[0].x_m - 300.0) < 200.0
+    ang = np.linspace(0, np.pi, 30)
+    tight = Trajectory.from_control_points(900 + 30.0 * np.column_stack([np.cos(ang),
+                                                                         np.sin(ang)]))
+    v = check_flyable(tight, terrain=flat(60, 30.0), risk=risk_field(flat(60, 30.0), [],
+                      np.full((60, 60), 500.0)), passable=np.ones((60, 60), bool), limits=lim)
+    assert [x.kind for x in v] == ["turn_radius"] and v[0].value < lim.min_turn_radius_m
+    off = Trajectory.from_control_points(np.linspace([100.0, 1500.0], [1900.0, 1500.0], 8))
+    v = check_flyable(off, terrain=t, risk=risk, passable=passable, limits=lim)
+    assert "off_grid" in [x.kind for x in v]
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), cell=st.sampled_from([30.0, 60.0, 90.0]),
+       n_radars=st.integers(0, 4), masking=st.booleans())
+def test_planned_trajectories_are_flyable_or_no_path(
+    seed: int, cell: float, n_radars: int, masking: bool
+) -> None:
+    n = int(3600 / cell)
+    t, risk, passable, lim = scenario(seed, n, cell, n_radars, masking)
+    se = corners(passable)
+    if se is None:
+        return
+    xy = grid_path(passable, risk.rho.astype(float), cell, *se)
+    if xy is None or len(xy) < 2:
+        return
+    try:
+        traj, rep = plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim)
+    except NoPathError as exc:
+        assert exc.exit_code == 3
+        return
+    assert np.array_equal(traj.evaluate([traj.u_min])[0], xy[0])
+    assert np.allclose(traj.evaluate([traj.u_max])[0], xy[-1], atol=1e-9)
+    assert independent_check(traj, passable, cell, lim.min_turn_radius_m, cell / 20.0) == []
+    assert rep.required_turn_radius_m >= rep.min_turn_radius_m
+    assert rep.max_terrain_under_path_m <= lim.threshold_m - lim.clearance_m
+    assert not rep.intrudes_high_risk
+    # Exposure as reported agrees with an independent trapezoid along scipy's curve.
+    spl = BSpline(traj.knots, traj.control_points_xy_m, 3)
+    u = np.linspace(traj.u_min, traj.u_max, 40 * traj.n_ctrl)
+    p, v = spl(u), spl.derivative(1)(u)
+    f = risk.rho_at(p[:, 0], p[:, 1]) * np.hypot(v[:, 0], v[:, 1])
+    indep = float(np.sum(0.5 * (f[1:] + f[:-1]) * np.diff(u)))
+    assert rep.exposure == pytest.approx(indep, rel=2e-2, abs=1e-3)
+    # Never much worse than the grid path it smooths (documented margin: 10 % + 1 m).
+    assert rep.exposure <= 1.10 * rep.grid_path_exposure + 1.0
+
+
+def test_hairpin_beyond_turn_limit_raises_no_path() -> None:
+    """A 1-cell corridor with a U-bend of 60 m: impossible at a 110 m minimum radius."""
+    n, cell = 40, 30.0
+    e = np.full((n, n), 900.0)
+    e[5:35, 10] = 100.0  # down
+    e[34, 10:13] = 100.0  # across (two cells: centres 60 m apart)
+    e[5:35, 12] = 100.0  # back up
+    t = Terrain(elevation_m=e, cell_size_m=cell, frame=FRAME)
+    risk = risk_field(t, [], np.full((n, n), 500.0))
+    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=500.0, clearance_m=30.0)
+    passable = t.flyable(threshold_m=500.0, clearance_m=30.0)
+    xy = grid_path(passable, risk.rho.astype(float), cell, (5, 10), (5, 12))
+    assert xy is not None
+    with pytest.raises(NoPathError) as ei:
+        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim)
+    assert ei.value.exit_code == 3
+
+
+def test_gentle_route_is_planned_and_report_is_json_safe() -> None:
+    t = flat(100, 30.0)
+    radar = Radar(x_m=1500.0, y_m=1300.0, range_m=600.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 300.0))
+    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    passable = ~risk.high_risk
+    xy = grid_path(passable, risk.rho.astype(float), 30.0, (90, 5), (90, 95))
+    assert xy is not None
+    table = read_rcs_csv(RCS / "aspect.csv", nominal_m2=0.4)
+    traj, rep = plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                                rcs=table)
+    assert independent_check(traj, passable, 30.0, lim.min_turn_radius_m, 1.5) == []
+    assert rep.exposure_rcs is not None and rep.exposure_rcs > 0
+    assert rep.straight_line_exposure >= rep.exposure  # the straight line passes the radar
+    d = rep.as_dict()
+    assert {"length_m", "exposure", "straight_line_exposure", "min_turn_radius_m",
+            "required_turn_radius_m", "max_terrain_under_path_m", "intrudes_high_risk"} <= set(d)
+    assert d["length_m"] == pytest.approx(traj.length_m)
