@@ -404,3 +404,15 @@ def test_unreadable_script(tmp_path: Path) -> None:
     (tmp_path / "x.toml").write_text("seed = = 3")
     with pytest.raises(InputError):
         load_script(tmp_path / "x.toml")
+
+
+def test_download_mission_reads_all_lists(udp_vehicle) -> None:
+    vehicle, url = udp_vehicle()
+    mission = Mission(items=tuple(make_items(10)), fence=tuple(fence_items()),
+                      rally=tuple(rally_items()))
+    link.upload_mission(url, mission, **FAST)
+    got = link.download_mission(url, **FAST)
+    assert link.compare_items(list(mission.items), list(got.items)) is None
+    assert link.compare_items(list(mission.fence), list(got.fence)) is None
+    assert link.compare_items(list(mission.rally), list(got.rally)) is None
+    assert got.home_lat_deg == mission.items[0].lat_deg

@@ -842,3 +842,47 @@ def _after_failure(
         except LinkError as err:
             note = f"{note}; clearing failed: {err}"
     return TransferError(failure, note, result=exc.result, stage=exc.stage, seq=exc.seq)
+
+
+def download_mission(
+    target: str | Link,
+    *,
+    timeout_s: float | None = None,
+    connect_timeout_s: float = 10.0,
+    item_timeout_s: float = DEFAULT_ITEM_TIMEOUT_S,
+    count_timeout_s: float = DEFAULT_TIMEOUT_S,
+    retries: int = DEFAULT_RETRIES,
+    target_system: int | None = None,
+    target_component: int | None = None,
+    progress: Progress | None = None,
+) -> Mission:
+    """Read mission, fence and rally lists into a Mission (home from mission item 0).
+
+    A vehicle that refuses fence or rally transfers (MAV_MISSION_UNSUPPORTED, or no answer)
+    gives empty lists for them; the mission list itself must download.
+    """
+    link = (connect(target, timeout_s=connect_timeout_s, target_system=target_system,
+                    target_component=target_component)
+            if isinstance(target, str) else target)
+    kw: dict[str, Any] = dict(timeout_s=timeout_s, item_timeout_s=item_timeout_s,
+                              count_timeout_s=count_timeout_s, retries=retries)
+    try:
+        items = download(link, mission_type=MAV_MISSION_TYPE_MISSION, progress=progress, **kw)
+        extra: dict[int, list[MissionItem]] = {}
+        for mtype in (MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY):
+            try:
+                extra[mtype] = download(link, mission_type=mtype, **kw)
+            except LinkError:
+                extra[mtype] = []
+    finally:
+        if isinstance(target, str):
+            link.close()
+    home = items[0] if items else None
+    return Mission(
+        items=tuple(items),
+        home_lat_deg=home.lat_deg if home else 0.0,
+        home_lon_deg=home.lon_deg if home else 0.0,
+        home_alt_m=home.alt_m if home else 0.0,
+        fence=tuple(extra[MAV_MISSION_TYPE_FENCE]),
+        rally=tuple(extra[MAV_MISSION_TYPE_RALLY]),
+    )
