@@ -14,9 +14,9 @@ give ``(35 (rho_a + rho_b) + 19 (rho_s1 + rho_s2)) / 108``. Priority (eq. 10)::
     f(n) = w g(n) + (1 - w) h(n) + node_risk_weight * cell_size_m * rho(n)
 
 with h the straight-line distance to the goal; ``plain_astar`` uses ``f = g + h``. A popped node
-is closed and never reopened (Listing 1); ties in f are broken by insertion order, so the
-queue's behaviour depends only on the order of f values: with ``w = 0.5`` every f is exactly
-half the plain-A* f, and the two explore the same nodes.
+is closed and never reopened (Listing 1). The open queue compares f alone, so its behaviour
+(ties included) depends only on the outcomes of f comparisons: with ``w = 0.5`` every f is
+exactly half the plain-A* f, and the two explore the same nodes in the same order.
 
 The queue loop is compiled with numba: a 4-ary min-heap with lazy deletion, edge costs computed
 on the fly from rho (no per-edge arrays), int32 parents, float64 g.
@@ -64,10 +64,12 @@ class GridPath:
 # compiled kernel
 
 
-# Heap entries are (f, tie): tie = (insertion counter << _NODE_BITS) | node, so comparing ties
-# compares insertion order, and the node rides along in the same int64.
-_NODE_BITS = 30
-_NODE_MASK = (1 << _NODE_BITS) - 1
+# The open queue is a 4-ary min-heap of (f, node) in two arrays, compared on f alone: an
+# explicit tie-break key (an insertion counter) made every comparison two-level and cost ~40 %
+# of the search time. Ties are still broken deterministically: a heap's layout is a pure
+# function of the sequence of operations and of the outcomes of its f comparisons, so equal
+# inputs give equal searches, and w = 0.5 (every f exactly half the plain-A* f: scaling by 0.5
+# is exact in binary floating point) reproduces plain A* comparison for comparison.
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -75,7 +77,7 @@ def _sift_up(hk, ht, i, k, t):  # type: ignore[no-untyped-def]
     while i > 0:
         p = (i - 1) >> 2
         pk = hk[p]
-        if k < pk or (k == pk and t < ht[p]):
+        if k < pk:
             hk[i] = pk
             ht[i] = ht[p]
             i = p
@@ -94,45 +96,38 @@ def _pop_root(hk, ht, size):  # type: ignore[no-untyped-def]
     i = 0
     while True:
         c = 4 * i + 1
-        if c + 3 < size:
-            m = c
-            mk = hk[c]
-            mt = ht[c]
+        if c >= size:
+            break
+        m = c
+        mk = hk[c]
+        if c + 3 < size:  # the common case: four children, a fixed-trip loop LLVM unrolls
             for j in range(c + 1, c + 4):
                 jk = hk[j]
-                if jk < mk or (jk == mk and ht[j] < mt):
+                if jk < mk:
                     m = j
                     mk = jk
-                    mt = ht[j]
-        elif c < size:
-            m = c
-            mk = hk[c]
-            mt = ht[c]
+        else:
             for j in range(c + 1, size):
                 jk = hk[j]
-                if jk < mk or (jk == mk and ht[j] < mt):
+                if jk < mk:
                     m = j
                     mk = jk
-                    mt = ht[j]
-        else:
-            break
         hk[i] = mk
-        ht[i] = mt
+        ht[i] = ht[m]
         i = m
     _sift_up(hk, ht, i, hk[size], ht[size])
 
 
 @njit(cache=True, nogil=True)
 def _expand(  # type: ignore[no-untyped-def]
-    g, rp, parent, hk, ht, size, seq, pc, goal, gr, gc, cell, wg, wh, node_c, lam
+    g, rp, parent, hk, ht, size, pc, goal, gr, gc, cell, wg, wh, node_c, lam
 ):
     """The Listing 1 loop over prepared state, until the goal is closed, the queue runs dry, or
     the heap has no room for another node's eight pushes (the caller then grows it and calls
     again: the heap arrays are never reassigned in here, which keeps the loop lean).
 
-    Returns (status, size, seq, explored here, g_goal): status 1 found, 0 exhausted, 2 full.
+    Returns (status, size, explored here, g_goal): status 1 found, 0 exhausted, 2 full.
     """
-    mask = np.int64(_NODE_MASK)
     cap = hk.shape[0]
     diag = cell * 1.4142135623730951
     # Neighbour order: the four axis steps, then the diagonals (fixed: reproducible searches).
@@ -144,8 +139,8 @@ def _expand(  # type: ignore[no-untyped-def]
     uc = 0
     while size > 0:
         if size + 8 > cap:
-            return 2, size, seq, explored, np.inf
-        u = ht[0] & mask
+            return 2, size, explored, np.inf
+        u = np.int64(ht[0])
         size -= 1
         if size > 0:
             _pop_root(hk, ht, size)
@@ -155,7 +150,7 @@ def _expand(  # type: ignore[no-untyped-def]
         g[u] = -np.inf
         explored += 1
         if u == goal:
-            return 1, size, seq, explored, gu
+            return 1, size, explored, gu
         if wh != 0.0:
             ur = u // pc
             uc = u - ur * pc
@@ -189,10 +184,9 @@ def _expand(  # type: ignore[no-untyped-def]
                     f += wh * (cell * math.sqrt(float(dr * dr + dc * dc)))
                 if node_c != 0.0:
                     f += node_c * np.float64(rp[v])
-                _sift_up(hk, ht, size, f, (seq << _NODE_BITS) | v)
+                _sift_up(hk, ht, size, f, np.int32(v))
                 size += 1
-                seq += 1
-    return 0, size, seq, explored, np.inf
+    return 0, size, explored, np.inf
 
 
 @njit(cache=True, nogil=True)
@@ -222,7 +216,7 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
 
     cap = 4096
     hk = np.empty(cap, dtype=np.float64)
-    ht = np.empty(cap, dtype=np.int64)
+    ht = np.empty(cap, dtype=np.int32)
     g[s0] = 0.0
     parent[s0] = -1
     f0 = 0.0
@@ -234,18 +228,17 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     hk[0] = f0
     ht[0] = s0
     size = 1
-    seq = np.int64(1)
     explored = 0
     while True:
-        status, size, seq, done, g_goal = _expand(
-            g, rp, parent, hk, ht, size, seq, pc, g0, gr, gc, cell, wg, wh, node_c, lam
+        status, size, done, g_goal = _expand(
+            g, rp, parent, hk, ht, size, pc, g0, gr, gc, cell, wg, wh, node_c, lam
         )
         explored += done
         if status != 2:
             break
         cap *= 2
         nk = np.empty(cap, dtype=np.float64)
-        nt = np.empty(cap, dtype=np.int64)
+        nt = np.empty(cap, dtype=np.int32)
         nk[:size] = hk[:size]
         nt[:size] = ht[:size]
         hk = nk
@@ -333,8 +326,8 @@ def search(
             f"invalid value for 'node_risk_weight'; must be >= 0, got {node_risk_weight}"
         )
     rows, cols = passable.shape
-    if rows * cols > _NODE_MASK:
-        raise ValueError(f"grid of {rows}x{cols} cells exceeds the 2**30-cell index range")
+    if (rows + 2) * (cols + 2) >= 2**31:
+        raise ValueError(f"grid of {rows}x{cols} cells exceeds the int32 node index range")
     sr, sc = _check_cell("start", start, passable)
     gr, gc = _check_cell("goal", goal, passable)
 
