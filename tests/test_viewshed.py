@@ -161,8 +161,7 @@ def test_wall_hides_what_is_behind_it_only() -> None:
     assert vis[:, :40].all()  # in front of the wall, and the wall's west side
     # behind the wall, within the shadow cone of the wall's full height: all hidden
     assert not vis[5:56, 41:].any()
-    # the wall's own cells: its top is visible, the target is at 20 m against a 500 m wall
-    # behind which nothing shows; the wall column itself is in front of its own terrain
+    # a cell's own terrain never hides its own target: the wall column itself is seen
     assert vis[:, 40].all()
 
 

@@ -156,8 +156,9 @@ def _cone(
     a fan of rays from the antenna, evenly spaced in slope so that neighbours are at most
     ``1 / rays_per_cell`` cells apart at the far edge. A cell takes the horizon of the two
     rays bracketing it at the previous line (linear in slope); then every ray takes in the
-    terrain where it crosses this line, and, nearer than ``half_reach`` cells where the
-    tangent changes fastest, half way back to the previous line too.
+    terrain where it crosses this line and, nearer than ``half_reach`` cells, at sub-steps
+    back to the previous line. The horizon never depends on the targets, so visibility is
+    monotone in target altitude.
     """
     rows, cols = elev.shape
     if along_rows:
