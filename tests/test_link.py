@@ -416,3 +416,22 @@ def test_download_mission_reads_all_lists(udp_vehicle) -> None:
     assert link.compare_items(list(mission.fence), list(got.fence)) is None
     assert link.compare_items(list(mission.rally), list(got.rally)) is None
     assert got.home_lat_deg == mission.items[0].lat_deg
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_through_lossy_relay(seed: int) -> None:
+    # The faults live in a relay between two real sockets, not in the vehicle.
+    from stealthplan.vehicle import LossyRelay
+
+    vport, rport = free_port(), free_port()
+    script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=seed)
+    with FakeVehicle(f"udpin:127.0.0.1:{vport}", script=fast_vehicle(FaultScript())) as vehicle, \
+            LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
+        items = make_items(20)
+        try:
+            link.upload_mission(f"udpout:127.0.0.1:{rport}", Mission(items=tuple(items)), **FAST)
+        except LinkError as exc:
+            assert exc.stage and str(exc)
+            return
+        assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
+        assert relay.up.dropped + relay.down.dropped > 0

@@ -3,6 +3,7 @@ replay stub. Tests and ``stealthplan fake-vehicle`` use the same code."""
 
 from .faults import FaultScript, LinkFaults, VehicleFaults, load_script, parse_script
 from .flight import Flight, FlightParams, TrackPoint, write_track_csv, write_track_geojson
+from .relay import LossyRelay
 from .server import FakeVehicle, TlogWriter, run_vehicle
 
 __all__ = [
@@ -11,6 +12,7 @@ __all__ = [
     "Flight",
     "FlightParams",
     "LinkFaults",
+    "LossyRelay",
     "TlogWriter",
     "TrackPoint",
     "VehicleFaults",
