@@ -16,6 +16,7 @@ the curvature ``kappa = |x'y'' - y'x''| / |v|^3`` is at most ``1 / R_min`` with
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
@@ -25,7 +26,6 @@ import numpy.typing as npt
 from numba import njit
 from scipy import sparse
 from scipy.ndimage import distance_transform_edt
-from scipy.optimize import minimize
 
 from .errors import NoPathError
 from .radar import RiskField
@@ -300,14 +300,14 @@ class Trajectory:
     def length_m(self) -> float:
         """Arc length (m), 8-point Gauss-Legendre per span."""
         xg, wg = np.polynomial.legendre.leggauss(8)
-        total = 0.0
-        for s in range(DEGREE, self.n_ctrl):
-            a, b = self.knots[s], self.knots[s + 1]
-            if b <= a:
-                continue
-            u = 0.5 * (b - a) * xg + 0.5 * (a + b)
-            v = self.derivative(u, 1)
-            total += 0.5 * (b - a) * float(np.dot(wg, np.hypot(v[:, 0], v[:, 1])))
+        a = self.knots[DEGREE: self.n_ctrl]
+        b = self.knots[DEGREE + 1: self.n_ctrl + 1]
+        keep = b > a
+        a, b = a[keep], b[keep]
+        u = (0.5 * (b - a)[:, None] * xg[None, :] + 0.5 * (a + b)[:, None]).ravel()
+        v = self.derivative(u, 1)
+        sp = np.hypot(v[:, 0], v[:, 1]).reshape(-1, len(xg))
+        total = float(np.sum(0.5 * (b - a) * (sp @ wg)))
         return float(total)
 
 
@@ -892,6 +892,61 @@ class _Fairing:
         return f, np.asarray(gp[1:-1]).ravel()
 
 
+def _lbfgs(
+    fun: Callable[[FloatArray], tuple[float, FloatArray]], x: FloatArray, *, maxiter: int,
+    first_step: float, memory: int = 12, ftol: float = 1e-9,
+) -> FloatArray:
+    """Limited-memory BFGS with Armijo backtracking (Nocedal & Wright, algorithm 7.4).
+
+    Own loop rather than scipy's L-BFGS-B, whose per-iteration BLAS calls are slowed ~25x by
+    thread oversubscription on small problems (measured: 11 ms vs 0.4 ms per step at n=1000).
+    """
+    f, g = fun(x)
+    hist: list[tuple[FloatArray, FloatArray, float]] = []
+    for it in range(maxiter):
+        q = g.copy()
+        alphas = []
+        for s_, y_, r_ in reversed(hist):
+            a_ = r_ * float(s_ @ q)
+            q -= a_ * y_
+            alphas.append(a_)
+        if hist:
+            s_, y_, _ = hist[-1]
+            q *= float(s_ @ y_) / float(y_ @ y_)
+            t = 1.0
+        else:
+            t = first_step / max(float(np.max(np.abs(g))), 1e-300)
+        for (s_, y_, r_), a_ in zip(hist, reversed(alphas), strict=True):
+            q += s_ * (a_ - r_ * float(y_ @ q))
+        d = -q
+        gd = float(g @ d)
+        if gd >= 0.0:  # not a descent direction: restart from steepest descent
+            hist.clear()
+            d = -g
+            gd = -float(g @ g)
+            t = first_step / max(float(np.max(np.abs(g))), 1e-300)
+        while True:
+            xn = x + t * d
+            fn, gn = fun(xn)
+            if fn <= f + 1e-4 * t * gd or t < 1e-14:
+                break
+            t *= 0.5
+        if t < 1e-14:
+            return x
+        s_ = xn - x
+        y_ = gn - g
+        sy = float(s_ @ y_)
+        if sy > 1e-12 * float(y_ @ y_):
+            hist.append((s_, y_, 1.0 / sy))
+            if len(hist) > memory:
+                hist.pop(0)
+        done = abs(f - fn) <= ftol * max(1.0, abs(fn)) and it > 0
+        x, f, g = xn, fn, gn
+        if done:
+            break
+    return x
+
+
 def _design_matrices(
     knots: FloatArray, n_ctrl: int, per_span: int
 ) -> tuple[sparse.csr_matrix, sparse.csr_matrix, sparse.csr_matrix, FloatArray]:
@@ -929,9 +984,7 @@ def _fair(
     w = 1.0
     for _ in range(rounds):
         obj.w_con = w
-        res = minimize(obj, z, jac=True, method="L-BFGS-B",
-                       options={"maxiter": 400, "maxcor": 20})
-        z = np.asarray(res.x)
+        z = _lbfgs(obj, z, maxiter=400, first_step=0.05 * spacing_m)
         p = ctrl0.copy()
         p[1:-1] = z.reshape(-1, 2)
         if accept(p):
