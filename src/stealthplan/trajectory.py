@@ -1060,7 +1060,7 @@ def plan_trajectory(
         worst = viol[0]
         kinds = sorted({v.kind for v in viol})
         raise NoPathError(
-            f"no flyable trajectory: at ({worst.x_m:.0f}, {worst.y_m:.0f}) m {worst.detail}"
+            f"no flyable trajectory near ({worst.x_m:.0f}, {worst.y_m:.0f}) m: {worst.detail}"
             f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
             f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m"
         )
