@@ -270,6 +270,20 @@ def test_node_risk_term_steers_but_keeps_a_valid_path() -> None:
     assert a.explored_nodes == b.explored_nodes and a.path_cost == b.path_cost
 
 
+def test_heap_growth_gives_the_same_search(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Start the open queue tiny so the kernel's grow-and-resume path runs many times.
+    import stealthplan.search as search_module
+
+    passable, rho, start, goal = random_grid(2, (60, 60), obstacles=0.1)
+    for w, beta in ((1.0, 0.0), (0.3, 1.0)):
+        ref = run(passable, rho, start, goal, w, beta=beta)
+        monkeypatch.setattr(search_module, "_HEAP_CAPACITY", 9)
+        small = run(passable, rho, start, goal, w, beta=beta)
+        monkeypatch.undo()
+        assert small.explored_nodes == ref.explored_nodes and small.path_cost == ref.path_cost
+        np.testing.assert_array_equal(small.cells, ref.cells)
+
+
 def test_float32_rho_gives_the_float64_result() -> None:
     passable, rho, start, goal = random_grid(4, (40, 40), obstacles=0.15)
     rho32 = rho.astype(np.float32)

@@ -19,7 +19,8 @@ is closed and never reopened (Listing 1). The open queue compares f alone, so it
 exactly half the plain-A* f, and the two explore the same nodes in the same order.
 
 The queue loop is compiled with numba: a 4-ary min-heap with lazy deletion, edge costs computed
-on the fly from rho (no per-edge arrays), int32 parents, float64 g.
+on the fly from rho (no per-edge arrays), float64 g, and the parent of a cell stored as the
+uint8 number of the step that reached it: 13 bytes per cell in all.
 """
 
 from __future__ import annotations
@@ -42,6 +43,9 @@ IndexArray = npt.NDArray[np.intp]
 EDGE_OFFSETS: tuple[tuple[int, int], ...] = ((0, 1), (1, 0), (1, 1), (1, -1))
 
 _SQRT2 = math.sqrt(2.0)
+#: Initial open-queue capacity (entries); it doubles as needed. A Dijkstra frontier on a
+#: 4000 x 4000 grid peaks near 10^4 entries, so growth is rare.
+_HEAP_CAPACITY = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,7 +180,7 @@ def _expand(  # type: ignore[no-untyped-def]
             t = gu + cost
             if t < gv:
                 g[v] = t
-                parent[v] = u
+                parent[v] = k  # the step taken; the parent is v - off[k]
                 f = wg * t
                 if wh != 0.0:
                     dr = ur + dr_[k] - gr
@@ -191,9 +195,12 @@ def _expand(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, nogil=True)
 def _astar_kernel(  # type: ignore[no-untyped-def]
-    passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam
+    passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap
 ):
-    """Listing 1 on the flat grid. Returns (found, explored, g_goal, path as flat indices)."""
+    """Listing 1 on the flat grid. Returns (found, explored, g_goal, path as flat indices).
+
+    ``cap`` is the heap's initial capacity; it doubles whenever it runs short.
+    """
     # Work on a grid padded by one impassable cell all round: no bounds checks per neighbour.
     pc = cols + 2
     n = (rows + 2) * pc
@@ -208,17 +215,15 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
                 q = (r + 1) * pc + c + 1
                 g[q] = np.inf
                 rp[q] = rho[r * cols + c]
-    parent = np.empty(n, dtype=np.int32)
+    parent = np.empty(n, dtype=np.uint8)
     gr = goal // cols + 1
     gc = goal % cols + 1
     s0 = (start // cols + 1) * pc + start % cols + 1
     g0 = gr * pc + gc
 
-    cap = 4096
     hk = np.empty(cap, dtype=np.float64)
     ht = np.empty(cap, dtype=np.int32)
     g[s0] = 0.0
-    parent[s0] = -1
     f0 = 0.0
     if wh != 0.0:
         sr = s0 // pc
@@ -245,17 +250,21 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
         ht = nt
     if status == 0:
         return False, explored, np.inf, np.empty(0, dtype=np.int64)
+    off = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64) * pc + np.array(
+        [0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64
+    )
     m = 1
     p = g0
     while p != s0:
-        p = np.int64(parent[p])
+        p -= off[parent[p]]
         m += 1
     path = np.empty(m, dtype=np.int64)
     p = g0
     for i in range(m - 1, -1, -1):
         # back to the caller's unpadded flat index
         path[i] = (p // pc - 1) * cols + (p % pc - 1)
-        p = np.int64(parent[p])
+        if i > 0:
+            p -= off[parent[p]]
     return True, explored, g_goal, path
 
 
@@ -348,7 +357,7 @@ def search(
     g_flat = gr * cols + gc
     found, explored, cost, flat_path = _astar_kernel(
         flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
-        wg, wh, node_c, float(risk_weight),
+        wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
     )
     if not found:
         # The search exhausted the start's component, so `explored` is its exact size.

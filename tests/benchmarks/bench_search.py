@@ -11,9 +11,11 @@ geometric=True)`` runs MCP_Geometric, whose edge cost is ``L * (cost_a + cost_b)
 ``costs = cell * (1 + risk_weight * rho)`` on passable cells and ``inf`` (MCP's "impassable")
 elsewhere that is exactly our eq. 11 axis-edge cost; its diagonals differ slightly (no side
 cells in the mean, and MCP cuts corners, so it does a little less work per diagonal). Both stop
-when the goal is settled and both trace the path back; both timings include that. Timings are
-in this process, ours after a JIT warm-up shown separately. Peak extra memory is measured in
-a child process per method (``ru_maxrss`` minus the RSS after loading the grid from .npy).
+when the goal is settled and both trace the path back; both timings include that (ours also
+includes its input checks and padded working copy; MCP's excludes building its cost array).
+Timings are in this process, best of ``--repeat`` interleaved runs, ours after a JIT warm-up
+shown separately. Peak extra memory is measured in a child process per method (VmHWM minus
+the RSS after loading the grid from .npy).
 """
 
 from __future__ import annotations
@@ -134,6 +136,8 @@ def child_memory(method: str, folder: str) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="500,1000,2000,4000")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="timed runs per method, interleaved; the best is reported (default 3)")
     ap.add_argument("--no-memory", action="store_true", help="skip the child-process RSS runs")
     ap.add_argument("--child", choices=["ours", "mcp"], help=argparse.SUPPRESS)
     ap.add_argument("--folder", help=argparse.SUPPRESS)
@@ -154,10 +158,16 @@ def main() -> None:
     print(header)
     for n in (int(s) for s in args.sizes.split(",")):
         passable, rho, start, goal = make_grid(n)
-        ours_s, ours = run_ours(passable, rho, start, goal)
-        costs = mcp_costs(passable, rho)
-        mcp_s, mcp = run_mcp(costs, start, goal)
-        del costs
+        ours_s = mcp_s = float("inf")
+        for _ in range(args.repeat):  # interleaved, best of: this machine may be shared
+            dt, ours = run_ours(passable, rho, start, goal)
+            ours_s = min(ours_s, dt)
+            t = time.perf_counter()
+            costs = mcp_costs(passable, rho)
+            build_s = time.perf_counter() - t
+            dt, mcp = run_mcp(costs, start, goal)
+            mcp_s = min(mcp_s, dt)
+            del costs
         ours_mb = mcp_mb = float("nan")
         if not args.no_memory:
             with tempfile.TemporaryDirectory() as folder:
@@ -170,7 +180,8 @@ def main() -> None:
               f"{1e9 * ours_s / ours['explored']:>8.0f} {mcp_s:>8.3f} {ours_s / mcp_s:>6.3f} "
               f"{ours_mb:>8.0f} {mcp_mb:>8.0f} {ours['cost']:>12.1f} {mcp['cost']:>12.1f}",
               flush=True)
-    print("ratio = ours / MCP time (target <= 0.5). MB = peak RSS above the loaded grid "
+    print(f"ratio = ours / MCP time (target <= 0.5), best of {args.repeat}; MCP's time excludes "
+          f"building its cost array (last: {build_s:.3f} s). MB = peak RSS above the loaded grid "
           "(MCP's includes its float64 cost array). Costs differ only by MCP's diagonal rule.")
 
 
