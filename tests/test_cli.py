@@ -81,7 +81,7 @@ def test_waypoints_load_in_pymavlink(planned: tuple[Path, Path]) -> None:
     assert n == report["mission"]["items"]
     home = loader.wp(0)
     assert home.seq == 0 and abs(home.x - 36.5) < 0.1
-    nav = [loader.wp(i) for i in range(n) if loader.wp(i).command == 16]
+    nav = [loader.wp(i) for i in range(1, n) if loader.wp(i).command == 16]
     assert nav and all(w.frame == 0 and w.z == pytest.approx(560.0) for w in nav)
 
 

@@ -98,7 +98,7 @@ class Console:
                     self.stream.write(f"\r\033[K{spin[k % 4]} {self._stage} ... {dt:.0f} s")
                     self.stream.flush()
                     self._shown = True
-                elif not self._shown:
+                elif not self._shown and not self.verbose:
                     print(f"{self._stage} ...", file=self.stream, flush=True)
                     self._shown = True
                 k += 1
@@ -240,7 +240,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
     scenario = load_scenario(args.scenario)
     result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
-    con.stage("export")
+    con.stage("writing files")
     with atomic_dir(args.out) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
                            kml=args.kml)

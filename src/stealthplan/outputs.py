@@ -36,7 +36,6 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
     from .formats import geojson, plan, waypoints
 
     w = result.world
-    frame = w.terrain.frame
     written: list[Path] = []
     p = out / "mission.waypoints"
     waypoints.write(p, result.mission)
@@ -51,11 +50,7 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
 
     spline_xy = result.trajectory.sample(max(w.terrain.cell_size_m / 4.0, 1.0))
     p = out / "path.geojson"
-    geojson.write_plan_geojson(
-        p, frame=frame, grid_path_xy_m=result.grid_path.xy_m, spline_xy_m=spline_xy,
-        waypoints_xy_m=result.waypoints_xy_m, mission=result.mission,
-        start_xy_m=w.start_xy_m, goal_xy_m=w.goal_xy_m, radars=w.risk.radars,
-        high_risk_polygons_xy_m=_outline_polygons(result))
+    geojson.write(p, path_layers(result, spline_xy))
     written.append(p)
 
     p = out / "report.json"
@@ -76,17 +71,35 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
         from .formats import kml as kml_format
 
         p = out / "mission.kml"
-        kml_format.write(p, result.mission, name=w.scenario.name)
+        kml_format.write(p, path_layers(result, spline_xy))
         written.append(p)
     return written
 
 
-def _outline_polygons(result: PlanResult) -> list[np.ndarray]:
-    if result.fence_polygons_xy_m:
-        return result.fence_polygons_xy_m
-    hr = result.world.risk.high_risk
-    if not hr.any():
-        return []
-    from .fence import high_risk_polygons
+def _latlon(frame: Any, xy: np.ndarray) -> np.ndarray:
+    lat, lon = frame.to_wgs84(xy[:, 0], xy[:, 1])
+    return np.column_stack([lat, lon])
 
-    return high_risk_polygons(hr, result.world.terrain.cell_size_m)
+
+def path_layers(result: PlanResult, spline_xy_m: np.ndarray) -> Any:
+    """What path.geojson (and mission.kml) show, in WGS84."""
+    from .formats.geojson import PathLayers, RadarMark
+    from .mission import MAV_CMD_NAV_WAYPOINT
+
+    w = result.world
+    frame = w.terrain.frame
+    nav = [it for it in result.mission.items if it.command == MAV_CMD_NAV_WAYPOINT]
+    return PathLayers(
+        name=w.scenario.name,
+        grid_path_latlon=_latlon(frame, result.grid_path.xy_m),
+        spline_latlon=_latlon(frame, spline_xy_m),
+        waypoints_latlon=np.array([[it.lat_deg, it.lon_deg] for it in nav]).reshape(-1, 2),
+        waypoint_seq=tuple(it.seq for it in nav),
+        waypoint_alt_m=tuple(it.alt_m for it in nav),
+        waypoint_frame=nav[0].frame if nav else 0,
+        start_latlon=frame.point_to_wgs84(*w.start_xy_m),
+        goal_latlon=frame.point_to_wgs84(*w.goal_xy_m),
+        radars=tuple(RadarMark(*frame.point_to_wgs84(r.x_m, r.y_m), range_m=r.range_m,
+                               name=r.name) for r in w.risk.radars),
+        high_risk_polygons_latlon=tuple(_latlon(frame, q) for q in result.fence_polygons_xy_m),
+    )

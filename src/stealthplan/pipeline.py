@@ -170,7 +170,8 @@ def _endpoint(scenario: Scenario, key: str, xy: tuple[float, float], terrain: Te
             f"0..{terrain.height_m:.0f} m)", file=scenario.source, key=key)
     r, c = terrain.cell_of(x, y)
     rows, cols = terrain.shape
-    row, col = int(min(max(r, 0), rows - 1)), int(min(max(c, 0), cols - 1))
+    row = min(max(int(r), 0), rows - 1)
+    col = min(max(int(c), 0), cols - 1)
     elev = terrain.elevation_m[row, col]
     if not flyable[row, col]:
         f = scenario.flight
@@ -266,7 +267,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
-    from .fence import high_risk_polygons
+    from .fence import fence_polygons
     from .mission import (
         MissionSettings,
         acceptance_radii,
@@ -299,19 +300,34 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             return not check_flyable(np.vstack([a, b]), terrain=terrain, risk=world.risk,
                                      passable=world.passable, limits=limits, check_turn=False)
 
-        step = min(1.0, m.tolerance_m / 4.0)
+        # Samples every tolerance/2 (<= 5 m): between samples the curve leaves their chord by
+        # at most the sagitta step^2 / (8 R_min), which is taken off the tolerance.
+        step = min(max(m.tolerance_m / 2.0, 0.25), 5.0)
+        sagitta = step**2 / (8.0 * limits.min_turn_radius_m)
         dense = traj.sample(step)
-        wps = sample_waypoints(dense, tolerance_m=m.tolerance_m, max_spacing_m=m.max_spacing_m,
-                               segment_ok=segment_ok)
+        wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
+                               max_spacing_m=m.max_spacing_m, segment_ok=segment_ok)
         radii = acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m)
         frame = terrain.frame
-        lat, lon = frame.to_wgs84(wps[:, 0], wps[:, 1])
+        # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
+        # would make the aircraft turn back over home after the climb-out.
+        nav = wps[1:]
+        radii = radii[1:]
+        lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
         home_lat, home_lon = frame.point_to_wgs84(*world.start_xy_m)
         home_ground = float(terrain.sample(*world.start_xy_m))
         fences_xy: list[FloatArray] = []
         fences_ll: list[FloatArray] = []
-        if m.fence and world.risk.high_risk.any():
-            fences_xy = high_risk_polygons(world.risk.high_risk, terrain.cell_size_m)
+        skipped = 0
+        if world.risk.high_risk.any():
+            # PX4 stores 64 fence vertices by default; ArduPilot's FENCE_TOTAL is larger
+            fr = fence_polygons(world.risk.high_risk, cell_size_m=terrain.cell_size_m,
+                                tolerance_m=terrain.cell_size_m,
+                                max_total_vertices=64 if m.autopilot == "px4" else None,
+                                keep_clear_xy=wps)
+            fences_xy = [np.asarray(q) for q in fr.polygons_xy_m]
+            skipped = fr.skipped_regions
+        if m.fence:
             for poly in fences_xy:
                 pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
                 fences_ll.append(np.column_stack([pl, po]))
@@ -321,9 +337,11 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
         mission = build_mission(
             np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
-            home_ground_m=home_ground, waypoint_ground_m=terrain.sample(wps[:, 0], wps[:, 1]),
+            home_ground_m=home_ground, waypoint_ground_m=terrain.sample(nav[:, 0], nav[:, 1]),
             acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
     report = build_report(world, path, trep, mission, wps, timings)
+    report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
+    report["mission"]["fence_skipped_regions"] = skipped
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
                       report=report)

@@ -42,11 +42,14 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
     fig = plt.figure(figsize=(11, 11.5))
     gs = fig.add_gridspec(2, 1, height_ratios=[3.2, 1.0], hspace=0.18)
     ax = fig.add_subplot(gs[0])
-    elev = terrain.elevation_m
+    # Display grids at most ~1200 cells across: a full SRTM tile would take minutes to draw
+    # at full resolution and looks the same at this size.
+    k = max(1, int(np.ceil(max(rows, cols) / 1200)))
+    elev = terrain.elevation_m[::k, ::k]
     ax.imshow(np.ma.masked_invalid(elev), extent=extent, cmap="terrain", origin="upper",
               alpha=0.55, interpolation="nearest")
-    x = (np.arange(cols) + 0.5) * terrain.cell_size_m * km
-    y = (rows - np.arange(rows) - 0.5) * terrain.cell_size_m * km
+    x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
+    y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
     finite = np.isfinite(elev)
     if finite.any():
         lo, hi = np.nanmin(elev), np.nanmax(elev)
@@ -54,10 +57,10 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
             cs = ax.contour(x, y, np.where(finite, elev, lo), levels=12, colors="0.35",
                             linewidths=0.5)
             ax.clabel(cs, fontsize=6, fmt="%.0f")
-    unfly = ~world.flyable
+    unfly = ~world.flyable[::k, ::k]
     ax.imshow(np.ma.masked_where(~unfly, unfly.astype(float)), extent=extent, origin="upper",
-              cmap="Greys", vmin=0, vmax=1.6, alpha=0.6, interpolation="nearest")
-    rho = np.asarray(risk.rho, dtype=float)
+              cmap="Greys", vmin=0, vmax=2.5, alpha=0.45, interpolation="nearest")
+    rho = np.asarray(risk.rho[::k, ::k], dtype=float)
     if risk.radars and np.any(rho > 0):
         pos = rho[rho > 0]
         vmin = max(float(np.percentile(pos, 5)), 1e-4)
@@ -66,7 +69,7 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
                        alpha=0.45, interpolation="nearest")
         fig.colorbar(im, ax=ax, fraction=0.035, pad=0.01,
                      label="risk rho = sum alpha (R_max/R)^4 (masked)")
-        hr = risk.high_risk
+        hr = risk.high_risk[::k, ::k]
         if hr.any():
             ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
     for r in risk.radars:
@@ -93,7 +96,7 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
     f = world.scenario.flight
     ax.set_title(title or f"{world.scenario.name}: threshold {f.threshold_altitude_m:g} m AMSL "
                  f"(grey: unflyable, red: radar risk, dark red: high-risk outline)", fontsize=10)
-    ax.legend(loc="lower right", fontsize=8, framealpha=0.85)
+    ax.legend(loc="best", fontsize=8, framealpha=0.85)
 
     prof = fig.add_subplot(gs[1])
     route = spline_xy_m if spline_xy_m is not None else grid_xy_m

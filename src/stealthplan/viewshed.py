@@ -102,7 +102,7 @@ def viewshed(
     return vis
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _take_line(
     elev: npt.NDArray[np.floating], along_rows: bool, i: int, i2: int, f: float, dm: float,
     on: float, slope_step: float, n_rays: int, j_lo: int, j_hi: int, horizon: FloatArray,
@@ -144,7 +144,7 @@ def _take_line(
             horizon[j] = tan
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cone(
     elev: npt.NDArray[np.floating], cell_m: float, ro: float, co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
@@ -230,7 +230,7 @@ def _cone(
         i += step
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sweep(
     elev: npt.NDArray[np.floating], cell_m: float, ro: float, co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
