@@ -150,11 +150,19 @@ def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -
     return np.asarray(mask & (altitude_m <= f.threshold_altitude_m + 1e-9))
 
 
-def build_radars(scenario: Scenario, frame: LocalFrame) -> tuple[Radar, ...]:
-    """The scenario's radars in the local frame."""
+def build_radars(scenario: Scenario, terrain: Terrain) -> tuple[Radar, ...]:
+    """The scenario's radars in the local frame. Terrain masking needs the site on the DEM
+    (the terrain between an off-grid radar and the area is unknown)."""
+    frame = terrain.frame
     out = []
-    for spec in scenario.radars:
+    for i, spec in enumerate(scenario.radars):
         x, y = _local(frame, spec.position)
+        if spec.masking and not bool(terrain.contains(x, y)):
+            raise ScenarioError(
+                f"site ({x:.0f}, {y:.0f}) m is outside the terrain grid (0..{terrain.width_m:.0f}"
+                f" x 0..{terrain.height_m:.0f} m): terrain masking needs the site on the DEM; "
+                "extend the DEM or set masking = false", file=scenario.source,
+                key=f"radar[{i}]")
         out.append(Radar(x_m=x, y_m=y, range_m=spec.detection_range_m,
                          height_agl_m=spec.height_agl_m, weight=spec.weight,
                          masking=spec.masking, name=spec.name))
@@ -198,7 +206,7 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
         flyable = flyable_mask(scenario, terrain, altitude)
         start_xy = _local(terrain.frame, scenario.start)
         goal_xy = _local(terrain.frame, scenario.goal)
-        radars = build_radars(scenario, terrain.frame)
+        radars = build_radars(scenario, terrain)
     with _stage("risk", timings, on_stage):
         risk = risk_field(terrain, radars, altitude,
                           high_risk_ratio=scenario.search.high_risk_ratio)
