@@ -299,15 +299,15 @@ def test_float32_rho_gives_the_float64_result() -> None:
 
 def test_unreachable_goal_raises_no_path_with_region_size() -> None:
     passable = np.ones((20, 20), dtype=bool)
-    passable[:, 10] = False  # a wall splits the grid into two 20x10 halves
-    with pytest.raises(NoPathError, match="200"):
+    passable[:, 12] = False  # a wall splits the grid into 20x12 and 20x7 parts
+    with pytest.raises(NoPathError, match=r"region of 240 passable cells.*goal's region has 140"):
         run(passable, np.zeros((20, 20)), (5, 2), (5, 15), 1.0)
 
 
 def test_diagonal_gap_is_no_passage() -> None:
     # Two cells touching only at a corner: 8-connected, yet no edge (no corner cutting).
     passable = np.array([[True, False], [False, True]])
-    with pytest.raises(NoPathError):
+    with pytest.raises(NoPathError, match=r"region of 1 passable cells.*goal's region has 1\)"):
         run(passable, np.zeros((2, 2)), (0, 0), (1, 1), 1.0)
 
 

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from numba import njit
+from scipy import ndimage
 
 from .errors import NoPathError
 
@@ -360,10 +361,15 @@ def search(
         wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
     )
     if not found:
-        # The search exhausted the start's component, so `explored` is its exact size.
+        # The search exhausted the start's component, so `explored` is its exact size. Without
+        # corner cutting a diagonal step joins cells already joined through its two side cells,
+        # so the graph's components are exactly the 4-connected ones that ndimage labels.
+        labels, _ = ndimage.label(passable)
+        goal_region = int(np.count_nonzero(labels == labels[gr, gc]))
         raise NoPathError(
             f"goal ({gr}, {gc}) unreachable from start ({sr}, {sc}): the start's connected "
-            f"region of {int(explored)} passable cells does not contain it"
+            f"region of {int(explored)} passable cells does not contain it (the goal's region "
+            f"has {goal_region})"
         )
     r_idx, c_idx = np.divmod(flat_path, cols)
     cells = np.stack([r_idx, c_idx], axis=1).astype(np.intp)
