@@ -20,7 +20,8 @@ exactly half the plain-A* f, and the two explore the same nodes in the same orde
 
 The queue loop is compiled with numba: a 4-ary min-heap with lazy deletion, edge costs computed
 on the fly from rho (no per-edge arrays), float64 g, and the parent of a cell stored as the
-uint8 number of the step that reached it: 13 bytes per cell in all.
+uint8 number of the step that reached it: 13 bytes per cell in all for float32 rho (17 for
+float64: the padded working copy of rho keeps its dtype).
 """
 
 from __future__ import annotations
