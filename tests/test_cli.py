@@ -71,6 +71,7 @@ def test_report_has_spec_keys(planned: tuple[Path, Path]) -> None:
     assert t["intrudes_high_risk"] is False
     assert t["max_terrain_under_path_m"] <= 560.0 - 20.0 + 1e-6
     assert report["search"]["explored_nodes"] > 0
+    assert report["mission"]["frame"] == 0 and report["mission"]["altitude_m"] == 560.0
 
 
 def test_waypoints_load_in_pymavlink(planned: tuple[Path, Path]) -> None:

@@ -91,6 +91,12 @@ class Mission:
     autopilot: str = "ardupilot"  # "ardupilot" | "px4"
     vehicle: str = "fixed_wing"
 
+    @property
+    def nav_waypoints(self) -> tuple[MissionItem, ...]:
+        """The NAV_WAYPOINT items flown: ArduPilot's home item (seq 0, also command 16) excluded."""
+        items = self.items[1:] if self.autopilot == "ardupilot" else self.items
+        return tuple(it for it in items if it.command == MAV_CMD_NAV_WAYPOINT)
+
 
 # --------------------------------------------------------------------------- sampling
 

@@ -84,11 +84,9 @@ def _latlon(frame: Any, xy: np.ndarray) -> np.ndarray:
 def path_layers(result: PlanResult, spline_xy_m: np.ndarray) -> Any:
     """What path.geojson (and mission.kml) show, in WGS84."""
     from .formats.geojson import PathLayers, RadarMark
-    from .mission import MAV_CMD_NAV_WAYPOINT
-
     w = result.world
     frame = w.terrain.frame
-    nav = [it for it in result.mission.items if it.command == MAV_CMD_NAV_WAYPOINT]
+    nav = result.mission.nav_waypoints
     return PathLayers(
         name=w.scenario.name,
         grid_path_latlon=_latlon(frame, result.grid_path.xy_m),

@@ -362,10 +362,8 @@ def _json_float(v: float) -> float | None:
 def build_report(world: World, path: GridPath, trep: Any, mission: Any, wps: FloatArray,
                  timings: dict[str, float]) -> dict[str, Any]:
     """report.json (SPEC section 5)."""
-    from .mission import MAV_CMD_NAV_WAYPOINT
-
     sc = world.scenario
-    nav = [it for it in mission.items if it.command == MAV_CMD_NAV_WAYPOINT]
+    nav = mission.nav_waypoints
     t = trep.as_dict()
     legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
     return {
