@@ -7,10 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from conftest import BASE_SCENARIO
 from stealthplan.errors import ScenarioError
 from stealthplan.scenario import load_scenario
-
-from conftest import BASE_SCENARIO
 
 
 def _replace(text: str, old: str, new: str) -> str:
