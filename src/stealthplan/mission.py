@@ -15,6 +15,7 @@ import numpy.typing as npt
 from numba import njit
 
 from .errors import NoPathError, ScenarioError
+from .trajectory import _segment_clear
 
 # MAVLink constants used across the project (values from common.xml).
 MAV_FRAME_GLOBAL = 0
@@ -153,7 +154,8 @@ def _is_forbidden(keys: np.ndarray, key: int) -> bool:
 
 @njit(cache=True)
 def _min_hop_dp(
-    xy: np.ndarray, tol: float, max_spacing: float, forbidden: np.ndarray
+    xy: np.ndarray, tol: float, max_spacing: float, forbidden: np.ndarray,
+    passable: np.ndarray, cell: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact fewest-hop DP over chords (i, j) within ``tol`` of points i..j, length <= spacing.
 
@@ -162,6 +164,9 @@ def _min_hop_dp(
     direction lies in the wedge, as long as no point projects beyond its end; otherwise it is
     checked point by point. The scan stops when the wedge is empty or a point is farther than
     spacing + tol, after which no chord from i can qualify: O(N * reach) in all.
+    With ``cell > 0`` a chord must also stay clear of impassable cells of ``passable``
+    (the compiled segment test of the trajectory), so the answer is minimal among safe chords
+    without re-solving.
     """
     n = xy.shape[0]
     dist = np.full(n, _UNREACHED, dtype=np.int64)
@@ -186,7 +191,9 @@ def _min_hop_dp(
                     psi = _wrap(math.atan2(dy, dx) - theta0)
                     if lo <= psi <= hi:
                         ok = maxd <= L or _chord_ok_exact(xy, i, j, tol)
-                if ok and not _is_forbidden(forbidden, i * n + j):
+                if ok and not _is_forbidden(forbidden, i * n + j) and (
+                        cell <= 0.0 or _segment_clear(passable, xi, yi, xy[j, 0], xy[j, 1],
+                                                      cell)):
                     dist[j] = nxt
                     parent[j] = i
             if L > tol:
@@ -221,6 +228,8 @@ def sample_indices(
     tolerance_m: float,
     max_spacing_m: float,
     segment_ok: SegmentCheck | None = None,
+    passable: npt.NDArray[np.bool_] | None = None,
+    cell_size_m: float = 0.0,
     max_rounds: int = 40,
 ) -> list[int]:
     """Indices into ``curve_xy_m`` of the fewest waypoints (see :func:`sample_waypoints`)."""
@@ -242,6 +251,12 @@ def sample_indices(
                          f"max_spacing_m = {max_spacing_m}")
     forbidden: set[int] = set()
     ok_cache: dict[tuple[int, int], bool] = {}
+    if passable is not None and cell_size_m > 0:
+        grid = np.ascontiguousarray(passable, dtype=np.bool_)
+        cell = float(cell_size_m)
+    else:
+        grid = np.ones((1, 1), dtype=np.bool_)
+        cell = 0.0
 
     def leg_ok(i: int, j: int) -> bool:
         if segment_ok is None:
@@ -259,7 +274,8 @@ def sample_indices(
     idx: list[int] = []
     for _ in range(max_rounds):
         keys = np.array(sorted(forbidden), dtype=np.int64)
-        dist, parent = _min_hop_dp(xy, float(tolerance_m), float(max_spacing_m), keys)
+        dist, parent = _min_hop_dp(xy, float(tolerance_m), float(max_spacing_m), keys,
+                                   grid, cell)
         if dist[n - 1] == _UNREACHED:  # pragma: no cover - adjacent legs are never forbidden
             raise NoPathError("no waypoint sequence passes the terrain/high-risk check")
         idx = _backtrack(parent, n)
@@ -294,6 +310,8 @@ def sample_waypoints(
     tolerance_m: float,
     max_spacing_m: float,
     segment_ok: SegmentCheck | None = None,
+    passable: npt.NDArray[np.bool_] | None = None,
+    cell_size_m: float = 0.0,
 ) -> FloatArray:
     """The fewest waypoints (a subset of the curve's samples, first and last kept), m.
 
@@ -311,10 +329,13 @@ def sample_waypoints(
     and the DP re-runs, until every leg passes: the result is then minimal over all valid
     chords. After 40 rounds failing legs are bisected instead (valid, not provably minimal).
     Raises :class:`NoPathError` if even adjacent samples fail ``segment_ok``.
+    With ``passable`` (the planner's grid, rows north to south) and ``cell_size_m``, chords
+    crossing an impassable cell are excluded inside the compiled programme, so
+    ``segment_ok`` then only confirms (re-solves become rare).
     """
     xy = np.asarray(curve_xy_m, dtype=np.float64)
     idx = sample_indices(xy, tolerance_m=tolerance_m, max_spacing_m=max_spacing_m,
-                         segment_ok=segment_ok)
+                         segment_ok=segment_ok, passable=passable, cell_size_m=cell_size_m)
     out: FloatArray = xy[np.asarray(idx, dtype=np.intp)].copy()
     return out
 

@@ -308,13 +308,15 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             return not check_flyable(np.vstack([a, b]), terrain=terrain, risk=world.risk,
                                      passable=world.passable, limits=limits, check_turn=False)
 
-        # Samples every tolerance/2 (<= 5 m): between samples the curve leaves their chord by
-        # at most the sagitta step^2 / (8 R_min), which is taken off the tolerance.
-        step = min(max(m.tolerance_m / 2.0, 0.25), 5.0)
+        # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
+        # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
+        # tolerance.
+        step = min(max(2.0 * m.tolerance_m, 1.0), 5.0)
         sagitta = step**2 / (8.0 * limits.min_turn_radius_m)
         dense = traj.sample(step)
         wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
-                               max_spacing_m=m.max_spacing_m, segment_ok=segment_ok)
+                               max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
+                               passable=world.passable, cell_size_m=terrain.cell_size_m)
         radii = acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m)
         frame = terrain.frame
         # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
