@@ -119,6 +119,11 @@ def test_sweep_formats(write_scenario, run_cli) -> None:
     assert set(rows[0]) == {"w", "explored_nodes", "path_cost", "exposure", "length_m"}
     # w = 1 is the optimum of the graph: no row is cheaper
     assert rows[-1]["path_cost"] <= min(r["path_cost"] for r in rows) + 1e-9
+    # with beta = 0, w = 0.5 explores exactly what plain A* explores (SPEC section 3)
+    code, out, _ = run_cli("sweep", sc, "--w", "0.5", "--beta", "0", "--format", "json")
+    a_star, half = json.loads(out)
+    assert code == 0 and a_star["explored_nodes"] == half["explored_nodes"]
+    assert a_star["path_cost"] == half["path_cost"]
     code, out, _ = run_cli("sweep", sc, "--w", "0.2", "--format", "csv")
     assert code == 0 and out.splitlines()[0] == "w,explored_nodes,path_cost,exposure,length_m"
     code, out, _ = run_cli("sweep", sc, "--w", "0.2")

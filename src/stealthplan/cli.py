@@ -215,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("scenario", type=Path)
     sw.add_argument("--w", type=_parse_ws, default=[i / 10 for i in range(11)],
                     help="comma-separated w values (default 0,0.1,...,1)")
+    sw.add_argument("--beta", type=float, metavar="B",
+                    help="override search.node_risk_weight (0: w = 0.5 explores as plain A*)")
     sw.add_argument("--format", choices=("table", "csv", "json"), default="table")
     sw.add_argument("--max-memory", type=_parse_size, metavar="SIZE")
     _common(sw)
@@ -267,7 +269,10 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     from .scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    rows = sweep(scenario, args.w, max_memory_bytes=args.max_memory, on_stage=con.stage)
+    if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
+        raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
+    rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
+                 on_stage=con.stage)
     con.close()
     out = sys.stdout
     if args.format == "json":

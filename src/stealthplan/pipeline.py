@@ -218,12 +218,15 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  start_cell=start_cell, goal_cell=goal_cell, timings_s=timings)
 
 
-def run_search(world: World, *, w: float | None = None, plain_astar: bool = False) -> GridPath:
-    """The weighted A* of eq. 10 on the world's graph (``w`` overrides the scenario's)."""
+def run_search(world: World, *, w: float | None = None, beta: float | None = None,
+               plain_astar: bool = False) -> GridPath:
+    """The weighted A* of eq. 10 on the world's graph (``w``, ``beta`` override the
+    scenario's ``search.w`` and ``search.node_risk_weight``)."""
     s = world.scenario.search
     return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
                   world.start_cell, world.goal_cell, w=s.w if w is None else w,
-                  risk_weight=s.risk_weight, node_risk_weight=s.node_risk_weight,
+                  risk_weight=s.risk_weight,
+                  node_risk_weight=s.node_risk_weight if beta is None else beta,
                   plain_astar=plain_astar)
 
 
@@ -245,15 +248,17 @@ class SweepRow:
     length_m: float
 
 
-def sweep(scenario: Scenario, ws: Sequence[float], *, max_memory_bytes: int | None = None,
+def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
+          max_memory_bytes: int | None = None,
           on_stage: StageCallback | None = None) -> list[SweepRow]:
-    """Table 1 for ``scenario``: the plain A* row, then one row per w."""
+    """Table 1 for ``scenario``: the plain A* row, then one row per w (``beta`` overrides
+    ``search.node_risk_weight``)."""
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     rows: list[SweepRow] = []
     for w in [None, *ws]:
         if on_stage is not None:
             on_stage("search" if w is None else f"search w={w:g}")
-        path = run_search(world, w=w, plain_astar=w is None)
+        path = run_search(world, w=w, beta=beta, plain_astar=w is None)
         rows.append(SweepRow(w=w, explored_nodes=path.explored_nodes, path_cost=path.path_cost,
                              exposure=grid_path_exposure(world, path), length_m=path.length_m))
     return rows
