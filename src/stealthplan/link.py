@@ -46,9 +46,13 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # pymavlink was imported bef
 mavlink: Any = mavutil.mavlink
 
 # Devguide "Timeouts and Retries": 1500 ms default, 250 ms for mission items, 5 retries.
+# We keep its timeouts but allow 10 retries in a row: with 20 % loss each way a request and
+# its answer both arrive with p = 0.64, so 5 retries fail an item with p = 0.36**6 = 0.2 %
+# (most 700-item transfers fail, tests/benchmarks/bench_upload.py), 10 with 1.3e-5. On a
+# dead link that costs 2.75 s instead of 1.5 s per item.
 DEFAULT_TIMEOUT_S = 1.5
 DEFAULT_ITEM_TIMEOUT_S = 0.25
-DEFAULT_RETRIES = 5
+DEFAULT_RETRIES = 10
 
 MAV_COMP_ID_MISSIONPLANNER = 190
 MAV_TYPE_GCS = 6
