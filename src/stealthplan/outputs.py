@@ -61,7 +61,7 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
 
         p = out / "plot.png"
         plot_plan(p, world=w, grid_xy_m=result.grid_path.xy_m, spline_xy_m=spline_xy,
-                  waypoints_xy_m=result.waypoints_xy_m)
+                  waypoints_xy_m=result.waypoints_xy_m[1:])
         written.append(p)
     if save_fields:
         p = out / "fields.npz"
