@@ -767,23 +767,109 @@ class _Grid:
         self.ytop = ytop_m
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        h = self.h
-        gr, gc = self.v.shape
-        fr = np.clip((self.ytop - y) / h - 0.5, 0.0, gr - 1.000001)
-        fc = np.clip((x - self.x0) / h - 0.5, 0.0, gc - 1.000001)
-        r0 = np.floor(fr).astype(np.intp)
-        c0 = np.floor(fc).astype(np.intp)
+        val = np.empty(x.shape)
+        dx = np.empty(x.shape)
+        dy = np.empty(x.shape)
+        _grid_eval(self.v, self.h, self.x0, self.ytop, np.ascontiguousarray(x, dtype=np.float64),
+                   np.ascontiguousarray(y, dtype=np.float64), val, dx, dy)
+        return val, dx, dy
+
+
+@njit(cache=True, nogil=True)
+def _grid_eval(g: FloatArray, h: float, x0: float, ytop: float, x: FloatArray, y: FloatArray,
+               val: FloatArray, dx: FloatArray, dy: FloatArray) -> None:
+    """_Grid's bilinear value and gradient, point by point (a vectorised gather over a large
+    grid is cache-bound: ~20x slower on 10^4 points)."""
+    gr, gc = g.shape
+    hi_r = gr - 1.000001
+    hi_c = gc - 1.000001
+    for i in range(x.shape[0]):
+        fr = min(max((ytop - y[i]) / h - 0.5, 0.0), hi_r)
+        fc = min(max((x[i] - x0) / h - 0.5, 0.0), hi_c)
+        r0 = int(math.floor(fr))
+        c0 = int(math.floor(fc))
         tr = fr - r0
         tc = fc - c0
-        g = self.v
-        v00, v01 = g[r0, c0], g[r0, c0 + 1]
-        v10, v11 = g[r0 + 1, c0], g[r0 + 1, c0 + 1]
+        v00 = g[r0, c0]
+        v01 = g[r0, c0 + 1]
+        v10 = g[r0 + 1, c0]
+        v11 = g[r0 + 1, c0 + 1]
         top = v00 * (1 - tc) + v01 * tc
         bot = v10 * (1 - tc) + v11 * tc
-        val = top * (1 - tr) + bot * tr
+        val[i] = top * (1 - tr) + bot * tr
         d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
         d_fr = bot - top
-        return val, d_fc / h, -d_fr / h
+        dx[i] = d_fc / h
+        dy[i] = -d_fr / h
+
+
+@njit(cache=True, nogil=True)
+def _edt_1d(f: FloatArray, d: FloatArray, v: npt.NDArray[np.int64], z: FloatArray) -> None:
+    """Felzenszwalb & Huttenlocher's lower envelope: d[q] = min_p (q - p)^2 + f[p], exact
+    for integer f (intersections are rationals far from the integers they are compared to)."""
+    n = f.shape[0]
+    k = 0
+    while k < n and f[k] == np.inf:
+        k += 1
+    if k == n:
+        d[:] = np.inf
+        return
+    v[0] = k
+    z[0] = -np.inf
+    z[1] = np.inf
+    top = 0
+    for q in range(k + 1, n):
+        if f[q] == np.inf:
+            continue
+        while True:
+            p = v[top]
+            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * q - 2.0 * p)
+            if s <= z[top] and top > 0:
+                top -= 1
+            else:
+                break
+        if s <= z[top]:  # top == 0: q's parabola is lower everywhere
+            v[0] = q
+            z[1] = np.inf
+            continue
+        top += 1
+        v[top] = q
+        z[top] = s
+        z[top + 1] = np.inf
+    j = 0
+    for q in range(n):
+        while z[j + 1] < q:
+            j += 1
+        p = v[j]
+        d[q] = (q - p) * (q - p) + f[p]
+
+
+@njit(cache=True, nogil=True)
+def _edt(mask: BoolArray, background: bool) -> FloatArray:
+    """Euclidean distance (cells) from each cell to the nearest cell where ``mask`` equals
+    ``background`` (0 there): the exact transform scipy.ndimage.distance_transform_edt gives
+    for ``mask != background``, in O(cells)."""
+    rows, cols = mask.shape
+    n = max(rows, cols)
+    f = np.empty(n)
+    d = np.empty(n)
+    v = np.empty(n, dtype=np.int64)
+    z = np.empty(n + 1)
+    sq = np.empty((rows, cols))
+    for c in range(cols):
+        for r in range(rows):
+            f[r] = 0.0 if mask[r, c] == background else np.inf
+        _edt_1d(f[:rows], d[:rows], v, z)
+        for r in range(rows):
+            sq[r, c] = d[r]
+    out = np.empty((rows, cols))
+    for r in range(rows):
+        for c in range(cols):
+            f[c] = sq[r, c]
+        _edt_1d(f[:cols], d[:cols], v, z)
+        for c in range(cols):
+            out[r, c] = math.sqrt(d[c])
+    return out
 
 
 def _clearance_field(
@@ -812,8 +898,12 @@ def _clearance_field(
     while k > 1 and win.size * k * k > max_subcells:
         k -= 1
     fine = np.repeat(np.repeat(win, k, axis=0), k, axis=1)
-    d_free = distance_transform_edt(fine)
-    d_obst = distance_transform_edt(~fine)
+    if fine.all() or not fine.any():  # no feature to measure from: scipy's conventions
+        d_free = distance_transform_edt(fine)
+        d_obst = distance_transform_edt(~fine)
+    else:
+        d_free = _edt(fine, False)
+        d_obst = _edt(fine, True)
     h = cell / k
     sdf: FloatArray = np.where(fine, d_free - 0.5, -(d_obst - 0.5)) * h
     return _Grid(sdf, h, c0 * cell, (rows - r0) * cell)
