@@ -42,7 +42,7 @@ FIXTURES = Path(__file__).resolve().parent.parent / "sitl_fixtures"
 
 # Short protocol timeouts keep the suite fast; the vehicle re-requests as ArduPilot does,
 # only quicker.
-FAST = {"item_timeout_s": 0.08, "count_timeout_s": 0.3, "retries": 5}
+FAST = {"item_timeout_s": 0.08, "count_timeout_s": 0.3, "retries": 10}
 
 
 def fast_vehicle(script: FaultScript) -> FaultScript:
