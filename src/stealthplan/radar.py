@@ -128,12 +128,18 @@ class RiskField:
 
 
 @njit(cache=True, nogil=True)
-def _accumulate(rho, high, bits, vis, alt, cell, rx, ry, rz, range_m, weight,  # type: ignore[no-untyped-def]
-                ratio_threshold, masking):
-    """Add one radar's rho_i to ``rho`` (in place), mark high-risk cells, set V_i bits."""
+def _accumulate(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
+                weight, ratio_threshold, masking):
+    """Add one radar's rho_i to ``rho`` (in place), mark high-risk cells, set V_i bits.
+
+    ``alt`` is z per cell, or (1, 1) with ``alt_scalar`` the altitude everywhere.
+    """
     rows, cols = rho.shape
     rmax2 = range_m * range_m
     min2 = MIN_RANGE_M * MIN_RANGE_M
+    per_cell = alt.shape[0] == rows and alt.shape[1] == cols
+    dz = alt_scalar - rz
+    dz2 = dz * dz
     for r in range(rows):
         y = (rows - r - 0.5) * cell
         dy2 = (y - ry) * (y - ry)
@@ -142,8 +148,10 @@ def _accumulate(rho, high, bits, vis, alt, cell, rx, ry, rz, range_m, weight,  #
             if masking and not vis[r, c]:
                 continue
             x = (c + 0.5) * cell
-            dz = alt[r, c] - rz
-            d2 = (x - rx) * (x - rx) + dy2 + dz * dz
+            if per_cell:
+                dz = alt[r, c] - rz
+                dz2 = dz * dz
+            d2 = (x - rx) * (x - rx) + dy2 + dz2
             if d2 < min2:
                 d2 = min2
             q = rmax2 / d2
@@ -180,6 +188,14 @@ def risk_field(
         ant.append((ground if math.isfinite(ground) else 0.0) + r.height_agl_m)
     alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
     no_vis = np.ones((1, 1), dtype=np.bool_)
+    # One float32 copy of the terrain shared by all radars halves the sweeps' memory traffic
+    # (1 mm steps at 10 km: far below any DEM's accuracy); a constant flight altitude (the
+    # threshold, the usual case) is passed as a scalar rather than read from a grid per cell.
+    elev32 = np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
+    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    target: FloatArray | float = float(alt.flat[0]) if constant else alt
+    alt_grid = np.zeros((1, 1)) if constant else alt
+    alt_scalar = float(alt.flat[0]) if constant else 0.0
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(radars), 2))
 
     def run(indices: list[int]) -> tuple[npt.NDArray[np.float32], BoolArray]:
@@ -189,12 +205,12 @@ def risk_field(
             r = radars[i]
             if r.masking:
                 fr, fc = terrain.fractional_index(r.x_m, r.y_m)
-                vis = viewshed(terrain.elevation_m, c, float(fr), float(fc), ant[i], alt,
+                vis = viewshed(elev32, c, float(fr), float(fc), ant[i], target,
                                curvature=curvature)
             else:
                 vis = no_vis
-            _accumulate(rho, high, bits[i], vis, alt, c, r.x_m, r.y_m, ant[i], r.range_m,
-                        r.weight, high_risk_ratio, r.masking)
+            _accumulate(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m, ant[i],
+                        r.range_m, r.weight, high_risk_ratio, r.masking)
         return rho, high
 
     chunks = [list(range(k, len(radars), n_workers)) for k in range(n_workers)]
