@@ -165,6 +165,17 @@ def _parse_size(text: str) -> int:
     return int(value * mult)
 
 
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
 def _parse_ws(text: str) -> list[float]:
     out: list[float] = []
     for part in text.split(","):
@@ -206,7 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--save-fields", action="store_true", help="also write fields.npz")
     pl.add_argument("--kml", action="store_true", help="also write mission.kml (Google Earth)")
     pl.add_argument("--no-plot", action="store_true", help="skip plot.png")
-    pl.add_argument("--upload", metavar="URL", help="upload the mission to this vehicle")
+    pl.add_argument("--upload", metavar="URL",
+                    help="then upload the mission to this vehicle and verify it (exit 4 if not)")
+    pl.add_argument("--timeout", type=positive_float, metavar="S",
+                    help="with --upload: overall timeout")
     pl.add_argument("--max-memory", type=_parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
     _common(pl)
@@ -226,10 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_link_commands(sub: Any) -> None:
-    try:
-        from . import cli_link
-    except ImportError:  # the link layer is optional until it lands
-        return
+    from . import cli_link
+
     cli_link.add_commands(sub, _common)
 
 
@@ -260,7 +272,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     if args.upload:
         from .cli_link import upload_result
 
-        return upload_result(result.mission, args.upload, con)
+        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout)
     return 0
 
 

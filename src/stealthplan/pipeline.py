@@ -322,7 +322,9 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
                                max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
                                passable=world.passable, cell_size_m=terrain.cell_size_m)
-        radii = acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m)
+        # centimetres (radii: decimetres): MAVLink carries float32, and round values read
+        # back from the vehicle the same as they were written
+        radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
         frame = terrain.frame
         # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
         # would make the aircraft turn back over home after the climb-out.
@@ -330,7 +332,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         radii = radii[1:]
         lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
         home_lat, home_lon = frame.point_to_wgs84(*world.start_xy_m)
-        home_ground = float(terrain.sample(*world.start_xy_m))
+        home_ground = round(float(terrain.sample(*world.start_xy_m)), 2)
         fences_xy: list[FloatArray] = []
         fences_ll: list[FloatArray] = []
         skipped = 0
@@ -352,7 +354,8 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
         mission = build_mission(
             np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
-            home_ground_m=home_ground, waypoint_ground_m=terrain.sample(nav[:, 0], nav[:, 1]),
+            home_ground_m=home_ground,
+            waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
             acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
     report = build_report(world, path, trep, mission, wps, timings)
     report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
