@@ -27,6 +27,8 @@ from .errors import InputError
 FloatArray = npt.NDArray[np.float64]
 
 HEADERS = (("aspect_deg", "rcs_m2"), ("aspect_deg", "bank_deg", "rcs_m2"))
+#: Far above any ship's RCS; keeps the table's mean (the default nominal) finite.
+MAX_RCS_M2 = 1e9
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +95,7 @@ def read_rcs_csv(path: str | Path, *, nominal_m2: float | None = None) -> RcsTab
     p = Path(path)
     fname = str(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # spreadsheets write a BOM
     except OSError as exc:
         raise InputError(f"cannot read RCS table: {exc.strerror or exc}", file=fname) from exc
     except UnicodeDecodeError as exc:
@@ -117,20 +119,22 @@ def read_rcs_csv(path: str | Path, *, nominal_m2: float | None = None) -> RcsTab
         if len(fields) != len(header):
             raise InputError(f"expected {len(header)} values, got {len(fields)}",
                              file=fname, key=key)
+        shown = line if len(line) <= 60 else line[:57] + "..."
         try:
             vals = [float(f) for f in fields]
         except ValueError:
-            raise InputError(f"not a number in {line!r}", file=fname, key=key) from None
+            raise InputError(f"not a number in {shown!r}", file=fname, key=key) from None
         if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"non-finite value in {line!r}", file=fname, key=key)
+            raise InputError(f"non-finite value in {shown!r}", file=fname, key=key)
         if not -360.0 <= vals[0] <= 360.0:
             raise InputError(f"aspect_deg must be in [-360, 360], got {vals[0]}",
                              file=fname, key=key)
         if len(vals) == 3 and not -90.0 < vals[1] < 90.0:
             raise InputError(f"bank_deg must be in (-90, 90), got {vals[1]}", file=fname,
                              key=key)
-        if vals[-1] < 0.0:
-            raise InputError(f"rcs_m2 must be >= 0, got {vals[-1]}", file=fname, key=key)
+        if not 0.0 <= vals[-1] <= MAX_RCS_M2:
+            raise InputError(f"rcs_m2 must be in [0, {MAX_RCS_M2:g}], got {vals[-1]:g}",
+                             file=fname, key=key)
         rows.append((lineno, vals))
     if header is None:
         raise InputError("RCS table has no header line", file=fname)

@@ -21,6 +21,13 @@ ALTITUDE_FRAMES = ("amsl", "relative", "terrain")
 END_ACTIONS = ("rtl", "loiter", "land", "none")
 AUTOPILOTS = ("ardupilot", "px4")
 EQ7_KEYS = ("power_w", "gain", "aperture_m2", "dwell_s", "min_signal_j", "rcs_m2")
+# Generous physical bounds: they keep every later product (R_max^4 / R^4 * weight * lambda, a
+# float32 rho, a MAVLink float32 altitude) finite and message numbers short.
+MAX_DISTANCE_M = 2.0e7  # half the Earth's circumference
+MAX_HEIGHT_M = 1.0e5  # altitudes, clearances, heights: 100 km
+MAX_CELL_M = 1.0e5
+MAX_WEIGHT = 1.0e6  # alpha_i, lambda, beta
+MIN_TOLERANCE_M = 0.01  # about one degE7 step (1.1 cm): finer cannot be written
 
 
 @dataclass(frozen=True)
@@ -153,7 +160,11 @@ class _Reader:
         v = self.raw(name)
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.fail(name, f"must be a number, got {_show(v)}")
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an integer beyond the float range
+            raise self.fail(name, f"must be finite, got a {len(str(abs(v)))}-digit integer"
+                            ) from None
         if not math.isfinite(v):
             raise self.fail(name, f"must be finite, got {v}")
         if gt is not None and not v > gt:
@@ -167,10 +178,10 @@ class _Reader:
         return v
 
     def optional_number(self, name: str, *, gt: float | None = None,
-                        ge: float | None = None) -> float | None:
+                        ge: float | None = None, le: float | None = None) -> float | None:
         if name not in self.data:
             return None
-        return self.number(name, gt=gt, ge=ge)
+        return self.number(name, gt=gt, ge=ge, le=le)
 
     def integer(self, name: str, default: int, *, ge: int | None = None) -> int:
         if name not in self.data:
@@ -242,7 +253,8 @@ def _position(r: _Reader) -> Position:
         lon = r.number("lon", ge=-180.0, le=360.0)
         return Position(lat_deg=lat, lon_deg=((lon + 180.0) % 360.0) - 180.0)
     if local:
-        return Position(x_m=r.number("x_m"), y_m=r.number("y_m"))
+        lim = MAX_DISTANCE_M
+        return Position(x_m=r.number("x_m", ge=-lim, le=lim), y_m=r.number("y_m", ge=-lim, le=lim))
     raise ScenarioError("missing position: give lat and lon, or x_m and y_m",
                         file=r.file, key=r.prefix.rstrip("."))
 
@@ -265,7 +277,7 @@ def _terrain(r: _Reader, base: Path) -> TerrainSpec:
         path = (base / rel).resolve()
         if not path.is_file():
             raise r.fail("file", f"no such file: {rel}")
-        cell = r.optional_number("cell_size_m", gt=0.0)
+        cell = r.optional_number("cell_size_m", gt=0.0, le=MAX_CELL_M)
         spec = TerrainSpec(file=path, origin=origin, cell_size_m=cell or 0.0)
         r.finish()
         return spec
@@ -280,19 +292,19 @@ def _terrain(r: _Reader, base: Path) -> TerrainSpec:
         if min(v) < 2:
             raise r.fail("size", f"rows and cols must be >= 2, got {v}")
         size = (int(v[0]), int(v[1]))
-    cell = r.number("cell_size_m", 30.0, gt=0.0)
-    base_m = r.number("base_m", 200.0)
-    relief = r.number("relief_m", 500.0, ge=0.0)
+    cell = r.number("cell_size_m", 30.0, gt=0.0, le=MAX_CELL_M)
+    base_m = r.number("base_m", 200.0, ge=-MAX_HEIGHT_M, le=MAX_HEIGHT_M)
+    relief = r.number("relief_m", 500.0, ge=0.0, le=MAX_HEIGHT_M)
     r.finish()
     return TerrainSpec(synthetic=kind, seed=seed, size=size, cell_size_m=cell, origin=origin,
                        base_m=base_m, relief_m=relief)
 
 
 def _flight(r: _Reader) -> FlightSpec:
-    threshold = r.number("threshold_altitude_m")
-    clearance = r.number("clearance_m", 30.0, ge=0.0)
+    threshold = r.number("threshold_altitude_m", ge=-MAX_HEIGHT_M, le=MAX_HEIGHT_M)
+    clearance = r.number("clearance_m", 30.0, ge=0.0, le=MAX_HEIGHT_M)
     frame = r.string("altitude_frame", "amsl", ALTITUDE_FRAMES)
-    agl = r.optional_number("terrain_agl_m", gt=0.0)
+    agl = r.optional_number("terrain_agl_m", gt=0.0, le=MAX_HEIGHT_M)
     if frame == "terrain" and agl is None:
         raise r.fail("terrain_agl_m", "required when altitude_frame = \"terrain\"")
     if frame != "terrain" and agl is not None:
@@ -309,12 +321,12 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
     from .radar import detection_range_m
 
     pos = _position(r)
-    height = r.number("height_agl_m", 10.0, ge=0.0)
+    height = r.number("height_agl_m", 10.0, ge=0.0, le=MAX_HEIGHT_M)
     present = [k for k in EQ7_KEYS if r.has(k)]
     if r.has("detection_range_m"):
         if present:
             raise r.fail(present[0], "give detection_range_m or the eq. 7 parameters, not both")
-        rng = r.number("detection_range_m", gt=0.0)
+        rng = r.number("detection_range_m", gt=0.0, le=MAX_DISTANCE_M)
     elif present:
         missing = [k for k in EQ7_KEYS if not r.has(k)]
         if missing:
@@ -322,12 +334,13 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
                          + ", ".join(EQ7_KEYS))
         vals = {k: r.number(k, gt=0.0) for k in EQ7_KEYS}
         rng = detection_range_m(**vals)
-        if not math.isfinite(rng) or rng <= 0:
-            raise r.fail("power_w", f"eq. 7 gives an unusable detection range {rng}")
+        if not (math.isfinite(rng) and 0 < rng <= MAX_DISTANCE_M):
+            raise r.fail("power_w", f"eq. 7 gives an unusable detection range {rng:g} m "
+                         f"(must be in (0, {MAX_DISTANCE_M:g}])")
     else:
         raise r.fail("detection_range_m", "missing: give detection_range_m or the eq. 7 "
                      "parameters (" + ", ".join(EQ7_KEYS) + ")")
-    weight = r.number("weight", 1.0, ge=0.0)
+    weight = r.number("weight", 1.0, ge=0.0, le=MAX_WEIGHT)
     masking = r.boolean("masking", True)
     name = r.string("name", f"radar {index + 1}")
     r.finish()
@@ -338,8 +351,8 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
 def _search(r: _Reader) -> SearchSpec:
     spec = SearchSpec(
         w=r.number("w", 0.2, ge=0.0, le=1.0),
-        risk_weight=r.number("risk_weight", 50.0, ge=0.0),
-        node_risk_weight=r.number("node_risk_weight", 1.0, ge=0.0),
+        risk_weight=r.number("risk_weight", 50.0, ge=0.0, le=MAX_WEIGHT),
+        node_risk_weight=r.number("node_risk_weight", 1.0, ge=0.0, le=MAX_WEIGHT),
         high_risk_ratio=r.number("high_risk_ratio", 1.0, gt=0.0),
     )
     r.finish()
@@ -347,8 +360,8 @@ def _search(r: _Reader) -> SearchSpec:
 
 
 def _mission(r: _Reader) -> MissionSpec:
-    tol = r.number("tolerance_m", 5.0, gt=0.0)
-    spacing = r.number("max_spacing_m", 1000.0, gt=0.0)
+    tol = r.number("tolerance_m", 5.0, ge=MIN_TOLERANCE_M, le=MAX_DISTANCE_M)
+    spacing = r.number("max_spacing_m", 1000.0, gt=0.0, le=MAX_DISTANCE_M)
     if spacing < tol:
         raise r.fail("max_spacing_m", f"must be >= tolerance_m ({_fmt(tol)}), got {_fmt(spacing)}")
     spec = MissionSpec(
@@ -356,14 +369,14 @@ def _mission(r: _Reader) -> MissionSpec:
         end=r.string("end", "rtl", END_ACTIONS),  # type: ignore[arg-type]
         autopilot=r.string("autopilot", "ardupilot", AUTOPILOTS),  # type: ignore[arg-type]
         fence=r.boolean("fence", False),
-        takeoff_alt_m=r.number("takeoff_alt_m", 30.0, gt=0.0),
+        takeoff_alt_m=r.number("takeoff_alt_m", 30.0, gt=0.0, le=MAX_HEIGHT_M),
     )
     r.finish()
     return spec
 
 
 def _aircraft(r: _Reader, base: Path) -> AircraftSpec:
-    rcs = r.number("rcs_m2", 1.0, gt=0.0)
+    rcs = r.number("rcs_m2", 1.0, gt=0.0, le=1e9)
     table = None
     if r.has("rcs_table"):
         rel = r.string("rcs_table")
@@ -399,6 +412,11 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     search = _search(r.table("search")) if r.has("search") else SearchSpec()
     mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
     aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
+    if mission.autopilot == "px4" and flight.altitude_frame == "terrain":
+        # checked here, not only when the items are built, so it fails before any work
+        raise ScenarioError("PX4 does not support terrain-relative mission altitudes "
+                            "(MAV_FRAME_GLOBAL_TERRAIN_ALT) with autopilot = \"px4\"; use "
+                            "\"amsl\" or \"relative\"", file=source, key="flight.altitude_frame")
     if (terrain.file is None and terrain.origin is None
             and (start.is_geographic or goal.is_geographic
                  or any(rd.position.is_geographic for rd in radars))):
@@ -421,7 +439,7 @@ def load_scenario(path: str | Path) -> Scenario:
     except OSError as exc:
         raise ScenarioError(f"cannot read: {exc.strerror}", file=src) from None
     try:
-        data = tomllib.loads(text.decode("utf-8"))
+        data = tomllib.loads(text.decode("utf-8-sig"))  # a BOM (Windows editors) is fine
     except UnicodeDecodeError:
         raise ScenarioError("not UTF-8 text", file=src) from None
     except tomllib.TOMLDecodeError as exc:

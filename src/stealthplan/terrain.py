@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -19,6 +20,9 @@ from .geodesy import LocalFrame
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+
+#: Largest grid side (m): a local metric frame stops making sense beyond half the Earth.
+MAX_EXTENT_M = 2.0e7
 
 
 @dataclass(frozen=True, eq=False)
@@ -195,6 +199,11 @@ def load_terrain_file(
     return _load_raster(p, origin=origin, max_cells=max_cells)
 
 
+def _one_line(exc: BaseException) -> str:
+    """An exception's text on one line (PROJ and GDAL echo multi-line input back)."""
+    return " ".join(str(exc).split())
+
+
 def _check_cells(p: Path, rows: int, cols: int, max_cells: int | None) -> None:
     if max_cells is not None and rows * cols > max_cells:
         from .errors import ResourceError
@@ -216,7 +225,46 @@ def _finish(p: Path, elev: FloatArray, cell: float, frame: LocalFrame) -> Terrai
         raise TerrainError("every cell is NODATA", file=str(p))
     if not (math.isfinite(cell) and cell > 0):
         raise TerrainError(f"cell size must be > 0, got {cell}", file=str(p))
+    extent = max(elev.shape) * cell
+    if extent > MAX_EXTENT_M:
+        raise TerrainError(f"grid extent {extent:.3g} m exceeds {MAX_EXTENT_M:.0f} m (half the "
+                           f"Earth's circumference); check the cell size ({cell:g} m)",
+                           file=str(p))
     return Terrain(elevation_m=elev, cell_size_m=float(cell), frame=frame)
+
+
+def _is_real(dtype: np.dtype[Any]) -> bool:
+    """Integer or floating point, not bool and not complex."""
+    return bool(np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating))
+
+
+def _npz_shape(p: Path, name: str) -> tuple[int, ...] | None:
+    """Shape of array ``name`` in an .npz, read from its .npy header without loading it (an
+    .npz is a zip: a small compressed file can hold a huge array). None if absent."""
+    import zipfile
+
+    with zipfile.ZipFile(p) as zf:
+        member = f"{name}.npy"
+        if member not in zf.namelist():
+            return None
+        with zf.open(member) as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, _, _ = np.lib.format.read_array_header_1_0(fh)
+            else:
+                shape, _, _ = np.lib.format.read_array_header_2_0(fh)
+    return tuple(int(n) for n in shape)
+
+
+def _npz_scalar(p: Path, data: np.lib.npyio.NpzFile, name: str) -> float:
+    """One real number stored as array ``name`` of an .npz."""
+    from .errors import TerrainError
+
+    c = data[name]
+    if c.size != 1 or not _is_real(c.dtype):
+        raise TerrainError(f"must be one real number, got {c.dtype} array of shape {c.shape}",
+                           file=str(p), key=name)
+    return float(c.reshape(()))
 
 
 def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float | None,
@@ -226,6 +274,9 @@ def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float
     from .errors import TerrainError
 
     try:
+        shape = _npz_shape(p, "elevation_m")
+        if shape is not None and len(shape) == 2:  # refuse before decompressing the array
+            _check_cells(p, shape[0], shape[1], max_cells)
         with np.load(p, allow_pickle=False) as data:
             if "elevation_m" not in data.files:
                 raise TerrainError("missing array 'elevation_m'", file=str(p), key="elevation_m")
@@ -234,21 +285,18 @@ def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float
                 raise TerrainError(f"must be 2-D (rows, cols), got shape {arr.shape}",
                                    file=str(p), key="elevation_m")
             _check_cells(p, int(arr.shape[0]), int(arr.shape[1]), max_cells)
-            if not np.issubdtype(arr.dtype, np.number):
-                raise TerrainError(f"must be numeric, got {arr.dtype}", file=str(p),
+            if not _is_real(arr.dtype):
+                raise TerrainError(f"must be real numbers, got {arr.dtype}", file=str(p),
                                    key="elevation_m")
             elev = np.asarray(arr, dtype=np.float64)
             cell = cell_size_m
             if "cell_size_m" in data.files:
-                c = data["cell_size_m"]
-                if c.size != 1 or not np.issubdtype(c.dtype, np.number):
-                    raise TerrainError("must be one number", file=str(p), key="cell_size_m")
-                cell = float(c)
-            nodata = float(data["nodata"]) if "nodata" in data.files else None
+                cell = _npz_scalar(p, data, "cell_size_m")
+            nodata = _npz_scalar(p, data, "nodata") if "nodata" in data.files else None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         if isinstance(exc, TerrainError):
             raise
-        raise TerrainError(f"not a readable .npz archive ({exc})", file=str(p)) from None
+        raise TerrainError(f"not a readable .npz archive ({_one_line(exc)})", file=str(p)) from None
     if cell is None:
         raise TerrainError("missing 'cell_size_m' (in the archive or terrain.cell_size_m)",
                            file=str(p), key="cell_size_m")
@@ -269,7 +317,8 @@ def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | N
     try:
         text = p.read_text(encoding="ascii", errors="strict")
     except (OSError, UnicodeDecodeError) as exc:
-        raise TerrainError(f"not a readable ESRI ASCII grid ({exc})", file=str(p)) from None
+        raise TerrainError(f"not a readable ESRI ASCII grid ({_one_line(exc)})",
+                           file=str(p)) from None
     lines = text.splitlines()
     header: dict[str, float] = {}
     i = 0
@@ -287,10 +336,19 @@ def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | N
     for k in ("ncols", "nrows", "cellsize"):
         if k not in header:
             raise TerrainError("missing header key", file=str(p), key=k)
+    for k, v in header.items():
+        if k != "nodata_value" and not math.isfinite(v):
+            raise TerrainError(f"must be finite, got {v}", file=str(p), key=k)
+    for k in ("ncols", "nrows"):
+        if not (header[k] == int(header[k]) and 0 <= header[k] < 2**31):
+            raise TerrainError(f"must be an integer in [2, 2^31), got {header[k]:g}",
+                               file=str(p), key=k)
     nrows, ncols, cell = int(header["nrows"]), int(header["ncols"]), header["cellsize"]
     if nrows < 2 or ncols < 2:
         raise TerrainError(f"grid must be at least 2x2, got {nrows}x{ncols}", file=str(p),
                            key="nrows")
+    if not cell > 0:
+        raise TerrainError(f"must be > 0, got {cell:g}", file=str(p), key="cellsize")
     _check_cells(p, nrows, ncols, max_cells)
     try:
         values = np.array(" ".join(lines[i:]).split(), dtype=np.float64)
@@ -311,7 +369,8 @@ def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | N
         try:
             crs = CRS.from_user_input(prj.read_text())
         except Exception as exc:  # pyproj raises CRSError and friends
-            raise TerrainError(f"unusable CRS in {prj.name}: {exc}", file=str(p)) from None
+            raise TerrainError(f"unusable CRS in {prj.name}: {_one_line(exc)}",
+                               file=str(p)) from None
         from .geodesy import is_metric_projected
 
         if not is_metric_projected(crs):
@@ -329,6 +388,7 @@ def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | N
 def _load_raster(p: Path, *, origin: tuple[float, float] | None,
                  max_cells: int | None) -> Terrain:
     import rasterio
+    from rasterio._err import CPLE_BaseError
     from rasterio.errors import RasterioError
     from rasterio.warp import Resampling, reproject, transform_bounds
 
@@ -338,7 +398,7 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
     try:
         ds = rasterio.open(p)
     except (RasterioError, OSError) as exc:
-        raise TerrainError(f"not a readable raster ({exc})", file=str(p)) from None
+        raise TerrainError(f"not a readable raster ({_one_line(exc)})", file=str(p)) from None
     with ds:
         if ds.count < 1:
             raise TerrainError("raster has no bands", file=str(p))
@@ -354,7 +414,11 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
         try:
             src_crs = CRS.from_user_input(ds.crs.to_wkt())
         except Exception as exc:  # pyproj CRSError
-            raise TerrainError(f"unusable CRS: {exc}", file=str(p)) from None
+            raise TerrainError(f"unusable CRS: {_one_line(exc)}", file=str(p)) from None
+        _check_crs_to_wgs84(p, src_crs, ds.bounds)
+        if np.dtype(ds.dtypes[0]).kind not in "iuf":
+            raise TerrainError(f"band 1 must hold real numbers, got {ds.dtypes[0]}",
+                               file=str(p))
         dx, dy = abs(t.a), abs(t.e)
         square = abs(dx - dy) <= 1e-6 * max(dx, dy)
         if is_metric_projected(src_crs) and square:
@@ -362,7 +426,7 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
             try:
                 band = ds.read(1, masked=True).astype(np.float64)
             except (RasterioError, OSError) as exc:
-                raise TerrainError(f"cannot read band 1 ({exc})", file=str(p)) from None
+                raise TerrainError(f"cannot read band 1 ({_one_line(exc)})", file=str(p)) from None
             elev = np.ma.filled(band, np.nan)
             if t.e > 0:  # south-up raster: make rows run north to south
                 elev = elev[::-1]
@@ -370,7 +434,14 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
             elev[~np.isfinite(elev)] = np.nan
             return _finish(p, elev, dx, LocalFrame(src_crs.to_wkt(), left, bottom))
         # Geographic (or non-square / non-metre): resample once to a local AEQD grid.
-        w, s, e, n = transform_bounds(ds.crs, "EPSG:4326", *ds.bounds, densify_pts=21)
+        try:
+            w, s, e, n = transform_bounds(ds.crs, "EPSG:4326", *ds.bounds, densify_pts=21)
+        except (RasterioError, CPLE_BaseError, ValueError) as exc:
+            raise TerrainError(f"cannot convert its bounds to WGS84 ({_one_line(exc)})",
+                               file=str(p)) from None
+        if not all(map(math.isfinite, (w, s, e, n))):
+            raise TerrainError("its bounds do not convert to finite WGS84 coordinates",
+                               file=str(p))
         if e < w:  # crosses the antimeridian
             e += 360.0
         lat0, lon0 = (s + n) / 2.0, (w + e) / 2.0
@@ -384,7 +455,17 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
         from rasterio.crs import CRS as RioCRS
 
         dst_rio = RioCRS.from_wkt(dst_crs.to_wkt())
-        xmin, ymin, xmax, ymax = transform_bounds(ds.crs, dst_rio, *ds.bounds, densify_pts=51)
+        try:
+            xmin, ymin, xmax, ymax = transform_bounds(ds.crs, dst_rio, *ds.bounds,
+                                                      densify_pts=51)
+        except (RasterioError, CPLE_BaseError, ValueError) as exc:
+            raise TerrainError(f"cannot project its bounds ({_one_line(exc)})",
+                               file=str(p)) from None
+        if not (all(map(math.isfinite, (xmin, ymin, xmax, ymax, cell))) and cell > 0
+                and max(xmax - xmin, ymax - ymin) <= MAX_EXTENT_M):
+            raise TerrainError(f"covers too much of the globe to plan on one local metric "
+                               f"grid (WGS84 bounds {w:.4g}, {s:.4g}, {e:.4g}, {n:.4g}); crop it",
+                               file=str(p))
         cols = max(2, int(math.ceil((xmax - xmin) / cell)))
         rows = max(2, int(math.ceil((ymax - ymin) / cell)))
         _check_cells(p, rows, cols, max_cells)
@@ -402,6 +483,27 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
                 # shifts a 90 m grid by up to ~10 m
                 ERROR_THRESHOLD=0,
             )
-        except (RasterioError, OSError, ValueError) as exc:
-            raise TerrainError(f"cannot resample to a metric grid ({exc})", file=str(p)) from None
+        except (RasterioError, CPLE_BaseError, OSError, ValueError) as exc:
+            raise TerrainError(f"cannot resample to a metric grid ({_one_line(exc)})",
+                               file=str(p)) from None
         return _finish(p, dst, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))
+
+
+def _check_crs_to_wgs84(p: Path, crs: object, bounds: tuple[float, float, float, float]) -> None:
+    """TerrainError unless the raster's centre converts to a valid WGS84 position (an
+    engineering, planetary or broken CRS has no path to WGS84)."""
+    from pyproj import CRS, Transformer
+    from pyproj.exceptions import ProjError
+
+    from .errors import TerrainError
+
+    left, bottom, right, top = bounds
+    try:
+        tr = Transformer.from_crs(crs, CRS.from_epsg(4326), always_xy=True)
+        lon, lat = tr.transform((left + right) / 2.0, (bottom + top) / 2.0, errcheck=True)
+    except ProjError as exc:
+        raise TerrainError(f"its CRS cannot be converted to WGS84 ({_one_line(exc)})",
+                           file=str(p)) from None
+    if not (math.isfinite(lon) and math.isfinite(lat) and abs(lat) <= 90.0):
+        raise TerrainError(f"its CRS puts the raster centre at an invalid WGS84 position "
+                           f"({lat}, {lon})", file=str(p))

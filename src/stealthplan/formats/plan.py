@@ -345,6 +345,12 @@ def read(path: str | os.PathLike[str]) -> Mission:
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON: {exc.msg}", file=name,
                          key=f"line {exc.lineno}") from None
+    except RecursionError:
+        raise InputError("invalid JSON: nested too deeply", file=name) from None
+    except InputError:
+        raise
+    except ValueError as exc:  # e.g. an integer literal beyond int_max_str_digits
+        raise InputError(f"invalid JSON: {exc}", file=name) from None
     doc = _Doc(name)
     return _parse(doc, root)
 
