@@ -482,7 +482,7 @@ START = "x_m = 200.0\ny_m = 200.0"
 GOAL = "x_m = 1300.0\ny_m = 1300.0"
 DEGENERATE: dict[str, str] = {
     "no_radars_all_flyable": SMALL,
-    "same_cell": _replace(SMALL, (GOAL, "x_m = 210.0\ny_m = 215.0")),
+    "nearby_across_cell_edge": _replace(SMALL, (GOAL, "x_m = 210.0\ny_m = 215.0")),
     "adjacent_cells": _replace(SMALL, (GOAL, "x_m = 250.0\ny_m = 200.0")),
     "two_cell_diagonal": _replace(SMALL, (GOAL, "x_m = 260.0\ny_m = 260.0")),
     "radar_on_node_masked": SMALL.replace("threshold_altitude_m = 2000.0", LOW)
@@ -544,7 +544,7 @@ def test_degenerate_but_valid(run_cli: RunCli, write_scenario, tmp_path: Path,
 def test_degenerate_with_plot_and_fields(run_cli: RunCli, write_scenario,
                                          tmp_path: Path) -> None:
     out = tmp_path / "out"
-    code, _, err = run_cli("plan", write_scenario(DEGENERATE["same_cell"]), "--out", out,
+    code, _, err = run_cli("plan", write_scenario(DEGENERATE["nearby_across_cell_edge"]), "--out", out,
                            "-q", "--save-fields", "--kml")
     assert code == 0, err
     _check_outputs(out)
