@@ -544,8 +544,8 @@ def test_degenerate_but_valid(run_cli: RunCli, write_scenario, tmp_path: Path,
 def test_degenerate_with_plot_and_fields(run_cli: RunCli, write_scenario,
                                          tmp_path: Path) -> None:
     out = tmp_path / "out"
-    code, _, err = run_cli("plan", write_scenario(DEGENERATE["nearby_across_cell_edge"]), "--out", out,
-                           "-q", "--save-fields", "--kml")
+    sc = write_scenario(DEGENERATE["nearby_across_cell_edge"])
+    code, _, err = run_cli("plan", sc, "--out", out, "-q", "--save-fields", "--kml")
     assert code == 0, err
     _check_outputs(out)
     assert (out / "plot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
