@@ -29,6 +29,19 @@ def _densify(xy: FloatArray, step_m: float) -> FloatArray:
     return np.column_stack([np.interp(t, s, xy[:, 0]), np.interp(t, s, xy[:, 1])])
 
 
+def _thin(xy: FloatArray, step_m: float) -> FloatArray:
+    """Every k-th vertex (ends kept) so consecutive ones are about ``step_m`` apart: a drawn
+    line needs no more than a few vertices per pixel, and legend placement and drawing cost
+    grow with the vertex count (a 150 km route sampled every 7 m has 20 000)."""
+    if len(xy) < 3:
+        return xy
+    mean = float(_cumlen(xy)[-1]) / (len(xy) - 1)
+    k = int(step_m / mean) if mean > 0 else 1
+    if k <= 1:
+        return xy
+    return np.vstack([xy[::k], xy[-1:]])
+
+
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
               title: str = "") -> None:
@@ -50,11 +63,17 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               alpha=0.55, interpolation="nearest")
     x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
     y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
-    finite = np.isfinite(elev)
+    # Contours from at most ~600 cells across: on rough terrain a finer grid only adds tiny
+    # closed loops, each labelled, which costs seconds and clutters the map.
+    kc = max(1, int(np.ceil(max(rows, cols) / 600)))
+    elev_c = terrain.elevation_m[::kc, ::kc]
+    finite = np.isfinite(elev_c)
     if finite.any():
-        lo, hi = np.nanmin(elev), np.nanmax(elev)
+        lo, hi = np.nanmin(elev_c), np.nanmax(elev_c)
         if hi > lo:
-            cs = ax.contour(x, y, np.where(finite, elev, lo), levels=12, colors="0.35",
+            xc = (np.arange(cols)[::kc] + 0.5) * terrain.cell_size_m * km
+            yc = (rows - np.arange(rows)[::kc] - 0.5) * terrain.cell_size_m * km
+            cs = ax.contour(xc, yc, np.where(finite, elev_c, lo), levels=12, colors="0.35",
                             linewidths=0.5)
             ax.clabel(cs, fontsize=6, fmt="%.0f")
     unfly = ~world.flyable[::k, ::k]
@@ -76,10 +95,14 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
         ax.plot(r.x_m * km, r.y_m * km, marker="^", ms=11, color="red", mec="k", ls="none")
         ax.annotate(r.name, (r.x_m * km, r.y_m * km), textcoords="offset points",
                     xytext=(6, 6), fontsize=7)
+    # vertices ~ a third of a pixel apart at the figure's ~1000 px map width
+    px_m = max(terrain.width_m, terrain.height_m) / 3000.0
+    grid_xy_m = _thin(np.asarray(grid_xy_m, dtype=float), px_m)
     ax.plot(grid_xy_m[:, 0] * km, grid_xy_m[:, 1] * km, "--", color="royalblue", lw=1.2,
             label=f"grid path (A*, w={world.scenario.search.w:g})")
     if spline_xy_m is not None:
-        ax.plot(spline_xy_m[:, 0] * km, spline_xy_m[:, 1] * km, "-", color="k", lw=1.8,
+        drawn = _thin(np.asarray(spline_xy_m, dtype=float), px_m)
+        ax.plot(drawn[:, 0] * km, drawn[:, 1] * km, "-", color="k", lw=1.8,
                 label="B-spline trajectory")
     if waypoints_xy_m is not None and len(waypoints_xy_m):
         ax.plot(waypoints_xy_m[:, 0] * km, waypoints_xy_m[:, 1] * km, "o", ms=3.5,
