@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING
@@ -157,10 +158,13 @@ def basis_derivatives(
 def _uniform_spans(knots: FloatArray, n_ctrl: int) -> BoolArray:
     """Per span index (0..n_ctrl-1): True where the six knots around it are equally spaced."""
     out = np.zeros(n_ctrl, dtype=bool)
-    for s in range(DEGREE, n_ctrl):
-        k = knots[s - 2: s + 4]
-        h = np.diff(k)
-        out[s] = bool(h[0] > 0 and np.allclose(h, h[0], rtol=0.0, atol=1e-12 * max(1.0, h[0])))
+    if n_ctrl <= DEGREE:
+        return out
+    # window s holds knots[s-2 : s+4]; np.allclose(h, h0, rtol=0, atol) is |h - h0| <= atol
+    h = np.diff(np.lib.stride_tricks.sliding_window_view(knots, 6)[DEGREE - 2: n_ctrl - 2], axis=1)
+    h0 = h[:, :1]
+    atol = 1e-12 * np.maximum(1.0, h0)
+    out[DEGREE:] = (h0[:, 0] > 0) & np.all(np.abs(h - h0) <= atol, axis=1)
     return out
 
 
@@ -290,7 +294,16 @@ class Trajectory:
             k = max(2, int(math.ceil(bound / step_m)))
             parts.append(np.linspace(a, b, k + 1)[:-1])
         parts.append(np.array([self.u_max]))
-        return np.concatenate(parts)
+        u = np.concatenate(parts)
+        # Uniform parameter steps are not uniform in length where the speed varies within a
+        # span: halve the parameter steps of any gap still longer than step_m.
+        for _ in range(12):
+            gaps = np.hypot(*np.diff(self.evaluate(u), axis=0).T)
+            long = np.flatnonzero(gaps > step_m)
+            if long.size == 0:
+                break
+            u = np.sort(np.concatenate([u, 0.5 * (u[long] + u[long + 1])]))
+        return u
 
     def sample(self, step_m: float) -> FloatArray:
         """Dense curve points (N, 2), consecutive points at most ``step_m`` apart."""
@@ -340,8 +353,12 @@ def _box_cells_ok(
     rows, cols = terrain.shape
     ok = np.ones(x.shape, dtype=bool)
     bad_r, bad_c = terrain.cell_of(x, y)
-    for dx in (-half_m, half_m):
-        for dy in (-half_m, half_m):
+    # the box's corners, and for boxes wider than a cell the points between them at most a
+    # cell apart, so that every cell the box meets is looked at
+    n_off = max(1, int(math.ceil(2.0 * half_m / terrain.cell_size_m)))
+    offsets = np.linspace(-half_m, half_m, n_off + 1)
+    for dx in offsets:
+        for dy in offsets:
             r, k = terrain.cell_of(x + dx, y + dy)
             inside = (r >= 0) & (r < rows) & (k >= 0) & (k < cols)
             good = np.zeros(x.shape, dtype=bool)
@@ -392,8 +409,10 @@ def _cell_violations(
 
 
 def default_step_m(terrain: Terrain, limits: FlightLimits) -> float:
-    """Check step (m): fine against both the cell size and the turn radius."""
-    return float(min(terrain.cell_size_m / 8.0, limits.min_turn_radius_m / 16.0))
+    """Check step (m): fine against both the cell size and the turn radius, but never below
+    cell/64 (a near-zero turn radius must not ask for billions of samples)."""
+    return float(max(min(terrain.cell_size_m / 8.0, limits.min_turn_radius_m / 16.0),
+                     terrain.cell_size_m / 64.0))
 
 
 def check_flyable(
@@ -406,11 +425,13 @@ def check_flyable(
     step_m: float | None = None,
     check_turn: bool | None = None,
     radius_margin: float = 1.0,
+    margin_m: float = 0.0,
 ) -> list[Violation]:
     """Dense flyability check of a trajectory or a polyline (N, 2); [] when flyable.
 
     Points are taken at most ``step_m`` apart; each must have every cell within half a step
-    passable, so nothing between samples is missed. Turn radius is checked on trajectories
+    (or within ``margin_m``, the lateral track margin, if larger) passable, so nothing between
+    samples is missed. Turn radius is checked on trajectories
     (analytic curvature) and, if ``check_turn``, on polylines (circumradius of vertex
     triples); it must be >= ``radius_margin * limits.min_turn_radius_m``.
     """
@@ -421,8 +442,8 @@ def check_flyable(
         u = path.sample_params(step)
         pts = path.evaluate(u)
         gap = float(np.max(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
-        out += _cell_violations(pts[:, 0], pts[:, 1], 0.5 * gap + 1e-6, terrain=terrain,
-                                risk=risk, passable=passable, limits=limits)
+        out += _cell_violations(pts[:, 0], pts[:, 1], max(0.5 * gap, margin_m) + 1e-6,
+                                terrain=terrain, risk=risk, passable=passable, limits=limits)
         if check_turn is None or check_turn:
             kappa = np.abs(path.curvature(u))
             bad = kappa * r_min > 1.0
@@ -434,8 +455,8 @@ def check_flyable(
         return out
     poly = np.asarray(path, dtype=np.float64).reshape(-1, 2)
     dense = densify(poly, step)
-    out += _cell_violations(dense[:, 0], dense[:, 1], 0.5 * step + 1e-6, terrain=terrain,
-                            risk=risk, passable=passable, limits=limits)
+    out += _cell_violations(dense[:, 0], dense[:, 1], max(0.5 * step, margin_m) + 1e-6,
+                            terrain=terrain, risk=risk, passable=passable, limits=limits)
     if check_turn and len(poly) >= 3:
         rad = circumradius(poly)
         for a, b in _runs(rad < r_min):
@@ -597,21 +618,26 @@ def _cell_ok(passable: np.ndarray, x: float, y: float, cell: float) -> bool:
 
 @njit(cache=True)
 def _segment_clear(passable: np.ndarray, x0: float, y0: float, x1: float, y1: float,
-                   cell: float) -> bool:
-    """Every cell within 1/16 cell of the segment is passable (box test at 1/8-cell steps)."""
+                   cell: float, margin: float = 0.0) -> bool:
+    """Every cell within 1/16 cell (or ``margin`` m, if larger) of the segment is passable
+    (box test at 1/8-cell steps)."""
     length = math.hypot(x1 - x0, y1 - y0)
     h = cell / 8.0
     n = max(1, int(math.ceil(length / h)))
-    hw = 0.5 * length / n + 1e-6
+    hw = max(0.5 * length / n, margin) + 1e-6
+    # box corners suffice while the box is at most a cell wide; wider boxes need the cells
+    # between its corners too, at most a cell apart
+    k = max(1, int(math.ceil(2.0 * hw / cell)))
     for i in range(n + 1):
         t = i / n
         x = x0 + t * (x1 - x0)
         y = y0 + t * (y1 - y0)
-        if not (_cell_ok(passable, x - hw, y - hw, cell)
-                and _cell_ok(passable, x + hw, y - hw, cell)
-                and _cell_ok(passable, x - hw, y + hw, cell)
-                and _cell_ok(passable, x + hw, y + hw, cell)):
-            return False
+        for a in range(k + 1):
+            ox = -hw + 2.0 * hw * a / k
+            for b in range(k + 1):
+                oy = -hw + 2.0 * hw * b / k
+                if not _cell_ok(passable, x + ox, y + oy, cell):
+                    return False
     return True
 
 
@@ -902,8 +928,11 @@ def _clearance_field(
         d_free = distance_transform_edt(fine)
         d_obst = distance_transform_edt(~fine)
     else:
-        d_free = _edt(fine, False)
-        d_obst = _edt(fine, True)
+        # the two transforms are independent and the kernel releases the GIL
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            f_free = pool.submit(_edt, fine, False)
+            d_obst = _edt(fine, True)
+            d_free = f_free.result()
     h = cell / k
     sdf: FloatArray = np.where(fine, d_free - 0.5, -(d_obst - 0.5)) * h
     return _Grid(sdf, h, c0 * cell, (rows - r0) * cell)
@@ -930,9 +959,9 @@ class _Fairing:
     def __call__(self, z: FloatArray) -> tuple[float, FloatArray]:
         p = self.p0.copy()
         p[1:-1] = z.reshape(-1, 2)
-        x = self.b0 @ p
-        v = self.b1 @ p
-        a = self.b2 @ p
+        x = _csr_matvec(self.b0, p)
+        v = _csr_matvec(self.b1, p)
+        a = _csr_matvec(self.b2, p)
         sp = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)
         w = self.du
         ns = len(w) / max(1, p.shape[0] - 3)  # samples per span, to make sums per span
@@ -974,12 +1003,50 @@ class _Fairing:
         d2 = p[:-2] - 2.0 * p[1:-1] + p[2:]
         ws = 1e-3 / self.spacing_m**2
         f += ws * float(np.sum(d2**2))
-        gp = self.b0.T @ gx + self.b1.T @ gv + self.b2.T @ ga
+        gp = (_csr_rmatvec(self.b0, gx) + _csr_rmatvec(self.b1, gv)
+              + _csr_rmatvec(self.b2, ga))
         gd = 2.0 * ws * d2
         gp[:-2] += gd
         gp[1:-1] -= 2.0 * gd
         gp[2:] += gd
         return f, np.asarray(gp[1:-1]).ravel()
+
+
+def _csr_matvec(m: sparse.csr_matrix, x: FloatArray) -> FloatArray:
+    """``m @ x`` for x (n, 2), summed in scipy's order (bitwise the same), without its
+    per-call overhead (~0.3 ms, thousands of calls per fairing)."""
+    y = np.zeros((m.shape[0], x.shape[1]))
+    _matvec_kernel(m.indptr, m.indices, m.data, np.ascontiguousarray(x), y)
+    return y
+
+
+def _csr_rmatvec(m: sparse.csr_matrix, x: FloatArray) -> FloatArray:
+    """``m.T @ x`` for x (rows, 2), scattered in scipy's CSC order (bitwise the same)."""
+    y = np.zeros((m.shape[1], x.shape[1]))
+    _rmatvec_kernel(m.indptr, m.indices, m.data, np.ascontiguousarray(x), y)
+    return y
+
+
+@njit(cache=True, nogil=True)
+def _matvec_kernel(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
+                   data: FloatArray, x: FloatArray, y: FloatArray) -> None:
+    for i in range(y.shape[0]):
+        for jj in range(indptr[i], indptr[i + 1]):
+            j = indices[jj]
+            a = data[jj]
+            for k in range(y.shape[1]):
+                y[i, k] += a * x[j, k]
+
+
+@njit(cache=True, nogil=True)
+def _rmatvec_kernel(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
+                    data: FloatArray, x: FloatArray, y: FloatArray) -> None:
+    for i in range(x.shape[0]):
+        for jj in range(indptr[i], indptr[i + 1]):
+            j = indices[jj]
+            a = data[jj]
+            for k in range(y.shape[1]):
+                y[j, k] += a * x[i, k]
 
 
 def _lbfgs(
@@ -1122,8 +1189,12 @@ def plan_trajectory(
     limits: FlightLimits,
     rcs: RcsTable | None = None,
     risk_weight: float = 50.0,
+    track_margin_m: float = 0.0,
 ) -> tuple[Trajectory, TrajectoryReport]:
     """Flyable risk-aware cubic B-spline along a grid path (section 5.2), with its report.
+
+    ``track_margin_m`` is kept between the curve and any unflyable or high-risk cell, for the
+    autopilot's cross-track error.
 
     Raises :class:`NoPathError` naming the place and the reason if no flyable spline is found.
     """
@@ -1135,6 +1206,12 @@ def plan_trajectory(
     if len(xy) < 2:
         raise NoPathError("start and goal coincide: nothing to fly")
     passable = np.asarray(passable, dtype=bool)
+    extent = max(terrain.width_m, terrain.height_m)
+    if limits.min_turn_radius_m > extent:
+        raise NoPathError(
+            f"the minimum turn radius {limits.min_turn_radius_m:.0f} m (speed "
+            f"{limits.speed_mps:g} m/s, bank {limits.max_bank_deg:g} deg) is larger than the "
+            f"whole terrain grid ({extent:.0f} m)")
     bad = check_flyable(xy, terrain=terrain, risk=risk, passable=passable, limits=limits,
                         check_turn=False)
     if bad:
@@ -1145,7 +1222,7 @@ def plan_trajectory(
     safe = middle_knots(edges, risk=risk, passable=passable, risk_weight=risk_weight)
 
     ctrl, viol = fit_spline(safe, terrain=terrain, risk=risk, passable=passable, limits=limits,
-                            risk_weight=risk_weight)
+                            risk_weight=risk_weight, margin_m=track_margin_m)
     if viol:
         worst = viol[0]
         kinds = sorted({v.kind for v in viol})
@@ -1161,10 +1238,10 @@ def plan_trajectory(
 
 def fit_spline(
     safe_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
-    limits: FlightLimits, risk_weight: float,
+    limits: FlightLimits, risk_weight: float, margin_m: float = 0.0,
 ) -> tuple[FloatArray, list[Violation]]:
     """Control points of a faired spline over a safe polyline and its remaining violations
-    (empty when flyable with a 2 % turn-radius margin)."""
+    (empty when flyable with a 2 % turn-radius margin and ``margin_m`` lateral clearance)."""
     safe = safe_xy_m
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
@@ -1178,7 +1255,7 @@ def fit_spline(
     def violations(p: FloatArray) -> list[Violation]:
         return check_flyable(Trajectory.from_control_points(p), terrain=terrain, risk=risk,
                              passable=passable, limits=limits, step_m=step,
-                             radius_margin=margin)
+                             radius_margin=margin, margin_m=margin_m)
 
     def accept(p: FloatArray) -> bool:
         return not violations(p)
@@ -1189,7 +1266,8 @@ def fit_spline(
     ctrl = resample_polyline(safe, spacing)
     ok = False
     for attempt in range(2):
-        ctrl, ok = _fair(ctrl, sdf=sdf, rho=rho, kappa_t=0.9 / r_min, margin_m=0.3 * cell,
+        ctrl, ok = _fair(ctrl, sdf=sdf, rho=rho, kappa_t=0.9 / r_min,
+                         margin_m=0.3 * cell + 1.2 * margin_m,
                          spacing_m=spacing, risk_weight=risk_weight, accept=accept)
         if ok or attempt == 1:
             break
