@@ -687,3 +687,57 @@ def test_error_helper_rejects_two_lines() -> None:
     """The helper itself counts lines (so the tests above could fail)."""
     with pytest.raises(AssertionError):
         assert_one_error(2, PREFIX + "a\n" + PREFIX + "b\n", want=2, culprit="a", out=None)
+
+
+# ------------------------------------------------------------------------------ fixed bugs
+
+@pytest.mark.parametrize(("old", "new", "want"), [
+    # a near-zero turn radius once asked for ~1e8 check samples (OOM kill)
+    ("speed_mps = 20.0\nmax_bank_deg = 35.0", "speed_mps = 1.0\nmax_bank_deg = 89.0", 0),
+    # a turn radius of 75 km once allocated a 5 GiB clearance window
+    ("speed_mps = 20.0\nmax_bank_deg = 35.0", "speed_mps = 400.0\nmax_bank_deg = 1.0", 0),
+])
+def test_extreme_turn_radii(run_cli: RunCli, write_scenario, tmp_path: Path, old: str,
+                            new: str, want: int) -> None:
+    out = tmp_path / "out"
+    code, err = plan_cli(run_cli, write_scenario(SMALL.replace(old, new)), out, "--no-plot")
+    assert code == want, err
+    report = json.loads((out / "report.json").read_text())
+    assert report["trajectory"]["intrudes_high_risk"] is False
+
+
+def test_start_and_goal_in_one_cell(run_cli: RunCli, write_scenario, tmp_path: Path) -> None:
+    text = SMALL.replace("x_m = 200.0\ny_m = 200.0", "x_m = 210.0\ny_m = 210.0").replace(
+        "x_m = 1300.0\ny_m = 1300.0", "x_m = 235.0\ny_m = 240.0")
+    out = tmp_path / "out"
+    code, err = plan_cli(run_cli, write_scenario(text), out, "--no-plot")
+    assert code == 0, err
+    report = json.loads((out / "report.json").read_text())
+    assert report["trajectory"]["length_m"] == pytest.approx(np.hypot(25.0, 30.0), rel=0.02)
+
+
+@pytest.mark.parametrize(("tol", "spacing"), [(0.5, 0.5), (1.0, 1.0), (0.01, 5.0)])
+def test_tiny_tolerance_and_spacing(run_cli: RunCli, write_scenario, tmp_path: Path,
+                                    tol: float, spacing: float) -> None:
+    text = SMALL + f"[mission]\ntolerance_m = {tol}\nmax_spacing_m = {spacing}\n"
+    out = tmp_path / "out"
+    code, err = plan_cli(run_cli, write_scenario(text), out, "--no-plot")
+    assert code == 0, err
+    loader = mavwp.MAVWPLoader()
+    n = loader.load(str(out / "mission.waypoints"))
+    report = json.loads((out / "report.json").read_text())
+    assert n == report["mission"]["items"]
+    assert report["mission"]["max_leg_m"] <= spacing + 1e-6
+
+
+@pytest.mark.parametrize(("content", "culprit"), [
+    (b"\xff\xfe\x00garbage", "not UTF-8"),
+    (b"[link]\ndrop = 1" + b"0" * 400 + b"\n", "link.drop"),
+    (b"[vehicle]\nnack_mission_type = [1]\n", "vehicle.nack_mission_type"),
+])
+def test_fault_script_pathologies(tmp_path: Path, content: bytes, culprit: str) -> None:
+    p = tmp_path / "f.toml"
+    p.write_bytes(content)
+    with pytest.raises(InputError) as info:
+        load_script(p)
+    assert culprit in str(info.value) and str(p) in str(info.value)

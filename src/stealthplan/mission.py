@@ -155,7 +155,7 @@ def _is_forbidden(keys: np.ndarray, key: int) -> bool:
 @njit(cache=True)
 def _min_hop_dp(
     xy: np.ndarray, tol: float, max_spacing: float, forbidden: np.ndarray,
-    passable: np.ndarray, cell: float,
+    passable: np.ndarray, cell: float, margin: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact fewest-hop DP over chords (i, j) within ``tol`` of points i..j, length <= spacing.
 
@@ -193,7 +193,7 @@ def _min_hop_dp(
                         ok = maxd <= L or _chord_ok_exact(xy, i, j, tol)
                 if ok and not _is_forbidden(forbidden, i * n + j) and (
                         cell <= 0.0 or _segment_clear(passable, xi, yi, xy[j, 0], xy[j, 1],
-                                                      cell)):
+                                                      cell, margin)):
                     dist[j] = nxt
                     parent[j] = i
             if L > tol:
@@ -230,6 +230,7 @@ def sample_indices(
     segment_ok: SegmentCheck | None = None,
     passable: npt.NDArray[np.bool_] | None = None,
     cell_size_m: float = 0.0,
+    margin_m: float = 0.0,
     max_rounds: int = 40,
 ) -> list[int]:
     """Indices into ``curve_xy_m`` of the fewest waypoints (see :func:`sample_waypoints`)."""
@@ -275,7 +276,7 @@ def sample_indices(
     for _ in range(max_rounds):
         keys = np.array(sorted(forbidden), dtype=np.int64)
         dist, parent = _min_hop_dp(xy, float(tolerance_m), float(max_spacing_m), keys,
-                                   grid, cell)
+                                   grid, cell, float(margin_m))
         if dist[n - 1] == _UNREACHED:  # pragma: no cover - adjacent legs are never forbidden
             raise NoPathError("no waypoint sequence passes the terrain/high-risk check")
         idx = _backtrack(parent, n)
@@ -312,6 +313,7 @@ def sample_waypoints(
     segment_ok: SegmentCheck | None = None,
     passable: npt.NDArray[np.bool_] | None = None,
     cell_size_m: float = 0.0,
+    margin_m: float = 0.0,
 ) -> FloatArray:
     """The fewest waypoints (a subset of the curve's samples, first and last kept), m.
 
@@ -331,11 +333,13 @@ def sample_waypoints(
     Raises :class:`NoPathError` if even adjacent samples fail ``segment_ok``.
     With ``passable`` (the planner's grid, rows north to south) and ``cell_size_m``, chords
     crossing an impassable cell are excluded inside the compiled programme, so
-    ``segment_ok`` then only confirms (re-solves become rare).
+    ``segment_ok`` then only confirms (re-solves become rare); ``margin_m`` widens that test
+    to a lateral track margin.
     """
     xy = np.asarray(curve_xy_m, dtype=np.float64)
     idx = sample_indices(xy, tolerance_m=tolerance_m, max_spacing_m=max_spacing_m,
-                         segment_ok=segment_ok, passable=passable, cell_size_m=cell_size_m)
+                         segment_ok=segment_ok, passable=passable, cell_size_m=cell_size_m,
+                         margin_m=margin_m)
     out: FloatArray = xy[np.asarray(idx, dtype=np.intp)].copy()
     return out
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .errors import ResourceError, ScenarioError
+from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
 from .radar import Radar, RiskField, risk_field
 from .scenario import Position, Scenario
@@ -267,12 +267,11 @@ def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
 def _grid_route(world: World, path: GridPath) -> FloatArray:
     """The grid path's polyline with its ends moved from cell centres to the exact start and
     goal (each lies inside its end cell, so the end segments stay in passable cells)."""
+    if len(path.xy_m) == 1:  # start and goal in one cell
+        return np.array([world.start_xy_m, world.goal_xy_m], dtype=np.float64)
     xy = np.array(path.xy_m, dtype=np.float64)
     xy[0] = world.start_xy_m
     xy[-1] = world.goal_xy_m
-    if len(xy) == 1:
-        xy = np.vstack([xy, xy])
-        xy[-1] = world.goal_xy_m
     return xy
 
 
@@ -301,27 +300,41 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         rcs = None
         if scenario.aircraft.rcs_table is not None:
             rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
-        traj, trep = plan_trajectory(
-            _grid_route(world, path), terrain=world.terrain, risk=world.risk,
-            passable=world.passable, limits=limits, rcs=rcs,
-            risk_weight=scenario.search.risk_weight)
+        route = _grid_route(world, path)
+        margin = scenario.mission.track_margin_m
+        try:
+            traj, trep = plan_trajectory(
+                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
+                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
+                track_margin_m=margin)
+        except NoPathError:
+            if margin <= 0:
+                raise
+            # too tight for the margin: plan on the bare constraints and say so in the report
+            margin = 0.0
+            traj, trep = plan_trajectory(
+                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
+                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
     with _stage("export", timings, on_stage):
         m = scenario.mission
         terrain = world.terrain
 
         def segment_ok(a: FloatArray, b: FloatArray) -> bool:
             return not check_flyable(np.vstack([a, b]), terrain=terrain, risk=world.risk,
-                                     passable=world.passable, limits=limits, check_turn=False)
+                                     passable=world.passable, limits=limits, check_turn=False,
+                                     margin_m=margin)
 
         # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
         # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
         # tolerance.
-        step = min(max(2.0 * m.tolerance_m, 1.0), 5.0)
-        sagitta = step**2 / (8.0 * limits.min_turn_radius_m)
+        step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
+                   math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
+        sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
         dense = traj.sample(step)
         wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
                                max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
-                               passable=world.passable, cell_size_m=terrain.cell_size_m)
+                               passable=world.passable, cell_size_m=terrain.cell_size_m,
+                               margin_m=margin)
         # centimetres (radii: decimetres): MAVLink carries float32, and round values read
         # back from the vehicle the same as they were written
         radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
@@ -358,6 +371,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
             acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
     report = build_report(world, path, trep, mission, wps, timings)
+    report["trajectory"]["track_margin_m"] = margin
     report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
     report["mission"]["fence_skipped_regions"] = skipped
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,

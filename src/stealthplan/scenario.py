@@ -102,6 +102,9 @@ class MissionSpec:
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     fence: bool = False
     takeoff_alt_m: float = 30.0
+    #: Lateral clearance (m) kept between the route and unflyable or high-risk cells, for the
+    #: autopilot's cross-track error; dropped (and reported) where the terrain is too tight.
+    track_margin_m: float = 25.0
 
 
 @dataclass(frozen=True)
@@ -370,6 +373,7 @@ def _mission(r: _Reader) -> MissionSpec:
         autopilot=r.string("autopilot", "ardupilot", AUTOPILOTS),  # type: ignore[arg-type]
         fence=r.boolean("fence", False),
         takeoff_alt_m=r.number("takeoff_alt_m", 30.0, gt=0.0, le=MAX_HEIGHT_M),
+        track_margin_m=r.number("track_margin_m", 25.0, ge=0.0, le=MAX_DISTANCE_M),
     )
     r.finish()
     return spec

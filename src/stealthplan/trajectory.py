@@ -915,6 +915,10 @@ def _clearance_field(
     c1 = int(math.ceil(hi[0] / cell)) + 1
     r0 = int(math.floor(rows - hi[1] / cell)) - 1
     r1 = int(math.ceil(rows - lo[1] / cell)) + 1
+    # beyond the grid is impassable: a huge buffer (a huge turn radius) needs no more than a
+    # two-cell rim of it
+    c0, r0 = max(c0, -2), max(r0, -2)
+    c1, r1 = min(c1, cols + 2), min(r1, rows + 2)
     win = np.zeros((r1 - r0, c1 - c0), dtype=bool)
     ra, rb = max(r0, 0), min(r1, rows)
     ca, cb = max(c0, 0), min(c1, cols)
@@ -1206,12 +1210,6 @@ def plan_trajectory(
     if len(xy) < 2:
         raise NoPathError("start and goal coincide: nothing to fly")
     passable = np.asarray(passable, dtype=bool)
-    extent = max(terrain.width_m, terrain.height_m)
-    if limits.min_turn_radius_m > extent:
-        raise NoPathError(
-            f"the minimum turn radius {limits.min_turn_radius_m:.0f} m (speed "
-            f"{limits.speed_mps:g} m/s, bank {limits.max_bank_deg:g} deg) is larger than the "
-            f"whole terrain grid ({extent:.0f} m)")
     bad = check_flyable(xy, terrain=terrain, risk=risk, passable=passable, limits=limits,
                         check_turn=False)
     if bad:

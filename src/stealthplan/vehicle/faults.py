@@ -94,6 +94,8 @@ class FaultScript:
 def _num(path: str, key: str, value: Any, *, lo: float, hi: float) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InputError(f"must be a number, got {value!r}", file=path, key=key)
+    if isinstance(value, int) and not lo <= value <= hi:  # float() of a huge int overflows
+        raise InputError(f"must be in [{lo:g}, {hi:g}]", file=path, key=key)
     if not lo <= float(value) <= hi:
         raise InputError(f"must be in [{lo:g}, {hi:g}], got {value!r}", file=path, key=key)
     return float(value)
@@ -151,7 +153,7 @@ def _vehicle(path: str, table: Any) -> VehicleFaults:
                     raise InputError(f"must be a MAV_MISSION_RESULT 1..15, got {value}",
                                      file=path, key=k)
         elif key == "nack_mission_type":
-            if value not in _MISSION_TYPES:
+            if not isinstance(value, str) or value not in _MISSION_TYPES:
                 raise InputError(f"must be one of {sorted(_MISSION_TYPES)}, got {value!r}",
                                  file=path, key=k)
             out[key] = _MISSION_TYPES[value]
@@ -179,6 +181,8 @@ def load_script(path: str | Path) -> FaultScript:
         raise InputError(f"cannot read: {exc.strerror}", file=p) from exc
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"not valid TOML: {exc}", file=p) from exc
+    except UnicodeDecodeError:
+        raise InputError("not UTF-8 text", file=p) from None
     return parse_script(data, path=p)
 
 

@@ -95,8 +95,10 @@ class Flight:
         self.done = False
         self.reached: list[int] = []
         self.max_bank_deg_seen = 0.0
-        first = next((self.xy[i] for i in range(self.seq, len(self.items))
-                      if self.xy[i] is not None), None)
+        # launch heading: toward the first item away from home (a takeoff item placed at
+        # home itself gives no direction; the launch is lined up with the first leg)
+        first = next((q for q in self.xy[self.seq:]
+                      if q is not None and math.hypot(q[0], q[1]) > 1.0), None)
         self.phi_rad = 0.0 if first is None else math.atan2(first[1], first[0])
         self.track: list[TrackPoint] = []
         self._sample()

@@ -1,0 +1,88 @@
+"""Issue 5 end to end over loopback: plan a shipped mission, upload it to the fake vehicle with
+verification, fly it with the bank-to-turn model, then run the planner's own checks on the
+flown track: over flyable terrain, out of radar coverage, reaching the goal."""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stealthplan import link
+from stealthplan.pipeline import plan_mission
+from stealthplan.scenario import load_scenario
+from stealthplan.vehicle import FakeVehicle, FlightParams
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _dist_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    a, b = poly[:-1], poly[1:]
+    ab = b - a
+    l2 = np.maximum((ab**2).sum(axis=1), 1e-12)
+    t = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(axis=2) / l2, 0.0, 1.0)
+    proj = a[None] + t[..., None] * ab[None]
+    return np.asarray(np.hypot(*(p[:, None, :] - proj).transpose(2, 0, 1)).min(axis=1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["table1", "demo"])
+def test_plan_upload_fly_stays_stealthy(name: str, tmp_path: Path) -> None:
+    sc = load_scenario(MISSIONS / f"{name}.toml")
+    result = plan_mission(sc)
+    w = result.world
+    mission = result.mission
+    port = free_port()
+    params = FlightParams(speed_mps=sc.flight.speed_mps, max_bank_deg=sc.flight.max_bank_deg,
+                          dt_s=0.1)
+    with FakeVehicle(f"udpin:127.0.0.1:{port}", fly=True, time_scale=400.0,
+                     flight_params=params, track_out=tmp_path / "track") as vehicle:
+        report = link.upload_mission(f"udpout:127.0.0.1:{port}", mission, verify=True,
+                                     item_timeout_s=0.25, count_timeout_s=1.0)
+        assert report.items == len(mission.items)
+        assert all(r.verified for r in report.results)
+        held = link.download_mission(f"udpout:127.0.0.1:{port}")
+        assert link.compare_items(list(mission.items), list(held.items)) is None
+        with link.connect(f"udpout:127.0.0.1:{port}", timeout_s=5) as conn:
+            link.start_mission(conn)
+            t_end = time.monotonic() + 120.0
+            while not vehicle.flight_done.is_set() and time.monotonic() < t_end:
+                conn.recv(0.2)
+        assert vehicle.flight_done.is_set(), "the flight did not finish"
+        track = list(vehicle.flight.track)
+    # the part of the flight the plan covers: up to the last NAV_WAYPOINT (RTL flies home)
+    last_nav = mission.nav_waypoints[-1].seq
+    pts = [p for p in track if p.seq <= last_nav]
+    assert len(pts) > 20
+    x, y = w.terrain.frame.from_wgs84([p.lat_deg for p in pts], [p.lon_deg for p in pts])
+    xy = np.column_stack([x, y])
+    # the planner's checks on the track: cells flyable and not high-risk
+    rows, cols = w.terrain.shape
+    cell = w.terrain.cell_size_m
+    r = np.floor(rows - xy[:, 1] / cell).astype(int).clip(0, rows - 1)
+    c = np.floor(xy[:, 0] / cell).astype(int).clip(0, cols - 1)
+    poly = np.array([w.start_xy_m, *result.waypoints_xy_m[1:]])
+    xte = _dist_to_polyline(xy, poly)
+    bad = ~w.flyable[r, c] | w.risk.high_risk[r, c]
+    where = [(round(float(a)), round(float(b)), round(float(e), 1), pts[k].seq)
+             for k, (a, b, e) in enumerate(zip(x, y, xte, strict=True)) if bad[k]]
+    assert w.flyable[r, c].all(), f"flown over unflyable terrain at {where[:5]}"
+    assert not w.risk.high_risk[r, c].any(), f"flown into radar coverage at {where[:5]}"
+    # reached the goal: the last waypoint is the goal, within the acceptance radius + a step
+    goal = np.array(w.goal_xy_m)
+    assert float(np.hypot(*(xy - goal).T).min()) <= 1.5 * params.min_turn_radius_m(
+        sc.flight.speed_mps)
+    assert max(abs(p.bank_deg) for p in track) <= sc.flight.max_bank_deg + 1e-9
+    # cross-track error against the uploaded polyline (home + waypoints)
+    print(f"{name}: cross-track error mean {xte.mean():.1f} m, 95% {np.percentile(xte, 95):.1f}"
+          f" m, max {xte.max():.1f} m over {len(xy)} track points")
+    assert np.percentile(xte, 95) < params.min_turn_radius_m(sc.flight.speed_mps)
