@@ -72,6 +72,10 @@ def test_report_has_spec_keys(planned: tuple[Path, Path]) -> None:
     assert t["max_terrain_under_path_m"] <= 560.0 - 20.0 + 1e-6
     assert report["search"]["explored_nodes"] > 0
     assert report["mission"]["frame"] == 0 and report["mission"]["altitude_m"] == 560.0
+    # end = "rtl" (the default): the unplanned straight way home is assessed
+    assert report["mission"]["rtl_leg_intrudes_high_risk"] is False
+    assert report["mission"]["rtl_leg_exposure"] > 0
+    assert report["trajectory"]["track_margin_m"] == 25.0
 
 
 def test_waypoints_load_in_pymavlink(planned: tuple[Path, Path]) -> None:

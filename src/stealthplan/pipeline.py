@@ -372,6 +372,15 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
     report = build_report(world, path, trep, mission, wps, timings)
     report["trajectory"]["track_margin_m"] = margin
+    if m.end == "rtl":
+        # ArduPilot and PX4 fly RTL straight home: that leg is not planned and may be seen
+        from .trajectory import exposure
+
+        leg = np.array([world.goal_xy_m, world.start_xy_m])
+        report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
+        report["mission"]["rtl_leg_intrudes_high_risk"] = bool(check_flyable(
+            leg, terrain=terrain, risk=world.risk, passable=world.passable, limits=limits,
+            check_turn=False))
     report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
     report["mission"]["fence_skipped_regions"] = skipped
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
