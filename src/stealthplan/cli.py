@@ -268,9 +268,12 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
              + (f", trajectory {t['length_m'] / 1000:.2f} km, exposure {t['exposure']:.3g}"
                 if t else "")
              + (f", {m['items']} mission items" if m else ""))
-    if m.get("rtl_leg_intrudes_high_risk"):
-        con.info("warning: end = \"rtl\" flies straight home from the goal, across unflyable "
-                 "terrain or radar coverage (report.json mission.rtl_leg_*); consider end = "
+    crossed = [what for key, what in (("rtl_leg_intrudes_high_risk", "radar coverage"),
+                                      ("rtl_leg_over_unflyable_terrain", "terrain above the "
+                                       "threshold")) if m.get(key)]
+    if crossed:
+        con.info(f"warning: end = \"rtl\" flies straight home from the goal, across "
+                 f"{' and '.join(crossed)} (report.json mission.rtl_leg_*); consider end = "
                  "\"loiter\" and plan the way back as its own mission")
     con.info(f"wrote {args.out}/")
     if args.upload:

@@ -377,10 +377,12 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         from .trajectory import exposure
 
         leg = np.array([world.goal_xy_m, world.start_xy_m])
+        kinds = {v.kind for v in check_flyable(leg, terrain=terrain, risk=world.risk,
+                                               passable=world.passable, limits=limits,
+                                               check_turn=False)}
         report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
-        report["mission"]["rtl_leg_intrudes_high_risk"] = bool(check_flyable(
-            leg, terrain=terrain, risk=world.risk, passable=world.passable, limits=limits,
-            check_turn=False))
+        report["mission"]["rtl_leg_intrudes_high_risk"] = "high_risk" in kinds
+        report["mission"]["rtl_leg_over_unflyable_terrain"] = "terrain" in kinds
     report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
     report["mission"]["fence_skipped_regions"] = skipped
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
