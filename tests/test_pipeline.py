@@ -71,3 +71,24 @@ def test_nearby_start_and_goal(base_scenario: str, write_scenario) -> None:
     r = plan_mission(load_scenario(write_scenario(text)))
     assert len(r.grid_path.cells) <= 3
     assert r.report["trajectory"]["length_m"] == pytest.approx(100.0, rel=0.05)
+
+
+def test_rcs_table_gives_second_exposure(base_scenario: str, write_scenario,
+                                         tmp_path) -> None:
+    import shutil
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "rcs" / "aspect_bank.csv"
+    shutil.copy(src, tmp_path / "rcs.csv")
+    radar = ("[[radar]]\nx_m = 1500.0\ny_m = 2500.0\ndetection_range_m = 400.0\n"
+             "masking = false\n")
+    plain = plan_mission(load_scenario(write_scenario(base_scenario + radar, "a.toml")))
+    with_rcs = plan_mission(load_scenario(write_scenario(
+        base_scenario + radar + "[aircraft]\nrcs_m2 = 1.0\nrcs_table = \"rcs.csv\"\n",
+        "b.toml")))
+    t0, t1 = plain.report["trajectory"], with_rcs.report["trajectory"]
+    assert t0["exposure_rcs"] is None
+    assert t1["exposure_rcs"] is not None and t1["exposure_rcs"] > 0
+    # same path, same nominal exposure; the aspect/bank-scaled figure differs
+    assert t1["exposure"] == pytest.approx(t0["exposure"], rel=1e-9)
+    assert t1["exposure_rcs"] != pytest.approx(t1["exposure"], rel=1e-3)
