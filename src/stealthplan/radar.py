@@ -189,9 +189,11 @@ def risk_field(
     alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
     no_vis = np.ones((1, 1), dtype=np.bool_)
     # One float32 copy of the terrain shared by all radars halves the sweeps' memory traffic
-    # (1 mm steps at 10 km: far below any DEM's accuracy); a constant flight altitude (the
+    # (1 mm steps at 10 km: far below any DEM's accuracy), and its transpose for the sweeps'
+    # east/west cones (~20 % faster per viewshed); a constant flight altitude (the
     # threshold, the usual case) is passed as a scalar rather than read from a grid per cell.
     elev32 = np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
+    elev32_t = np.ascontiguousarray(elev32.T) if any(r.masking for r in radars) else elev32
     constant = alt.size > 0 and bool(alt.min() == alt.max())
     target: FloatArray | float = float(alt.flat[0]) if constant else alt
     alt_grid = np.zeros((1, 1)) if constant else alt
@@ -206,7 +208,7 @@ def risk_field(
             if r.masking:
                 fr, fc = terrain.fractional_index(r.x_m, r.y_m)
                 vis = viewshed(elev32, c, float(fr), float(fc), ant[i], target,
-                               curvature=curvature)
+                               curvature=curvature, elevation_t_m=elev32_t)
             else:
                 vis = no_vis
             _accumulate(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m, ant[i],

@@ -50,6 +50,7 @@ def viewshed(
     *,
     curvature: bool = True,
     k_factor: float = 4.0 / 3.0,
+    elevation_t_m: npt.NDArray[np.floating] | None = None,
 ) -> BoolArray:
     """Line of sight from an antenna at fractional (``obs_row``, ``obs_col``), ``obs_alt_m`` m AMSL,
     to a target at ``target_alt_m`` (m AMSL, per cell or scalar) above each cell centre.
@@ -57,7 +58,9 @@ def viewshed(
     Rows run north to south; integer indices are cell centres. NaN terrain never blocks and a
     NaN target altitude counts as visible (both conservative for a radar threat). The antenna's
     own cell and its 8 neighbours are always visible; its own cell's terrain never blocks.
-    ``curvature`` applies ``h - d^2 / (2 k_factor R)`` with R = 6371 km.
+    ``curvature`` applies ``h - d^2 / (2 k_factor R)`` with R = 6371 km. ``elevation_t_m`` is
+    the same grid transposed (C-contiguous, same dtype), if the caller has one to share:
+    the east and west cones read it along rows, not down columns.
     """
     elev = np.asarray(elevation_m)
     if elev.ndim != 2 or elev.size == 0:
@@ -94,9 +97,16 @@ def viewshed(
         tz_grid = np.ascontiguousarray(target)
         tz_scalar = 0.0
         use_scalar = False
+    if elevation_t_m is None:
+        elev_t = np.ascontiguousarray(elev.T)
+    else:
+        elev_t = np.asarray(elevation_t_m)
+        if elev_t.shape != (cols, rows) or elev_t.dtype != elev.dtype:
+            raise ValueError(f"elevation_t_m must be the {cols}x{rows} transpose, same dtype")
+        elev_t = np.ascontiguousarray(elev_t)
     vis = np.empty((rows, cols), dtype=np.bool_)
     _sweep(
-        elev, float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m),
+        elev, elev_t, float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m),
         tz_grid, tz_scalar, use_scalar, curv_per_m2, vis, RAYS_PER_CELL, HALF_REACH,
     )
     return vis
@@ -123,36 +133,85 @@ def _take_line(
     drop = curv_cell2 * dm * dm  # curvature drop (m) on the axis, times stretch^2 off it
     x_step = slope_step * dm
     g = 1.0 - f
-    for j in range(j_lo, j_hi + 1):
-        x = on + (j - n_rays) * x_step  # minor coordinate of the crossing
-        if check_own and int(math.floor(x + 0.5)) == own_minor:
-            continue
-        x = min(max(x, 0.0), n_minor - 1.0)
-        n0 = min(int(x), n_top)
-        n1 = min(n0 + 1, n_minor - 1)
-        t = x - n0
-        if along_rows:
+    if check_own:  # rare (the antenna's own line): the general loop, skipping its cell
+        for j in range(j_lo, j_hi + 1):
+            x = on + (j - n_rays) * x_step  # minor coordinate of the crossing
+            if int(math.floor(x + 0.5)) == own_minor:
+                continue
+            x = min(max(x, 0.0), n_minor - 1.0)
+            n0 = min(int(x), n_top)
+            n1 = min(n0 + 1, n_minor - 1)
+            t = x - n0
+            if along_rows:
+                z = elev[i, n0] * (1.0 - t) + elev[i, n1] * t
+                if pair:
+                    z = g * z + f * (elev[i2, n0] * (1.0 - t) + elev[i2, n1] * t)
+            else:
+                z = elev[n0, i] * (1.0 - t) + elev[n1, i] * t
+                if pair:
+                    z = g * z + f * (elev[n0, i2] * (1.0 - t) + elev[n1, i2] * t)
+            tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
+            if tan > horizon[j]:  # False for NaN: NODATA never blocks
+                horizon[j] = tan
+        return
+    # The same arithmetic with the branches hoisted out of the loops and the max as a
+    # select (one loop per case: ~2x faster, the bulk of a viewshed's time).
+    hi_x = n_minor - 1.0
+    if along_rows and not pair:
+        for j in range(j_lo, j_hi + 1):
+            x = min(max(on + (j - n_rays) * x_step, 0.0), hi_x)
+            n0 = min(int(x), n_top)
+            n1 = min(n0 + 1, n_minor - 1)
+            t = x - n0
             z = elev[i, n0] * (1.0 - t) + elev[i, n1] * t
-            if pair:
-                z = g * z + f * (elev[i2, n0] * (1.0 - t) + elev[i2, n1] * t)
-        else:
+            tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
+            h = horizon[j]
+            horizon[j] = tan if tan > h else h
+    elif along_rows:
+        for j in range(j_lo, j_hi + 1):
+            x = min(max(on + (j - n_rays) * x_step, 0.0), hi_x)
+            n0 = min(int(x), n_top)
+            n1 = min(n0 + 1, n_minor - 1)
+            t = x - n0
+            z = elev[i, n0] * (1.0 - t) + elev[i, n1] * t
+            z = g * z + f * (elev[i2, n0] * (1.0 - t) + elev[i2, n1] * t)
+            tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
+            h = horizon[j]
+            horizon[j] = tan if tan > h else h
+    elif not pair:
+        for j in range(j_lo, j_hi + 1):
+            x = min(max(on + (j - n_rays) * x_step, 0.0), hi_x)
+            n0 = min(int(x), n_top)
+            n1 = min(n0 + 1, n_minor - 1)
+            t = x - n0
             z = elev[n0, i] * (1.0 - t) + elev[n1, i] * t
-            if pair:
-                z = g * z + f * (elev[n0, i2] * (1.0 - t) + elev[n1, i2] * t)
-        tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
-        if tan > horizon[j]:  # False for NaN: NODATA never blocks
-            horizon[j] = tan
+            tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
+            h = horizon[j]
+            horizon[j] = tan if tan > h else h
+    else:
+        for j in range(j_lo, j_hi + 1):
+            x = min(max(on + (j - n_rays) * x_step, 0.0), hi_x)
+            n0 = min(int(x), n_top)
+            n1 = min(n0 + 1, n_minor - 1)
+            t = x - n0
+            z = elev[n0, i] * (1.0 - t) + elev[n1, i] * t
+            z = g * z + f * (elev[n0, i2] * (1.0 - t) + elev[n1, i2] * t)
+            tan = (z - drop * stretch2[j] - obs) * inv_dm * inv_stretch[j]
+            h = horizon[j]
+            horizon[j] = tan if tan > h else h
 
 
 @njit(cache=True, nogil=True)
 def _cone(
-    elev: npt.NDArray[np.floating], cell_m: float, ro: float, co: float, obs: float,
+    elev: npt.NDArray[np.floating], lines: npt.NDArray[np.floating], cell_m: float, ro: float,
+    co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
     along_rows: bool, step: int, rays_per_cell: float, half_reach: float,
 ) -> None:
     """Sweep one cone (E, W, S or N: ``along_rows`` picks the major axis, ``step`` its sign).
 
-    Lines of the major axis are visited outward. The state is the running horizon tangent of
+    ``lines`` holds the major axis's lines as rows (``elev`` or its transpose). Lines of the
+    major axis are visited outward. The state is the running horizon tangent of
     a fan of rays from the antenna, evenly spaced in slope so that neighbours are at most
     ``1 / rays_per_cell`` cells apart at the far edge. A cell takes the horizon of the two
     rays bracketing it at the previous line (linear in slope); then every ray takes in the
@@ -224,7 +283,7 @@ def _cone(
         for k in range(sub - 1, -1, -1):
             f = k / sub
             if dm - f > 0.0:
-                _take_line(elev, along_rows, i, i - step, f, dm - f, on, slope_step, n_rays,
+                _take_line(lines, True, i, i - step, f, dm - f, on, slope_step, n_rays,
                            j_lo, j_hi, horizon, inv_stretch, stretch2, obs, curv_cell2,
                            own_major, own_minor)
         i += step
@@ -232,7 +291,8 @@ def _cone(
 
 @njit(cache=True, nogil=True)
 def _sweep(
-    elev: npt.NDArray[np.floating], cell_m: float, ro: float, co: float, obs: float,
+    elev: npt.NDArray[np.floating], elev_t: npt.NDArray[np.floating], cell_m: float, ro: float,
+    co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
     rays_per_cell: float, half_reach: float,
 ) -> None:
@@ -240,8 +300,9 @@ def _sweep(
     rows, cols = elev.shape
     for along_rows in (False, True):
         for step in (1, -1):
-            _cone(elev, cell_m, ro, co, obs, tz_grid, tz_scalar, use_scalar, curv, vis,
-                  along_rows, step, rays_per_cell, half_reach)
+            # rays of the east/west cones cross columns: read those as rows of the transpose
+            _cone(elev, elev if along_rows else elev_t, cell_m, ro, co, obs, tz_grid,
+                  tz_scalar, use_scalar, curv, vis, along_rows, step, rays_per_cell, half_reach)
     r_own = int(math.floor(ro + 0.5))
     c_own = int(math.floor(co + 0.5))
     for r in range(max(r_own - 1, 0), min(r_own + 2, rows)):
