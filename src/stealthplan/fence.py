@@ -15,12 +15,14 @@ Polygons are in local metres (x east, y north of the grid's south-west corner).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import contourpy
 import numpy as np
 import numpy.typing as npt
 from matplotlib.path import Path as MplPath
+from numba import njit
 from scipy import ndimage
 
 FloatArray = npt.NDArray[np.float64]
@@ -223,6 +225,13 @@ def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
     out = pts[~MplPath(poly).contains_points(pts)]
     if len(out) == 0:
         return 0.0
+    # A compiled pass finds each point's distance to within rounding; the vectorised formula
+    # below then runs on the few points that can hold the maximum, so the result is the one
+    # it gives on all of them (~10x faster on large regions' thousands of corners).
+    near = _boundary_distances(np.ascontiguousarray(poly, dtype=np.float64),
+                               np.ascontiguousarray(out, dtype=np.float64))
+    top = float(near.max())
+    out = out[near >= top - 1e-9 * (1.0 + top + float(np.abs(poly).max()))]
     a = poly
     ab = np.roll(poly, -1, axis=0) - a
     best = np.full(len(out), np.inf)
@@ -231,6 +240,27 @@ def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
         t = np.clip((out - a[k]) @ ab[k] / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(out))
         best = np.minimum(best, np.hypot(*(out - a[k] - t[:, None] * ab[k]).T))
     return float(best.max())
+
+
+@njit(cache=True, nogil=True)
+def _boundary_distances(poly: FloatArray, pts: FloatArray) -> FloatArray:
+    """Distance (m) of each point to the closed polyline ``poly``."""
+    n = poly.shape[0]
+    out = np.empty(pts.shape[0])
+    for p in range(pts.shape[0]):
+        best = np.inf
+        for k in range(n):
+            ax, ay = poly[k, 0], poly[k, 1]
+            k2 = k + 1 if k + 1 < n else 0
+            bx, by = poly[k2, 0] - ax, poly[k2, 1] - ay
+            dx, dy = pts[p, 0] - ax, pts[p, 1] - ay
+            L2 = bx * bx + by * by
+            t = min(max((dx * bx + dy * by) / L2, 0.0), 1.0) if L2 > 0 else 0.0
+            d = math.hypot(dx - t * bx, dy - t * by)
+            if d < best:
+                best = d
+        out[p] = best
+    return out
 
 
 def fence_polygons(
