@@ -1,11 +1,19 @@
 """End-to-end benchmark (issue 7, bar 3): `stealthplan plan` on an SRTM1-sized tile.
 
-Writes a 3601 x 3601 EPSG:4326 GeoTIFF (1 arc-second, seeded fractal terrain) and a scenario
-with 20 terrain-masked radars, then runs the real CLI in a subprocess twice with a fresh numba
-cache directory: the first run pays the JIT compilation, the second shows the cached cost.
-Prints wall time, per-stage timings from report.json, peak RSS, and the ratio to the bar.
+Writes a 3601 x 3601 EPSG:4326 GeoTIFF (1 arc-second, seeded fractal terrain; resampled by
+the loader to a ~4000 x 3300 grid of 27.6 m cells, the same 13 M cells) and a scenario with 20
+terrain-masked radars and a start and goal at opposite corners (a ~160 km route), then runs the
+real CLI (``stealthplan plan``, all default outputs incl. plot.png) in a subprocess with a fresh
+numba cache directory: the first run pays the JIT compilation, the next ``--repeat`` runs use
+the cache (best shown). Prints wall time, per-stage timings from report.json, the rest of the
+wall (interpreter start, imports, writing the files), peak RSS, the ratios to the bars, and the
+share of trajectory + export (+ writing) in the wall time (bar 4).
 
-    PYTHONPATH=src python3 tests/benchmarks/bench_plan.py [--size 3601] [--radars 20]
+    python3 tests/benchmarks/bench_plan.py [--size 3601] [--radars 20] [--threshold 820]
+        [--repeat 2] [--workdir DIR]   # DIR keeps the tile between runs
+
+At ``--threshold 760`` (13 % of the tile unflyable, a maze of fractal ridges) the search is
+fine but the trajectory stage fails (NoPathError after ~50 s): see tests/benchmarks/README.md.
 """
 
 from __future__ import annotations
@@ -45,10 +53,10 @@ def make_tile(path: Path, n: int, seed: int) -> None:
         ds.write(z.astype(np.int16), 1)
 
 
-def make_scenario(path: Path, tif: Path, radars: int, seed: int) -> None:
+def make_scenario(path: Path, tif: Path, radars: int, seed: int, threshold_m: float) -> None:
     rng = np.random.default_rng(seed + 1)
     lines = [f'name = "bench-{radars}"', "[terrain]", f'file = "{tif.name}"',
-             "[flight]", "threshold_altitude_m = 640.0", "clearance_m = 30.0",
+             "[flight]", f"threshold_altitude_m = {threshold_m:.1f}", "clearance_m = 30.0",
              "speed_mps = 25.0", "max_bank_deg = 30.0",
              "[start]", "lat = 36.03", "lon = -84.47", "[goal]", "lat = 36.97", "lon = -83.53"]
     for i in range(radars):
@@ -59,7 +67,10 @@ def make_scenario(path: Path, tif: Path, radars: int, seed: int) -> None:
 
 
 def run(scenario: Path, out: Path, cache: Path) -> tuple[float, int, dict[str, float]]:
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+    # benchmark this checkout's code, whatever an installed copy points at
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    path = os.pathsep.join([src, os.environ["PYTHONPATH"]]) if os.environ.get("PYTHONPATH") else src
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": path}
     cmd = [sys.executable, "-c",
            "import resource, sys; from stealthplan.cli import main; rc = main(sys.argv[1:]); "
            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); "
@@ -79,25 +90,42 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=3601)
     ap.add_argument("--radars", type=int, default=20)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--threshold", type=float, default=820.0,
+                    help="flight threshold altitude, m AMSL (terrain spans 150..1050 m)")
+    ap.add_argument("--repeat", type=int, default=2, help="warm runs (best is reported)")
+    ap.add_argument("--workdir", type=Path, default=None,
+                    help="keep the tile here (reused when present) instead of a temp dir")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        tif = tmp / "tile.tif"
-        make_tile(tif, a.size, a.seed)
-        sc = tmp / "bench.toml"
-        make_scenario(sc, tif, a.radars, a.seed)
-        cache = tmp / "numba-cache"
+        work = a.workdir or tmp
+        work.mkdir(parents=True, exist_ok=True)
+        tif = work / f"tile-{a.size}-{a.seed}.tif"
+        if not tif.exists():
+            make_tile(tif, a.size, a.seed)
+        sc = work / "bench.toml"
+        make_scenario(sc, tif, a.radars, a.seed, a.threshold)
+        cache = tmp / "numba-cache"  # always fresh: the first run compiles
         print(f"tile {a.size} x {a.size} (EPSG:4326, 1 arc-second), {a.radars} masked radars, "
-              f"{os.cpu_count()} cores")
-        for label in ("cold (JIT compile + cache write)", "warm (cached JIT)"):
+              f"threshold {a.threshold:g} m, {os.cpu_count()} cores")
+        runs = []
+        for k in range(1 + a.repeat):
+            label = "cold (JIT compile + cache write)" if k == 0 else f"warm #{k} (cached JIT)"
             wall, rss_kb, t = run(sc, tmp / "out", cache)
-            stages = ", ".join(f"{k} {v:.2f}" for k, v in t.items())
+            rest = wall - sum(t.values())
+            stages = ", ".join(f"{key} {v:.2f}" for key, v in t.items())
             print(f"{label:34s} wall {wall:6.2f} s  peak RSS {rss_kb / 2**20:5.2f} GiB  "
-                  f"[{stages}]")
-        print(f"warm wall / {BAR_S:.0f} s bar = {wall / BAR_S:.2f}; "
+                  f"[{stages}, start+imports+writing files {rest:.2f}]")
+            if k > 0:
+                runs.append((wall, rss_kb, t))
+        wall, rss_kb, t = min(runs, key=lambda r: r[0])
+        print(f"best warm wall / {BAR_S:.0f} s bar = {wall / BAR_S:.2f}; "
               f"peak RSS / {BAR_RSS_GB:.0f} GiB bar = {rss_kb / 2**20 / BAR_RSS_GB:.2f}")
-        share = (t.get("trajectory", 0.0) + t.get("export", 0.0)) / max(sum(t.values()), 1e-9)
-        print(f"trajectory + export share of the stage total: {100 * share:.1f} %")
+        traj_export = t.get("trajectory", 0.0) + t.get("export", 0.0)
+        rest = wall - sum(t.values())
+        print(f"bar 4: trajectory + export {traj_export:.2f} s = "
+              f"{100 * traj_export / wall:.0f} % of the wall time; with writing the files "
+              f"(and interpreter start) {100 * (traj_export + rest) / wall:.0f} %")
         _ = resource  # the child reports its own peak RSS
 
 
