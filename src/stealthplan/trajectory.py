@@ -963,52 +963,49 @@ class _Fairing:
     def __call__(self, z: FloatArray) -> tuple[float, FloatArray]:
         p = self.p0.copy()
         p[1:-1] = z.reshape(-1, 2)
-        x = _csr_matvec(self.b0, p)
-        v = _csr_matvec(self.b1, p)
-        a = _csr_matvec(self.b2, p)
-        sp = np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)
+        b0, b1, b2 = self.b0, self.b1, self.b2
+        n = b0.shape[0]
+        x = np.zeros((n, 2))
+        v = np.zeros((n, 2))
+        a = np.zeros((n, 2))
+        sp = np.empty(n)
+        # Compiled passes replace ~40 numpy temporaries per call on ~10^4 samples; they keep
+        # numpy's order of operations (and numpy keeps the powers and the sums), so the
+        # objective and its gradient are bitwise what the vectorised formulas give.
+        _fair_forward(b0.indptr, b0.indices, b0.data, b1.data, b2.data, p, x, v, a, sp)
+        sp3 = sp**3
+        sp5 = sp**5
         w = self.du
         ns = len(w) / max(1, p.shape[0] - 3)  # samples per span, to make sums per span
-        gx = np.zeros_like(x)
-        gv = np.zeros_like(v)
-        ga = np.zeros_like(a)
-        # Path cost (length + lambda * exposure), the search's objective, relative to L0.
+        # Path cost (length + lambda * exposure), the search's objective, relative to L0;
+        # turn radius: squared hinge on |kappa| above the target; parametric speed kept away
+        # from zero (cusps have unbounded curvature); clearance from impassable cells.
         rho, rdx, rdy = self.rho(x[:, 0], x[:, 1])
-        rho = np.maximum(rho, 0.0)
-        lam = self.risk_weight
-        f = float(np.sum((1.0 + lam * rho) * sp * w)) / self.length_ref_m
-        gx[:, 0] += lam * rdx * sp * w / self.length_ref_m
-        gx[:, 1] += lam * rdy * sp * w / self.length_ref_m
-        gv += ((1.0 + lam * rho) * w / sp)[:, None] * v / self.length_ref_m
-        # Turn radius: squared hinge on |kappa| above the target.
-        cr = v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]
-        kap = cr / sp**3
-        hk = np.maximum(np.abs(kap) - self.kappa_t, 0.0)
-        wc = self.w_con / ns
-        f += wc * float(np.sum((hk / self.kappa_t) ** 2))
-        dk = 2.0 * wc * hk / self.kappa_t**2 * np.sign(kap)
-        gv[:, 0] += dk * (a[:, 1] / sp**3 - 3.0 * cr * v[:, 0] / sp**5)
-        gv[:, 1] += dk * (-a[:, 0] / sp**3 - 3.0 * cr * v[:, 1] / sp**5)
-        ga[:, 0] += dk * (-v[:, 1] / sp**3)
-        ga[:, 1] += dk * (v[:, 0] / sp**3)
-        # Keep parametric speed away from zero (cusps have unbounded curvature).
-        vmin = 0.3 * self.spacing_m
-        hv = np.maximum(vmin - sp, 0.0)
-        f += wc * float(np.sum((hv / vmin) ** 2))
-        gv -= (2.0 * wc * hv / vmin**2 / sp)[:, None] * v
-        # Clearance from impassable cells.
         sd, sdx, sdy = self.sdf(x[:, 0], x[:, 1])
-        ho = np.maximum(self.margin_m - sd, 0.0)
-        f += wc * float(np.sum((ho / self.margin_m) ** 2))
-        go = -2.0 * wc * ho / self.margin_m**2
-        gx[:, 0] += go * sdx
-        gx[:, 1] += go * sdy
+        lam = self.risk_weight
+        wc = self.w_con / ns
+        vmin = 0.3 * self.spacing_m
+        gx = np.empty((n, 2))
+        gv = np.empty((n, 2))
+        ga = np.empty((n, 2))
+        terms = np.empty((4, n))
+        _fair_terms(x, v, a, sp, sp3, sp5, w, rho, rdx, rdy, sd, sdx, sdy, lam,
+                    self.length_ref_m, self.kappa_t, self.kappa_t**2, 2.0 * wc, vmin,
+                    vmin**2, self.margin_m, self.margin_m**2, -2.0 * wc, gx, gv, ga, terms)
+        f = float(np.sum(terms[0])) / self.length_ref_m
+        f += wc * float(np.sum(terms[1]))
+        f += wc * float(np.sum(terms[2]))
+        f += wc * float(np.sum(terms[3]))
         # Mild fairness (second differences of the control polygon).
         d2 = p[:-2] - 2.0 * p[1:-1] + p[2:]
         ws = 1e-3 / self.spacing_m**2
         f += ws * float(np.sum(d2**2))
-        gp = (_csr_rmatvec(self.b0, gx) + _csr_rmatvec(self.b1, gv)
-              + _csr_rmatvec(self.b2, ga))
+        g0 = np.zeros((p.shape[0], 2))
+        g1 = np.zeros((p.shape[0], 2))
+        g2 = np.zeros((p.shape[0], 2))
+        _fair_backward(b0.indptr, b0.indices, b0.data, b1.data, b2.data, gx, gv, ga,
+                       g0, g1, g2)
+        gp = g0 + g1 + g2
         gd = 2.0 * ws * d2
         gp[:-2] += gd
         gp[1:-1] -= 2.0 * gd
@@ -1016,41 +1013,86 @@ class _Fairing:
         return f, np.asarray(gp[1:-1]).ravel()
 
 
-def _csr_matvec(m: sparse.csr_matrix, x: FloatArray) -> FloatArray:
-    """``m @ x`` for x (n, 2), summed in scipy's order (bitwise the same), without its
-    per-call overhead (~0.3 ms, thousands of calls per fairing)."""
-    y = np.zeros((m.shape[0], x.shape[1]))
-    _matvec_kernel(m.indptr, m.indices, m.data, np.ascontiguousarray(x), y)
-    return y
-
-
-def _csr_rmatvec(m: sparse.csr_matrix, x: FloatArray) -> FloatArray:
-    """``m.T @ x`` for x (rows, 2), scattered in scipy's CSC order (bitwise the same)."""
-    y = np.zeros((m.shape[1], x.shape[1]))
-    _rmatvec_kernel(m.indptr, m.indices, m.data, np.ascontiguousarray(x), y)
-    return y
+@njit(cache=True, nogil=True)
+def _pos(q: float) -> float:
+    """np.maximum(q, 0.0): NaN stays NaN, -0.0 becomes 0.0."""
+    return q if q > 0.0 else (q if q != q else 0.0)
 
 
 @njit(cache=True, nogil=True)
-def _matvec_kernel(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
-                   data: FloatArray, x: FloatArray, y: FloatArray) -> None:
-    for i in range(y.shape[0]):
-        for jj in range(indptr[i], indptr[i + 1]):
-            j = indices[jj]
-            a = data[jj]
-            for k in range(y.shape[1]):
-                y[i, k] += a * x[j, k]
-
-
-@njit(cache=True, nogil=True)
-def _rmatvec_kernel(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
-                    data: FloatArray, x: FloatArray, y: FloatArray) -> None:
+def _fair_forward(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
+                  d0: FloatArray, d1: FloatArray, d2: FloatArray, p: FloatArray,
+                  x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray) -> None:
+    """x, v, a = B0 p, B1 p, B2 p (one sparsity pattern; scipy's summation order) and
+    sp = max(hypot(v), 1e-9)."""
     for i in range(x.shape[0]):
         for jj in range(indptr[i], indptr[i + 1]):
             j = indices[jj]
-            a = data[jj]
-            for k in range(y.shape[1]):
-                y[j, k] += a * x[i, k]
+            for k in range(2):
+                x[i, k] += d0[jj] * p[j, k]
+                v[i, k] += d1[jj] * p[j, k]
+                a[i, k] += d2[jj] * p[j, k]
+        h = math.hypot(v[i, 0], v[i, 1])
+        sp[i] = h if not h < 1e-9 else 1e-9
+
+
+@njit(cache=True, nogil=True)
+def _fair_terms(x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray,
+                sp3: FloatArray, sp5: FloatArray, w: FloatArray, rho: FloatArray,
+                rdx: FloatArray, rdy: FloatArray, sd: FloatArray, sdx: FloatArray,
+                sdy: FloatArray, lam: float, length_ref: float, kt: float, kt2: float,
+                wc2: float, vmin: float, vmin2: float, margin: float, margin2: float,
+                wcm2: float, gx: FloatArray, gv: FloatArray, ga: FloatArray,
+                terms: FloatArray) -> None:
+    """_Fairing's per-sample terms (rows of ``terms``: cost, turn, speed and clearance
+    summands) and gradients with respect to x, v, a, each formula in numpy's order."""
+    for i in range(x.shape[0]):
+        r = _pos(rho[i])
+        c = 1.0 + lam * r
+        terms[0, i] = c * sp[i] * w[i]
+        gx0 = 0.0 + lam * rdx[i] * sp[i] * w[i] / length_ref
+        gx1 = 0.0 + lam * rdy[i] * sp[i] * w[i] / length_ref
+        cv = c * w[i] / sp[i]
+        gv0 = 0.0 + cv * v[i, 0] / length_ref
+        gv1 = 0.0 + cv * v[i, 1] / length_ref
+        cr = v[i, 0] * a[i, 1] - v[i, 1] * a[i, 0]
+        kap = cr / sp3[i]
+        hk = _pos(abs(kap) - kt)
+        q = hk / kt
+        terms[1, i] = q * q
+        sgn = 1.0 if kap > 0.0 else (-1.0 if kap < 0.0 else (kap if kap != kap else 0.0))
+        dk = wc2 * hk / kt2 * sgn
+        gv0 = gv0 + dk * (a[i, 1] / sp3[i] - 3.0 * cr * v[i, 0] / sp5[i])
+        gv1 = gv1 + dk * (-a[i, 0] / sp3[i] - 3.0 * cr * v[i, 1] / sp5[i])
+        ga[i, 0] = 0.0 + dk * (-v[i, 1] / sp3[i])
+        ga[i, 1] = 0.0 + dk * (v[i, 0] / sp3[i])
+        hv = _pos(vmin - sp[i])
+        q = hv / vmin
+        terms[2, i] = q * q
+        cs = wc2 * hv / vmin2 / sp[i]
+        gv[i, 0] = gv0 - cs * v[i, 0]
+        gv[i, 1] = gv1 - cs * v[i, 1]
+        ho = _pos(margin - sd[i])
+        q = ho / margin
+        terms[3, i] = q * q
+        go = wcm2 * ho / margin2
+        gx[i, 0] = gx0 + go * sdx[i]
+        gx[i, 1] = gx1 + go * sdy[i]
+
+
+@njit(cache=True, nogil=True)
+def _fair_backward(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
+                   d0: FloatArray, d1: FloatArray, d2: FloatArray, gx: FloatArray,
+                   gv: FloatArray, ga: FloatArray, g0: FloatArray, g1: FloatArray,
+                   g2: FloatArray) -> None:
+    """g0, g1, g2 += B0^T gx, B1^T gv, B2^T ga, scattered in scipy's CSC order."""
+    for i in range(gx.shape[0]):
+        for jj in range(indptr[i], indptr[i + 1]):
+            j = indices[jj]
+            for k in range(2):
+                g0[j, k] += d0[jj] * gx[i, k]
+                g1[j, k] += d1[jj] * gv[i, k]
+                g2[j, k] += d2[jj] * ga[i, k]
 
 
 def _lbfgs(
