@@ -83,13 +83,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     version = subprocess.run([exe, "--version"], capture_output=True, text=True).stdout
     version = version.strip().splitlines()[0] if version.strip() else "version unknown"
-    theirs = float("inf")
+    theirs = theirs_cpu = float("inf")
     for _ in range(max(1, args.repeat - 1)):
         with tempfile.TemporaryDirectory() as d:
-            wall, _cpu, _grids = run_gdal(exe, dem, sites, Path(d))
+            wall, cpu, _grids = run_gdal(exe, dem, sites, Path(d))
         theirs = min(theirs, wall)
+        theirs_cpu = min(theirs_cpu, cpu)
     print(f"gdal_viewshed ({version}), {len(sites)} observers: {theirs:.3f} s "
-          f"({theirs / len(sites) * 1e3:.1f} ms per observer, wall per command)")
+          f"({theirs / len(sites) * 1e3:.1f} ms per observer, wall per command incl. start, "
+          f"read and write; CPU {theirs_cpu:.3f} s)")
     for label, mine in ours.items():
         print(f"ratio ours / gdal_viewshed, {label}: {mine / theirs:.2f} "
               f"({'meets' if mine <= theirs else 'misses'} bar 2: <= 1)")
