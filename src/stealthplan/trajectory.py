@@ -695,7 +695,7 @@ def shortcut_path(
     ``L + lambda * integral rho ds`` does not exceed theirs.
     """
     xy = np.ascontiguousarray(grid_path_xy_m, dtype=np.float64)
-    rho = np.ascontiguousarray(risk.rho, dtype=np.float64)
+    rho = np.ascontiguousarray(risk.rho)  # float32 is read exactly: no 8 B/cell copy
     keep = _shortcut(xy, np.ascontiguousarray(passable), rho, float(risk.terrain.cell_size_m),
                      float(risk_weight))
     out: FloatArray = xy[keep]
@@ -731,7 +731,7 @@ def middle_knots(
     chosen middle knots inserted (edges without a better candidate stay straight).
     """
     cell = float(risk.terrain.cell_size_m)
-    rho = np.ascontiguousarray(risk.rho, dtype=np.float64)
+    rho = np.ascontiguousarray(risk.rho)  # float32 is read exactly: no 8 B/cell copy
     pas = np.ascontiguousarray(passable)
     out = [vertices[0]]
     for a, b in zip(vertices[:-1], vertices[1:], strict=True):
@@ -816,10 +816,12 @@ def _grid_eval(g: FloatArray, h: float, x0: float, ytop: float, x: FloatArray, y
         c0 = int(math.floor(fc))
         tr = fr - r0
         tc = fc - c0
-        v00 = g[r0, c0]
-        v01 = g[r0, c0 + 1]
-        v10 = g[r0 + 1, c0]
-        v11 = g[r0 + 1, c0 + 1]
+        # float64 before any arithmetic: a float32 grid (rho) then gives what its float64
+        # copy would, without the copy
+        v00 = np.float64(g[r0, c0])
+        v01 = np.float64(g[r0, c0 + 1])
+        v10 = np.float64(g[r0 + 1, c0])
+        v11 = np.float64(g[r0 + 1, c0 + 1])
         top = v00 * (1 - tc) + v01 * tc
         bot = v10 * (1 - tc) + v11 * tc
         val[i] = top * (1 - tr) + bot * tr
@@ -1287,7 +1289,7 @@ def fit_spline(
     r_min = limits.min_turn_radius_m
     pad = 2
     sdf = _clearance_field(passable, cell, safe, 2.0 * r_min + 4.0 * cell)
-    rho = _Grid(np.pad(risk.rho.astype(np.float64), pad, mode="edge"), cell, -pad * cell,
+    rho = _Grid(np.pad(risk.rho, pad, mode="edge"), cell, -pad * cell,
                 (terrain.shape[0] + pad) * cell)
     step = default_step_m(terrain, limits)
     margin = 1.02
