@@ -66,23 +66,27 @@ def make_scenario(path: Path, tif: Path, radars: int, seed: int, threshold_m: fl
     path.write_text("\n".join(lines) + "\n")
 
 
-def run(scenario: Path, out: Path, cache: Path) -> tuple[float, int, dict[str, float]]:
+def run(scenario: Path, out: Path, cache: Path) -> tuple[float, int, dict[str, float], float]:
     # benchmark this checkout's code, whatever an installed copy points at
     src = str(Path(__file__).resolve().parents[2] / "src")
     path = os.pathsep.join([src, os.environ["PYTHONPATH"]]) if os.environ.get("PYTHONPATH") else src
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "PYTHONPATH": path}
     cmd = [sys.executable, "-c",
            "import resource, sys; from stealthplan.cli import main; rc = main(sys.argv[1:]); "
-           "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr); "
+           "u = resource.getrusage(resource.RUSAGE_SELF); "
+           "print(u.ru_utime + u.ru_stime, file=sys.stderr); "
+           "print(u.ru_maxrss, file=sys.stderr); "
            "sys.exit(rc)", "plan", str(scenario), "--out", str(out), "-q"]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise SystemExit(f"plan failed ({p.returncode}):\n{p.stderr}")
-    rss_kb = int(p.stderr.strip().splitlines()[-1])
+    lines = p.stderr.strip().splitlines()
+    rss_kb = int(lines[-1])
+    cpu_s = float(lines[-2])
     report = json.loads((out / "report.json").read_text())
-    return wall, rss_kb, report["timings_s"]
+    return wall, rss_kb, report["timings_s"], cpu_s
 
 
 def main() -> None:
@@ -111,11 +115,12 @@ def main() -> None:
         runs = []
         for k in range(1 + a.repeat):
             label = "cold (JIT compile + cache write)" if k == 0 else f"warm #{k} (cached JIT)"
-            wall, rss_kb, t = run(sc, tmp / "out", cache)
+            wall, rss_kb, t, cpu_s = run(sc, tmp / "out", cache)
             rest = wall - sum(t.values())
             stages = ", ".join(f"{key} {v:.2f}" for key, v in t.items())
-            print(f"{label:34s} wall {wall:6.2f} s  peak RSS {rss_kb / 2**20:5.2f} GiB  "
-                  f"[{stages}, start+imports+writing files {rest:.2f}]")
+            print(f"{label:34s} wall {wall:6.2f} s  CPU {cpu_s:6.2f} s  peak RSS "
+                  f"{rss_kb / 2**20:5.2f} GiB  [{stages}, start+imports+writing files "
+                  f"{rest:.2f}]")
             if k > 0:
                 runs.append((wall, rss_kb, t))
         wall, rss_kb, t = min(runs, key=lambda r: r[0])
