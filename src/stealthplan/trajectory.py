@@ -673,13 +673,19 @@ def _shortcut(xy: np.ndarray, passable: np.ndarray, rho: np.ndarray, cell: float
     keep[m] = 0
     i = 0
     while i < n - 1:
-        best = i + 1
+        # The farthest j before the first blocked segment whose cost passes: find the
+        # block, then test costs backwards from it (the first pass is the answer).
+        stop = n
         for j in range(i + 2, n):
             if not _segment_clear(passable, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell):
+                stop = j
                 break
+        best = i + 1
+        for j in range(stop - 1, i + 1, -1):
             c = _segment_cost(rho, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell, lam)
             if c <= (prefix[j] - prefix[i]) * (1.0 + 1e-9) + 1e-9:
                 best = j
+                break
         m += 1
         keep[m] = best
         i = best
