@@ -289,8 +289,9 @@ class Trajectory:
             a, b = self.knots[s], self.knots[s + 1]
             if b <= a:
                 continue
-            # A B-spline span is no longer than its local control polygon.
-            bound = float(seg[s - DEGREE: s].sum())
+            # A span is about as long as its mean local control leg (never longer than their
+            # sum); gaps left over are halved below until none is longer than step_m.
+            bound = float(seg[s - DEGREE: s].sum()) / DEGREE
             k = max(2, int(math.ceil(bound / step_m)))
             parts.append(np.linspace(a, b, k + 1)[:-1])
         parts.append(np.array([self.u_max]))

@@ -98,7 +98,8 @@ def to_json(layers: PathLayers) -> dict[str, Any]:
 
 def write(path: str | os.PathLike[str], layers: PathLayers) -> None:
     """Write ``layers`` as GeoJSON (atomically)."""
-    text = json.dumps(to_json(layers), indent=1, allow_nan=False) + "\n"
+    # compact: indent= forces Python's pure encoder, 3x slower on an SRTM-sized route
+    text = json.dumps(to_json(layers), separators=(",", ":"), allow_nan=False) + "\n"
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
