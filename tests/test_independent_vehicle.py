@@ -150,29 +150,59 @@ def test_replace_set_current_and_clear(vehicle: MavsdkVehicle, conn: link.Link) 
     assert link.download(conn, retries=3) == []
 
 
+def settle(conn: link.Link, quiet_s: float = 1.2, limit_s: float = 20.0) -> None:
+    """Read ``conn`` until MAVSDK has sent no mission message for ``quiet_s`` (a live
+    transfer re-requests every 0.5 s), dropping what it sent while another ground station
+    was talking to it."""
+    end = time.monotonic() + limit_s
+    quiet_until = time.monotonic() + quiet_s
+    while time.monotonic() < min(quiet_until, end):
+        msg = conn.recv(0.05)
+        if msg is not None and msg.get_type().startswith("MISSION_"):
+            quiet_until = time.monotonic() + quiet_s
+
+
 @pytest.mark.parametrize("seed", [1, 2])
 def test_through_lossy_relay(seed: int) -> None:
-    # 20 % loss, 5 % duplicates each way between our uploader and MAVSDK. Either MAVSDK
-    # holds exactly the file and we say so, or the command fails with a LinkError.
-    mission = sample_mission("ardupilot", waypoints=12)
+    # 20 % loss, 5 % duplicates each way between our uploader and MAVSDK: success only
+    # with exactly the file on MAVSDK, otherwise a LinkError.
+    old = replace(sample_mission("px4", waypoints=4), fence=())
+    new = sample_mission("ardupilot", waypoints=12)
     script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=seed)
     vport, rport = free_udp_port(), free_udp_port()
-    with MavsdkVehicle(vport) as v, LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
-        try:
-            report = link.upload_mission(f"udpout:127.0.0.1:{rport}", mission, verify=True,
-                                         connect_timeout_s=10.0)
-        except LinkError as exc:
-            assert exc.stage in ("connect", "count", "item", "ack", "verify", "download")
-            assert exc.result and str(exc)
-            return
-        finally:
-            assert relay.up.dropped + relay.down.dropped > 0
-        assert all(r.verified for r in report.results)
-        for mtype, items in ((MAV_MISSION_TYPE_MISSION, mission.items),
-                             (MAV_MISSION_TYPE_FENCE, mission.fence)):
-            result, got = holds(v, mtype)
-            assert result == "SUCCESS"
-            assert_exact(items, got, mtype)
+    with MavsdkVehicle(vport) as v, link.connect(v.url, timeout_s=5.0) as direct:
+        upload_and_check(v, direct, old)
+        err: LinkError | None = None
+        with LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
+            try:
+                report = link.upload_mission(f"udpout:127.0.0.1:{rport}", new, verify=True,
+                                             connect_timeout_s=10.0)
+            except LinkError as exc:
+                err = exc
+        assert relay.up.dropped + relay.down.dropped > 0
+        if err is None:
+            assert all(r.verified for r in report.results)
+            for mtype, items in ((MAV_MISSION_TYPE_MISSION, new.items),
+                                 (MAV_MISSION_TYPE_FENCE, new.fence)):
+                result, got = holds(v, mtype)
+                assert result == "SUCCESS"
+                assert_exact(items, got, mtype)
+        else:
+            assert err.stage in ("connect", "count", "item", "ack", "verify", "download")
+            assert err.result and str(err)
+        # Read back over the lossless link once MAVSDK's side of the transfer has ended.
+        # After a failure it holds its previous list, exactly the file, or (MAVSDK 4.1.0
+        # stores what it had when its own transfer timed out) a prefix of the file's list;
+        # never other content.
+        settle(direct)
+        for mtype, before, after in ((MAV_MISSION_TYPE_MISSION, old.items, new.items),
+                                     (MAV_MISSION_TYPE_FENCE, (), new.fence)):
+            got = link.download(direct, mission_type=mtype)
+            if err is None:
+                assert_exact(after, got, mtype)
+            elif link.compare_items(list(before), got) is not None:
+                assert 0 < len(got) <= len(after)
+                assert_exact(after[: len(got)], got, mtype)
 
 
 # --------------------------------------------------------------------- the MAVSDK recording
