@@ -4,13 +4,13 @@ flown track: over flyable terrain, out of radar coverage, reaching the goal."""
 
 from __future__ import annotations
 
-import socket
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import free_port
 from stealthplan import link
 from stealthplan.pipeline import plan_mission
 from stealthplan.scenario import load_scenario
@@ -19,10 +19,6 @@ from stealthplan.vehicle import FakeVehicle, FlightParams
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _dist_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import free_port
 from stealthplan import link
 from stealthplan.errors import InputError, LinkError
 from stealthplan.mission import (
@@ -49,10 +50,6 @@ def fast_vehicle(script: FaultScript) -> FaultScript:
     return replace(script, vehicle=replace(script.vehicle, rerequest_s=0.3, give_up_s=3.0))
 
 
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def make_items(n: int, *, lat0: float = 36.52, lon0: float = -84.38) -> list[MissionItem]:

@@ -3,12 +3,12 @@ uploader sends, field by field, what the recording holds."""
 
 from __future__ import annotations
 
-import socket
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from conftest import free_port
 from stealthplan import link
 from stealthplan.errors import LinkError
 from stealthplan.mission import Mission
@@ -17,10 +17,6 @@ from stealthplan.vehicle.replay import SESSIONS, ReplayVehicle, read_tlog, recor
 FIXTURES = Path(__file__).resolve().parent.parent / "sitl_fixtures"
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def replay(name: str, mission: Mission) -> tuple[ReplayVehicle, LinkError | None]:

@@ -5,13 +5,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import socket
 import time
 from pathlib import Path
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import free_port
 from stealthplan import link
 from stealthplan.geodesy import LocalFrame
 from stealthplan.mission import (
@@ -115,10 +115,6 @@ def test_any_mission_is_flown_within_limits(pts, speed, bank) -> None:
     assert f.max_bank_deg_seen <= bank + 1e-9
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_fake_vehicle_flies_on_mission_start_and_streams(tmp_path: Path) -> None:
