@@ -162,6 +162,7 @@ def settle(conn: link.Link, quiet_s: float = 1.2, limit_s: float = 20.0) -> None
             quiet_until = time.monotonic() + quiet_s
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_through_lossy_relay(seed: int) -> None:
     # 20 % loss, 5 % duplicates each way between our uploader and MAVSDK: success only
@@ -180,6 +181,9 @@ def test_through_lossy_relay(seed: int) -> None:
             except LinkError as exc:
                 err = exc
         assert relay.up.dropped + relay.down.dropped > 0
+        # with the uploader's resend back-off, silent-final-item read-back and download
+        # retries, these seeds land (before those, 0 of 16 seeds did against MAVSDK)
+        assert err is None, f"lossy upload to MAVSDK failed: {err}"
         if err is None:
             assert all(r.verified for r in report.results)
             for mtype, items in ((MAV_MISSION_TYPE_MISSION, new.items),

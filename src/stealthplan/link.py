@@ -442,6 +442,8 @@ def upload(
     probed: set[int] = set()
     requests = resends = invalid_seq = silent = 0
     ack_lost = False
+    ack_lost_how = ""
+    ack_lost_result = ""
     reboots_before = link.stats.reboots_seen
 
     def where() -> str:
@@ -465,6 +467,14 @@ def upload(
             if time.monotonic() < next_resend:
                 continue
             silent += 1
+            if silent > retries and n > 0 and last_sent == n - 1:
+                # Silence after the last item: its ACCEPTED may have been lost, and a vehicle
+                # that ignores a repeated final item (MAVSDK) never says more. Only a
+                # read-back can tell, and it is made below whatever ``verify`` says.
+                ack_lost = True
+                ack_lost_how = "did not acknowledge"
+                ack_lost_result = "timeout"
+                break
             if silent > retries:
                 stage = "item" if requested else "count"
                 what = ("no answer to MISSION_COUNT" if last_sent is None
@@ -481,6 +491,9 @@ def upload(
                 link.send("mission_item_int", *_item_args(items[last_sent], last_sent,
                                                           mission_type))
                 timed_out_resend = last_sent
+                # back off: a vehicle that restarts its re-request timer on every repeated
+                # item (MAVSDK, 0.5 s) would otherwise never ask again
+                wait_s = min(2.0 * wait_s, count_timeout_s)
             next_resend = time.monotonic() + wait_s
             continue
         mtype = msg.get_type()
@@ -539,6 +552,8 @@ def upload(
                 # upload is complete, so a lost ACCEPTED looks like this: only a read-back
                 # can tell, and it is made below whatever ``verify`` says.
                 ack_lost = True
+                ack_lost_how = "answered with MAV_MISSION_ERROR"
+                ack_lost_result = "MAV_MISSION_ERROR"
                 break
             name = result_name(code)
             if last_sent is None:
@@ -561,18 +576,27 @@ def upload(
             )
     verified = False
     if verify or ack_lost:
-        got = download(
-            link, mission_type=mission_type, timeout_s=max(budget.left(), 5.0),
-            count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s, retries=retries,
-        )
+        got: list[MissionItem] = []
+        for attempt in range(3):  # a vehicle may abandon its side of a download (MAVSDK)
+            try:
+                got = download(
+                    link, mission_type=mission_type, timeout_s=max(budget.left(), 5.0),
+                    count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s,
+                    retries=retries,
+                )
+                break
+            except LinkError:
+                if attempt == 2:
+                    raise
         want = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
         diff = compare_items(want, got, check_home=check_home)
         if diff is not None and ack_lost:
             raise TransferError(
-                f"vehicle answered the last {kind} item with MAV_MISSION_ERROR and the "
+                f"vehicle {ack_lost_how} the last {kind} item and the "
                 f"read-back differs at item {diff[0]}: {diff[1]}",
                 f"the vehicle holds {len(got)} {kind} items that are not this file",
-                result="MAV_MISSION_ERROR", stage="ack", seq=n - 1,
+                result=ack_lost_result,
+                stage="ack", seq=n - 1,
             )
         if diff is not None:
             seq, why = diff
