@@ -833,6 +833,22 @@ def upload_mission(
             link.close()
 
 
+def _cancel_and_settle(link: Link, mission_type: int, *, quiet_s: float = 1.2,
+                       limit_s: float = 6.0) -> None:
+    """End the vehicle's side of a failed transfer before reading it back: send MISSION_ACK
+    OPERATION_CANCELLED, then wait until it has asked for no item for ``quiet_s``. A vehicle
+    still inside its own transfer timeout (MAVSDK stores the prefix it received when that
+    runs out, up to ~2.5 s later) would otherwise change its list after the read-back."""
+    link.send("mission_ack", MAV_MISSION_OPERATION_CANCELLED, mission_type)
+    end = time.monotonic() + limit_s
+    quiet_until = time.monotonic() + quiet_s
+    while time.monotonic() < min(quiet_until, end):
+        msg = link.recv(0.05)
+        if (msg is not None and msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST")
+                and _type_of(msg) == mission_type):
+            quiet_until = time.monotonic() + quiet_s
+
+
 def _after_failure(
     link: Link,
     exc: LinkError,
@@ -860,6 +876,9 @@ def _after_failure(
         return f"read back, the vehicle holds {len(got)} {kind} items"
 
     failure = exc.failure if isinstance(exc, TransferError) else str(exc)
+    if exc.result == "timeout" and exc.stage in ("count", "item", "ack"):
+        # we gave up, the vehicle may not have (a NACK already ended its side)
+        _cancel_and_settle(link, mission_type)
     # A read-back is better knowledge than the protocol's promise; after a failed
     # verify the error already says what the read-back found.
     note = exc.holds if exc.stage == "verify" and isinstance(exc, TransferError) else holds()
