@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
-import select
 import socket
 import threading
 import time
@@ -26,6 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from ..mission import Autopilot, Mission, MissionItem
+from .relay import UdpForwarder
 from .server import TlogWriter
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
@@ -170,7 +170,7 @@ class MavsdkVehicle:
             self.clears.append(int(mission_type))
 
 
-class RecordingTap:
+class RecordingTap(UdpForwarder):
     """A UDP forwarder that records every MAVLink message both ways into a tlog.
 
     The ground station talks to ``host:listen_port``; each datagram goes on to
@@ -178,56 +178,35 @@ class RecordingTap:
     with its arrival time (the format ``stealthplan.vehicle.replay`` reads).
     """
 
+    poll_s = 0.02
+
     def __init__(self, listen_port: int, vehicle_addr: tuple[str, int], path: str | Path,
                  *, host: str = "127.0.0.1") -> None:
-        self.vehicle_addr = vehicle_addr
-        self.gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.gcs_sock.bind((host, listen_port))
-        self.veh_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.veh_sock.bind((host, 0))
-        self.gcs_addr: tuple[str, int] | None = None
+        super().__init__(listen_port, vehicle_addr, host=host)
         self.writer = TlogWriter(path)
         self.messages = 0
         # One parser per direction: a datagram may hold several packets.
         self._parsers = {s: mavutil.mavlink.MAVLink(None) for s in (self.gcs_sock, self.veh_sock)}
         for p in self._parsers.values():
             p.robust_parsing = True
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def start(self) -> RecordingTap:
-        self._thread = threading.Thread(target=self._run, name="recording-tap", daemon=True)
-        self._thread.start()
-        return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-        self.gcs_sock.close()
-        self.veh_sock.close()
+        super().stop()
         self.writer.close()
 
-    def __enter__(self) -> RecordingTap:
-        return self.start()
+    def _record(self, sock: socket.socket, data: bytes) -> None:
+        for msg in self._parsers[sock].parse_buffer(data) or []:
+            if msg.get_type() != "BAD_DATA":
+                self.writer.write(msg)
+                self.messages += 1
 
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+    def _from_gcs(self, data: bytes, now: float) -> None:
+        self.to_vehicle(data)
+        self._record(self.gcs_sock, data)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self.gcs_sock, self.veh_sock], [], [], 0.02)
-            for s in ready:
-                data, addr = s.recvfrom(65536)
-                if s is self.gcs_sock:
-                    self.gcs_addr = addr
-                    self.veh_sock.sendto(data, self.vehicle_addr)
-                elif self.gcs_addr is not None:
-                    self.gcs_sock.sendto(data, self.gcs_addr)
-                for msg in self._parsers[s].parse_buffer(data) or []:
-                    if msg.get_type() != "BAD_DATA":
-                        self.writer.write(msg)
-                        self.messages += 1
+    def _from_vehicle(self, data: bytes, now: float) -> None:
+        self.to_gcs(data)
+        self._record(self.veh_sock, data)
 
 
 # ---------------------------------------------------------------------- the recording
