@@ -165,3 +165,10 @@ def test_cell_geometry_and_bilinear() -> None:
     assert float(t.sample(10.0, 10.0)) == pytest.approx(15.0)
     assert float(t.sample_max(10.0, 10.0)) == 30.0
     assert t.transform == (0.0, 10.0, 0.0, 20.0, 0.0, -10.0)
+
+
+def test_geocentric_crs_refused_with_reason(tmp_path: Path) -> None:
+    p = tmp_path / "ecef.tif"
+    write_tif(p, np.full((5, 5), 10.0, np.float32), "EPSG:4978", from_origin(0, 50, 10, 10))
+    with pytest.raises(TerrainError, match="geocentric"):
+        load_terrain_file(p)

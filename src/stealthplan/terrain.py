@@ -415,6 +415,9 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
             src_crs = CRS.from_user_input(ds.crs.to_wkt())
         except Exception as exc:  # pyproj CRSError
             raise TerrainError(f"unusable CRS: {_one_line(exc)}", file=str(p)) from None
+        if src_crs.is_geocentric:
+            raise TerrainError(f"a geocentric CRS ({src_crs.name}) cannot hold a DEM; warp it to "
+                               "a geographic or projected CRS first", file=str(p))
         _check_crs_to_wgs84(p, src_crs, ds.bounds)
         if np.dtype(ds.dtypes[0]).kind not in "iuf":
             raise TerrainError(f"band 1 must hold real numbers, got {ds.dtypes[0]}",
