@@ -120,6 +120,25 @@ class Console:
         self._stop.set()
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _sweep_stale(parent: Path, name: str) -> None:
+    """Remove temporary directories that a killed run (SIGKILL, power loss) left beside
+    ``name``; their names carry the writer's pid, so a live concurrent run's are kept."""
+    for d in parent.glob(f".{name}.tmp-*-*"):
+        pid_text = d.name[len(f".{name}.tmp-"):].split("-", 1)[0]
+        if d.is_dir() and pid_text.isdigit() and not _pid_alive(int(pid_text)):
+            shutil.rmtree(d, ignore_errors=True)
+
+
 @contextlib.contextmanager
 def atomic_dir(out: Path) -> Iterator[Path]:
     """Yield a temporary directory beside ``out``; on success it replaces ``out``, otherwise
@@ -128,7 +147,8 @@ def atomic_dir(out: Path) -> Iterator[Path]:
     parent = out.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+        _sweep_stale(parent, out.name)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=parent))
     except OSError as exc:
         raise InputError(f"cannot create the output directory: {exc.strerror}",
                          file=str(out)) from None
