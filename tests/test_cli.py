@@ -187,3 +187,20 @@ def test_sigint_mid_plan_leaves_nothing(tmp_path: Path) -> None:
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
+
+
+def test_console_reports_only_long_stages() -> None:
+    import io
+    import time as _time
+
+    from stealthplan.cli import Console
+
+    buf = io.StringIO()
+    con = Console(stream=buf)
+    con.stage("long")
+    _time.sleep(2.6)
+    con.stage("short")
+    con.close()
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "long ..." and lines[1].startswith("long: done in ")
+    assert not any(line.startswith("short") for line in lines), lines

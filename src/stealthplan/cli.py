@@ -81,6 +81,7 @@ class Console:
                 if self._shown:
                     self._clear()
                     print(f"{name}: done in {dt:.1f} s", file=self.stream, flush=True)
+                    self._shown = False
                 elif self.verbose and not self.quiet:
                     print(f"{name}: {dt:.2f} s", file=self.stream, flush=True)
 
