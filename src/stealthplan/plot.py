@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -11,9 +13,15 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
+from matplotlib.cm import ScalarMappable
 from matplotlib.colors import LogNorm
 
 FloatArray = npt.NDArray[np.float64]
+
+DPI = 110
+#: PNG deflate level: 1 writes a ~30 % larger file than the default 6 in a fifth of the time
+#: (the encoder was 10 % of the plot on an SRTM tile).
+PNG_COMPRESS_LEVEL = 1
 
 
 def _cumlen(xy: FloatArray) -> FloatArray:
@@ -42,6 +50,129 @@ def _thin(xy: FloatArray, step_m: float) -> FloatArray:
     return np.vstack([xy[::k], xy[-1:]])
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Figure size and axes rectangles (inches from the bottom left) of ``plot_plan``."""
+
+    width_in: float
+    height_in: float
+    map_in: tuple[float, float, float, float]  # left, bottom, width, height
+    cbar_in: tuple[float, float, float, float]
+    profile_in: tuple[float, float, float, float]
+    title: str
+
+    @property
+    def size_px(self) -> tuple[int, int]:
+        """PNG width and height in pixels at ``DPI``."""
+        return round(self.width_in * DPI), round(self.height_in * DPI)
+
+
+# Margins (inches) for tick labels, axis labels, the colorbar and its label, the twin axis.
+_LEFT, _RIGHT, _BOTTOM, _GAP, _PROFILE_H = 0.8, 0.25, 0.55, 0.75, 2.3
+_CBAR_PAD, _CBAR_W, _CBAR_LABEL = 0.12, 0.22, 0.85
+_TWIN_RIGHT, _MAP_MAX_IN, _MIN_W_IN, _TITLE_LINE_IN = 0.8, 8.0, 9.5, 0.19
+
+
+def layout(width_m: float, height_m: float, *, title: str) -> Layout:
+    """Fixed layout fitted to the map's aspect: the map fills an at most 8 x 8 in box
+    with equal axes, so nothing needs ``bbox_inches="tight"`` (which draws the figure twice)."""
+    aspect = height_m / width_m if width_m > 0 else 1.0
+    # keep both sides >= 1.5 in so a thin strip of terrain still shows as a map
+    map_w = min(_MAP_MAX_IN, _MAP_MAX_IN / aspect) if aspect > 0 else _MAP_MAX_IN
+    map_h = max(1.5, map_w * aspect)
+    map_w = max(1.5, map_h / aspect)
+    right_of_map = _CBAR_PAD + _CBAR_W + _CBAR_LABEL
+    fig_w = max(_MIN_W_IN, _LEFT + map_w + right_of_map + _RIGHT)
+    # the title is centred over the map; wrap it to what fits (DejaVu Sans 10 pt: ~13 chars/in)
+    centre = _LEFT + map_w / 2
+    room_in = 2 * min(centre, fig_w - centre) - 0.2
+    lines = textwrap.wrap(title, width=max(20, int(room_in * 12.5))) or [""]
+    top = 0.2 + _TITLE_LINE_IN * len(lines)
+    fig_h = _BOTTOM + _PROFILE_H + _GAP + map_h + top
+    map_b = _BOTTOM + _PROFILE_H + _GAP
+    return Layout(
+        width_in=fig_w, height_in=fig_h,
+        map_in=(_LEFT, map_b, map_w, map_h),
+        cbar_in=(_LEFT + map_w + _CBAR_PAD, map_b, _CBAR_W, map_h),
+        profile_in=(_LEFT, _BOTTOM, fig_w - _LEFT - _TWIN_RIGHT, _PROFILE_H),
+        title="\n".join(lines))
+
+
+def _rect(fig_in: tuple[float, float], r: tuple[float, float, float, float]
+          ) -> tuple[float, float, float, float]:
+    w, h = fig_in
+    return r[0] / w, r[1] / h, r[2] / w, r[3] / h
+
+
+_TERRAIN_ALPHA, _UNFLY_ALPHA, _RISK_ALPHA = 0.55, 0.45, 0.45
+
+
+def _blend(rgb: npt.NDArray[np.float32], where: npt.NDArray[np.bool_], colour: Any,
+           alpha: float) -> None:
+    """``rgb[where] = alpha * colour + (1 - alpha) * rgb[where]`` (in place), the "over"
+    compositing of a translucent image; ``colour`` is RGB(A) per selected pixel or one RGB(A)."""
+    c = np.asarray(colour, dtype=np.float32)[..., :3]
+    rgb[where] = alpha * c + (1.0 - alpha) * rgb[where]
+
+
+def _map_image(world: Any, shape_px: tuple[int, int]
+               ) -> tuple[npt.NDArray[np.uint8], LogNorm | None]:
+    """The map's raster layers at ``shape_px`` (rows, cols; nearest cell per pixel) blended
+    over white: terrain ("terrain" colours, alpha 0.55), unflyable cells (grey, 0.45) and the
+    masked risk rho above its 5th percentile (log "Reds", 0.45). Returns RGB bytes and the
+    risk colour scale (None when no cell has risk)."""
+    terrain, risk = world.terrain, world.risk
+    rows, cols = terrain.shape
+    h, w = shape_px
+    ri = ((np.arange(h) + 0.5) * (rows / h)).astype(np.intp)
+    ci = ((np.arange(w) + 0.5) * (cols / w)).astype(np.intp)
+    cells = np.ix_(ri, ci)
+    rgb = np.ones((h, w, 3), dtype=np.float32)
+    elev = terrain.elevation_m[cells]
+    ok = np.isfinite(elev)
+    if ok.any():
+        lo, hi = float(elev[ok].min()), float(elev[ok].max())
+        z = (elev[ok] - lo) / (hi - lo) if hi > lo else np.zeros(int(ok.sum()))
+        _blend(rgb, ok, plt.get_cmap("terrain")(z), _TERRAIN_ALPHA)
+    unfly = ~np.asarray(world.flyable)[cells]
+    if unfly.any():
+        _blend(rgb, unfly, plt.get_cmap("Greys")(1.0 / 2.5), _UNFLY_ALPHA)
+    norm = None
+    rho = np.asarray(risk.rho[cells], dtype=float)
+    if risk.radars and np.any(rho > 0):
+        vmin = max(float(np.percentile(rho[rho > 0], 5)), 1e-4)
+        norm = LogNorm(vmin=vmin, vmax=max(float(rho.max()), vmin * 10))
+        shown = rho > vmin
+        if shown.any():
+            _blend(rgb, shown, plt.get_cmap("Reds")(norm(rho[shown])), _RISK_ALPHA)
+    out: npt.NDArray[np.uint8] = np.round(rgb * 255.0).astype(np.uint8)
+    return out, norm
+
+
+# matplotlib's legend location codes in the order loc="best" tries them (ties go to the
+# first): 1 upper right, 2 upper left, 3 lower left, 4 lower right, 5 right, 6 center left,
+# 7 center right, 8 lower center, 9 upper center, 10 center; as (x, y) anchors 0/0.5/1.
+_LOCS = {1: (1.0, 1.0), 2: (0.0, 1.0), 3: (0.0, 0.0), 4: (1.0, 0.0), 5: (1.0, 0.5),
+         6: (0.0, 0.5), 7: (1.0, 0.5), 8: (0.5, 0.0), 9: (0.5, 1.0), 10: (0.5, 0.5)}
+
+
+def _legend_loc(box: tuple[float, float], pts: FloatArray, *, pad: tuple[float, float]) -> int:
+    """The legend location code whose ``box`` (width, height in axes fractions, ``pad`` from
+    the edges) covers the fewest of ``pts`` (axes fractions): loc="best" from the points we
+    drew instead of matplotlib's search over every artist, which measures each contour
+    label and costs 0.15 s a draw on an SRTM tile."""
+    (bw, bh), (px, py) = box, pad
+    x, y = pts[:, 0], pts[:, 1]
+    best, best_n = 1, -1
+    for code, (ax_, ay) in _LOCS.items():
+        x0 = px + ax_ * (1 - 2 * px - bw)
+        y0 = py + ay * (1 - 2 * py - bh)
+        n = int(np.count_nonzero((x >= x0) & (x <= x0 + bw) & (y >= y0) & (y <= y0 + bh)))
+        if best_n < 0 or n < best_n:
+            best, best_n = code, n
+    return best
+
+
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
               title: str = "") -> None:
@@ -52,22 +183,26 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
     km = 1e-3
     rows, cols = terrain.shape
     extent = (0.0, terrain.width_m * km, 0.0, terrain.height_m * km)
-    fig = plt.figure(figsize=(11, 11.5))
-    gs = fig.add_gridspec(2, 1, height_ratios=[3.2, 1.0], hspace=0.18)
-    ax = fig.add_subplot(gs[0])
-    # Display grids at most ~1200 cells across: a full SRTM tile would take minutes to draw
-    # at full resolution and looks the same at this size.
-    k = max(1, int(np.ceil(max(rows, cols) / 1200)))
-    elev = terrain.elevation_m[::k, ::k]
-    ax.imshow(np.ma.masked_invalid(elev), extent=extent, cmap="terrain", origin="upper",
-              alpha=0.55, interpolation="nearest")
-    x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
-    y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
+    f = world.scenario.flight
+    lay = layout(terrain.width_m, terrain.height_m, title=title or (
+        f"{world.scenario.name}: threshold {f.threshold_altitude_m:g} m AMSL "
+        f"(grey: unflyable, red: radar risk, dark red: high-risk outline)"))
+    fig_in = (lay.width_in, lay.height_in)
+    fig = plt.figure(figsize=fig_in, dpi=DPI)
+    ax = fig.add_axes(_rect(fig_in, lay.map_in))
+    # One RGB image at about the axes' pixel size, the three layers (terrain, unflyable,
+    # masked risk) blended over white as matplotlib would: three full-grid images cost
+    # 0.2-0.3 s to colour-map and resample on an SRTM tile, this one ~30 ms.
+    shape_px = (min(rows, int(np.ceil(lay.map_in[3] * DPI))),
+                min(cols, int(np.ceil(lay.map_in[2] * DPI))))
+    rgb, rho_norm = _map_image(world, shape_px)
+    ax.imshow(rgb, extent=extent, origin="upper", interpolation="nearest")
     # Contours from at most ~600 cells across: on rough terrain a finer grid only adds tiny
     # closed loops, each labelled, which costs seconds and clutters the map.
     kc = max(1, int(np.ceil(max(rows, cols) / 600)))
     elev_c = terrain.elevation_m[::kc, ::kc]
     finite = np.isfinite(elev_c)
+    marks: list[FloatArray] = []  # what the legend should not cover (km)
     if finite.any():
         lo, hi = np.nanmin(elev_c), np.nanmax(elev_c)
         if hi > lo:
@@ -75,53 +210,64 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
             yc = (rows - np.arange(rows)[::kc] - 0.5) * terrain.cell_size_m * km
             cs = ax.contour(xc, yc, np.where(finite, elev_c, lo), levels=12, colors="0.35",
                             linewidths=0.5)
-            ax.clabel(cs, fontsize=6, fmt="%.0f")
-    unfly = ~world.flyable[::k, ::k]
-    ax.imshow(np.ma.masked_where(~unfly, unfly.astype(float)), extent=extent, origin="upper",
-              cmap="Greys", vmin=0, vmax=2.5, alpha=0.45, interpolation="nearest")
-    rho = np.asarray(risk.rho[::k, ::k], dtype=float)
-    if risk.radars and np.any(rho > 0):
-        pos = rho[rho > 0]
-        vmin = max(float(np.percentile(pos, 5)), 1e-4)
-        im = ax.imshow(np.ma.masked_less_equal(rho, vmin), extent=extent, origin="upper",
-                       cmap="Reds", norm=LogNorm(vmin=vmin, vmax=max(float(rho.max()), vmin * 10)),
-                       alpha=0.45, interpolation="nearest")
-        fig.colorbar(im, ax=ax, fraction=0.035, pad=0.01,
+            labels = ax.clabel(cs, fontsize=6, fmt="%.0f")
+            if labels:
+                marks.append(np.array([t.get_position() for t in labels], dtype=float))
+    cax = fig.add_axes(_rect(fig_in, lay.cbar_in))
+    if rho_norm is not None:
+        fig.colorbar(ScalarMappable(norm=rho_norm, cmap="Reds"), cax=cax, alpha=_RISK_ALPHA,
                      label="risk rho = sum alpha (R_max/R)^4 (masked)")
+        # the outline from at most ~1200 cells across, like the images used to be
+        k = max(1, int(np.ceil(max(rows, cols) / 1200)))
         hr = risk.high_risk[::k, ::k]
         if hr.any():
+            x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
+            y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
             ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
+    else:
+        cax.set_axis_off()
     for r in risk.radars:
         ax.plot(r.x_m * km, r.y_m * km, marker="^", ms=11, color="red", mec="k", ls="none")
         ax.annotate(r.name, (r.x_m * km, r.y_m * km), textcoords="offset points",
                     xytext=(6, 6), fontsize=7)
+    if risk.radars:
+        marks.append(np.array([(r.x_m * km, r.y_m * km) for r in risk.radars]))
     # vertices ~ a third of a pixel apart at the figure's ~1000 px map width
     px_m = max(terrain.width_m, terrain.height_m) / 3000.0
     grid_xy_m = _thin(np.asarray(grid_xy_m, dtype=float), px_m)
     ax.plot(grid_xy_m[:, 0] * km, grid_xy_m[:, 1] * km, "--", color="royalblue", lw=1.2,
             label=f"grid path (A*, w={world.scenario.search.w:g})")
+    step_m = max(terrain.width_m, terrain.height_m) / 200  # legend-placement probes
+    marks.append(_densify(grid_xy_m, step_m) * km)
     if spline_xy_m is not None:
         drawn = _thin(np.asarray(spline_xy_m, dtype=float), px_m)
         ax.plot(drawn[:, 0] * km, drawn[:, 1] * km, "-", color="k", lw=1.8,
                 label="B-spline trajectory")
+        marks.append(_densify(drawn, step_m) * km)
     if waypoints_xy_m is not None and len(waypoints_xy_m):
         ax.plot(waypoints_xy_m[:, 0] * km, waypoints_xy_m[:, 1] * km, "o", ms=3.5,
                 mfc="yellow", mec="k", ls="none", label=f"waypoints ({len(waypoints_xy_m)})")
+        marks.append(np.asarray(waypoints_xy_m, dtype=float) * km)
     sx, sy = world.start_xy_m
     gx, gy = world.goal_xy_m
     ax.plot(sx * km, sy * km, "o", ms=13, mfc="none", mec="red", mew=2.2, label="start")
     ax.plot(gx * km, gy * km, "*", ms=17, color="gold", mec="k", label="goal")
+    marks.append(np.array([[sx, sy], [gx, gy]]) * km)
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect("equal")
     ax.set_xlabel("east (km)")
     ax.set_ylabel("north (km)")
-    f = world.scenario.flight
-    ax.set_title(title or f"{world.scenario.name}: threshold {f.threshold_altitude_m:g} m AMSL "
-                 f"(grey: unflyable, red: radar risk, dark red: high-risk outline)", fontsize=10)
-    ax.legend(loc="best", fontsize=8, framealpha=0.85)
+    ax.set_title(lay.title, fontsize=10)
+    leg = ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+    box = leg.get_window_extent(fig.canvas.get_renderer())  # type: ignore[attr-defined]
+    ax_w_px, ax_h_px = lay.map_in[2] * DPI, lay.map_in[3] * DPI
+    pad_px = leg.borderaxespad * leg.prop.get_size_in_points() * DPI / 72
+    pts = np.vstack(marks) / np.array([max(extent[1], 1e-9), max(extent[3], 1e-9)])
+    leg.set_loc(_legend_loc((box.width / ax_w_px, box.height / ax_h_px), pts,
+                            pad=(pad_px / ax_w_px, pad_px / ax_h_px)))
 
-    prof = fig.add_subplot(gs[1])
+    prof = fig.add_axes(_rect(fig_in, lay.profile_in))
     route = spline_xy_m if spline_xy_m is not None else grid_xy_m
     dense = _densify(route, max(terrain.cell_size_m / 3, 1.0))
     s = _cumlen(dense) * km
@@ -142,5 +288,5 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
         tw.plot(s, risk.rho_at(dense[:, 0], dense[:, 1]), color="red", lw=1.0)
         tw.set_ylabel("risk rho", color="red")
         tw.set_ylim(bottom=0)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     plt.close(fig)
