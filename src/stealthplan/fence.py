@@ -11,6 +11,11 @@ cell's corners inside, no edge crossing a cell, the polygon simple), as is clear
 the flight polyline when given; t grows while the polygon has too many vertices and shrinks
 while it touches the path.
 Polygons are in local metres (x east, y north of the grid's south-west corner).
+
+The per-region work (labels, boundary cells, traced ring) is done once per call and each
+distinct simplified ring is tried once, however many tolerances (and vertex-budget retries)
+give it; the geometric tests are compiled ports of the vectorised forms (and of matplotlib's
+point-in-path test) with the same arithmetic, so the output is bitwise what those give.
 """
 
 from __future__ import annotations
@@ -21,12 +26,12 @@ from dataclasses import dataclass
 import contourpy
 import numpy as np
 import numpy.typing as npt
-from matplotlib.path import Path as MplPath
 from numba import njit
 from scipy import ndimage
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
+IntArray = npt.NDArray[np.intp]
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,61 +50,363 @@ def _area2(p: FloatArray) -> float:
     return float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
-def _dp_open(p: FloatArray, tol: float) -> list[int]:
-    """Douglas-Peucker on an open chain; indices kept (ends included)."""
-    keep = [0, len(p) - 1]
-    stack = [(0, len(p) - 1)]
-    while stack:
-        a, b = stack.pop()
+# ------------------------------------------------------------------ compiled geometry kernels
+
+
+@njit(cache=True, nogil=True)
+def _dp_keep(p: FloatArray, tol: float) -> IntArray:
+    """Douglas-Peucker on an open chain: sorted indices kept (ends included). Distances are
+    |cross| / hypot as in the vectorised form, and the first maximum wins (np.argmax)."""
+    n = p.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    keep[0] = True
+    keep[n - 1] = True
+    # Every push but the first comes in a pair from a newly kept interior index.
+    sa = np.empty(2 * n + 2, dtype=np.int64)
+    sb = np.empty(2 * n + 2, dtype=np.int64)
+    sa[0], sb[0] = 0, n - 1
+    top = 1
+    while top > 0:
+        top -= 1
+        a, b = sa[top], sb[top]
         if b <= a + 1:
             continue
-        seg = p[b] - p[a]
-        rel = p[a + 1:b] - p[a]
-        L = float(np.hypot(*seg))
-        if L == 0.0:
-            d = np.hypot(rel[:, 0], rel[:, 1])
-        else:
-            d = np.abs(seg[0] * rel[:, 1] - seg[1] * rel[:, 0]) / L
-        k = int(np.argmax(d))
-        if d[k] > tol:
-            m = a + 1 + k
-            keep.append(m)
-            stack.append((a, m))
-            stack.append((m, b))
-    return sorted(set(keep))
+        sx, sy = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1]
+        L = math.hypot(sx, sy)
+        k = -1
+        best = 0.0
+        for i in range(a + 1, b):
+            rx, ry = p[i, 0] - p[a, 0], p[i, 1] - p[a, 1]
+            d = math.hypot(rx, ry) if L == 0.0 else abs(sx * ry - sy * rx) / L
+            if d != d:  # np.argmax stops at the first NaN
+                k, best = i, d
+                break
+            if k < 0 or d > best:
+                k, best = i, d
+        if best > tol:
+            keep[k] = True
+            sa[top], sb[top] = a, k
+            sa[top + 1], sb[top + 1] = k, b
+            top += 2
+    return np.nonzero(keep)[0]
+
+
+@njit(cache=True, nogil=True)
+def _inside(poly: FloatArray, pts: FloatArray) -> BoolArray:
+    """matplotlib's ``Path(poly).contains_points(pts)`` (the crossings-multiply test of its
+    _path.h, implicitly closed, same comparisons): True strictly per that rule."""
+    n, m = poly.shape[0], pts.shape[0]
+    out = np.zeros(m, dtype=np.bool_)
+    if n < 3:
+        return out
+    for i in range(m):
+        tx, ty = pts[i, 0], pts[i, 1]
+        if not (math.isfinite(tx) and math.isfinite(ty)):
+            continue
+        vtx0, vty0 = poly[0, 0], poly[0, 1]
+        yflag0 = vty0 >= ty
+        flag = False
+        for k in range(1, n + 1):
+            k1 = k if k < n else 0
+            vtx1, vty1 = poly[k1, 0], poly[k1, 1]
+            yflag1 = vty1 >= ty
+            if yflag0 != yflag1:
+                if ((vty1 - ty) * (vtx0 - vtx1) >= (vtx1 - tx) * (vty0 - vty1)) == yflag1:
+                    flag = not flag
+            yflag0 = yflag1
+            vtx0, vty0 = vtx1, vty1
+        out[i] = flag
+    return out
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _seg_dist(poly: FloatArray, k: int, px: float, py: float) -> float:
+    """Distance (m) of (px, py) to edge k of the closed polyline ``poly``."""
+    n = poly.shape[0]
+    ax, ay = poly[k, 0], poly[k, 1]
+    k2 = k + 1 if k + 1 < n else 0
+    bx, by = poly[k2, 0] - ax, poly[k2, 1] - ay
+    dx, dy = px - ax, py - ay
+    L2 = bx * bx + by * by
+    t = min(max((dx * bx + dy * by) / L2, 0.0), 1.0) if L2 > 0 else 0.0
+    return math.hypot(dx - t * bx, dy - t * by)
+
+
+@njit(cache=True, nogil=True)
+def _far_outside(poly: FloatArray, pts: FloatArray,
+                 scale: float) -> IntArray:
+    """Indices (ascending) of the points outside ``poly`` whose distance to its boundary is
+    within 1e-9 (1 + top + scale) of the largest such distance ``top``; empty if none is
+    outside. A point's scan over the edges stops once it is below the running threshold:
+    it cannot be selected, and it is rescanned in full should the final threshold fall to
+    its partial minimum, so the selection is the one full scans of every point give."""
+    n, m = poly.shape[0], pts.shape[0]
+    outside = ~_inside(poly, pts)
+    near = np.empty(m)  # full distance, or an upper bound of it where the scan stopped
+    full = np.zeros(m, dtype=np.bool_)
+    top = -np.inf
+    thr = -np.inf
+    start = 0
+    for p in range(m):
+        if not outside[p]:
+            continue
+        px, py = pts[p, 0], pts[p, 1]
+        best = np.inf
+        kbest = start
+        stopped = False
+        for j in range(n):
+            k = start + j
+            if k >= n:
+                k -= n
+            d = _seg_dist(poly, k, px, py)
+            if d < best:
+                best, kbest = d, k
+                if best < thr:
+                    stopped = True
+                    break
+        start = kbest  # the next corner is usually nearest the same edge
+        near[p] = best
+        if not stopped:
+            full[p] = True
+            if best > top:
+                top = best
+                thr = top - 1e-9 * (1.0 + top + scale)
+    if top == -np.inf:
+        return np.zeros(0, dtype=np.intp)
+    while True:
+        thr = top - 1e-9 * (1.0 + top + scale)
+        again = False
+        for p in range(m):
+            if outside[p] and not full[p] and near[p] >= thr:
+                best = np.inf
+                for k in range(n):
+                    best = min(best, _seg_dist(poly, k, pts[p, 0], pts[p, 1]))
+                near[p] = best
+                full[p] = True
+                if best > top:
+                    top = best
+                    again = True
+        if not again:
+            break
+    cnt = 0
+    for p in range(m):
+        if full[p] and near[p] >= thr:
+            cnt += 1
+    idx = np.empty(cnt, dtype=np.intp)
+    cnt = 0
+    for p in range(m):
+        if full[p] and near[p] >= thr:
+            idx[cnt] = p
+            cnt += 1
+    return idx
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cross1(ox: float, oy: float, ax: float, ay: float, bx: float,
+            by: float) -> float:
+    return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _nmin(a: float, b: float) -> float:
+    """np.minimum: NaN if either is."""
+    if a != a or b != b:
+        return np.nan
+    return a if a <= b else b
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _nmax(a: float, b: float) -> float:
+    """np.maximum: NaN if either is."""
+    if a != a or b != b:
+        return np.nan
+    return a if a >= b else b
+
+
+@njit(cache=True, nogil=True)
+def _seg_hit(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float,
+             dy: float) -> bool:
+    """One pair of ``segments_intersect``: closed segments ab and cd meet."""
+    d1 = _cross1(cx, cy, dx, dy, ax, ay)
+    d2 = _cross1(cx, cy, dx, dy, bx, by)
+    d3 = _cross1(ax, ay, bx, by, cx, cy)
+    d4 = _cross1(ax, ay, bx, by, dx, dy)
+    if d1 == 0 and d2 == 0:  # collinear: overlapping extents
+        ox = (_nmin(ax, bx) <= _nmax(cx, dx)) and (_nmin(cx, dx) <= _nmax(ax, bx))
+        oy = (_nmin(ay, by) <= _nmax(cy, dy)) and (_nmin(cy, dy) <= _nmax(ay, by))
+        return ox and oy
+    return d1 * d2 <= 0 and d3 * d4 <= 0
+
+
+@njit(cache=True, nogil=True)
+def _is_simple(poly: FloatArray) -> bool:
+    n = poly.shape[0]
+    if n < 3:
+        return False
+    for i in range(n):
+        i2 = i + 1 if i + 1 < n else 0
+        for j in range(i + 2, n):
+            if i == 0 and j == n - 1:
+                continue
+            j2 = j + 1 if j + 1 < n else 0
+            if _seg_hit(poly[i, 0], poly[i, 1], poly[i2, 0], poly[i2, 1],
+                        poly[j, 0], poly[j, 1], poly[j2, 0], poly[j2, 1]):
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _path_hits(poly: FloatArray, path: FloatArray) -> bool:
+    """Does any segment of the open polyline ``path`` meet any edge of the closed ``poly``?"""
+    n = poly.shape[0]
+    for i in range(path.shape[0] - 1):
+        for j in range(n):
+            j2 = j + 1 if j + 1 < n else 0
+            if _seg_hit(path[i, 0], path[i, 1], path[i + 1, 0], path[i + 1, 1],
+                        poly[j, 0], poly[j, 1], poly[j2, 0], poly[j2, 1]):
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _edges_hit_cells(poly: FloatArray, lo: FloatArray,
+                     c: float) -> bool:
+    """Does any polygon edge meet any closed cell square [lo, lo + c]? (Liang-Barsky, the
+    vectorised form's arithmetic: t in [0, 1], NaN-propagating min/max.)"""
+    n = poly.shape[0]
+    for e in range(n):
+        e2 = e + 1 if e + 1 < n else 0
+        a0, a1 = poly[e, 0], poly[e, 1]
+        d0, d1 = poly[e2, 0] - a0, poly[e2, 1] - a1
+        for b in range(lo.shape[0]):
+            t0, t1 = 0.0, 1.0
+            for ax in range(2):
+                a = a0 if ax == 0 else a1
+                dd = d0 if ax == 0 else d1
+                blo = lo[b, ax]
+                bhi = blo + c
+                if dd == 0:
+                    inside = a >= blo and a <= bhi
+                    tmin = -np.inf if inside else np.inf
+                    tmax = np.inf if inside else -np.inf
+                else:
+                    ta, tb = (blo - a) / dd, (bhi - a) / dd
+                    tmin, tmax = _nmin(ta, tb), _nmax(ta, tb)
+                t0 = _nmax(t0, tmin)
+                t1 = _nmin(t1, tmax)
+            if t0 <= t1:
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _is_edge(region: BoolArray, i: int, j: int) -> bool:
+    nr, nc = region.shape
+    return region[i, j] and (i == 0 or j == 0 or i == nr - 1 or j == nc - 1
+                             or not region[i - 1, j] or not region[i + 1, j]
+                             or not region[i, j - 1] or not region[i, j + 1])
+
+
+@njit(cache=True, nogil=True)
+def _edge_cells(region: BoolArray) -> tuple[IntArray, IntArray]:
+    """Rows, columns (row-major) of the region's cells with a 4-neighbour outside it or past
+    the array's edge: ``np.nonzero(region & ~binary_erosion(region, border_value=0))``."""
+    nr, nc = region.shape
+    cnt = 0
+    for i in range(nr):
+        for j in range(nc):
+            if _is_edge(region, i, j):
+                cnt += 1
+    rows = np.empty(cnt, dtype=np.intp)
+    cols = np.empty(cnt, dtype=np.intp)
+    cnt = 0
+    for i in range(nr):
+        for j in range(nc):
+            if _is_edge(region, i, j):
+                rows[cnt] = i
+                cols[cnt] = j
+                cnt += 1
+    return rows, cols
+
+
+@njit(cache=True, nogil=True)
+def _fill_holes(region: BoolArray) -> BoolArray:
+    """``ndimage.binary_fill_holes``: background not 4-connected to the outside is filled."""
+    nr, nc = region.shape
+    reach = np.zeros((nr, nc), dtype=np.bool_)
+    stack = np.empty(nr * nc, dtype=np.int64)
+    top = 0
+    for i in range(nr):
+        for j in range(nc):
+            if (i == 0 or j == 0 or i == nr - 1 or j == nc - 1) and not region[i, j] \
+                    and not reach[i, j]:
+                reach[i, j] = True
+                stack[top] = i * nc + j
+                top += 1
+    while top > 0:
+        top -= 1
+        i, j = divmod(stack[top], nc)
+        for di, dj in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            a, b = i + di, j + dj
+            if 0 <= a < nr and 0 <= b < nc and not region[a, b] and not reach[a, b]:
+                reach[a, b] = True
+                stack[top] = a * nc + b
+                top += 1
+    return ~reach
+
+
+# ------------------------------------------------------------------------ public geometry
+
+
+def _simplify_indices(p: FloatArray, tol: float) -> IntArray:
+    """Indices of ``simplify_ring(p, tol)`` into the contiguous float ring ``p``."""
+    if len(p) <= 3:
+        return np.arange(len(p))
+    far = int(np.argmax(np.hypot(*(p - p[0]).T)))
+    a = _dp_keep(p[: far + 1], tol)
+    b = _dp_keep(np.vstack([p[far:], p[:1]]), tol)
+    return np.concatenate([a, far + b[1:-1]])
 
 
 def simplify_ring(ring: FloatArray, tol: float) -> FloatArray:
     """Douglas-Peucker on a closed ring (not repeated at the end), split at two far vertices."""
-    p = np.asarray(ring, dtype=np.float64)
-    if len(p) <= 3:
-        return p.copy()
-    far = int(np.argmax(np.hypot(*(p - p[0]).T)))
-    a = _dp_open(p[: far + 1], tol)
-    b = _dp_open(np.vstack([p[far:], p[:1]]), tol)
-    idx = a + [far + k for k in b[1:-1]]
-    out: FloatArray = p[idx]
+    p = np.ascontiguousarray(ring, dtype=np.float64)
+    out: FloatArray = p[_simplify_indices(p, tol)]
     return out
 
 
-def offset_ring(ring: FloatArray, d: float) -> FloatArray:
-    """Counter-clockwise ring moved outward by ``d`` (m): mitred, squared past a 2x miter."""
-    p = np.asarray(ring, dtype=np.float64)
+_OffsetFrame = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+
+def _offset_frame(p: FloatArray) -> _OffsetFrame:
+    """Unit tangents in/out, outward normals in/out and their cosine at each vertex."""
     e_in = p - np.roll(p, 1, axis=0)  # edge arriving at each vertex
     e_out = np.roll(p, -1, axis=0) - p
     t1 = e_in / np.hypot(e_in[:, 0], e_in[:, 1])[:, None]
     t2 = e_out / np.hypot(e_out[:, 0], e_out[:, 1])[:, None]
     n1 = np.column_stack([t1[:, 1], -t1[:, 0]])  # outward normal of a CCW ring
     n2 = np.column_stack([t2[:, 1], -t2[:, 0]])
-    out: list[FloatArray] = []
-    for k in range(len(p)):
-        c = float(np.dot(n1[k], n2[k]))
-        if 1.0 + c > 0.5:  # miter length d * sqrt(2 / (1 + c)) <= 2d
-            out.append(p[k] + d * (n1[k] + n2[k]) / (1.0 + c))
-        else:
-            out.append(p[k] + d * n1[k] + d * t1[k])
-            out.append(p[k] + d * n2[k] - d * t2[k])
-    return np.array(out)
+    c = np.array([float(np.dot(n1[k], n2[k])) for k in range(len(p))], dtype=np.float64)
+    return t1, t2, n1, n2, c
+
+
+def _offset_apply(p: FloatArray, frame: _OffsetFrame, d: float) -> FloatArray:
+    t1, t2, n1, n2, c = frame
+    mit = 1.0 + c > 0.5  # miter length d * sqrt(2 / (1 + c)) <= 2d
+    sq = ~mit
+    count = np.where(mit, 1, 2)
+    at = np.cumsum(count) - count
+    out = np.empty((int(count.sum()), 2))
+    out[at[mit]] = p[mit] + d * (n1[mit] + n2[mit]) / (1.0 + c[mit])[:, None]
+    out[at[sq]] = p[sq] + d * n1[sq] + d * t1[sq]
+    out[at[sq] + 1] = p[sq] + d * n2[sq] - d * t2[sq]
+    return out
+
+
+def offset_ring(ring: FloatArray, d: float) -> FloatArray:
+    """Counter-clockwise ring moved outward by ``d`` (m): mitred, squared past a 2x miter."""
+    p = np.asarray(ring, dtype=np.float64)
+    return _offset_apply(p, _offset_frame(p), d)
 
 
 def _cross(o: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
@@ -126,65 +433,58 @@ def segments_intersect(p1: FloatArray, p2: FloatArray, q1: FloatArray,
     return out
 
 
+def _f64(a: npt.ArrayLike) -> FloatArray:
+    out: FloatArray = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+    return out
+
+
 def is_simple(poly: FloatArray) -> bool:
     """True if no two non-adjacent edges of the closed polygon meet."""
-    n = len(poly)
-    if n < 3:
-        return False
-    a, b = poly, np.roll(poly, -1, axis=0)
-    hit = segments_intersect(a, b, a, b)
-    i, j = np.triu_indices(n, k=2)
-    adjacent = (i == 0) & (j == n - 1)
-    return not bool(np.any(hit[i[~adjacent], j[~adjacent]]))
+    return bool(_is_simple(_f64(poly)))
 
 
-def _edges_hit_boxes(poly: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
-    """Does any polygon edge meet any closed axis-aligned box [lo, hi]? (Liang-Barsky)"""
-    a = poly[:, None, :]
-    dvec = (np.roll(poly, -1, axis=0) - poly)[:, None, :]
-    t0 = np.zeros((poly.shape[0], lo.shape[0]))
-    t1 = np.ones_like(t0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for ax in (0, 1):
-            dd = dvec[..., ax]
-            ta = (lo[None, :, ax] - a[..., ax]) / dd
-            tb = (hi[None, :, ax] - a[..., ax]) / dd
-            tmin, tmax = np.minimum(ta, tb), np.maximum(ta, tb)
-            par = dd == 0
-            inside = (a[..., ax] >= lo[None, :, ax]) & (a[..., ax] <= hi[None, :, ax])
-            tmin = np.where(par, np.where(inside, -np.inf, np.inf), tmin)
-            tmax = np.where(par, np.where(inside, np.inf, -np.inf), tmax)
-            t0 = np.maximum(t0, tmin)
-            t1 = np.minimum(t1, tmax)
-    return bool(np.any(t0 <= t1))
+def points_in_polygon(poly: FloatArray, pts: FloatArray) -> BoolArray:
+    """Which points (N, 2) lie inside the closed polygon (K, 2), exactly as matplotlib's
+    ``Path(poly).contains_points(pts)`` decides (boundary points either way)."""
+    out: BoolArray = _inside(_f64(poly), _f64(pts))
+    return out
+
+
+def _cell_lo(rows: IntArray, cols: IntArray, n_rows: int, c: float) -> FloatArray:
+    """South-west corners (m) of cells (row, col)."""
+    lo: FloatArray = np.column_stack([cols * c, (n_rows - rows - 1) * c]).astype(np.float64)
+    return lo
+
+
+def _cell_corners(lo: FloatArray, c: float) -> FloatArray:
+    x0, y0 = lo[:, 0], lo[:, 1]
+    out: FloatArray = np.concatenate([np.column_stack([x0 + dx, y0 + dy])
+                                      for dx in (0.0, c) for dy in (0.0, c)])
+    return out
+
+
+def _contains(poly: FloatArray, corners: FloatArray, lo: FloatArray, c: float) -> bool:
+    return bool(np.all(_inside(poly, corners))) and not _edges_hit_cells(poly, lo, c)
 
 
 def contains_cells(poly: FloatArray, rows: npt.NDArray[np.intp], cols: npt.NDArray[np.intp], *,
                    n_rows: int, cell_size_m: float) -> bool:
     """Exact: every cell square (row, col) lies inside the simple polygon ``poly``."""
-    c = cell_size_m
-    x0, y0 = cols * c, (n_rows - rows - 1) * c
-    corners = np.concatenate([np.column_stack([x0 + dx, y0 + dy])
-                              for dx in (0.0, c) for dy in (0.0, c)])
-    if not np.all(MplPath(poly).contains_points(corners)):
-        return False
-    lo = np.column_stack([x0, y0]).astype(np.float64)
-    for k in range(0, len(lo), 2048):  # chunks bound memory to edges x 2048
-        if _edges_hit_boxes(poly, lo[k:k + 2048], lo[k:k + 2048] + c):
-            return False
-    return True
+    lo = np.ascontiguousarray(_cell_lo(np.asarray(rows), np.asarray(cols), n_rows, cell_size_m))
+    return _contains(_f64(poly), _cell_corners(lo, cell_size_m), lo, cell_size_m)
 
 
 def clear_of(poly: FloatArray, path_xy: FloatArray) -> bool:
     """True if the polyline ``path_xy`` neither enters nor touches the polygon."""
-    if path_xy.shape[0] == 0:
+    q, path = _f64(poly), _f64(path_xy)
+    if path.shape[0] == 0:
         return True
-    if np.any(MplPath(poly).contains_points(path_xy)):
+    if np.any(_inside(q, path)):
         return False
-    if path_xy.shape[0] < 2:
-        return True
-    hit = segments_intersect(path_xy[:-1], path_xy[1:], poly, np.roll(poly, -1, axis=0))
-    return not bool(np.any(hit))
+    return path.shape[0] < 2 or not _path_hits(q, path)
+
+
+# ---------------------------------------------------------------------------- the fences
 
 
 def _close_diagonals(region: BoolArray) -> BoolArray:
@@ -205,7 +505,7 @@ def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -
     """A smooth outer boundary of one region (CCW, local metres): the 0.5 contour of the
     region (holes and diagonal-only contacts filled) blurred by one cell, which follows the
     mid-line of the cell staircase. Containment comes from the offset applied afterwards."""
-    z = np.pad(_close_diagonals(ndimage.binary_fill_holes(region)), 3).astype(np.float64)
+    z = np.pad(_close_diagonals(_fill_holes(region)), 3).astype(np.float64)
     z = ndimage.gaussian_filter(z, sigma=1.0, mode="constant")
     x = (c0 - 3 + np.arange(z.shape[1]) + 0.5) * cell
     y = (n_rows - (r0 - 3) - np.arange(z.shape[0]) - 0.5) * cell
@@ -222,16 +522,13 @@ def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -
 
 def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
     """Largest distance (m) of the points outside ``poly`` from its boundary (0 if none)."""
-    out = pts[~MplPath(poly).contains_points(pts)]
-    if len(out) == 0:
+    # A compiled pass picks the points within rounding of the maximum; the vectorised
+    # formula below then runs on those few, so the result is the one it gives on all.
+    q = np.ascontiguousarray(poly, dtype=np.float64)
+    idx = _far_outside(q, pts, float(np.abs(poly).max()))
+    if len(idx) == 0:
         return 0.0
-    # A compiled pass finds each point's distance to within rounding; the vectorised formula
-    # below then runs on the few points that can hold the maximum, so the result is the one
-    # it gives on all of them (~10x faster on large regions' thousands of corners).
-    near = _boundary_distances(np.ascontiguousarray(poly, dtype=np.float64),
-                               np.ascontiguousarray(out, dtype=np.float64))
-    top = float(near.max())
-    out = out[near >= top - 1e-9 * (1.0 + top + float(np.abs(poly).max()))]
+    out = pts[idx]
     a = poly
     ab = np.roll(poly, -1, axis=0) - a
     best = np.full(len(out), np.inf)
@@ -242,25 +539,49 @@ def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
     return float(best.max())
 
 
-@njit(cache=True, nogil=True)
-def _boundary_distances(poly: FloatArray, pts: FloatArray) -> FloatArray:
-    """Distance (m) of each point to the closed polyline ``poly``."""
-    n = poly.shape[0]
-    out = np.empty(pts.shape[0])
-    for p in range(pts.shape[0]):
-        best = np.inf
-        for k in range(n):
-            ax, ay = poly[k, 0], poly[k, 1]
-            k2 = k + 1 if k + 1 < n else 0
-            bx, by = poly[k2, 0] - ax, poly[k2, 1] - ay
-            dx, dy = pts[p, 0] - ax, pts[p, 1] - ay
-            L2 = bx * bx + by * by
-            t = min(max((dx * bx + dy * by) / L2, 0.0), 1.0) if L2 > 0 else 0.0
-            d = math.hypot(dx - t * bx, dy - t * by)
-            if d < best:
-                best = d
-        out[p] = best
+@dataclass(frozen=True, eq=False)
+class _Region:
+    """One 8-connected region: its traced ring and its boundary cells' squares."""
+
+    ring: FloatArray  # contiguous (K, 2) m
+    corners: FloatArray  # (4B, 2) m: the corners of the B boundary cells
+    lo: FloatArray  # (B, 2) m: their south-west corners
+
+
+def _regions(mask: BoolArray, cs: float) -> list[_Region]:
+    n_rows = mask.shape[0]
+    labels, _ = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
+    out: list[_Region] = []
+    for lab, box in enumerate(ndimage.find_objects(labels), start=1):
+        if box is None:
+            continue
+        region = np.ascontiguousarray(labels[box] == lab)
+        r0, c0 = box[0].start, box[1].start
+        er, ec = _edge_cells(region)
+        ring = np.ascontiguousarray(_outer_ring(region, r0, c0, n_rows, cs), dtype=np.float64)
+        lo = np.ascontiguousarray(_cell_lo(er + r0, ec + c0, n_rows, cs))
+        out.append(_Region(ring=ring, corners=_cell_corners(lo, cs), lo=lo))
     return out
+
+
+def _candidate(reg: _Region, q: FloatArray, *, path: FloatArray, max_vertices: int,
+               cs: float) -> FloatArray | None:
+    """The verified offset of one simplified ring ``q``, or None if it fails or blocks."""
+    if len(q) < 3 or _area2(q) <= 0:
+        return None
+    frame = _offset_frame(q)
+    # The offset's vertex count depends on the corner angles only, not on the distance.
+    if len(q) + int(np.count_nonzero(~(1.0 + frame[4] > 0.5))) > max_vertices:
+        return None
+    # The smallest outward offset that brings every boundary corner inside, grown a
+    # little until the exact containment check passes.
+    d = _outside_distance(q, reg.corners) + 1e-6 * cs
+    for _ in range(4):
+        poly = _offset_apply(q, frame, d)
+        if _is_simple(poly) and _area2(poly) > 0 and _contains(poly, reg.corners, reg.lo, cs):
+            return poly if clear_of(poly, path) else None
+        d = d * 1.1 + 0.01 * cs
+    return None
 
 
 def fence_polygons(
@@ -281,26 +602,6 @@ def fence_polygons(
     until the total fits; if it never does, the last (coarsest) attempt is returned and the
     caller can compare its vertex count. See the module docstring.
     """
-    res = _fence_polygons(high_risk, cell_size_m=cell_size_m, tolerance_m=tolerance_m,
-                          max_vertices=max_vertices, keep_clear_xy=keep_clear_xy)
-    t = tolerance_m
-    for _ in range(8):
-        if max_total_vertices is None or sum(map(len, res.polygons_xy_m)) <= max_total_vertices:
-            break
-        t *= 2.0
-        res = _fence_polygons(high_risk, cell_size_m=cell_size_m, tolerance_m=t,
-                              max_vertices=max_vertices, keep_clear_xy=keep_clear_xy)
-    return res
-
-
-def _fence_polygons(
-    high_risk: npt.ArrayLike,
-    *,
-    cell_size_m: float,
-    tolerance_m: float,
-    max_vertices: int,
-    keep_clear_xy: npt.ArrayLike | None,
-) -> FenceResult:
     mask = np.asarray(high_risk, dtype=bool)
     if mask.ndim != 2:
         raise ValueError(f"high_risk must be 2-D, got shape {mask.shape}")
@@ -308,49 +609,43 @@ def _fence_polygons(
         raise ValueError("cell_size_m and tolerance_m must be > 0, max_vertices >= 4")
     path = (np.zeros((0, 2)) if keep_clear_xy is None
             else np.asarray(keep_clear_xy, dtype=np.float64).reshape(-1, 2))
-    n_rows = mask.shape[0]
-    labels, n = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
-    boxes = ndimage.find_objects(labels)
+    regions = _regions(mask, cell_size_m)
+    # Outcome per region and distinct simplified ring: many tolerances give the same one.
+    tried: list[dict[bytes, FloatArray | None]] = [{} for _ in regions]
+    res = _fence_at(regions, tried, tolerance_m=tolerance_m, path=path,
+                    max_vertices=max_vertices, cs=cell_size_m)
+    t = tolerance_m
+    for _ in range(8):
+        if max_total_vertices is None or sum(map(len, res.polygons_xy_m)) <= max_total_vertices:
+            break
+        t *= 2.0
+        res = _fence_at(regions, tried, tolerance_m=t, path=path, max_vertices=max_vertices,
+                        cs=cell_size_m)
+    return res
+
+
+def _fence_at(regions: list[_Region], tried: list[dict[bytes, FloatArray | None]], *,
+              tolerance_m: float, path: FloatArray, max_vertices: int,
+              cs: float) -> FenceResult:
     # Coarser first for the vertex budget, then finer to get clear of the path.
     schedule = [tolerance_m * 2.0 ** (k / 2) for k in range(0, 17)] + [
         tolerance_m * 2.0 ** (-k / 2) for k in range(1, 9)]
     polys: list[FloatArray] = []
     tols: list[float] = []
     skipped = 0
-    for lab, box in enumerate(boxes, start=1):
-        if box is None:
-            continue
-        region = labels[box] == lab
-        r0, c0 = box[0].start, box[1].start
-        edge = region & ~ndimage.binary_erosion(region, border_value=0)
-        er, ec = np.nonzero(edge)
-        ring = _outer_ring(region, r0, c0, n_rows, cell_size_m)
-        found = False
-        cs = cell_size_m
-        x0, y0 = (ec + c0) * cs, (n_rows - (er + r0) - 1) * cs
-        corners = np.concatenate([np.column_stack([x0 + dx, y0 + dy])
-                                  for dx in (0.0, cs) for dy in (0.0, cs)])
+    for reg, memo in zip(regions, tried, strict=True):
         for t in schedule:
-            q = simplify_ring(ring, t)
-            if len(q) < 3 or _area2(q) <= 0:
-                continue
-            # The smallest outward offset that brings every boundary corner inside, grown a
-            # little until the exact containment check passes.
-            d = _outside_distance(q, corners) + 1e-6 * cs
-            for _ in range(4):
-                poly = offset_ring(q, d)
-                ok = (len(poly) <= max_vertices and is_simple(poly) and _area2(poly) > 0
-                      and contains_cells(poly, er + r0, ec + c0, n_rows=n_rows,
-                                         cell_size_m=cs))
-                if ok or len(poly) > max_vertices:
-                    break
-                d = d * 1.1 + 0.01 * cs
-            if ok and clear_of(poly, path):
+            idx = _simplify_indices(reg.ring, t)
+            key = idx.tobytes()
+            if key not in memo:
+                memo[key] = _candidate(reg, reg.ring[idx], path=path,
+                                       max_vertices=max_vertices, cs=cs)
+            poly = memo[key]
+            if poly is not None:
                 polys.append(poly)
                 tols.append(t)
-                found = True
                 break
-        if not found:
+        else:
             skipped += 1
     return FenceResult(polygons_xy_m=tuple(polys), tolerances_m=tuple(tols),
                        skipped_regions=skipped)
