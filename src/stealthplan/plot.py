@@ -14,7 +14,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
 from matplotlib.cm import ScalarMappable
+from matplotlib.collections import PathCollection
 from matplotlib.colors import LogNorm
+from matplotlib.font_manager import FontProperties
+from matplotlib.path import Path as MplPath
+from matplotlib.textpath import TextPath
+from matplotlib.ticker import FuncFormatter
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -107,20 +112,29 @@ def _rect(fig_in: tuple[float, float], r: tuple[float, float, float, float]
 _TERRAIN_ALPHA, _UNFLY_ALPHA, _RISK_ALPHA = 0.55, 0.45, 0.45
 
 
-def _blend(rgb: npt.NDArray[np.float32], where: npt.NDArray[np.bool_], colour: Any,
-           alpha: float) -> None:
-    """``rgb[where] = alpha * colour + (1 - alpha) * rgb[where]`` (in place), the "over"
-    compositing of a translucent image; ``colour`` is RGB(A) per selected pixel or one RGB(A)."""
-    c = np.asarray(colour, dtype=np.float32)[..., :3]
-    rgb[where] = alpha * c + (1.0 - alpha) * rgb[where]
+def _colours(cmap_name: str, z01: npt.NDArray[np.floating]) -> npt.NDArray[np.float32]:
+    """RGB of ``z01`` (0..1) in a colormap, indexed as ``Colormap.__call__`` does (x * N,
+    truncated; 1.0 is the last entry), from a float32 table: 5x faster on a million pixels."""
+    cmap = plt.get_cmap(cmap_name)
+    lut = np.asarray(cmap(np.linspace(0.0, 1.0, cmap.N))[:, :3], dtype=np.float32)
+    idx = np.clip((z01 * cmap.N).astype(np.intp), 0, cmap.N - 1)
+    out: npt.NDArray[np.float32] = lut[idx]
+    return out
+
+
+def _over(rgb: npt.NDArray[np.float32], colour: npt.ArrayLike,
+          alpha: npt.NDArray[np.float32]) -> None:
+    """The "over" compositing of a translucent layer, in place: rgb += alpha (colour - rgb);
+    ``alpha`` (rows x cols) is 0 where the layer is masked."""
+    rgb += alpha[..., None] * (np.asarray(colour, dtype=np.float32) - rgb)
 
 
 def _map_image(world: Any, shape_px: tuple[int, int]
                ) -> tuple[npt.NDArray[np.uint8], LogNorm | None]:
     """The map's raster layers at ``shape_px`` (rows, cols; nearest cell per pixel) blended
-    over white: terrain ("terrain" colours, alpha 0.55), unflyable cells (grey, 0.45) and the
-    masked risk rho above its 5th percentile (log "Reds", 0.45). Returns RGB bytes and the
-    risk colour scale (None when no cell has risk)."""
+    over white as three translucent images would be: terrain ("terrain" colours, alpha 0.55),
+    unflyable cells (grey, 0.45) and the masked risk rho above its 5th percentile (log
+    "Reds", 0.45). Returns RGBA bytes and the risk colour scale (None when no cell has risk)."""
     terrain, risk = world.terrain, world.risk
     rows, cols = terrain.shape
     h, w = shape_px
@@ -128,24 +142,31 @@ def _map_image(world: Any, shape_px: tuple[int, int]
     ci = ((np.arange(w) + 0.5) * (cols / w)).astype(np.intp)
     cells = np.ix_(ri, ci)
     rgb = np.ones((h, w, 3), dtype=np.float32)
-    elev = terrain.elevation_m[cells]
+    elev = np.asarray(terrain.elevation_m[cells], dtype=np.float32)
     ok = np.isfinite(elev)
     if ok.any():
         lo, hi = float(elev[ok].min()), float(elev[ok].max())
-        z = (elev[ok] - lo) / (hi - lo) if hi > lo else np.zeros(int(ok.sum()))
-        _blend(rgb, ok, plt.get_cmap("terrain")(z), _TERRAIN_ALPHA)
+        z = np.where(ok, (elev - lo) / (hi - lo) if hi > lo else 0.0, 0.0)
+        _over(rgb, _colours("terrain", z), np.where(ok, np.float32(_TERRAIN_ALPHA),
+                                                     np.float32(0.0)))
     unfly = ~np.asarray(world.flyable)[cells]
     if unfly.any():
-        _blend(rgb, unfly, plt.get_cmap("Greys")(1.0 / 2.5), _UNFLY_ALPHA)
+        _over(rgb, plt.get_cmap("Greys")(1.0 / 2.5)[:3],
+              unfly.astype(np.float32) * np.float32(_UNFLY_ALPHA))
     norm = None
-    rho = np.asarray(risk.rho[cells], dtype=float)
+    rho = np.asarray(risk.rho[cells], dtype=np.float32)
     if risk.radars and np.any(rho > 0):
         vmin = max(float(np.percentile(rho[rho > 0], 5)), 1e-4)
-        norm = LogNorm(vmin=vmin, vmax=max(float(rho.max()), vmin * 10))
+        vmax = max(float(rho.max()), vmin * 10)
+        norm = LogNorm(vmin=vmin, vmax=vmax)
         shown = rho > vmin
         if shown.any():
-            _blend(rgb, shown, plt.get_cmap("Reds")(norm(rho[shown])), _RISK_ALPHA)
-    out: npt.NDArray[np.uint8] = np.round(rgb * 255.0).astype(np.uint8)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                z = np.log(np.maximum(rho, vmin) / vmin) / np.float32(np.log(vmax / vmin))
+            _over(rgb, _colours("Reds", z),
+                  shown.astype(np.float32) * np.float32(_RISK_ALPHA))
+    out = np.full((h, w, 4), 255, dtype=np.uint8)
+    out[..., :3] = np.round(rgb * 255.0)
     return out, norm
 
 
@@ -173,6 +194,55 @@ def _legend_loc(box: tuple[float, float], pts: FloatArray, *, pad: tuple[float, 
     return best
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _decade(value: float, _pos: int | None = None) -> str:
+    """Log-axis tick label: 10 to a superscript power for decades, else %g."""
+    if value > 0:
+        e = round(float(np.log10(value)))
+        if np.isclose(value, 10.0 ** e, rtol=1e-9):
+            return "10" + str(e).translate(_SUPERSCRIPT)
+    return f"{value:g}"
+
+
+def _contour_labels(ax: Any, cs: Any, *, fontsize: float, fmt: str, colour: str) -> FloatArray:
+    """Label ``cs`` where and as ``clabel`` would (its placement, rotation and inline breaks),
+    but draw all labels as one collection of glyph outlines instead of one Text each: an
+    SRTM tile gets ~200 labels, and creating and drawing them as Texts was a third of the
+    plot. Returns the label positions (data units)."""
+    placed: list[tuple[float, float, float, str]] = []
+
+    def record(x: float, y: float, rotation: float, lev: float, cvalue: float) -> None:
+        placed.append((x, y, rotation, cs.get_text(lev, fmt)))
+        cs.labelXYs.append((x, y))  # clabel's too_close() keeps labels apart with these
+
+    setattr(cs, "add_label", record)  # noqa: B010 (an instance override, not an attribute)
+    ax.clabel(cs, fontsize=fontsize, fmt=fmt)
+    if not placed:
+        return np.zeros((0, 2))
+    prop = FontProperties(size=fontsize)
+    glyphs: dict[str, tuple[FloatArray, Any]] = {}
+    inv = ax.transData.inverted()
+    paths = []
+    xy = np.array([(x, y) for x, y, _, _ in placed])
+    for (x, y, rotation, text) in placed:
+        if text not in glyphs:
+            tp = TextPath((0.0, 0.0), text, prop=prop)
+            # centred like ha/va="center" (on the control points' box: Path.get_extents
+            # solves every Bezier segment, 3 ms a string); points -> display pixels
+            mid = (tp.vertices.min(axis=0) + tp.vertices.max(axis=0)) / 2
+            glyphs[text] = ((tp.vertices - mid) * (DPI / 72.0), tp.codes)
+        v, codes = glyphs[text]
+        c, s = np.cos(np.radians(rotation)), np.sin(np.radians(rotation))
+        paths.append(MplPath(inv.transform(v @ np.array([[c, s], [-s, c]]) + (x, y)), codes))
+    ax.add_collection(PathCollection(paths, facecolors=colour, edgecolors="none",
+                                     linewidths=0, zorder=cs.get_zorder() + 2,
+                                     transform=ax.transData), autolim=False)
+    out: FloatArray = inv.transform(xy)
+    return out
+
+
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
               title: str = "") -> None:
@@ -190,6 +260,11 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
     fig_in = (lay.width_in, lay.height_in)
     fig = plt.figure(figsize=fig_in, dpi=DPI)
     ax = fig.add_axes(_rect(fig_in, lay.map_in))
+    # limits and aspect first: the contour labels are placed in screen space (the axes box
+    # already has the map's aspect, so "equal" moves nothing)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
     # One RGB image at about the axes' pixel size, the three layers (terrain, unflyable,
     # masked risk) blended over white as matplotlib would: three full-grid images cost
     # 0.2-0.3 s to colour-map and resample on an SRTM tile, this one ~30 ms.
@@ -210,13 +285,14 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
             yc = (rows - np.arange(rows)[::kc] - 0.5) * terrain.cell_size_m * km
             cs = ax.contour(xc, yc, np.where(finite, elev_c, lo), levels=12, colors="0.35",
                             linewidths=0.5)
-            labels = ax.clabel(cs, fontsize=6, fmt="%.0f")
-            if labels:
-                marks.append(np.array([t.get_position() for t in labels], dtype=float))
+            marks.append(_contour_labels(ax, cs, fontsize=6, fmt="%.0f", colour="0.35"))
     cax = fig.add_axes(_rect(fig_in, lay.cbar_in))
     if rho_norm is not None:
-        fig.colorbar(ScalarMappable(norm=rho_norm, cmap="Reds"), cax=cax, alpha=_RISK_ALPHA,
-                     label="risk rho = sum alpha (R_max/R)^4 (masked)")
+        cb = fig.colorbar(ScalarMappable(norm=rho_norm, cmap="Reds"), cax=cax,
+                          alpha=_RISK_ALPHA, label="risk rho = sum alpha (R_max/R)^4 (masked)")
+        # decades as 10 and Unicode superscripts: the same look as the default mathtext
+        # labels, which parse each label anew on every figure (30 ms)
+        cb.ax.yaxis.set_major_formatter(FuncFormatter(_decade))
         # the outline from at most ~1200 cells across, like the images used to be
         k = max(1, int(np.ceil(max(rows, cols) / 1200)))
         hr = risk.high_risk[::k, ::k]
@@ -253,12 +329,9 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
     ax.plot(sx * km, sy * km, "o", ms=13, mfc="none", mec="red", mew=2.2, label="start")
     ax.plot(gx * km, gy * km, "*", ms=17, color="gold", mec="k", label="goal")
     marks.append(np.array([[sx, sy], [gx, gy]]) * km)
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_aspect("equal")
     ax.set_xlabel("east (km)")
     ax.set_ylabel("north (km)")
-    ax.set_title(lay.title, fontsize=10)
+    ax.set_title(lay.title, fontsize=10, y=1.0)  # y: no search for top ticks
     leg = ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
     box = leg.get_window_extent(fig.canvas.get_renderer())  # type: ignore[attr-defined]
     ax_w_px, ax_h_px = lay.map_in[2] * DPI, lay.map_in[3] * DPI
