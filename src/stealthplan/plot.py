@@ -68,8 +68,8 @@ class Layout:
 
     @property
     def size_px(self) -> tuple[int, int]:
-        """PNG width and height in pixels at ``DPI``."""
-        return round(self.width_in * DPI), round(self.height_in * DPI)
+        """PNG width and height in pixels at ``DPI`` (Agg truncates)."""
+        return int(self.width_in * DPI), int(self.height_in * DPI)
 
 
 # Margins (inches) for tick labels, axis labels, the colorbar and its label, the twin axis.

@@ -1,0 +1,228 @@
+"""plot.png: a valid PNG of the declared layout whose pixels show the route, the raster layers
+as matplotlib would draw them, clabel's labels, and a legend placed off the data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.collections import PathCollection
+from matplotlib.colors import LogNorm
+from PIL import Image
+
+from stealthplan import plot
+from stealthplan.pipeline import PlanResult, plan_mission
+from stealthplan.scenario import load_scenario
+
+RADARS = """
+[[radar]]
+name = "west"
+x_m = 900.0
+y_m = 2100.0
+height_agl_m = 15.0
+detection_range_m = 500.0
+
+[[radar]]
+name = "south"
+x_m = 2000.0
+y_m = 1000.0
+height_agl_m = 15.0
+detection_range_m = 450.0
+"""
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory: pytest.TempPathFactory) -> PlanResult:
+    from conftest import BASE_SCENARIO
+
+    p = tmp_path_factory.mktemp("plot") / "scenario.toml"
+    p.write_text(BASE_SCENARIO + RADARS)
+    return plan_mission(load_scenario(p))
+
+
+def _plot(path: Path, r: PlanResult, *, spline: Any = None, grid: Any = None) -> None:
+    """As outputs.py calls it (spline sampled every cell/4, waypoints after home)."""
+    w = r.world
+    sp = r.trajectory.sample(max(w.terrain.cell_size_m / 4.0, 1.0)) if spline is None else spline
+    plot.plot_plan(path, world=w, grid_xy_m=r.grid_path.xy_m if grid is None else grid,
+                   spline_xy_m=sp, waypoints_xy_m=r.waypoints_xy_m[1:])
+
+
+def _pixels(path: Path) -> np.ndarray:
+    with Image.open(path) as im:
+        assert im.format == "PNG"
+        return np.asarray(im.convert("RGB")).astype(int)
+
+
+def _to_px(xy_m: np.ndarray, world: Any, lay: plot.Layout) -> np.ndarray:
+    """(row, col) image pixels of local points, from the declared map rectangle."""
+    left, bottom, w_in, h_in = lay.map_in
+    t = world.terrain
+    col = (left + xy_m[:, 0] / t.width_m * w_in) * plot.DPI
+    row = lay.size_px[1] - (bottom + xy_m[:, 1] / t.height_m * h_in) * plot.DPI
+    return np.column_stack([row, col])
+
+
+def _black_hits(img: np.ndarray, px: np.ndarray, *, radius: int = 2) -> float:
+    """Share of points with a near-black pixel (the spline's colour) within ``radius``."""
+    hits = 0
+    for r, c in np.round(px).astype(int):
+        win = img[max(r - radius, 0): r + radius + 1, max(c - radius, 0): c + radius + 1]
+        hits += bool((win.max(axis=2) < 60).any())
+    return hits / len(px)
+
+
+def _probe_points(xy_m: np.ndarray, n: int = 60) -> np.ndarray:
+    """n points evenly along a polyline, leaving out the ends (start/goal markers)."""
+    s = plot._cumlen(xy_m)
+    t = np.linspace(0.08, 0.92, n) * s[-1]
+    return np.column_stack([np.interp(t, s, xy_m[:, 0]), np.interp(t, s, xy_m[:, 1])])
+
+
+def test_png_has_the_declared_size(result: PlanResult, tmp_path: Path) -> None:
+    out = tmp_path / "plot.png"
+    _plot(out, result)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with Image.open(out) as im:
+        im.verify()
+    with Image.open(out) as im:
+        size = im.size
+    t = result.world.terrain
+    lay = plot.layout(t.width_m, t.height_m, title="x")
+    assert size == lay.size_px
+    # the map box keeps the terrain's aspect (square grid here) and fits in the figure
+    _, _, w_in, h_in = lay.map_in
+    assert w_in == pytest.approx(h_in * t.width_m / t.height_m)
+    assert lay.map_in[0] + w_in < lay.cbar_in[0] < lay.width_in
+
+
+def test_route_is_drawn_where_it_is(result: PlanResult, tmp_path: Path) -> None:
+    w = result.world
+    t = w.terrain
+    lay = plot.layout(t.width_m, t.height_m, title="x")
+    route = result.trajectory.sample(t.cell_size_m / 4.0)
+    # another route: along the bottom edge then up the right one
+    other = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9]]) * [t.width_m, t.height_m]
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    _plot(a, result)
+    _plot(b, result, spline=_plot_route(other), grid=other)
+    img_a, img_b = _pixels(a), _pixels(b)
+    on_a = _black_hits(img_a, _to_px(_probe_points(route), w, lay))
+    on_b = _black_hits(img_b, _to_px(_probe_points(other), w, lay))
+    assert on_a >= 0.85, on_a
+    assert on_b >= 0.85, on_b
+    # each route is absent from the other picture (up to crossings and black labels)
+    assert _black_hits(img_a, _to_px(_probe_points(other), w, lay)) <= 0.4
+    assert _black_hits(img_b, _to_px(_probe_points(route), w, lay)) <= 0.4
+
+
+def _plot_route(xy: np.ndarray) -> np.ndarray:
+    return plot._densify(xy, 5.0)
+
+
+def test_map_image_is_matplotlibs_three_layers(result: PlanResult) -> None:
+    """The pre-blended raster equals terrain, unflyable and masked-risk images drawn by
+    matplotlib with the same colormaps and alphas (the plot before this one drew those)."""
+    w = result.world
+    t, risk = w.terrain, w.risk
+    rows, cols = t.shape
+    img, norm = plot._map_image(w, (rows, cols))
+    assert norm is not None
+    fig = plt.figure(figsize=(cols / 100, rows / 100), dpi=100)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_axis_off()
+    ext = (0, cols, 0, rows)
+    ax.imshow(np.ma.masked_invalid(t.elevation_m), extent=ext, cmap="terrain", origin="upper",
+              alpha=0.55, interpolation="nearest")
+    unfly = ~w.flyable
+    ax.imshow(np.ma.masked_where(~unfly, unfly.astype(float)), extent=ext, origin="upper",
+              cmap="Greys", vmin=0, vmax=2.5, alpha=0.45, interpolation="nearest")
+    rho = np.asarray(risk.rho, dtype=float)
+    ax.imshow(np.ma.masked_less_equal(rho, norm.vmin), extent=ext, origin="upper", cmap="Reds",
+              norm=LogNorm(norm.vmin, norm.vmax), alpha=0.45, interpolation="nearest")
+    ax.set_xlim(0, cols)
+    ax.set_ylim(0, rows)
+    fig.canvas.draw()
+    ref = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)  # type: ignore[attr-defined]
+    plt.close(fig)
+    assert unfly.any() and (rho > norm.vmin).any()  # every layer shows somewhere
+    diff = np.abs(ref - img[..., :3].astype(int)).max(axis=2)
+    assert np.median(diff) <= 2
+    assert (diff > 8).mean() < 0.01
+
+
+def test_contour_labels_are_clabels(result: PlanResult) -> None:
+    """Same count and places as ax.clabel's own Texts, drawn as one glyph collection."""
+    e = result.world.terrain.elevation_m
+    placed = []
+    for ours in (True, False):
+        fig = plt.figure(figsize=(5, 5), dpi=plot.DPI)
+        ax = fig.add_axes((0.1, 0.1, 0.8, 0.8))
+        cs = ax.contour(e, levels=8, colors="0.35", linewidths=0.5)
+        if ours:
+            xy = plot._contour_labels(ax, cs, fontsize=6, fmt="%.0f", colour="0.35")
+            colls = [c for c in ax.collections if isinstance(c, PathCollection)]
+            assert len(colls) == 1 and len(colls[0].get_paths()) == len(xy)
+            assert not ax.texts
+        else:
+            xy = np.array([tx.get_position() for tx in ax.clabel(cs, fontsize=6, fmt="%.0f")])
+        placed.append(xy)
+        plt.close(fig)
+    assert len(placed[0]) > 0
+    np.testing.assert_allclose(placed[0], placed[1], atol=1e-6)
+
+
+def test_legend_goes_where_points_are_fewest() -> None:
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 1, (500, 2))
+    box, pad = (0.3, 0.2), (0.01, 0.01)
+    for code, (ax_, ay) in plot._LOCS.items():
+        # clear a region around one location's box: that location wins
+        x0, y0 = 0.01 + ax_ * (0.98 - 0.3), 0.01 + ay * (0.98 - 0.2)
+        inside = ((pts[:, 0] >= x0) & (pts[:, 0] <= x0 + 0.3)
+                  & (pts[:, 1] >= y0) & (pts[:, 1] <= y0 + 0.2))
+        got = plot._legend_loc(box, pts[~inside], pad=pad)
+        if code == 7:  # "center right" is the same box as 5 ("right"), which comes first
+            assert got == 5
+        else:
+            assert got == code
+    assert plot._legend_loc(box, np.zeros((0, 2)), pad=pad) == 1  # like "best": upper right
+
+
+def test_layout_follows_aspect_and_wraps_title() -> None:
+    wide = plot.layout(90_000.0, 30_000.0, title="t")
+    tall = plot.layout(30_000.0, 90_000.0, title="t")
+    assert wide.map_in[2] / wide.map_in[3] == pytest.approx(3.0)
+    assert tall.map_in[3] / tall.map_in[2] == pytest.approx(3.0)
+    assert tall.height_in > wide.height_in
+    long = plot.layout(30_000.0, 90_000.0, title="word " * 60)
+    assert long.title.count("\n") >= 1
+    assert long.height_in > tall.height_in
+    assert long.title.replace("\n", " ").split() == ["word"] * 60
+
+
+def test_decade_labels() -> None:
+    assert [plot._decade(v) for v in (1e-3, 1.0, 10.0, 1e7, 2.5)] == [
+        "10\u207b\u00b3", "10\u2070", "10\u00b9", "10\u2077", "2.5"]
+
+
+def test_without_radars_or_spline(result: PlanResult, tmp_path: Path, write_scenario,
+                                  base_scenario: str) -> None:
+    r = plan_mission(load_scenario(write_scenario(base_scenario)))
+    out = tmp_path / "plain.png"
+    plot.plot_plan(out, world=r.world, grid_xy_m=r.grid_path.xy_m)
+    t = r.world.terrain
+    lay = plot.layout(t.width_m, t.height_m, title="x")
+    img = _pixels(out)
+    assert img.shape[:2] == (lay.size_px[1], lay.size_px[0])
+    # the dashed grid path (royal blue) shows along the grid route
+    px = np.round(_to_px(_probe_points(r.grid_path.xy_m), r.world, lay)).astype(int)
+    blue = [(img[max(rr - 2, 0): rr + 3, max(cc - 2, 0): cc + 3]
+             - np.array([65, 105, 225])).__abs__().max(axis=2).min() < 40 for rr, cc in px]
+    assert np.mean(blue) >= 0.5  # dashes: about 3/4 of the length is drawn
