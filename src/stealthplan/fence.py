@@ -355,6 +355,98 @@ def _fill_holes(region: BoolArray) -> BoolArray:
     return ~reach
 
 
+@njit(cache=True, nogil=True)
+def _runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray]:
+    """Row, first and past-last column of every horizontal run of True cells, row-major."""
+    nr, nc = mask.shape
+    n = 0
+    for i in range(nr):
+        prev = False
+        for j in range(nc):
+            v = mask[i, j]
+            if v and not prev:
+                n += 1
+            prev = v
+    row = np.empty(n, dtype=np.intp)
+    start = np.empty(n, dtype=np.intp)
+    stop = np.empty(n, dtype=np.intp)
+    n = 0
+    for i in range(nr):
+        prev = False
+        for j in range(nc):
+            v = mask[i, j]
+            if v and not prev:
+                row[n] = i
+                start[n] = j
+            elif prev and not v:
+                stop[n] = j
+                n += 1
+            prev = v
+        if prev:
+            stop[n] = nc
+            n += 1
+    return row, start, stop
+
+
+@njit(cache=True, nogil=True)
+def _root(parent: IntArray, x: int) -> int:
+    while parent[x] != x:
+        parent[x] = parent[parent[x]]  # path halving
+        x = parent[x]
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _run_components(row: IntArray, start: IntArray,
+                    stop: IntArray) -> tuple[IntArray, int]:
+    """8-connected component of each run (0..n-1, numbered in order of the component's first
+    run, i.e. of its first cell row-major, as ``ndimage.label`` numbers them) and n."""
+    n = row.shape[0]
+    parent = np.arange(n)
+    k = 0
+    r = 0
+    while r < n:
+        i = row[r]
+        first = r
+        while k < first and row[k] < i - 1:  # the previous row's runs are [k, first)
+            k += 1
+        while r < n and row[r] == i:
+            s, e = start[r], stop[r]
+            while k < first and stop[k] < s:  # ends left of the diagonal contact
+                k += 1
+            kk = k
+            while kk < first and start[kk] <= e:
+                a, b = _root(parent, r), _root(parent, kk)
+                if a < b:
+                    parent[b] = a
+                elif b < a:
+                    parent[a] = b
+                kk += 1
+            if kk > k:  # the last one touched may touch the next run too
+                k = kk - 1
+            r += 1
+        k = first
+    comp = np.empty(n, dtype=np.intp)
+    m = 0
+    for q in range(n):
+        rt = _root(parent, q)  # the smallest run of the component: union keeps the least
+        if rt == q:
+            comp[q] = m
+            m += 1
+        else:
+            comp[q] = comp[rt]
+    return comp, m
+
+
+@njit(cache=True, nogil=True)
+def _paint(row: IntArray, start: IntArray, stop: IntArray, h: int,
+           w: int) -> BoolArray:
+    out = np.zeros((h, w), dtype=np.bool_)
+    for r in range(row.shape[0]):
+        out[row[r], start[r]:stop[r]] = True
+    return out
+
+
 # ------------------------------------------------------------------------ public geometry
 
 
@@ -548,15 +640,27 @@ class _Region:
     lo: FloatArray  # (B, 2) m: their south-west corners
 
 
+def _region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray]]:
+    """(first row, first column, cells) of each 8-connected region in its bounding box, in
+    ``ndimage.label`` order: ``labels[box] == lab`` for ``find_objects``' boxes."""
+    row, start, stop = _runs(np.ascontiguousarray(mask, dtype=bool))
+    comp, n = _run_components(row, start, stop)
+    order = np.argsort(comp, kind="stable")  # row-major within each region
+    bounds = np.searchsorted(comp[order], np.arange(n + 1))
+    out: list[tuple[int, int, BoolArray]] = []
+    for m in range(n):
+        sel = order[bounds[m]:bounds[m + 1]]
+        rr, s, e = row[sel], start[sel], stop[sel]
+        r0, c0 = int(rr[0]), int(s.min())
+        out.append((r0, c0, _paint(rr - r0, s - c0, e - c0, int(rr[-1]) - r0 + 1,
+                                   int(e.max()) - c0)))
+    return out
+
+
 def _regions(mask: BoolArray, cs: float) -> list[_Region]:
     n_rows = mask.shape[0]
-    labels, _ = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
     out: list[_Region] = []
-    for lab, box in enumerate(ndimage.find_objects(labels), start=1):
-        if box is None:
-            continue
-        region = np.ascontiguousarray(labels[box] == lab)
-        r0, c0 = box[0].start, box[1].start
+    for r0, c0, region in _region_masks(mask):
         er, ec = _edge_cells(region)
         ring = np.ascontiguousarray(_outer_ring(region, r0, c0, n_rows, cs), dtype=np.float64)
         lo = np.ascontiguousarray(_cell_lo(er + r0, ec + c0, n_rows, cs))
