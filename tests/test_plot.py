@@ -3,6 +3,7 @@ as matplotlib would draw them, clabel's labels, and a legend placed off the data
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +17,9 @@ from matplotlib.collections import PathCollection
 from matplotlib.colors import LogNorm
 from PIL import Image
 
+from conftest import BASE_SCENARIO
 from stealthplan import plot
-from stealthplan.pipeline import PlanResult, plan_mission
+from stealthplan.pipeline import prepare, run_search
 from stealthplan.scenario import load_scenario
 
 RADARS = """
@@ -37,21 +39,39 @@ detection_range_m = 450.0
 """
 
 
+@dataclass(frozen=True)
+class Case:
+    """plot_plan's inputs: a prepared world, its A* path, a smooth route near it (standing in
+    for the B-spline: the plot only draws it) and waypoints along that route."""
+
+    world: Any
+    grid_xy_m: np.ndarray
+    spline_xy_m: np.ndarray
+    waypoints_xy_m: np.ndarray
+
+
+def _case(text: str, path: Path) -> Case:
+    path.write_text(text)
+    world = prepare(load_scenario(path))
+    grid = run_search(world).xy_m
+    dense = plot._densify(grid, world.terrain.cell_size_m / 4.0)  # as outputs.py samples
+    k = 8  # a moving average over two cells, ends kept
+    kernel = np.ones(k) / k
+    smooth = np.column_stack([np.convolve(np.pad(dense[:, i], k // 2, mode="edge"), kernel,
+                                          mode="same")[k // 2: -(k // 2)] for i in (0, 1)])
+    smooth[0], smooth[-1] = dense[0], dense[-1]
+    return Case(world, grid, smooth, smooth[::40][1:])
+
+
 @pytest.fixture(scope="module")
-def result(tmp_path_factory: pytest.TempPathFactory) -> PlanResult:
-    from conftest import BASE_SCENARIO
-
-    p = tmp_path_factory.mktemp("plot") / "scenario.toml"
-    p.write_text(BASE_SCENARIO + RADARS)
-    return plan_mission(load_scenario(p))
+def case(tmp_path_factory: pytest.TempPathFactory) -> Case:
+    return _case(BASE_SCENARIO + RADARS, tmp_path_factory.mktemp("plot") / "scenario.toml")
 
 
-def _plot(path: Path, r: PlanResult, *, spline: Any = None, grid: Any = None) -> None:
-    """As outputs.py calls it (spline sampled every cell/4, waypoints after home)."""
-    w = r.world
-    sp = r.trajectory.sample(max(w.terrain.cell_size_m / 4.0, 1.0)) if spline is None else spline
-    plot.plot_plan(path, world=w, grid_xy_m=r.grid_path.xy_m if grid is None else grid,
-                   spline_xy_m=sp, waypoints_xy_m=r.waypoints_xy_m[1:])
+def _plot(path: Path, c: Case, *, spline: Any = None, grid: Any = None) -> None:
+    plot.plot_plan(path, world=c.world, grid_xy_m=c.grid_xy_m if grid is None else grid,
+                   spline_xy_m=c.spline_xy_m if spline is None else spline,
+                   waypoints_xy_m=c.waypoints_xy_m)
 
 
 def _pixels(path: Path) -> np.ndarray:
@@ -85,15 +105,15 @@ def _probe_points(xy_m: np.ndarray, n: int = 60) -> np.ndarray:
     return np.column_stack([np.interp(t, s, xy_m[:, 0]), np.interp(t, s, xy_m[:, 1])])
 
 
-def test_png_has_the_declared_size(result: PlanResult, tmp_path: Path) -> None:
+def test_png_has_the_declared_size(case: Case, tmp_path: Path) -> None:
     out = tmp_path / "plot.png"
-    _plot(out, result)
+    _plot(out, case)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with Image.open(out) as im:
         im.verify()
     with Image.open(out) as im:
         size = im.size
-    t = result.world.terrain
+    t = case.world.terrain
     lay = plot.layout(t.width_m, t.height_m, title="x")
     assert size == lay.size_px
     # the map box keeps the terrain's aspect (square grid here) and fits in the figure
@@ -102,16 +122,16 @@ def test_png_has_the_declared_size(result: PlanResult, tmp_path: Path) -> None:
     assert lay.map_in[0] + w_in < lay.cbar_in[0] < lay.width_in
 
 
-def test_route_is_drawn_where_it_is(result: PlanResult, tmp_path: Path) -> None:
-    w = result.world
+def test_route_is_drawn_where_it_is(case: Case, tmp_path: Path) -> None:
+    w = case.world
     t = w.terrain
     lay = plot.layout(t.width_m, t.height_m, title="x")
-    route = result.trajectory.sample(t.cell_size_m / 4.0)
+    route = case.spline_xy_m
     # another route: along the bottom edge then up the right one
     other = np.array([[0.1, 0.1], [0.9, 0.1], [0.9, 0.9]]) * [t.width_m, t.height_m]
     a, b = tmp_path / "a.png", tmp_path / "b.png"
-    _plot(a, result)
-    _plot(b, result, spline=_plot_route(other), grid=other)
+    _plot(a, case)
+    _plot(b, case, spline=plot._densify(other, 5.0), grid=other)
     img_a, img_b = _pixels(a), _pixels(b)
     on_a = _black_hits(img_a, _to_px(_probe_points(route), w, lay))
     on_b = _black_hits(img_b, _to_px(_probe_points(other), w, lay))
@@ -122,14 +142,10 @@ def test_route_is_drawn_where_it_is(result: PlanResult, tmp_path: Path) -> None:
     assert _black_hits(img_b, _to_px(_probe_points(route), w, lay)) <= 0.4
 
 
-def _plot_route(xy: np.ndarray) -> np.ndarray:
-    return plot._densify(xy, 5.0)
-
-
-def test_map_image_is_matplotlibs_three_layers(result: PlanResult) -> None:
+def test_map_image_is_matplotlibs_three_layers(case: Case) -> None:
     """The pre-blended raster equals terrain, unflyable and masked-risk images drawn by
     matplotlib with the same colormaps and alphas (the plot before this one drew those)."""
-    w = result.world
+    w = case.world
     t, risk = w.terrain, w.risk
     rows, cols = t.shape
     img, norm = plot._map_image(w, (rows, cols))
@@ -157,9 +173,9 @@ def test_map_image_is_matplotlibs_three_layers(result: PlanResult) -> None:
     assert (diff > 8).mean() < 0.01
 
 
-def test_contour_labels_are_clabels(result: PlanResult) -> None:
+def test_contour_labels_are_clabels(case: Case) -> None:
     """Same count and places as ax.clabel's own Texts, drawn as one glyph collection."""
-    e = result.world.terrain.elevation_m
+    e = case.world.terrain.elevation_m
     placed = []
     for ours in (True, False):
         fig = plt.figure(figsize=(5, 5), dpi=plot.DPI)
@@ -212,17 +228,16 @@ def test_decade_labels() -> None:
         "10\u207b\u00b3", "10\u2070", "10\u00b9", "10\u2077", "2.5"]
 
 
-def test_without_radars_or_spline(result: PlanResult, tmp_path: Path, write_scenario,
-                                  base_scenario: str) -> None:
-    r = plan_mission(load_scenario(write_scenario(base_scenario)))
+def test_without_radars_or_spline(tmp_path: Path) -> None:
+    c = _case(BASE_SCENARIO, tmp_path / "plain.toml")
     out = tmp_path / "plain.png"
-    plot.plot_plan(out, world=r.world, grid_xy_m=r.grid_path.xy_m)
-    t = r.world.terrain
+    plot.plot_plan(out, world=c.world, grid_xy_m=c.grid_xy_m)
+    t = c.world.terrain
     lay = plot.layout(t.width_m, t.height_m, title="x")
     img = _pixels(out)
     assert img.shape[:2] == (lay.size_px[1], lay.size_px[0])
     # the dashed grid path (royal blue) shows along the grid route
-    px = np.round(_to_px(_probe_points(r.grid_path.xy_m), r.world, lay)).astype(int)
-    blue = [(img[max(rr - 2, 0): rr + 3, max(cc - 2, 0): cc + 3]
-             - np.array([65, 105, 225])).__abs__().max(axis=2).min() < 40 for rr, cc in px]
+    px = np.round(_to_px(_probe_points(c.grid_xy_m), c.world, lay)).astype(int)
+    blue = [np.abs(img[max(r - 2, 0): r + 3, max(k - 2, 0): k + 3] - (65, 105, 225))
+            .max(axis=2).min() < 40 for r, k in px]
     assert np.mean(blue) >= 0.5  # dashes: about 3/4 of the length is drawn
