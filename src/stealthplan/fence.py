@@ -201,6 +201,23 @@ def _far_outside(poly: FloatArray, pts: FloatArray,
     return idx
 
 
+@njit(cache=True, nogil=True)
+def _near_edges(poly: FloatArray, pts: FloatArray, margin: float) -> BoolArray:
+    """Edges within ``margin`` of each point's nearest-edge distance, for any point: the
+    only ones that can hold a point's minimum when distances carry rounding << margin."""
+    n = poly.shape[0]
+    d = np.empty(n)
+    out = np.zeros(n, dtype=np.bool_)
+    for p in range(pts.shape[0]):
+        for k in range(n):
+            d[k] = _seg_dist(poly, k, pts[p, 0], pts[p, 1])
+        lim = d.min() + margin
+        for k in range(n):
+            if d[k] <= lim:
+                out[k] = True
+    return out
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _cross1(ox: float, oy: float, ax: float, ay: float, bx: float,
             by: float) -> float:
@@ -299,34 +316,29 @@ def _edges_hit_cells(poly: FloatArray, lo: FloatArray,
     return False
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _is_edge(region: BoolArray, i: int, j: int) -> bool:
-    nr, nc = region.shape
-    return region[i, j] and (i == 0 or j == 0 or i == nr - 1 or j == nc - 1
-                             or not region[i - 1, j] or not region[i + 1, j]
-                             or not region[i, j - 1] or not region[i, j + 1])
-
-
 @njit(cache=True, nogil=True)
-def _edge_cells(region: BoolArray) -> tuple[IntArray, IntArray]:
+def _edge_cells(region: BoolArray, row: IntArray, start: IntArray,
+                stop: IntArray) -> tuple[IntArray, IntArray]:
     """Rows, columns (row-major) of the region's cells with a 4-neighbour outside it or past
-    the array's edge: ``np.nonzero(region & ~binary_erosion(region, border_value=0))``."""
-    nr, nc = region.shape
+    the array's edge, ``np.nonzero(region & ~binary_erosion(region, border_value=0))``, from
+    the region's maximal runs (row-major) in the same array: a run's two ends, and the cells
+    between them with a gap above or below."""
+    h = region.shape[0]
+    total = 0
+    for r in range(row.shape[0]):
+        total += stop[r] - start[r]
+    rows = np.empty(total, dtype=np.intp)
+    cols = np.empty(total, dtype=np.intp)
     cnt = 0
-    for i in range(nr):
-        for j in range(nc):
-            if _is_edge(region, i, j):
-                cnt += 1
-    rows = np.empty(cnt, dtype=np.intp)
-    cols = np.empty(cnt, dtype=np.intp)
-    cnt = 0
-    for i in range(nr):
-        for j in range(nc):
-            if _is_edge(region, i, j):
+    for r in range(row.shape[0]):
+        i, s, e = row[r], start[r], stop[r]
+        whole = i == 0 or i == h - 1
+        for j in range(s, e):
+            if whole or j == s or j == e - 1 or not (region[i - 1, j] and region[i + 1, j]):
                 rows[cnt] = i
                 cols[cnt] = j
                 cnt += 1
-    return rows, cols
+    return rows[:cnt].copy(), cols[:cnt].copy()
 
 
 @njit(cache=True, nogil=True)
@@ -614,21 +626,38 @@ def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -
 
 def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
     """Largest distance (m) of the points outside ``poly`` from its boundary (0 if none)."""
-    # A compiled pass picks the points within rounding of the maximum; the vectorised
-    # formula below then runs on those few, so the result is the one it gives on all.
+    # A compiled pass picks the points within rounding of the maximum (and, for those, the
+    # edges within rounding of their nearest); the vectorised formula below then runs on
+    # those few, so the result is the one it gives on all points and edges. The rounding of
+    # either form is ~1e-16 of the distance, the margin 1e-9 of the coordinates.
     q = np.ascontiguousarray(poly, dtype=np.float64)
-    idx = _far_outside(q, pts, float(np.abs(poly).max()))
+    scale = float(np.abs(poly).max())
+    idx = _far_outside(q, pts, scale)
     if len(idx) == 0:
         return 0.0
     out = pts[idx]
+    top = float(_boundary_distances(q, out).max())
+    edges = np.flatnonzero(_near_edges(q, out, 1e-9 * (1.0 + top + scale)))
     a = poly
     ab = np.roll(poly, -1, axis=0) - a
     best = np.full(len(out), np.inf)
-    for k in range(len(a)):
+    for k in edges:
         L2 = float(ab[k] @ ab[k])
         t = np.clip((out - a[k]) @ ab[k] / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(out))
         best = np.minimum(best, np.hypot(*(out - a[k] - t[:, None] * ab[k]).T))
     return float(best.max())
+
+
+@njit(cache=True, nogil=True)
+def _boundary_distances(poly: FloatArray, pts: FloatArray) -> FloatArray:
+    """Distance (m) of each point to the closed polyline ``poly``."""
+    out = np.empty(pts.shape[0])
+    for p in range(pts.shape[0]):
+        best = np.inf
+        for k in range(poly.shape[0]):
+            best = min(best, _seg_dist(poly, k, pts[p, 0], pts[p, 1]))
+        out[p] = best
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -640,28 +669,28 @@ class _Region:
     lo: FloatArray  # (B, 2) m: their south-west corners
 
 
-def _region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray]]:
-    """(first row, first column, cells) of each 8-connected region in its bounding box, in
-    ``ndimage.label`` order: ``labels[box] == lab`` for ``find_objects``' boxes."""
+def _region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray, IntArray, IntArray]]:
+    """(first row, first column, cells, boundary cells' rows, columns) of each 8-connected
+    region in its bounding box, in ``ndimage.label`` order: ``labels[box] == lab`` for the
+    boxes of ``find_objects``; boundary cells as ``_edge_cells`` (box coordinates)."""
     row, start, stop = _runs(np.ascontiguousarray(mask, dtype=bool))
     comp, n = _run_components(row, start, stop)
     order = np.argsort(comp, kind="stable")  # row-major within each region
     bounds = np.searchsorted(comp[order], np.arange(n + 1))
-    out: list[tuple[int, int, BoolArray]] = []
+    out: list[tuple[int, int, BoolArray, IntArray, IntArray]] = []
     for m in range(n):
         sel = order[bounds[m]:bounds[m + 1]]
-        rr, s, e = row[sel], start[sel], stop[sel]
-        r0, c0 = int(rr[0]), int(s.min())
-        out.append((r0, c0, _paint(rr - r0, s - c0, e - c0, int(rr[-1]) - r0 + 1,
-                                   int(e.max()) - c0)))
+        r0, c0 = int(row[sel[0]]), int(start[sel].min())
+        rr, s, e = row[sel] - r0, start[sel] - c0, stop[sel] - c0
+        region = _paint(rr, s, e, int(rr[-1]) + 1, int(e.max()))
+        out.append((r0, c0, region, *_edge_cells(region, rr, s, e)))
     return out
 
 
 def _regions(mask: BoolArray, cs: float) -> list[_Region]:
     n_rows = mask.shape[0]
     out: list[_Region] = []
-    for r0, c0, region in _region_masks(mask):
-        er, ec = _edge_cells(region)
+    for r0, c0, region, er, ec in _region_masks(mask):
         ring = np.ascontiguousarray(_outer_ring(region, r0, c0, n_rows, cs), dtype=np.float64)
         lo = np.ascontiguousarray(_cell_lo(er + r0, ec + c0, n_rows, cs))
         out.append(_Region(ring=ring, corners=_cell_corners(lo, cs), lo=lo))
