@@ -48,6 +48,10 @@ BLENDING = np.array(
 
 DEGREE = 3
 
+#: The fairing lowers the path cost where radar risk adds more than this share to it per
+#: metre (lambda * rho > EXPOSED_SHARE); elsewhere the string-pulled polyline is kept.
+EXPOSED_SHARE = 0.01
+
 
 @dataclass(frozen=True)
 class FlightLimits:
@@ -380,10 +384,10 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
 
 
 def _cell_violations(
-    x: FloatArray, y: FloatArray, half_m: float, *, terrain: Terrain, risk: RiskField,
-    passable: BoolArray, limits: FlightLimits,
+    x: FloatArray, y: FloatArray, ok: BoolArray, br: npt.NDArray[np.intp],
+    bc: npt.NDArray[np.intp], *, terrain: Terrain, risk: RiskField, limits: FlightLimits,
 ) -> list[Violation]:
-    ok, br, bc = _box_cells_ok(passable, terrain, x, y, half_m)
+    """One violation per run of failing points (``ok``, ``br``, ``bc`` from _box_cells_ok)."""
     out: list[Violation] = []
     rows, cols = terrain.shape
     ceiling = limits.threshold_m - limits.clearance_m
@@ -407,6 +411,38 @@ def _cell_violations(
             out.append(Violation("impassable", float(x[i]), float(y[i]), math.nan, math.nan,
                                  "enters an impassable cell"))
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class _SampleChecks:
+    """check_flyable's dense samples of a trajectory and their per-sample verdicts."""
+
+    u: FloatArray
+    pts: FloatArray
+    cells_ok: BoolArray
+    bad_row: npt.NDArray[np.intp]
+    bad_col: npt.NDArray[np.intp]
+    kappa: FloatArray | None  # |curvature| (1/m), when turns are checked
+
+    def faults(self, r_min_m: float) -> BoolArray:
+        """Per sample: a cell fault, or a turn tighter than ``r_min_m``."""
+        bad = ~self.cells_ok
+        if self.kappa is not None:
+            bad = bad | (self.kappa * r_min_m > 1.0)
+        return bad
+
+
+def _sample_checks(
+    path: Trajectory, *, terrain: Terrain, passable: BoolArray, step_m: float,
+    margin_m: float, check_turn: bool,
+) -> _SampleChecks:
+    u = path.sample_params(step_m)
+    pts = path.evaluate(u)
+    gap = float(np.max(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
+    ok, br, bc = _box_cells_ok(passable, terrain, pts[:, 0], pts[:, 1],
+                               max(0.5 * gap, margin_m) + 1e-6)
+    kappa = np.abs(path.curvature(u)) if check_turn else None
+    return _SampleChecks(u, pts, ok, br, bc, kappa)
 
 
 def default_step_m(terrain: Terrain, limits: FlightLimits) -> float:
@@ -440,13 +476,13 @@ def check_flyable(
     out: list[Violation] = []
     r_min = limits.min_turn_radius_m * radius_margin
     if isinstance(path, Trajectory):
-        u = path.sample_params(step)
-        pts = path.evaluate(u)
-        gap = float(np.max(np.hypot(*np.diff(pts, axis=0).T))) if len(pts) > 1 else 0.0
-        out += _cell_violations(pts[:, 0], pts[:, 1], max(0.5 * gap, margin_m) + 1e-6,
-                                terrain=terrain, risk=risk, passable=passable, limits=limits)
-        if check_turn is None or check_turn:
-            kappa = np.abs(path.curvature(u))
+        sc = _sample_checks(path, terrain=terrain, passable=passable, step_m=step,
+                            margin_m=margin_m, check_turn=check_turn is None or check_turn)
+        pts = sc.pts
+        out += _cell_violations(pts[:, 0], pts[:, 1], sc.cells_ok, sc.bad_row, sc.bad_col,
+                                terrain=terrain, risk=risk, limits=limits)
+        if sc.kappa is not None:
+            kappa = sc.kappa
             bad = kappa * r_min > 1.0
             for a, b in _runs(bad):
                 i = a + int(np.argmax(kappa[a:b]))
@@ -456,8 +492,10 @@ def check_flyable(
         return out
     poly = np.asarray(path, dtype=np.float64).reshape(-1, 2)
     dense = densify(poly, step)
-    out += _cell_violations(dense[:, 0], dense[:, 1], max(0.5 * step, margin_m) + 1e-6,
-                            terrain=terrain, risk=risk, passable=passable, limits=limits)
+    ok, br, bc = _box_cells_ok(passable, terrain, dense[:, 0], dense[:, 1],
+                               max(0.5 * step, margin_m) + 1e-6)
+    out += _cell_violations(dense[:, 0], dense[:, 1], ok, br, bc, terrain=terrain, risk=risk,
+                            limits=limits)
     if check_turn and len(poly) >= 3:
         rad = circumradius(poly)
         for a, b in _runs(rad < r_min):
@@ -886,30 +924,53 @@ def _edt(mask: BoolArray, background: bool) -> FloatArray:
     for ``mask != background``, in O(cells)."""
     rows, cols = mask.shape
     n = max(rows, cols)
-    f = np.empty(n)
     d = np.empty(n)
     v = np.empty(n, dtype=np.int64)
     z = np.empty(n + 1)
     sq = np.empty((rows, cols))
-    for c in range(cols):
+    # columns a block at a time, read and written row by row (a strided column walk over a
+    # large grid misses the cache on every cell)
+    blk = 16
+    fb = np.empty((blk, rows))
+    for c0 in range(0, cols, blk):
+        nb = min(blk, cols - c0)
         for r in range(rows):
-            f[r] = 0.0 if mask[r, c] == background else np.inf
-        _edt_1d(f[:rows], d[:rows], v, z)
+            for j in range(nb):
+                fb[j, r] = 0.0 if mask[r, c0 + j] == background else np.inf
+        for j in range(nb):
+            _edt_1d(fb[j], d[:rows], v, z)
+            fb[j, :] = d[:rows]
         for r in range(rows):
-            sq[r, c] = d[r]
+            for j in range(nb):
+                sq[r, c0 + j] = fb[j, r]
     out = np.empty((rows, cols))
     for r in range(rows):
-        for c in range(cols):
-            f[c] = sq[r, c]
-        _edt_1d(f[:cols], d[:cols], v, z)
+        _edt_1d(sq[r], d[:cols], v, z)
         for c in range(cols):
             out[r, c] = math.sqrt(d[c])
     return out
 
 
+@njit(cache=True, nogil=True)
+def _signed(fine: BoolArray, d_free: FloatArray, d_obst: FloatArray, h: float) -> FloatArray:
+    """The clearance field from the two transforms, in place of ``d_free`` (m)."""
+    rows, cols = fine.shape
+    for r in range(rows):
+        for c in range(cols):
+            if fine[r, c]:
+                d_free[r, c] = (d_free[r, c] - 0.5) * h
+            else:
+                d_free[r, c] = -(d_obst[r, c] - 0.5) * h
+    return d_free
+
+
+#: Sub-cells a clearance field may hold (it is refined k x k, k <= 4, within this).
+_SUBCELLS = 3_000_000
+
+
 def _clearance_field(
     passable: BoolArray, cell: float, xy_m: FloatArray, buffer_m: float,
-    max_subcells: int = 3_000_000,
+    max_subcells: int = _SUBCELLS,
 ) -> _Grid:
     """Signed distance (m) to the impassable cells around a polyline's bounding box.
 
@@ -936,7 +997,7 @@ def _clearance_field(
     k = 4
     while k > 1 and win.size * k * k > max_subcells:
         k -= 1
-    fine = np.repeat(np.repeat(win, k, axis=0), k, axis=1)
+    fine = np.repeat(np.repeat(win, k, axis=0), k, axis=1) if k > 1 else win
     if fine.all() or not fine.any():  # no feature to measure from: scipy's conventions
         d_free = distance_transform_edt(fine)
         d_obst = distance_transform_edt(~fine)
@@ -947,31 +1008,35 @@ def _clearance_field(
             d_obst = _edt(fine, True)
             d_free = f_free.result()
     h = cell / k
-    sdf: FloatArray = np.where(fine, d_free - 0.5, -(d_obst - 0.5)) * h
-    return _Grid(sdf, h, c0 * cell, (rows - r0) * cell)
+    return _Grid(_signed(fine, d_free, d_obst, h), h, c0 * cell, (rows - r0) * cell)
 
 
 @dataclass
 class _Fairing:
-    """Objective of the control-point optimisation (all terms dimensionless)."""
+    """Objective of the control-point optimisation (all terms dimensionless).
+
+    Only the control points ``free`` move; the design matrices hold the samples of the spans
+    they influence, and ``sdf`` the clearance field of each run of those samples."""
 
     b0: sparse.csr_matrix
     b1: sparse.csr_matrix
     b2: sparse.csr_matrix
     du: FloatArray
     p0: FloatArray
-    sdf: _Grid
+    free: npt.NDArray[np.intp]
+    sdf: list[tuple[int, int, _Grid]]
     rho: _Grid
     kappa_t: float
     margin_m: float
     spacing_m: float
     risk_weight: float
     length_ref_m: float
+    per_span: int
     w_con: float = 1.0
 
     def __call__(self, z: FloatArray) -> tuple[float, FloatArray]:
         p = self.p0.copy()
-        p[1:-1] = z.reshape(-1, 2)
+        p[self.free] = z.reshape(-1, 2)
         b0, b1, b2 = self.b0, self.b1, self.b2
         n = b0.shape[0]
         x = np.zeros((n, 2))
@@ -985,14 +1050,17 @@ class _Fairing:
         sp3 = sp**3
         sp5 = sp**5
         w = self.du
-        ns = len(w) / max(1, p.shape[0] - 3)  # samples per span, to make sums per span
         # Path cost (length + lambda * exposure), the search's objective, relative to L0;
         # turn radius: squared hinge on |kappa| above the target; parametric speed kept away
         # from zero (cusps have unbounded curvature); clearance from impassable cells.
         rho, rdx, rdy = self.rho(x[:, 0], x[:, 1])
-        sd, sdx, sdy = self.sdf(x[:, 0], x[:, 1])
+        sd = np.empty(n)
+        sdx = np.empty(n)
+        sdy = np.empty(n)
+        for r0, r1, grid in self.sdf:
+            sd[r0:r1], sdx[r0:r1], sdy[r0:r1] = grid(x[r0:r1, 0], x[r0:r1, 1])
         lam = self.risk_weight
-        wc = self.w_con / ns
+        wc = self.w_con / self.per_span  # sums per span
         vmin = 0.3 * self.spacing_m
         gx = np.empty((n, 2))
         gv = np.empty((n, 2))
@@ -1019,7 +1087,7 @@ class _Fairing:
         gp[:-2] += gd
         gp[1:-1] -= 2.0 * gd
         gp[2:] += gd
-        return f, np.asarray(gp[1:-1]).ravel()
+        return f, np.asarray(gp[self.free]).ravel()
 
 
 @njit(cache=True, nogil=True)
@@ -1178,30 +1246,88 @@ def _design_matrices(
     return mats[0], mats[1], mats[2], np.concatenate(dus)
 
 
+def _fault_windows(
+    u_bad: FloatArray, n_ctrl: int, half: int
+) -> list[tuple[int, int]]:
+    """Runs [a, b] of interior control points within ``half`` of the spans holding the
+    parameters ``u_bad``; runs whose spans would touch are merged."""
+    span = np.clip(np.floor(u_bad).astype(np.intp) + DEGREE, DEGREE, n_ctrl - 1)
+    out: list[tuple[int, int]] = []
+    for s in np.unique(span).tolist():
+        a = max(1, s - DEGREE - half)
+        b = min(n_ctrl - 2, s + half)
+        if out and a <= out[-1][1] + DEGREE + 1:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
 def _fair(
-    ctrl0: FloatArray, *, sdf: _Grid, rho: _Grid, kappa_t: float, margin_m: float,
-    spacing_m: float, risk_weight: float, accept: object, rounds: int = 6,
+    ctrl0: FloatArray, *, field: Callable[[FloatArray], _Grid], rho: _Grid, kappa_t: float,
+    margin_m: float, spacing_m: float, risk_weight: float,
+    faults: Callable[[FloatArray], tuple[FloatArray, FloatArray]] | None,
+    exposed: FloatArray, half: int,
+    rounds: int = 6, per_span: int = 8, ftol: float = 1e-7, w_start: float = 1.0,
+    maxiter: int = 400, give_up_stuck: bool = False,
 ) -> tuple[FloatArray, bool]:
-    """Optimise interior control points with rising constraint weights until ``accept``."""
-    assert callable(accept)
+    """Optimise the control points around the faults (``faults(p)``: parameters u of the
+    failing samples) with rising constraint weights and widening windows until none is left;
+    the first round also takes the stretches ``exposed`` (parameters u) to lower their cost.
+    Without ``faults``, one round over all interior points (a coarse level: never "done").
+
+    Control points away from every fault and exposure keep their place, so the work follows
+    the number of problem spots, not the length of the route. ``field(box)`` is the
+    clearance field for a window whose control points span ``box``; ``faults`` also gives
+    the points of cell faults, and with ``give_up_stuck`` a cell fault still in place after a
+    round at a raised weight ends the attempt (the curve is caught across an obstacle)."""
     n = ctrl0.shape[0]
-    knots = clamped_knots(n)
-    b0, b1, b2, du = _design_matrices(knots, n, 8)
-    length0 = float(np.sum(np.hypot(*np.diff(ctrl0, axis=0).T)))
-    obj = _Fairing(b0, b1, b2, du, ctrl0.copy(), sdf, rho, kappa_t, margin_m, spacing_m,
-                   risk_weight, max(length0, 1.0))
-    z = ctrl0[1:-1].ravel().copy()
-    if accept(ctrl0):
-        return ctrl0, True
-    w = 1.0
-    for _ in range(rounds):
-        obj.w_con = w
-        z = _lbfgs(obj, z, maxiter=400, first_step=0.05 * spacing_m)
-        p = ctrl0.copy()
-        p[1:-1] = z.reshape(-1, 2)
-        if accept(p):
+    p = ctrl0.copy()
+    if faults is None:
+        u_bad = np.arange(n - DEGREE, dtype=np.float64)
+        rounds = 1
+    else:
+        u_bad, cells = faults(p)
+        if u_bad.size == 0 and exposed.size == 0:
             return p, True
+        u_bad = np.concatenate([u_bad, exposed])
+    b0, b1, b2, du = _design_matrices(clamped_knots(n), n, per_span)
+    length0 = float(np.sum(np.hypot(*np.diff(ctrl0, axis=0).T)))
+    w = w_start
+    for _ in range(rounds):
+        windows = _fault_windows(u_bad, n, half)
+        free = np.concatenate([np.arange(a, b + 1) for a, b in windows])
+        rows: list[npt.NDArray[np.intp]] = []
+        sdf: list[tuple[int, int, _Grid]] = []
+        r = 0
+        for a, b in windows:
+            # span s (knots s..s+1) is moved by control points s-3..s: the samples of
+            # spans a..b+3 (the clamped ends included) are those the window changes
+            lo = (max(a, DEGREE) - DEGREE) * per_span
+            hi = (min(b + DEGREE, n - 1) - DEGREE + 1) * per_span
+            rows.append(np.arange(lo, hi))
+            # B-spline samples stay in their control points' convex hull: the box of the
+            # window's points (plus how far they may move) bounds where the field is read
+            sdf.append((r, r + hi - lo, field(p[max(a - DEGREE, 0): min(b + DEGREE + 1, n)])))
+            r += hi - lo
+        idx = np.concatenate(rows)
+        obj = _Fairing(b0[idx], b1[idx], b2[idx], du[idx], p.copy(), free, sdf, rho, kappa_t,
+                       margin_m, spacing_m, risk_weight, max(length0, 1.0), per_span, w)
+        z = _lbfgs(obj, p[free].ravel().copy(), maxiter=maxiter, first_step=0.05 * spacing_m,
+                   ftol=ftol)
+        p[free] = z.reshape(-1, 2)
+        if faults is None:
+            return p, False
+        prev = cells
+        u_bad, cells = faults(p)
+        if u_bad.size == 0:
+            return p, True
+        if give_up_stuck and w > w_start and cells.size and prev.size and np.any(
+                np.min(np.hypot(cells[:, None, 0] - prev[None, :, 0],
+                                cells[:, None, 1] - prev[None, :, 1]), axis=1) < spacing_m):
+            return p, False
         w *= 10.0
+        half = int(math.ceil(1.5 * half))
     return p, False
 
 
@@ -1295,7 +1421,6 @@ def fit_spline(
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
     pad = 2
-    sdf = _clearance_field(passable, cell, safe, 2.0 * r_min + 4.0 * cell)
     rho = _Grid(np.pad(risk.rho, pad, mode="edge"), cell, -pad * cell,
                 (terrain.shape[0] + pad) * cell)
     step = default_step_m(terrain, limits)
@@ -1306,23 +1431,80 @@ def fit_spline(
                              passable=passable, limits=limits, step_m=step,
                              radius_margin=margin, margin_m=margin_m)
 
-    def accept(p: FloatArray) -> bool:
-        return not violations(p)
+    def faults(p: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # the samples and tests of violations(), located by curve parameter; and where
+        # the cell faults are (one point per run)
+        sc = _sample_checks(Trajectory.from_control_points(p), terrain=terrain,
+                            passable=passable, step_m=step, margin_m=margin_m, check_turn=True)
+        mid = [a + (b - a) // 2 for a, b in _runs(~sc.cells_ok)]
+        return sc.u[sc.faults(r_min * margin)], sc.pts[mid]
 
-    spacing = float(np.clip(0.5 * r_min, 0.5 * cell, 3.0 * cell))
+    def exposed(p: FloatArray) -> FloatArray:
+        # where radar risk adds more than EXPOSED_SHARE to the path cost per metre
+        u = Trajectory.from_control_points(p).sample_params(step)
+        if not risk.radars:
+            return u[:0]
+        xy = Trajectory.from_control_points(p).evaluate(u)
+        out: FloatArray = u[risk_weight * risk.sample(xy[:, 0], xy[:, 1]) > EXPOSED_SHARE]
+        return out
+
+    buffer = 2.0 * r_min + 4.0 * cell
+    route_field: list[_Grid] = []
+
+    def field(box: FloatArray) -> _Grid:
+        lo = np.min(box, axis=0) - buffer
+        hi = np.max(box, axis=0) + buffer
+        if float(np.prod(hi - lo)) / cell**2 * 16 <= _SUBCELLS:
+            return _clearance_field(passable, cell, box, buffer)  # its own, 4 x 4 sub-cells
+        if not route_field:  # large windows share one field over the whole route's box
+            route_field.append(_clearance_field(passable, cell, safe, buffer))
+        return route_field[0]
+
+    def fair(ctrl: FloatArray, spacing: float, exposed_u: FloatArray, *,
+             level: bool = False, rounds: int = 6, stuck: bool = False
+             ) -> tuple[FloatArray, bool]:
+        return _fair(ctrl, field=field, rho=rho, kappa_t=0.9 / r_min,
+                     margin_m=0.3 * cell + 1.2 * margin_m, spacing_m=spacing,
+                     risk_weight=risk_weight, faults=None if level else faults,
+                     exposed=exposed_u, half=int(math.ceil(2.0 * r_min / spacing)) + DEGREE,
+                     rounds=rounds, maxiter=100 if level else (150 if stuck else 400),
+                     give_up_stuck=stuck)
+
+    def resampled(ctrl: FloatArray, spacing: float) -> FloatArray:
+        dense = Trajectory.from_control_points(ctrl).sample(0.25 * spacing)
+        return resample_polyline(dense, spacing)
+
+    fine = float(np.clip(0.5 * r_min, 0.5 * cell, 3.0 * cell))
     total = float(np.sum(np.hypot(*np.diff(safe, axis=0).T)))
-    spacing = max(spacing, total / 1500.0)  # bound the problem size on very long routes
-    ctrl = resample_polyline(safe, spacing)
+    # The cost optimisation moves whole exposed stretches: on long routes it runs on a
+    # coarser polygon (at most ~1500 points); repairs are local and may be finer.
+    coarse = max(fine, total / 1500.0)
+    start = resample_polyline(safe, coarse)
+    exposed_u = exposed(start)
     ok = False
-    for attempt in range(2):
-        ctrl, ok = _fair(ctrl, sdf=sdf, rho=rho, kappa_t=0.9 / r_min,
-                         margin_m=0.3 * cell + 1.2 * margin_m,
-                         spacing_m=spacing, risk_weight=risk_weight, accept=accept)
-        if ok or attempt == 1:
+    levels = [coarse * 2.0**k for k in range(5, 0, -1) if total / (coarse * 2.0**k) >= 16]
+    if exposed_u.size and levels:
+        # Coarse to fine (multigrid): moving a long stretch away from a radar is a few steps
+        # for a few control points, and hundreds for many; each level starts the next.
+        ctrl = resample_polyline(safe, levels[0])
+        for spacing in levels:
+            ctrl, _ = fair(resampled(ctrl, spacing), spacing, exposed_u, level=True)
+        # A coarse level may have cut across an obstacle that the penalty cannot push it back
+        # out of (a thin ridge pulls both ways): then start again from the safe path.
+        ctrl = resampled(ctrl, coarse)
+        ctrl, ok = fair(ctrl, coarse, exposed(ctrl), stuck=True)
+    if not ok:
+        ctrl, ok = fair(start, coarse, exposed_u)
+    # Repairs of what is left, on finer control polygons: first resampled from the faired
+    # curve (keeping what the cost optimisation gained), then restarted from the safe path.
+    finest = max(0.5 * fine, total / 20_000.0)
+    for spacing, restart in ((fine, False), (finest, False), (finest, True)):
+        if ok:
             break
-        # Finer control polygon (more freedom near tight spots), restarted from the safe path.
-        spacing *= 0.5
-        ctrl = resample_polyline(safe, spacing)
+        if spacing >= coarse and not restart:
+            continue
+        ctrl = resample_polyline(safe, spacing) if restart else resampled(ctrl, spacing)
+        ctrl, ok = fair(ctrl, spacing, ctrl[:0, 0])
     return ctrl, ([] if ok else violations(ctrl))
 
 
