@@ -24,8 +24,11 @@ from stealthplan.trajectory import (
     FlightLimits,
     Trajectory,
     blend_uniform,
+    _segment_clear,
+    _segment_clear_fast,
     check_flyable,
     clamped_knots,
+    clear_blocks,
     edge_risk_cost,
     exposure,
     exposure_rcs,
@@ -349,6 +352,30 @@ def test_shortcut_keeps_passable_and_lowers_cost() -> None:
     assert all(any(np.array_equal(e, p) for p in xy) for e in edges)  # vertices of the grid path
     assert check_flyable(edges, terrain=t, risk=risk, passable=passable, limits=lim,
                          step_m=1.0, check_turn=False) == []
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), density=st.sampled_from([0.0, 0.001, 0.01, 0.05]),
+       margin=st.sampled_from([0.0, 10.0, 45.0, 200.0]), cell=st.sampled_from([1.0, 30.0]))
+def test_block_skipping_segment_test_is_the_plain_one(
+    seed: int, density: float, margin: float, cell: float
+) -> None:
+    """Skipping the probes inside passable blocks never changes the answer (segments in any
+    direction, across block edges, off the grid, with a lateral margin)."""
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(20, 90)), int(rng.integers(20, 90))
+    passable = rng.random((rows, cols)) >= density
+    passable[int(rng.integers(rows)), :] &= rng.random() < 0.5  # sometimes a wall
+    safe, b = clear_blocks(passable, cell, margin)
+    assert b * cell > max(margin, cell / 16.0)
+    ends = rng.uniform(-0.1, 1.1, size=(60, 4)) * np.array([cols, rows, cols, rows]) * cell
+    for x0, y0, x1, y1 in ends:
+        want = _segment_clear(passable, x0, y0, x1, y1, cell, margin)
+        got = _segment_clear_fast(passable, safe, b, x0, y0, x1, y1, cell, margin)
+        assert got == want, (x0, y0, x1, y1)
+    if density == 0.0 and margin == 0.0:
+        # an open grid: the segments that stay on it are clear, and the blocks are used
+        assert safe.any() or min(rows, cols) < 3 * b
 
 
 def test_middle_knot_moves_away_from_radar() -> None:

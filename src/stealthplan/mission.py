@@ -15,7 +15,7 @@ import numpy.typing as npt
 from numba import njit
 
 from .errors import NoPathError, ScenarioError
-from .trajectory import _segment_clear
+from .trajectory import _segment_clear_fast, clear_blocks
 
 # MAVLink constants used across the project (values from common.xml).
 MAV_FRAME_GLOBAL = 0
@@ -155,7 +155,7 @@ def _is_forbidden(keys: np.ndarray, key: int) -> bool:
 @njit(cache=True)
 def _min_hop_dp(
     xy: np.ndarray, tol: float, max_spacing: float, forbidden: np.ndarray,
-    passable: np.ndarray, cell: float, margin: float,
+    passable: np.ndarray, cell: float, margin: float, safe: np.ndarray, b: int,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact fewest-hop DP over chords (i, j) within ``tol`` of points i..j, length <= spacing.
 
@@ -192,8 +192,8 @@ def _min_hop_dp(
                     if lo <= psi <= hi:
                         ok = maxd <= L or _chord_ok_exact(xy, i, j, tol)
                 if ok and not _is_forbidden(forbidden, i * n + j) and (
-                        cell <= 0.0 or _segment_clear(passable, xi, yi, xy[j, 0], xy[j, 1],
-                                                      cell, margin)):
+                        cell <= 0.0 or _segment_clear_fast(passable, safe, b, xi, yi,
+                                                           xy[j, 0], xy[j, 1], cell, margin)):
                     dist[j] = nxt
                     parent[j] = i
             if L > tol:
@@ -255,9 +255,11 @@ def sample_indices(
     if passable is not None and cell_size_m > 0:
         grid = np.ascontiguousarray(passable, dtype=np.bool_)
         cell = float(cell_size_m)
+        safe, b = clear_blocks(grid, cell, float(margin_m))
     else:
         grid = np.ones((1, 1), dtype=np.bool_)
         cell = 0.0
+        safe, b = np.zeros((0, 0), dtype=np.bool_), 1
 
     def leg_ok(i: int, j: int) -> bool:
         if segment_ok is None:
@@ -276,7 +278,7 @@ def sample_indices(
     for _ in range(max_rounds):
         keys = np.array(sorted(forbidden), dtype=np.int64)
         dist, parent = _min_hop_dp(xy, float(tolerance_m), float(max_spacing_m), keys,
-                                   grid, cell, float(margin_m))
+                                   grid, cell, float(margin_m), safe, b)
         if dist[n - 1] == _UNREACHED:  # pragma: no cover - adjacent legs are never forbidden
             raise NoPathError("no waypoint sequence passes the terrain/high-risk check")
         idx = _backtrack(parent, n)

@@ -288,18 +288,20 @@ class Trajectory:
             raise ValueError(f"step_m must be > 0, got {step_m}")
         p = self.control_points_xy_m
         seg = np.hypot(*np.diff(p, axis=0).T)
-        parts = []
-        for s in range(DEGREE, self.n_ctrl):
-            a, b = self.knots[s], self.knots[s + 1]
-            if b <= a:
-                continue
-            # A span is about as long as its mean local control leg (never longer than their
-            # sum); gaps left over are halved below until none is longer than step_m.
-            bound = float(seg[s - DEGREE: s].sum()) / DEGREE
-            k = max(2, int(math.ceil(bound / step_m)))
-            parts.append(np.linspace(a, b, k + 1)[:-1])
-        parts.append(np.array([self.u_max]))
-        u = np.concatenate(parts)
+        s = np.arange(DEGREE, self.n_ctrl)
+        a, b = self.knots[s], self.knots[s + 1]
+        keep = b > a
+        # A span is about as long as its mean local control leg (never longer than their
+        # sum); gaps left over are halved below until none is longer than step_m.
+        csum = np.concatenate([[0.0], np.cumsum(seg)])
+        bound = (csum[s] - csum[s - DEGREE])[keep] / DEGREE
+        k = np.maximum(2, np.ceil(bound / step_m)).astype(np.int64)
+        a, b = a[keep], b[keep]
+        # k points per span, as np.linspace(a, b, k + 1)[:-1] would give them
+        first = np.repeat(a, k)
+        step = np.repeat((b - a) / k, k)
+        i = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
+        u = np.concatenate([i * step + first, [self.u_max]])
         # Uniform parameter steps are not uniform in length where the speed varies within a
         # span: halve the parameter steps of any gap still longer than step_m.
         for _ in range(12):
@@ -660,6 +662,37 @@ def _segment_clear(passable: np.ndarray, x0: float, y0: float, x1: float, y1: fl
                    cell: float, margin: float = 0.0) -> bool:
     """Every cell within 1/16 cell (or ``margin`` m, if larger) of the segment is passable
     (box test at 1/8-cell steps)."""
+    return _segment_clear_fast(passable, np.zeros((0, 0), dtype=np.bool_), 1, x0, y0, x1, y1,
+                               cell, margin)
+
+
+def clear_blocks(passable: BoolArray, cell_m: float, margin_m: float = 0.0
+                 ) -> tuple[BoolArray, int]:
+    """Blocks of B x B cells that :func:`_segment_clear_fast` may cross in one step: the
+    block and its eight neighbours are passable and on the grid, and B cells are more than
+    the widest box the segment test looks at (1/16 cell or ``margin_m``)."""
+    rows, cols = passable.shape
+    b = max(8, int(math.ceil(max(margin_m, cell_m / 16.0) / cell_m)) + 1)
+    nr, nc = -(-rows // b), -(-cols // b)
+    pad = np.zeros((nr * b, nc * b), dtype=bool)
+    pad[:rows, :cols] = passable
+    free = pad.reshape(nr, b, nc, b).all(axis=(1, 3))
+    ext = np.zeros((nr + 2, nc + 2), dtype=bool)
+    ext[1:-1, 1:-1] = free
+    safe = np.ones((nr, nc), dtype=bool)
+    for dr in range(3):
+        for dc in range(3):
+            safe &= ext[dr: dr + nr, dc: dc + nc]
+    return np.ascontiguousarray(safe), b
+
+
+@njit(cache=True)
+def _segment_clear_fast(passable: np.ndarray, safe: np.ndarray, b: int, x0: float, y0: float,
+                        x1: float, y1: float, cell: float, margin: float = 0.0) -> bool:
+    """:func:`_segment_clear` with the blocks of :func:`clear_blocks` (``safe``, B = ``b``):
+    the probes inside a safe block are skipped (each would pass: its box lies within the
+    block's passable neighbours), so the answer is the same, in far fewer steps."""
+    rows, cols = passable.shape
     length = math.hypot(x1 - x0, y1 - y0)
     h = cell / 8.0
     n = max(1, int(math.ceil(length / h)))
@@ -667,16 +700,41 @@ def _segment_clear(passable: np.ndarray, x0: float, y0: float, x1: float, y1: fl
     # box corners suffice while the box is at most a cell wide; wider boxes need the cells
     # between its corners too, at most a cell apart
     k = max(1, int(math.ceil(2.0 * hw / cell)))
-    for i in range(n + 1):
+    use = safe.shape[0] > 0
+    bs = b * cell
+    dx = x1 - x0
+    dy = y1 - y0
+    i = 0
+    while i <= n:
         t = i / n
-        x = x0 + t * (x1 - x0)
-        y = y0 + t * (y1 - y0)
+        x = x0 + t * dx
+        y = y0 + t * dy
+        if use:
+            r = int(math.floor(rows - y / cell))
+            c = int(math.floor(x / cell))
+            if 0 <= r < rows and 0 <= c < cols and safe[r // b, c // b]:
+                # where the segment leaves this block's square (x east, y north)
+                bx0 = (c // b) * bs
+                ytop = (rows - (r // b) * b) * cell
+                te = 1.0
+                if dx > 0.0:
+                    te = min(te, (bx0 + bs - x0) / dx)
+                elif dx < 0.0:
+                    te = min(te, (bx0 - x0) / dx)
+                if dy > 0.0:
+                    te = min(te, (ytop - y0) / dy)
+                elif dy < 0.0:
+                    te = min(te, (ytop - bs - y0) / dy)
+                j = int(math.floor(te * n))
+                i = j if j > i else i + 1
+                continue
         for a in range(k + 1):
             ox = -hw + 2.0 * hw * a / k
-            for b in range(k + 1):
-                oy = -hw + 2.0 * hw * b / k
+            for bb in range(k + 1):
+                oy = -hw + 2.0 * hw * bb / k
                 if not _cell_ok(passable, x + ox, y + oy, cell):
                     return False
+        i += 1
     return True
 
 
@@ -698,8 +756,8 @@ def _segment_cost(rho: np.ndarray, x0: float, y0: float, x1: float, y1: float,
 
 
 @njit(cache=True)
-def _shortcut(xy: np.ndarray, passable: np.ndarray, rho: np.ndarray, cell: float,
-              lam: float) -> np.ndarray:
+def _shortcut(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
+              rho: np.ndarray, cell: float, lam: float) -> np.ndarray:
     """Greedy string pulling: from each kept vertex, the farthest later vertex reachable by a
     clear segment whose cost is no more than the grid steps it replaces."""
     n = xy.shape[0]
@@ -716,7 +774,8 @@ def _shortcut(xy: np.ndarray, passable: np.ndarray, rho: np.ndarray, cell: float
         # block, then test costs backwards from it (the first pass is the answer).
         stop = n
         for j in range(i + 2, n):
-            if not _segment_clear(passable, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell):
+            if not _segment_clear_fast(passable, safe, b, xy[i, 0], xy[i, 1], xy[j, 0],
+                                       xy[j, 1], cell):
                 stop = j
                 break
         best = i + 1
@@ -741,8 +800,10 @@ def shortcut_path(
     """
     xy = np.ascontiguousarray(grid_path_xy_m, dtype=np.float64)
     rho = np.ascontiguousarray(risk.rho)  # float32 is read exactly: no 8 B/cell copy
-    keep = _shortcut(xy, np.ascontiguousarray(passable), rho, float(risk.terrain.cell_size_m),
-                     float(risk_weight))
+    cell = float(risk.terrain.cell_size_m)
+    pas = np.ascontiguousarray(passable)
+    safe, b = clear_blocks(pas, cell)
+    keep = _shortcut(xy, pas, safe, b, rho, cell, float(risk_weight))
     out: FloatArray = xy[keep]
     return out
 
