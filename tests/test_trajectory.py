@@ -23,9 +23,13 @@ from stealthplan.trajectory import (
     BLENDING,
     FlightLimits,
     Trajectory,
-    blend_uniform,
+    _along,
+    _fault_windows,
+    _Grid,
+    _Grids,
     _segment_clear,
     _segment_clear_fast,
+    blend_uniform,
     check_flyable,
     clamped_knots,
     clear_blocks,
@@ -376,6 +380,72 @@ def test_block_skipping_segment_test_is_the_plain_one(
     if density == 0.0 and margin == 0.0:
         # an open grid: the segments that stay on it are clear, and the blocks are used
         assert safe.any() or min(rows, cols) < 3 * b
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n_fields=st.integers(1, 5))
+def test_packed_fields_evaluate_as_each_field(seed: int, n_fields: int) -> None:
+    """The fairing's packed clearance fields give bitwise what each field gives its rows,
+    a field shared by several runs included."""
+    rng = np.random.default_rng(seed)
+    grids = [_Grid(rng.normal(size=(int(rng.integers(2, 30)), int(rng.integers(2, 30)))),
+                   float(rng.uniform(0.5, 40)), float(rng.uniform(-100, 100)),
+                   float(rng.uniform(0, 900))) for _ in range(n_fields)]
+    cuts = np.sort(rng.integers(0, 400, size=2 * n_fields))
+    runs = [(int(cuts[2 * i]), int(cuts[2 * i + 1]), grids[i % len(grids)])
+            for i in range(n_fields)] + [(int(cuts[-1]), 400, grids[0])]
+    x = rng.uniform(-300, 1300, 400)
+    y = rng.uniform(-300, 1300, 400)
+    val, dx, dy = _Grids(runs)(x, y)
+    for r0, r1, g in runs:
+        want = g(x[r0:r1], y[r0:r1])
+        for got, ref in zip((val, dx, dy), want, strict=True):
+            assert np.array_equal(got[r0:r1], ref)
+
+
+def test_fault_windows_cover_and_merge() -> None:
+    # span s of a clamped cubic is moved by control points s-3..s
+    w = _fault_windows(np.array([10.2, 10.7, 40.0]), 100, 4)
+    assert w == [(6, 17), (36, 47)]  # spans 13 and 43, four points either side
+    assert _fault_windows(np.array([10.2, 15.0]), 100, 4) == [(6, 22)]  # touching: merged
+    assert _fault_windows(np.array([0.0, 96.9]), 100, 4) == [(1, 7), (92, 98)]  # ends stay
+
+
+def test_along_lays_points_on_the_polyline_between_projections() -> None:
+    poly = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
+    pts = _along(poly, np.array([20.0, 7.0]), np.array([96.0, 50.0]), 5)
+    assert pts.shape == (5, 2)
+    on_first = np.isclose(pts[:, 1], 0.0) & (pts[:, 0] <= 100.0)
+    on_second = np.isclose(pts[:, 0], 100.0)
+    assert np.all(on_first | on_second)
+    s = np.where(on_first, pts[:, 0], 100.0 + pts[:, 1])  # arc length along poly
+    assert np.allclose(np.diff(s), (150.0 - 20.0) / 6.0)
+    # projected the wrong way round: the chord instead
+    back = _along(poly, np.array([96.0, 50.0]), np.array([20.0, 7.0]), 3)
+    assert np.allclose(back, np.array([96.0, 50.0]) + np.array([[0.25], [0.5], [0.75]])
+                       * np.array([-76.0, -43.0]))
+
+
+def test_fairing_lowers_the_cost_of_an_exposed_route() -> None:
+    """Eq. 11's cost (length + lambda * exposure) of the planned spline is below that of the
+    string-pulled polyline it starts from, when radars see that polyline."""
+    t = flat(120, 30.0)
+    radars = [Radar(x_m=1800.0, y_m=1650.0, range_m=700.0, masking=False),
+              Radar(x_m=1000.0, y_m=2100.0, range_m=500.0, masking=False)]
+    risk = risk_field(t, radars, np.full(t.shape, 300.0))
+    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    passable = ~risk.high_risk
+    xy = grid_path(passable, risk.rho.astype(float), 30.0, (60, 2), (60, 117))
+    assert xy is not None
+    lam = 50.0
+    traj, rep = plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                                risk_weight=lam)
+    edges = shortcut_path(xy, risk=risk, passable=passable, risk_weight=lam)
+    poly_cost = (float(np.sum(np.hypot(*np.diff(edges, axis=0).T)))
+                 + lam * exposure(edges, risk))
+    assert rep.exposure > 0
+    assert rep.length_m + lam * rep.exposure < poly_cost
+    assert independent_check(traj, passable, 30.0, lim.min_turn_radius_m, 1.5) == []
 
 
 def test_middle_knot_moves_away_from_radar() -> None:

@@ -937,6 +937,65 @@ def _grid_eval(g: FloatArray, h: float, x0: float, ytop: float, x: FloatArray, y
         dy[i] = -d_fr / h
 
 
+class _Grids:
+    """Several _Grid fields, each read by one run of sample rows, evaluated in one pass."""
+
+    def __init__(self, runs: list[tuple[int, int, _Grid]]) -> None:
+        # a field shared by several runs is stored once
+        offset: dict[int, int] = {}
+        parts: list[FloatArray] = []
+        size = 0
+        for _, _, g in runs:
+            if id(g) not in offset:
+                offset[id(g)] = size
+                parts.append(np.asarray(g.v, dtype=np.float64).ravel())
+                size += g.v.size
+        self.flat = np.concatenate(parts) if parts else np.zeros(0)
+        self.meta_i = np.array([[offset[id(g)], g.v.shape[0], g.v.shape[1], r0, r1]
+                                for r0, r1, g in runs], dtype=np.int64).reshape(-1, 5)
+        self.meta_f = np.array([[g.h, g.x0, g.ytop] for _, _, g in runs],
+                               dtype=np.float64).reshape(-1, 3)
+
+    def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        val = np.empty(x.shape)
+        dx = np.empty(x.shape)
+        dy = np.empty(x.shape)
+        _grids_eval(self.flat, self.meta_i, self.meta_f, np.ascontiguousarray(x),
+                    np.ascontiguousarray(y), val, dx, dy)
+        return val, dx, dy
+
+
+@njit(cache=True, nogil=True)
+def _grids_eval(flat: FloatArray, meta_i: npt.NDArray[np.int64], meta_f: FloatArray,
+                x: FloatArray, y: FloatArray, val: FloatArray, dx: FloatArray,
+                dy: FloatArray) -> None:
+    """_grid_eval for each (offset, rows, cols, first, stop) field of ``flat``."""
+    for g in range(meta_i.shape[0]):
+        off, gr, gc, i0, i1 = meta_i[g, 0], meta_i[g, 1], meta_i[g, 2], meta_i[g, 3], meta_i[g, 4]
+        h, x0, ytop = meta_f[g, 0], meta_f[g, 1], meta_f[g, 2]
+        hi_r = gr - 1.000001
+        hi_c = gc - 1.000001
+        for i in range(i0, i1):
+            fr = min(max((ytop - y[i]) / h - 0.5, 0.0), hi_r)
+            fc = min(max((x[i] - x0) / h - 0.5, 0.0), hi_c)
+            r0 = int(math.floor(fr))
+            c0 = int(math.floor(fc))
+            tr = fr - r0
+            tc = fc - c0
+            k = off + r0 * gc + c0
+            v00 = flat[k]
+            v01 = flat[k + 1]
+            v10 = flat[k + gc]
+            v11 = flat[k + gc + 1]
+            top = v00 * (1 - tc) + v01 * tc
+            bot = v10 * (1 - tc) + v11 * tc
+            val[i] = top * (1 - tr) + bot * tr
+            d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
+            d_fr = bot - top
+            dx[i] = d_fc / h
+            dy[i] = -d_fr / h
+
+
 @njit(cache=True, nogil=True)
 def _edt_1d(f: FloatArray, d: FloatArray, v: npt.NDArray[np.int64], z: FloatArray) -> None:
     """Felzenszwalb & Huttenlocher's lower envelope: d[q] = min_p (q - p)^2 + f[p], exact
@@ -1031,7 +1090,7 @@ _SUBCELLS = 3_000_000
 
 def _clearance_field(
     passable: BoolArray, cell: float, xy_m: FloatArray, buffer_m: float,
-    max_subcells: int = _SUBCELLS,
+    max_subcells: int = _SUBCELLS, max_k: int = 4,
 ) -> _Grid:
     """Signed distance (m) to the impassable cells around a polyline's bounding box.
 
@@ -1055,7 +1114,7 @@ def _clearance_field(
     ca, cb = max(c0, 0), min(c1, cols)
     if ra < rb and ca < cb:
         win[ra - r0: rb - r0, ca - c0: cb - c0] = passable[ra:rb, ca:cb]
-    k = 4
+    k = max_k
     while k > 1 and win.size * k * k > max_subcells:
         k -= 1
     fine = np.repeat(np.repeat(win, k, axis=0), k, axis=1) if k > 1 else win
@@ -1085,7 +1144,7 @@ class _Fairing:
     du: FloatArray
     p0: FloatArray
     free: npt.NDArray[np.intp]
-    sdf: list[tuple[int, int, _Grid]]
+    sdf: _Grids
     rho: _Grid
     kappa_t: float
     margin_m: float
@@ -1115,11 +1174,7 @@ class _Fairing:
         # turn radius: squared hinge on |kappa| above the target; parametric speed kept away
         # from zero (cusps have unbounded curvature); clearance from impassable cells.
         rho, rdx, rdy = self.rho(x[:, 0], x[:, 1])
-        sd = np.empty(n)
-        sdx = np.empty(n)
-        sdy = np.empty(n)
-        for r0, r1, grid in self.sdf:
-            sd[r0:r1], sdx[r0:r1], sdy[r0:r1] = grid(x[r0:r1, 0], x[r0:r1, 1])
+        sd, sdx, sdy = self.sdf(x[:, 0], x[:, 1])
         lam = self.risk_weight
         wc = self.w_con / self.per_span  # sums per span
         vmin = 0.3 * self.spacing_m
@@ -1325,12 +1380,12 @@ def _fault_windows(
 
 
 def _fair(
-    ctrl0: FloatArray, *, field: Callable[[FloatArray], _Grid], rho: _Grid, kappa_t: float,
+    ctrl0: FloatArray, *, field: Callable[[FloatArray, bool], _Grid], rho: _Grid, kappa_t: float,
     margin_m: float, spacing_m: float, risk_weight: float,
-    faults: Callable[[FloatArray], tuple[FloatArray, FloatArray]] | None,
+    faults: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None,
     exposed: FloatArray, half: int,
     rounds: int = 6, per_span: int = 8, ftol: float = 1e-7, w_start: float = 1.0,
-    maxiter: int = 400, give_up_stuck: bool = False,
+    maxiter: int = 400, safe: FloatArray | None = None, chunk_spans: int = 0,
 ) -> tuple[FloatArray, bool]:
     """Optimise the control points around the faults (``faults(p)``: parameters u of the
     failing samples) with rising constraint weights and widening windows until none is left;
@@ -1338,23 +1393,26 @@ def _fair(
     Without ``faults``, one round over all interior points (a coarse level: never "done").
 
     Control points away from every fault and exposure keep their place, so the work follows
-    the number of problem spots, not the length of the route. ``field(box)`` is the
-    clearance field for a window whose control points span ``box``; ``faults`` also gives
-    the points of cell faults, and with ``give_up_stuck`` a cell fault still in place after a
-    round at a raised weight ends the attempt (the curve is caught across an obstacle)."""
+    the number of problem spots, not the length of the route. ``field(box, long)`` is the
+    clearance field for the control points ``box`` of a window (or, in windows longer than
+    ``chunk_spans`` spans, of a chunk of that many spans); ``faults`` also gives the
+    parameters and points of cell faults. A cell fault still in place after a round at a
+    raised weight means the curve is caught across an obstacle (a thin ridge pulls it both
+    ways): its window is laid back on the ``safe`` polyline, once, and the rounds go on."""
     n = ctrl0.shape[0]
     p = ctrl0.copy()
     if faults is None:
         u_bad = np.arange(n - DEGREE, dtype=np.float64)
         rounds = 1
     else:
-        u_bad, cells = faults(p)
+        u_bad, cells_u, cells = faults(p)
         if u_bad.size == 0 and exposed.size == 0:
             return p, True
         u_bad = np.concatenate([u_bad, exposed])
     b0, b1, b2, du = _design_matrices(clamped_knots(n), n, per_span)
     length0 = float(np.sum(np.hypot(*np.diff(ctrl0, axis=0).T)))
     w = w_start
+    relaid = False
     for _ in range(rounds):
         windows = _fault_windows(u_bad, n, half)
         free = np.concatenate([np.arange(a, b + 1) for a, b in windows])
@@ -1364,15 +1422,19 @@ def _fair(
         for a, b in windows:
             # span s (knots s..s+1) is moved by control points s-3..s: the samples of
             # spans a..b+3 (the clamped ends included) are those the window changes
-            lo = (max(a, DEGREE) - DEGREE) * per_span
-            hi = (min(b + DEGREE, n - 1) - DEGREE + 1) * per_span
-            rows.append(np.arange(lo, hi))
+            s0, s1 = max(a, DEGREE), min(b + DEGREE, n - 1)
+            rows.append(np.arange((s0 - DEGREE) * per_span, (s1 - DEGREE + 1) * per_span))
             # B-spline samples stay in their control points' convex hull: the box of the
-            # window's points (plus how far they may move) bounds where the field is read
-            sdf.append((r, r + hi - lo, field(p[max(a - DEGREE, 0): min(b + DEGREE + 1, n)])))
-            r += hi - lo
+            # points of the spans (plus how far they may move) bounds where a field is read
+            step = chunk_spans if 0 < chunk_spans < s1 - s0 + 1 else s1 - s0 + 1
+            for c0 in range(s0, s1 + 1, step):
+                c1 = min(c0 + step - 1, s1)
+                m = (c1 - c0 + 1) * per_span
+                sdf.append((r, r + m, field(p[c0 - DEGREE: c1 + 1], step < s1 - s0 + 1)))
+                r += m
         idx = np.concatenate(rows)
-        obj = _Fairing(b0[idx], b1[idx], b2[idx], du[idx], p.copy(), free, sdf, rho, kappa_t,
+        obj = _Fairing(b0[idx], b1[idx], b2[idx], du[idx], p.copy(), free, _Grids(sdf), rho,
+                       kappa_t,
                        margin_m, spacing_m, risk_weight, max(length0, 1.0), per_span, w)
         z = _lbfgs(obj, p[free].ravel().copy(), maxiter=maxiter, first_step=0.05 * spacing_m,
                    ftol=ftol)
@@ -1380,16 +1442,45 @@ def _fair(
         if faults is None:
             return p, False
         prev = cells
-        u_bad, cells = faults(p)
+        u_bad, cells_u, cells = faults(p)
         if u_bad.size == 0:
             return p, True
-        if give_up_stuck and w > w_start and cells.size and prev.size and np.any(
-                np.min(np.hypot(cells[:, None, 0] - prev[None, :, 0],
-                                cells[:, None, 1] - prev[None, :, 1]), axis=1) < spacing_m):
-            return p, False
+        if safe is not None and not relaid and w > w_start and cells.size and prev.size:
+            near = np.min(np.hypot(cells[:, None, 0] - prev[None, :, 0],
+                                   cells[:, None, 1] - prev[None, :, 1]), axis=1) < spacing_m
+            spans = np.floor(cells_u[near]).astype(np.intp) + DEGREE
+            for a, b in windows:
+                if np.any((spans >= a) & (spans <= b + DEGREE)):
+                    p[a: b + 1] = _along(safe, p[a - 1], p[b + 1], b - a + 1)
+                    relaid = True
+            if relaid:
+                u_bad, cells_u, cells = faults(p)
+                w = w_start / 10.0
         w *= 10.0
         half = int(math.ceil(1.5 * half))
     return p, False
+
+
+def _along(poly: FloatArray, a: FloatArray, b: FloatArray, k: int) -> FloatArray:
+    """``k`` points evenly along ``poly`` strictly between its points nearest ``a`` and ``b``
+    (by arc length; the chord a-b if they project in the wrong order)."""
+    d = poly[1:] - poly[:-1]
+    seg = np.hypot(d[:, 0], d[:, 1])
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+
+    def project(q: FloatArray) -> float:
+        t = np.clip(np.einsum("ij,ij->i", q - poly[:-1], d) / np.maximum(seg**2, 1e-300), 0, 1)
+        e = poly[:-1] + t[:, None] * d - q
+        i = int(np.argmin(np.hypot(e[:, 0], e[:, 1])))
+        return float(s[i] + t[i] * seg[i])
+
+    sa, sb = project(a), project(b)
+    if not sb > sa:
+        f = np.linspace(0.0, 1.0, k + 2)[1:-1, None]
+        out: FloatArray = a + f * (b - a)
+        return out
+    q = np.linspace(sa, sb, k + 2)[1:-1]
+    return np.column_stack([np.interp(q, s, poly[:, 0]), np.interp(q, s, poly[:, 1])])
 
 
 # --------------------------------------------------------------------------------------------
@@ -1492,13 +1583,13 @@ def fit_spline(
                              passable=passable, limits=limits, step_m=step,
                              radius_margin=margin, margin_m=margin_m)
 
-    def faults(p: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def faults(p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         # the samples and tests of violations(), located by curve parameter; and where
         # the cell faults are (one point per run)
         sc = _sample_checks(Trajectory.from_control_points(p), terrain=terrain,
                             passable=passable, step_m=step, margin_m=margin_m, check_turn=True)
         mid = [a + (b - a) // 2 for a, b in _runs(~sc.cells_ok)]
-        return sc.u[sc.faults(r_min * margin)], sc.pts[mid]
+        return sc.u[sc.faults(r_min * margin)], sc.u[mid], sc.pts[mid]
 
     def exposed(p: FloatArray) -> FloatArray:
         # where radar risk adds more than EXPOSED_SHARE to the path cost per metre
@@ -1510,26 +1601,31 @@ def fit_spline(
         return out
 
     buffer = 2.0 * r_min + 4.0 * cell
-    route_field: list[_Grid] = []
 
-    def field(box: FloatArray) -> _Grid:
-        lo = np.min(box, axis=0) - buffer
-        hi = np.max(box, axis=0) + buffer
-        if float(np.prod(hi - lo)) / cell**2 * 16 <= _SUBCELLS:
-            return _clearance_field(passable, cell, box, buffer)  # its own, 4 x 4 sub-cells
-        if not route_field:  # large windows share one field over the whole route's box
-            route_field.append(_clearance_field(passable, cell, safe, buffer))
-        return route_field[0]
+    def field(box: FloatArray, long: bool) -> _Grid:
+        # a chunk of a long window is one of many: 2 x 2 sub-cells keep their sum small
+        return _clearance_field(passable, cell, box, buffer, max_k=2 if long else 4)
+
+    def level_field(spacing: float) -> Callable[[FloatArray, bool], _Grid]:
+        # a coarse level cannot follow single cells: one field over the whole route on
+        # blocks of about a quarter of its spacing (a block is passable if all its cells are)
+        f = max(2, int(spacing // (4.0 * cell)))
+        rows, cols = passable.shape
+        nr, nc = -(-rows // f), -(-cols // f)
+        pad = np.zeros((nr * f, nc * f), dtype=bool)
+        pad[nr * f - rows:, :cols] = passable  # padded at the top: y = 0 stays the south edge
+        blocks: BoolArray = np.asarray(pad.reshape(nr, f, nc, f).all(axis=(1, 3)))
+        grid = _clearance_field(blocks, cell * f, safe, buffer, max_k=1)
+        return lambda box, long: grid
 
     def fair(ctrl: FloatArray, spacing: float, exposed_u: FloatArray, *,
-             level: bool = False, rounds: int = 6, stuck: bool = False
-             ) -> tuple[FloatArray, bool]:
-        return _fair(ctrl, field=field, rho=rho, kappa_t=0.9 / r_min,
-                     margin_m=0.3 * cell + 1.2 * margin_m, spacing_m=spacing,
+             level: bool = False, rounds: int = 6) -> tuple[FloatArray, bool]:
+        return _fair(ctrl, field=level_field(spacing) if level else field, rho=rho,
+                     kappa_t=0.9 / r_min, margin_m=0.3 * cell + 1.2 * margin_m, spacing_m=spacing,
                      risk_weight=risk_weight, faults=None if level else faults,
                      exposed=exposed_u, half=int(math.ceil(2.0 * r_min / spacing)) + DEGREE,
-                     rounds=rounds, maxiter=100 if level else (150 if stuck else 400),
-                     give_up_stuck=stuck)
+                     rounds=rounds, maxiter=100 if level else 400, safe=safe,
+                     chunk_spans=max(4, int(math.ceil(2000.0 / spacing))))
 
     def resampled(ctrl: FloatArray, spacing: float) -> FloatArray:
         dense = Trajectory.from_control_points(ctrl).sample(0.25 * spacing)
@@ -1550,11 +1646,9 @@ def fit_spline(
         ctrl = resample_polyline(safe, levels[0])
         for spacing in levels:
             ctrl, _ = fair(resampled(ctrl, spacing), spacing, exposed_u, level=True)
-        # A coarse level may have cut across an obstacle that the penalty cannot push it back
-        # out of (a thin ridge pulls both ways): then start again from the safe path.
         ctrl = resampled(ctrl, coarse)
-        ctrl, ok = fair(ctrl, coarse, exposed(ctrl), stuck=True)
-    if not ok:
+        ctrl, ok = fair(ctrl, coarse, exposed(ctrl))
+    if not ok:  # start again from the safe path
         ctrl, ok = fair(start, coarse, exposed_u)
     # Repairs of what is left, on finer control polygons: first resampled from the faired
     # curve (keeping what the cost optimisation gained), then restarted from the safe path.
