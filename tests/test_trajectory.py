@@ -369,7 +369,9 @@ def test_block_skipping_segment_test_is_the_plain_one(
     rng = np.random.default_rng(seed)
     rows, cols = int(rng.integers(20, 90)), int(rng.integers(20, 90))
     passable = rng.random((rows, cols)) >= density
-    passable[int(rng.integers(rows)), :] &= rng.random() < 0.5  # sometimes a wall
+    wall = bool(rng.random() < 0.5)
+    if wall:  # a row of impassable cells across the grid
+        passable[int(rng.integers(rows)), :] = False
     safe, b = clear_blocks(passable, cell, margin)
     assert b * cell > max(margin, cell / 16.0)
     ends = rng.uniform(-0.1, 1.1, size=(60, 4)) * np.array([cols, rows, cols, rows]) * cell
@@ -377,8 +379,8 @@ def test_block_skipping_segment_test_is_the_plain_one(
         want = _segment_clear(passable, x0, y0, x1, y1, cell, margin)
         got = _segment_clear_fast(passable, safe, b, x0, y0, x1, y1, cell, margin)
         assert got == want, (x0, y0, x1, y1)
-    if density == 0.0 and margin == 0.0:
-        # an open grid: the segments that stay on it are clear, and the blocks are used
+    if density == 0.0 and margin == 0.0 and not wall:
+        # an open grid: its inner blocks are all usable
         assert safe.any() or min(rows, cols) < 3 * b
 
 
