@@ -134,7 +134,7 @@ def test_containment_agrees_on_a_fitting_and_a_crossing_polygon():
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10**6), n=st.integers(4, 60))
-def test_outside_distance_is_the_formula_on_every_point_and_edge(seed, n):
+def test_outside_distance_is_the_previous_one_and_the_formula_on_every_point(seed, n):
     rng = np.random.default_rng(seed)
     q = fence.simplify_ring(blob_ring(rng, n), 2.0)
     cs = float(rng.choice([27.631214202569755, 30.0, 11.0]))  # corners of 40-100 cells a side
@@ -142,6 +142,12 @@ def test_outside_distance_is_the_formula_on_every_point_and_edge(seed, n):
                        np.arange(int(4500 / cs), int(5600 / cs)) * cs)
     pts = np.column_stack([x.ravel(), y.ravel()])
     pts = pts[rng.random(len(pts)) < 0.3]
+    got = fence._outside_distance(q, pts)
+    # bitwise the previous implementation's, in any visiting order
+    assert got == ref._outside_distance(q, pts)
+    assert fence._outside_distance(q, pts, rng.permutation(len(pts))) == got
+    # and, within rounding, the largest point-to-boundary distance over all outside points
+    # (the vectorised formula's last bit depends on how many rows it is given)
     out = pts[~MplPath(q).contains_points(pts)]
     want = 0.0
     if len(out):
@@ -152,7 +158,7 @@ def test_outside_distance_is_the_formula_on_every_point_and_edge(seed, n):
             t = np.clip((out - a[k]) @ ab[k] / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(out))
             best = np.minimum(best, np.hypot(*(out - a[k] - t[:, None] * ab[k]).T))
         want = float(best.max())
-    assert fence._outside_distance(q, pts) == want
+    assert abs(got - want) <= 1e-12 * (1.0 + want)
     assert fence._outside_distance(q, pts[:0]) == 0.0
 
 

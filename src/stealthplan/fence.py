@@ -133,13 +133,15 @@ def _seg_dist(poly: FloatArray, k: int, px: float, py: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _far_outside(poly: FloatArray, pts: FloatArray,
+def _far_outside(poly: FloatArray, pts: FloatArray, order: IntArray,
                  scale: float) -> IntArray:
     """Indices (ascending) of the points outside ``poly`` whose distance to its boundary is
     within 1e-9 (1 + top + scale) of the largest such distance ``top``; empty if none is
     outside. A point's scan over the edges stops once it is below the running threshold:
     it cannot be selected, and it is rescanned in full should the final threshold fall to
-    its partial minimum, so the selection is the one full scans of every point give."""
+    its partial minimum, so the selection is the one full scans of every point give. Points
+    are visited in ``order`` (a permutation; along the boundary, each scan starts at the
+    edge nearest the previous point, and ends after ~1.5 edges instead of ~9)."""
     n, m = poly.shape[0], pts.shape[0]
     outside = ~_inside(poly, pts)
     near = np.empty(m)  # full distance, or an upper bound of it where the scan stopped
@@ -147,7 +149,7 @@ def _far_outside(poly: FloatArray, pts: FloatArray,
     top = -np.inf
     thr = -np.inf
     start = 0
-    for p in range(m):
+    for p in order:
         if not outside[p]:
             continue
         px, py = pts[p, 0], pts[p, 1]
@@ -164,7 +166,7 @@ def _far_outside(poly: FloatArray, pts: FloatArray,
                 if best < thr:
                     stopped = True
                     break
-        start = kbest  # the next corner is usually nearest the same edge
+        start = kbest
         near[p] = best
         if not stopped:
             full[p] = True
@@ -624,15 +626,26 @@ def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -
     return ring if _area2(ring) > 0 else ring[::-1]
 
 
-def _outside_distance(poly: FloatArray, pts: FloatArray) -> float:
-    """Largest distance (m) of the points outside ``poly`` from its boundary (0 if none)."""
+def _along(pts: FloatArray) -> IntArray:
+    """A visiting order of the points by angle about their centroid."""
+    c = pts.mean(axis=0) if len(pts) else np.zeros(2)
+    out: IntArray = np.argsort(np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]), kind="stable")
+    return out
+
+
+def _outside_distance(poly: FloatArray, pts: FloatArray,
+                      order: IntArray | None = None) -> float:
+    """Largest distance (m) of the points outside ``poly`` from its boundary (0 if none);
+    ``order`` visits the points along the boundary (any permutation gives the same)."""
     # A compiled pass picks the points within rounding of the maximum (and, for those, the
     # edges within rounding of their nearest); the vectorised formula below then runs on
     # those few, so the result is the one it gives on all points and edges. The rounding of
     # either form is ~1e-16 of the distance, the margin 1e-9 of the coordinates.
     q = np.ascontiguousarray(poly, dtype=np.float64)
     scale = float(np.abs(poly).max())
-    idx = _far_outside(q, pts, scale)
+    if order is None:
+        order = _along(pts)
+    idx = _far_outside(q, pts, order, scale)
     if len(idx) == 0:
         return 0.0
     out = pts[idx]
@@ -667,6 +680,7 @@ class _Region:
     ring: FloatArray  # contiguous (K, 2) m
     corners: FloatArray  # (4B, 2) m: the corners of the B boundary cells
     lo: FloatArray  # (B, 2) m: their south-west corners
+    order: IntArray  # the corners by angle about their centroid: along the boundary
 
 
 def _region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray, IntArray, IntArray]]:
@@ -693,7 +707,8 @@ def _regions(mask: BoolArray, cs: float) -> list[_Region]:
     for r0, c0, region, er, ec in _region_masks(mask):
         ring = np.ascontiguousarray(_outer_ring(region, r0, c0, n_rows, cs), dtype=np.float64)
         lo = np.ascontiguousarray(_cell_lo(er + r0, ec + c0, n_rows, cs))
-        out.append(_Region(ring=ring, corners=_cell_corners(lo, cs), lo=lo))
+        corners = _cell_corners(lo, cs)
+        out.append(_Region(ring=ring, corners=corners, lo=lo, order=_along(corners)))
     return out
 
 
@@ -708,7 +723,7 @@ def _candidate(reg: _Region, q: FloatArray, *, path: FloatArray, max_vertices: i
         return None
     # The smallest outward offset that brings every boundary corner inside, grown a
     # little until the exact containment check passes.
-    d = _outside_distance(q, reg.corners) + 1e-6 * cs
+    d = _outside_distance(q, reg.corners, reg.order) + 1e-6 * cs
     for _ in range(4):
         poly = _offset_apply(q, frame, d)
         if _is_simple(poly) and _area2(poly) > 0 and _contains(poly, reg.corners, reg.lo, cs):
