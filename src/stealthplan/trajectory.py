@@ -1577,17 +1577,20 @@ def fit_spline(
                 (terrain.shape[0] + pad) * cell)
     step = default_step_m(terrain, limits)
     margin = 1.02
+    # The export tests the waypoint legs against the same margin on its own samples of the
+    # curve: accept the curve with one check step more, so its samples always pass there.
+    check_m = margin_m + step if margin_m > 0 else 0.0
 
     def violations(p: FloatArray) -> list[Violation]:
         return check_flyable(Trajectory.from_control_points(p), terrain=terrain, risk=risk,
                              passable=passable, limits=limits, step_m=step,
-                             radius_margin=margin, margin_m=margin_m)
+                             radius_margin=margin, margin_m=check_m)
 
     def faults(p: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         # the samples and tests of violations(), located by curve parameter; and where
         # the cell faults are (one point per run)
         sc = _sample_checks(Trajectory.from_control_points(p), terrain=terrain,
-                            passable=passable, step_m=step, margin_m=margin_m, check_turn=True)
+                            passable=passable, step_m=step, margin_m=check_m, check_turn=True)
         mid = [a + (b - a) // 2 for a, b in _runs(~sc.cells_ok)]
         return sc.u[sc.faults(r_min * margin)], sc.u[mid], sc.pts[mid]
 
