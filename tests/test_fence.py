@@ -79,14 +79,14 @@ def test_regions_are_ndimage_label_order_boxes_and_boundaries(seed):
     boxes = ndimage.find_objects(labels)
     got = fence._region_masks(mask)
     assert len(got) == n
-    for lab, (box, (r0, c0, region, er, ec)) in enumerate(zip(boxes, got, strict=True),
-                                                           start=1):
+    for lab, (box, (r0, c0, region, filled, er, ec)) in enumerate(
+            zip(boxes, got, strict=True), start=1):
         want = labels[box] == lab
         assert (r0, c0) == (box[0].start, box[1].start)
         assert region.shape == want.shape and np.array_equal(region, want)
+        assert np.array_equal(filled, ndimage.binary_fill_holes(want))
         wr, wc = np.nonzero(want & ~ndimage.binary_erosion(want, border_value=0))
         assert np.array_equal(er, wr) and np.array_equal(ec, wc)
-        assert np.array_equal(fence._fill_holes(region), ndimage.binary_fill_holes(region))
 
 
 @settings(max_examples=40, deadline=None)

@@ -54,11 +54,11 @@ def _area2(p: FloatArray) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _dp_keep(p: FloatArray, tol: float) -> IntArray:
-    """Douglas-Peucker on an open chain: sorted indices kept (ends included). Distances are
+def _dp_keep(p: FloatArray, first: int, n: int, tol: float, keep: BoolArray) -> None:
+    """Douglas-Peucker on the open chain p[first], p[first + 1], ... (n points, indices
+    modulo len(p)): marks the kept chain indices (ends included) in ``keep``. Distances are
     |cross| / hypot as in the vectorised form, and the first maximum wins (np.argmax)."""
-    n = p.shape[0]
-    keep = np.zeros(n, dtype=np.bool_)
+    m = p.shape[0]
     keep[0] = True
     keep[n - 1] = True
     # Every push but the first comes in a pair from a newly kept interior index.
@@ -71,12 +71,14 @@ def _dp_keep(p: FloatArray, tol: float) -> IntArray:
         a, b = sa[top], sb[top]
         if b <= a + 1:
             continue
-        sx, sy = p[b, 0] - p[a, 0], p[b, 1] - p[a, 1]
+        pa, pb = (first + a) % m, (first + b) % m
+        sx, sy = p[pb, 0] - p[pa, 0], p[pb, 1] - p[pa, 1]
         L = math.hypot(sx, sy)
         k = -1
         best = 0.0
         for i in range(a + 1, b):
-            rx, ry = p[i, 0] - p[a, 0], p[i, 1] - p[a, 1]
+            q = (first + i) % m
+            rx, ry = p[q, 0] - p[pa, 0], p[q, 1] - p[pa, 1]
             d = math.hypot(rx, ry) if L == 0.0 else abs(sx * ry - sy * rx) / L
             if d != d:  # np.argmax stops at the first NaN
                 k, best = i, d
@@ -88,7 +90,6 @@ def _dp_keep(p: FloatArray, tol: float) -> IntArray:
             sa[top], sb[top] = a, k
             sa[top + 1], sb[top + 1] = k, b
             top += 2
-    return np.nonzero(keep)[0]
 
 
 @njit(cache=True, nogil=True)
@@ -204,20 +205,32 @@ def _far_outside(poly: FloatArray, pts: FloatArray, order: IntArray,
 
 
 @njit(cache=True, nogil=True)
-def _near_edges(poly: FloatArray, pts: FloatArray, margin: float) -> BoolArray:
-    """Edges within ``margin`` of each point's nearest-edge distance, for any point: the
-    only ones that can hold a point's minimum when distances carry rounding << margin."""
+def _outside_parts(poly: FloatArray, pts: FloatArray, order: IntArray,
+                   scale: float) -> tuple[IntArray, IntArray]:
+    """The candidates of ``_far_outside`` and the edges within its margin of each
+    candidate's nearest-edge distance: the only edges that can hold a candidate's minimum
+    when the distances carry rounding << margin."""
+    idx = _far_outside(poly, pts, order, scale)
     n = poly.shape[0]
-    d = np.empty(n)
-    out = np.zeros(n, dtype=np.bool_)
-    for p in range(pts.shape[0]):
+    near = np.zeros(n, dtype=np.bool_)
+    if idx.shape[0] == 0:
+        return idx, np.nonzero(near)[0]
+    d = np.empty((idx.shape[0], n))
+    top = -np.inf
+    for c in range(idx.shape[0]):
+        p = idx[c]
+        best = np.inf
         for k in range(n):
-            d[k] = _seg_dist(poly, k, pts[p, 0], pts[p, 1])
-        lim = d.min() + margin
+            d[c, k] = _seg_dist(poly, k, pts[p, 0], pts[p, 1])
+            best = min(best, d[c, k])
+        top = max(top, best)
+    margin = 1e-9 * (1.0 + top + scale)
+    for c in range(idx.shape[0]):
+        lim = d[c].min() + margin
         for k in range(n):
-            if d[k] <= lim:
-                out[k] = True
-    return out
+            if d[c, k] <= lim:
+                near[k] = True
+    return idx, np.nonzero(near)[0]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -316,6 +329,30 @@ def _edges_hit_cells(poly: FloatArray, lo: FloatArray,
             if t0 <= t1:
                 return True
     return False
+
+
+@njit(cache=True, nogil=True)
+def _all_inside(poly: FloatArray, pts: FloatArray) -> bool:
+    return bool(np.all(_inside(poly, pts)))
+
+
+@njit(cache=True, nogil=True)
+def _clear(poly: FloatArray, path: FloatArray) -> bool:
+    """``clear_of``: no path vertex inside, no path segment meeting an edge."""
+    if path.shape[0] == 0:
+        return True
+    if np.any(_inside(poly, path)):
+        return False
+    return path.shape[0] < 2 or not _path_hits(poly, path)
+
+
+@njit(cache=True, nogil=True)
+def _verify(poly: FloatArray, corners: FloatArray, lo: FloatArray, c: float,
+            path: FloatArray) -> int:
+    """0: not simple or a cell not inside; 1: a fence that touches ``path``; 2: a fence."""
+    if not _is_simple(poly) or not _all_inside(poly, corners) or _edges_hit_cells(poly, lo, c):
+        return 0
+    return 2 if _clear(poly, path) else 1
 
 
 @njit(cache=True, nogil=True)
@@ -453,6 +490,14 @@ def _run_components(row: IntArray, start: IntArray,
 
 
 @njit(cache=True, nogil=True)
+def _label_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray, IntArray, int]:
+    """The runs of ``mask`` (row, start, stop) and the component of each (``_run_components``)."""
+    row, start, stop = _runs(mask)
+    comp, n = _run_components(row, start, stop)
+    return row, start, stop, comp, n
+
+
+@njit(cache=True, nogil=True)
 def _paint(row: IntArray, start: IntArray, stop: IntArray, h: int,
            w: int) -> BoolArray:
     out = np.zeros((h, w), dtype=np.bool_)
@@ -461,17 +506,62 @@ def _paint(row: IntArray, start: IntArray, stop: IntArray, h: int,
     return out
 
 
+@njit(cache=True, nogil=True)
+def _region_cells(row: IntArray, start: IntArray, stop: IntArray, h: int,
+                  w: int) -> tuple[BoolArray, BoolArray, IntArray, IntArray]:
+    """A region's cells in its h x w box from its runs, the same with holes filled, and its
+    boundary cells (rows, columns)."""
+    region = _paint(row, start, stop, h, w)
+    er, ec = _edge_cells(region, row, start, stop)
+    return region, _fill_holes(region), er, ec
+
+
 # ------------------------------------------------------------------------ public geometry
+
+
+@njit(cache=True, nogil=True)
+def _simplify_idx(p: FloatArray, tol: float) -> IntArray:
+    """Indices of ``simplify_ring(p, tol)`` for a ring of more than 3 points: split at the
+    point farthest from p[0] (the first such, as np.argmax), Douglas-Peucker on the chains
+    p[0..far] and p[far..], p[0]."""
+    n = p.shape[0]
+    far = 0
+    dmax = 0.0
+    for i in range(n):
+        d = math.hypot(p[i, 0] - p[0, 0], p[i, 1] - p[0, 1])
+        if d != d:
+            far = i
+            break
+        if i == 0 or d > dmax:
+            far, dmax = i, d
+    ka = np.zeros(far + 1, dtype=np.bool_)
+    _dp_keep(p, 0, far + 1, tol, ka)
+    kb = np.zeros(n - far + 1, dtype=np.bool_)
+    _dp_keep(p, far, n - far + 1, tol, kb)
+    cnt = 0
+    for i in range(far + 1):
+        cnt += ka[i]
+    for i in range(1, n - far):
+        cnt += kb[i]
+    out = np.empty(cnt, dtype=np.intp)
+    cnt = 0
+    for i in range(far + 1):
+        if ka[i]:
+            out[cnt] = i
+            cnt += 1
+    for i in range(1, n - far):
+        if kb[i]:
+            out[cnt] = far + i
+            cnt += 1
+    return out
 
 
 def _simplify_indices(p: FloatArray, tol: float) -> IntArray:
     """Indices of ``simplify_ring(p, tol)`` into the contiguous float ring ``p``."""
     if len(p) <= 3:
         return np.arange(len(p))
-    far = int(np.argmax(np.hypot(*(p - p[0]).T)))
-    a = _dp_keep(p[: far + 1], tol)
-    b = _dp_keep(np.vstack([p[far:], p[:1]]), tol)
-    return np.concatenate([a, far + b[1:-1]])
+    out: IntArray = _simplify_idx(p, tol)
+    return out
 
 
 def simplify_ring(ring: FloatArray, tol: float) -> FloatArray:
@@ -570,7 +660,7 @@ def _cell_corners(lo: FloatArray, c: float) -> FloatArray:
 
 
 def _contains(poly: FloatArray, corners: FloatArray, lo: FloatArray, c: float) -> bool:
-    return bool(np.all(_inside(poly, corners))) and not _edges_hit_cells(poly, lo, c)
+    return bool(_all_inside(poly, corners)) and not _edges_hit_cells(poly, lo, c)
 
 
 def contains_cells(poly: FloatArray, rows: npt.NDArray[np.intp], cols: npt.NDArray[np.intp], *,
@@ -582,12 +672,7 @@ def contains_cells(poly: FloatArray, rows: npt.NDArray[np.intp], cols: npt.NDArr
 
 def clear_of(poly: FloatArray, path_xy: FloatArray) -> bool:
     """True if the polyline ``path_xy`` neither enters nor touches the polygon."""
-    q, path = _f64(poly), _f64(path_xy)
-    if path.shape[0] == 0:
-        return True
-    if np.any(_inside(q, path)):
-        return False
-    return path.shape[0] < 2 or not _path_hits(q, path)
+    return bool(_clear(_f64(poly), _f64(path_xy)))
 
 
 # ---------------------------------------------------------------------------- the fences
@@ -607,11 +692,12 @@ def _close_diagonals(region: BoolArray) -> BoolArray:
                 r[dr:dr + saddle.shape[0], dc:dc + saddle.shape[1]] |= saddle
 
 
-def _outer_ring(region: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -> FloatArray:
+def _outer_ring(filled: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -> FloatArray:
     """A smooth outer boundary of one region (CCW, local metres): the 0.5 contour of the
-    region (holes and diagonal-only contacts filled) blurred by one cell, which follows the
-    mid-line of the cell staircase. Containment comes from the offset applied afterwards."""
-    z = np.pad(_close_diagonals(_fill_holes(region)), 3).astype(np.float64)
+    region (``filled``: its holes filled; diagonal-only contacts are filled here) blurred by
+    one cell, which follows the mid-line of the cell staircase. Containment comes from the
+    offset applied afterwards."""
+    z = np.pad(_close_diagonals(filled), 3).astype(np.float64)
     z = ndimage.gaussian_filter(z, sigma=1.0, mode="constant")
     x = (c0 - 3 + np.arange(z.shape[1]) + 0.5) * cell
     y = (n_rows - (r0 - 3) - np.arange(z.shape[0]) - 0.5) * cell
@@ -642,15 +728,12 @@ def _outside_distance(poly: FloatArray, pts: FloatArray,
     # those few, so the result is the one it gives on all points and edges. The rounding of
     # either form is ~1e-16 of the distance, the margin 1e-9 of the coordinates.
     q = np.ascontiguousarray(poly, dtype=np.float64)
-    scale = float(np.abs(poly).max())
     if order is None:
         order = _along(pts)
-    idx = _far_outside(q, pts, order, scale)
+    idx, edges = _outside_parts(q, pts, order, float(np.abs(poly).max()))
     if len(idx) == 0:
         return 0.0
     out = pts[idx]
-    top = float(_boundary_distances(q, out).max())
-    edges = np.flatnonzero(_near_edges(q, out, 1e-9 * (1.0 + top + scale)))
     a = poly
     ab = np.roll(poly, -1, axis=0) - a
     best = np.full(len(out), np.inf)
@@ -659,18 +742,6 @@ def _outside_distance(poly: FloatArray, pts: FloatArray,
         t = np.clip((out - a[k]) @ ab[k] / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(out))
         best = np.minimum(best, np.hypot(*(out - a[k] - t[:, None] * ab[k]).T))
     return float(best.max())
-
-
-@njit(cache=True, nogil=True)
-def _boundary_distances(poly: FloatArray, pts: FloatArray) -> FloatArray:
-    """Distance (m) of each point to the closed polyline ``poly``."""
-    out = np.empty(pts.shape[0])
-    for p in range(pts.shape[0]):
-        best = np.inf
-        for k in range(poly.shape[0]):
-            best = min(best, _seg_dist(poly, k, pts[p, 0], pts[p, 1]))
-        out[p] = best
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -683,29 +754,29 @@ class _Region:
     order: IntArray  # the corners by angle about their centroid: along the boundary
 
 
-def _region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray, IntArray, IntArray]]:
-    """(first row, first column, cells, boundary cells' rows, columns) of each 8-connected
-    region in its bounding box, in ``ndimage.label`` order: ``labels[box] == lab`` for the
-    boxes of ``find_objects``; boundary cells as ``_edge_cells`` (box coordinates)."""
-    row, start, stop = _runs(np.ascontiguousarray(mask, dtype=bool))
-    comp, n = _run_components(row, start, stop)
+def _region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray, BoolArray, IntArray,
+                                                 IntArray]]:
+    """(first row, first column, cells, cells with holes filled, boundary cells' rows,
+    columns) of each 8-connected region in its bounding box, in ``ndimage.label`` order:
+    ``labels[box] == lab`` for the boxes of ``find_objects``; boundary cells as
+    ``_edge_cells`` (box coordinates)."""
+    row, start, stop, comp, n = _label_runs(np.ascontiguousarray(mask, dtype=bool))
     order = np.argsort(comp, kind="stable")  # row-major within each region
     bounds = np.searchsorted(comp[order], np.arange(n + 1))
-    out: list[tuple[int, int, BoolArray, IntArray, IntArray]] = []
+    out: list[tuple[int, int, BoolArray, BoolArray, IntArray, IntArray]] = []
     for m in range(n):
         sel = order[bounds[m]:bounds[m + 1]]
         r0, c0 = int(row[sel[0]]), int(start[sel].min())
         rr, s, e = row[sel] - r0, start[sel] - c0, stop[sel] - c0
-        region = _paint(rr, s, e, int(rr[-1]) + 1, int(e.max()))
-        out.append((r0, c0, region, *_edge_cells(region, rr, s, e)))
+        out.append((r0, c0, *_region_cells(rr, s, e, int(rr[-1]) + 1, int(e.max()))))
     return out
 
 
 def _regions(mask: BoolArray, cs: float) -> list[_Region]:
     n_rows = mask.shape[0]
     out: list[_Region] = []
-    for r0, c0, region, er, ec in _region_masks(mask):
-        ring = np.ascontiguousarray(_outer_ring(region, r0, c0, n_rows, cs), dtype=np.float64)
+    for r0, c0, _, filled, er, ec in _region_masks(mask):
+        ring = np.ascontiguousarray(_outer_ring(filled, r0, c0, n_rows, cs), dtype=np.float64)
         lo = np.ascontiguousarray(_cell_lo(er + r0, ec + c0, n_rows, cs))
         corners = _cell_corners(lo, cs)
         out.append(_Region(ring=ring, corners=corners, lo=lo, order=_along(corners)))
@@ -726,8 +797,9 @@ def _candidate(reg: _Region, q: FloatArray, *, path: FloatArray, max_vertices: i
     d = _outside_distance(q, reg.corners, reg.order) + 1e-6 * cs
     for _ in range(4):
         poly = _offset_apply(q, frame, d)
-        if _is_simple(poly) and _area2(poly) > 0 and _contains(poly, reg.corners, reg.lo, cs):
-            return poly if clear_of(poly, path) else None
+        verdict = _verify(poly, reg.corners, reg.lo, cs, path) if _area2(poly) > 0 else 0
+        if verdict:
+            return poly if verdict == 2 else None
         d = d * 1.1 + 0.01 * cs
     return None
 
