@@ -12,10 +12,13 @@ the flight polyline when given; t grows while the polygon has too many vertices 
 while it touches the path.
 Polygons are in local metres (x east, y north of the grid's south-west corner).
 
-The per-region work (labels, boundary cells, traced ring) is done once per call and each
-distinct simplified ring is tried once, however many tolerances (and vertex-budget retries)
-give it; the geometric tests are compiled ports of the vectorised forms (and of matplotlib's
-point-in-path test) with the same arithmetic, so the output is bitwise what those give.
+Speed without changing a bit: the per-region work (labels from row runs, boundary cells,
+traced ring) is done once per call; each distinct simplified ring is tried once, however many
+tolerances (and vertex-budget retries) give it, and not at all when its offset would have
+too many vertices; the geometric tests are compiled ports of the vectorised forms and of
+matplotlib's point-in-path test with the same arithmetic. The offset distance itself stays
+the vectorised formula, on the few candidate points a compiled pass selects (its last bit
+depends on how many rows it is given, so those rows are exactly the ones selected before).
 """
 
 from __future__ import annotations
