@@ -666,17 +666,27 @@ def _segment_clear(passable: np.ndarray, x0: float, y0: float, x1: float, y1: fl
                                cell, margin)
 
 
+def _all_in_blocks(passable: BoolArray, b: int, *, from_south: bool) -> BoolArray:
+    """Per block of b x b cells: all its cells passable (cells beyond the grid are not).
+
+    Blocks start at the north-west corner, or with ``from_south`` at the south-west one, so
+    that the block grid keeps the cell grid's origin (y = 0 at the south edge)."""
+    rows, cols = passable.shape
+    nr, nc = -(-rows // b), -(-cols // b)
+    pad = np.zeros((nr * b, nc * b), dtype=bool)
+    pad[nr * b - rows if from_south else 0:][:rows, :cols] = passable
+    out: BoolArray = np.asarray(pad.reshape(nr, b, nc, b).all(axis=(1, 3)))
+    return out
+
+
 def clear_blocks(passable: BoolArray, cell_m: float, margin_m: float = 0.0
                  ) -> tuple[BoolArray, int]:
     """Blocks of B x B cells that :func:`_segment_clear_fast` may cross in one step: the
     block and its eight neighbours are passable and on the grid, and B cells are more than
     the widest box the segment test looks at (1/16 cell or ``margin_m``)."""
-    rows, cols = passable.shape
     b = max(8, int(math.ceil(max(margin_m, cell_m / 16.0) / cell_m)) + 1)
-    nr, nc = -(-rows // b), -(-cols // b)
-    pad = np.zeros((nr * b, nc * b), dtype=bool)
-    pad[:rows, :cols] = passable
-    free = pad.reshape(nr, b, nc, b).all(axis=(1, 3))
+    free = _all_in_blocks(passable, b, from_south=False)
+    nr, nc = free.shape
     ext = np.zeros((nr + 2, nc + 2), dtype=bool)
     ext[1:-1, 1:-1] = free
     safe = np.ones((nr, nc), dtype=bool)
@@ -899,42 +909,15 @@ class _Grid:
         self.ytop = ytop_m
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        v = np.ascontiguousarray(self.v)
         val = np.empty(x.shape)
         dx = np.empty(x.shape)
         dy = np.empty(x.shape)
-        _grid_eval(self.v, self.h, self.x0, self.ytop, np.ascontiguousarray(x, dtype=np.float64),
-                   np.ascontiguousarray(y, dtype=np.float64), val, dx, dy)
+        _grids_eval(v.ravel(), np.array([[0, v.shape[0], v.shape[1], 0, x.shape[0]]]),
+                    np.array([[self.h, self.x0, self.ytop]]),
+                    np.ascontiguousarray(x, dtype=np.float64),
+                    np.ascontiguousarray(y, dtype=np.float64), val, dx, dy)
         return val, dx, dy
-
-
-@njit(cache=True, nogil=True)
-def _grid_eval(g: FloatArray, h: float, x0: float, ytop: float, x: FloatArray, y: FloatArray,
-               val: FloatArray, dx: FloatArray, dy: FloatArray) -> None:
-    """_Grid's bilinear value and gradient, point by point (a vectorised gather over a large
-    grid is cache-bound: ~20x slower on 10^4 points)."""
-    gr, gc = g.shape
-    hi_r = gr - 1.000001
-    hi_c = gc - 1.000001
-    for i in range(x.shape[0]):
-        fr = min(max((ytop - y[i]) / h - 0.5, 0.0), hi_r)
-        fc = min(max((x[i] - x0) / h - 0.5, 0.0), hi_c)
-        r0 = int(math.floor(fr))
-        c0 = int(math.floor(fc))
-        tr = fr - r0
-        tc = fc - c0
-        # float64 before any arithmetic: a float32 grid (rho) then gives what its float64
-        # copy would, without the copy
-        v00 = np.float64(g[r0, c0])
-        v01 = np.float64(g[r0, c0 + 1])
-        v10 = np.float64(g[r0 + 1, c0])
-        v11 = np.float64(g[r0 + 1, c0 + 1])
-        top = v00 * (1 - tc) + v01 * tc
-        bot = v10 * (1 - tc) + v11 * tc
-        val[i] = top * (1 - tr) + bot * tr
-        d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
-        d_fr = bot - top
-        dx[i] = d_fc / h
-        dy[i] = -d_fr / h
 
 
 class _Grids:
@@ -969,7 +952,9 @@ class _Grids:
 def _grids_eval(flat: FloatArray, meta_i: npt.NDArray[np.int64], meta_f: FloatArray,
                 x: FloatArray, y: FloatArray, val: FloatArray, dx: FloatArray,
                 dy: FloatArray) -> None:
-    """_grid_eval for each (offset, rows, cols, first, stop) field of ``flat``."""
+    """Bilinear value and gradient of each (offset, rows, cols, first, stop) field of
+    ``flat`` at the points first..stop-1, point by point (a vectorised gather over a large
+    grid is cache-bound: ~20x slower on 10^4 points)."""
     for g in range(meta_i.shape[0]):
         off, gr, gc, i0, i1 = meta_i[g, 0], meta_i[g, 1], meta_i[g, 2], meta_i[g, 3], meta_i[g, 4]
         h, x0, ytop = meta_f[g, 0], meta_f[g, 1], meta_f[g, 2]
@@ -983,10 +968,12 @@ def _grids_eval(flat: FloatArray, meta_i: npt.NDArray[np.int64], meta_f: FloatAr
             tr = fr - r0
             tc = fc - c0
             k = off + r0 * gc + c0
-            v00 = flat[k]
-            v01 = flat[k + 1]
-            v10 = flat[k + gc]
-            v11 = flat[k + gc + 1]
+            # float64 before any arithmetic: a float32 grid (rho) then gives what its float64
+            # copy would, without the copy
+            v00 = np.float64(flat[k])
+            v01 = np.float64(flat[k + 1])
+            v10 = np.float64(flat[k + gc])
+            v11 = np.float64(flat[k + gc + 1])
             top = v00 * (1 - tc) + v01 * tc
             bot = v10 * (1 - tc) + v11 * tc
             val[i] = top * (1 - tr) + bot * tr
@@ -1384,7 +1371,7 @@ def _fair(
     margin_m: float, spacing_m: float, risk_weight: float,
     faults: Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]] | None,
     exposed: FloatArray, half: int,
-    rounds: int = 6, per_span: int = 8, ftol: float = 1e-7, w_start: float = 1.0,
+    rounds: int = 6, per_span: int = 8, ftol: float = 1e-7,
     maxiter: int = 400, safe: FloatArray | None = None, chunk_spans: int = 0,
 ) -> tuple[FloatArray, bool]:
     """Optimise the control points around the faults (``faults(p)``: parameters u of the
@@ -1411,7 +1398,7 @@ def _fair(
         u_bad = np.concatenate([u_bad, exposed])
     b0, b1, b2, du = _design_matrices(clamped_knots(n), n, per_span)
     length0 = float(np.sum(np.hypot(*np.diff(ctrl0, axis=0).T)))
-    w = w_start
+    w = 1.0
     relaid = False
     for _ in range(rounds):
         windows = _fault_windows(u_bad, n, half)
@@ -1445,7 +1432,7 @@ def _fair(
         u_bad, cells_u, cells = faults(p)
         if u_bad.size == 0:
             return p, True
-        if safe is not None and not relaid and w > w_start and cells.size and prev.size:
+        if safe is not None and not relaid and w > 1.0 and cells.size and prev.size:
             near = np.min(np.hypot(cells[:, None, 0] - prev[None, :, 0],
                                    cells[:, None, 1] - prev[None, :, 1]), axis=1) < spacing_m
             spans = np.floor(cells_u[near]).astype(np.intp) + DEGREE
@@ -1455,7 +1442,7 @@ def _fair(
                     relaid = True
             if relaid:
                 u_bad, cells_u, cells = faults(p)
-                w = w_start / 10.0
+                w = 0.1  # the relaid windows start again at weight 1
         w *= 10.0
         half = int(math.ceil(1.5 * half))
     return p, False
@@ -1596,10 +1583,11 @@ def fit_spline(
 
     def exposed(p: FloatArray) -> FloatArray:
         # where radar risk adds more than EXPOSED_SHARE to the path cost per metre
-        u = Trajectory.from_control_points(p).sample_params(step)
+        traj = Trajectory.from_control_points(p)
+        u = traj.sample_params(step)
         if not risk.radars:
             return u[:0]
-        xy = Trajectory.from_control_points(p).evaluate(u)
+        xy = traj.evaluate(u)
         out: FloatArray = u[risk_weight * risk.sample(xy[:, 0], xy[:, 1]) > EXPOSED_SHARE]
         return out
 
@@ -1613,11 +1601,7 @@ def fit_spline(
         # a coarse level cannot follow single cells: one field over the whole route on
         # blocks of about a quarter of its spacing (a block is passable if all its cells are)
         f = max(2, int(spacing // (4.0 * cell)))
-        rows, cols = passable.shape
-        nr, nc = -(-rows // f), -(-cols // f)
-        pad = np.zeros((nr * f, nc * f), dtype=bool)
-        pad[nr * f - rows:, :cols] = passable  # padded at the top: y = 0 stays the south edge
-        blocks: BoolArray = np.asarray(pad.reshape(nr, f, nc, f).all(axis=(1, 3)))
+        blocks = _all_in_blocks(passable, f, from_south=True)
         grid = _clearance_field(blocks, cell * f, safe, buffer, max_k=1)
         return lambda box, long: grid
 
