@@ -32,6 +32,23 @@ x_m = 2700.0
 y_m = 2700.0
 """
 
+#: Two radars on BASE_SCENARIO's grid, one either side of its start-goal diagonal.
+RADARS = """
+[[radar]]
+name = "west"
+x_m = 900.0
+y_m = 2100.0
+height_agl_m = 15.0
+detection_range_m = 500.0
+
+[[radar]]
+name = "south"
+x_m = 2000.0
+y_m = 1000.0
+height_agl_m = 15.0
+detection_range_m = 450.0
+"""
+
 
 @pytest.fixture
 def base_scenario() -> str:

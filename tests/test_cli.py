@@ -14,23 +14,7 @@ import numpy as np
 import pytest
 from pymavlink import mavwp
 
-from conftest import BASE_SCENARIO
-
-RADARS = """
-[[radar]]
-name = "west"
-x_m = 900.0
-y_m = 2100.0
-height_agl_m = 15.0
-detection_range_m = 500.0
-
-[[radar]]
-name = "south"
-x_m = 2000.0
-y_m = 1000.0
-height_agl_m = 15.0
-detection_range_m = 450.0
-"""
+from conftest import BASE_SCENARIO, RADARS
 
 REPORT_KEYS = {
     "search": {"w", "explored_nodes", "path_cost", "path_length_m"},

@@ -17,26 +17,10 @@ from matplotlib.collections import PathCollection
 from matplotlib.colors import LogNorm
 from PIL import Image
 
-from conftest import BASE_SCENARIO
+from conftest import BASE_SCENARIO, RADARS
 from stealthplan import plot
 from stealthplan.pipeline import prepare, run_search
 from stealthplan.scenario import load_scenario
-
-RADARS = """
-[[radar]]
-name = "west"
-x_m = 900.0
-y_m = 2100.0
-height_agl_m = 15.0
-detection_range_m = 500.0
-
-[[radar]]
-name = "south"
-x_m = 2000.0
-y_m = 1000.0
-height_agl_m = 15.0
-detection_range_m = 450.0
-"""
 
 
 @dataclass(frozen=True)
