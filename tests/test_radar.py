@@ -97,3 +97,34 @@ def test_no_radars() -> None:
     rf = risk_field(t, [], np.full(t.shape, 200.0))
     assert not rf.rho.any() and not rf.high_risk.any()
     assert rf.rho_at([10.0], [10.0]).tolist() == [0.0]
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), n_radars=st.integers(1, 6))
+def test_point_risk_is_the_range_equation_with_each_mask(seed: int, n_radars: int) -> None:
+    """rho_i at arbitrary points (on and off the grid, on radar sites) is alpha_i V_i
+    (R_max_i / R_i)^4 with V_i the point's cell of the unpacked mask, and rho_at their sum."""
+    rng = np.random.default_rng(seed)
+    rows, cols, cell = int(rng.integers(5, 40)), int(rng.integers(5, 40)), 50.0
+    elev = 100.0 + 400.0 * (rng.random((rows, cols)) < 0.15)  # scattered walls
+    t = Terrain(elevation_m=elev, cell_size_m=cell, frame=FRAME)
+    radars = [Radar(x_m=float(rng.uniform(0, cols * cell)), y_m=float(rng.uniform(0, rows * cell)),
+                    range_m=float(rng.uniform(100, 3000)), height_agl_m=float(rng.uniform(0, 30)),
+                    weight=float(rng.uniform(0.1, 3)), masking=bool(rng.random() < 0.7))
+              for _ in range(n_radars)]
+    z = 300.0 + 50.0 * rng.random((rows, cols))
+    rf = risk_field(t, radars, z)
+    x = np.concatenate([rng.uniform(-2 * cell, (cols + 2) * cell, 300), [r.x_m for r in radars]])
+    y = np.concatenate([rng.uniform(-2 * cell, (rows + 2) * cell, 300), [r.y_m for r in radars]])
+    row, col = t.cell_of(x, y)
+    row, col = np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1)
+    alt = rf.altitude_at(x, y)
+    per = rf.per_radar_at(x, y)
+    assert per.shape == (n_radars, x.size)
+    for i, r in enumerate(radars):
+        big_r = np.sqrt((x - r.x_m) ** 2 + (y - r.y_m) ** 2 + (alt - rf.antenna_alt_m[i]) ** 2)
+        want = r.weight * (r.range_m / np.maximum(big_r, 1.0)) ** 4
+        if r.masking:
+            want = want * rf.visible(i)[row, col]
+        assert np.allclose(per[i], want, rtol=1e-12, atol=0)
+    assert np.array_equal(rf.rho_at(x, y), per.sum(axis=0))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.integrate import simpson
 from scipy.interpolate import BSpline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -23,6 +24,7 @@ from stealthplan.trajectory import (
     BLENDING,
     FlightLimits,
     Trajectory,
+    _all_in_blocks,
     _along,
     _fault_windows,
     _Grid,
@@ -535,6 +537,85 @@ def test_planned_trajectories_are_flyable_or_no_path(
     assert rep.exposure == pytest.approx(indep, rel=2e-2, abs=1e-3)
     # Never much worse than the grid path it smooths (documented margin: 10 % + 1 m).
     assert rep.exposure <= 1.10 * rep.grid_path_exposure + 1.0
+
+
+@pytest.mark.parametrize("seed", [1, 10, 15, 30, 35])
+def test_track_margin_is_kept_around_convex_corners(seed: int) -> None:
+    """With a track margin the planned curve keeps every cell within the margin's square
+    clear, at the square's corners too (the fairing's Euclidean clearance must reach
+    sqrt(2) x margin there). These scenarios failed with NoPathError when it reached only
+    1.2 x margin."""
+    cell, margin = 30.0, 25.0
+    t, risk, passable, lim = scenario(seed, 120, cell, seed % 5, bool(seed % 2))
+    se = corners(passable)
+    assert se is not None
+    xy = grid_path(passable, risk.rho.astype(float), cell, *se)
+    assert xy is not None
+    traj, _ = plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                              track_margin_m=margin)
+    # independent: every sample's square of half-width `margin`, probed on a lattice finer
+    # than a cell, lies over passable cells
+    spl = BSpline(traj.knots, traj.control_points_xy_m, 3)
+    pts = spl(np.linspace(traj.u_min, traj.u_max, 60 * traj.n_ctrl))
+    assert np.max(np.hypot(*np.diff(pts, axis=0).T)) < cell / 8.0
+    off = np.linspace(-margin, margin, 9)
+    rows, cols = passable.shape
+    for dx in off:
+        for dy in off:
+            r = np.floor(rows - (pts[:, 1] + dy) / cell).astype(int)
+            c = np.floor((pts[:, 0] + dx) / cell).astype(int)
+            inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+            assert inside.all()
+            assert passable[r, c].all(), (dx, dy)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), b=st.integers(1, 12), from_south=st.booleans())
+def test_blocks_are_all_of_their_cells(seed: int, b: int, from_south: bool) -> None:
+    """A block is passable iff all its b x b cells are (cells beyond the grid are not),
+    against a reshape of the grid padded on the north (from_south) or south side."""
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(1, 50)), int(rng.integers(1, 50))
+    passable = rng.random((rows, cols)) < rng.uniform(0.7, 1.0)
+    nr, nc = -(-rows // b), -(-cols // b)
+    pad = np.zeros((nr * b, nc * b), dtype=bool)
+    pad[nr * b - rows if from_south else 0:][:rows, :cols] = passable
+    want = pad.reshape(nr, b, nc, b).all(axis=(1, 3))
+    assert np.array_equal(_all_in_blocks(passable, b, from_south=from_south), want)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), step=st.sampled_from([3.0, 10.0, 70.0]))
+def test_exposure_is_composite_simpson_per_segment_and_span(seed: int, step: float) -> None:
+    """The vectorised quadratures give what scipy's Simpson gives on each polyline segment
+    (zero-length ones skipped) and each spline span, with n even steps <= ``step``."""
+    rng = np.random.default_rng(seed)
+    t = flat(60, 40.0)
+    radars = [Radar(x_m=float(rng.uniform(0, 2400)), y_m=float(rng.uniform(0, 2400)),
+                    range_m=float(rng.uniform(200, 1500)), masking=False) for _ in range(2)]
+    risk = risk_field(t, radars, np.full(t.shape, 300.0))
+    poly = rng.uniform(100, 2300, (int(rng.integers(4, 9)), 2))
+    poly = np.insert(poly, 1, poly[0], axis=0)  # a zero-length segment
+    want = 0.0
+    for a, b in zip(poly[:-1], poly[1:], strict=True):
+        length = float(np.hypot(*(b - a)))
+        if length == 0.0:
+            continue
+        n = 2 * max(1, math.ceil(length / (2 * step)))
+        q = a + np.linspace(0, 1, n + 1)[:, None] * (b - a)
+        want += float(simpson(risk.rho_at(q[:, 0], q[:, 1]), dx=length / n))
+    assert exposure(poly, risk, step_m=step) == pytest.approx(want, rel=1e-12, abs=1e-300)
+    traj = Trajectory.from_control_points(poly[1:])
+    want = 0.0
+    seg = np.hypot(*np.diff(traj.control_points_xy_m, axis=0).T)
+    for s in range(3, traj.n_ctrl):
+        a, b = traj.knots[s], traj.knots[s + 1]
+        n = 2 * max(1, math.ceil(float(seg[s - 3: s].sum()) / (2 * step)))
+        u = np.linspace(a, b, n + 1)
+        q, v = traj.evaluate(u), traj.derivative(u, 1)
+        want += float(simpson(risk.rho_at(q[:, 0], q[:, 1]) * np.hypot(v[:, 0], v[:, 1]),
+                              dx=(b - a) / n))
+    assert exposure(traj, risk, step_m=step) == pytest.approx(want, rel=1e-12, abs=1e-300)
 
 
 def test_hairpin_beyond_turn_limit_raises_no_path() -> None:

@@ -99,32 +99,57 @@ class RiskField:
 
     def per_radar_at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
         """Exact rho_i at points (radars x points): analytic 3-D range, V_i of the point's cell."""
-        x = np.atleast_1d(np.asarray(x_m, dtype=np.float64))
-        y = np.atleast_1d(np.asarray(y_m, dtype=np.float64))
-        z = self.altitude_at(x, y)
-        row, col = self.terrain.cell_of(x, y)
-        rows, cols = self.terrain.shape
-        row = np.clip(row, 0, rows - 1)
-        col = np.clip(col, 0, cols - 1)
-        flat = row * cols + col
-        out = np.zeros((len(self.radars), x.size), dtype=np.float64)
-        for i, r in enumerate(self.radars):
-            d2 = (x - r.x_m) ** 2 + (y - r.y_m) ** 2 + (z - self.antenna_alt_m[i]) ** 2
-            d2 = np.maximum(d2, MIN_RANGE_M**2)
-            ratio = r.weight * (r.range_m**2 / d2) ** 2
-            if r.masking:
-                byte = self.visible_bits[i][flat >> 3]
-                vis = (byte >> (7 - (flat & 7))) & 1
-                ratio = ratio * vis
-            out[i] = ratio
-        return out
+        return self._at(x_m, y_m, summed=False)
 
     def rho_at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
         """Exact rho = sum_i rho_i at points (eq. 9 integrand), for exposure integrals."""
-        if not self.radars:
-            return np.zeros(np.size(np.asarray(x_m)), dtype=np.float64)
-        out: FloatArray = self.per_radar_at(x_m, y_m).sum(axis=0)
+        return self._at(x_m, y_m, summed=True)[0]
+
+    def _at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike, *, summed: bool) -> FloatArray:
+        x = np.atleast_1d(np.asarray(x_m, dtype=np.float64)).ravel()
+        y = np.atleast_1d(np.asarray(y_m, dtype=np.float64)).ravel()
+        n = len(self.radars)
+        out = np.zeros((1 if summed else n, x.size), dtype=np.float64)
+        if n == 0:
+            return out
+        z = self.altitude_at(x, y)
+        row, col = self.terrain.cell_of(x, y)
+        rows, cols = self.terrain.shape
+        flat = np.clip(row, 0, rows - 1) * cols + np.clip(col, 0, cols - 1)
+        par = np.array([[r.x_m, r.y_m, self.antenna_alt_m[i], r.range_m, r.weight,
+                         float(r.masking)] for i, r in enumerate(self.radars)])
+        _rho_points(x, y, np.ascontiguousarray(z, dtype=np.float64), flat.astype(np.int64),
+                    par, self.visible_bits, summed, out)
         return out
+
+
+@njit(cache=True, nogil=True)
+def _rho_points(x, y, z, flat, par, bits, summed, out):  # type: ignore[no-untyped-def]
+    """rho_i = alpha_i V_i (R_max_i / R_i)^4 per radar and point (eq. 8), into ``out`` (radars
+    x points), or summed over the radars in their order into ``out[0]``; ``par`` rows are
+    (x, y, antenna altitude, R_max, alpha, masking)."""
+    min2 = MIN_RANGE_M * MIN_RANGE_M
+    for k in range(x.shape[0]):
+        byte = flat[k] >> 3
+        bit = 7 - (flat[k] & 7)
+        acc = 0.0
+        for i in range(par.shape[0]):
+            dx = x[k] - par[i, 0]
+            dy = y[k] - par[i, 1]
+            dz = z[k] - par[i, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if not d2 >= min2:
+                d2 = min2 if d2 == d2 else d2
+            q = par[i, 3] * par[i, 3] / d2
+            ratio = par[i, 4] * (q * q)
+            if par[i, 5] != 0.0 and ((bits[i, byte] >> bit) & 1) == 0:
+                ratio = ratio * 0.0
+            if summed:
+                acc = ratio if i == 0 else acc + ratio
+            else:
+                out[i, k] = ratio
+        if summed:
+            out[0, k] = acc
 
 
 @njit(cache=True, nogil=True)

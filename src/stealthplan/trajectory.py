@@ -192,6 +192,97 @@ def blend_uniform(t: FloatArray, p4: FloatArray, *, order: int = 0) -> FloatArra
     return out
 
 
+@njit(cache=True, nogil=True)
+def _basis_point(knots: FloatArray, span: int, u: float, nders: int, ndu: FloatArray,
+                 a: FloatArray, left: FloatArray, right: FloatArray, ders: FloatArray) -> None:
+    """:func:`basis_derivatives` at one parameter, into ``ders`` (nders+1, 4)."""
+    p = DEGREE
+    ndu[0, 0] = 1.0
+    for j in range(1, p + 1):
+        left[j] = u - knots[span + 1 - j]
+        right[j] = knots[span + j] - u
+        saved = 0.0
+        for r in range(j):
+            ndu[j, r] = right[r + 1] + left[j - r]
+            temp = ndu[r, j - 1] / ndu[j, r]
+            ndu[r, j] = saved + right[r + 1] * temp
+            saved = left[j - r] * temp
+        ndu[j, j] = saved
+    for j in range(p + 1):
+        ders[0, j] = ndu[j, p]
+    for r in range(p + 1):
+        a[0, 0] = 1.0
+        s1, s2 = 0, 1
+        for k in range(1, nders + 1):
+            d = 0.0
+            rk, pk = r - k, p - k
+            if r >= k:
+                a[s2, 0] = a[s1, 0] / ndu[pk + 1, rk]
+                d = a[s2, 0] * ndu[rk, pk]
+            j1 = 1 if rk >= -1 else -rk
+            j2 = k - 1 if r - 1 <= pk else p - r
+            for j in range(j1, j2 + 1):
+                a[s2, j] = (a[s1, j] - a[s1, j - 1]) / ndu[pk + 1, rk + j]
+                d = d + a[s2, j] * ndu[rk + j, pk]
+            if r <= pk:
+                a[s2, k] = -a[s1, k - 1] / ndu[pk + 1, r]
+                d = d + a[s2, k] * ndu[r, pk]
+            ders[k, r] = d
+            s1, s2 = s2, s1
+    factor = float(p)
+    for k in range(1, nders + 1):
+        for j in range(p + 1):
+            ders[k, j] *= factor
+        factor *= p - k
+
+
+@njit(cache=True, nogil=True)
+def _spline_eval(ctrl: FloatArray, knots: FloatArray, uniform: BoolArray, u: FloatArray,
+                 order: int, blending: FloatArray, out: FloatArray) -> None:
+    """d^order C/du^order at each ``u`` (clamped into the domain) into ``out`` (k, 2): the
+    Listing 2 matrix form on uniform spans, Cox-de Boor (A2.3) on the clamped end spans."""
+    n_ctrl = ctrl.shape[0]
+    lo, hi = knots[DEGREE], knots[n_ctrl]
+    ndu = np.zeros((DEGREE + 1, DEGREE + 1))
+    a = np.zeros((2, DEGREE + 1))
+    left = np.zeros(DEGREE + 1)
+    right = np.zeros(DEGREE + 1)
+    ders = np.zeros((order + 1, DEGREE + 1))
+    tv = np.zeros(DEGREE + 1)
+    for i in range(u.shape[0]):
+        ui = min(max(u[i], lo), hi)
+        s = np.searchsorted(knots, ui, side="right") - 1
+        s = min(max(s, DEGREE), n_ctrl - 1)
+        x = 0.0
+        y = 0.0
+        if uniform[s]:
+            h = knots[s + 1] - knots[s]
+            t = (ui - knots[s]) / h
+            if order == 0:
+                tv[0], tv[1], tv[2], tv[3] = t * t * t, t * t, t, 1.0
+                scale = 1.0
+            elif order == 1:
+                tv[0], tv[1], tv[2], tv[3] = 3.0 * t * t, 2.0 * t, 1.0, 0.0
+                scale = h
+            else:
+                tv[0], tv[1], tv[2], tv[3] = 6.0 * t, 2.0, 0.0, 0.0
+                scale = h * h
+            for j in range(DEGREE + 1):
+                w = (tv[0] * blending[0, j] + tv[1] * blending[1, j] + tv[2] * blending[2, j]
+                     + tv[3] * blending[3, j])
+                x += w * ctrl[s - DEGREE + j, 0]
+                y += w * ctrl[s - DEGREE + j, 1]
+            x /= scale
+            y /= scale
+        else:
+            _basis_point(knots, s, ui, order, ndu, a, left, right, ders)
+            for j in range(DEGREE + 1):
+                x += ders[order, j] * ctrl[s - DEGREE + j, 0]
+                y += ders[order, j] * ctrl[s - DEGREE + j, 1]
+        out[i, 0] = x
+        out[i, 1] = y
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """A clamped cubic B-spline in local metres; parameter u runs over [u_min, u_max]."""
@@ -241,21 +332,9 @@ class Trajectory:
         uu = np.atleast_1d(np.asarray(u, dtype=np.float64))
         if np.any((uu < self.u_min - 1e-12) | (uu > self.u_max + 1e-12)):
             raise ValueError(f"u outside [{self.u_min}, {self.u_max}]")
-        uu = np.clip(uu, self.u_min, self.u_max)
-        span = _find_span(self.knots, self.n_ctrl, uu)
-        idx = span[:, None] - DEGREE + np.arange(DEGREE + 1)[None, :]
-        p4 = self.control_points_xy_m[idx]  # (k, 4, 2)
         out = np.empty((uu.size, 2))
-        uni = self._uniform[span]
-        if np.any(uni):  # Listing 2's matrix form on uniform spans
-            s = span[uni]
-            h = self.knots[s + 1] - self.knots[s]
-            t = (uu[uni] - self.knots[s]) / h
-            out[uni] = blend_uniform(t, p4[uni], order=order) / (h**order)[:, None]
-        if not np.all(uni):
-            nu = ~uni
-            b = basis_derivatives(self.knots, span[nu], uu[nu], order)[order]  # (4, k)
-            out[nu] = np.einsum("rk,krd->kd", b, p4[nu])
+        _spline_eval(np.ascontiguousarray(self.control_points_xy_m), self.knots, self._uniform,
+                     np.ascontiguousarray(uu.ravel()), order, BLENDING, out)
         return out
 
     def evaluate(self, u: npt.ArrayLike) -> FloatArray:
@@ -565,36 +644,47 @@ def exposure(
         v = path.derivative(u, 1)
         return float(np.dot(w * np.hypot(v[:, 0], v[:, 1]), risk.rho_at(pts[:, 0], pts[:, 1])))
     poly = np.asarray(path, dtype=np.float64).reshape(-1, 2)
-    pts_l, w_l = [], []
-    for a, b in zip(poly[:-1], poly[1:], strict=True):
-        length = float(np.hypot(*(b - a)))
-        if length == 0.0:
-            continue
-        n = 2 * max(1, int(math.ceil(length / (2.0 * step))))
-        t = np.linspace(0.0, 1.0, n + 1)[:, None]
-        pts_l.append(a + t * (b - a))
-        w_l.append(_simpson_weights(n) * (length / n))
-    if not pts_l:
+    a, b = poly[:-1], poly[1:]
+    length = np.hypot(*(b - a).T)
+    keep = length != 0.0
+    if not np.any(keep):
         return 0.0
-    pts = np.concatenate(pts_l)
-    w = np.concatenate(w_l)
+    a, b, length = a[keep], b[keep], length[keep]
+    n = 2 * np.maximum(1, np.ceil(length / (2.0 * step)).astype(np.int64))
+    t, w = _simpson_nodes(np.zeros(n.size), np.ones(n.size), n, length / n)
+    seg = np.repeat(np.arange(n.size), n + 1)
+    pts = a[seg] + t[:, None] * (b - a)[seg]
     return float(np.dot(w, risk.rho_at(pts[:, 0], pts[:, 1])))
+
+
+def _simpson_nodes(a: FloatArray, b: FloatArray, n: npt.NDArray[np.int64], h: FloatArray
+                   ) -> tuple[FloatArray, FloatArray]:
+    """Composite Simpson on each interval [a_k, b_k] with n_k (even) steps, weights scaled
+    by h_k: the nodes ``np.linspace(a_k, b_k, n_k + 1)`` and weights
+    ``_simpson_weights(n_k) * h_k``, all intervals concatenated."""
+    first = np.cumsum(n + 1) - (n + 1)
+    i = np.arange(int(np.sum(n + 1))) - np.repeat(first, n + 1)
+    step = np.repeat((b - a) / n, n + 1)
+    t = i * step + np.repeat(a, n + 1)
+    last = first + n
+    t[last] = b
+    w = np.where(i % 2 == 1, 4.0, 2.0)
+    w[first] = 1.0
+    w[last] = 1.0
+    return t, w / 3.0 * np.repeat(h, n + 1)
 
 
 def _trajectory_quadrature(traj: Trajectory, step_m: float) -> tuple[FloatArray, FloatArray]:
     """Simpson nodes and weights in u over every span, sub-steps <= ``step_m`` along the curve."""
     p = traj.control_points_xy_m
     seg = np.hypot(*np.diff(p, axis=0).T)
-    us, ws = [], []
-    for s in range(DEGREE, traj.n_ctrl):
-        a, b = traj.knots[s], traj.knots[s + 1]
-        if b <= a:
-            continue
-        bound = float(seg[s - DEGREE: s].sum())
-        n = 2 * max(1, int(math.ceil(bound / (2.0 * step_m))))
-        us.append(np.linspace(a, b, n + 1))
-        ws.append(_simpson_weights(n) * ((b - a) / n))
-    return np.concatenate(us), np.concatenate(ws)
+    s = np.arange(DEGREE, traj.n_ctrl)
+    a, b = traj.knots[s], traj.knots[s + 1]
+    keep = b > a
+    s, a, b = s[keep], a[keep], b[keep]
+    bound = seg[s - 3] + seg[s - 2] + seg[s - 1]
+    n = 2 * np.maximum(1, np.ceil(bound / (2.0 * step_m)).astype(np.int64))
+    return _simpson_nodes(a, b, n, (b - a) / n)
 
 
 def exposure_rcs(
@@ -673,10 +763,26 @@ def _all_in_blocks(passable: BoolArray, b: int, *, from_south: bool) -> BoolArra
     that the block grid keeps the cell grid's origin (y = 0 at the south edge)."""
     rows, cols = passable.shape
     nr, nc = -(-rows // b), -(-cols // b)
-    pad = np.zeros((nr * b, nc * b), dtype=bool)
-    pad[nr * b - rows if from_south else 0:][:rows, :cols] = passable
-    out: BoolArray = np.asarray(pad.reshape(nr, b, nc, b).all(axis=(1, 3)))
+    out = np.ones((nr, nc), dtype=bool)
+    pad_r = nr * b - rows
+    _blocks_all(np.ascontiguousarray(passable, dtype=np.bool_), b, pad_r if from_south else 0,
+                out)
+    if pad_r:  # the blocks holding the rows beyond the grid
+        out[0 if from_south else nr - 1] = False
+    if nc * b > cols:
+        out[:, nc - 1] = False
     return out
+
+
+@njit(cache=True, nogil=True)
+def _blocks_all(passable: BoolArray, b: int, row_offset: int, out: BoolArray) -> None:
+    """Clear the block (row + row_offset) // b, col // b of every impassable cell."""
+    rows, cols = passable.shape
+    for r in range(rows):
+        br = (r + row_offset) // b
+        for c in range(cols):
+            if not passable[r, c]:
+                out[br, c // b] = False
 
 
 def clear_blocks(passable: BoolArray, cell_m: float, margin_m: float = 0.0
@@ -1592,6 +1698,10 @@ def fit_spline(
         return out
 
     buffer = 2.0 * r_min + 4.0 * cell
+    # The check looks at every cell meeting a square of half-width check_m around each
+    # sample; the fairing's clearance field is Euclidean, so it must keep the square's
+    # corners (sqrt 2 check_m away) clear too, plus a little for the field's sub-cells.
+    clear_m = 0.3 * cell + math.sqrt(2.0) * check_m
 
     def field(box: FloatArray, long: bool) -> _Grid:
         # a chunk of a long window is one of many: 2 x 2 sub-cells keep their sum small
@@ -1608,7 +1718,7 @@ def fit_spline(
     def fair(ctrl: FloatArray, spacing: float, exposed_u: FloatArray, *,
              level: bool = False, rounds: int = 6) -> tuple[FloatArray, bool]:
         return _fair(ctrl, field=level_field(spacing) if level else field, rho=rho,
-                     kappa_t=0.9 / r_min, margin_m=0.3 * cell + 1.2 * margin_m, spacing_m=spacing,
+                     kappa_t=0.9 / r_min, margin_m=clear_m, spacing_m=spacing,
                      risk_weight=risk_weight, faults=None if level else faults,
                      exposed=exposed_u, half=int(math.ceil(2.0 * r_min / spacing)) + DEGREE,
                      rounds=rounds, maxiter=100 if level else 400, safe=safe,
