@@ -539,14 +539,16 @@ def test_planned_trajectories_are_flyable_or_no_path(
     assert rep.exposure <= 1.10 * rep.grid_path_exposure + 1.0
 
 
-@pytest.mark.parametrize("seed", [1, 10, 15, 30, 35])
-def test_track_margin_is_kept_around_convex_corners(seed: int) -> None:
+@pytest.mark.parametrize(("seed", "cell"), [(1, 30.0), (10, 30.0), (15, 30.0), (30, 30.0),
+                                          (35, 30.0), (38, 90.0)])
+def test_track_margin_is_kept_around_convex_corners(seed: int, cell: float) -> None:
     """With a track margin the planned curve keeps every cell within the margin's square
     clear, at the square's corners too (the fairing's Euclidean clearance must reach
-    sqrt(2) x margin there). These scenarios failed with NoPathError when it reached only
-    1.2 x margin."""
-    cell, margin = 30.0, 25.0
-    t, risk, passable, lim = scenario(seed, 120, cell, seed % 5, bool(seed % 2))
+    sqrt(2) x margin there). The 30 m scenarios failed with NoPathError when it reached only
+    1.2 x margin; in the 90 m one, laying a window back on the safe polyline clears the
+    last fault (the fairing must then stop, not optimise an empty window set)."""
+    margin = 25.0
+    t, risk, passable, lim = scenario(seed, int(3600 / cell), cell, seed % 5, bool(seed % 2))
     se = corners(passable)
     assert se is not None
     xy = grid_path(passable, risk.rho.astype(float), cell, *se)

@@ -1312,13 +1312,19 @@ def _fair_forward(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
     """x, v, a = B0 p, B1 p, B2 p (one sparsity pattern; scipy's summation order) and
     sp = max(hypot(v), 1e-9)."""
     for i in range(x.shape[0]):
+        # accumulated in registers (x, v, a may alias as far as the compiler knows)
+        x0, x1, v0, v1, a0, a1 = x[i, 0], x[i, 1], v[i, 0], v[i, 1], a[i, 0], a[i, 1]
         for jj in range(indptr[i], indptr[i + 1]):
             j = indices[jj]
-            for k in range(2):
-                x[i, k] += d0[jj] * p[j, k]
-                v[i, k] += d1[jj] * p[j, k]
-                a[i, k] += d2[jj] * p[j, k]
-        h = math.hypot(v[i, 0], v[i, 1])
+            p0, p1 = p[j, 0], p[j, 1]
+            x0 += d0[jj] * p0
+            x1 += d0[jj] * p1
+            v0 += d1[jj] * p0
+            v1 += d1[jj] * p1
+            a0 += d2[jj] * p0
+            a1 += d2[jj] * p1
+        x[i, 0], x[i, 1], v[i, 0], v[i, 1], a[i, 0], a[i, 1] = x0, x1, v0, v1, a0, a1
+        h = math.hypot(v0, v1)
         sp[i] = h if not h < 1e-9 else 1e-9
 
 
@@ -1548,6 +1554,8 @@ def _fair(
                     relaid = True
             if relaid:
                 u_bad, cells_u, cells = faults(p)
+                if u_bad.size == 0:  # laid back, the windows are already flyable
+                    return p, True
                 w = 0.1  # the relaid windows start again at weight 1
         w *= 10.0
         half = int(math.ceil(1.5 * half))
@@ -1721,7 +1729,7 @@ def fit_spline(
                      kappa_t=0.9 / r_min, margin_m=clear_m, spacing_m=spacing,
                      risk_weight=risk_weight, faults=None if level else faults,
                      exposed=exposed_u, half=int(math.ceil(2.0 * r_min / spacing)) + DEGREE,
-                     rounds=rounds, maxiter=100 if level else 400, safe=safe,
+                     rounds=rounds, maxiter=100 if level else 150, safe=safe,
                      chunk_spans=max(4, int(math.ceil(2000.0 / spacing))))
 
     def resampled(ctrl: FloatArray, spacing: float) -> FloatArray:
