@@ -173,6 +173,36 @@ def test_sigint_mid_plan_leaves_nothing(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
 
 
+@pytest.mark.parametrize("wrapped", [False, True])
+def test_interrupt_inside_a_compiled_call_is_an_interrupt(
+    wrapped: bool, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ctrl-C while numba loads a cached kernel reaches us as a SystemError caused by the
+    KeyboardInterrupt: exit 130 with one line, like a plain Ctrl-C; other SystemErrors are
+    bugs and propagate."""
+    from stealthplan import cli
+
+    def interrupted(args: object, con: object) -> int:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            if not wrapped:
+                raise
+            raise SystemError("CPUDispatcher returned a result with an exception set") from exc
+
+    monkeypatch.setitem(cli.COMMANDS, "plan", interrupted)
+    assert cli.main(["plan", "x.toml", "--out", "o"]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted; nothing was written" in err and "Traceback" not in err
+
+    def broken(args: object, con: object) -> int:
+        raise SystemError("a real bug")
+
+    monkeypatch.setitem(cli.COMMANDS, "plan", broken)
+    with pytest.raises(SystemError, match="a real bug"):
+        cli.main(["plan", "x.toml", "--out", "o"])
+
+
 def test_console_reports_only_long_stages() -> None:
     import io
     import time as _time

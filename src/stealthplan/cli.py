@@ -344,6 +344,17 @@ def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``stealthplan`` console script."""
     parser = build_parser()
@@ -362,6 +373,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         con.error(str(exc))
         return exc.exit_code
     except KeyboardInterrupt:
+        con.close()
+        con.error("interrupted; nothing was written")
+        return 130
+    except SystemError as exc:
+        # Ctrl-C while numba loads a cached kernel surfaces as "returned a result with an
+        # exception set", caused by the KeyboardInterrupt
+        if not _caused_by_interrupt(exc):
+            raise
         con.close()
         con.error("interrupted; nothing was written")
         return 130
