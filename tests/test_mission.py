@@ -21,6 +21,7 @@ from stealthplan.mission import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_MISSION_TYPE_FENCE,
     MissionSettings,
+    _pseudo_angle,
     acceptance_radii,
     build_mission,
     deg_to_e7,
@@ -101,6 +102,23 @@ def test_sampling_is_exact_minimum_on_small_curves(seed, n, tol, spacing):
     check_polyline(xy, idx, tol, spacing)
     assert len(idx) - 1 == brute_min_legs(xy, tol, spacing)
     assert len(idx) - 1 <= greedy_legs(xy, tol, spacing)
+
+
+@settings(max_examples=200, deadline=None)
+@given(a=st.floats(-math.pi, math.pi), b=st.floats(-math.pi, math.pi),
+       ra=st.floats(1e-6, 1e6), rb=st.floats(1e-6, 1e6))
+def test_pseudo_angle_orders_rays_as_their_angles(a: float, b: float, ra: float,
+                                                  rb: float) -> None:
+    """The DP's wedge compares rays by pseudo-angle: it must order them as atan2 does
+    (any lengths), span (-2, 2] and put the half-turn at 2."""
+    pa = _pseudo_angle(ra * math.cos(a), ra * math.sin(a))
+    pb = _pseudo_angle(rb * math.cos(b), rb * math.sin(b))
+    ta = math.atan2(ra * math.sin(a), ra * math.cos(a))
+    tb = math.atan2(rb * math.sin(b), rb * math.cos(b))
+    assert -2.0 < pa <= 2.0
+    if abs(ta - tb) > 1e-9:
+        assert (pa < pb) == (ta < tb)
+    assert _pseudo_angle(-1.0, 0.0) == 2.0 and _pseudo_angle(1.0, 0.0) == 0.0
 
 
 def test_dp_beats_greedy_somewhere():

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import simpson
 from scipy.interpolate import BSpline
@@ -506,6 +506,9 @@ def test_check_flyable_reports_what_and_where() -> None:
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), cell=st.sampled_from([30.0, 60.0, 90.0]),
        n_radars=st.integers(0, 4), masking=st.booleans())
+# the coarse levels once went round an obstacle the grid path threads: a curve twice the
+# grid path's length, four times its exposure, and still flyable (kept: it was "ok")
+@example(seed=1374, cell=90.0, n_radars=1, masking=True)
 def test_planned_trajectories_are_flyable_or_no_path(
     seed: int, cell: float, n_radars: int, masking: bool
 ) -> None:

@@ -119,15 +119,6 @@ MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION = 5004
 
 
 @njit(cache=True)
-def _wrap(a: float) -> float:
-    while a > math.pi:
-        a -= 2.0 * math.pi
-    while a <= -math.pi:
-        a += 2.0 * math.pi
-    return a
-
-
-@njit(cache=True)
 def _chord_ok_exact(xy: np.ndarray, i: int, j: int, tol: float) -> bool:
     ax, ay = xy[i, 0], xy[i, 1]
     dx, dy = xy[j, 0] - ax, xy[j, 1] - ay
@@ -152,6 +143,16 @@ def _is_forbidden(keys: np.ndarray, key: int) -> bool:
     return bool(k < keys.size and keys[k] == key)
 
 
+@njit(cache=True, inline="always")
+def _pseudo_angle(x: float, y: float) -> float:
+    """A strictly increasing stand-in for atan2(y, x) on (-pi, pi], valued in (-2, 2]
+    (the "diamond angle"): rays compare as their angles do, without trigonometry."""
+    t = y / (abs(x) + abs(y))
+    if x >= 0.0:
+        return t
+    return (2.0 - t) if y >= 0.0 else (-2.0 - t)
+
+
 @njit(cache=True)
 def _min_hop_dp(
     xy: np.ndarray, tol: float, max_spacing: float, forbidden: np.ndarray,
@@ -164,6 +165,8 @@ def _min_hop_dp(
     direction lies in the wedge, as long as no point projects beyond its end; otherwise it is
     checked point by point. The scan stops when the wedge is empty or a point is farther than
     spacing + tol, after which no chord from i can qualify: O(N * reach) in all.
+    Directions are measured from the first point's ray in pseudo-angles (monotone in the
+    angle; a cone's edges are its axis turned by asin(tol / L), by rotation, not by angle).
     With ``cell > 0`` a chord must also stay clear of impassable cells of ``passable``
     (the compiled segment test of the trajectory), so the answer is minimal among safe chords
     without re-solving.
@@ -178,17 +181,22 @@ def _min_hop_dp(
         nxt = dist[i] + 1
         xi, yi = xy[i, 0], xy[i, 1]
         have = False
-        theta0 = 0.0
+        # the first ray's unit vector (the frame of the pseudo-angles)
+        ux = 1.0
+        uy = 0.0
         lo = -math.inf
         hi = math.inf
         maxd = 0.0
         for j in range(i + 1, n):
             dx, dy = xy[j, 0] - xi, xy[j, 1] - yi
-            L = math.hypot(dx, dy)
+            L = math.sqrt(dx * dx + dy * dy)
+            # the ray in the first ray's frame
+            rx = dx * ux + dy * uy
+            ry = dy * ux - dx * uy
             if L <= max_spacing and dist[j] > nxt:
                 ok = maxd <= tol
                 if not ok and L > 0.0:
-                    psi = _wrap(math.atan2(dy, dx) - theta0)
+                    psi = _pseudo_angle(rx, ry)
                     if lo <= psi <= hi:
                         ok = maxd <= L or _chord_ok_exact(xy, i, j, tol)
                 if ok and not _is_forbidden(forbidden, i * n + j) and (
@@ -199,18 +207,25 @@ def _min_hop_dp(
             if L > tol:
                 if L > max_spacing + tol:
                     break
-                a = math.asin(tol / L)
-                phi = math.atan2(dy, dx)
                 if not have:
                     have = True
-                    theta0 = phi
-                    lo, hi = -a, a
-                else:
-                    c = _wrap(phi - theta0)
-                    lo = max(lo, c - a)
-                    hi = min(hi, c + a)
-                    if lo > hi:
-                        break
+                    ux, uy = dx / L, dy / L
+                    rx, ry = L, 0.0
+                # the cone of rays within tol of p_j: the ray turned by +-asin(tol / L)
+                sa = tol / L
+                ca = math.sqrt(1.0 - sa * sa)
+                c = _pseudo_angle(rx, ry)
+                c_lo = _pseudo_angle(rx * ca + ry * sa, ry * ca - rx * sa)
+                c_hi = _pseudo_angle(rx * ca - ry * sa, ry * ca + rx * sa)
+                # unwrap across the cut at +-pi: the cone is narrower than a half turn
+                if c_lo > c:
+                    c_lo -= 4.0
+                if c_hi < c:
+                    c_hi += 4.0
+                lo = max(lo, c_lo)
+                hi = min(hi, c_hi)
+                if lo > hi:
+                    break
             maxd = max(maxd, L)
     return dist, parent
 

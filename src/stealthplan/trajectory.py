@@ -52,6 +52,10 @@ DEGREE = 3
 #: metre (lambda * rho > EXPOSED_SHARE); elsewhere the string-pulled polyline is kept.
 EXPOSED_SHARE = 0.01
 
+#: A faired curve from the coarse levels costing more than this times the safe polyline is
+#: a detour round obstacles the finer path threads; the fairing from the safe path is tried.
+DETOUR = 1.05
+
 
 @dataclass(frozen=True)
 class FlightLimits:
@@ -1732,6 +1736,13 @@ def fit_spline(
                      rounds=rounds, maxiter=100 if level else 150, safe=safe,
                      chunk_spans=max(4, int(math.ceil(2000.0 / spacing))))
 
+    def path_cost(p: FloatArray, curve: bool = True) -> float:
+        # the search's objective, length + lambda * exposure (eq. 9 at cell steps)
+        path: Trajectory | FloatArray = Trajectory.from_control_points(p) if curve else p
+        length = (path.length_m if isinstance(path, Trajectory)
+                  else float(np.sum(np.hypot(*np.diff(p, axis=0).T))))
+        return length + risk_weight * exposure(path, risk, step_m=cell)
+
     def resampled(ctrl: FloatArray, spacing: float) -> FloatArray:
         dense = Trajectory.from_control_points(ctrl).sample(0.25 * spacing)
         return resample_polyline(dense, spacing)
@@ -1753,6 +1764,12 @@ def fit_spline(
             ctrl, _ = fair(resampled(ctrl, spacing), spacing, exposed_u, level=True)
         ctrl = resampled(ctrl, coarse)
         ctrl, ok = fair(ctrl, coarse, exposed(ctrl))
+        if ok and path_cost(ctrl) > DETOUR * path_cost(safe, curve=False):
+            # the coarse levels went round what the finer path threads: a detour. The
+            # fairing from the safe path is the other candidate; the cheaper one is kept.
+            alt, alt_ok = fair(start, coarse, exposed_u)
+            if alt_ok and path_cost(alt) < path_cost(ctrl):
+                ctrl = alt
     if not ok:  # start again from the safe path
         ctrl, ok = fair(start, coarse, exposed_u)
     # Repairs of what is left, on finer control polygons: first resampled from the faired
