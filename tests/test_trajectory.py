@@ -15,6 +15,7 @@ from scipy.interpolate import BSpline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from stealthplan import trajectory as traj_mod
 from stealthplan.errors import NoPathError
 from stealthplan.geodesy import LocalFrame
 from stealthplan.radar import Radar, RiskField, risk_field
@@ -26,6 +27,8 @@ from stealthplan.trajectory import (
     Trajectory,
     _all_in_blocks,
     _along,
+    _design_matrices,
+    _Fairing,
     _fault_windows,
     _Grid,
     _Grids,
@@ -405,6 +408,46 @@ def test_packed_fields_evaluate_as_each_field(seed: int, n_fields: int) -> None:
         want = g(x[r0:r1], y[r0:r1])
         for got, ref in zip((val, dx, dy), want, strict=True):
             assert np.array_equal(got[r0:r1], ref)
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_fairing_gradient_is_the_objective_s_and_threads_change_nothing(seed: int) -> None:
+    """The fairing objective's gradient agrees with central differences (risk, turn, speed,
+    clearance and fairness terms all active), and its parallel passes give bitwise what the
+    serial ones give."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    ctrl = np.column_stack([np.linspace(0.0, 3000.0, n),
+                            250.0 * np.sin(np.linspace(0.0, 7.0, n))])
+    ctrl += rng.normal(size=ctrl.shape) * 5.0
+    b0, b1, b2, du = _design_matrices(clamped_knots(n), n, 8)
+    rows = b0.shape[0]
+    rho = _Grid(rng.random((20, 80)) * 0.02, 50.0, -500.0, 500.0)
+    near = _Grid(rng.normal(size=(20, 80)) * 30 + 45, 50.0, -500.0, 500.0)
+    far = _Grid(rng.normal(size=(25, 90)) * 30 + 45, 40.0, -400.0, 600.0)
+    sdf = _Grids([(0, rows // 2, near), (rows // 2, rows, far)])
+    free = np.arange(1, n - 1)
+    obj = _Fairing(b0, b1, b2, du, ctrl.copy(), free, sdf, rho, kappa_t=1.0 / 150.0,
+                   margin_m=40.0, spacing_m=75.0, risk_weight=50.0, length_ref_m=3000.0,
+                   per_span=8, w_con=10.0)
+    z = ctrl[free].ravel()
+    saved = traj_mod.PARALLEL_ROWS
+    try:
+        traj_mod.PARALLEL_ROWS = 10**9
+        f, g = obj(z)
+        traj_mod.PARALLEL_ROWS = 0
+        fp, gp = obj(z)
+    finally:
+        traj_mod.PARALLEL_ROWS = saved
+    assert fp == f and np.array_equal(gp, g)
+    eps = 1e-4
+    for k in rng.choice(z.size, 12, replace=False):
+        zp, zm = z.copy(), z.copy()
+        zp[k] += eps
+        zm[k] -= eps
+        fd = (obj(zp)[0] - obj(zm)[0]) / (2.0 * eps)
+        assert fd == pytest.approx(g[k], rel=1e-3, abs=1e-7), k
 
 
 def test_fault_windows_cover_and_merge() -> None:

@@ -18,13 +18,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
+from numba import njit, prange
 from scipy import sparse
 from scipy.ndimage import distance_transform_edt
 
@@ -1058,6 +1058,31 @@ class _Grids:
         return val, dx, dy
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _bilinear_grad(flat: FloatArray, off: int, gr: int, gc: int, h: float, x0: float,
+                   ytop: float, x: float, y: float) -> tuple[float, float, float]:
+    """Bilinear value and gradient at (x, y) of the (gr, gc) field at ``flat[off:]`` whose
+    west and north edges are x0 and ytop, cell h; clamped beyond the edge."""
+    fr = min(max((ytop - y) / h - 0.5, 0.0), gr - 1.000001)
+    fc = min(max((x - x0) / h - 0.5, 0.0), gc - 1.000001)
+    r0 = int(math.floor(fr))
+    c0 = int(math.floor(fc))
+    tr = fr - r0
+    tc = fc - c0
+    k = off + r0 * gc + c0
+    # float64 before any arithmetic: a float32 grid (rho) then gives what its float64
+    # copy would, without the copy
+    v00 = np.float64(flat[k])
+    v01 = np.float64(flat[k + 1])
+    v10 = np.float64(flat[k + gc])
+    v11 = np.float64(flat[k + gc + 1])
+    top = v00 * (1 - tc) + v01 * tc
+    bot = v10 * (1 - tc) + v11 * tc
+    d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
+    d_fr = bot - top
+    return top * (1 - tr) + bot * tr, d_fc / h, -d_fr / h
+
+
 @njit(cache=True, nogil=True)
 def _grids_eval(flat: FloatArray, meta_i: npt.NDArray[np.int64], meta_f: FloatArray,
                 x: FloatArray, y: FloatArray, val: FloatArray, dx: FloatArray,
@@ -1068,29 +1093,8 @@ def _grids_eval(flat: FloatArray, meta_i: npt.NDArray[np.int64], meta_f: FloatAr
     for g in range(meta_i.shape[0]):
         off, gr, gc, i0, i1 = meta_i[g, 0], meta_i[g, 1], meta_i[g, 2], meta_i[g, 3], meta_i[g, 4]
         h, x0, ytop = meta_f[g, 0], meta_f[g, 1], meta_f[g, 2]
-        hi_r = gr - 1.000001
-        hi_c = gc - 1.000001
         for i in range(i0, i1):
-            fr = min(max((ytop - y[i]) / h - 0.5, 0.0), hi_r)
-            fc = min(max((x[i] - x0) / h - 0.5, 0.0), hi_c)
-            r0 = int(math.floor(fr))
-            c0 = int(math.floor(fc))
-            tr = fr - r0
-            tc = fc - c0
-            k = off + r0 * gc + c0
-            # float64 before any arithmetic: a float32 grid (rho) then gives what its float64
-            # copy would, without the copy
-            v00 = np.float64(flat[k])
-            v01 = np.float64(flat[k + 1])
-            v10 = np.float64(flat[k + gc])
-            v11 = np.float64(flat[k + gc + 1])
-            top = v00 * (1 - tc) + v01 * tc
-            bot = v10 * (1 - tc) + v11 * tc
-            val[i] = top * (1 - tr) + bot * tr
-            d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
-            d_fr = bot - top
-            dx[i] = d_fc / h
-            dy[i] = -d_fr / h
+            val[i], dx[i], dy[i] = _bilinear_grad(flat, off, gr, gc, h, x0, ytop, x[i], y[i])
 
 
 @njit(cache=True, nogil=True)
@@ -1250,38 +1254,66 @@ class _Fairing:
     length_ref_m: float
     per_span: int
     w_con: float = 1.0
+    # B^T (the design matrices' shared pattern by column, rows in order), the clearance
+    # field of each sample row, the rho grid as (flat, (rows, cols), (h, x0, ytop))
+    _t_ptr: npt.NDArray[np.int64] = field(init=False, repr=False)
+    _t_row: npt.NDArray[np.int64] = field(init=False, repr=False)
+    _t_data: FloatArray = field(init=False, repr=False)
+    _fid: npt.NDArray[np.int64] = field(init=False, repr=False)
+    _rho_flat: npt.NDArray[np.floating] = field(init=False, repr=False)
+    _rho_i: npt.NDArray[np.int64] = field(init=False, repr=False)
+    _rho_f: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        b0 = self.b0
+        n, m = b0.shape
+        order = np.argsort(b0.indices, kind="stable")  # by column, rows kept in order
+        self._t_ptr = np.concatenate([[0], np.cumsum(np.bincount(b0.indices, minlength=m))])
+        self._t_row = np.repeat(np.arange(n), np.diff(b0.indptr))[order]
+        self._t_data = np.ascontiguousarray(
+            np.stack([b0.data[order], self.b1.data[order], self.b2.data[order]]))
+        self._fid = np.full(n, -1, dtype=np.int64)
+        for g, (r0, r1) in enumerate(self.sdf.meta_i[:, 3:5].tolist()):
+            self._fid[r0:r1] = g
+        v = np.ascontiguousarray(self.rho.v)
+        self._rho_flat = v.ravel()
+        self._rho_i = np.array(v.shape, dtype=np.int64)
+        self._rho_f = np.array([self.rho.h, self.rho.x0, self.rho.ytop])
 
     def __call__(self, z: FloatArray) -> tuple[float, FloatArray]:
         p = self.p0.copy()
         p[self.free] = z.reshape(-1, 2)
         b0, b1, b2 = self.b0, self.b1, self.b2
         n = b0.shape[0]
-        x = np.zeros((n, 2))
-        v = np.zeros((n, 2))
-        a = np.zeros((n, 2))
+        x = np.empty((n, 2))
+        v = np.empty((n, 2))
+        a = np.empty((n, 2))
         sp = np.empty(n)
         # Compiled passes replace ~40 numpy temporaries per call on ~10^4 samples; they keep
         # numpy's order of operations (and numpy keeps the powers and the sums), so the
-        # objective and its gradient are bitwise what the vectorised formulas give.
-        _fair_forward(b0.indptr, b0.indices, b0.data, b1.data, b2.data, p, x, v, a, sp)
+        # objective and its gradient are bitwise what the vectorised formulas give. Long
+        # windows run their rows on all cores (each row, and each control point's gradient,
+        # is summed by one thread in the serial order).
+        par = n >= PARALLEL_ROWS
+        (_fair_forward_par if par else _fair_forward)(
+            b0.indptr, b0.indices, b0.data, b1.data, b2.data, p, x, v, a, sp)
         sp3 = sp**3
         sp5 = sp**5
-        w = self.du
         # Path cost (length + lambda * exposure), the search's objective, relative to L0;
         # turn radius: squared hinge on |kappa| above the target; parametric speed kept away
         # from zero (cusps have unbounded curvature); clearance from impassable cells.
-        rho, rdx, rdy = self.rho(x[:, 0], x[:, 1])
-        sd, sdx, sdy = self.sdf(x[:, 0], x[:, 1])
-        lam = self.risk_weight
         wc = self.w_con / self.per_span  # sums per span
         vmin = 0.3 * self.spacing_m
+        prm = np.array([self.risk_weight, self.length_ref_m, self.kappa_t, self.kappa_t**2,
+                        2.0 * wc, vmin, vmin**2, self.margin_m, self.margin_m**2, -2.0 * wc])
         gx = np.empty((n, 2))
         gv = np.empty((n, 2))
         ga = np.empty((n, 2))
         terms = np.empty((4, n))
-        _fair_terms(x, v, a, sp, sp3, sp5, w, rho, rdx, rdy, sd, sdx, sdy, lam,
-                    self.length_ref_m, self.kappa_t, self.kappa_t**2, 2.0 * wc, vmin,
-                    vmin**2, self.margin_m, self.margin_m**2, -2.0 * wc, gx, gv, ga, terms)
+        sdf = self.sdf
+        (_fair_terms_par if par else _fair_terms)(
+            x, v, a, sp, sp3, sp5, self.du, self._rho_flat, self._rho_i, self._rho_f,
+            sdf.flat, sdf.meta_i, sdf.meta_f, self._fid, prm, gx, gv, ga, terms)
         f = float(np.sum(terms[0])) / self.length_ref_m
         f += wc * float(np.sum(terms[1]))
         f += wc * float(np.sum(terms[2]))
@@ -1290,17 +1322,19 @@ class _Fairing:
         d2 = p[:-2] - 2.0 * p[1:-1] + p[2:]
         ws = 1e-3 / self.spacing_m**2
         f += ws * float(np.sum(d2**2))
-        g0 = np.zeros((p.shape[0], 2))
-        g1 = np.zeros((p.shape[0], 2))
-        g2 = np.zeros((p.shape[0], 2))
-        _fair_backward(b0.indptr, b0.indices, b0.data, b1.data, b2.data, gx, gv, ga,
-                       g0, g1, g2)
-        gp = g0 + g1 + g2
+        gp = np.empty((p.shape[0], 2))
+        (_fair_backward_par if par else _fair_backward)(
+            self._t_ptr, self._t_row, self._t_data, gx, gv, ga, gp)
         gd = 2.0 * ws * d2
         gp[:-2] += gd
         gp[1:-1] -= 2.0 * gd
         gp[2:] += gd
         return f, np.asarray(gp[self.free]).ravel()
+
+
+#: Sample rows from which the objective's passes run in parallel (below, threads cost more
+#: than they save).
+PARALLEL_ROWS = 512
 
 
 @njit(cache=True, nogil=True)
@@ -1309,86 +1343,153 @@ def _pos(q: float) -> float:
     return q if q > 0.0 else (q if q != q else 0.0)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _forward_row(i: int, indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
+                 d0: FloatArray, d1: FloatArray, d2: FloatArray, p: FloatArray,
+                 x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray) -> None:
+    """Row i of x, v, a = B0 p, B1 p, B2 p (one sparsity pattern; scipy's summation order)
+    and sp = max(hypot(v), 1e-9)."""
+    x0 = x1 = v0 = v1 = a0 = a1 = 0.0
+    for jj in range(indptr[i], indptr[i + 1]):
+        j = indices[jj]
+        p0, p1 = p[j, 0], p[j, 1]
+        x0 += d0[jj] * p0
+        x1 += d0[jj] * p1
+        v0 += d1[jj] * p0
+        v1 += d1[jj] * p1
+        a0 += d2[jj] * p0
+        a1 += d2[jj] * p1
+    x[i, 0], x[i, 1], v[i, 0], v[i, 1], a[i, 0], a[i, 1] = x0, x1, v0, v1, a0, a1
+    h = math.hypot(v0, v1)
+    sp[i] = h if not h < 1e-9 else 1e-9
+
+
 @njit(cache=True, nogil=True)
 def _fair_forward(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
                   d0: FloatArray, d1: FloatArray, d2: FloatArray, p: FloatArray,
                   x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray) -> None:
-    """x, v, a = B0 p, B1 p, B2 p (one sparsity pattern; scipy's summation order) and
-    sp = max(hypot(v), 1e-9)."""
+    """:func:`_forward_row` for every row."""
     for i in range(x.shape[0]):
-        # accumulated in registers (x, v, a may alias as far as the compiler knows)
-        x0, x1, v0, v1, a0, a1 = x[i, 0], x[i, 1], v[i, 0], v[i, 1], a[i, 0], a[i, 1]
-        for jj in range(indptr[i], indptr[i + 1]):
-            j = indices[jj]
-            p0, p1 = p[j, 0], p[j, 1]
-            x0 += d0[jj] * p0
-            x1 += d0[jj] * p1
-            v0 += d1[jj] * p0
-            v1 += d1[jj] * p1
-            a0 += d2[jj] * p0
-            a1 += d2[jj] * p1
-        x[i, 0], x[i, 1], v[i, 0], v[i, 1], a[i, 0], a[i, 1] = x0, x1, v0, v1, a0, a1
-        h = math.hypot(v0, v1)
-        sp[i] = h if not h < 1e-9 else 1e-9
+        _forward_row(i, indptr, indices, d0, d1, d2, p, x, v, a, sp)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _fair_forward_par(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
+                      d0: FloatArray, d1: FloatArray, d2: FloatArray, p: FloatArray,
+                      x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray) -> None:
+    """:func:`_fair_forward` on all cores."""
+    for i in prange(x.shape[0]):
+        _forward_row(i, indptr, indices, d0, d1, d2, p, x, v, a, sp)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _terms_row(i: int, x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray,
+               sp3: FloatArray, sp5: FloatArray, w: FloatArray, rho_flat: np.ndarray,
+               rho_i: npt.NDArray[np.int64], rho_f: FloatArray, sdf_flat: FloatArray,
+               sdf_i: npt.NDArray[np.int64], sdf_f: FloatArray, fid: npt.NDArray[np.int64],
+               prm: FloatArray, gx: FloatArray, gv: FloatArray, ga: FloatArray,
+               terms: FloatArray) -> None:
+    """_Fairing's terms of row i (rows of ``terms``: cost, turn, speed and clearance
+    summands) and gradients with respect to x, v, a, each formula in numpy's order; rho and
+    the row's clearance field are read bilinear at x."""
+    lam, length_ref, kt, kt2, wc2 = prm[0], prm[1], prm[2], prm[3], prm[4]
+    vmin, vmin2, margin, margin2, wcm2 = prm[5], prm[6], prm[7], prm[8], prm[9]
+    rho, rdx, rdy = _bilinear_grad(rho_flat, 0, rho_i[0], rho_i[1], rho_f[0], rho_f[1],
+                                   rho_f[2], x[i, 0], x[i, 1])
+    g = fid[i]
+    sd, sdx, sdy = _bilinear_grad(sdf_flat, sdf_i[g, 0], sdf_i[g, 1], sdf_i[g, 2], sdf_f[g, 0],
+                                  sdf_f[g, 1], sdf_f[g, 2], x[i, 0], x[i, 1])
+    r = _pos(rho)
+    c = 1.0 + lam * r
+    terms[0, i] = c * sp[i] * w[i]
+    gx0 = 0.0 + lam * rdx * sp[i] * w[i] / length_ref
+    gx1 = 0.0 + lam * rdy * sp[i] * w[i] / length_ref
+    cv = c * w[i] / sp[i]
+    gv0 = 0.0 + cv * v[i, 0] / length_ref
+    gv1 = 0.0 + cv * v[i, 1] / length_ref
+    cr = v[i, 0] * a[i, 1] - v[i, 1] * a[i, 0]
+    kap = cr / sp3[i]
+    hk = _pos(abs(kap) - kt)
+    q = hk / kt
+    terms[1, i] = q * q
+    sgn = 1.0 if kap > 0.0 else (-1.0 if kap < 0.0 else (kap if kap != kap else 0.0))
+    dk = wc2 * hk / kt2 * sgn
+    gv0 = gv0 + dk * (a[i, 1] / sp3[i] - 3.0 * cr * v[i, 0] / sp5[i])
+    gv1 = gv1 + dk * (-a[i, 0] / sp3[i] - 3.0 * cr * v[i, 1] / sp5[i])
+    ga[i, 0] = 0.0 + dk * (-v[i, 1] / sp3[i])
+    ga[i, 1] = 0.0 + dk * (v[i, 0] / sp3[i])
+    hv = _pos(vmin - sp[i])
+    q = hv / vmin
+    terms[2, i] = q * q
+    cs = wc2 * hv / vmin2 / sp[i]
+    gv[i, 0] = gv0 - cs * v[i, 0]
+    gv[i, 1] = gv1 - cs * v[i, 1]
+    ho = _pos(margin - sd)
+    q = ho / margin
+    terms[3, i] = q * q
+    go = wcm2 * ho / margin2
+    gx[i, 0] = gx0 + go * sdx
+    gx[i, 1] = gx1 + go * sdy
 
 
 @njit(cache=True, nogil=True)
 def _fair_terms(x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray,
-                sp3: FloatArray, sp5: FloatArray, w: FloatArray, rho: FloatArray,
-                rdx: FloatArray, rdy: FloatArray, sd: FloatArray, sdx: FloatArray,
-                sdy: FloatArray, lam: float, length_ref: float, kt: float, kt2: float,
-                wc2: float, vmin: float, vmin2: float, margin: float, margin2: float,
-                wcm2: float, gx: FloatArray, gv: FloatArray, ga: FloatArray,
+                sp3: FloatArray, sp5: FloatArray, w: FloatArray, rho_flat: np.ndarray,
+                rho_i: npt.NDArray[np.int64], rho_f: FloatArray, sdf_flat: FloatArray,
+                sdf_i: npt.NDArray[np.int64], sdf_f: FloatArray, fid: npt.NDArray[np.int64],
+                prm: FloatArray, gx: FloatArray, gv: FloatArray, ga: FloatArray,
                 terms: FloatArray) -> None:
-    """_Fairing's per-sample terms (rows of ``terms``: cost, turn, speed and clearance
-    summands) and gradients with respect to x, v, a, each formula in numpy's order."""
+    """:func:`_terms_row` for every row."""
     for i in range(x.shape[0]):
-        r = _pos(rho[i])
-        c = 1.0 + lam * r
-        terms[0, i] = c * sp[i] * w[i]
-        gx0 = 0.0 + lam * rdx[i] * sp[i] * w[i] / length_ref
-        gx1 = 0.0 + lam * rdy[i] * sp[i] * w[i] / length_ref
-        cv = c * w[i] / sp[i]
-        gv0 = 0.0 + cv * v[i, 0] / length_ref
-        gv1 = 0.0 + cv * v[i, 1] / length_ref
-        cr = v[i, 0] * a[i, 1] - v[i, 1] * a[i, 0]
-        kap = cr / sp3[i]
-        hk = _pos(abs(kap) - kt)
-        q = hk / kt
-        terms[1, i] = q * q
-        sgn = 1.0 if kap > 0.0 else (-1.0 if kap < 0.0 else (kap if kap != kap else 0.0))
-        dk = wc2 * hk / kt2 * sgn
-        gv0 = gv0 + dk * (a[i, 1] / sp3[i] - 3.0 * cr * v[i, 0] / sp5[i])
-        gv1 = gv1 + dk * (-a[i, 0] / sp3[i] - 3.0 * cr * v[i, 1] / sp5[i])
-        ga[i, 0] = 0.0 + dk * (-v[i, 1] / sp3[i])
-        ga[i, 1] = 0.0 + dk * (v[i, 0] / sp3[i])
-        hv = _pos(vmin - sp[i])
-        q = hv / vmin
-        terms[2, i] = q * q
-        cs = wc2 * hv / vmin2 / sp[i]
-        gv[i, 0] = gv0 - cs * v[i, 0]
-        gv[i, 1] = gv1 - cs * v[i, 1]
-        ho = _pos(margin - sd[i])
-        q = ho / margin
-        terms[3, i] = q * q
-        go = wcm2 * ho / margin2
-        gx[i, 0] = gx0 + go * sdx[i]
-        gx[i, 1] = gx1 + go * sdy[i]
+        _terms_row(i, x, v, a, sp, sp3, sp5, w, rho_flat, rho_i, rho_f, sdf_flat, sdf_i,
+                   sdf_f, fid, prm, gx, gv, ga, terms)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _fair_terms_par(x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArray,
+                    sp3: FloatArray, sp5: FloatArray, w: FloatArray, rho_flat: np.ndarray,
+                    rho_i: npt.NDArray[np.int64], rho_f: FloatArray, sdf_flat: FloatArray,
+                    sdf_i: npt.NDArray[np.int64], sdf_f: FloatArray,
+                    fid: npt.NDArray[np.int64], prm: FloatArray, gx: FloatArray,
+                    gv: FloatArray, ga: FloatArray, terms: FloatArray) -> None:
+    """:func:`_fair_terms` on all cores."""
+    for i in prange(x.shape[0]):
+        _terms_row(i, x, v, a, sp, sp3, sp5, w, rho_flat, rho_i, rho_f, sdf_flat, sdf_i,
+                   sdf_f, fid, prm, gx, gv, ga, terms)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _backward_point(j: int, t_ptr: npt.NDArray[np.int64], t_row: npt.NDArray[np.int64],
+                    t_data: FloatArray, gx: FloatArray, gv: FloatArray, ga: FloatArray,
+                    gp: FloatArray) -> None:
+    """Control point j of gp = B0^T gx + B1^T gv + B2^T ga, each product summed over the
+    rows in order (as a scatter in row order would), then added in that order."""
+    for k in range(2):
+        s0 = s1 = s2 = 0.0
+        for jj in range(t_ptr[j], t_ptr[j + 1]):
+            r = t_row[jj]
+            s0 += t_data[0, jj] * gx[r, k]
+            s1 += t_data[1, jj] * gv[r, k]
+            s2 += t_data[2, jj] * ga[r, k]
+        gp[j, k] = s0 + s1 + s2
 
 
 @njit(cache=True, nogil=True)
-def _fair_backward(indptr: npt.NDArray[np.int32], indices: npt.NDArray[np.int32],
-                   d0: FloatArray, d1: FloatArray, d2: FloatArray, gx: FloatArray,
-                   gv: FloatArray, ga: FloatArray, g0: FloatArray, g1: FloatArray,
-                   g2: FloatArray) -> None:
-    """g0, g1, g2 += B0^T gx, B1^T gv, B2^T ga, scattered in scipy's CSC order."""
-    for i in range(gx.shape[0]):
-        for jj in range(indptr[i], indptr[i + 1]):
-            j = indices[jj]
-            for k in range(2):
-                g0[j, k] += d0[jj] * gx[i, k]
-                g1[j, k] += d1[jj] * gv[i, k]
-                g2[j, k] += d2[jj] * ga[i, k]
+def _fair_backward(t_ptr: npt.NDArray[np.int64], t_row: npt.NDArray[np.int64],
+                   t_data: FloatArray, gx: FloatArray, gv: FloatArray, ga: FloatArray,
+                   gp: FloatArray) -> None:
+    """:func:`_backward_point` for every control point."""
+    for j in range(gp.shape[0]):
+        _backward_point(j, t_ptr, t_row, t_data, gx, gv, ga, gp)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _fair_backward_par(t_ptr: npt.NDArray[np.int64], t_row: npt.NDArray[np.int64],
+                       t_data: FloatArray, gx: FloatArray, gv: FloatArray, ga: FloatArray,
+                       gp: FloatArray) -> None:
+    """:func:`_fair_backward` on all cores."""
+    for j in prange(gp.shape[0]):
+        _backward_point(j, t_ptr, t_row, t_data, gx, gv, ga, gp)
 
 
 def _lbfgs(
