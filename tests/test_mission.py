@@ -181,6 +181,42 @@ def test_sampling_honours_segment_ok_with_forbidden_disc():
     assert len(idx) - 1 == brute_min_legs(sub, tol, 1000.0, ok)
 
 
+def test_whole_path_check_confirms_what_the_leg_checks_would():
+    """With ``path_ok`` (all legs at once) the answer is the one the per-leg checks give,
+    and a passing answer costs one call instead of one per leg."""
+    t = np.linspace(0.0, 6.0, 3000)
+    xy = np.column_stack([t * 1000.0, 300.0 * np.sin(t)])
+    # inside the bend, 75 m off the curve: the unconstrained answer cuts through it
+    centre, radius = np.array([1500.0, 300.0 * np.sin(1.5) - 75.0]), 40.0
+    leg_calls, path_calls = [], []
+
+    def ok(a, b):
+        leg_calls.append(1)
+        return bool(seg_dist(np.array([centre]), a, b)[0] > radius)
+
+    def all_ok(poly):
+        path_calls.append(1)
+        return all(seg_dist(np.array([centre]), a, b)[0] > radius
+                   for a, b in zip(poly[:-1], poly[1:], strict=True))
+
+    free = sample_waypoints(xy, tolerance_m=80.0, max_spacing_m=1000.0)
+    assert not all_ok(free)
+    path_calls.clear()
+    want = sample_waypoints(xy, tolerance_m=80.0, max_spacing_m=1000.0, segment_ok=ok)
+    leg_calls.clear()
+    got = sample_waypoints(xy, tolerance_m=80.0, max_spacing_m=1000.0, segment_ok=ok,
+                           path_ok=all_ok)
+    assert np.array_equal(got, want)
+    assert path_calls and len(leg_calls) <= len(want) * len(path_calls)
+    # a clear curve: one whole-path call, no leg calls
+    leg_calls.clear()
+    path_calls.clear()
+    far = xy + np.array([0.0, 5000.0])
+    sample_waypoints(far, tolerance_m=80.0, max_spacing_m=1000.0, segment_ok=ok,
+                     path_ok=all_ok)
+    assert path_calls == [1] and leg_calls == []
+
+
 def test_sampling_raises_when_the_curve_itself_fails():
     xy = np.column_stack([np.arange(0.0, 50.0), np.zeros(50)])
     with pytest.raises(NoPathError):

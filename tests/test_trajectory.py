@@ -450,6 +450,26 @@ def test_fairing_gradient_is_the_objective_s_and_threads_change_nothing(seed: in
         assert fd == pytest.approx(g[k], rel=1e-3, abs=1e-7), k
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), margin=st.sampled_from([0.0, 25.0, 70.0]))
+def test_a_polyline_passes_iff_each_of_its_legs_does(seed: int, margin: float) -> None:
+    """The export confirms a whole waypoint polyline in one check: that must be the same
+    verdict as checking its legs one by one (the same samples, the same boxes)."""
+    rng = np.random.default_rng(seed)
+    n, cell = 40, 30.0
+    passable = rng.random((n, n)) >= rng.choice([0.0, 0.002, 0.01])
+    elev = np.where(passable, 100.0, 900.0)
+    t = Terrain(elevation_m=elev, cell_size_m=cell, frame=FRAME)
+    risk = risk_field(t, [], np.full(t.shape, 300.0))
+    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    poly = rng.uniform(2 * cell, (n - 2) * cell, (int(rng.integers(2, 8)), 2))
+    kw = dict(terrain=t, risk=risk, passable=passable, limits=lim, check_turn=False,
+              margin_m=margin)
+    whole = not check_flyable(poly, **kw)
+    legs = [not check_flyable(poly[i: i + 2], **kw) for i in range(len(poly) - 1)]
+    assert whole == all(legs)
+
+
 def test_fault_windows_cover_and_merge() -> None:
     # span s of a clamped cubic is moved by control points s-3..s
     w = _fault_windows(np.array([10.2, 10.7, 40.0]), 100, 4)

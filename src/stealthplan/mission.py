@@ -107,6 +107,8 @@ class Mission:
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 SegmentCheck = Callable[[FloatArray, FloatArray], bool]
+#: True iff every leg of a polyline (k, 2) would pass the SegmentCheck.
+PathCheck = Callable[[FloatArray], bool]
 
 _UNREACHED = np.iinfo(np.int64).max
 
@@ -247,6 +249,7 @@ def sample_indices(
     cell_size_m: float = 0.0,
     margin_m: float = 0.0,
     max_rounds: int = 40,
+    path_ok: PathCheck | None = None,
 ) -> list[int]:
     """Indices into ``curve_xy_m`` of the fewest waypoints (see :func:`sample_waypoints`)."""
     xy = np.ascontiguousarray(np.asarray(curve_xy_m, dtype=np.float64))
@@ -297,6 +300,8 @@ def sample_indices(
         if dist[n - 1] == _UNREACHED:  # pragma: no cover - adjacent legs are never forbidden
             raise NoPathError("no waypoint sequence passes the terrain/high-risk check")
         idx = _backtrack(parent, n)
+        if path_ok is not None and path_ok(xy[np.asarray(idx, dtype=np.intp)]):
+            return idx  # all legs at once: the usual case, one call instead of one per leg
         bad = [(a, b) for a, b in zip(idx[:-1], idx[1:], strict=True) if not leg_ok(a, b)]
         if not bad:
             return idx
@@ -331,6 +336,7 @@ def sample_waypoints(
     passable: npt.NDArray[np.bool_] | None = None,
     cell_size_m: float = 0.0,
     margin_m: float = 0.0,
+    path_ok: PathCheck | None = None,
 ) -> FloatArray:
     """The fewest waypoints (a subset of the curve's samples, first and last kept), m.
 
@@ -351,12 +357,13 @@ def sample_waypoints(
     With ``passable`` (the planner's grid, rows north to south) and ``cell_size_m``, chords
     crossing an impassable cell are excluded inside the compiled programme, so
     ``segment_ok`` then only confirms (re-solves become rare); ``margin_m`` widens that test
-    to a lateral track margin.
+    to a lateral track margin. ``path_ok(polyline)``, if given, must be True exactly when
+    every leg passes ``segment_ok``: it confirms a whole answer in one call.
     """
     xy = np.asarray(curve_xy_m, dtype=np.float64)
     idx = sample_indices(xy, tolerance_m=tolerance_m, max_spacing_m=max_spacing_m,
                          segment_ok=segment_ok, passable=passable, cell_size_m=cell_size_m,
-                         margin_m=margin_m)
+                         margin_m=margin_m, path_ok=path_ok)
     out: FloatArray = xy[np.asarray(idx, dtype=np.intp)].copy()
     return out
 

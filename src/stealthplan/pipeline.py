@@ -319,10 +319,15 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         m = scenario.mission
         terrain = world.terrain
 
-        def segment_ok(a: FloatArray, b: FloatArray) -> bool:
-            return not check_flyable(np.vstack([a, b]), terrain=terrain, risk=world.risk,
+        def path_ok(poly: FloatArray) -> bool:
+            # a polyline's check samples are its legs' (trajectory.densify): it passes iff
+            # every leg does
+            return not check_flyable(poly, terrain=terrain, risk=world.risk,
                                      passable=world.passable, limits=limits, check_turn=False,
                                      margin_m=margin)
+
+        def segment_ok(a: FloatArray, b: FloatArray) -> bool:
+            return path_ok(np.vstack([a, b]))
 
         # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
         # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
@@ -334,7 +339,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
                                max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
                                passable=world.passable, cell_size_m=terrain.cell_size_m,
-                               margin_m=margin)
+                               margin_m=margin, path_ok=path_ok)
         # centimetres (radii: decimetres): MAVLink carries float32, and round values read
         # back from the vehicle the same as they were written
         radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)

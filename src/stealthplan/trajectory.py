@@ -607,16 +607,17 @@ def circumradius(poly: FloatArray) -> FloatArray:
 
 
 def densify(poly: FloatArray, step_m: float) -> FloatArray:
-    """Polyline points with extra points so consecutive ones are <= ``step_m`` apart."""
+    """Polyline points with extra points so consecutive ones are <= ``step_m`` apart: each
+    segment a-b gives a + (k / n) (b - a), k = 0..n-1, with n = ceil(|b - a| / step_m); then
+    the last vertex. (So a polyline's points are the union of its segments' points.)"""
     if len(poly) < 2:
         return poly.copy()
-    pieces = []
-    for a, b in zip(poly[:-1], poly[1:], strict=True):
-        n = max(1, int(math.ceil(float(np.hypot(*(b - a))) / step_m)))
-        t = np.arange(n)[:, None] / n
-        pieces.append(a + t * (b - a))
-    pieces.append(poly[-1:])
-    return np.concatenate(pieces)
+    d = np.diff(poly, axis=0)
+    n = np.maximum(1, np.ceil(np.hypot(d[:, 0], d[:, 1]) / step_m).astype(np.int64))
+    seg = np.repeat(np.arange(len(d)), n)
+    k = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+    pts = poly[:-1][seg] + (k / n[seg])[:, None] * d[seg]
+    return np.concatenate([pts, poly[-1:]])
 
 
 # --------------------------------------------------------------------------------------------
