@@ -470,6 +470,23 @@ def test_a_polyline_passes_iff_each_of_its_legs_does(seed: int, margin: float) -
     assert whole == all(legs)
 
 
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), pad=st.integers(1, 3),
+       dtype=st.sampled_from([np.float32, np.float64]))
+def test_padded_field_reads_as_the_padded_copy(seed: int, pad: int, dtype: type) -> None:
+    """A field read with ``pad`` gives bitwise what numpy's edge-padded copy gives, inside,
+    in the rim and beyond it (the fairing reads the rho grid so, without the copy)."""
+    rng = np.random.default_rng(seed)
+    v = rng.random((int(rng.integers(1, 25)), int(rng.integers(1, 25)))).astype(dtype)
+    h, x0, ytop = float(rng.uniform(1, 50)), float(rng.uniform(-100, 100)), 900.0
+    copy = _Grid(np.pad(v, pad, mode="edge"), h, x0, ytop)
+    lazy = _Grid(v, h, x0, ytop, pad=pad)
+    x = rng.uniform(x0 - 3 * h, x0 + (v.shape[1] + 2 * pad + 3) * h, 300)
+    y = rng.uniform(ytop - (v.shape[0] + 2 * pad + 3) * h, ytop + 3 * h, 300)
+    for got, want in zip(lazy(x, y), copy(x, y), strict=True):
+        assert np.array_equal(got, want)
+
+
 def test_fault_windows_cover_and_merge() -> None:
     # span s of a clamped cubic is moved by control points s-3..s
     w = _fault_windows(np.array([10.2, 10.7, 40.0]), 100, 4)

@@ -1011,24 +1011,36 @@ def resample_polyline(poly: FloatArray, spacing_m: float) -> FloatArray:
 
 class _Grid:
     """A grid field in local metres with bilinear value and gradient; ``x0_m``/``ytop_m`` are
-    the west and north edges of the grid, ``h_m`` its cell size; clamped beyond the edge."""
+    the west and north edges of the grid, ``h_m`` its cell size; clamped beyond the edge.
+    With ``pad`` > 0 the field is ``values`` padded by ``pad`` cells of its edge values (and
+    x0_m/ytop_m are the padded grid's edges), without the padded copy."""
 
-    def __init__(self, values: FloatArray, h_m: float, x0_m: float, ytop_m: float) -> None:
+    def __init__(self, values: npt.NDArray[np.floating], h_m: float, x0_m: float,
+                 ytop_m: float, pad: int = 0) -> None:
         self.v = values
         self.h = h_m
         self.x0 = x0_m
         self.ytop = ytop_m
+        self.pad = pad
 
     def __call__(self, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         v = np.ascontiguousarray(self.v)
         val = np.empty(x.shape)
         dx = np.empty(x.shape)
         dy = np.empty(x.shape)
-        _grids_eval(v.ravel(), np.array([[0, v.shape[0], v.shape[1], 0, x.shape[0]]]),
-                    np.array([[self.h, self.x0, self.ytop]]),
-                    np.ascontiguousarray(x, dtype=np.float64),
-                    np.ascontiguousarray(y, dtype=np.float64), val, dx, dy)
+        _grid_eval(v.ravel(), v.shape[0] + 2 * self.pad, v.shape[1] + 2 * self.pad, self.pad,
+                   self.h, self.x0, self.ytop, np.ascontiguousarray(x, dtype=np.float64),
+                   np.ascontiguousarray(y, dtype=np.float64), val, dx, dy)
         return val, dx, dy
+
+
+@njit(cache=True, nogil=True)
+def _grid_eval(flat: np.ndarray, gr: int, gc: int, pad: int, h: float, x0: float,
+               ytop: float, x: FloatArray, y: FloatArray, val: FloatArray, dx: FloatArray,
+               dy: FloatArray) -> None:
+    """:func:`_bilinear_grad` of one field at every point."""
+    for i in range(x.shape[0]):
+        val[i], dx[i], dy[i] = _bilinear_grad(flat, 0, gr, gc, pad, h, x0, ytop, x[i], y[i])
 
 
 class _Grids:
@@ -1040,6 +1052,7 @@ class _Grids:
         parts: list[FloatArray] = []
         size = 0
         for _, _, g in runs:
+            assert g.pad == 0, "packed fields are stored as they are read"
             if id(g) not in offset:
                 offset[id(g)] = size
                 parts.append(np.asarray(g.v, dtype=np.float64).ravel())
@@ -1060,23 +1073,29 @@ class _Grids:
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _bilinear_grad(flat: FloatArray, off: int, gr: int, gc: int, h: float, x0: float,
-                   ytop: float, x: float, y: float) -> tuple[float, float, float]:
+def _bilinear_grad(flat: np.ndarray, off: int, gr: int, gc: int, pad: int, h: float,
+                   x0: float, ytop: float, x: float, y: float) -> tuple[float, float, float]:
     """Bilinear value and gradient at (x, y) of the (gr, gc) field at ``flat[off:]`` whose
-    west and north edges are x0 and ytop, cell h; clamped beyond the edge."""
+    west and north edges are x0 and ytop, cell h; clamped beyond the edge. With ``pad`` > 0
+    the field is the stored (gr - 2 pad, gc - 2 pad) grid padded by ``pad`` cells of its edge
+    values (numpy's "edge" mode), read without making the padded copy."""
     fr = min(max((ytop - y) / h - 0.5, 0.0), gr - 1.000001)
     fc = min(max((x - x0) / h - 0.5, 0.0), gc - 1.000001)
     r0 = int(math.floor(fr))
     c0 = int(math.floor(fc))
     tr = fr - r0
     tc = fc - c0
-    k = off + r0 * gc + c0
+    nr, nc = gr - 2 * pad, gc - 2 * pad
+    ra = off + min(max(r0 - pad, 0), nr - 1) * nc
+    rb = off + min(max(r0 + 1 - pad, 0), nr - 1) * nc
+    ca = min(max(c0 - pad, 0), nc - 1)
+    cb = min(max(c0 + 1 - pad, 0), nc - 1)
     # float64 before any arithmetic: a float32 grid (rho) then gives what its float64
     # copy would, without the copy
-    v00 = np.float64(flat[k])
-    v01 = np.float64(flat[k + 1])
-    v10 = np.float64(flat[k + gc])
-    v11 = np.float64(flat[k + gc + 1])
+    v00 = np.float64(flat[ra + ca])
+    v01 = np.float64(flat[ra + cb])
+    v10 = np.float64(flat[rb + ca])
+    v11 = np.float64(flat[rb + cb])
     top = v00 * (1 - tc) + v01 * tc
     bot = v10 * (1 - tc) + v11 * tc
     d_fc = (v01 - v00) * (1 - tr) + (v11 - v10) * tr
@@ -1095,7 +1114,8 @@ def _grids_eval(flat: FloatArray, meta_i: npt.NDArray[np.int64], meta_f: FloatAr
         off, gr, gc, i0, i1 = meta_i[g, 0], meta_i[g, 1], meta_i[g, 2], meta_i[g, 3], meta_i[g, 4]
         h, x0, ytop = meta_f[g, 0], meta_f[g, 1], meta_f[g, 2]
         for i in range(i0, i1):
-            val[i], dx[i], dy[i] = _bilinear_grad(flat, off, gr, gc, h, x0, ytop, x[i], y[i])
+            val[i], dx[i], dy[i] = _bilinear_grad(flat, off, gr, gc, 0, h, x0, ytop, x[i],
+                                                  y[i])
 
 
 @njit(cache=True, nogil=True)
@@ -1278,7 +1298,9 @@ class _Fairing:
             self._fid[r0:r1] = g
         v = np.ascontiguousarray(self.rho.v)
         self._rho_flat = v.ravel()
-        self._rho_i = np.array(v.shape, dtype=np.int64)
+        pad = self.rho.pad
+        self._rho_i = np.array([v.shape[0] + 2 * pad, v.shape[1] + 2 * pad, pad],
+                               dtype=np.int64)
         self._rho_f = np.array([self.rho.h, self.rho.x0, self.rho.ytop])
 
     def __call__(self, z: FloatArray) -> tuple[float, FloatArray]:
@@ -1395,11 +1417,11 @@ def _terms_row(i: int, x: FloatArray, v: FloatArray, a: FloatArray, sp: FloatArr
     the row's clearance field are read bilinear at x."""
     lam, length_ref, kt, kt2, wc2 = prm[0], prm[1], prm[2], prm[3], prm[4]
     vmin, vmin2, margin, margin2, wcm2 = prm[5], prm[6], prm[7], prm[8], prm[9]
-    rho, rdx, rdy = _bilinear_grad(rho_flat, 0, rho_i[0], rho_i[1], rho_f[0], rho_f[1],
-                                   rho_f[2], x[i, 0], x[i, 1])
+    rho, rdx, rdy = _bilinear_grad(rho_flat, 0, rho_i[0], rho_i[1], rho_i[2], rho_f[0],
+                                   rho_f[1], rho_f[2], x[i, 0], x[i, 1])
     g = fid[i]
-    sd, sdx, sdy = _bilinear_grad(sdf_flat, sdf_i[g, 0], sdf_i[g, 1], sdf_i[g, 2], sdf_f[g, 0],
-                                  sdf_f[g, 1], sdf_f[g, 2], x[i, 0], x[i, 1])
+    sd, sdx, sdy = _bilinear_grad(sdf_flat, sdf_i[g, 0], sdf_i[g, 1], sdf_i[g, 2], 0,
+                                  sdf_f[g, 0], sdf_f[g, 1], sdf_f[g, 2], x[i, 0], x[i, 1])
     r = _pos(rho)
     c = 1.0 + lam * r
     terms[0, i] = c * sp[i] * w[i]
@@ -1780,8 +1802,7 @@ def fit_spline(
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
     pad = 2
-    rho = _Grid(np.pad(risk.rho, pad, mode="edge"), cell, -pad * cell,
-                (terrain.shape[0] + pad) * cell)
+    rho = _Grid(risk.rho, cell, -pad * cell, (terrain.shape[0] + pad) * cell, pad=pad)
     step = default_step_m(terrain, limits)
     margin = 1.02
     # The export tests the waypoint legs against the same margin on its own samples of the
