@@ -876,7 +876,11 @@ def _segment_cost(rho: np.ndarray, x0: float, y0: float, x1: float, y1: float,
     return length * (1.0 + lam * acc / n)
 
 
-@njit(cache=True)
+#: Candidate edges whose costs the string pulling computes at once.
+_SHORTCUT_BATCH = 8
+
+
+@njit(cache=True, parallel=True)
 def _shortcut(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
               rho: np.ndarray, cell: float, lam: float) -> np.ndarray:
     """Greedy string pulling: from each kept vertex, the farthest later vertex reachable by a
@@ -899,12 +903,22 @@ def _shortcut(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
                                        xy[j, 1], cell):
                 stop = j
                 break
+        # the costs of a batch of candidates at a time, on all cores; the first that
+        # passes, in the serial (descending) order, is kept
         best = i + 1
-        for j in range(stop - 1, i + 1, -1):
-            c = _segment_cost(rho, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell, lam)
-            if c <= (prefix[j] - prefix[i]) * (1.0 + 1e-9) + 1e-9:
-                best = j
-                break
+        hi = stop - 1
+        ok = np.zeros(_SHORTCUT_BATCH, dtype=np.bool_)
+        while hi > i + 1 and best == i + 1:
+            k_n = min(_SHORTCUT_BATCH, hi - i - 1)
+            for k in prange(k_n):
+                j = hi - k
+                c = _segment_cost(rho, xy[i, 0], xy[i, 1], xy[j, 0], xy[j, 1], cell, lam)
+                ok[k] = c <= (prefix[j] - prefix[i]) * (1.0 + 1e-9) + 1e-9
+            for k in range(k_n):
+                if ok[k]:
+                    best = hi - k
+                    break
+            hi -= k_n
         m += 1
         keep[m] = best
         i = best
