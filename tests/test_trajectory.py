@@ -27,6 +27,7 @@ from stealthplan.trajectory import (
     Trajectory,
     _all_in_blocks,
     _along,
+    _clearance_field,
     _design_matrices,
     _Fairing,
     _fault_windows,
@@ -485,6 +486,25 @@ def test_padded_field_reads_as_the_padded_copy(seed: int, pad: int, dtype: type)
     y = rng.uniform(ytop - (v.shape[0] + 2 * pad + 3) * h, ytop + 3 * h, 300)
     for got, want in zip(lazy(x, y), copy(x, y), strict=True):
         assert np.array_equal(got, want)
+
+
+def test_clearance_field_of_an_open_window_is_flat_and_far() -> None:
+    """A window with no impassable cell in sight reads as a constant clearance, at least the
+    buffer, with no gradient (it used to measure from scipy's phantom feature beyond the
+    window's corner); one obstacle in sight gives the signed distance to it."""
+    cell = 30.0
+    passable = np.ones((200, 200), dtype=bool)
+    pts = np.array([[2500.0, 2500.0], [3500.0, 3200.0]])
+    g = _clearance_field(passable, cell, pts, 300.0)
+    x = np.linspace(2300.0, 3700.0, 50)
+    y = np.linspace(2300.0, 3400.0, 50)
+    val, dx, dy = g(x, y)
+    assert np.all(val == val[0]) and val[0] >= 300.0
+    assert not dx.any() and not dy.any()
+    passable[100, 100] = False  # the cell spanning x 3000-3030 m, y 2970-3000 m
+    val, dx, dy = _clearance_field(passable, cell, pts, 300.0)(np.array([3015.0]),
+                                                              np.array([3100.0]))
+    assert val[0] == pytest.approx(100.0, abs=cell / 4) and dy[0] > 0
 
 
 def test_fault_windows_cover_and_merge() -> None:

@@ -1250,6 +1250,11 @@ def _clearance_field(
     ca, cb = max(c0, 0), min(c1, cols)
     if ra < rb and ca < cb:
         win[ra - r0: rb - r0, ca - c0: cb - c0] = passable[ra:rb, ca:cb]
+    if win.all():
+        # no obstacle in sight: a constant clearance (the window's size) with no gradient;
+        # the polyline's samples stay buffer_m inside the window, so farther ones are moot
+        return _Grid(np.full((2, 2), float(max(win.shape)) * cell), cell, c0 * cell,
+                     (rows - r0) * cell)
     k = max_k
     while k > 1 and win.size * k * k > max_subcells:
         k -= 1
