@@ -12,8 +12,8 @@ share of trajectory + export (+ writing) in the wall time (bar 4).
     python3 tests/benchmarks/bench_plan.py [--size 3601] [--radars 20] [--threshold 820]
         [--repeat 2] [--workdir DIR]   # DIR keeps the tile between runs
 
-At ``--threshold 760`` (13 % of the tile unflyable, a maze of fractal ridges) the search is
-fine but the trajectory stage fails (NoPathError after ~50 s): see tests/benchmarks/README.md.
+``--threshold 760`` makes 13 % of the tile unflyable, a maze of fractal ridges (it failed
+with NoPathError after ~50 s before the second session; figures in tests/benchmarks/README.md).
 """
 
 from __future__ import annotations
