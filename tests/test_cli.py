@@ -173,6 +173,64 @@ def test_sigint_mid_plan_leaves_nothing(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
 
 
+def test_interrupt_is_deferred_out_of_numba_internals() -> None:
+    """A signal landing in numba's compiler or cache loader (Python called back from its C
+    dispatcher) is sent again shortly instead of raising there; elsewhere it raises."""
+    from types import SimpleNamespace
+
+    from stealthplan.cli import _raise_interrupt
+
+    ours = SimpleNamespace(f_code=SimpleNamespace(co_filename="/x/stealthplan/pipeline.py"),
+                           f_back=None)
+    with pytest.raises(KeyboardInterrupt):
+        _raise_interrupt(signal.SIGINT, ours)  # type: ignore[arg-type]
+    inner = SimpleNamespace(
+        f_code=SimpleNamespace(co_filename=f"/x/site-packages{os.sep}numba{os.sep}core/serialize.py"),
+        f_back=ours)
+    seen: list[int] = []
+    before = signal.signal(signal.SIGUSR1, lambda signum, frame: seen.append(signum))
+    try:
+        _raise_interrupt(signal.SIGUSR1, inner)  # type: ignore[arg-type]  # returns: deferred
+        deadline = time.monotonic() + 5.0
+        while not seen and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        signal.signal(signal.SIGUSR1, before)
+    assert seen == [signal.SIGUSR1]
+
+
+@pytest.mark.slow
+def test_sigint_at_any_moment_is_clean(tmp_path: Path) -> None:
+    """Ctrl-C anywhere in a plan (imports, each stage, numba loading its kernels, writing)
+    exits 130 with nothing written, or, once the files are written, leaves them whole; never a
+    crash or a traceback (a signal inside numba's C dispatcher once gave a segfault). Before
+    Python has set up its handlers, and after the files are written, the process may end by
+    the signal itself (-2): the shell reports that as 130 as well."""
+    big = BASE_SCENARIO.replace("size = [60, 60]", "size = [1500, 1500]").replace(
+        "cell_size_m = 50.0", "cell_size_m = 2.0")
+    sc = tmp_path / "big.toml"
+    sc.write_text(big + RADARS.replace("detection_range_m = 500.0", "detection_range_m = 50.0")
+                  .replace("detection_range_m = 450.0", "detection_range_m = 40.0"))
+    codes = []
+    for k, delay in enumerate((0.3, 0.9, 1.4, 1.7, 1.9, 2.0, 2.1, 2.3, 2.7, 3.2)):
+        out = tmp_path / f"out{k}"
+        proc = subprocess.Popen([sys.executable, "-m", "stealthplan.cli", "plan", str(sc),
+                                 "--out", str(out)], stderr=subprocess.PIPE, text=True,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        codes.append(proc.returncode)
+        assert "Traceback" not in err and "Fatal Python error" not in err, (delay, err)
+        if "wrote" in err:  # the signal came after the files were written
+            assert proc.returncode in (0, -signal.SIGINT), (delay, proc.returncode, err)
+            assert (out / "mission.plan").exists() and (out / "report.json").exists(), delay
+        else:  # -2: during interpreter start, before the handlers are in place
+            assert proc.returncode in (130, -signal.SIGINT), (delay, proc.returncode, err)
+            assert not out.exists(), delay
+    assert 130 in codes
+
+
 @pytest.mark.parametrize("wrapped", [False, True])
 def test_interrupt_inside_a_compiled_call_is_an_interrupt(
     wrapped: bool, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]

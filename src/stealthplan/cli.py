@@ -18,6 +18,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from types import FrameType
 from typing import Any, TextIO
 
 from . import __version__
@@ -340,7 +341,22 @@ COMMANDS: dict[str, Callable[[argparse.Namespace, Console], int]] = {
 }
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
+#: Frames of these packages are numba compiling or loading a kernel, called back from its
+#: C dispatcher, which does not survive an exception there (a SystemError, or a segfault).
+_UNINTERRUPTIBLE = (f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
+
+
+def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
+    """Ctrl-C and SIGTERM unwind as KeyboardInterrupt, except inside numba's compiler or
+    cache loader: there the signal is sent again 50 ms later, until it lands outside."""
+    f = frame
+    while f is not None:
+        if any(part in f.f_code.co_filename for part in _UNINTERRUPTIBLE):
+            retry = threading.Timer(0.05, os.kill, (os.getpid(), signum))
+            retry.daemon = True
+            retry.start()
+            return
+        f = f.f_back
     raise KeyboardInterrupt
 
 
@@ -359,10 +375,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``stealthplan`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    previous = None
+    previous: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():
         # SIGTERM (a killed job) unwinds like Ctrl-C, so atomic outputs are cleaned up
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, _raise_interrupt)
     con = Console(quiet=args.quiet, verbose=args.verbose)
     handler = COMMANDS.get(args.command) or getattr(args, "handler", None)
     assert handler is not None
@@ -377,8 +394,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         con.error("interrupted; nothing was written")
         return 130
     except SystemError as exc:
-        # Ctrl-C while numba loads a cached kernel surfaces as "returned a result with an
-        # exception set", caused by the KeyboardInterrupt
+        # Ctrl-C inside numba's C dispatcher surfaces as "returned a result with an
+        # exception set", caused by the KeyboardInterrupt (kept should _raise_interrupt's
+        # frame test ever miss one)
         if not _caused_by_interrupt(exc):
             raise
         con.close()
@@ -386,8 +404,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     finally:
         con.close()
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for sig, handler_before in previous.items():
+            signal.signal(sig, handler_before)
 
 
 if __name__ == "__main__":
