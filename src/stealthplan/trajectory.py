@@ -114,53 +114,14 @@ def basis_derivatives(
 ) -> FloatArray:
     """Non-zero cubic basis functions and derivatives: (nders+1, 4, len(u)).
 
-    Vectorised Cox-de Boor (Piegl & Tiller, algorithm A2.3); entry [k, r] multiplies control
-    point ``span - 3 + r`` in the k-th derivative.
+    Cox-de Boor (Piegl & Tiller, algorithm A2.3) at each parameter; entry [k, r] multiplies
+    control point ``span - 3 + r`` in the k-th derivative.
     """
-    p = DEGREE
-    m = u.shape[0]
-    ndu = np.zeros((p + 1, p + 1, m))
-    ndu[0, 0] = 1.0
-    left = np.zeros((p + 1, m))
-    right = np.zeros((p + 1, m))
-    for j in range(1, p + 1):
-        left[j] = u - knots[span + 1 - j]
-        right[j] = knots[span + j] - u
-        saved = np.zeros(m)
-        for r in range(j):
-            ndu[j, r] = right[r + 1] + left[j - r]
-            temp = ndu[r, j - 1] / ndu[j, r]
-            ndu[r, j] = saved + right[r + 1] * temp
-            saved = left[j - r] * temp
-        ndu[j, j] = saved
-    ders = np.zeros((nders + 1, p + 1, m))
-    for j in range(p + 1):
-        ders[0, j] = ndu[j, p]
-    for r in range(p + 1):
-        a = np.zeros((2, p + 1, m))
-        a[0, 0] = 1.0
-        s1, s2 = 0, 1
-        for k in range(1, nders + 1):
-            d = np.zeros(m)
-            rk, pk = r - k, p - k
-            if r >= k:
-                a[s2, 0] = a[s1, 0] / ndu[pk + 1, rk]
-                d = a[s2, 0] * ndu[rk, pk]
-            j1 = 1 if rk >= -1 else -rk
-            j2 = k - 1 if r - 1 <= pk else p - r
-            for j in range(j1, j2 + 1):
-                a[s2, j] = (a[s1, j] - a[s1, j - 1]) / ndu[pk + 1, rk + j]
-                d = d + a[s2, j] * ndu[rk + j, pk]
-            if r <= pk:
-                a[s2, k] = -a[s1, k - 1] / ndu[pk + 1, r]
-                d = d + a[s2, k] * ndu[r, pk]
-            ders[k, r] = d
-            s1, s2 = s2, s1
-    factor = float(p)
-    for k in range(1, nders + 1):
-        ders[k] *= factor
-        factor *= p - k
-    return ders
+    out = np.empty((nders + 1, DEGREE + 1, u.shape[0]))
+    _basis_all(np.ascontiguousarray(knots, dtype=np.float64),
+               np.ascontiguousarray(span, dtype=np.int64),
+               np.ascontiguousarray(u, dtype=np.float64), nders, out)
+    return out
 
 
 def _uniform_spans(knots: FloatArray, n_ctrl: int) -> BoolArray:
@@ -238,6 +199,22 @@ def _basis_point(knots: FloatArray, span: int, u: float, nders: int, ndu: FloatA
         for j in range(p + 1):
             ders[k, j] *= factor
         factor *= p - k
+
+
+@njit(cache=True, nogil=True)
+def _basis_all(knots: FloatArray, span: npt.NDArray[np.int64], u: FloatArray, nders: int,
+               out: FloatArray) -> None:
+    """:func:`_basis_point` at every parameter, into ``out`` (nders+1, 4, len(u))."""
+    ndu = np.zeros((DEGREE + 1, DEGREE + 1))
+    a = np.zeros((2, DEGREE + 1))
+    left = np.zeros(DEGREE + 1)
+    right = np.zeros(DEGREE + 1)
+    ders = np.zeros((nders + 1, DEGREE + 1))
+    for i in range(u.shape[0]):
+        _basis_point(knots, span[i], u[i], nders, ndu, a, left, right, ders)
+        for k in range(nders + 1):
+            for j in range(DEGREE + 1):
+                out[k, j, i] = ders[k, j]
 
 
 @njit(cache=True, nogil=True)
