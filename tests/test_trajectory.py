@@ -35,7 +35,6 @@ from stealthplan.trajectory import (
     _Grids,
     _segment_clear,
     _segment_clear_fast,
-    blend_uniform,
     check_flyable,
     clamped_knots,
     clear_blocks,
@@ -214,9 +213,12 @@ def test_listing2_blending_matrix_is_uniform_bspline() -> None:
     p = rng.uniform(-100, 100, (4, 2))
     spl = BSpline(np.arange(-3.0, 5.0), p, 3)  # uniform knots; span [0, 1] uses all four
     t = np.linspace(0, 1, 11)
-    got = blend_uniform(t, np.broadcast_to(p, (11, 4, 2)))
+    # one uniform span: the evaluation takes Listing 2's matrix form (BLENDING)
+    traj = Trajectory(p, np.arange(-3.0, 5.0))
+    assert traj._uniform[3]
+    got = traj.evaluate(t)
     assert np.allclose(got, spl(t), rtol=0, atol=1e-9)
-    got1 = blend_uniform(t, np.broadcast_to(p, (11, 4, 2)), order=1)
+    got1 = traj.derivative(t, 1)
     assert np.allclose(got1, spl.derivative(1)(t), rtol=0, atol=1e-9)
     assert np.allclose(BLENDING.sum(axis=1)[-1], 1.0)  # partition of unity at t = 0
 

@@ -137,26 +137,6 @@ def _uniform_spans(knots: FloatArray, n_ctrl: int) -> BoolArray:
     return out
 
 
-def blend_uniform(t: FloatArray, p4: FloatArray, *, order: int = 0) -> FloatArray:
-    """Listing 2: ``S(t) = [t^3 t^2 t 1] M [p_{i-1} p_i p_{i+1} p_{i+2}]``, t in [0, 1].
-
-    ``p4`` is (k, 4, 2), the four control points of each span; ``order`` differentiates in t.
-    """
-    t = np.asarray(t, dtype=np.float64)
-    one, zero = np.ones_like(t), np.zeros_like(t)
-    if order == 0:
-        tv = np.stack([t**3, t**2, t, one], axis=-1)
-    elif order == 1:
-        tv = np.stack([3 * t**2, 2 * t, one, zero], axis=-1)
-    elif order == 2:
-        tv = np.stack([6 * t, 2 * one, zero, zero], axis=-1)
-    else:
-        raise ValueError("order must be 0, 1 or 2")
-    w = tv @ BLENDING  # (k, 4)
-    out: FloatArray = np.einsum("kj,kjd->kd", w, p4)
-    return out
-
-
 @njit(cache=True, nogil=True)
 def _basis_point(knots: FloatArray, span: int, u: float, nders: int, ndu: FloatArray,
                  a: FloatArray, left: FloatArray, right: FloatArray, ders: FloatArray) -> None:
@@ -221,7 +201,9 @@ def _basis_all(knots: FloatArray, span: npt.NDArray[np.int64], u: FloatArray, nd
 def _spline_eval(ctrl: FloatArray, knots: FloatArray, uniform: BoolArray, u: FloatArray,
                  order: int, blending: FloatArray, out: FloatArray) -> None:
     """d^order C/du^order at each ``u`` (clamped into the domain) into ``out`` (k, 2): the
-    Listing 2 matrix form on uniform spans, Cox-de Boor (A2.3) on the clamped end spans."""
+    Listing 2 matrix form on uniform spans (``S(t) = [t^3 t^2 t 1] M [p_{i-1} .. p_{i+2}]``,
+    t in [0, 1], differentiated in t and divided by the span's width per order), Cox-de Boor
+    (A2.3) on the clamped end spans."""
     n_ctrl = ctrl.shape[0]
     lo, hi = knots[DEGREE], knots[n_ctrl]
     ndu = np.zeros((DEGREE + 1, DEGREE + 1))
