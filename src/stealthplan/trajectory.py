@@ -1837,11 +1837,10 @@ def fit_spline(
                      rounds=rounds, maxiter=100 if level else 150, safe=safe,
                      chunk_spans=max(4, int(math.ceil(2000.0 / spacing))))
 
-    def path_cost(p: FloatArray, curve: bool = True) -> float:
+    def path_cost(path: Trajectory | FloatArray) -> float:
         # the search's objective, length + lambda * exposure (eq. 9 at cell steps)
-        path: Trajectory | FloatArray = Trajectory.from_control_points(p) if curve else p
         length = (path.length_m if isinstance(path, Trajectory)
-                  else float(np.sum(np.hypot(*np.diff(p, axis=0).T))))
+                  else float(np.sum(np.hypot(*np.diff(path, axis=0).T))))
         return length + risk_weight * exposure(path, risk, step_m=cell)
 
     def resampled(ctrl: FloatArray, spacing: float) -> FloatArray:
@@ -1865,11 +1864,12 @@ def fit_spline(
             ctrl, _ = fair(resampled(ctrl, spacing), spacing, exposed_u, level=True)
         ctrl = resampled(ctrl, coarse)
         ctrl, ok = fair(ctrl, coarse, exposed(ctrl))
-        if ok and path_cost(ctrl) > DETOUR * path_cost(safe, curve=False):
+        cost = path_cost(Trajectory.from_control_points(ctrl)) if ok else math.inf
+        if ok and cost > DETOUR * path_cost(safe):
             # the coarse levels went round what the finer path threads: a detour. The
             # fairing from the safe path is the other candidate; the cheaper one is kept.
             alt, alt_ok = fair(start, coarse, exposed_u)
-            if alt_ok and path_cost(alt) < path_cost(ctrl):
+            if alt_ok and path_cost(Trajectory.from_control_points(alt)) < cost:
                 ctrl = alt
     if not ok:  # start again from the safe path
         ctrl, ok = fair(start, coarse, exposed_u)
