@@ -28,6 +28,7 @@ from ..mission import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MissionItem,
 )
+from ..wind import Wind
 
 G_MPS2 = 9.80665
 _NAV_TO_POINT = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND}
@@ -75,11 +76,12 @@ class Flight:
     """State of one flight through ``items`` (ArduPilot layout: seq 0 is home)."""
 
     def __init__(self, items: Sequence[MissionItem], params: FlightParams, *,
-                 start_seq: int | None = None) -> None:
+                 start_seq: int | None = None, wind: Wind | None = None) -> None:
         if not items:
             raise ValueError("cannot fly an empty mission")
         self.items = list(items)
         self.params = params
+        self.wind = wind if wind is not None else Wind()
         home = self.items[0]
         self.home_lat_deg, self.home_lon_deg = home.lat_deg, home.lon_deg
         self.home_alt_m = home.alt_m
@@ -163,59 +165,111 @@ class Flight:
             self._step_once(min(self.params.dt_s, t_end - self.t_s))
         return self.reached[before:]
 
-    def _step_once(self, dt: float) -> None:
+    def _next_turn_deg(self, target: tuple[float, float]) -> float:
+        """Turn at ``target`` onto the leg after it (deg, 0..180); 90 where none follows."""
+        ax, ay = self.leg_start
+        bx, by = target
+        for k in range(self.seq + 1, len(self.items)):
+            item = self.items[k]
+            if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                nxt: tuple[float, float] | None = (0.0, 0.0)
+            elif item.command in _NAV_TO_POINT:
+                nxt = self.xy[k]
+            else:
+                continue
+            if nxt is None:
+                continue
+            h1 = math.atan2(by - ay, bx - ax)
+            h2 = math.atan2(nxt[1] - by, nxt[0] - bx)
+            return abs(math.degrees((h2 - h1 + math.pi) % (2 * math.pi) - math.pi))
+        return 90.0
+
+    def ground_velocity(self) -> tuple[float, float]:
+        """Velocity over the ground (east, north), m/s: airspeed along the heading plus wind."""
+        we, wn = self.wind.east_north_mps
+        return (self.v_mps * math.cos(self.phi_rad) + we,
+                self.v_mps * math.sin(self.phi_rad) + wn)
+
+    def _guidance(self) -> tuple[float, float] | None:
+        """ArduPlane-style L1 guidance: the lateral acceleration (m/s^2) and the altitude (m)
+        to hold now, or None when the mission is over.
+
+        ``u = 2 v_g^2 sin(eta) / L1`` over the ground (eta from the ground track to the point
+        L1 ahead on the leg); a waypoint counts as reached at the finish line, or within
+        ArduPlane's ``turn_distance``: min(WP_RADIUS, L1), scaled by turn angle / 90 below 90
+        degrees (AP_L1_Control::turn_distance).
+        """
         p = self.params
         target = self._target()
         if self.done:
-            return
+            return None
         item = self.items[self.seq]
         want_alt = self._target_alt(item)
-        climb = max(-p.climb_mps * dt, min(p.climb_mps * dt, want_alt - self.alt_m))
-        self.alt_m += climb
-        v = self.v_mps
-        r_min = p.min_turn_radius_m(v)
+        if self.wind.calm:
+            vg, course = self.v_mps, self.phi_rad
+        else:
+            gx, gy = self.ground_velocity()
+            vg, course = math.hypot(gx, gy), math.atan2(gy, gx)
+        r_min = p.min_turn_radius_m(vg)
         l1 = p.l1_m if p.l1_m is not None else 2.0 * r_min
-        accept = p.acceptance_m if p.acceptance_m is not None else r_min
-        u = 0.0
+        wp_radius = p.acceptance_m if p.acceptance_m is not None else r_min
         if target is None:  # takeoff without a position: climb on the current heading
             if abs(want_alt - self.alt_m) < 0.5:
                 self.leg_start = (self.x_m, self.y_m)
                 self._advance_seq()
+            return 0.0, want_alt
+        ax, ay = self.leg_start
+        bx, by = target
+        dx, dy = bx - ax, by - ay
+        leg = math.hypot(dx, dy)
+        px, py = self.x_m, self.y_m
+        dist = math.hypot(bx - px, by - py)
+        if leg > 1e-6:
+            tx, ty = dx / leg, dy / leg
+            along = (px - ax) * tx + (py - ay) * ty
+            xtrack = -(px - ax) * ty + (py - ay) * tx
+            passed = along >= leg
         else:
-            ax, ay = self.leg_start
-            bx, by = target
-            dx, dy = bx - ax, by - ay
-            leg = math.hypot(dx, dy)
-            px, py = self.x_m, self.y_m
-            dist = math.hypot(bx - px, by - py)
-            if leg > 1e-6:
-                tx, ty = dx / leg, dy / leg
-                along = (px - ax) * tx + (py - ay) * ty
-                xtrack = -(px - ax) * ty + (py - ay) * tx
-                passed = along >= leg
-            else:
-                tx, ty, along, xtrack, passed = 0.0, 0.0, 0.0, 0.0, False
-            if dist <= accept or passed:
-                self.leg_start = target
-                self._advance_seq()
-                if item.command in _ENDS_MISSION:
-                    self.done = True
-            else:
-                if dist < l1 or leg <= 1e-6:
-                    sx, sy = bx, by
-                else:
-                    ahead = math.sqrt(max(l1 * l1 - xtrack * xtrack, 0.0))
-                    s_along = min(max(along, 0.0) + ahead, leg)
-                    sx, sy = ax + tx * s_along, ay + ty * s_along
-                los = math.atan2(sy - py, sx - px)
-                eta = (los - self.phi_rad + math.pi) % (2 * math.pi) - math.pi
-                s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
-                u = 2.0 * v * v * s / l1
-        umax = p.max_lateral_mps2
-        u = max(-umax, min(umax, u))
-        self.bank_rad = math.atan(u / G_MPS2)  # eq. 3
+            tx, ty, along, xtrack, passed = 0.0, 0.0, 0.0, 0.0, False
+        accept = min(wp_radius, l1) * min(self._next_turn_deg(target), 90.0) / 90.0
+        if dist <= accept or passed:
+            self.leg_start = target
+            self._advance_seq()
+            if item.command in _ENDS_MISSION:
+                self.done = True
+            return 0.0, want_alt
+        if dist < l1 or leg <= 1e-6:
+            sx, sy = bx, by
+        else:
+            ahead = math.sqrt(max(l1 * l1 - xtrack * xtrack, 0.0))
+            s_along = min(max(along, 0.0) + ahead, leg)
+            sx, sy = ax + tx * s_along, ay + ty * s_along
+        los = math.atan2(sy - py, sx - px)
+        eta = (los - course + math.pi) % (2 * math.pi) - math.pi
+        s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
+        return 2.0 * vg * vg * s / l1, want_alt
+
+    def _step_once(self, dt: float) -> None:
+        cmd = self._guidance()
+        if cmd is None:
+            return
+        u, want_alt = cmd
+        umax = self.params.max_lateral_mps2
+        self._integrate(max(-umax, min(umax, u)), want_alt, dt)
         self.max_bank_deg_seen = max(self.max_bank_deg_seen, abs(math.degrees(self.bank_rad)))
-        # eq. 1, integrated exactly over the step for constant u (an arc of a circle).
+        self.t_s += dt
+        if not self.track or self.t_s - self.track[-1].t_s >= 1.0 - 1e-9 or self.done:
+            self._sample()
+
+    def _integrate(self, u: float, want_alt: float, dt: float) -> None:
+        """Paper eq. 1 over one step in the moving air mass: bank ``atan(u / g)`` (eq. 3),
+        the heading turning at ``u / v`` relative to the air, the air mass drifting with the
+        wind. Exact for a constant command: an arc in the air plus the wind's drift."""
+        p = self.params
+        climb = max(-p.climb_mps * dt, min(p.climb_mps * dt, want_alt - self.alt_m))
+        self.alt_m += climb
+        v = self.v_mps
+        self.bank_rad = math.atan(u / G_MPS2)  # eq. 3
         dphi = u / v * dt
         if abs(dphi) > 1e-12:
             r = v / (u / v)
@@ -224,10 +278,11 @@ class Flight:
         else:
             self.x_m += v * math.cos(self.phi_rad) * dt
             self.y_m += v * math.sin(self.phi_rad) * dt
+        if not self.wind.calm:
+            we, wn = self.wind.east_north_mps
+            self.x_m += we * dt
+            self.y_m += wn * dt
         self.phi_rad = (self.phi_rad + dphi) % (2 * math.pi)
-        self.t_s += dt
-        if not self.track or self.t_s - self.track[-1].t_s >= 1.0 - 1e-9 or self.done:
-            self._sample()
 
 
 def write_track_csv(track: Sequence[TrackPoint], path: str | Path) -> None:
