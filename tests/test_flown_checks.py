@@ -1,0 +1,82 @@
+"""Each shipped mission flown, by the point mass and by JSBSim's 6-DOF model, checked with the
+planner's own grids (issue 17): over flyable terrain, out of coverage, within the bank limit,
+at the goal; and a still-air plan flown in wind shows the overshoot the wind causes."""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stealthplan.errors import ScenarioError
+from stealthplan.flight_check import TrackCheck, check_track
+from stealthplan.pipeline import PlanResult, plan_mission
+from stealthplan.scenario import load_scenario
+from stealthplan.vehicle import Flight, FlightParams
+from stealthplan.vehicle.jsbsim_flight import JSBSimFlight, available_aircraft
+from stealthplan.wind import Wind, ground_turn_radius_m
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+@cache
+def planned(name: str) -> PlanResult:
+    return plan_mission(load_scenario(MISSIONS / f"{name}.toml"))
+
+
+def fly_and_check(name: str, cls: type[Flight], wind: Wind) -> TrackCheck:
+    res = planned(name)
+    f = res.world.scenario.flight
+    params = FlightParams(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg, dt_s=0.05)
+    flight = cls(list(res.mission.items), params, wind=wind)
+    while not flight.done and flight.t_s < 7200.0:
+        flight.step(1.0)
+    assert flight.done, "the mission did not end"
+    poly = np.array([res.world.start_xy_m, *res.waypoints_xy_m[1:]])
+    return check_track(
+        flight.track, res.world, poly, last_seq=res.mission.nav_waypoints[-1].seq,
+        bank_limit_deg=f.max_bank_deg,
+        goal_radius_m=1.5 * ground_turn_radius_m(f.speed_mps, f.max_bank_deg, wind),
+        corridor_half_width_m=res.world.scenario.mission.track_margin_m)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["table1", "demo"])
+def test_jsbsim_flies_the_shipped_mission(name: str) -> None:
+    chk = fly_and_check(name, JSBSimFlight, Wind())
+    print(f"{name} JSBSim J3Cub: cross-track mean {chk.cross_track_mean_m:.1f} m, "
+          f"p95 {chk.cross_track_p95_m:.1f} m, max {chk.cross_track_max_m:.1f} m; "
+          f"{len(chk.corridor_exits)} corridor exits; bank max {chk.max_bank_deg:.1f} deg")
+    assert chk.points > 100
+    assert chk.unflyable_points == 0, chk.first_fault_xy_m
+    assert chk.coverage_points == 0, chk.first_fault_xy_m
+    assert chk.max_bank_deg <= chk.bank_limit_deg
+    assert chk.goal_miss_m <= chk.goal_radius_m
+    assert chk.ok
+
+
+@pytest.mark.slow
+def test_jsbsim_in_a_crosswind_stays_out_of_coverage() -> None:
+    chk = fly_and_check("table1", JSBSimFlight, Wind(10.0, 90.0))
+    assert chk.ok, chk.as_dict()
+
+
+def test_still_air_plan_in_a_tailwind_overshoots() -> None:
+    # the feature matters: the same still-air plan flown in a 10 m/s wind strays further
+    calm = fly_and_check("table1", Flight, Wind())
+    windy = max((fly_and_check("table1", Flight, Wind(10.0, d)) for d in (0.0, 90.0, 180.0,
+                                                                           270.0)),
+                key=lambda c: c.cross_track_max_m)
+    assert windy.cross_track_max_m > 1.3 * calm.cross_track_max_m
+    assert len(windy.corridor_exits) >= 1
+
+
+def test_unknown_aircraft_lists_the_available_ones() -> None:
+    names = available_aircraft()
+    assert "J3Cub" in names and "c172x" in names
+    res = planned("table1")
+    with pytest.raises(ScenarioError) as e:
+        JSBSimFlight(list(res.mission.items), FlightParams(), aircraft="NoSuchPlane")
+    assert "NoSuchPlane" in str(e.value) and "J3Cub" in str(e.value)
