@@ -111,8 +111,6 @@ def upload_result(mission: Mission, url: str, con: Console, *, timeout_s: float 
                             clear_on_failure=clear_on_failure, check_home=check_home,
                             progress=_bar(con, "upload"), target_system=target_system,
                             target_component=target_component)
-    for note in report.notes:
-        con.info(note)
     con.info(_summary(report, verify))
     return 0
 

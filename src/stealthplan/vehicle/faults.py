@@ -34,17 +34,11 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
+from ..mavlink import mavlink
 
-_RESULT_CODES = {
-    "MAV_MISSION_ERROR": 1, "MAV_MISSION_UNSUPPORTED_FRAME": 2, "MAV_MISSION_UNSUPPORTED": 3,
-    "MAV_MISSION_NO_SPACE": 4, "MAV_MISSION_INVALID": 5, "MAV_MISSION_INVALID_PARAM1": 6,
-    "MAV_MISSION_INVALID_PARAM2": 7, "MAV_MISSION_INVALID_PARAM3": 8,
-    "MAV_MISSION_INVALID_PARAM4": 9, "MAV_MISSION_INVALID_PARAM5_X": 10,
-    "MAV_MISSION_INVALID_PARAM6_Y": 11, "MAV_MISSION_INVALID_PARAM7": 12,
-    "MAV_MISSION_INVALID_SEQUENCE": 13, "MAV_MISSION_DENIED": 14,
-    "MAV_MISSION_OPERATION_CANCELLED": 15,
-}
-NACK_CODES = dict(_RESULT_CODES)
+# Every MAV_MISSION_RESULT but ACCEPTED, by pymavlink's name (MAV_MISSION_ERROR = 1 ... 15).
+NACK_CODES = {e.name: code for code, e in mavlink.enums["MAV_MISSION_RESULT"].items()
+              if mavlink.MAV_MISSION_ACCEPTED < code <= mavlink.MAV_MISSION_OPERATION_CANCELLED}
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import socket
 import threading
 import time
@@ -20,17 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil
-
+from ..mavlink import mavutil
 from ..mission import Autopilot, Mission, MissionItem
 from .relay import UdpForwarder
 from .server import TlogWriter
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
 
 
 def mavsdk_version() -> str:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -19,17 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil
-
+from ..mavlink import mavlink, mavutil
 from ..mission import Mission, MissionItem
 from .faults import FaultScript, parse_script
 from .server import FakeVehicle
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
 
 _CLOCK_MESSAGES = {"HEARTBEAT", "SYSTEM_TIME", "BAD_DATA"}
 
@@ -192,7 +184,7 @@ class ReplayVehicle:
 
 
 def mav_custom_mode_flag() -> int:
-    return int(mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    return int(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
 
 
 # ---------------------------------------------------------------------- making recordings

@@ -10,7 +10,6 @@ MAV_MISSION_INVALID_SEQUENCE; an item while no upload runs gets MAV_MISSION_ERRO
 from __future__ import annotations
 
 import math
-import os
 import random
 import struct
 import threading
@@ -20,33 +19,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, BinaryIO
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil
-
+from ..mavlink import mavlink, mavutil
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
 from .flight import Flight, FlightParams, write_track_csv, write_track_geojson
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
-
-mavlink: Any = mavutil.mavlink
-
-MAV_TYPE_FIXED_WING = 1
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-PLANE_MODE_MANUAL = 0
-PLANE_MODE_AUTO = 10
-MAV_CMD_MISSION_START = 300
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-
-ACCEPTED = 0
-ERROR = 1
-NO_SPACE = 4
-INVALID_SEQUENCE = 13
-DENIED = 14
-CANCELLED = 15
 
 
 @dataclass
@@ -230,8 +206,9 @@ class FakeVehicle:
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if self._flying:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-            self._send("heartbeat", MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                       PLANE_MODE_AUTO if self._flying else PLANE_MODE_MANUAL,
+            self._send("heartbeat", mavlink.MAV_TYPE_FIXED_WING,
+                       mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                       mavlink.PLANE_MODE_AUTO if self._flying else mavlink.PLANE_MODE_MANUAL,
                        mavlink.MAV_STATE_ACTIVE if self._flying else mavlink.MAV_STATE_STANDBY)
             self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
             if self._flying or self.flight is not None:
@@ -243,7 +220,8 @@ class FakeVehicle:
             if now - rx.last_item_t > v.give_up_s:
                 self._rx = None
                 self._event(f"upload of {rx.count} items cancelled after {v.give_up_s} s")
-                self._send("mission_ack", rx.sysid, rx.compid, CANCELLED, rx.mission_type)
+                self._send("mission_ack", rx.sysid, rx.compid,
+                           mavlink.MAV_MISSION_OPERATION_CANCELLED, rx.mission_type)
             elif now - rx.last_request_t > v.rerequest_s:
                 self._request(rx, now)
         self._fly(now)
@@ -321,7 +299,7 @@ class FakeVehicle:
     def _handle(self, m: Any, now: float) -> None:
         t = m.get_type()
         if t == "HEARTBEAT":
-            if int(m.type) == 6:  # MAV_TYPE_GCS
+            if int(m.type) == mavlink.MAV_TYPE_GCS:
                 self.gcs_heartbeats += 1
             return
         if getattr(m, "target_system", None) not in (None, 0, self.conn.mav.srcSystem):
@@ -342,18 +320,18 @@ class FakeVehicle:
             self._on_item(m, mt, now)
         elif t == "MISSION_REQUEST_LIST":
             if self._rx is not None:
-                self._ack(m, DENIED, mt)
+                self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
                 return
             self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
                        len(self.missions[mt]), mt)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if self._rx is not None:
-                self._ack(m, DENIED, mt)
+                self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
                 return
             seq = int(m.seq)
             items = self.missions[mt]
             if not 0 <= seq < len(items):
-                self._ack(m, INVALID_SEQUENCE, mt)
+                self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
                 return
             it = items[seq]
             current = 1 if (mt == MAV_MISSION_TYPE_MISSION and seq == self.current_seq) else 0
@@ -369,23 +347,23 @@ class FakeVehicle:
                            mt)
         elif t == "MISSION_CLEAR_ALL":
             if self._rx is not None:
-                self._ack(m, ERROR, mt)
+                self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
                 return
             with self._lock:
                 self.missions[mt] = []
-            self._ack(m, ACCEPTED, mt)
+            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
         # MISSION_ACK from the GCS ends a download: nothing to do.
 
     def _on_count(self, m: Any, mt: int, now: float) -> None:
         v = self.script.vehicle
         rx = self._rx
         if rx is not None and (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
-            self._ack(m, DENIED, mt)
+            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
             return
         count = int(m.count)
         if count > v.max_items:
             self._rx = None
-            self._ack(m, NO_SPACE, mt)
+            self._ack(m, mavlink.MAV_MISSION_NO_SPACE, mt)
             return
         if v.storage == "in_place":
             with self._lock:
@@ -394,7 +372,7 @@ class FakeVehicle:
             self._rx = None
             with self._lock:
                 self.missions[mt] = []
-            self._ack(m, ACCEPTED, mt)
+            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
             return
         self._rx = _Upload(mt, count, m.get_srcSystem(), m.get_srcComponent(),
                            last_item_t=now, last_request_t=now)
@@ -404,14 +382,14 @@ class FakeVehicle:
         v = self.script.vehicle
         rx = self._rx
         if rx is None or rx.mission_type != mt:
-            self._ack(m, ERROR, mt)
+            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
             return
         seq = int(m.seq)
         if seq != rx.next_seq:
-            self._ack(m, INVALID_SEQUENCE, mt)
+            self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
             return
         if (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
-            self._ack(m, DENIED, mt)
+            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
             return
         if v.reboot_at is not None and seq == v.reboot_at and not self._rebooted_once:
             self._rebooted_once = True
@@ -448,7 +426,7 @@ class FakeVehicle:
             self._rx = None
             self.uploads_completed += 1
             self._event(f"accepted {rx.count} items of mission_type {mt}")
-            self._ack(m, ACCEPTED, mt)
+            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
             if mt == MAV_MISSION_TYPE_MISSION and self.autostart and self.fly:
                 self.start_flight()
         else:
@@ -468,10 +446,10 @@ class FakeVehicle:
     def _command(self, m: Any, now: float) -> None:
         cmd = int(m.command)
         src = (m.get_srcSystem(), m.get_srcComponent())
-        if cmd == MAV_CMD_MISSION_START:
+        if cmd == mavlink.MAV_CMD_MISSION_START:
             ok = self.start_flight() if not self._flying else True
             result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-        elif cmd == MAV_CMD_DO_SET_MISSION_CURRENT:
+        elif cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             self._set_current(int(m.param1))
             result = mavlink.MAV_RESULT_ACCEPTED
         else:

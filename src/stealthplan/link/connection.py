@@ -1,0 +1,228 @@
+"""One connection to one vehicle: the place links are opened (``connect``) and the one
+place messages are received (``Link.recv_any``), with 1 Hz GCS heartbeats from a thread.
+
+A check every received message must pass (MAVLink signing, issue 18) belongs in
+``Link._accept``; everything the transfers see comes through it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import LinkError
+from ..mavlink import mavlink, mavutil
+from .rtt import RttEstimator
+
+#: MAVLink system id a ground station uses by convention.
+GCS_SYSTEM_ID = 255
+
+
+@dataclass
+class LinkStats:
+    """Counters of one connection (mutable: updated as messages flow)."""
+
+    sent: int = 0
+    received: int = 0
+    heartbeats_sent: int = 0
+    reboots_seen: int = 0
+
+
+class Link:
+    """A pymavlink connection to one vehicle, with 1 Hz GCS heartbeats from a thread.
+
+    All sends go through one lock so the heartbeat thread and transfers never interleave a
+    packet; only the caller's thread receives. ``rtt`` holds the round trips measured on
+    this link (request to answer), shared by every transfer over it.
+    """
+
+    def __init__(
+        self,
+        conn: Any,
+        *,
+        target_system: int,
+        target_component: int,
+        heartbeat_interval_s: float = 1.0,
+    ) -> None:
+        self.conn = conn
+        self.target_system = target_system
+        self.target_component = target_component
+        self.stats = LinkStats()
+        self.rtt = RttEstimator()
+        self.vehicle_heartbeat: Any = None
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._boot_ms: int | None = None
+        self._hb_interval_s = heartbeat_interval_s
+        self._hb_thread: threading.Thread | None = None
+        if heartbeat_interval_s > 0:
+            self._hb_thread = threading.Thread(
+                target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True
+            )
+            self._hb_thread.start()
+
+    @property
+    def source_system(self) -> int:
+        return int(self.conn.mav.srcSystem)
+
+    @property
+    def source_component(self) -> int:
+        return int(self.conn.mav.srcComponent)
+
+    # ------------------------------------------------------------------ sending
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.send_heartbeat()
+            except OSError:
+                pass  # the peer is not there yet (udpin before the first packet, tcp reconnect)
+            self._stop.wait(self._hb_interval_s)
+
+    def send_heartbeat(self) -> None:
+        with self._send_lock:
+            self.conn.mav.heartbeat_send(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                mavlink.MAV_STATE_ACTIVE,
+            )
+            self.stats.heartbeats_sent += 1
+
+    def send(self, name: str, *args: Any) -> None:
+        """Send message ``name`` (e.g. 'mission_count') with ``args`` after the target ids."""
+        encode = getattr(self.conn.mav, f"{name}_encode")
+        self.send_raw(encode(self.target_system, self.target_component, *args))
+
+    def send_raw(self, msg: Any) -> None:
+        with self._send_lock:
+            self.conn.mav.send(msg)
+            self.stats.sent += 1
+
+    # ------------------------------------------------------------------ receiving
+
+    def _accept(self, msg: Any) -> bool:
+        """Whether a parsed message may be used at all (the hook for a signing check)."""
+        return bool(msg.get_type() != "BAD_DATA")
+
+    def recv_any(self, timeout_s: float) -> Any:
+        """Next accepted message from any system within ``timeout_s``, or None."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            msg = self.conn.recv_match(blocking=True, timeout=left)
+            if msg is not None and self._accept(msg):
+                return msg
+
+    def recv(self, timeout_s: float) -> Any:
+        """Next message from the target system within ``timeout_s``, or None."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            msg = self.recv_any(deadline - time.monotonic())
+            if msg is None:
+                return None
+            if msg.get_srcSystem() != self.target_system:
+                continue
+            self.stats.received += 1
+            self._note_boot_time(msg)
+            return msg
+
+    def is_for_us(self, msg: Any) -> bool:
+        """Whether ``msg`` is addressed to this ground station (or broadcast)."""
+        return getattr(msg, "target_system", 0) in (0, self.source_system)
+
+    def _note_boot_time(self, msg: Any) -> None:
+        """Count vehicle reboots: time since boot going backwards (by > 0.2 s, more than a
+        delayed packet can explain)."""
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is None or msg.get_type() not in ("SYSTEM_TIME", "GLOBAL_POSITION_INT"):
+            return
+        if self._boot_ms is not None and boot_ms + 200 < self._boot_ms:
+            self.stats.reboots_seen += 1
+        self._boot_ms = int(boot_ms)
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._hb_thread is not None:
+            self._hb_thread.join(timeout=2.0)
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_link(
+    target: str | Link,
+    *,
+    connect_timeout_s: float,
+    target_system: int | None,
+    target_component: int | None,
+) -> tuple[Link, bool]:
+    """``target`` as a Link: opened by ``connect`` from a connection string (then the
+    second value is True: the caller closes it) or given already open."""
+    if isinstance(target, Link):
+        return target, False
+    return connect(target, timeout_s=connect_timeout_s, target_system=target_system,
+                   target_component=target_component), True
+
+
+def connect(
+    url: str,
+    *,
+    source_system: int = GCS_SYSTEM_ID,
+    source_component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+    target_system: int | None = None,
+    target_component: int | None = None,
+    timeout_s: float = 10.0,
+    baud: int = 57600,
+    heartbeat_interval_s: float = 1.0,
+) -> Link:
+    """Open ``url`` (any pymavlink connection string) and wait for an autopilot heartbeat.
+
+    GCS heartbeats start at once (so a udpin vehicle learns our address); the target ids
+    come from the first non-GCS heartbeat unless given.
+    """
+    try:
+        conn = mavutil.mavlink_connection(
+            url,
+            source_system=source_system,
+            source_component=source_component,
+            baud=baud,
+            autoreconnect=True,
+        )
+    except (OSError, ValueError) as exc:
+        raise LinkError(f"cannot open {url}: {exc}", result="connect", stage="connect") from exc
+    link = Link(conn, target_system=target_system or 0, target_component=target_component or 0,
+                heartbeat_interval_s=heartbeat_interval_s)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            link.close()
+            raise LinkError(
+                f"no autopilot heartbeat on {url} within {timeout_s:g} s",
+                result="timeout", stage="connect",
+            )
+        msg = link.recv_any(left)
+        if msg is None or msg.get_type() != "HEARTBEAT":
+            continue
+        if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            continue  # another ground station or a peripheral
+        if target_system is not None and msg.get_srcSystem() != target_system:
+            continue
+        if target_component is not None and msg.get_srcComponent() != target_component:
+            continue
+        link.target_system = msg.get_srcSystem()
+        link.target_component = msg.get_srcComponent()
+        link.vehicle_heartbeat = msg
+        return link

@@ -1,0 +1,150 @@
+"""Download as a state machine: MISSION_REQUEST_LIST until MISSION_COUNT, then one
+MISSION_REQUEST_INT per item (resent on timeout), then MISSION_ACK ACCEPTED."""
+
+from __future__ import annotations
+
+import enum
+from typing import Any
+
+from ..errors import LinkError
+from ..mavlink import mavlink
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from .connection import Link
+from .transfer import (
+    DEFAULT_ITEM_TIMEOUT_S,
+    DEFAULT_RETRIES,
+    DEFAULT_TIMEOUT_S,
+    Budget,
+    Outcome,
+    Progress,
+    Step,
+    Transfer,
+    mission_type_name,
+    result_name,
+    run,
+)
+from .wire import item_from_msg
+
+
+class DownloadPhase(enum.Enum):
+    LIST = "waiting for MISSION_COUNT"
+    ITEMS = "requesting items"
+
+
+class Download(Transfer):
+    """The ground station's side of one list download."""
+
+    def __init__(self, link: Link, *, mission_type: int, count_timeout_s: float,
+                 item_timeout_s: float, retries: int, progress: Progress | None) -> None:
+        super().__init__(link)
+        self.mission_type = mission_type
+        self.kind = mission_type_name(mission_type)
+        self.count_timeout_s = count_timeout_s
+        self.item_timeout_s = item_timeout_s
+        self.retries = retries
+        self.progress = progress
+        self.phase = DownloadPhase.LIST
+        self.count = 0
+        self.items: list[MissionItem] = []
+        self.tries = 0
+        # A NACK may be a late answer to something earlier (a repeated upload item), so it
+        # is remembered for the error message, not fatal: the request is resent.
+        self.nack = ""
+        self.handlers = {
+            "MISSION_COUNT": self.on_count,
+            "MISSION_ITEM_INT": self.on_item,
+            "MISSION_ITEM": self.on_item,
+            "MISSION_ACK": self.on_ack,
+        }
+
+    # ------------------------------------------------------------------ sending
+
+    @property
+    def seq(self) -> int | None:
+        """The item being requested (None while waiting for the count)."""
+        return len(self.items) if self.phase is DownloadPhase.ITEMS else None
+
+    @property
+    def what(self) -> str:
+        return "MISSION_COUNT" if self.phase is DownloadPhase.LIST else f"item {self.seq}"
+
+    def _request(self) -> None:
+        if self.phase is DownloadPhase.LIST:
+            self.link.send("mission_request_list", self.mission_type)
+            self.arm(self.count_timeout_s)
+        else:
+            self.link.send("mission_request_int", len(self.items), self.mission_type)
+            self.arm(self.item_timeout_s)
+
+    def _next(self) -> Outcome:
+        """Request the next item, or end the transfer after the last one."""
+        self.tries = 0
+        self.nack = ""
+        if len(self.items) >= self.count:
+            self.link.send("mission_ack", mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
+            return Step.DONE
+        self._request()
+        return Step.CONTINUE
+
+    def start(self) -> Outcome:
+        self._request()
+        return Step.CONTINUE
+
+    # ------------------------------------------------------------------ handlers
+
+    def on_count(self, msg: Any) -> Outcome:
+        if self.phase is not DownloadPhase.LIST or not self.mine(msg, self.mission_type):
+            return Step.CONTINUE
+        self.count = int(msg.count)
+        self.phase = DownloadPhase.ITEMS
+        return self._next()
+
+    def on_item(self, msg: Any) -> Outcome:
+        if (self.phase is not DownloadPhase.ITEMS or int(msg.seq) != self.seq
+                or not self.mine(msg, self.mission_type)):
+            return Step.CONTINUE
+        self.items.append(item_from_msg(msg))
+        if self.progress is not None:
+            self.progress(len(self.items), self.count)
+        return self._next()
+
+    def on_ack(self, msg: Any) -> Outcome:
+        if self.mine(msg, self.mission_type) and int(msg.type) != mavlink.MAV_MISSION_ACCEPTED:
+            self.nack = result_name(int(msg.type))
+        return Step.CONTINUE
+
+    def on_timeout(self) -> Outcome:
+        self.tries += 1
+        if self.tries > self.retries:
+            return LinkError(
+                f"{self.kind} download failed: no {self.what} after {self.retries} "
+                f"retries{self._said()}",
+                result=self.nack or "timeout", stage="download", seq=self.seq,
+            )
+        self._request()
+        return Step.CONTINUE
+
+    def on_expired(self) -> LinkError:
+        return LinkError(f"{self.kind} download timed out waiting for {self.what}{self._said()}",
+                         result=self.nack or "timeout", stage="download", seq=self.seq)
+
+    def _said(self) -> str:
+        return f" (the vehicle answered {self.nack})" if self.nack else ""
+
+
+def download(
+    link: Link,
+    *,
+    mission_type: int = MAV_MISSION_TYPE_MISSION,
+    timeout_s: float | None = None,
+    count_timeout_s: float = DEFAULT_TIMEOUT_S,
+    item_timeout_s: float = DEFAULT_ITEM_TIMEOUT_S,
+    retries: int = DEFAULT_RETRIES,
+    progress: Progress | None = None,
+) -> list[MissionItem]:
+    """Read the vehicle's ``mission_type`` list: MISSION_REQUEST_LIST, one
+    MISSION_REQUEST_INT per item (resent on timeout), then MISSION_ACK ACCEPTED."""
+    transfer = Download(link, mission_type=mission_type, count_timeout_s=count_timeout_s,
+                        item_timeout_s=item_timeout_s, retries=retries, progress=progress)
+    run(transfer, Budget(timeout_s))
+    return transfer.items

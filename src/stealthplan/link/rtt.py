@@ -1,0 +1,58 @@
+"""Retransmission timeouts from measured round trips, as TCP computes them (RFC 6298).
+
+SRTT and RTTVAR are smoothed from request-to-answer samples (alpha 1/8, beta 1/4); the
+timeout is RTO = SRTT + max(G, 4 RTTVAR), clamped to [floor, ceiling]. Karn's rule: a
+request that was sent more than once gives no sample (which copy was answered is unknown).
+Without samples the timeout is the ceiling's initial value; each expiry doubles it up to the
+ceiling (RFC 6298 section 5.5), and the next clean sample resets the back-off.
+
+The ceiling is the devguide's timeout for the message concerned (1.5 s for a list or
+command, 0.25 s for an item), so a silent link is never waited on longer than the devguide
+says; a good link is waited on only a few round trips.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+ALPHA = 1 / 8
+BETA = 1 / 4
+K = 4
+#: Clock granularity G (s): the vehicle's own loop (ArduPilot 50-400 Hz) and ours (5 ms).
+GRANULARITY_S = 0.01
+#: Never resend sooner than this (s): a scheduler hiccup on a busy ground station is longer
+#: than a loopback round trip, and a resend it causes costs the vehicle a duplicate.
+FLOOR_S = 0.05
+
+
+@dataclass
+class RttEstimator:
+    """Smoothed round trip of one link (mutable, one per Link)."""
+
+    srtt_s: float | None = None
+    rttvar_s: float = 0.0
+    samples: int = 0
+    backoff: int = 0
+
+    def sample(self, rtt_s: float) -> None:
+        """Add one round trip of a request sent once (Karn's rule is the caller's)."""
+        r = max(0.0, rtt_s)
+        if self.srtt_s is None:
+            self.srtt_s = r
+            self.rttvar_s = r / 2
+        else:
+            self.rttvar_s = (1 - BETA) * self.rttvar_s + BETA * abs(self.srtt_s - r)
+            self.srtt_s = (1 - ALPHA) * self.srtt_s + ALPHA * r
+        self.samples += 1
+        self.backoff = 0
+
+    def expired(self) -> None:
+        """A timeout ran out: the next ones are twice as long (up to the ceiling)."""
+        self.backoff = min(self.backoff + 1, 8)
+
+    def rto(self, ceiling_s: float, *, floor_s: float = FLOOR_S) -> float:
+        """The retransmission timeout (s), at most ``ceiling_s``."""
+        if self.srtt_s is None:
+            return ceiling_s
+        base = self.srtt_s + max(GRANULARITY_S, K * self.rttvar_s)
+        return min(ceiling_s, max(floor_s, base) * 2**self.backoff)

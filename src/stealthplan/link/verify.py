@@ -1,0 +1,152 @@
+"""What the vehicle holds: the comparison rules (SPEC section 6) and the read-back step that
+every verified upload and every failure report uses (``read_back``)."""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+from ..errors import LinkError
+from ..mission import (
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    MAV_MISSION_TYPE_MISSION,
+    MissionItem,
+)
+from .connection import Link
+from .download import download
+from .transfer import DEFAULT_ITEM_TIMEOUT_S, DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
+
+# Frames that mean the same altitude reference, float and _INT variants (SPEC section 6).
+_FRAME_CLASS = {
+    MAV_FRAME_GLOBAL: MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT: MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT: MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
+
+ALT_TOLERANCE_M = 0.01
+LATLON_TOLERANCE_E7 = 1
+
+
+# --------------------------------------------------------------------------- comparison
+
+
+def _f32(x: float) -> float:
+    return float(struct.unpack("<f", struct.pack("<f", x))[0])
+
+
+def _same_f32(a: float, b: float) -> bool:
+    fa, fb = _f32(a), _f32(b)
+    return fa == fb or (math.isnan(fa) and math.isnan(fb))
+
+
+def item_difference(sent: MissionItem, got: MissionItem) -> str | None:
+    """Why ``got`` (read back) differs from ``sent``, or None if they are the same item.
+
+    Frames 0/5, 3/6, 10/11 are equal; lat/lon within 1 degE7 (1e-7 deg); altitude within
+    1 cm; params compared as the float32 the wire carries; ``current`` is ignored (the
+    vehicle owns it).
+    """
+    if sent.command != got.command:
+        return f"command {got.command} on the vehicle, {sent.command} in the file"
+    fs, fg = _FRAME_CLASS.get(sent.frame, sent.frame), _FRAME_CLASS.get(got.frame, got.frame)
+    if fs != fg:
+        return f"frame {got.frame} on the vehicle, {sent.frame} in the file"
+    for name in ("param1", "param2", "param3", "param4"):
+        a, b = getattr(sent, name), getattr(got, name)
+        if not _same_f32(a, b):
+            return f"{name} {b!r} on the vehicle, {a!r} in the file"
+    for name in ("lat_e7", "lon_e7"):
+        a, b = getattr(sent, name), getattr(got, name)
+        if abs(a - b) > LATLON_TOLERANCE_E7:
+            return f"{name} {b} on the vehicle, {a} in the file"
+    if not abs(_f32(sent.alt_m) - got.alt_m) <= ALT_TOLERANCE_M:
+        if not (math.isnan(sent.alt_m) and math.isnan(got.alt_m)):
+            return f"altitude {got.alt_m!r} m on the vehicle, {sent.alt_m!r} m in the file"
+    if sent.autocontinue != got.autocontinue:
+        return f"autocontinue {got.autocontinue} on the vehicle, {sent.autocontinue} in the file"
+    return None
+
+
+def compare_items(
+    sent: Sequence[MissionItem], got: Sequence[MissionItem], *, check_home: bool = True
+) -> tuple[int, str] | None:
+    """First difference between two item lists as (seq, reason), or None if they match.
+
+    ``check_home=False`` skips the position of seq 0 of a mission list, which ArduPilot
+    overwrites with its actual home once it has a position fix.
+    """
+    if len(sent) != len(got):
+        return (min(len(sent), len(got)),
+                f"the vehicle holds {len(got)} items, the file has {len(sent)}")
+    for i, (a, b) in enumerate(zip(sent, got, strict=True)):
+        if i == 0 and not check_home and a.mission_type == MAV_MISSION_TYPE_MISSION:
+            b = replace(b, lat_e7=a.lat_e7, lon_e7=a.lon_e7, alt_m=a.alt_m, frame=a.frame)
+        why = item_difference(a, b)
+        if why is not None:
+            return i, why
+    return None
+
+
+# --------------------------------------------------------------------------- read-back
+
+
+@dataclass(frozen=True)
+class ReadBack:
+    """What a read-back of one list found: the items (None if the download failed, then
+    ``error`` says why) and the first difference from the wanted list (None: exact)."""
+
+    mission_type: int
+    items: tuple[MissionItem, ...] | None
+    difference: tuple[int, str] | None
+    error: LinkError | None = None
+
+    @property
+    def exact(self) -> bool:
+        return self.items is not None and self.difference is None
+
+    def holds(self, kind: str) -> str:
+        """What the vehicle holds, in words, for an error message."""
+        if self.items is None:
+            return f"a read-back failed too ({self.error}), so what it holds is unknown"
+        if self.items and self.exact:
+            return f"read back, the vehicle holds exactly this {kind} ({len(self.items)} items)"
+        return f"read back, the vehicle holds {len(self.items)} {kind} items"
+
+
+def read_back(
+    link: Link,
+    items: Sequence[MissionItem],
+    *,
+    mission_type: int = MAV_MISSION_TYPE_MISSION,
+    check_home: bool = True,
+    attempts: int = 1,
+    timeout_s: float = 30.0,
+    count_timeout_s: float = DEFAULT_TIMEOUT_S,
+    item_timeout_s: float = DEFAULT_ITEM_TIMEOUT_S,
+    retries: int = DEFAULT_RETRIES,
+) -> ReadBack:
+    """Download the vehicle's ``mission_type`` list (up to ``attempts`` times: a vehicle may
+    abandon its side of a download, MAVSDK does) and compare it with ``items``
+    (resequenced 0..n-1). Never raises LinkError: a failed download is in the result."""
+    error: LinkError | None = None
+    for _ in range(attempts):
+        try:
+            got = download(link, mission_type=mission_type, timeout_s=timeout_s,
+                           count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s,
+                           retries=retries)
+        except LinkError as exc:
+            error = exc
+            continue
+        want = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
+        return ReadBack(mission_type, tuple(got), compare_items(want, got, check_home=check_home))
+    return ReadBack(mission_type, None, None, error)
