@@ -6,6 +6,7 @@ LinkError that names what failed; never success with different content.
 
 from __future__ import annotations
 
+import re
 import socket
 import time
 from dataclasses import replace
@@ -99,6 +100,35 @@ def assert_holds_exactly(vehicle: FakeVehicle, items: list[MissionItem], mtype: 
             assert abs(getattr(a, p) - getattr(b, p)) < 1e-5
 
 
+HOLDS = re.compile(r"the vehicle holds (exactly this mission|\d+ mission items)")
+
+
+def same(want: list[MissionItem], got: list[MissionItem]) -> bool:
+    return link.compare_items(want, got) is None
+
+
+def assert_failure_left(vehicle: FakeVehicle, err: LinkError, *, previous: list[MissionItem],
+                        new: list[MissionItem]) -> list[MissionItem]:
+    """After a failed upload, once the vehicle's side has ended: it holds its previous
+    mission or exactly the new one (atomic storage: never a mix), or nothing if the error
+    says it was cleared; and what the error says it holds (read back) is what it holds.
+    Returns what it holds."""
+    assert vehicle.wait_idle(15.0)
+    held = vehicle.mission()
+    msg = str(err)
+    if "cleared the mission, then" in msg:
+        assert held == [], msg
+    else:
+        assert same(previous, held) or same(new, held) or (
+            "clearing failed" in msg and held == []), msg
+    claims = HOLDS.findall(msg)
+    if claims and claims[-1] == "exactly this mission":
+        assert same(new, held), msg
+    elif claims:
+        assert len(held) == int(claims[-1].split()[0]) and not same(new, held), msg
+    return held
+
+
 @pytest.fixture
 def udp_vehicle():
     started: list[FakeVehicle] = []
@@ -113,6 +143,16 @@ def udp_vehicle():
     yield make
     for v in started:
         v.stop()
+
+
+def wait_boot_time(conn: link.Link, boot_ms: int, timeout_s: float = 10.0) -> None:
+    """Read ``conn`` until the vehicle's SYSTEM_TIME says it has been up ``boot_ms``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = conn.recv(deadline - time.monotonic())
+        if msg is not None and msg.get_type() == "SYSTEM_TIME" and msg.time_boot_ms >= boot_ms:
+            return
+    raise AssertionError(f"the vehicle did not report {boot_ms} ms since boot")
 
 
 # ------------------------------------------------------------------ end to end
@@ -190,12 +230,43 @@ def test_lossy_link_gives_exact_mission_or_clear_error(udp_vehicle, seed: int) -
     with link.connect(url, timeout_s=10) as conn:
         try:
             result = link.upload(conn, items, **FAST)
-        except LinkError as exc:  # allowed, but it must say what happened
+        except LinkError as exc:  # allowed, but it must say what happened ...
             assert exc.stage and exc.result and str(exc)
+            # ... and leave the vehicle with nothing (it had nothing) or exactly the file
+            assert_failure_left(vehicle, exc, previous=[], new=items)
             return
     assert result.verified
     assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
     assert vehicle._in.dropped + vehicle._out.dropped > 0  # the faults were really there
+
+
+@pytest.mark.parametrize("clear_on_failure", [False, True])
+def test_lossy_failure_keeps_previous_or_clears(clear_on_failure: bool) -> None:
+    """An upload that fails on a lossy link (its overall timeout is too short for 60 items
+    at 20 % loss): the vehicle keeps the mission it had, or with ``clear_on_failure``
+    holds none, and the error's read-back says which."""
+    from stealthplan.vehicle import LossyRelay
+
+    vport, rport = free_port(), free_port()
+    script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=7)
+    previous, new = make_items(6, lat0=35.0), make_items(60)
+    with FakeVehicle(f"udpin:127.0.0.1:{vport}", script=fast_vehicle(FaultScript())) as vehicle, \
+            LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
+        link.upload_mission(f"udpout:127.0.0.1:{vport}", Mission(items=tuple(previous)), **FAST)
+        assert same(previous, vehicle.mission())
+        with pytest.raises(LinkError) as err:
+            link.upload_mission(f"udpout:127.0.0.1:{rport}", Mission(items=tuple(new)),
+                                timeout_s=0.6, clear_on_failure=clear_on_failure, **FAST)
+        assert relay.up.dropped + relay.down.dropped > 0
+    assert err.value.result == "timeout"
+    held = assert_failure_left(vehicle, err.value, previous=previous, new=new)
+    msg = str(err.value)
+    if clear_on_failure:
+        assert "cleared the mission, then read back, the vehicle holds 0 mission items" in msg
+        assert held == []
+    else:
+        assert "read back, the vehicle holds 6 mission items" in msg
+        assert same(previous, held)
 
 
 NACK_CODES = [c for c in range(1, 16) if c not in (4, 13)]
@@ -237,6 +308,8 @@ def test_nack_fixture_names_code_and_item(udp_vehicle) -> None:
     msg = str(err.value)
     assert "vehicle rejected mission item 7 (MAV_MISSION_INVALID_PARAM1)" in msg
     assert "read back, the vehicle holds 0 mission items" in msg
+    assert_failure_left(vehicle, err.value, previous=[], new=make_items(12))
+    assert vehicle.mission() == []
 
 
 def test_no_space(udp_vehicle) -> None:
@@ -255,13 +328,14 @@ def test_reboot_mid_transfer_reports_what_vehicle_holds(udp_vehicle) -> None:
     script = replace(script, vehicle=replace(script.vehicle, reboot_at=8, reboot_s=0.3))
     vehicle, url = udp_vehicle(script)
     with link.connect(url, timeout_s=5) as conn:
-        time.sleep(1.3)  # a vehicle that has been up a while (boot time > 1 s)
+        wait_boot_time(conn, 1300)  # a vehicle that has been up a while (boot time > 1 s)
         with pytest.raises(LinkError) as err:
             link.upload_mission(conn, Mission(items=tuple(make_items(15))), **FAST)
     msg = str(err.value)
     assert vehicle.reboots == 1
     assert "rebooted" in msg and "item 8" in msg
     assert "the vehicle holds 0 mission items" in msg
+    assert_failure_left(vehicle, err.value, previous=[], new=make_items(15))
     assert vehicle.mission() == []
 
 
@@ -303,6 +377,7 @@ def test_silent_vehicle_times_out_and_heartbeats_keep_going(udp_vehicle) -> None
         elapsed = time.monotonic() - t0
     assert err.value.stage == "count" and err.value.result == "timeout"
     assert "no answer to MISSION_COUNT after 4 retries" in str(err.value)
+    assert vehicle.mission() == []
     # about 2.5 s of transfer: GCS heartbeats went on at 1 Hz meanwhile
     assert vehicle.gcs_heartbeats - before >= int(elapsed) - 1 >= 1
 
@@ -317,6 +392,8 @@ def test_overall_timeout_bounds_upload(udp_vehicle) -> None:
         assert time.monotonic() - t0 < 5.0
     assert err.value.result == "timeout"
     assert "timed out after 1 s" in str(err.value) or "retries" in str(err.value)
+    assert_failure_left(vehicle, err.value, previous=[], new=make_items(200))
+    assert vehicle.mission() == []  # 200 items cannot have landed within 1 s
 
 
 def test_verify_catches_what_the_ack_hides(udp_vehicle) -> None:
@@ -327,6 +404,9 @@ def test_verify_catches_what_the_ack_hides(udp_vehicle) -> None:
             link.upload(conn, items, **FAST)
         assert err.value.stage == "verify" and err.value.result == "mismatch"
         assert err.value.seq == 3 and "lat_e7" in str(err.value)
+        # the vehicle holds the corrupted list the read-back found, which the error says
+        assert len(vehicle.mission()) == 8 and not same(items, vehicle.mission())
+        assert "holds 8 mission items that are not this file" in str(err.value)
         # --no-verify trusts the ACK, which is all it promises
         assert not link.upload(conn, items, verify=False, **FAST).verified
 
@@ -429,6 +509,7 @@ def test_through_lossy_relay(seed: int) -> None:
             link.upload_mission(f"udpout:127.0.0.1:{rport}", Mission(items=tuple(items)), **FAST)
         except LinkError as exc:
             assert exc.stage and str(exc)
+            assert_failure_left(vehicle, exc, previous=[], new=items)
             return
         assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
         assert relay.up.dropped + relay.down.dropped > 0

@@ -14,7 +14,7 @@ import importlib
 import socket
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -147,6 +147,12 @@ class MavsdkVehicle:
                 self._cond.wait(left)
             return True
 
+    def wait_for(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until ``cond()`` (checked whenever a MAVSDK callback reported something)
+        holds (True) or ``timeout_s`` passed (False)."""
+        with self._cond:
+            return self._cond.wait_for(cond, timeout_s)
+
     def _on_incoming(self, result: Any, plan: Any, _ud: Any) -> None:
         inc = Incoming(result.name, tuple(_item(it) for it in plan.mission_items))
         with self._cond:
@@ -156,10 +162,12 @@ class MavsdkVehicle:
     def _on_current(self, item: Any, _ud: Any) -> None:
         with self._cond:
             self.current_seqs.append(int(item.seq))
+            self._cond.notify_all()
 
     def _on_clear(self, mission_type: Any, _ud: Any) -> None:
         with self._cond:
             self.clears.append(int(mission_type))
+            self._cond.notify_all()
 
 
 class RecordingTap(UdpForwarder):

@@ -104,7 +104,8 @@ class FakeVehicle:
         self.reboots = 0
         self.gcs_heartbeats = 0
         self.events: list[str] = []
-        self._rx: _Upload | None = None
+        self._upload: _Upload | None = None
+        self._idle = threading.Condition()
         self._rebooted_once = False
         self._booting_until = 0.0
         self._boot_t0 = time.monotonic()
@@ -142,6 +143,23 @@ class FakeVehicle:
         """A copy of the stored list of ``mission_type``."""
         with self._lock:
             return list(self.missions[mission_type])
+
+    @property
+    def _rx(self) -> _Upload | None:
+        """The upload in progress (None: the mission server is idle)."""
+        return self._upload
+
+    @_rx.setter
+    def _rx(self, rx: _Upload | None) -> None:
+        with self._idle:
+            self._upload = rx
+            self._idle.notify_all()
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait until no upload is in progress (its end: stored, refused, cancelled or given
+        up); False if ``timeout_s`` passed first."""
+        with self._idle:
+            return self._idle.wait_for(lambda: self._upload is None, timeout_s)
 
     def _event(self, text: str) -> None:
         self.events.append(text)
