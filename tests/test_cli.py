@@ -5,9 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -152,83 +149,102 @@ def test_replanning_replaces_output(write_scenario, run_cli, tmp_path: Path) -> 
     assert (out / "mission.plan").is_file()
 
 
-@pytest.mark.slow
-def test_sigint_mid_plan_leaves_nothing(tmp_path: Path) -> None:
-    big = BASE_SCENARIO.replace("size = [60, 60]", "size = [1500, 1500]").replace(
-        "cell_size_m = 50.0", "cell_size_m = 2.0")
-    sc = tmp_path / "big.toml"
-    sc.write_text(big + RADARS.replace("detection_range_m = 500.0", "detection_range_m = 50.0")
-                  .replace("detection_range_m = 450.0", "detection_range_m = 40.0"))
-    out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "stealthplan.cli", "plan", str(sc), "--out",
-                             str(out)], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    time.sleep(2.5)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    if proc.returncode == 0:  # finished before the signal: nothing to test on this machine
-        pytest.fail("plan finished before SIGINT; make the scenario larger")
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml"]
+PLAN_FILES = {"mission.waypoints", "mission.plan", "path.geojson", "report.json", "plot.png"}
+
+#: The moments a plan reports (stealthplan.cli.events), in order.
+MOMENTS = ["ready", "stage terrain", "stage risk", "stage search", "stage trajectory",
+           "stage export", "stage writing files", "file mission.waypoints", "file mission.plan",
+           "file path.geojson", "file report.json", "file plot.png", "committed"]
 
 
-def test_interrupt_is_deferred_out_of_numba_internals() -> None:
-    """A signal landing in numba's compiler or cache loader (Python called back from its C
-    dispatcher) is sent again shortly instead of raising there; elsewhere it raises."""
-    from types import SimpleNamespace
-
-    from stealthplan.cli import _raise_interrupt
-
-    ours = SimpleNamespace(f_code=SimpleNamespace(co_filename="/x/stealthplan/pipeline.py"),
-                           f_back=None)
-    with pytest.raises(KeyboardInterrupt):
-        _raise_interrupt(signal.SIGINT, ours)  # type: ignore[arg-type]
-    inner = SimpleNamespace(
-        f_code=SimpleNamespace(co_filename=f"/x/site-packages{os.sep}numba{os.sep}core/serialize.py"),
-        f_back=ours)
-    seen: list[int] = []
-    before = signal.signal(signal.SIGUSR1, lambda signum, frame: seen.append(signum))
-    try:
-        _raise_interrupt(signal.SIGUSR1, inner)  # type: ignore[arg-type]  # returns: deferred
-        deadline = time.monotonic() + 5.0
-        while not seen and time.monotonic() < deadline:
-            time.sleep(0.01)
-    finally:
-        signal.signal(signal.SIGUSR1, before)
-    assert seen == [signal.SIGUSR1]
+def _check_interrupted(code: int, err: str, out: Path, tmp_path: Path, moment: str) -> bool:
+    """The one outcome a Ctrl-C may have: exit 130 and one line saying whether --out was
+    written; nothing half-written either way. Returns whether --out was written."""
+    assert "Traceback" not in err and "Fatal Python error" not in err, (moment, err)
+    assert code == 130, (moment, code, err)
+    last = err.strip().splitlines()[-1]
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(f".{out.name}.")]
+    assert not leftovers, (moment, leftovers)
+    if last == "stealthplan: error: interrupted; nothing was written":
+        assert not out.exists(), moment
+        return False
+    assert last == f"stealthplan: error: interrupted; {out} was written in full", (moment, err)
+    assert PLAN_FILES <= {p.name for p in out.iterdir()}, moment
+    json.loads((out / "report.json").read_text())
+    return True
 
 
 @pytest.mark.slow
 def test_sigint_at_any_moment_is_clean(tmp_path: Path) -> None:
-    """Ctrl-C anywhere in a plan (imports, each stage, numba loading its kernels, writing)
-    exits 130 with nothing written, or, once the files are written, leaves them whole; never a
-    crash or a traceback (a signal inside numba's C dispatcher once gave a segfault). Before
-    Python has set up its handlers, and after the files are written, the process may end by
-    the signal itself (-2): the shell reports that as 130 as well."""
-    big = BASE_SCENARIO.replace("size = [60, 60]", "size = [1500, 1500]").replace(
-        "cell_size_m = 50.0", "cell_size_m = 2.0")
-    sc = tmp_path / "big.toml"
-    sc.write_text(big + RADARS.replace("detection_range_m = 500.0", "detection_range_m = 50.0")
-                  .replace("detection_range_m = 450.0", "detection_range_m = 40.0"))
-    codes = []
-    for k, delay in enumerate((0.3, 0.9, 1.4, 1.7, 1.9, 2.0, 2.1, 2.3, 2.7, 3.2)):
+    """Ctrl-C at each moment a plan reports (the process paused there, so the signal lands at
+    it): exit 130 and nothing written before the output directory is in place, the whole
+    directory after; never a crash or a traceback. The moment that once failed: a signal
+    between the directory's rename and the summary line said "nothing was written" (exit 130)
+    with --out in place; and one before the handlers were installed gave a KeyboardInterrupt
+    traceback from the imports (the CLI now leaves SIGINT at its default action until then)."""
+    from harness.events import EventedRun
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(BASE_SCENARIO + RADARS)
+    for k, moment in enumerate(MOMENTS):
         out = tmp_path / f"out{k}"
-        proc = subprocess.Popen([sys.executable, "-m", "stealthplan.cli", "plan", str(sc),
-                                 "--out", str(out)], stderr=subprocess.PIPE, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        time.sleep(delay)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-        codes.append(proc.returncode)
-        assert "Traceback" not in err and "Fatal Python error" not in err, (delay, err)
-        if "wrote" in err:  # the signal came after the files were written
-            assert proc.returncode in (0, -signal.SIGINT), (delay, proc.returncode, err)
-            assert (out / "mission.plan").exists() and (out / "report.json").exists(), delay
-        else:  # -2: during interpreter start, before the handlers are in place
-            assert proc.returncode in (130, -signal.SIGINT), (delay, proc.returncode, err)
-            assert not out.exists(), delay
-    assert 130 in codes
+        run = EventedRun("plan", sc, "--out", out)
+        run.run_to(moment)
+        run.signal(signal.SIGINT)
+        run.resume()
+        code, err = run.finish()
+        written = _check_interrupted(code, err, out, tmp_path, moment)
+        assert written == (moment == "committed"), (moment, err)
+
+
+@pytest.mark.slow
+def test_sigint_just_after_each_stage_starts(tmp_path: Path) -> None:
+    """Ctrl-C right after a stage starts, the process running free (so it lands in the
+    stage's first steps: numba loading or compiling its kernels, which defers it by 50 ms at a
+    time): the same clean outcome."""
+    from harness.events import EventedRun
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(BASE_SCENARIO + RADARS)
+    for k, stage in enumerate(("search", "trajectory", "export")):
+        out = tmp_path / f"out{k}"
+        run = EventedRun("plan", sc, "--out", out)
+        run.run_to(f"stage {stage}")
+        run.resume()
+        run.signal(signal.SIGINT)
+        code, err = run.finish()
+        _check_interrupted(code, err, out, tmp_path, stage)
+
+
+def test_interrupt_is_deferred_out_of_numba_internals() -> None:
+    """A signal landing in numba's compiler or cache loader (Python called back from its C
+    dispatcher) is sent again shortly instead of raising there; elsewhere it raises. A re-send
+    still pending when the command returns counts as an interrupt."""
+    import threading
+    from types import SimpleNamespace
+
+    from stealthplan.cli.interrupts import Interrupts
+
+    ours = SimpleNamespace(f_code=SimpleNamespace(co_filename="/x/stealthplan/pipeline.py"),
+                           f_back=None)
+    inner = SimpleNamespace(
+        f_code=SimpleNamespace(co_filename=f"/x/site-packages{os.sep}numba{os.sep}core/serialize.py"),
+        f_back=ours)
+    interrupts = Interrupts()
+    with pytest.raises(KeyboardInterrupt):
+        interrupts.handle(signal.SIGINT, ours)  # type: ignore[arg-type]
+    resent = threading.Event()
+    before = signal.signal(signal.SIGUSR1, lambda signum, frame: resent.set())
+    try:
+        interrupts.handle(signal.SIGUSR1, inner)  # type: ignore[arg-type]  # returns: deferred
+        assert resent.wait(5.0)
+        interrupts.check()  # re-sent already: nothing pending
+        late = Interrupts()
+        late.handle(signal.SIGUSR1, inner)  # type: ignore[arg-type]
+        with pytest.raises(KeyboardInterrupt):
+            late.check()  # pending (50 ms): cancelled, and counted as the interrupt
+    finally:
+        signal.signal(signal.SIGUSR1, before)
 
 
 @pytest.mark.parametrize("wrapped", [False, True])
@@ -239,6 +255,7 @@ def test_interrupt_inside_a_compiled_call_is_an_interrupt(
     KeyboardInterrupt: exit 130 with one line, like a plain Ctrl-C; other SystemErrors are
     bugs and propagate."""
     from stealthplan import cli
+    from stealthplan.cli import plan
 
     def interrupted(args: object, con: object) -> int:
         try:
@@ -248,7 +265,7 @@ def test_interrupt_inside_a_compiled_call_is_an_interrupt(
                 raise
             raise SystemError("CPUDispatcher returned a result with an exception set") from exc
 
-    monkeypatch.setitem(cli.COMMANDS, "plan", interrupted)
+    monkeypatch.setattr(plan, "cmd_plan", interrupted)
     assert cli.main(["plan", "x.toml", "--out", "o"]) == 130
     err = capsys.readouterr().err
     assert "interrupted; nothing was written" in err and "Traceback" not in err
@@ -256,23 +273,28 @@ def test_interrupt_inside_a_compiled_call_is_an_interrupt(
     def broken(args: object, con: object) -> int:
         raise SystemError("a real bug")
 
-    monkeypatch.setitem(cli.COMMANDS, "plan", broken)
+    monkeypatch.setattr(plan, "cmd_plan", broken)
     with pytest.raises(SystemError, match="a real bug"):
         cli.main(["plan", "x.toml", "--out", "o"])
 
 
 def test_console_reports_only_long_stages() -> None:
     import io
-    import time as _time
 
-    from stealthplan.cli import Console
+    from stealthplan.cli.console import Console
 
+    now = [0.0]
     buf = io.StringIO()
-    con = Console(stream=buf)
+    con = Console(stream=buf, clock=lambda: now[0], live=False)
     con.stage("long")
-    _time.sleep(2.6)
+    now[0] = 1.9
+    con.tick()
+    assert buf.getvalue() == ""
+    now[0] = 2.6
+    con.tick()
     con.stage("short")
+    now[0] = 2.7
+    con.tick()
     con.close()
     lines = buf.getvalue().splitlines()
-    assert lines[0] == "long ..." and lines[1].startswith("long: done in ")
-    assert not any(line.startswith("short") for line in lines), lines
+    assert lines == ["long ...", "long: done in 2.6 s"], lines

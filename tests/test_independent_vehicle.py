@@ -17,6 +17,12 @@ from pathlib import Path
 
 import pytest
 
+from harness.mavsdk_vehicle import (
+    MavsdkVehicle,
+    free_udp_port,
+    mavsdk_version,
+    sample_mission,
+)
 from stealthplan import link
 from stealthplan.errors import LinkError
 from stealthplan.formats import read_mission
@@ -28,12 +34,6 @@ from stealthplan.mission import (
     deg_to_e7,
 )
 from stealthplan.vehicle import LossyRelay, load_script
-from stealthplan.vehicle.mavsdk_vehicle import (
-    MavsdkVehicle,
-    free_udp_port,
-    mavsdk_version,
-    sample_mission,
-)
 from stealthplan.vehicle.replay import ReplayVehicle, read_tlog, recorded_uploads
 
 ROOT = Path(__file__).resolve().parent.parent

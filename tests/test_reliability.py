@@ -604,7 +604,7 @@ def test_sigkill_never_leaves_a_partial_out_dir(tmp_path: Path, delay_s: float) 
     leftovers = [p.name for p in tmp_path.iterdir() if p.name not in ("big.toml",)]
     assert all(n.startswith(".fresh.tmp-") for n in leftovers), leftovers
     # the next run into the same --out sweeps the dead run's temp dir (its pid is gone)
-    from stealthplan.cli import atomic_dir
+    from stealthplan.outputs import atomic_dir
 
     with atomic_dir(fresh) as tmp:
         (tmp / "x").write_text("x")

@@ -9,10 +9,11 @@ from pathlib import Path
 import pytest
 
 from conftest import free_port
+from harness.record_fixtures import SESSIONS
 from stealthplan import link
 from stealthplan.errors import LinkError
 from stealthplan.mission import Mission
-from stealthplan.vehicle.replay import SESSIONS, ReplayVehicle, read_tlog, recorded_uploads
+from stealthplan.vehicle.replay import ReplayVehicle, read_tlog, recorded_uploads
 
 FIXTURES = Path(__file__).resolve().parent.parent / "sitl_fixtures"
 

@@ -1,14 +1,85 @@
-"""Writing a plan's files (SPEC section 4) into a directory (the CLI makes it atomic)."""
+"""Writing a plan's files (SPEC section 4) into a directory, and replacing a directory
+atomically (:func:`atomic_dir`)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .errors import InputError
 from .pipeline import PlanResult
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _sweep_stale(parent: Path, name: str) -> None:
+    """Remove temporary directories that a killed run (SIGKILL, power loss) left beside
+    ``name``; their names carry the writer's pid, so a live concurrent run's are kept."""
+    for d in parent.glob(f".{name}.tmp-*-*"):
+        pid_text = d.name[len(f".{name}.tmp-"):].split("-", 1)[0]
+        if d.is_dir() and pid_text.isdigit() and not _pid_alive(int(pid_text)):
+            shutil.rmtree(d, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def atomic_dir(out: Path, *,
+               on_commit: Callable[[Path], None] | None = None) -> Iterator[Path]:
+    """Yield a temporary directory beside ``out``; on success it replaces ``out``, otherwise
+    (an error or Ctrl-C) it is removed and ``out`` is left exactly as it was.
+
+    ``on_commit(out)`` is called once the new directory is in place, also when an exception
+    (a Ctrl-C) lands between the rename and the return, so it must be idempotent: whether the
+    rename happened is read from the file system (the temporary directory is gone), not from
+    a flag that the exception could skip.
+    """
+    out = out.absolute()
+    parent = out.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        _sweep_stale(parent, out.name)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{os.getpid()}-", dir=parent))
+    except OSError as exc:
+        raise InputError(f"cannot create the output directory: {exc.strerror}",
+                         file=str(out)) from None
+    backup: Path | None = None
+    try:
+        yield tmp
+        if out.exists() and not out.is_dir():
+            raise InputError("exists and is not a directory", file=str(out))
+        if out.exists():
+            backup = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
+            backup.rmdir()
+            os.replace(out, backup)
+        os.replace(tmp, out)
+        if on_commit is not None:
+            on_commit(out)
+    except BaseException:
+        if tmp.exists():  # not renamed: the old directory goes back where it was
+            shutil.rmtree(tmp, ignore_errors=True)
+            if backup is not None and backup.exists() and not out.exists():
+                os.replace(backup, out)
+        elif on_commit is not None:  # renamed already: the new output is complete
+            on_commit(out)
+        raise
+    finally:
+        if backup is not None and out.exists():
+            shutil.rmtree(backup, ignore_errors=True)
 
 
 def fields_arrays(result: PlanResult) -> dict[str, Any]:
@@ -30,49 +101,57 @@ def fields_arrays(result: PlanResult) -> dict[str, Any]:
 
 
 def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = False,
-                       plot: bool = True, kml: bool = False) -> list[Path]:
+                       plot: bool = True, kml: bool = False,
+                       on_file: Callable[[Path], None] | None = None) -> list[Path]:
     """Write mission.waypoints, mission.plan, path.geojson, report.json, plot.png (and
-    fields.npz, the fence file, mission.kml when asked) into ``out``; returns the paths."""
+    fields.npz, the fence file, mission.kml when asked) into ``out``; returns the paths.
+    ``on_file(path)`` is called after each file is written."""
     from .formats import geojson, plan, waypoints
 
     w = result.world
     written: list[Path] = []
+
+    def done(p: Path) -> None:
+        written.append(p)
+        if on_file is not None:
+            on_file(p)
+
     p = out / "mission.waypoints"
     waypoints.write(p, result.mission)
-    written.append(p)
+    done(p)
     if result.mission.fence:
         p = out / "mission.fence.waypoints"
         waypoints.write_fence(p, result.mission)
-        written.append(p)
+        done(p)
     p = out / "mission.plan"
     plan.write(p, result.mission)
-    written.append(p)
+    done(p)
 
     spline_xy = result.trajectory.sample(max(w.terrain.cell_size_m / 4.0, 1.0))
     p = out / "path.geojson"
     geojson.write(p, path_layers(result, spline_xy))
-    written.append(p)
+    done(p)
 
     p = out / "report.json"
     p.write_text(json.dumps(result.report, indent=2, allow_nan=False) + "\n")
-    written.append(p)
+    done(p)
     if plot:
         from .plot import plot_plan
 
         p = out / "plot.png"
         plot_plan(p, world=w, grid_xy_m=result.grid_path.xy_m, spline_xy_m=spline_xy,
                   waypoints_xy_m=result.waypoints_xy_m[1:])
-        written.append(p)
+        done(p)
     if save_fields:
         p = out / "fields.npz"
         np.savez_compressed(p, **fields_arrays(result))
-        written.append(p)
+        done(p)
     if kml:
         from .formats import kml as kml_format
 
         p = out / "mission.kml"
         kml_format.write(p, path_layers(result, spline_xy))
-        written.append(p)
+        done(p)
     return written
 
 

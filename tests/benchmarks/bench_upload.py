@@ -15,11 +15,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the harness
 
+from harness.record_fixtures import fixture_mission
 from stealthplan import link
 from stealthplan.errors import LinkError
 from stealthplan.vehicle import FakeVehicle, parse_script
-from stealthplan.vehicle.replay import fixture_mission
 
 
 def free_port() -> int:

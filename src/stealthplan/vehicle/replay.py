@@ -9,12 +9,11 @@ protocol); the replay vehicle sends its own 1 Hz heartbeats.
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,9 +22,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from ..mission import Mission, MissionItem
-from .faults import FaultScript, parse_script
-from .server import FakeVehicle
+from ..mission import MissionItem
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
     os.environ["MAVLINK20"] = "1"
@@ -193,77 +190,3 @@ class ReplayVehicle:
 
 def mav_custom_mode_flag() -> int:
     return int(mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-
-
-# ---------------------------------------------------------------------- making recordings
-
-
-def fixture_mission(n: int = 20) -> list[MissionItem]:
-    """The mission the shipped recordings upload (deterministic, ArduPilot layout)."""
-    from ..mission import deg_to_e7
-
-    lat0, lon0 = 36.52, -84.38
-    out = [MissionItem(seq=0, command=16, frame=0, lat_e7=deg_to_e7(lat0),
-                       lon_e7=deg_to_e7(lon0), alt_m=312.5),
-           MissionItem(seq=1, command=22, frame=6, param1=12.0, alt_m=80.0),
-           MissionItem(seq=2, command=178, frame=2, param2=25.0, param3=-1.0)]
-    for i in range(3, n - 1):
-        out.append(MissionItem(seq=i, command=16, frame=6, lat_e7=deg_to_e7(lat0 + 0.001 * i),
-                               lon_e7=deg_to_e7(lon0 + 0.0007 * i), alt_m=80.0 + 0.25 * i))
-    out.append(MissionItem(seq=n - 1, command=20, frame=6))
-    return out
-
-
-def fixture_fence() -> list[MissionItem]:
-    from ..mission import deg_to_e7
-
-    pts = [(36.50, -84.40), (36.50, -84.30), (36.60, -84.30), (36.60, -84.40)]
-    return [MissionItem(seq=i, command=5001, frame=5, param1=4.0, lat_e7=deg_to_e7(a),
-                        lon_e7=deg_to_e7(b), mission_type=1) for i, (a, b) in enumerate(pts)]
-
-
-# name -> (fault script, the plan uploaded, whether the upload is expected to fail)
-SESSIONS: dict[str, tuple[dict[str, Any], Callable[[], Mission], bool]] = {
-    "upload_verify": ({}, lambda: Mission(items=tuple(fixture_mission(20))), False),
-    "legacy_requests": ({"vehicle": {"legacy_requests": True}},
-                        lambda: Mission(items=tuple(fixture_mission(12))), False),
-    "duplicated_requests": ({"seed": 4, "from_vehicle": {"duplicate": 0.3}},
-                            lambda: Mission(items=tuple(fixture_mission(15))), False),
-    "mission_and_fence": ({}, lambda: Mission(items=tuple(fixture_mission(8)),
-                                              fence=tuple(fixture_fence())), False),
-    "nack_item7": ({"vehicle": {"nack_at": 7, "nack_code": "MAV_MISSION_INVALID_PARAM1"}},
-                   lambda: Mission(items=tuple(fixture_mission(12))), True),
-}
-
-
-def record_session(name: str, out: str | Path, *, port: int) -> None:
-    """Record session ``name`` between our uploader and the fake vehicle into ``out``."""
-    from ..errors import LinkError
-    from ..link import connect, upload_mission
-
-    script_table, make, fails = SESSIONS[name]
-    script: FaultScript = parse_script(script_table, path=f"<session {name}>")
-    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=script, record=out), \
-            connect(f"udpout:127.0.0.1:{port}", timeout_s=5.0) as conn:
-        try:
-            upload_mission(conn, make())
-        except LinkError:
-            if not fails:
-                raise
-        else:
-            if fails:
-                raise RuntimeError(f"session {name} was expected to fail")
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """Regenerate sitl_fixtures/*.tlog: python -m stealthplan.vehicle.replay OUTDIR."""
-    ap = argparse.ArgumentParser(description=main.__doc__)
-    ap.add_argument("outdir", type=Path)
-    ap.add_argument("--port", type=int, default=14600)
-    args = ap.parse_args(argv)
-    for i, name in enumerate(SESSIONS):
-        record_session(name, args.outdir / f"{name}.tlog", port=args.port + i)
-
-
-if __name__ == "__main__":
-    main()

@@ -5,6 +5,8 @@ protocol in the MAVSDK team's C++ library, ``pip install mavsdk`` >= 4, which sh
 MAVSDK runs as an autopilot component (system 1, component 1, heartbeating MAV_TYPE_GENERIC /
 MAV_AUTOPILOT_GENERIC) on ``udpin://host:port``; a ground station reaches it with
 ``udpout:host:port``. What MAVSDK reports it received is collected in ``incoming``.
+
+Test harness (it needs the test extra's ``mavsdk``): it lives in tests/, not in the wheel.
 """
 
 from __future__ import annotations
@@ -20,13 +22,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+if __name__ == "__main__":
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src"))
+
 os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink import mavutil
 
-from ..mission import Autopilot, Mission, MissionItem
-from .relay import UdpForwarder
-from .server import TlogWriter
+from stealthplan.mission import Autopilot, Mission, MissionItem
+from stealthplan.vehicle.relay import UdpForwarder
+from stealthplan.vehicle.server import TlogWriter
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
     os.environ["MAVLINK20"] = "1"
@@ -218,7 +225,7 @@ def sample_mission(autopilot: Autopilot = "ardupilot", *, waypoints: int = 40) -
     ArduPilot (home at seq 0) or PX4 (no home item) layout."""
     import numpy as np
 
-    from ..mission import MissionSettings, build_mission
+    from stealthplan.mission import MissionSettings, build_mission
 
     t = np.linspace(0.0, 1.0, waypoints)
     wp = np.c_[36.52 + 0.05 * t + 0.004 * np.sin(9 * t), -84.38 + 0.06 * t + 0.003 * np.cos(7 * t)]
@@ -240,7 +247,7 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 def record_upload(out: str | Path, mission: Mission) -> list[Incoming]:
     """Upload ``mission`` (verified) to MAVSDK through a RecordingTap writing ``out``;
     returns what MAVSDK reported it received."""
-    from ..link import upload_mission
+    from stealthplan.link import upload_mission
 
     vport, tport = free_udp_port(), free_udp_port()
     with MavsdkVehicle(vport) as vehicle, RecordingTap(tport, ("127.0.0.1", vport), out):
@@ -251,7 +258,7 @@ def record_upload(out: str | Path, mission: Mission) -> list[Incoming]:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Re-record sitl_fixtures/mavsdk_upload.tlog: python -m stealthplan.vehicle.mavsdk_vehicle
+    """Re-record sitl_fixtures/mavsdk_upload.tlog: python3 tests/harness/mavsdk_vehicle.py
     OUTDIR (only when the uploader's behaviour changes on purpose)."""
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("outdir", type=Path)

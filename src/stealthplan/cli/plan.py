@@ -1,0 +1,107 @@
+"""``plan`` and ``sweep``: plan a scenario and write its files; the paper's Table 1 over w."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..errors import InputError
+from . import events
+from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
+from .console import Console
+
+
+def register(sub: Subcommands) -> None:
+    """Add ``plan`` and ``sweep`` to the main parser's subcommands."""
+    pl = add_command(sub, "plan", cmd_plan, help="plan a mission and write its files",
+                     description="Plan a scenario and write mission.waypoints, mission.plan, "
+                     "path.geojson, report.json and plot.png to --out, atomically.")
+    pl.add_argument("scenario", type=Path, help="scenario TOML file")
+    pl.add_argument("--out", type=Path, required=True, help="output directory")
+    pl.add_argument("--save-fields", action="store_true",
+                    help="also write fields.npz and fields.tif (GeoTIFF)")
+    pl.add_argument("--kml", action="store_true", help="also write mission.kml (Google Earth)")
+    pl.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    pl.add_argument("--upload", metavar="URL",
+                    help="then upload the mission to this vehicle and verify it (exit 4 if not)")
+    pl.add_argument("--timeout", type=positive_float, metavar="S",
+                    help="with --upload: overall timeout")
+    pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                    help="refuse grids needing more than this (default: 60%% of free RAM)")
+
+    sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario")
+    sw.add_argument("scenario", type=Path)
+    sw.add_argument("--w", type=parse_ws, default=[i / 10 for i in range(11)],
+                    help="comma-separated w values (default 0,0.1,...,1)")
+    sw.add_argument("--beta", type=float, metavar="B",
+                    help="override search.node_risk_weight (0: w = 0.5 explores as plain A*)")
+    sw.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    sw.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+
+
+def cmd_plan(args: argparse.Namespace, con: Console) -> int:
+    from ..outputs import atomic_dir, write_plan_outputs
+    from ..pipeline import plan_mission
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
+    con.stage("writing files")
+    with atomic_dir(args.out, on_commit=con.committed) as tmp:
+        write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
+                           kml=args.kml, on_file=lambda p: events.emit(f"file {p.name}"))
+    con.close()
+    r = result.report
+    s = r["search"]
+    t = r.get("trajectory", {})
+    m = r.get("mission", {})
+    con.info(f"{scenario.name}: {s['explored_nodes']} nodes explored, path "
+             f"{s['path_length_m'] / 1000:.2f} km (cost {s['path_cost']:.1f})"
+             + (f", trajectory {t['length_m'] / 1000:.2f} km, exposure {t['exposure']:.3g}"
+                if t else "")
+             + (f", {m['items']} mission items" if m else ""))
+    crossed = [what for key, what in (("rtl_leg_intrudes_high_risk", "radar coverage"),
+                                      ("rtl_leg_over_unflyable_terrain", "terrain above the "
+                                       "threshold")) if m.get(key)]
+    if crossed:
+        con.info(f"warning: end = \"rtl\" flies straight home from the goal, across "
+                 f"{' and '.join(crossed)} (report.json mission.rtl_leg_*); consider end = "
+                 "\"loiter\" and plan the way back as its own mission")
+    con.info(f"wrote {args.out}/")
+    if args.upload:
+        from .link import upload_result
+
+        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout)
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
+    from ..pipeline import sweep
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
+        raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
+    rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
+                 on_stage=con.stage)
+    con.close()
+    out = sys.stdout
+    if args.format == "json":
+        json.dump([r.__dict__ for r in rows], out, indent=1)
+        out.write("\n")
+    elif args.format == "csv":
+        out.write("w,explored_nodes,path_cost,exposure,length_m\n")
+        for r in rows:
+            w = "" if r.w is None else f"{r.w:g}"
+            out.write(f"{w},{r.explored_nodes},{r.path_cost:.6g},{r.exposure:.6g},"
+                      f"{r.length_m:.6g}\n")
+    else:
+        out.write(f"{'w':>14}  {'explored nodes':>14}  {'path cost':>10}  {'exposure':>10}  "
+                  f"{'length (m)':>10}\n")
+        for r in rows:
+            w = "w is not used" if r.w is None else f"{r.w:g}"
+            out.write(f"{w:>14}  {r.explored_nodes:>14}  {r.path_cost:>10.1f}  "
+                      f"{r.exposure:>10.3g}  {r.length_m:>10.1f}\n")
+    return 0

@@ -1,0 +1,50 @@
+"""``fake-vehicle``: the scripted ArduPilot-like vehicle of :mod:`stealthplan.vehicle`."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import InputError
+from .args import Subcommands, add_command, positive_float
+from .console import Console
+
+
+def register(sub: Subcommands) -> None:
+    """Add ``fake-vehicle`` to the main parser's subcommands."""
+    fv = add_command(sub, "fake-vehicle", cmd_fake_vehicle,
+                     help="run the scripted fake ArduPilot-like vehicle",
+                     description="The vehicle side of the mission protocol over a real "
+                     "pymavlink connection, with scripted faults; --fly flies the accepted "
+                     "mission with the paper's bank-to-turn model (eq. 1).")
+    fv.add_argument("--connect", required=True, metavar="URL",
+                    help="where to listen, e.g. udpin:127.0.0.1:14550 (pairs with an uploader's "
+                    "udpout:127.0.0.1:14550) or tcpin:127.0.0.1:5760")
+    fv.add_argument("--script", type=Path, metavar="TOML", help="fault script (sitl_fixtures/)")
+    fv.add_argument("--fly", action="store_true", help="fly the mission on MISSION_START")
+    fv.add_argument("--autostart", action="store_true",
+                    help="start flying as soon as a mission is accepted")
+    fv.add_argument("--time-scale", type=positive_float, default=1.0, metavar="X",
+                    help="simulated seconds per real second (default 1)")
+    fv.add_argument("--speed", type=positive_float, default=25.0, metavar="MPS")
+    fv.add_argument("--max-bank", type=positive_float, default=30.0, metavar="DEG")
+    fv.add_argument("--track-out", type=Path, metavar="STEM",
+                    help="write the flown track to STEM.geojson and STEM.csv")
+    fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
+    fv.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
+    fv.add_argument("--exit-after-flight", action="store_true")
+
+
+def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
+    from ..vehicle import FlightParams, load_script, run_vehicle
+
+    script = load_script(args.script) if args.script is not None else None
+    if not 0 < args.max_bank < 90:
+        raise InputError(f"must be in (0, 90), got {args.max_bank:g}", key="--max-bank")
+    con.info(f"fake vehicle listening on {args.connect} (Ctrl-C to stop)")
+    run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
+                autostart=args.autostart, time_scale=args.time_scale,
+                flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
+                track_out=args.track_out, record=args.record, duration_s=args.duration,
+                exit_after_flight=args.exit_after_flight, on_event=con.debug)
+    return 0
