@@ -135,7 +135,11 @@ def test_no_path_exit_3(write_scenario, run_cli, tmp_path: Path) -> None:
     code, _, err = run_cli("plan", write_scenario(BASE_SCENARIO + wall), "--out",
                            tmp_path / "o")
     assert code == 3, err
-    assert "stealthplan: error:" in err and len(err.strip().splitlines()) == 1
+    # one error line, last; progress lines may precede it (a cold numba cache makes the
+    # search take over the ~2 s after which the CLI reports progress)
+    lines = err.strip().splitlines()
+    assert lines[-1].startswith("stealthplan: error:") and "Traceback" not in err
+    assert sum(line.startswith("stealthplan:") for line in lines) == 1
     assert not (tmp_path / "o").exists()
 
 
