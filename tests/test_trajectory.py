@@ -15,7 +15,6 @@ from scipy.interpolate import BSpline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from stealthplan import trajectory as traj_mod
 from stealthplan.errors import NoPathError
 from stealthplan.geodesy import LocalFrame
 from stealthplan.radar import Radar, RiskField, risk_field
@@ -25,16 +24,7 @@ from stealthplan.trajectory import (
     BLENDING,
     FlightLimits,
     Trajectory,
-    _all_in_blocks,
-    _along,
-    _clearance_field,
-    _design_matrices,
-    _Fairing,
-    _fault_windows,
-    _Grid,
-    _Grids,
-    _segment_clear,
-    _segment_clear_fast,
+    all_in_blocks,
     check_flyable,
     clamped_knots,
     clear_blocks,
@@ -43,8 +33,15 @@ from stealthplan.trajectory import (
     exposure_rcs,
     middle_knots,
     plan_trajectory,
+    segment_clear,
+    segment_clear_fast,
     shortcut_path,
 )
+from stealthplan.trajectory import objective as objective_mod
+from stealthplan.trajectory.clearance import clearance_field
+from stealthplan.trajectory.fairing import _design_matrices, _fault_windows, _points_along
+from stealthplan.trajectory.fields import Grid, Grids
+from stealthplan.trajectory.objective import FairingObjective
 
 FRAME = LocalFrame.centred(36.5, -84.4)
 RCS = Path(__file__).parent / "data" / "rcs"
@@ -384,8 +381,8 @@ def test_block_skipping_segment_test_is_the_plain_one(
     assert b * cell > max(margin, cell / 16.0)
     ends = rng.uniform(-0.1, 1.1, size=(60, 4)) * np.array([cols, rows, cols, rows]) * cell
     for x0, y0, x1, y1 in ends:
-        want = _segment_clear(passable, x0, y0, x1, y1, cell, margin)
-        got = _segment_clear_fast(passable, safe, b, x0, y0, x1, y1, cell, margin)
+        want = segment_clear(passable, x0, y0, x1, y1, cell, margin)
+        got = segment_clear_fast(passable, safe, b, x0, y0, x1, y1, cell, margin)
         assert got == want, (x0, y0, x1, y1)
     if density == 0.0 and margin == 0.0 and not wall:
         # an open grid: its inner blocks are all usable
@@ -398,7 +395,7 @@ def test_packed_fields_evaluate_as_each_field(seed: int, n_fields: int) -> None:
     """The fairing's packed clearance fields give bitwise what each field gives its rows,
     a field shared by several runs included."""
     rng = np.random.default_rng(seed)
-    grids = [_Grid(rng.normal(size=(int(rng.integers(2, 30)), int(rng.integers(2, 30)))),
+    grids = [Grid(rng.normal(size=(int(rng.integers(2, 30)), int(rng.integers(2, 30)))),
                    float(rng.uniform(0.5, 40)), float(rng.uniform(-100, 100)),
                    float(rng.uniform(0, 900))) for _ in range(n_fields)]
     cuts = np.sort(rng.integers(0, 400, size=2 * n_fields))
@@ -406,7 +403,7 @@ def test_packed_fields_evaluate_as_each_field(seed: int, n_fields: int) -> None:
             for i in range(n_fields)] + [(int(cuts[-1]), 400, grids[0])]
     x = rng.uniform(-300, 1300, 400)
     y = rng.uniform(-300, 1300, 400)
-    val, dx, dy = _Grids(runs)(x, y)
+    val, dx, dy = Grids(runs)(x, y)
     for r0, r1, g in runs:
         want = g(x[r0:r1], y[r0:r1])
         for got, ref in zip((val, dx, dy), want, strict=True):
@@ -426,23 +423,23 @@ def test_fairing_gradient_is_the_objective_s_and_threads_change_nothing(seed: in
     ctrl += rng.normal(size=ctrl.shape) * 5.0
     b0, b1, b2, du = _design_matrices(clamped_knots(n), n, 8)
     rows = b0.shape[0]
-    rho = _Grid(rng.random((20, 80)) * 0.02, 50.0, -500.0, 500.0)
-    near = _Grid(rng.normal(size=(20, 80)) * 30 + 45, 50.0, -500.0, 500.0)
-    far = _Grid(rng.normal(size=(25, 90)) * 30 + 45, 40.0, -400.0, 600.0)
-    sdf = _Grids([(0, rows // 2, near), (rows // 2, rows, far)])
+    rho = Grid(rng.random((20, 80)) * 0.02, 50.0, -500.0, 500.0)
+    near = Grid(rng.normal(size=(20, 80)) * 30 + 45, 50.0, -500.0, 500.0)
+    far = Grid(rng.normal(size=(25, 90)) * 30 + 45, 40.0, -400.0, 600.0)
+    sdf = Grids([(0, rows // 2, near), (rows // 2, rows, far)])
     free = np.arange(1, n - 1)
-    obj = _Fairing(b0, b1, b2, du, ctrl.copy(), free, sdf, rho, kappa_t=1.0 / 150.0,
-                   margin_m=40.0, spacing_m=75.0, risk_weight=50.0, length_ref_m=3000.0,
-                   per_span=8, w_con=10.0)
+    obj = FairingObjective(b0, b1, b2, du, ctrl.copy(), free, sdf, rho, kappa_t=1.0 / 150.0,
+                           margin_m=40.0, spacing_m=75.0, risk_weight=50.0,
+                           length_ref_m=3000.0, per_span=8, w_con=10.0)
     z = ctrl[free].ravel()
-    saved = traj_mod.PARALLEL_ROWS
+    saved = objective_mod.PARALLEL_ROWS
     try:
-        traj_mod.PARALLEL_ROWS = 10**9
+        objective_mod.PARALLEL_ROWS = 10**9
         f, g = obj(z)
-        traj_mod.PARALLEL_ROWS = 0
+        objective_mod.PARALLEL_ROWS = 0
         fp, gp = obj(z)
     finally:
-        traj_mod.PARALLEL_ROWS = saved
+        objective_mod.PARALLEL_ROWS = saved
     assert fp == f and np.array_equal(gp, g)
     eps = 1e-4
     for k in rng.choice(z.size, 12, replace=False):
@@ -482,8 +479,8 @@ def test_padded_field_reads_as_the_padded_copy(seed: int, pad: int, dtype: type)
     rng = np.random.default_rng(seed)
     v = rng.random((int(rng.integers(1, 25)), int(rng.integers(1, 25)))).astype(dtype)
     h, x0, ytop = float(rng.uniform(1, 50)), float(rng.uniform(-100, 100)), 900.0
-    copy = _Grid(np.pad(v, pad, mode="edge"), h, x0, ytop)
-    lazy = _Grid(v, h, x0, ytop, pad=pad)
+    copy = Grid(np.pad(v, pad, mode="edge"), h, x0, ytop)
+    lazy = Grid(v, h, x0, ytop, pad=pad)
     x = rng.uniform(x0 - 3 * h, x0 + (v.shape[1] + 2 * pad + 3) * h, 300)
     y = rng.uniform(ytop - (v.shape[0] + 2 * pad + 3) * h, ytop + 3 * h, 300)
     for got, want in zip(lazy(x, y), copy(x, y), strict=True):
@@ -497,14 +494,14 @@ def test_clearance_field_of_an_open_window_is_flat_and_far() -> None:
     cell = 30.0
     passable = np.ones((200, 200), dtype=bool)
     pts = np.array([[2500.0, 2500.0], [3500.0, 3200.0]])
-    g = _clearance_field(passable, cell, pts, 300.0)
+    g = clearance_field(passable, cell, pts, 300.0)
     x = np.linspace(2300.0, 3700.0, 50)
     y = np.linspace(2300.0, 3400.0, 50)
     val, dx, dy = g(x, y)
     assert np.all(val == val[0]) and val[0] >= 300.0
     assert not dx.any() and not dy.any()
     passable[100, 100] = False  # the cell spanning x 3000-3030 m, y 2970-3000 m
-    val, dx, dy = _clearance_field(passable, cell, pts, 300.0)(np.array([3015.0]),
+    val, dx, dy = clearance_field(passable, cell, pts, 300.0)(np.array([3015.0]),
                                                               np.array([3100.0]))
     assert val[0] == pytest.approx(100.0, abs=cell / 4) and dy[0] > 0
 
@@ -517,9 +514,9 @@ def test_fault_windows_cover_and_merge() -> None:
     assert _fault_windows(np.array([0.0, 96.9]), 100, 4) == [(1, 7), (92, 98)]  # ends stay
 
 
-def test_along_lays_points_on_the_polyline_between_projections() -> None:
+def test_points_along_lays_points_on_the_polyline_between_projections() -> None:
     poly = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
-    pts = _along(poly, np.array([20.0, 7.0]), np.array([96.0, 50.0]), 5)
+    pts = _points_along(poly, np.array([20.0, 7.0]), np.array([96.0, 50.0]), 5)
     assert pts.shape == (5, 2)
     on_first = np.isclose(pts[:, 1], 0.0) & (pts[:, 0] <= 100.0)
     on_second = np.isclose(pts[:, 0], 100.0)
@@ -527,7 +524,7 @@ def test_along_lays_points_on_the_polyline_between_projections() -> None:
     s = np.where(on_first, pts[:, 0], 100.0 + pts[:, 1])  # arc length along poly
     assert np.allclose(np.diff(s), (150.0 - 20.0) / 6.0)
     # projected the wrong way round: the chord instead
-    back = _along(poly, np.array([96.0, 50.0]), np.array([20.0, 7.0]), 3)
+    back = _points_along(poly, np.array([96.0, 50.0]), np.array([20.0, 7.0]), 3)
     assert np.allclose(back, np.array([96.0, 50.0]) + np.array([[0.25], [0.5], [0.75]])
                        * np.array([-76.0, -43.0]))
 
@@ -688,7 +685,7 @@ def test_blocks_are_all_of_their_cells(seed: int, b: int, from_south: bool) -> N
     pad = np.zeros((nr * b, nc * b), dtype=bool)
     pad[nr * b - rows if from_south else 0:][:rows, :cols] = passable
     want = pad.reshape(nr, b, nc, b).all(axis=(1, 3))
-    assert np.array_equal(_all_in_blocks(passable, b, from_south=from_south), want)
+    assert np.array_equal(all_in_blocks(passable, b, from_south=from_south), want)
 
 
 @settings(max_examples=30, deadline=None)

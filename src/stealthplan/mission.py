@@ -15,7 +15,7 @@ import numpy.typing as npt
 from numba import njit
 
 from .errors import NoPathError, ScenarioError
-from .trajectory import _segment_clear_fast, clear_blocks
+from .trajectory.raster import clear_blocks, segment_clear_fast
 
 # MAVLink constants used across the project (values from common.xml).
 MAV_FRAME_GLOBAL = 0
@@ -202,8 +202,8 @@ def _min_hop_dp(
                     if lo <= psi <= hi:
                         ok = maxd <= L or _chord_ok_exact(xy, i, j, tol)
                 if ok and not _is_forbidden(forbidden, i * n + j) and (
-                        cell <= 0.0 or _segment_clear_fast(passable, safe, b, xi, yi,
-                                                           xy[j, 0], xy[j, 1], cell, margin)):
+                        cell <= 0.0 or segment_clear_fast(passable, safe, b, xi, yi,
+                                                          xy[j, 0], xy[j, 1], cell, margin)):
                     dist[j] = nxt
                     parent[j] = i
             if L > tol:
