@@ -252,12 +252,6 @@ class Trajectory:
         out: FloatArray = (v[:, 0] * a[:, 1] - v[:, 1] * a[:, 0]) / np.maximum(sp, 1e-300) ** 3
         return out
 
-    def heading_rad(self, u: npt.ArrayLike) -> FloatArray:
-        """Heading phi (rad, mathematical: from east, counter-clockwise) at ``u``."""
-        v = self.derivative(u, 1)
-        out: FloatArray = np.arctan2(v[:, 1], v[:, 0])
-        return out
-
     def sample_params(self, step_m: float) -> FloatArray:
         """Parameters whose curve points are at most ``step_m`` apart, ends included."""
         if not step_m > 0:

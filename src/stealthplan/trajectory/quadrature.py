@@ -21,15 +21,6 @@ FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
 
-def _simpson_weights(n: int) -> FloatArray:
-    """Composite Simpson weights for n (even) intervals of unit width."""
-    w = np.ones(n + 1)
-    w[1:-1:2] = 4.0
-    w[2:-1:2] = 2.0
-    out: FloatArray = w / 3.0
-    return out
-
-
 def exposure(
     path: Trajectory | npt.ArrayLike, risk: RiskField, *, step_m: float | None = None
 ) -> float:
@@ -62,7 +53,7 @@ def _simpson_nodes(a: FloatArray, b: FloatArray, n: npt.NDArray[np.int64], h: Fl
                    ) -> tuple[FloatArray, FloatArray]:
     """Composite Simpson on each interval [a_k, b_k] with n_k (even) steps, weights scaled
     by h_k: the nodes ``np.linspace(a_k, b_k, n_k + 1)`` and weights
-    ``_simpson_weights(n_k) * h_k``, all intervals concatenated."""
+    ``h_k / 3 * [1, 4, 2, 4, ..., 2, 4, 1]``, all intervals concatenated."""
     first = np.cumsum(n + 1) - (n + 1)
     i = np.arange(int(np.sum(n + 1))) - np.repeat(first, n + 1)
     step = np.repeat((b - a) / n, n + 1)
