@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from scipy.integrate import simpson
 from scipy.interpolate import BSpline
+from scipy.ndimage import distance_transform_edt
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -38,7 +40,7 @@ from stealthplan.trajectory import (
     shortcut_path,
 )
 from stealthplan.trajectory import objective as objective_mod
-from stealthplan.trajectory.clearance import clearance_field
+from stealthplan.trajectory.clearance import _edt, clearance_field
 from stealthplan.trajectory.fairing import _design_matrices, _fault_windows, _points_along
 from stealthplan.trajectory.fields import Grid, Grids
 from stealthplan.trajectory.objective import FairingObjective
@@ -504,6 +506,20 @@ def test_clearance_field_of_an_open_window_is_flat_and_far() -> None:
     val, dx, dy = clearance_field(passable, cell, pts, 300.0)(np.array([3015.0]),
                                                               np.array([3100.0]))
     assert val[0] == pytest.approx(100.0, abs=cell / 4) and dy[0] > 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(mask=hnp.arrays(np.bool_, st.tuples(st.integers(1, 40), st.integers(1, 40))),
+       refine=st.integers(1, 3))
+@example(mask=np.eye(7, dtype=bool)[:, ::-1], refine=1)  # diagonal features only
+def test_edt_equals_scipys_distance_transform(mask: np.ndarray, refine: int) -> None:
+    """The clearance field's own transform (kept: 2-4x faster, tests/benchmarks/bench_edt.py)
+    is exactly scipy.ndimage.distance_transform_edt: to the nearest False cell, and with
+    ``background=True`` to the nearest True one (as the field's two transforms)."""
+    fine = np.repeat(np.repeat(mask, refine, axis=0), refine, axis=1)
+    assume(fine.any() and not fine.all())  # the field hands those to scipy itself
+    assert np.array_equal(_edt(fine, False), distance_transform_edt(fine))
+    assert np.array_equal(_edt(fine, True), distance_transform_edt(~fine))
 
 
 def test_fault_windows_cover_and_merge() -> None:
