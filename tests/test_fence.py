@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 from scipy import ndimage
 
-from stealthplan import fence
+from stealthplan.mission import fence
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "benchmarks"))
 import bench_fence as ref  # the previous implementation, verbatim

@@ -24,7 +24,7 @@ POLY = np.array([[36.6, -84.3], [36.61, -84.3], [36.61, -84.29], [36.6, -84.29]]
 
 
 def fixed_mission(autopilot: str):
-    s = MissionSettings(altitude_frame="relative", threshold_m=520.5, speed_mps=23.5,
+    s = MissionSettings(altitude_frame="relative", threshold_altitude_m=520.5, speed_mps=23.5,
                         end="land", autopilot=autopilot, takeoff_alt_m=35.0)
     return build_mission(WP, home_lat_deg=36.52, home_lon_deg=-84.38, home_ground_m=301.25,
                          waypoint_ground_m=[301.25, 320.0, 315.5, 0.0],

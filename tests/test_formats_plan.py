@@ -30,7 +30,7 @@ def sample_mission(autopilot="ardupilot", frame="relative", end="loiter"):
     wp = np.array([[36.52, -84.38], [36.5312345, -84.3712345], [-0.00000006, 179.9999999]])
     polys = [np.array([[36.6, -84.3], [36.61, -84.3], [36.61, -84.29]]),
              np.array([[36.7, -84.3], [36.71, -84.3], [36.71, -84.29], [36.7, -84.29]])]
-    s = MissionSettings(altitude_frame=frame, threshold_m=520.5, speed_mps=23.5, end=end,
+    s = MissionSettings(altitude_frame=frame, threshold_altitude_m=520.5, speed_mps=23.5, end=end,
                         autopilot=autopilot, takeoff_alt_m=35.0,
                         terrain_agl_m=60.0 if frame == "terrain" else None)
     return build_mission(wp, home_lat_deg=36.52, home_lon_deg=-84.38, home_ground_m=301.25,

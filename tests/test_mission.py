@@ -10,7 +10,6 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from stealthplan.errors import NoPathError, ScenarioError
-from stealthplan.fence import clear_of, contains_cells, fence_polygons, is_simple
 from stealthplan.mission import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -21,13 +20,14 @@ from stealthplan.mission import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_MISSION_TYPE_FENCE,
     MissionSettings,
-    _pseudo_angle,
     acceptance_radii,
     build_mission,
     deg_to_e7,
     sample_indices,
     sample_waypoints,
 )
+from stealthplan.mission.fence import clear_of, contains_cells, fence_polygons, is_simple
+from stealthplan.mission.sampling import _pseudo_angle
 
 # --------------------------------------------------------------------------- helpers
 
@@ -261,7 +261,7 @@ RADII = np.array([10.0, 35.0, 10.0])
 
 def build(**kw):
     fence = kw.pop("fence", ())
-    s = MissionSettings(**{"threshold_m": 520.0, "speed_mps": 22.0, "takeoff_alt_m": 40.0,
+    s = MissionSettings(**{"threshold_altitude_m": 520.0, "speed_mps": 22.0, "takeoff_alt_m": 40.0,
                            **kw})
     return build_mission(WP, home_lat_deg=36.52, home_lon_deg=-84.38, home_ground_m=300.0,
                          waypoint_ground_m=GROUND, acceptance_radii_m=RADII, settings=s,
@@ -319,7 +319,8 @@ def test_end_items_at_goal(end, cmd):
     ({"autopilot": "inav"}, "mission.autopilot"),
     ({"speed_mps": -3.0}, "flight.speed_mps"),
     ({"altitude_frame": "terrain"}, "flight.terrain_agl_m"),
-    ({"threshold_m": 310.0}, "flight.threshold_altitude_m"),  # terrain at a waypoint above it
+    # terrain at a waypoint above it
+    ({"threshold_altitude_m": 310.0}, "flight.threshold_altitude_m"),
 ])
 def test_bad_settings_name_the_key(kw, key):
     with pytest.raises(ScenarioError) as exc:
@@ -338,7 +339,7 @@ def test_deg_to_e7_rounds_not_truncates(deg, e7):
     assert build_mission(np.array([[max(min(deg, 90.0), -90.0), deg]]), home_lat_deg=0.0,
                          home_lon_deg=deg, home_ground_m=0.0, waypoint_ground_m=[0.0],
                          acceptance_radii_m=[5.0],
-                         settings=MissionSettings(threshold_m=100.0)).items[3].lon_e7 == e7
+                         settings=MissionSettings(threshold_altitude_m=100.0)).items[3].lon_e7 == e7
 
 
 def test_fence_items_in_mission():

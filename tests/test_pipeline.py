@@ -60,9 +60,9 @@ def test_no_radars_plans_straightish(base_scenario: str, write_scenario) -> None
     text = base_scenario.replace("threshold_altitude_m = 560.0", "threshold_altitude_m = 2000.0")
     r = plan_mission(load_scenario(write_scenario(text)))
     straight = float(np.hypot(2400.0, 2400.0))
-    assert r.report["trajectory"]["length_m"] == pytest.approx(straight, rel=0.02)
-    assert r.report["trajectory"]["exposure"] == 0.0
-    assert r.report["mission"]["items"] >= 4
+    assert r.report.trajectory.figures.length_m == pytest.approx(straight, rel=0.02)
+    assert r.report.trajectory.figures.exposure == 0.0
+    assert r.report.mission.items >= 4
 
 
 def test_nearby_start_and_goal(base_scenario: str, write_scenario) -> None:
@@ -70,7 +70,7 @@ def test_nearby_start_and_goal(base_scenario: str, write_scenario) -> None:
     text = text.replace("x_m = 2700.0\ny_m = 2700.0", "x_m = 400.0\ny_m = 300.0")
     r = plan_mission(load_scenario(write_scenario(text)))
     assert len(r.grid_path.cells) <= 3
-    assert r.report["trajectory"]["length_m"] == pytest.approx(100.0, rel=0.05)
+    assert r.report.trajectory.figures.length_m == pytest.approx(100.0, rel=0.05)
 
 
 def test_rcs_table_gives_second_exposure(base_scenario: str, write_scenario,
@@ -86,9 +86,66 @@ def test_rcs_table_gives_second_exposure(base_scenario: str, write_scenario,
     with_rcs = plan_mission(load_scenario(write_scenario(
         base_scenario + radar + "[aircraft]\nrcs_m2 = 1.0\nrcs_table = \"rcs.csv\"\n",
         "b.toml")))
-    t0, t1 = plain.report["trajectory"], with_rcs.report["trajectory"]
-    assert t0["exposure_rcs"] is None
-    assert t1["exposure_rcs"] is not None and t1["exposure_rcs"] > 0
+    t0, t1 = plain.report.trajectory.figures, with_rcs.report.trajectory.figures
+    assert t0.exposure_rcs is None
+    assert t1.exposure_rcs is not None and t1.exposure_rcs > 0
     # same path, same nominal exposure; the aspect/bank-scaled figure differs
-    assert t1["exposure"] == pytest.approx(t0["exposure"], rel=1e-9)
-    assert t1["exposure_rcs"] != pytest.approx(t1["exposure"], rel=1e-3)
+    assert t1.exposure == pytest.approx(t0.exposure, rel=1e-9)
+    assert t1.exposure_rcs != pytest.approx(t1.exposure, rel=1e-3)
+
+
+SPEC5_KEYS = {
+    "search": ["w", "explored_nodes", "path_cost", "path_length_m", "cells", "grid_shape",
+               "cell_size_m", "passable_cells", "high_risk_cells"],
+    "mission": ["items", "waypoints", "frame", "altitude_m", "autopilot", "fence_items",
+                "max_leg_m", "tolerance_m"],
+}
+RTL_KEYS = ["rtl_leg_exposure", "rtl_leg_intrudes_high_risk", "rtl_leg_over_unflyable_terrain"]
+
+
+@pytest.mark.parametrize("end", ["rtl", "loiter"])
+def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, write_scenario,
+                                                         end: str) -> None:
+    import dataclasses
+    import json
+
+    from conftest import RADARS
+
+    text = base_scenario + RADARS + f"[mission]\nend = \"{end}\"\nfence = true\n"
+    r = plan_mission(load_scenario(write_scenario(text)))
+    d = json.loads(r.report.to_json())
+    assert d == r.report.as_dict()
+    assert list(d) == ["scenario", "search", "trajectory", "mission", "timings_s"]
+    assert list(d["search"]) == SPEC5_KEYS["search"]
+    assert list(d["mission"]) == (SPEC5_KEYS["mission"] + (RTL_KEYS if end == "rtl" else [])
+                                  + ["fence_polygons", "fence_skipped_regions"])
+    traj = list(r.trajectory_report.as_dict())
+    assert list(d["trajectory"]) == [*traj, "track_margin_m"]
+    # the typed values are the serialised ones, and agree with the plan they describe
+    m = r.report.mission
+    assert d["mission"]["items"] == m.items == len(r.mission.items)
+    assert m.fence_items == len(r.mission.fence) > 0
+    assert m.fence_polygons == len(r.fence_polygons_xy_m) > 0
+    assert (m.rtl_leg is not None) == (end == "rtl")
+    if m.rtl_leg is not None:
+        assert d["mission"]["rtl_leg_exposure"] == m.rtl_leg.exposure_m >= 0.0
+    assert d["search"]["grid_shape"] == list(r.world.terrain.shape)
+    assert d["search"]["explored_nodes"] == r.grid_path.explored_nodes
+    assert set(d["timings_s"]) == {"terrain", "risk", "search", "trajectory", "export"}
+    # the reserved fields appear only once set
+    assert "method" not in d["trajectory"] and "detection" not in d
+
+    @dataclasses.dataclass(frozen=True)
+    class Detection:
+        p_detect: float
+
+        def as_dict(self) -> dict[str, float]:
+            return {"p_detect": self.p_detect}
+
+    more = dataclasses.replace(
+        r.report, trajectory=dataclasses.replace(r.report.trajectory, method="fair"),
+        detection=Detection(0.25)).as_dict()
+    assert more["trajectory"]["method"] == "fair"
+    assert list(more) == ["scenario", "search", "trajectory", "mission", "detection",
+                          "timings_s"]
+    assert more["detection"] == {"p_detect": 0.25}

@@ -281,7 +281,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
                            kml=args.kml)
     con.close()
-    r = result.report
+    r = result.report.as_dict()
     s = r["search"]
     t = r.get("trajectory", {})
     m = r.get("mission", {})

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +53,7 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
     written.append(p)
 
     p = out / "report.json"
-    p.write_text(json.dumps(result.report, indent=2, allow_nan=False) + "\n")
+    p.write_text(result.report.to_json())
     written.append(p)
     if plot:
         from .plot import plot_plan

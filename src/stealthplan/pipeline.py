@@ -12,17 +12,20 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
+from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
+from .rcs import read_rcs_csv
+from .report import MissionReport, Report, SearchReport, TrajectorySection
 from .scenario import Position, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
+from .trajectory import FlightLimits, Trajectory, TrajectoryReport, exposure, plan_trajectory
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -57,12 +60,12 @@ class PlanResult:
 
     world: World
     grid_path: GridPath
-    trajectory: Any
-    trajectory_report: Any
-    mission: Any
+    trajectory: Trajectory
+    trajectory_report: TrajectoryReport
+    mission: Mission
     waypoints_xy_m: FloatArray
     fence_polygons_xy_m: list[FloatArray]
-    report: dict[str, Any]
+    report: Report
 
 
 def available_memory_bytes() -> int:
@@ -232,8 +235,6 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
 
 def grid_path_exposure(world: World, path: GridPath) -> float:
     """Exposure (eq. 9) along the grid path's cell-centre polyline."""
-    from .trajectory import exposure
-
     return exposure(path.xy_m, world.risk)
 
 
@@ -279,16 +280,6 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
-    from .fence import fence_polygons
-    from .mission import (
-        MissionSettings,
-        acceptance_radii,
-        build_mission,
-        sample_waypoints,
-    )
-    from .rcs import read_rcs_csv
-    from .trajectory import FlightLimits, check_flyable, plan_trajectory
-
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     timings = dict(world.timings_s)
     f = scenario.flight
@@ -316,113 +307,38 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                 route, terrain=world.terrain, risk=world.risk, passable=world.passable,
                 limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
     with _stage("export", timings, on_stage):
-        m = scenario.mission
-        terrain = world.terrain
-
-        def path_ok(poly: FloatArray) -> bool:
-            # a polyline's check samples are its legs' (trajectory.densify): it passes iff
-            # every leg does
-            return not check_flyable(poly, terrain=terrain, risk=world.risk,
-                                     passable=world.passable, limits=limits, check_turn=False,
-                                     margin_m=margin)
-
-        def segment_ok(a: FloatArray, b: FloatArray) -> bool:
-            return path_ok(np.vstack([a, b]))
-
-        # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
-        # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
-        # tolerance.
-        step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
-                   math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
-        sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
-        dense = traj.sample(step)
-        wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
-                               max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
-                               passable=world.passable, cell_size_m=terrain.cell_size_m,
-                               margin_m=margin, path_ok=path_ok)
-        # centimetres (radii: decimetres): MAVLink carries float32, and round values read
-        # back from the vehicle the same as they were written
-        radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
-        frame = terrain.frame
-        # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
-        # would make the aircraft turn back over home after the climb-out.
-        nav = wps[1:]
-        radii = radii[1:]
-        lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
-        home_lat, home_lon = frame.point_to_wgs84(*world.start_xy_m)
-        home_ground = round(float(terrain.sample(*world.start_xy_m)), 2)
-        fences_xy: list[FloatArray] = []
-        fences_ll: list[FloatArray] = []
-        skipped = 0
-        if world.risk.high_risk.any():
-            # PX4 stores 64 fence vertices by default; ArduPilot's FENCE_TOTAL is larger
-            fr = fence_polygons(world.risk.high_risk, cell_size_m=terrain.cell_size_m,
-                                tolerance_m=terrain.cell_size_m,
-                                max_total_vertices=64 if m.autopilot == "px4" else None,
-                                keep_clear_xy=wps)
-            fences_xy = [np.asarray(q) for q in fr.polygons_xy_m]
-            skipped = fr.skipped_regions
-        if m.fence:
-            for poly in fences_xy:
-                pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
-                fences_ll.append(np.column_stack([pl, po]))
-        settings = MissionSettings(
-            altitude_frame=f.altitude_frame, threshold_m=f.threshold_altitude_m,
-            terrain_agl_m=f.terrain_agl_m, speed_mps=f.speed_mps, end=m.end,
-            autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
-        mission = build_mission(
-            np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
-            home_ground_m=home_ground,
-            waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
-            acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
-    report = build_report(world, path, trep, mission, wps, timings)
-    report["trajectory"]["track_margin_m"] = margin
-    if m.end == "rtl":
-        # ArduPilot and PX4 fly RTL straight home: that leg is not planned and may be seen
-        from .trajectory import exposure
-
-        leg = np.array([world.goal_xy_m, world.start_xy_m])
-        kinds = {v.kind for v in check_flyable(leg, terrain=terrain, risk=world.risk,
-                                               passable=world.passable, limits=limits,
-                                               check_turn=False)}
-        report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
-        report["mission"]["rtl_leg_intrudes_high_risk"] = "high_risk" in kinds
-        report["mission"]["rtl_leg_over_unflyable_terrain"] = "terrain" in kinds
-    report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
-    report["mission"]["fence_skipped_regions"] = skipped
+        export = export_mission(
+            traj, flight=f, spec=scenario.mission, terrain=world.terrain, risk=world.risk,
+            passable=world.passable, limits=limits, start_xy_m=world.start_xy_m,
+            goal_xy_m=world.goal_xy_m, margin_m=margin)
+    report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
-                      mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
-                      report=report)
+                      mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
+                      fence_polygons_xy_m=export.fence_polygons_xy_m, report=report)
 
 
-def _json_float(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
-def build_report(world: World, path: GridPath, trep: Any, mission: Any, wps: FloatArray,
-                 timings: dict[str, float]) -> dict[str, Any]:
-    """report.json (SPEC section 5)."""
+def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
+                 *, track_margin_m: float, timings_s: dict[str, float]) -> Report:
+    """report.json (SPEC section 5) of one plan."""
     sc = world.scenario
+    mission = export.mission
     nav = mission.nav_waypoints
-    t = trep.as_dict()
+    wps = export.waypoints_xy_m
     legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
-    return {
-        "scenario": sc.name,
-        "search": {
-            "w": sc.search.w, "explored_nodes": int(path.explored_nodes),
-            "path_cost": _json_float(path.path_cost), "path_length_m": _json_float(path.length_m),
-            "cells": int(len(path.cells)), "grid_shape": list(world.terrain.shape),
-            "cell_size_m": world.terrain.cell_size_m,
-            "passable_cells": int(world.passable.sum()),
-            "high_risk_cells": int(world.risk.high_risk.sum()),
-        },
-        "trajectory": t,
-        "mission": {
-            "items": len(mission.items), "waypoints": len(nav),
-            "frame": int(nav[0].frame) if nav else None,
-            "altitude_m": float(nav[0].alt_m) if nav else None,
-            "autopilot": mission.autopilot, "fence_items": len(mission.fence),
-            "max_leg_m": float(legs.max()), "tolerance_m": sc.mission.tolerance_m,
-        },
-        "timings_s": {k: round(v, 4) for k, v in timings.items()},
-    }
+    search_report = SearchReport(
+        w=sc.search.w, explored_nodes=int(path.explored_nodes), path_cost=path.path_cost,
+        path_length_m=path.length_m, cells=int(len(path.cells)),
+        grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
+        passable_cells=int(world.passable.sum()),
+        high_risk_cells=int(world.risk.high_risk.sum()))
+    mission_report = MissionReport(
+        items=len(mission.items), waypoints=len(nav),
+        frame=int(nav[0].frame) if nav else None,
+        altitude_m=float(nav[0].alt_m) if nav else None, autopilot=mission.autopilot,
+        fence_items=len(mission.fence), max_leg_m=float(legs.max()),
+        tolerance_m=sc.mission.tolerance_m, rtl_leg=export.rtl_leg,
+        fence_polygons=len(export.fence_polygons_xy_m) if sc.mission.fence else 0,
+        fence_skipped_regions=export.fence_skipped_regions)
+    return Report(scenario=sc.name, search=search_report,
+                  trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m),
+                  mission=mission_report, timings_s=dict(timings_s))

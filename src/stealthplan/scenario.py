@@ -12,14 +12,19 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from .errors import ScenarioError
 
+#: The choices of the scenario's string keys (SPEC section 2), each named once: the mission
+#: side (``stealthplan.mission``) imports them from here.
+AltitudeFrame = Literal["amsl", "relative", "terrain"]
+EndAction = Literal["rtl", "loiter", "land", "none"]
+Autopilot = Literal["ardupilot", "px4"]
 SYNTHETIC_KINDS = ("hills", "ridges", "valley")
-ALTITUDE_FRAMES = ("amsl", "relative", "terrain")
-END_ACTIONS = ("rtl", "loiter", "land", "none")
-AUTOPILOTS = ("ardupilot", "px4")
+ALTITUDE_FRAMES: tuple[AltitudeFrame, ...] = get_args(AltitudeFrame)
+END_ACTIONS: tuple[EndAction, ...] = get_args(EndAction)
+AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
 EQ7_KEYS = ("power_w", "gain", "aperture_m2", "dwell_s", "min_signal_j", "rcs_m2")
 # Generous physical bounds: they keep every later product (R_max^4 / R^4 * weight * lambda, a
 # float32 rho, a MAVLink float32 altitude) finite and message numbers short.
@@ -28,6 +33,15 @@ MAX_HEIGHT_M = 1.0e5  # altitudes, clearances, heights: 100 km
 MAX_CELL_M = 1.0e5
 MAX_WEIGHT = 1.0e6  # alpha_i, lambda, beta
 MIN_TOLERANCE_M = 0.01  # about one degE7 step (1.1 cm): finer cannot be written
+
+
+def unsupported_altitude_frame(autopilot: str, altitude_frame: str) -> str | None:
+    """Why ``autopilot`` cannot fly mission altitudes in ``altitude_frame``, or None."""
+    if autopilot == "px4" and altitude_frame == "terrain":
+        return ("PX4 does not support terrain-relative mission altitudes "
+                "(MAV_FRAME_GLOBAL_TERRAIN_ALT) with autopilot = \"px4\"; use \"amsl\" or "
+                "\"relative\"")
+    return None
 
 
 @dataclass(frozen=True)
@@ -64,7 +78,7 @@ class FlightSpec:
 
     threshold_altitude_m: float
     clearance_m: float = 30.0
-    altitude_frame: Literal["amsl", "relative", "terrain"] = "amsl"
+    altitude_frame: AltitudeFrame = "amsl"
     terrain_agl_m: float | None = None
     speed_mps: float = 25.0
     max_bank_deg: float = 30.0
@@ -98,8 +112,8 @@ class MissionSpec:
 
     tolerance_m: float = 5.0
     max_spacing_m: float = 1000.0
-    end: Literal["rtl", "loiter", "land", "none"] = "rtl"
-    autopilot: Literal["ardupilot", "px4"] = "ardupilot"
+    end: EndAction = "rtl"
+    autopilot: Autopilot = "ardupilot"
     fence: bool = False
     takeoff_alt_m: float = 30.0
     #: Lateral clearance (m) kept between the route and unflyable or high-risk cells, for the
@@ -416,11 +430,10 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     search = _search(r.table("search")) if r.has("search") else SearchSpec()
     mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
     aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
-    if mission.autopilot == "px4" and flight.altitude_frame == "terrain":
+    why = unsupported_altitude_frame(mission.autopilot, flight.altitude_frame)
+    if why is not None:
         # checked here, not only when the items are built, so it fails before any work
-        raise ScenarioError("PX4 does not support terrain-relative mission altitudes "
-                            "(MAV_FRAME_GLOBAL_TERRAIN_ALT) with autopilot = \"px4\"; use "
-                            "\"amsl\" or \"relative\"", file=source, key="flight.altitude_frame")
+        raise ScenarioError(why, file=source, key="flight.altitude_frame")
     if (terrain.file is None and terrain.origin is None
             and (start.is_geographic or goal.is_geographic
                  or any(rd.position.is_geographic for rd in radars))):

@@ -12,8 +12,9 @@ fence fits). Each is the best of ``--repeat`` runs after a warm-up (JIT cache lo
 reference interleaved; the script then asserts that the polygons (``np.array_equal`` each),
 tolerances and skipped counts are identical and exits non-zero if not.
 
-The reference below is a verbatim copy of ``src/stealthplan/fence.py`` as of commit ce5a04e
-(only ``fence_polygons``/``_fence_polygons``/``FenceResult`` renamed) so the comparison keeps
+The reference below is a verbatim copy of ``src/stealthplan/fence.py`` (since moved to
+``src/stealthplan/mission/fence.py``) as of commit ce5a04e (only
+``fence_polygons``/``_fence_polygons``/``FenceResult`` renamed) so the comparison keeps
 working after the module changes.
 """
 
@@ -35,7 +36,7 @@ from matplotlib.path import Path as MplPath
 from numba import njit
 from scipy import ndimage
 
-from stealthplan import fence
+from stealthplan.mission import fence
 
 DEFAULT_INPUTS = Path("/work/notes/fence_inputs.npz")
 

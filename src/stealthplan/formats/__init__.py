@@ -10,7 +10,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import InputError
-from ..mission import Mission
+from ..mission import Autopilot, Mission
 
 __all__ = ["atomic_write_bytes", "read_mission", "read_text"]
 
@@ -62,7 +62,8 @@ def format_float(x: float) -> str:
     return str(np.format_float_positional(x, unique=True, trim="0"))
 
 
-def read_mission(path: str | os.PathLike[str], *, autopilot: str = "ardupilot") -> Mission:
+def read_mission(path: str | os.PathLike[str], *,
+                 autopilot: Autopilot = "ardupilot") -> Mission:
     """Read a .waypoints or .plan file by its suffix (``autopilot`` applies to .waypoints,
     whose files do not record it; .plan carries firmwareType)."""
     suffix = Path(path).suffix.lower()

@@ -31,6 +31,7 @@ from ..mission import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_RALLY,
+    Autopilot,
     Mission,
     MissionItem,
     deg_to_e7,
@@ -38,7 +39,8 @@ from ..mission import (
 )
 from . import atomic_write_bytes, read_text
 
-FIRMWARE_TYPE = {"ardupilot": 3, "px4": 12}  # MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+#: MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
+FIRMWARE_TYPE: dict[Autopilot, int] = {"ardupilot": 3, "px4": 12}
 VEHICLE_TYPE = {"fixed_wing": 1, "quadrotor": 2, "vtol": 20}  # MAV_TYPE
 #: QGroundControlQmlGlobal::AltMode by MAV_FRAME: 1 relative, 2 absolute, 4 terrain frame.
 ALTITUDE_MODE = {0: 2, 5: 2, 3: 1, 6: 1, 10: 4, 11: 4}

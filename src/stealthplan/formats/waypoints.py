@@ -21,6 +21,7 @@ from ..mission import (
     MAV_FRAME_GLOBAL,
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
+    Autopilot,
     Mission,
     MissionItem,
     deg_to_e7,
@@ -144,7 +145,7 @@ def parse_items(text: str, *, file: str, mission_type: int) -> list[MissionItem]
     return items
 
 
-def read(path: str | os.PathLike[str], *, autopilot: str = "ardupilot") -> Mission:
+def read(path: str | os.PathLike[str], *, autopilot: Autopilot = "ardupilot") -> Mission:
     """Read a mission written by :func:`write` (or any QGC WPL 110 file) back into a
     :class:`Mission`; ``autopilot`` says whether line 0 is transferred ("ardupilot") or
     only the planned home ("px4")."""

@@ -222,8 +222,8 @@ def sample_mission(autopilot: Autopilot = "ardupilot", *, waypoints: int = 40) -
 
     t = np.linspace(0.0, 1.0, waypoints)
     wp = np.c_[36.52 + 0.05 * t + 0.004 * np.sin(9 * t), -84.38 + 0.06 * t + 0.003 * np.cos(7 * t)]
-    settings = MissionSettings(altitude_frame="relative", threshold_m=560.0, speed_mps=21.5,
-                               takeoff_alt_m=40.0, autopilot=autopilot)
+    settings = MissionSettings(altitude_frame="relative", threshold_altitude_m=560.0,
+                               speed_mps=21.5, takeoff_alt_m=40.0, autopilot=autopilot)
     fence = [np.array([[36.54, -84.37], [36.54, -84.36], [36.55, -84.36], [36.55, -84.37]])]
     return build_mission(wp, home_lat_deg=36.52, home_lon_deg=-84.38, home_ground_m=301.25,
                          waypoint_ground_m=300.0 + 20.0 * np.sin(5 * t),

@@ -1,0 +1,134 @@
+"""report.json (SPEC section 5) as typed values, serialised to the keys and order of the spec.
+
+:class:`Report` holds one section per stage: :class:`SearchReport`, the trajectory's
+:class:`~stealthplan.trajectory.TrajectoryReport` (with the track margin it was planned
+with, :class:`TrajectorySection`), :class:`MissionReport`, and the stage timings. Each
+section's ``as_dict`` gives its JSON object; non-finite search and trajectory figures become
+``null``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from .mission import RtlLeg
+from .trajectory import TrajectoryReport
+
+
+class ReportSection(Protocol):
+    """Anything that serialises to one JSON object of report.json."""
+
+    def as_dict(self) -> dict[str, Any]: ...
+
+
+def _json_float(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class SearchReport:
+    """The weighted A* (eq. 10): its weight, effort and path, and the graph it ran on."""
+
+    w: float
+    explored_nodes: int
+    path_cost: float
+    path_length_m: float
+    cells: int
+    grid_shape: tuple[int, int]
+    cell_size_m: float
+    passable_cells: int
+    high_risk_cells: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "w": self.w, "explored_nodes": self.explored_nodes,
+            "path_cost": _json_float(self.path_cost),
+            "path_length_m": _json_float(self.path_length_m), "cells": self.cells,
+            "grid_shape": list(self.grid_shape), "cell_size_m": self.cell_size_m,
+            "passable_cells": self.passable_cells, "high_risk_cells": self.high_risk_cells,
+        }
+
+
+@dataclass(frozen=True)
+class TrajectorySection:
+    """The curve's figures plus how it was planned: ``track_margin_m`` is the lateral margin
+    kept (0 where the terrain was too tight for the scenario's). ``method`` is reserved for
+    a second trajectory method (issue 9; ``control_points`` is already in the figures): it
+    is written only when set."""
+
+    figures: TrajectoryReport
+    track_margin_m: float
+    method: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = dict(self.figures.as_dict())
+        out["track_margin_m"] = self.track_margin_m
+        if self.method is not None:
+            out["method"] = self.method
+        return out
+
+
+@dataclass(frozen=True)
+class MissionReport:
+    """The items built (SPEC section 6): counts, the navigation frame and altitude (None
+    without waypoints), the longest leg, the RTL leg home (only with ``end = "rtl"``) and the
+    fence (``fence_polygons`` is 0 unless the scenario uploads fences)."""
+
+    items: int
+    waypoints: int
+    frame: int | None
+    altitude_m: float | None
+    autopilot: str
+    fence_items: int
+    max_leg_m: float
+    tolerance_m: float
+    rtl_leg: RtlLeg | None
+    fence_polygons: int
+    fence_skipped_regions: int
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "items": self.items, "waypoints": self.waypoints, "frame": self.frame,
+            "altitude_m": self.altitude_m, "autopilot": self.autopilot,
+            "fence_items": self.fence_items, "max_leg_m": self.max_leg_m,
+            "tolerance_m": self.tolerance_m,
+        }
+        if self.rtl_leg is not None:
+            out["rtl_leg_exposure"] = self.rtl_leg.exposure_m
+            out["rtl_leg_intrudes_high_risk"] = self.rtl_leg.intrudes_high_risk
+            out["rtl_leg_over_unflyable_terrain"] = self.rtl_leg.over_unflyable_terrain
+        out["fence_polygons"] = self.fence_polygons
+        out["fence_skipped_regions"] = self.fence_skipped_regions
+        return out
+
+
+@dataclass(frozen=True)
+class Report:
+    """report.json. ``timings_s`` maps stage name to wall seconds (written rounded to 0.1 ms).
+    ``detection`` is reserved for the route's detection probability (SPEC section 5,
+    issue 11): written, between ``mission`` and ``timings_s``, only when set."""
+
+    scenario: str
+    search: SearchReport
+    trajectory: TrajectorySection
+    mission: MissionReport
+    timings_s: Mapping[str, float] = field(default_factory=dict)
+    detection: ReportSection | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "scenario": self.scenario, "search": self.search.as_dict(),
+            "trajectory": self.trajectory.as_dict(), "mission": self.mission.as_dict(),
+        }
+        if self.detection is not None:
+            out["detection"] = self.detection.as_dict()
+        out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
+        return out
+
+    def to_json(self) -> str:
+        """The text of report.json (2-space indent, a final newline; NaN is refused)."""
+        return json.dumps(self.as_dict(), indent=2, allow_nan=False) + "\n"
