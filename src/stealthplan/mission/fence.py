@@ -410,7 +410,7 @@ def _fill_holes(region: BoolArray) -> BoolArray:
 
 
 @njit(cache=True, nogil=True)
-def _runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray]:
+def _row_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray]:
     """Row, first and past-last column of every horizontal run of True cells, row-major."""
     nr, nc = mask.shape
     n = 0
@@ -495,7 +495,7 @@ def _run_components(row: IntArray, start: IntArray,
 @njit(cache=True, nogil=True)
 def _label_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray, IntArray, int]:
     """The runs of ``mask`` (row, start, stop) and the component of each (``_run_components``)."""
-    row, start, stop = _runs(mask)
+    row, start, stop = _row_runs(mask)
     comp, n = _run_components(row, start, stop)
     return row, start, stop, comp, n
 
@@ -715,7 +715,7 @@ def _outer_ring(filled: BoolArray, r0: int, c0: int, n_rows: int, cell: float) -
     return ring if _area2(ring) > 0 else ring[::-1]
 
 
-def _along(pts: FloatArray) -> IntArray:
+def _angular_order(pts: FloatArray) -> IntArray:
     """A visiting order of the points by angle about their centroid."""
     c = pts.mean(axis=0) if len(pts) else np.zeros(2)
     out: IntArray = np.argsort(np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]), kind="stable")
@@ -732,7 +732,7 @@ def _outside_distance(poly: FloatArray, pts: FloatArray,
     # either form is ~1e-16 of the distance, the margin 1e-9 of the coordinates.
     q = np.ascontiguousarray(poly, dtype=np.float64)
     if order is None:
-        order = _along(pts)
+        order = _angular_order(pts)
     idx, edges = _outside_parts(q, pts, order, float(np.abs(poly).max()))
     if len(idx) == 0:
         return 0.0
@@ -782,7 +782,7 @@ def _regions(mask: BoolArray, cs: float) -> list[_Region]:
         ring = np.ascontiguousarray(_outer_ring(filled, r0, c0, n_rows, cs), dtype=np.float64)
         lo = np.ascontiguousarray(_cell_lo(er + r0, ec + c0, n_rows, cs))
         corners = _cell_corners(lo, cs)
-        out.append(_Region(ring=ring, corners=corners, lo=lo, order=_along(corners)))
+        out.append(_Region(ring=ring, corners=corners, lo=lo, order=_angular_order(corners)))
     return out
 
 
