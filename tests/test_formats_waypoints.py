@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
 import os
+import struct
 from dataclasses import replace
+from decimal import ROUND_FLOOR, Decimal
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")  # fence items need MAVLink 2 (mission_t
 from pymavlink import mavutil, mavwp
 
 from stealthplan.errors import InputError
-from stealthplan.formats import read_mission, waypoints
+from stealthplan.formats import format_float32, read_mission, waypoints
 from stealthplan.mission import (
     MAV_MISSION_TYPE_FENCE,
     Mission,
@@ -52,8 +55,24 @@ def no_fence(m: Mission) -> Mission:
     return replace(m, fence=(), rally=())
 
 
+def wire_f32(x: float) -> float:
+    """The float32 MAVLink carries for ``x``: what pymavlink packs ('<f') when it sends."""
+    return float(struct.unpack("<f", struct.pack("<f", x))[0])
+
+
+def float_fields(it) -> tuple[float, ...]:
+    z = it.alt_m if isinstance(it, MissionItem) else it.z
+    return (it.param1, it.param2, it.param3, it.param4, z)
+
+
+def same_f32(a: float, b: float) -> bool:
+    return wire_f32(a) == wire_f32(b) or (math.isnan(a) and math.isnan(b))
+
+
 def assert_same_as_pymavlink(path: Path, items: tuple[MissionItem, ...], *, offset: int = 0,
                              loader=None) -> None:
+    """pymavlink's own loader reads every item back; the float fields (float32 on the wire)
+    are the float32 values the items hold."""
     loader = loader or mavwp.MAVWPLoader()
     n = loader.load(str(path))
     assert n == len(items) + offset
@@ -61,9 +80,8 @@ def assert_same_as_pymavlink(path: Path, items: tuple[MissionItem, ...], *, offs
         w = loader.wp(it.seq + offset)
         assert (w.seq, w.frame, w.command, w.current, w.autocontinue) == (
             it.seq + offset, it.frame, it.command, it.current, it.autocontinue)
-        for a, b in ((w.param1, it.param1), (w.param2, it.param2), (w.param3, it.param3),
-                     (w.param4, it.param4), (w.z, it.alt_m)):
-            assert a == b or (np.isnan(a) and np.isnan(b))
+        for a, b in zip(float_fields(w), float_fields(it), strict=True):
+            assert same_f32(a, b), (a, b)
         assert round(w.x * 1e7) == it.lat_e7 and round(w.y * 1e7) == it.lon_e7
 
 
@@ -137,12 +155,15 @@ def items_strategy(draw):
 
 
 def items_equal(a, b):
+    """Equal items, the float fields compared as the float32 MAVLink carries."""
     if len(a) != len(b):
         return False
     for x, y in zip(a, b, strict=True):
-        if np.isnan(x.param3) and np.isnan(y.param3):
-            x, y = replace(x, param3=0.0), replace(y, param3=0.0)
-        if x != y:
+        if not all(same_f32(p, q) for p, q in zip(float_fields(x), float_fields(y),
+                                                  strict=True)):
+            return False
+        floats = dict.fromkeys(("param1", "param2", "param3", "param4", "alt_m"), 0.0)
+        if replace(x, **floats) != replace(y, **floats):
             return False
     return True
 
@@ -160,9 +181,84 @@ def test_hypothesis_round_trip(tmp_path_factory, items, px4):
     waypoints.write(p, m)
     back = waypoints.read(p, autopilot=m.autopilot)
     assert items_equal(back.items, m.items)
-    assert (back.home_lat_deg, back.home_lon_deg, back.home_alt_m) == (
-        m.home_lat_deg, m.home_lon_deg, m.home_alt_m)
+    assert (back.home_lat_deg, back.home_lon_deg) == (m.home_lat_deg, m.home_lon_deg)
+    assert same_f32(back.home_alt_m, m.home_alt_m)
     assert_same_as_pymavlink(p, m.items, offset=1 if px4 else 0)
+
+
+def significant_digits(text: str) -> int:
+    d = Decimal(text)
+    return 0 if d == 0 else len(d.normalize().as_tuple().digits)
+
+
+def assert_shortest_f32(text: str, x: float) -> None:
+    """``text`` reads back (a double, then float32, as pymavlink does) to x's float32, and
+    no decimal with fewer significant digits does."""
+    if math.isnan(x):
+        assert text == "nan"
+        return
+    assert "e" not in text.lower()
+    frac = text.split(".")[1]
+    assert frac == "0" or not frac.endswith("0"), text  # no padding: "25.0", "360.84"
+    v = wire_f32(x)
+    assert wire_f32(float(text)) == v, (text, x)
+    k = significant_digits(text)
+    if k < 2:
+        return
+    # the two (k-1)-digit decimals either side of v: the set reading back to v is an
+    # interval around v, so if neither is in it, no shorter decimal is
+    e = Decimal(v).adjusted()
+    quantum = Decimal(1).scaleb(e - (k - 1) + 1)
+    lo = Decimal(v).quantize(quantum, rounding=ROUND_FLOOR)
+    for cand in (lo, lo + quantum):
+        try:
+            assert wire_f32(float(cand)) != v, (text, str(cand))
+        except OverflowError:  # beyond the float32 range: cannot read back to v
+            pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=st.one_of(st.floats(allow_nan=False, allow_infinity=False, width=32),
+                   st.floats(allow_nan=False, allow_infinity=False, width=64,
+                             min_value=-1e12, max_value=1e12),
+                   st.decimals(min_value=-100000, max_value=100000, places=2,
+                               allow_nan=False, allow_infinity=False).map(float)))
+def test_float_columns_are_the_shortest_text_of_the_float32(x):
+    # the altitude as the vehicle reports it back (a float32 widened to a double) and the
+    # value planned (a double) give the same column
+    text = format_float32(x)
+    assert_shortest_f32(text, x)
+    assert format_float32(wire_f32(x)) == text
+
+
+@settings(max_examples=40, deadline=None)
+@given(items=items_strategy())
+def test_hypothesis_written_columns_are_shortest(tmp_path_factory, items):
+    m = Mission(items=items, autopilot="px4")
+    p = tmp_path_factory.mktemp("wp") / "m.waypoints"
+    waypoints.write(p, m)
+    rows = [line.split("\t") for line in p.read_text().splitlines()[2:]]
+    assert len(rows) == len(items)
+    for row, it in zip(rows, items, strict=True):
+        for col, x in zip([*row[4:8], row[10]], float_fields(it), strict=True):
+            assert_shortest_f32(col, x)
+    assert_same_as_pymavlink(p, items, offset=1)
+
+
+def test_downloaded_float32_altitude_is_written_short(tmp_path):
+    # what a vehicle sends back for 360.84 m and a 37.3 m radius
+    alt, radius = wire_f32(360.84), wire_f32(37.3)
+    assert (alt, radius) == (360.8399963378906, 37.29999923706055)
+    it = MissionItem(seq=0, command=16, frame=0, param2=radius, lat_e7=365000000,
+                     lon_e7=-843000000, alt_m=alt)
+    m = Mission(items=(it,))
+    p = tmp_path / "down.waypoints"
+    waypoints.write(p, m)
+    cols = p.read_text().splitlines()[1].split("\t")
+    assert (cols[5], cols[10]) == ("37.3", "360.84")
+    back = waypoints.read(p)
+    assert (back.items[0].alt_m, back.items[0].param2) == (360.84, 37.3)
+    assert_same_as_pymavlink(p, m.items)
 
 
 BAD_CASES = {

@@ -62,6 +62,22 @@ def format_float(x: float) -> str:
     return str(np.format_float_positional(x, unique=True, trim="0"))
 
 
+def format_float32(x: float) -> str:
+    """Shortest text that reads back (as pymavlink and QGC read it: a double, then MAVLink's
+    float32) to the same float32 as ``x``, without exponent: "360.84" for the float32 nearest
+    360.84, which :func:`format_float` writes as "360.8399963378906". Values beyond the
+    float32 range, which MAVLink cannot carry, keep :func:`format_float`'s text."""
+    if math.isnan(x):
+        return "nan"
+    import numpy as np
+
+    with np.errstate(over="ignore"):
+        f = np.float32(x)
+    if not np.isfinite(f):
+        return format_float(x)
+    return str(np.format_float_positional(f, unique=True, trim="0"))
+
+
 def read_mission(path: str | os.PathLike[str], *,
                  autopilot: Autopilot = "ardupilot") -> Mission:
     """Read a .waypoints or .plan file by its suffix (``autopilot`` applies to .waypoints,

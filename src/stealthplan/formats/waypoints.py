@@ -4,8 +4,10 @@ One header line ``QGC WPL 110``, then one item per line, 12 tab-separated column
 INDEX CURRENT_WP COORD_FRAME COMMAND PARAM1 PARAM2 PARAM3 PARAM4 LAT LON ALT AUTOCONTINUE,
 LF line ends. Line 0 is the home position (ArduPilot transfers it as seq 0; for PX4 it is
 the planned home only and the transferred list starts at line 1). Latitude and longitude
-are written from the int32 degE7 values with 8 decimals, so they round-trip exactly; other
-numbers use the shortest text that parses back to the same double.
+are written from the int32 degE7 values with 8 decimals, so they round-trip exactly. The
+params and the altitude are float32 in MAVLink: each is written as the shortest text that reads
+back to the same float32 (as QGC writes them), so a mission downloaded from a vehicle shows
+``360.84``, not ``360.8399963378906``.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from ..mission import (
     MissionItem,
     deg_to_e7,
 )
-from . import atomic_write_bytes, format_float, read_text
+from . import atomic_write_bytes, format_float32, read_text
 
 HEADER = "QGC WPL 110"
 _INT32_MAX = 2**31 - 1
@@ -42,9 +44,9 @@ def format_e7(value: int) -> str:
 def _line(index: int, it: MissionItem) -> str:
     cols = [
         str(index), str(it.current), str(it.frame), str(it.command),
-        format_float(it.param1), format_float(it.param2), format_float(it.param3),
-        format_float(it.param4), format_e7(it.lat_e7), format_e7(it.lon_e7),
-        format_float(it.alt_m), str(it.autocontinue),
+        format_float32(it.param1), format_float32(it.param2), format_float32(it.param3),
+        format_float32(it.param4), format_e7(it.lat_e7), format_e7(it.lon_e7),
+        format_float32(it.alt_m), str(it.autocontinue),
     ]
     return "\t".join(cols)
 
