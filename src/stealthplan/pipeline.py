@@ -286,7 +286,8 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     with _stage("search", timings, on_stage):
         path = run_search(world)
     limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m,
+                          wind_mps=f.wind.worst_mps)
     with _stage("trajectory", timings, on_stage):
         rcs = None
         if scenario.aircraft.rcs_table is not None:
@@ -340,5 +341,6 @@ def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: M
         fence_polygons=len(export.fence_polygons_xy_m) if sc.mission.fence else 0,
         fence_skipped_regions=export.fence_skipped_regions)
     return Report(scenario=sc.name, search=search_report,
-                  trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m),
+                  trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m,
+                                               wind=world.scenario.flight.wind),
                   mission=mission_report, timings_s=dict(timings_s))

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 from .mission import RtlLeg
 from .trajectory import TrajectoryReport
+from .wind import Wind
 
 
 class ReportSection(Protocol):
@@ -63,12 +64,20 @@ class TrajectorySection:
     figures: TrajectoryReport
     track_margin_m: float
     method: str | None = None
+    wind: Wind | None = None
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = dict(self.figures.as_dict())
         out["track_margin_m"] = self.track_margin_m
         if self.method is not None:
             out["method"] = self.method
+        if self.wind is not None and not self.wind.calm:
+            # the turn limit above (required_turn_radius_m) is the ground radius at the
+            # worst-case ground speed: airspeed + wind + gust (a tailwind at any heading)
+            out["wind"] = {"wind_mps": self.wind.speed_mps,
+                           "wind_from_deg": self.wind.from_deg,
+                           "gust_mps": self.wind.gust_mps,
+                           "turn_limit_basis": "worst-case ground speed (tailwind + gust)"}
         return out
 
 

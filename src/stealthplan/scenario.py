@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Literal, get_args
 
 from .errors import ScenarioError
+from .wind import Wind
 
 #: The choices of the scenario's string keys (SPEC section 2), each named once: the mission
 #: side (``stealthplan.mission``) imports them from here.
@@ -82,6 +83,14 @@ class FlightSpec:
     terrain_agl_m: float | None = None
     speed_mps: float = 25.0
     max_bank_deg: float = 30.0
+    wind_mps: float = 0.0
+    wind_from_deg: float = 0.0
+    gust_mps: float = 0.0
+
+    @property
+    def wind(self) -> Wind:
+        """The forecast wind the plan allows for (issue 17)."""
+        return Wind(self.wind_mps, self.wind_from_deg, self.gust_mps)
 
 
 @dataclass(frozen=True)
@@ -328,10 +337,20 @@ def _flight(r: _Reader) -> FlightSpec:
         raise r.fail("terrain_agl_m", "only used with altitude_frame = \"terrain\"")
     speed = r.number("speed_mps", 25.0, gt=0.0, le=400.0)
     bank = r.number("max_bank_deg", 30.0, gt=0.0, lt=90.0)
+    wind = r.number("wind_mps", 0.0, ge=0.0, le=400.0)
+    wind_from = r.number("wind_from_deg", 0.0, ge=0.0, le=360.0)
+    gust = r.number("gust_mps", 0.0, ge=0.0, le=400.0)
+    if wind >= speed:
+        raise r.fail("wind_mps", f"must be below speed_mps ({speed:g}): a wind as fast as the "
+                     f"aircraft leaves no ground speed into it, got {wind:g}")
+    if wind + gust >= speed:
+        raise r.fail("gust_mps", f"wind_mps + gust_mps must be below speed_mps ({speed:g}), "
+                     f"got {wind + gust:g}")
     r.finish()
     return FlightSpec(threshold_altitude_m=threshold, clearance_m=clearance,
                       altitude_frame=frame, terrain_agl_m=agl,  # type: ignore[arg-type]
-                      speed_mps=speed, max_bank_deg=bank)
+                      speed_mps=speed, max_bank_deg=bank, wind_mps=wind,
+                      wind_from_deg=wind_from, gust_mps=gust)
 
 
 def _radar(r: _Reader, index: int) -> RadarSpec:

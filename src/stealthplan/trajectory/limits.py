@@ -18,6 +18,7 @@ class FlightLimits:
     max_bank_deg: float
     threshold_m: float
     clearance_m: float
+    wind_mps: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.speed_mps > 0 and math.isfinite(self.speed_mps)):
@@ -33,6 +34,13 @@ class FlightLimits:
         return G_MPS2 * math.tan(math.radians(self.max_bank_deg))
 
     @property
+    def ground_speed_mps(self) -> float:
+        """The fastest ground speed the turns must allow for: airspeed plus the worst wind
+        (steady + gust), i.e. a tailwind; the airspeed itself in still air."""
+        return self.speed_mps + self.wind_mps
+
+    @property
     def min_turn_radius_m(self) -> float:
-        """v^2 / U (m): the tightest turn the aircraft can fly (eq. 1)."""
-        return self.speed_mps**2 / self.max_lateral_accel_mps2
+        """v_g^2 / U (m): the tightest ground-track turn the aircraft can fly at every
+        heading (eq. 1 with the worst-case ground speed v_g; v in still air)."""
+        return self.ground_speed_mps**2 / self.max_lateral_accel_mps2
