@@ -4,6 +4,7 @@ flown track: over flyable terrain, out of radar coverage, reaching the goal."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -12,9 +13,12 @@ import pytest
 
 from conftest import free_port
 from stealthplan import link
+from stealthplan.geodesy import LocalFrame
 from stealthplan.pipeline import plan_mission
-from stealthplan.scenario import load_scenario
+from stealthplan.scenario import Scenario, load_scenario
 from stealthplan.vehicle import FakeVehicle, FlightParams
+from stealthplan.vehicle.fdm import FlightModel
+from stealthplan.wind import Wind, ground_turn_radius_m
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 
@@ -30,10 +34,30 @@ def _dist_to_polyline(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     return np.asarray(np.hypot(*(p[:, None, :] - proj).transpose(2, 0, 1)).min(axis=1))
 
 
+def _route_bearing_deg(sc: Scenario) -> float:
+    """Compass bearing from the scenario's start to its goal."""
+    a, b = sc.start, sc.goal
+    if a.lat_deg is not None and b.lat_deg is not None:
+        frame = LocalFrame.centred(a.lat_deg, a.lon_deg)  # type: ignore[arg-type]
+        x, y = frame.from_wgs84(b.lat_deg, b.lon_deg)
+    else:
+        assert a.x_m is not None and b.x_m is not None and a.y_m is not None and b.y_m is not None
+        x, y = b.x_m - a.x_m, b.y_m - a.y_m
+    return float(np.degrees(np.arctan2(x, y))) % 360.0
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["table1", "demo"])
-def test_plan_upload_fly_stays_stealthy(name: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("name", "wind"), [("table1", None), ("demo", None),
+                                            ("table1", "crosswind"), ("table1", "tailwind")])
+def test_plan_upload_fly_stays_stealthy(name: str, wind: str | None, tmp_path: Path) -> None:
     sc = load_scenario(MISSIONS / f"{name}.toml")
+    air = Wind()
+    if wind is not None:
+        # 10 m/s along the route (blowing from start to goal) or across it; planned for it
+        bearing = _route_bearing_deg(sc)
+        air = Wind(10.0, (bearing + (180.0 if wind == "tailwind" else 90.0)) % 360.0)
+        sc = dataclasses.replace(sc, flight=dataclasses.replace(
+            sc.flight, wind_mps=air.speed_mps, wind_from_deg=air.from_deg))
     result = plan_mission(sc)
     w = result.world
     mission = result.mission
@@ -41,7 +65,8 @@ def test_plan_upload_fly_stays_stealthy(name: str, tmp_path: Path) -> None:
     params = FlightParams(speed_mps=sc.flight.speed_mps, max_bank_deg=sc.flight.max_bank_deg,
                           dt_s=0.1)
     with FakeVehicle(f"udpin:127.0.0.1:{port}", fly=True, time_scale=400.0,
-                     flight_params=params, track_out=tmp_path / "track") as vehicle:
+                     flight_params=params, flight_model=FlightModel(wind=air),
+                     track_out=tmp_path / "track") as vehicle:
         report = link.upload_mission(f"udpout:127.0.0.1:{port}", mission, verify=True,
                                      item_timeout_s=0.25, count_timeout_s=1.0)
         assert report.items == len(mission.items)
@@ -75,10 +100,11 @@ def test_plan_upload_fly_stays_stealthy(name: str, tmp_path: Path) -> None:
     assert not w.risk.high_risk[r, c].any(), f"flown into radar coverage at {where[:5]}"
     # reached the goal: the last waypoint is the goal, within the acceptance radius + a step
     goal = np.array(w.goal_xy_m)
-    assert float(np.hypot(*(xy - goal).T).min()) <= 1.5 * params.min_turn_radius_m(
-        sc.flight.speed_mps)
+    r_ground = ground_turn_radius_m(sc.flight.speed_mps, sc.flight.max_bank_deg, air)
+    assert float(np.hypot(*(xy - goal).T).min()) <= 1.5 * r_ground
     assert max(abs(p.bank_deg) for p in track) <= sc.flight.max_bank_deg + 1e-9
     # cross-track error against the uploaded polyline (home + waypoints)
-    print(f"{name}: cross-track error mean {xte.mean():.1f} m, 95% {np.percentile(xte, 95):.1f}"
+    print(f"{name} wind {air.speed_mps:g} m/s from {air.from_deg:.0f}: cross-track error mean "
+          f"{xte.mean():.1f} m, 95% {np.percentile(xte, 95):.1f}"
           f" m, max {xte.max():.1f} m over {len(xy)} track points")
-    assert np.percentile(xte, 95) < params.min_turn_radius_m(sc.flight.speed_mps)
+    assert np.percentile(xte, 95) < r_ground

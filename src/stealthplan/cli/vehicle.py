@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
-from .args import Subcommands, add_command, positive_float
+from .args import Subcommands, add_command, non_negative_float, positive_float
 from .console import Console
 
 
@@ -28,6 +28,15 @@ def register(sub: Subcommands) -> None:
                     help="simulated seconds per real second (default 1)")
     fv.add_argument("--speed", type=positive_float, default=25.0, metavar="MPS")
     fv.add_argument("--max-bank", type=positive_float, default=30.0, metavar="DEG")
+    fv.add_argument("--fdm", choices=("pointmass", "jsbsim"), default="pointmass",
+                    help="flight model: the paper's point mass (eq. 1) or JSBSim's 6-DOF")
+    fv.add_argument("--aircraft", default="J3Cub", metavar="NAME",
+                    help="JSBSim aircraft with --fdm jsbsim (default J3Cub)")
+    fv.add_argument("--wind-mps", type=non_negative_float, default=0.0, metavar="MPS",
+                    help="steady wind the vehicle flies in (default 0)")
+    fv.add_argument("--wind-from-deg", type=float, default=0.0, metavar="DEG",
+                    help="where the wind blows from, compass degrees")
+    fv.add_argument("--gust-mps", type=non_negative_float, default=0.0, metavar="MPS")
     fv.add_argument("--track-out", type=Path, metavar="STEM",
                     help="write the flown track to STEM.geojson and STEM.csv")
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
@@ -37,14 +46,27 @@ def register(sub: Subcommands) -> None:
 
 def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
     from ..vehicle import FlightParams, load_script, run_vehicle
+    from ..vehicle.fdm import FlightModel
+    from ..wind import Wind
 
     script = load_script(args.script) if args.script is not None else None
     if not 0 < args.max_bank < 90:
         raise InputError(f"must be in (0, 90), got {args.max_bank:g}", key="--max-bank")
+    wind = Wind(args.wind_mps, args.wind_from_deg % 360.0, args.gust_mps)
+    if wind.worst_mps >= args.speed:
+        raise InputError(f"wind plus gust must be below the airspeed {args.speed:g} m/s, got "
+                         f"{wind.worst_mps:g}", key="--wind-mps")
+    if args.fdm == "jsbsim":
+        from ..vehicle.jsbsim_flight import available_aircraft
+
+        if args.aircraft not in (names := available_aircraft()):
+            raise InputError(f"no JSBSim aircraft {args.aircraft!r}; available: "
+                             f"{', '.join(names)}", key="--aircraft")
     con.info(f"fake vehicle listening on {args.connect} (Ctrl-C to stop)")
     run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
                 autostart=args.autostart, time_scale=args.time_scale,
                 flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
+                flight_model=FlightModel(fdm=args.fdm, aircraft=args.aircraft, wind=wind),
                 track_out=args.track_out, record=args.record, duration_s=args.duration,
                 exit_after_flight=args.exit_after_flight, on_event=con.debug)
     return 0

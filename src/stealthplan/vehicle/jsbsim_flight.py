@@ -60,6 +60,7 @@ class JSBSimFlight(Flight):
         if aircraft not in names:
             raise ScenarioError(f"no JSBSim aircraft {aircraft!r}; available: "
                                 f"{', '.join(names)}", file=None, key="--aircraft")
+        jsbsim.FGJSBBase().debug_lvl = 0  # no banner on stdout (a class-wide setting)
         fdm = jsbsim.FGFDMExec(jsbsim_root())
         fdm.set_debug_level(0)
         if not fdm.load_model(aircraft):

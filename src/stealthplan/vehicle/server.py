@@ -22,6 +22,7 @@ from typing import Any, BinaryIO
 from ..mavlink import mavlink, mavutil
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
+from .fdm import FlightModel
 from .flight import Flight, FlightParams, write_track_csv, write_track_geojson
 
 
@@ -72,6 +73,7 @@ class FakeVehicle:
         autostart: bool = False,
         time_scale: float = 1.0,
         flight_params: FlightParams | None = None,
+        flight_model: FlightModel | None = None,
         system_id: int = 1,
         component_id: int = 1,
         track_out: str | Path | None = None,
@@ -84,6 +86,7 @@ class FakeVehicle:
         self.autostart = autostart
         self.time_scale = time_scale
         self.flight_params = flight_params or FlightParams()
+        self.flight_model = flight_model or FlightModel()
         self.track_out = Path(track_out) if track_out is not None else None
         self.on_event = on_event
         self.conn = mavutil.mavlink_connection(
@@ -285,7 +288,7 @@ class FakeVehicle:
         items = self.missions[MAV_MISSION_TYPE_MISSION]
         if not self.fly or len(items) < 2:
             return False
-        self.flight = Flight(items, self.flight_params)
+        self.flight = self.flight_model.fly(items, self.flight_params)
         self.current_seq = self.flight.seq
         self._flying = True
         self.flight_done.clear()
@@ -483,6 +486,7 @@ def run_vehicle(
     autostart: bool = False,
     time_scale: float = 1.0,
     flight_params: FlightParams | None = None,
+    flight_model: FlightModel | None = None,
     track_out: str | Path | None = None,
     record: str | Path | None = None,
     duration_s: float | None = None,
@@ -492,7 +496,8 @@ def run_vehicle(
     """Run the fake vehicle in this thread until interrupted (or ``duration_s``, or, with
     ``exit_after_flight``, the end of a flight). Returns the vehicle for inspection."""
     v = FakeVehicle(url, script=script, fly=fly, autostart=autostart, time_scale=time_scale,
-                    flight_params=flight_params, track_out=track_out, record=record,
+                    flight_params=flight_params, flight_model=flight_model,
+                    track_out=track_out, record=record,
                     on_event=on_event)
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
