@@ -4,6 +4,7 @@ at the goal; and a still-air plan flown in wind shows the overshoot the wind cau
 
 from __future__ import annotations
 
+import dataclasses
 from functools import cache
 from pathlib import Path
 
@@ -26,8 +27,9 @@ def planned(name: str) -> PlanResult:
     return plan_mission(load_scenario(MISSIONS / f"{name}.toml"))
 
 
-def fly_and_check(name: str, cls: type[Flight], wind: Wind) -> TrackCheck:
-    res = planned(name)
+def fly_and_check(name: str, cls: type[Flight], wind: Wind, *,
+                  result: PlanResult | None = None) -> TrackCheck:
+    res = result or planned(name)
     f = res.world.scenario.flight
     params = FlightParams(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg, dt_s=0.05)
     flight = cls(list(res.mission.items), params, wind=wind)
@@ -63,14 +65,37 @@ def test_jsbsim_in_a_crosswind_stays_out_of_coverage() -> None:
     assert chk.ok, chk.as_dict()
 
 
+def _tailwind(name: str) -> Wind:
+    """10 m/s blowing from the scenario's start toward its goal."""
+    w = planned(name).world
+    (sx, sy), (gx, gy) = w.start_xy_m, w.goal_xy_m
+    return Wind(10.0, (float(np.degrees(np.arctan2(gx - sx, gy - sy))) + 180.0) % 360.0)
+
+
+@cache
+def planned_for_wind(name: str) -> PlanResult:
+    sc = load_scenario(MISSIONS / f"{name}.toml")
+    w = _tailwind(name)
+    return plan_mission(dataclasses.replace(sc, flight=dataclasses.replace(
+        sc.flight, wind_mps=w.speed_mps, wind_from_deg=w.from_deg)))
+
+
 def test_still_air_plan_in_a_tailwind_overshoots() -> None:
-    # the feature matters: the same still-air plan flown in a 10 m/s wind strays further
+    # the feature matters: flown in a 10 m/s tailwind, the still-air plan strays further from
+    # its route than in still air, and further than the plan made for that wind
+    tail = _tailwind("table1")
     calm = fly_and_check("table1", Flight, Wind())
-    windy = max((fly_and_check("table1", Flight, Wind(10.0, d)) for d in (0.0, 90.0, 180.0,
-                                                                           270.0)),
-                key=lambda c: c.cross_track_max_m)
-    assert windy.cross_track_max_m > 1.3 * calm.cross_track_max_m
-    assert len(windy.corridor_exits) >= 1
+    still_in_tail = fly_and_check("table1", Flight, tail)
+    windy = fly_and_check("table1", Flight, tail, result=planned_for_wind("table1"))
+    assert windy.ok and still_in_tail.ok and calm.ok
+    assert still_in_tail.cross_track_max_m > 1.5 * calm.cross_track_max_m
+    assert still_in_tail.cross_track_max_m > 1.5 * windy.cross_track_max_m
+    # the plan for the wind turns no tighter than the ground radius in that wind
+    r = planned_for_wind("table1").report.as_dict()["trajectory"]
+    assert r["min_turn_radius_m"] == pytest.approx(ground_turn_radius_m(
+        25.0, planned("table1").world.scenario.flight.max_bank_deg, tail), rel=1e-9)
+    assert r["required_turn_radius_m"] >= r["min_turn_radius_m"] * (1 - 1e-6)
+    assert r["wind"]["wind_mps"] == 10.0
 
 
 def test_unknown_aircraft_lists_the_available_ones() -> None:

@@ -363,3 +363,50 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
         tw.set_ylim(bottom=0)
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     plt.close(fig)
+
+
+def plot_flown(path: str | Path, *, world: Any, planned_xy_m: FloatArray,
+               flown: list[tuple[str, FloatArray, FloatArray]], title: str = "") -> None:
+    """Planned polyline against flown tracks on the risk map, and each track's cross-track
+    error over time. ``flown`` holds (label, track x/y in m (n x 2), cross-track error (m))."""
+    terrain = world.terrain
+    km = 1e-3
+    extent = (0.0, terrain.width_m * km, 0.0, terrain.height_m * km)
+    lay = layout(terrain.width_m, terrain.height_m, title=title or
+                 f"{world.scenario.name}: planned route and flown tracks")
+    fig_in = (lay.width_in, lay.height_in)
+    fig = plt.figure(figsize=fig_in, dpi=DPI)
+    ax = fig.add_axes(_rect(fig_in, lay.map_in))
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    rows, cols = terrain.shape
+    shape_px = (min(rows, int(np.ceil(lay.map_in[3] * DPI))),
+                min(cols, int(np.ceil(lay.map_in[2] * DPI))))
+    rgb, _ = _map_image(world, shape_px)
+    ax.imshow(rgb, extent=extent, origin="upper", interpolation="nearest")
+    if world.risk.high_risk.any():
+        k = max(1, int(np.ceil(max(rows, cols) / 1200)))
+        hr = world.risk.high_risk[::k, ::k]
+        x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
+        y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
+        ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
+    p = np.asarray(planned_xy_m, dtype=float)
+    ax.plot(p[:, 0] * km, p[:, 1] * km, "-o", color="k", lw=1.4, ms=2.5, label="planned")
+    colours = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:cyan"]
+    prof = fig.add_axes(_rect(fig_in, lay.profile_in))
+    for i, (label, xy, xte) in enumerate(flown):
+        c = colours[i % len(colours)]
+        ax.plot(xy[:, 0] * km, xy[:, 1] * km, "-", color=c, lw=1.0, label=label)
+        prof.plot(np.arange(len(xte)), xte, color=c, lw=0.9,
+                  label=f"{label}: mean {np.mean(xte):.0f} m, max {np.max(xte):.0f} m")
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.set_title(lay.title, fontsize=10, y=1.0)
+    ax.legend(loc="best", fontsize=8, framealpha=0.85)
+    prof.set_xlabel("track sample (1 s each)")
+    prof.set_ylabel("cross-track error (m)")
+    prof.set_ylim(bottom=0)
+    prof.legend(loc="upper right", fontsize=7)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    plt.close(fig)

@@ -72,7 +72,7 @@ class TrajectorySection:
         if self.method is not None:
             out["method"] = self.method
         if self.wind is not None and not self.wind.calm:
-            # the turn limit above (required_turn_radius_m) is the ground radius at the
+            # the turn limit above (min_turn_radius_m) is the ground radius at the
             # worst-case ground speed: airspeed + wind + gust (a tailwind at any heading)
             out["wind"] = {"wind_mps": self.wind.speed_mps,
                            "wind_from_deg": self.wind.from_deg,

@@ -37,14 +37,18 @@ _ENDS_MISSION = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_
 
 @dataclass(frozen=True)
 class FlightParams:
-    """Airframe and guidance settings: speed (m/s), bank limit (deg), L1 distance (m,
-    default twice the minimum turn radius), acceptance radius (m, default the minimum turn
-    radius), climb rate (m/s), integration step (s)."""
+    """Airframe and guidance settings: speed (m/s), bank limit (deg); the L1 distance (m):
+    fixed by ``l1_m``, else ArduPlane's ``NAVL1_PERIOD``/``NAVL1_DAMPING`` rule
+    ``L1 = damping * period * v_g / pi`` (defaults 17 s, 0.75, with its gain 4 damping^2),
+    else (``l1_period_s=None``) twice the minimum turn radius with Park's gain 2; WP_RADIUS
+    (m, default the minimum turn radius over the ground); climb rate (m/s), step (s)."""
 
     speed_mps: float = 25.0
     max_bank_deg: float = 30.0
     l1_m: float | None = None
     acceptance_m: float | None = None
+    l1_period_s: float | None = 17.0  # ArduPlane NAVL1_PERIOD default; None: 2 R_min
+    l1_damping: float = 0.75
     climb_mps: float = 5.0
     dt_s: float = 0.05
 
@@ -211,7 +215,12 @@ class Flight:
             gx, gy = self.ground_velocity()
             vg, course = math.hypot(gx, gy), math.atan2(gy, gx)
         r_min = p.min_turn_radius_m(vg)
-        l1 = p.l1_m if p.l1_m is not None else 2.0 * r_min
+        if p.l1_m is not None:
+            l1 = p.l1_m
+        elif p.l1_period_s is not None:  # AP_L1_Control: 0.3183099 * damping * period * v_g
+            l1 = max(p.l1_damping * p.l1_period_s * vg / math.pi, 1.0)
+        else:
+            l1 = 2.0 * r_min
         wp_radius = p.acceptance_m if p.acceptance_m is not None else r_min
         if target is None:  # takeoff without a position: climb on the current heading
             if abs(want_alt - self.alt_m) < 0.5:
@@ -247,7 +256,9 @@ class Flight:
         los = math.atan2(sy - py, sx - px)
         eta = (los - course + math.pi) % (2 * math.pi) - math.pi
         s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
-        return 2.0 * vg * vg * s / l1, want_alt
+        # Park's law (K = 2) by default; ArduPlane's K_L1 = 4 damping^2 with its L1 rule
+        k = 4.0 * p.l1_damping**2 if p.l1_m is None and p.l1_period_s is not None else 2.0
+        return k * vg * vg * s / l1, want_alt
 
     def _step_once(self, dt: float) -> None:
         cmd = self._guidance()

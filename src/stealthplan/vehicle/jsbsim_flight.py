@@ -130,9 +130,9 @@ class JSBSimFlight(Flight):
         """Fly ``dt`` seconds of JSBSim under the bank and energy loops (module docstring)."""
         f = self.fdm
         lim = math.radians(self.params.max_bank_deg)
-        # the loops' small overshoot must stay inside the bank limit: aim 1.5 deg short of it
+        # the loops' small overshoot must stay inside the bank limit: aim 2.5 deg short of it
         bank_cmd = -max(-lim, min(lim, math.atan(u / G_MPS2)))  # in JSBSim's roll sense
-        bank_cmd = max(-(lim - math.radians(1.5)), min(lim - math.radians(1.5), bank_cmd))
+        bank_cmd = max(-(lim - math.radians(2.5)), min(lim - math.radians(2.5), bank_cmd))
         climb_limit = self.params.climb_mps
         h_dt = self.fdm_dt_s
         for _ in range(max(1, round(dt / h_dt))):
