@@ -365,10 +365,11 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
     plt.close(fig)
 
 
-def plot_flown(path: str | Path, *, world: Any, planned_xy_m: FloatArray,
+def plot_flown(path: str | Path, *, world: Any, planned: list[tuple[str, FloatArray]],
                flown: list[tuple[str, FloatArray, FloatArray]], title: str = "") -> None:
-    """Planned polyline against flown tracks on the risk map, and each track's cross-track
-    error over time. ``flown`` holds (label, track x/y in m (n x 2), cross-track error (m))."""
+    """Planned polylines against flown tracks on the risk map, and each track's cross-track
+    error over time. ``planned`` holds (label, waypoint polyline x/y in m); ``flown`` holds
+    (label, track x/y in m (n x 2), cross-track error (m)), in the same order."""
     terrain = world.terrain
     km = 1e-3
     extent = (0.0, terrain.width_m * km, 0.0, terrain.height_m * km)
@@ -391,9 +392,11 @@ def plot_flown(path: str | Path, *, world: Any, planned_xy_m: FloatArray,
         x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
         y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
         ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
-    p = np.asarray(planned_xy_m, dtype=float)
-    ax.plot(p[:, 0] * km, p[:, 1] * km, "-o", color="k", lw=1.4, ms=2.5, label="planned")
     colours = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:cyan"]
+    for i, (label, xy) in enumerate(planned):
+        p = np.asarray(xy, dtype=float)
+        ax.plot(p[:, 0] * km, p[:, 1] * km, "--o", color=colours[i % len(colours)], lw=0.9,
+                ms=2.5, alpha=0.8, label=label)
     prof = fig.add_axes(_rect(fig_in, lay.profile_in))
     for i, (label, xy, xte) in enumerate(flown):
         c = colours[i % len(colours)]

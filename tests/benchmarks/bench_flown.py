@@ -82,9 +82,12 @@ def main() -> None:
                                            xy, distance_to_polyline(xy, poly), poly))
     if a.png is not None and picture is not None:
         world, runs = picture
-        plot_flown(a.png, world=world, planned_xy_m=runs[-1][3],
+        plot_flown(a.png, world=world,
+                   planned=[(lab.replace("JSBSim J3Cub in a tailwind, planned", "route planned"),
+                             poly) for lab, _, _, poly in runs],
                    flown=[(lab, xy, xte) for lab, xy, xte, _ in runs],
-                   title=f"{world.scenario.name}: planned (for the wind) and flown by JSBSim")
+                   title=f"{world.scenario.name}: routes planned for still air and for a "
+                   "10 m/s tailwind, each flown by JSBSim's J3Cub in that tailwind")
         print(f"wrote {a.png}")
 
 
