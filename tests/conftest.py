@@ -50,6 +50,17 @@ detection_range_m = 450.0
 """
 
 
+@pytest.fixture(autouse=True)
+def _signing_state(tmp_path_factory: pytest.TempPathFactory,
+                   monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Signing timestamps go to a fresh directory, never ~/.local/state; a developer's
+    $STEALTHPLAN_SIGNING_KEY_FILE does not sign the tests' links."""
+    d = tmp_path_factory.mktemp("signing-state")
+    monkeypatch.setenv("STEALTHPLAN_SIGNING_STATE_DIR", str(d))
+    monkeypatch.delenv("STEALTHPLAN_SIGNING_KEY_FILE", raising=False)
+    return d
+
+
 @pytest.fixture
 def base_scenario() -> str:
     """A small valid synthetic scenario (TOML text) to derive cases from."""

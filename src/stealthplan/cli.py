@@ -243,6 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="then upload the mission to this vehicle and verify it (exit 4 if not)")
     pl.add_argument("--timeout", type=positive_float, metavar="S",
                     help="with --upload: overall timeout")
+    pl.add_argument("--signing-key", type=Path, metavar="FILE",
+                    help="with --upload: MAVLink 2 signing key file (see upload --help)")
     pl.add_argument("--max-memory", type=_parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
     _common(pl)
@@ -274,6 +276,11 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     from .pipeline import plan_mission
     from .scenario import load_scenario
 
+    key = None
+    if args.upload:  # a bad key file fails before any planning or writing
+        from .cli_link import signing_key
+
+        key = signing_key(args)
     scenario = load_scenario(args.scenario)
     result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
     con.stage("writing files")
@@ -301,7 +308,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     if args.upload:
         from .cli_link import upload_result
 
-        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout)
+        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key)
     return 0
 
 

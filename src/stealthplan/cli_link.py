@@ -1,4 +1,5 @@
-"""The link commands of the CLI: ``upload``, ``download``, ``fake-vehicle`` and ``plan --upload``.
+"""The link commands of the CLI: ``upload``, ``download``, ``fake-vehicle``, ``setup-signing``
+and ``plan --upload``.
 
 A thin layer over :mod:`stealthplan.link` and :mod:`stealthplan.vehicle`; exit 4 on any link
 or vehicle failure (SPEC section 4).
@@ -18,6 +19,24 @@ from .errors import InputError
 if TYPE_CHECKING:
     from .cli import Console
     from .mission import Mission
+    from .signing import SigningKey
+
+SIGNING_KEY_HELP = ("MAVLink 2 signing key file (32 raw bytes or 64 hex digits, mode 600): "
+                    "sign everything sent and accept only correctly signed, fresh messages "
+                    "(default: $STEALTHPLAN_SIGNING_KEY_FILE if set)")
+
+
+def add_signing_key(p: argparse.ArgumentParser, help_text: str = SIGNING_KEY_HELP) -> None:
+    """The ``--signing-key FILE`` option (the key itself is never taken on the command line)."""
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help=help_text)
+
+
+def signing_key(args: argparse.Namespace) -> SigningKey | None:
+    """The key of ``--signing-key`` or $STEALTHPLAN_SIGNING_KEY_FILE, loaded (exit 2 on a bad
+    file), or None."""
+    from .signing import resolve_key
+
+    return resolve_key(getattr(args, "signing_key", None))
 
 
 def _target_ids(p: argparse.ArgumentParser) -> None:
@@ -48,6 +67,7 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     up.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
                     help="convention of a .waypoints file (a .plan records its own)")
     _target_ids(up)
+    add_signing_key(up)
     common(up)
     up.set_defaults(handler=cmd_upload)
 
@@ -56,6 +76,7 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     down.add_argument("--out", type=Path, required=True, metavar="FILE",
                       help=".waypoints or .plan (a fence goes beside a .waypoints file)")
     _target_ids(down)
+    add_signing_key(down)
     common(down)
     down.set_defaults(handler=cmd_download)
 
@@ -79,8 +100,26 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
     fv.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
     fv.add_argument("--exit-after-flight", action="store_true")
+    add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
+                    "it has a key: unsigned or wrongly signed mission messages and commands, "
+                    "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
     common(fv)
     fv.set_defaults(handler=cmd_fake_vehicle)
+
+    ss = sub.add_parser("setup-signing", help="put a MAVLink 2 signing key on a vehicle",
+                        description="Send SETUP_SIGNING (the key and a first timestamp) to the "
+                        "vehicle, as MAVProxy's 'signing setup' does, and check that it then "
+                        "signs with the key. The key crosses the link in clear: use a trusted, "
+                        "wired link (USB), never the radio.")
+    ss.add_argument("--connect", required=True, metavar="URL")
+    add_signing_key(ss, "the key file to put on the vehicle (32 raw bytes or 64 hex digits, "
+                    "mode 600; default: $STEALTHPLAN_SIGNING_KEY_FILE)")
+    ss.add_argument("--current-key", type=Path, metavar="FILE",
+                    help="the key the vehicle has now, to sign the SETUP_SIGNING with (a "
+                    "vehicle with a key ignores an unsigned one, except over ArduPilot's USB)")
+    _target_ids(ss)
+    common(ss)
+    ss.set_defaults(handler=cmd_setup_signing)
 
 
 def _bar(con: Console, label: str) -> Callable[[int, int], None]:
@@ -102,19 +141,30 @@ def _summary(report: Any, verified: bool) -> str:
 def upload_result(mission: Mission, url: str, con: Console, *, timeout_s: float | None = None,
                   verify: bool = True, clear_on_failure: bool = False, check_home: bool = True,
                   target_system: int | None = None,
-                  target_component: int | None = None) -> int:
+                  target_component: int | None = None,
+                  key: SigningKey | None = None) -> int:
     """Upload ``mission`` and report; LinkError propagates (exit 4)."""
-    from .link import upload_mission
+    from .link import connect, upload_mission
 
-    con.info(f"connecting to {url} ...")
-    report = upload_mission(url, mission, timeout_s=timeout_s, verify=verify,
-                            clear_on_failure=clear_on_failure, check_home=check_home,
-                            progress=_bar(con, "upload"), target_system=target_system,
-                            target_component=target_component)
+    con.info(f"connecting to {url} ..." + (f" (signed, key {key.fingerprint})" if key else ""))
+    link = connect(url, target_system=target_system, target_component=target_component,
+                   signing_key=key)
+    try:
+        report = upload_mission(link, mission, timeout_s=timeout_s, verify=verify,
+                                clear_on_failure=clear_on_failure, check_home=check_home,
+                                progress=_bar(con, "upload"))
+    finally:
+        _signing_summary(link, con)
+        link.close()
     for note in report.notes:
         con.info(note)
     con.info(_summary(report, verify))
     return 0
+
+
+def _signing_summary(link: Any, con: Console) -> None:
+    if link.signing is not None:
+        con.debug(link.signing.stats.summary())
 
 
 def cmd_upload(args: argparse.Namespace, con: Console) -> int:
@@ -126,25 +176,32 @@ def cmd_upload(args: argparse.Namespace, con: Console) -> int:
         mission = dataclasses.replace(mission, fence=tuple(read_fence(args.fence)))
     if not mission.items:
         raise InputError("no mission items to upload", file=str(args.file))
+    key = signing_key(args)
     return upload_result(mission, args.connect, con, timeout_s=args.timeout,
                          verify=not args.no_verify, clear_on_failure=args.clear_on_failure,
                          check_home=not args.ignore_home, target_system=args.system,
-                         target_component=args.component)
+                         target_component=args.component, key=key)
 
 
 def cmd_download(args: argparse.Namespace, con: Console) -> int:
     from .formats import plan, waypoints
-    from .link import download_mission
+    from .link import connect, download_mission
 
     out: Path = args.out
     suffix = out.suffix.lower()
     if suffix not in (".plan", ".waypoints"):
         raise InputError(f"unknown mission file type {suffix!r} (expected .waypoints or .plan)",
                          file=str(out))
-    con.info(f"connecting to {args.connect} ...")
-    mission = download_mission(args.connect, timeout_s=args.timeout,
-                               target_system=args.system, target_component=args.component,
-                               progress=_bar(con, "download"))
+    key = signing_key(args)
+    con.info(f"connecting to {args.connect} ..."
+             + (f" (signed, key {key.fingerprint})" if key else ""))
+    link = connect(args.connect, target_system=args.system, target_component=args.component,
+                   signing_key=key)
+    try:
+        mission = download_mission(link, timeout_s=args.timeout, progress=_bar(con, "download"))
+    finally:
+        _signing_summary(link, con)
+        link.close()
     if suffix == ".plan":
         plan.write(out, mission)
     else:
@@ -157,15 +214,40 @@ def cmd_download(args: argparse.Namespace, con: Console) -> int:
 
 
 def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
+    from .signing import TimestampStore
     from .vehicle import FlightParams, load_script, run_vehicle
 
     script = load_script(args.script) if args.script is not None else None
     if not 0 < args.max_bank < 90:
         raise InputError(f"must be in (0, 90), got {args.max_bank:g}", key="--max-bank")
-    con.info(f"fake vehicle listening on {args.connect} (Ctrl-C to stop)")
-    run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
-                autostart=args.autostart, time_scale=args.time_scale,
-                flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
-                track_out=args.track_out, record=args.record, duration_s=args.duration,
-                exit_after_flight=args.exit_after_flight, on_event=con.debug)
+    key = signing_key(args)
+    store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
+    con.info(f"fake vehicle listening on {args.connect}"
+             + (f", enforcing signing with key {key.fingerprint}" if key else "")
+             + " (Ctrl-C to stop)")
+    v = run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
+                    autostart=args.autostart, time_scale=args.time_scale,
+                    flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
+                    track_out=args.track_out, record=args.record, duration_s=args.duration,
+                    exit_after_flight=args.exit_after_flight, on_event=con.debug,
+                    signing_key=key, signing_store=store)
+    if v.signing is not None:
+        con.debug(v.signing.stats.summary())
+    return 0
+
+
+def cmd_setup_signing(args: argparse.Namespace, con: Console) -> int:
+    from .signing import load_key, put_key_on_vehicle
+
+    key = signing_key(args)
+    if key is None:
+        raise InputError("give the key file to put on the vehicle", key="--signing-key")
+    current = load_key(args.current_key) if args.current_key is not None else None
+    con.info(f"connecting to {args.connect} ... (SETUP_SIGNING carries the key in clear: "
+             "wired links only)")
+    r = put_key_on_vehicle(args.connect, key, current_key=current,
+                           timeout_s=args.timeout or 10.0, target_system=args.system,
+                           target_component=args.component)
+    con.info(f"system {r.target_system} component {r.target_component} now signs with key "
+             f"{r.fingerprint} (after {r.attempts} SETUP_SIGNING)")
     return 0

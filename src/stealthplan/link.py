@@ -139,6 +139,8 @@ class Link:
         self.target_component = target_component
         self.stats = LinkStats()
         self.vehicle_heartbeat: Any = None
+        self.signing: Any = None  # a stealthplan.signing.Signing when the link is signed
+        self.vehicle_signs = False  # its heartbeat came signed
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._boot_ms: int | None = None
@@ -218,6 +220,8 @@ class Link:
         self._stop.set()
         if self._hb_thread is not None:
             self._hb_thread.join(timeout=2.0)
+        if self.signing is not None:
+            self.signing.close()
         try:
             self.conn.close()
         except OSError:
@@ -240,11 +244,13 @@ def connect(
     timeout_s: float = 10.0,
     baud: int = 57600,
     heartbeat_interval_s: float = 1.0,
+    signing_key: Any = None,
 ) -> Link:
     """Open ``url`` (any pymavlink connection string) and wait for an autopilot heartbeat.
 
     GCS heartbeats start at once (so a udpin vehicle learns our address); the target ids
-    come from the first non-GCS heartbeat unless given.
+    come from the first non-GCS heartbeat unless given. With ``signing_key`` (a
+    :class:`stealthplan.signing.SigningKey`) the link is signed before anything is sent.
     """
     try:
         conn = mavutil.mavlink_connection(
@@ -256,17 +262,26 @@ def connect(
         )
     except (OSError, ValueError) as exc:
         raise LinkError(f"cannot open {url}: {exc}", result="connect", stage="connect") from exc
+    signing = None
+    if signing_key is not None:
+        from .signing import apply_to
+
+        try:
+            signing = apply_to(conn, signing_key)
+        except BaseException:
+            conn.close()
+            raise
     link = Link(conn, target_system=target_system or 0, target_component=target_component or 0,
                 heartbeat_interval_s=heartbeat_interval_s)
+    link.signing = signing
     deadline = time.monotonic() + timeout_s
     while True:
         left = deadline - time.monotonic()
         if left <= 0:
             link.close()
-            raise LinkError(
-                f"no autopilot heartbeat on {url} within {timeout_s:g} s",
-                result="timeout", stage="connect",
-            )
+            err = LinkError(f"no autopilot heartbeat on {url} within {timeout_s:g} s",
+                            result="timeout", stage="connect")
+            raise err if signing is None else signing.explain(err, target_system)
         msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=left)
         if msg is None:
             continue
@@ -279,6 +294,7 @@ def connect(
         link.target_system = msg.get_srcSystem()
         link.target_component = msg.get_srcComponent()
         link.vehicle_heartbeat = msg
+        link.vehicle_signs = bool(msg._header.incompat_flags & 0x01)  # MAVLINK_IFLAG_SIGNED
         return link
 
 
@@ -790,6 +806,7 @@ def upload_mission(
     retries: int = DEFAULT_RETRIES,
     target_system: int | None = None,
     target_component: int | None = None,
+    signing_key: Any = None,
 ) -> UploadReport:
     """Upload a Mission's items, then its fence and rally lists (when present), each verified.
 
@@ -798,7 +815,7 @@ def upload_mission(
     ``clear_on_failure`` the failed list is cleared (and that is read back too).
     """
     link = (connect(target, timeout_s=connect_timeout_s, target_system=target_system,
-                    target_component=target_component)
+                    target_component=target_component, signing_key=signing_key)
             if isinstance(target, str) else target)
     t0 = time.monotonic()
     lists = _lists(mission)
@@ -828,6 +845,13 @@ def upload_mission(
             results=tuple(results), duration_s=time.monotonic() - t0,
             target_system=link.target_system, target_component=link.target_component,
         )
+    except LinkError as exc:
+        from .signing import explain
+
+        err = explain(link, exc)
+        if err is exc:
+            raise
+        raise err from exc
     finally:
         if isinstance(target, str):
             link.close()
@@ -902,6 +926,7 @@ def download_mission(
     target_system: int | None = None,
     target_component: int | None = None,
     progress: Progress | None = None,
+    signing_key: Any = None,
 ) -> Mission:
     """Read mission, fence and rally lists into a Mission (home from mission item 0).
 
@@ -909,7 +934,7 @@ def download_mission(
     gives empty lists for them; the mission list itself must download.
     """
     link = (connect(target, timeout_s=connect_timeout_s, target_system=target_system,
-                    target_component=target_component)
+                    target_component=target_component, signing_key=signing_key)
             if isinstance(target, str) else target)
     kw: dict[str, Any] = dict(timeout_s=timeout_s, item_timeout_s=item_timeout_s,
                               count_timeout_s=count_timeout_s, retries=retries)
@@ -921,6 +946,13 @@ def download_mission(
                 extra[mtype] = download(link, mission_type=mtype, **kw)
             except LinkError:
                 extra[mtype] = []
+    except LinkError as exc:
+        from .signing import explain
+
+        err = explain(link, exc)
+        if err is exc:
+            raise
+        raise err from exc
     finally:
         if isinstance(target, str):
             link.close()

@@ -5,11 +5,16 @@ A recording is a pymavlink tlog (8-byte big-endian usec timestamp + raw MAVLink 
 message) holding both directions, as the fake vehicle's ``record=`` option writes it.
 HEARTBEAT and SYSTEM_TIME are left out of the comparison (they follow the clock, not the
 protocol); the replay vehicle sends its own 1 Hz heartbeats.
+
+A signed recording (``SIGNED_SESSIONS``, key ``FIXTURE_SIGNING_KEY``) is played with that
+key: the stub signs what it sends and takes only correctly signed, fresh messages from the
+ground station, as the fake vehicle does with a key.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import os
 import threading
@@ -24,6 +29,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from ..mission import Mission, MissionItem
+from ..signing import ARDUPILOT_UNSIGNED_OK, SigningKey, apply_to
 from .faults import FaultScript, parse_script
 from .server import FakeVehicle
 
@@ -107,11 +113,13 @@ class ReplayVehicle:
 
     def __init__(self, url: str, recording: Sequence[Recorded] | str | Path, *,
                  step_timeout_s: float = 3.0, vehicle_system: int = 1,
-                 vehicle_component: int = 1) -> None:
+                 vehicle_component: int = 1, signing_key: SigningKey | None = None) -> None:
         self.events = (read_tlog(recording, vehicle_system=vehicle_system)
                        if isinstance(recording, str | Path) else list(recording))
         self.conn = mavutil.mavlink_connection(url, source_system=vehicle_system,
                                                source_component=vehicle_component)
+        self.signing = (apply_to(self.conn, signing_key, allow_unsigned=ARDUPILOT_UNSIGNED_OK,
+                                 store=None) if signing_key is not None else None)
         self.step_timeout_s = step_timeout_s
         self.result = ReplayResult(expected=sum(not e.from_vehicle for e in self.events))
         self._stop = threading.Event()
@@ -181,6 +189,8 @@ class ReplayVehicle:
             res.compared += 1
             want = _fields(ev.msg)
             have = _fields(got)
+            if _signed(ev.msg) and not getattr(got, "_signed", False):
+                res.mismatches.append((i, ev.msg.get_type(), "signed", True, False))
             if got.get_type() != ev.msg.get_type():
                 res.mismatches.append((i, ev.msg.get_type(), "type", ev.msg.get_type(),
                                        got.get_type()))
@@ -189,6 +199,11 @@ class ReplayVehicle:
                 if not _same(value, have.get(key)):
                     res.mismatches.append((i, ev.msg.get_type(), key, value, have.get(key)))
         res.done = True
+
+
+def _signed(msg: Any) -> bool:
+    """Whether a packet carries a signature (MAVLINK_IFLAG_SIGNED), checked or not."""
+    return bool(msg.get_header().incompat_flags & 0x01)
 
 
 def mav_custom_mode_flag() -> int:
@@ -236,15 +251,29 @@ SESSIONS: dict[str, tuple[dict[str, Any], Callable[[], Mission], bool]] = {
 }
 
 
+#: The key of the signed recordings: public (it is in this file), for tests only; never fly
+#: with it.
+FIXTURE_SIGNING_KEY = SigningKey(hashlib.sha256(
+    b"stealthplan sitl_fixtures signing key: public, for tests only").digest())
+
+#: Sessions recorded on a signed link (FIXTURE_SIGNING_KEY both ends): the same upload as
+#: ``upload_verify``, every message signed.
+SIGNED_SESSIONS: dict[str, tuple[dict[str, Any], Callable[[], Mission], bool]] = {
+    "signed_upload": ({}, lambda: Mission(items=tuple(fixture_mission(20))), False),
+}
+
+
 def record_session(name: str, out: str | Path, *, port: int) -> None:
     """Record session ``name`` between our uploader and the fake vehicle into ``out``."""
     from ..errors import LinkError
     from ..link import connect, upload_mission
 
-    script_table, make, fails = SESSIONS[name]
+    key = FIXTURE_SIGNING_KEY if name in SIGNED_SESSIONS else None
+    script_table, make, fails = {**SESSIONS, **SIGNED_SESSIONS}[name]
     script: FaultScript = parse_script(script_table, path=f"<session {name}>")
-    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=script, record=out), \
-            connect(f"udpout:127.0.0.1:{port}", timeout_s=5.0) as conn:
+    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=script, record=out,
+                     signing_key=key), \
+            connect(f"udpout:127.0.0.1:{port}", timeout_s=5.0, signing_key=key) as conn:
         try:
             upload_mission(conn, make())
         except LinkError:
@@ -261,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("outdir", type=Path)
     ap.add_argument("--port", type=int, default=14600)
     args = ap.parse_args(argv)
-    for i, name in enumerate(SESSIONS):
+    for i, name in enumerate({**SESSIONS, **SIGNED_SESSIONS}):
         record_session(name, args.outdir / f"{name}.tlog", port=args.port + i)
 
 

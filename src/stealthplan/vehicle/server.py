@@ -5,6 +5,15 @@ Mission server behaviour follows ArduPilot's MissionItemProtocol: items are pull
 one, the awaited item is re-requested every ``rerequest_s`` and the upload cancelled
 (MAV_MISSION_OPERATION_CANCELLED) after ``give_up_s`` without one; an out-of-order item gets
 MAV_MISSION_INVALID_SEQUENCE; an item while no upload runs gets MAV_MISSION_ERROR.
+
+With a signing key (``signing_key``, or one set by SETUP_SIGNING) it enforces MAVLink 2
+signing as ArduPilot's GCS_Signing.cpp does once a key is stored: everything it sends is
+signed; of what arrives, only correctly signed, fresh packets are handled, plus unsigned
+RADIO_STATUS and RADIO (ArduPilot's ``accept_list``); anything else (unsigned heartbeats,
+mission messages and commands, a wrong signature, a replayed or stale timestamp) is dropped
+before it is handled and counted in ``signing.stats``. SETUP_SIGNING is taken, as ArduPilot
+takes it, from any link that passes that check (any at all while it has no key), never while
+armed (flying); an all-zero key with timestamp 0 turns signing off.
 """
 
 from __future__ import annotations
@@ -25,6 +34,15 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from ..signing import (
+    ARDUPILOT_UNSIGNED_OK,
+    NEW_STREAM_WINDOW,
+    Signing,
+    SigningKey,
+    TimestampStore,
+    apply_to,
+    vehicle_timestamp,
+)
 from .faults import FaultScript, FaultyPipe
 from .flight import Flight, FlightParams, write_track_csv, write_track_geojson
 
@@ -75,6 +93,7 @@ class TlogWriter:
         buf = msg.get_msgbuf()
         with self._lock:
             self._fh.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+            self._fh.flush()  # readable while recording (a replay attack test reads it live)
 
     def close(self) -> None:
         with self._lock:
@@ -101,6 +120,8 @@ class FakeVehicle:
         track_out: str | Path | None = None,
         record: str | Path | None = None,
         on_event: Callable[[str], None] | None = None,
+        signing_key: SigningKey | None = None,
+        signing_store: TimestampStore | None = None,
     ) -> None:
         self.url = url
         self.script = script or FaultScript()
@@ -136,6 +157,22 @@ class FakeVehicle:
         self._last_pos = -1e9
         self._last_real = time.monotonic()
         self._flying = False
+        self.signing: Signing | None = None
+        self._signing_store = signing_store
+        self._last_signing_save = time.monotonic()
+        if signing_key is not None:
+            self._enable_signing(signing_key, vehicle_timestamp(signing_store))
+
+    def _enable_signing(self, key: SigningKey, timestamp: int) -> None:
+        store = self._signing_store
+        if store is not None and self.signing is not None and self.signing.key != key:
+            store = None  # the store given belongs to the key we were started with
+        if self.signing is None:
+            self.signing = apply_to(self.conn, key, allow_unsigned=ARDUPILOT_UNSIGNED_OK,
+                                    store=store, initial_timestamp=timestamp)
+        else:
+            self.signing.rekey(key, timestamp=timestamp)
+            self.signing.store = store
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -148,6 +185,8 @@ class FakeVehicle:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        if self.signing is not None:
+            self.signing.close()
         try:
             self.conn.close()
         except OSError:
@@ -227,6 +266,11 @@ class FakeVehicle:
             return
         if now - self._last_hb >= 1.0:
             self._last_hb = now
+            if self.signing is not None:
+                self.signing.advance_to_clock()  # as ArduPilot does on GPS time
+                if now - self._last_signing_save >= 30.0:  # ArduPilot saves every 30 s
+                    self._last_signing_save = now
+                    self.signing.save()
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if self._flying:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -314,6 +358,8 @@ class FakeVehicle:
         self._in.clear()
         self._out.clear()
         self._booting_until = now + v.reboot_s
+        if self.signing is not None:  # stream timestamps live in RAM
+            self.signing.forget_streams()
         self._boot_t0 = now + v.reboot_s
         self._last_hb = -1e9
         self._event("rebooting")
@@ -333,6 +379,9 @@ class FakeVehicle:
             return
         if t == "MISSION_SET_CURRENT":
             self._set_current(int(m.seq))
+            return
+        if t == "SETUP_SIGNING":
+            self._setup_signing(m)
             return
         if v.silent or not t.startswith("MISSION_") or mt not in self.missions:
             return
@@ -454,6 +503,27 @@ class FakeVehicle:
         else:
             self._request(rx, now)
 
+    def _setup_signing(self, m: Any) -> None:
+        """GCS_MAVLINK::handle_setup_signing: refused while armed; the key is used at once
+        with its timestamp plus a minute; all-zero key and timestamp 0 turn signing off."""
+        if self._flying:
+            self._send("statustext", mavlink.MAV_SEVERITY_WARNING,
+                       b"ERROR: Won't setup signing when armed")
+            return
+        secret = bytes(int(b) & 0xFF for b in m.secret_key)
+        timestamp = int(m.initial_timestamp)
+        if not any(secret) and timestamp == 0:
+            if self.signing is not None:
+                self.signing.detach()
+                self.signing = None
+            self._event("signing disabled by SETUP_SIGNING")
+            return
+        if len(secret) != 32:
+            return
+        key = SigningKey(secret)
+        self._enable_signing(key, timestamp + NEW_STREAM_WINDOW)
+        self._event(f"signing key {key.fingerprint} set by SETUP_SIGNING")
+
     def _set_current(self, seq: int) -> None:
         items = self.missions[MAV_MISSION_TYPE_MISSION]
         if not 0 <= seq < max(len(items), 1):
@@ -492,12 +562,15 @@ def run_vehicle(
     duration_s: float | None = None,
     exit_after_flight: bool = False,
     on_event: Callable[[str], None] | None = None,
+    signing_key: SigningKey | None = None,
+    signing_store: TimestampStore | None = None,
 ) -> FakeVehicle:
     """Run the fake vehicle in this thread until interrupted (or ``duration_s``, or, with
     ``exit_after_flight``, the end of a flight). Returns the vehicle for inspection."""
     v = FakeVehicle(url, script=script, fly=fly, autostart=autostart, time_scale=time_scale,
                     flight_params=flight_params, track_out=track_out, record=record,
-                    on_event=on_event)
+                    on_event=on_event, signing_key=signing_key,
+                    signing_store=signing_store)
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while end is None or time.monotonic() < end:
