@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 
 from conftest import free_port
+from harness.record_fixtures import FIXTURE_SIGNING_KEY, fixture_fence, fixture_mission
 from stealthplan import link, signing
 from stealthplan.errors import InputError, LinkError
 from stealthplan.mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, Mission
@@ -36,13 +37,7 @@ from stealthplan.signing import (
     TimestampStore,
 )
 from stealthplan.vehicle import FakeVehicle, FaultScript, LossyRelay, load_script
-from stealthplan.vehicle.replay import (
-    FIXTURE_SIGNING_KEY,
-    ReplayVehicle,
-    fixture_fence,
-    fixture_mission,
-    recorded_uploads,
-)
+from stealthplan.vehicle.replay import ReplayVehicle, recorded_uploads
 
 FIXTURES = Path(__file__).resolve().parent.parent / "sitl_fixtures"
 FAST: dict[str, Any] = {"item_timeout_s": 0.08, "count_timeout_s": 0.3, "retries": 10}

@@ -36,17 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil
-
 from .errors import InputError, LinkError
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # pymavlink was imported before us
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
-
-mavlink: Any = mavutil.mavlink
 
 #: Environment variable naming the key file when ``--signing-key`` is not given (for CI).
 KEY_FILE_ENV = "STEALTHPLAN_SIGNING_KEY_FILE"
@@ -499,7 +489,7 @@ def explain(link: Any, exc: LinkError) -> LinkError:
     on an unsigned link, a vehicle that signs (and so ignores what we send)."""
     sig = getattr(link, "signing", None)
     if sig is not None:
-        return sig.explain(exc, getattr(link, "target_system", None))
+        return sig.explain(exc, getattr(link, "target_system", None) or None)  # 0: unknown
     if getattr(link, "vehicle_signs", False) and exc.result in ("timeout", ""):
         err = LinkError(f"{exc}: the vehicle signs its messages (MAVLink 2 signing) and "
                         "ignores unsigned ones; give its key with --signing-key",
@@ -609,7 +599,7 @@ def put_key_on_vehicle(
                    target_component=target_component, signing_key=current_key)
     store = TimestampStore.for_key(key)
     texts: list[str] = []
-    first_signs = bool(link.vehicle_heartbeat._header.incompat_flags & 0x01)
+    first_signs = link.vehicle_signs
     try:
         ts = store.next_timestamp()
         msg = setup_signing_message(link.conn, key, target_system=link.target_system,
