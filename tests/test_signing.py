@@ -562,6 +562,27 @@ def test_wrong_key_exits_4_naming_signing(tmp_path: Path, vehicles: Any, run_cli
     assert code == 4 and SIGNING_FAILURE in err and "bad signature" in err
 
 
+def test_cli_signed_transfers_report_counts(tmp_path: Path, vehicles: Any, run_cli: Any,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    path, key = new_key(tmp_path)
+    vehicle, port = vehicles(signing_key=key)
+    wp = tmp_path / "m.waypoints"
+    from stealthplan.formats import waypoints
+
+    waypoints.write(wp, mission())
+    monkeypatch.setenv(signing.KEY_FILE_ENV, str(path))  # the key from the environment
+    code, out, err = run_cli("upload", wp, "--connect", f"udpout:127.0.0.1:{port}", "-v")
+    assert code == 0, err
+    assert f"(signed, key {key.fingerprint})" in err
+    assert "signing: system 1: " in err and "signed accepted, none dropped" in err
+    assert key.secret.hex() not in out + err
+    code, out, err = run_cli("download", "--out", tmp_path / "d.plan", "--connect",
+                             f"udpout:127.0.0.1:{port}", "-v")
+    assert code == 0, err
+    assert "signing: system 1: " in err
+    assert vehicle.signing is not None and vehicle.signing.stats.of(255).dropped == {}
+
+
 def test_unsigned_vehicle_fails_naming_signing(tmp_path: Path, vehicles: Any) -> None:
     _, key = new_key(tmp_path)
     _, port = vehicles()
