@@ -601,7 +601,11 @@ def test_key_changed_mid_session_fails_naming_signing(tmp_path: Path, vehicles: 
         vehicle._enable_signing(other, signing.mavlink_timestamp())
         with pytest.raises(LinkError) as ei:
             link.upload_mission(conn, mission(), timeout_s=3.0, **FAST)
+        with pytest.raises(LinkError) as ei2:  # a command (replan's set-current) too
+            link.set_current(conn, 2, timeout_s=0.3, retries=2)
     assert SIGNING_FAILURE in str(ei.value) and ei.value.result == "signing"
+    assert isinstance(ei.value, link.TransferError)  # still says what the vehicle holds
+    assert SIGNING_FAILURE in str(ei2.value) and ei2.value.stage == "set_current"
 
 
 def test_unsigned_uploader_to_signing_vehicle_is_told_why(tmp_path: Path,

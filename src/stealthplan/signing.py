@@ -480,6 +480,11 @@ class Signing:
         why = self.failure(target_system)
         if why is None or exc.result not in ("timeout", "connect", ""):
             return exc
+        from .link.transfer import TransferError
+
+        if isinstance(exc, TransferError):  # keep "failure; what the vehicle holds" apart
+            return TransferError(f"{exc.failure}: {why}", exc.holds, result="signing",
+                                 stage=exc.stage, seq=exc.seq)
         return LinkError(f"{exc}: {why}", result="signing", stage=exc.stage, seq=exc.seq)
 
 

@@ -121,12 +121,13 @@ class Transfer:
 
 
 def run(transfer: Transfer, budget: Budget) -> None:
-    """Drive ``transfer`` until a handler says DONE; raise the LinkError one returns."""
+    """Drive ``transfer`` until a handler says DONE; raise the LinkError one returns (named
+    a signing failure where signing explains it: ``Link.explain``)."""
     outcome = transfer.start()
     link = transfer.link
     while outcome is Step.CONTINUE:
         if budget.expired():
-            raise transfer.on_expired()
+            raise link.explain(transfer.on_expired())
         msg = link.recv(min(transfer.timer_at - time.monotonic(), budget.left()))
         if msg is None:
             if time.monotonic() < transfer.timer_at:
@@ -137,4 +138,4 @@ def run(transfer: Transfer, budget: Budget) -> None:
         if handler is not None:
             outcome = handler(msg)
     if isinstance(outcome, LinkError):
-        raise outcome
+        raise link.explain(outcome)
