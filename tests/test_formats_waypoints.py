@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 import struct
 from dataclasses import replace
 from decimal import ROUND_FLOOR, Decimal
@@ -13,12 +12,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-os.environ.setdefault("MAVLINK20", "1")  # fence items need MAVLink 2 (mission_type)
-from pymavlink import mavutil, mavwp
+from pymavlink import mavwp
 
 from stealthplan.errors import InputError
 from stealthplan.formats import format_float32, read_mission, waypoints
+from stealthplan.mavlink import mavutil  # fence items need MAVLink 2 (mission_type)
 from stealthplan.mission import (
     MAV_MISSION_TYPE_FENCE,
     Mission,
@@ -30,12 +28,10 @@ from stealthplan.mission import (
 BAD = Path(__file__).parent / "data" / "bad"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def mavlink2():
-    if getattr(mavutil.mavlink, "WIRE_PROTOCOL_VERSION", "1.0") != "2.0":
-        os.environ["MAVLINK20"] = "1"
-        mavutil.set_dialect("ardupilotmega")
-    yield
+def test_mavlink2_is_loaded():
+    # the project's bootstrap sets MAVLINK20 and the dialect together: mavwp builds
+    # MAVLink 2 items (with mission_type) from the dialect that matches
+    assert mavutil.mavlink.WIRE_PROTOCOL_VERSION == "2.0"
 
 
 def sample_mission(autopilot="ardupilot", frame="relative", end="rtl"):

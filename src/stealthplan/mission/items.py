@@ -2,8 +2,9 @@
 and the MAVLink numbers they are made of.
 
 No sockets here: the link sends these, the formats write them. The numbers are pymavlink's
-own names for common.xml's enums, read from the generated dialect (constants only: setting up
-the wire protocol is the link's business).
+own names for common.xml's enums, read from its generated MAVLink 2 ``common`` module:
+constants only, so planning does not load ``mavutil`` (about 0.2 s); the wire set-up is
+:mod:`stealthplan.mavlink`'s.
 """
 
 from __future__ import annotations
