@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
+from ..scenario import AUTOPILOTS
 from .args import Subcommands, add_command, positive_float
 from .console import Console
 
@@ -46,7 +47,7 @@ def register(sub: Subcommands) -> None:
                     help="after a failed upload leave the vehicle empty rather than partial")
     up.add_argument("--ignore-home", action="store_true",
                     help="do not compare item 0 (a real ArduPilot replaces it with its home)")
-    up.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+    up.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot",
                     help="convention of a .waypoints file (a .plan records its own)")
     _target_ids(up)
 

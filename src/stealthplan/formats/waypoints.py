@@ -28,6 +28,7 @@ from ..mission import (
     MissionItem,
     deg_to_e7,
 )
+from ..scenario import AUTOPILOTS
 from . import atomic_write_bytes, format_float32, read_text
 
 HEADER = "QGC WPL 110"
@@ -152,7 +153,7 @@ def read(path: str | os.PathLike[str], *, autopilot: Autopilot = "ardupilot") ->
     :class:`Mission`; ``autopilot`` says whether line 0 is transferred ("ardupilot") or
     only the planned home ("px4")."""
     name = str(path)
-    if autopilot not in ("ardupilot", "px4"):
+    if autopilot not in AUTOPILOTS:
         raise ValueError(f"autopilot must be 'ardupilot' or 'px4', got {autopilot!r}")
     items = parse_items(read_text(path), file=name, mission_type=MAV_MISSION_TYPE_MISSION)
     if not items:
