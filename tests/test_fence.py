@@ -1,6 +1,7 @@
 """The compiled fence kernels against what they replaced: matplotlib's point-in-path, scipy's
 labelling / hole filling / erosion, and the vectorised geometry of the previous fence.py (kept
-verbatim as the reference of tests/benchmarks/bench_fence.py). Every comparison is exact."""
+verbatim as the reference of tests/benchmarks/bench_fence.py; now mission/fence.py,
+mission/polygon.py and mission/regions.py). Every comparison is exact."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 from scipy import ndimage
 
-from stealthplan.mission import fence
+from stealthplan.mission import fence, polygon, regions
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "benchmarks"))
 import bench_fence as ref  # the previous implementation, verbatim
@@ -45,7 +46,7 @@ def test_points_in_polygon_is_matplotlibs_test(seed, n, scale):
     gx, gy = np.meshgrid(np.arange(-1, 10) * 0.5, np.arange(-1, 10) * 0.5)
     pts = np.concatenate([np.column_stack([gx.ravel(), gy.ravel()]) * scale,
                           rng.uniform(-1, 9, size=(200, 2)) * scale, poly])
-    got = fence.points_in_polygon(poly, pts)
+    got = polygon.points_in_polygon(poly, pts)
     want = MplPath(poly).contains_points(pts)
     assert np.array_equal(got, want)
 
@@ -54,11 +55,11 @@ def test_points_in_polygon_edge_cases_match_matplotlib():
     square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
     pts = np.array([[1.0, 1.0], [0.0, 0.0], [2.0, 1.0], [0.0, 1.0], [1.0, 2.0], [1.0, 0.0],
                     [3.0, 1.0], [np.nan, 1.0], [1.0, np.inf]])
-    assert np.array_equal(fence.points_in_polygon(square, pts),
+    assert np.array_equal(polygon.points_in_polygon(square, pts),
                           MplPath(square).contains_points(pts))
-    assert fence.points_in_polygon(square, pts)[0]
+    assert polygon.points_in_polygon(square, pts)[0]
     two = square[:2]  # fewer than 3 vertices: nothing is inside
-    assert not fence.points_in_polygon(two, pts).any()
+    assert not polygon.points_in_polygon(two, pts).any()
     assert not MplPath(two).contains_points(pts).any()
 
 
@@ -77,7 +78,7 @@ def test_regions_are_ndimage_label_order_boxes_and_boundaries(seed):
     mask = random_mask(np.random.default_rng(seed))
     labels, n = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
     boxes = ndimage.find_objects(labels)
-    got = fence._region_masks(mask)
+    got = regions.region_masks(mask)
     assert len(got) == n
     for lab, (box, (r0, c0, region, filled, er, ec)) in enumerate(
             zip(boxes, got, strict=True), start=1):
@@ -94,17 +95,18 @@ def test_regions_are_ndimage_label_order_boxes_and_boundaries(seed):
        tol=st.sampled_from([0.0, 0.5, 3.0, 27.6, 400.0]))
 def test_simplify_ring_is_the_vectorised_douglas_peucker(seed, n, tol):
     ring = blob_ring(np.random.default_rng(seed), n)
-    got, want = fence.simplify_ring(ring, tol), ref.simplify_ring(ring, tol)
+    got, want = polygon.simplify_ring(ring, tol), ref.simplify_ring(ring, tol)
     assert got.shape == want.shape and np.array_equal(got, want)
-    assert np.array_equal(fence.simplify_ring(ring[::-1], tol), ref.simplify_ring(ring[::-1], tol))
+    assert np.array_equal(polygon.simplify_ring(ring[::-1], tol),
+                          ref.simplify_ring(ring[::-1], tol))
 
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10**6), n=st.integers(3, 40), d=st.sampled_from([0.0, 1e-3, 7.5]))
 def test_offset_ring_is_the_loop_version(seed, n, d):
-    ring = fence.simplify_ring(blob_ring(np.random.default_rng(seed), n), 1.0)
+    ring = polygon.simplify_ring(blob_ring(np.random.default_rng(seed), n), 1.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        got, want = fence.offset_ring(ring, d), ref.offset_ring(ring, d)
+        got, want = polygon.offset_ring(ring, d), ref.offset_ring(ring, d)
     assert got.shape == want.shape and np.array_equal(got, want, equal_nan=True)
 
 
@@ -113,12 +115,12 @@ def test_offset_ring_is_the_loop_version(seed, n, d):
 def test_simplicity_clearance_and_containment_match_the_vectorised_forms(seed, n, scale):
     rng = np.random.default_rng(seed)
     poly = lattice_polygon(rng, n, 6) * scale  # collinear, touching and crossing edges occur
-    assert fence.is_simple(poly) == ref.is_simple(poly)
+    assert polygon.is_simple(poly) == ref.is_simple(poly)
     path = lattice_polygon(rng, int(rng.integers(1, 6)), 6) * scale
-    assert fence.clear_of(poly, path) == ref.clear_of(poly, path)
+    assert polygon.clear_of(poly, path) == ref.clear_of(poly, path)
     rows, cols = rng.integers(0, 6, 5), rng.integers(0, 6, 5)
     for cells in ((rows, cols), (rows[:1], cols[:1])):
-        assert fence.contains_cells(poly, *cells, n_rows=6, cell_size_m=scale) == \
+        assert polygon.contains_cells(poly, *cells, n_rows=6, cell_size_m=scale) == \
             ref.contains_cells(poly, *cells, n_rows=6, cell_size_m=scale)
 
 
@@ -128,7 +130,7 @@ def test_containment_agrees_on_a_fitting_and_a_crossing_polygon():
     big = np.array([[0.0, 0.0], [150.0, 0.0], [150.0, 150.0], [0.0, 150.0]])
     tight = np.array([[30.0, 30.0], [90.0, 30.0], [90.0, 90.0], [30.0, 90.0]])  # touches
     for poly, inside in ((big, True), (tight, False)):
-        assert fence.contains_cells(poly, *cells, n_rows=5, cell_size_m=cs) is inside
+        assert polygon.contains_cells(poly, *cells, n_rows=5, cell_size_m=cs) is inside
         assert ref.contains_cells(poly, *cells, n_rows=5, cell_size_m=cs) is inside
 
 
@@ -136,16 +138,16 @@ def test_containment_agrees_on_a_fitting_and_a_crossing_polygon():
 @given(seed=st.integers(0, 10**6), n=st.integers(4, 60))
 def test_outside_distance_is_the_previous_one_and_the_formula_on_every_point(seed, n):
     rng = np.random.default_rng(seed)
-    q = fence.simplify_ring(blob_ring(rng, n), 2.0)
+    q = polygon.simplify_ring(blob_ring(rng, n), 2.0)
     cs = float(rng.choice([27.631214202569755, 30.0, 11.0]))  # corners of 40-100 cells a side
     x, y = np.meshgrid(np.arange(int(4500 / cs), int(5600 / cs)) * cs,
                        np.arange(int(4500 / cs), int(5600 / cs)) * cs)
     pts = np.column_stack([x.ravel(), y.ravel()])
     pts = pts[rng.random(len(pts)) < 0.3]
-    got = fence._outside_distance(q, pts)
+    got = polygon.outside_distance(q, pts)
     # bitwise the previous implementation's, in any visiting order
     assert got == ref._outside_distance(q, pts)
-    assert fence._outside_distance(q, pts, rng.permutation(len(pts))) == got
+    assert polygon.outside_distance(q, pts, rng.permutation(len(pts))) == got
     # and, within rounding, the largest point-to-boundary distance over all outside points
     # (the vectorised formula's last bit depends on how many rows it is given)
     out = pts[~MplPath(q).contains_points(pts)]
@@ -159,7 +161,7 @@ def test_outside_distance_is_the_previous_one_and_the_formula_on_every_point(see
             best = np.minimum(best, np.hypot(*(out - a[k] - t[:, None] * ab[k]).T))
         want = float(best.max())
     assert abs(got - want) <= 1e-12 * (1.0 + want)
-    assert fence._outside_distance(q, pts[:0]) == 0.0
+    assert polygon.outside_distance(q, pts[:0]) == 0.0
 
 
 def blob_mask(rng: np.random.Generator, rows: int, cols: int) -> np.ndarray:

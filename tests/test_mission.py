@@ -26,7 +26,8 @@ from stealthplan.mission import (
     sample_indices,
     sample_waypoints,
 )
-from stealthplan.mission.fence import clear_of, contains_cells, fence_polygons, is_simple
+from stealthplan.mission.fence import fence_polygons
+from stealthplan.mission.polygon import clear_of, contains_cells, is_simple
 from stealthplan.mission.sampling import _pseudo_angle
 
 # --------------------------------------------------------------------------- helpers
