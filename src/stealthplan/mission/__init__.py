@@ -4,7 +4,8 @@
 - :mod:`.sampling` — the fewest waypoints that keep the tolerance (an exact DP), and
   acceptance radii;
 - :mod:`.builder` — :class:`MissionSettings` and the item list (:func:`build_mission`);
-- :mod:`.fence` — exclusion polygons around the high-risk cells;
+- :mod:`.fence` — exclusion polygons around the high-risk cells, from :mod:`.regions` (the
+  mask's connected regions and their outlines) and :mod:`.polygon` (exact polygon geometry);
 - :mod:`.export` — the pipeline's export stage, chaining the above.
 
 No sockets here: the link sends these, the formats write them. The public names of the
