@@ -20,6 +20,8 @@ from ..errors import InputError
 from ..mission import (
     GLOBAL_FRAMES,
     LOCATION_COMMANDS,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_PX4,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
@@ -28,9 +30,16 @@ from ..mission import (
     MAV_CMD_NAV_RALLY_POINT,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_RALLY,
+    MAV_TYPE_FIXED_WING,
+    MAV_TYPE_QUADROTOR,
+    MAV_TYPE_VTOL_QUADROTOR,
     Autopilot,
     Mission,
     MissionItem,
@@ -39,11 +48,16 @@ from ..mission import (
 )
 from . import atomic_write_bytes, read_text
 
-#: MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4
-FIRMWARE_TYPE: dict[Autopilot, int] = {"ardupilot": 3, "px4": 12}
-VEHICLE_TYPE = {"fixed_wing": 1, "quadrotor": 2, "vtol": 20}  # MAV_TYPE
+#: .plan firmwareType: a MAV_AUTOPILOT.
+FIRMWARE_TYPE: dict[Autopilot, int] = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                       "px4": MAV_AUTOPILOT_PX4}
+#: .plan vehicleType: a MAV_TYPE.
+VEHICLE_TYPE = {"fixed_wing": MAV_TYPE_FIXED_WING, "quadrotor": MAV_TYPE_QUADROTOR,
+                "vtol": MAV_TYPE_VTOL_QUADROTOR}
 #: QGroundControlQmlGlobal::AltMode by MAV_FRAME: 1 relative, 2 absolute, 4 terrain frame.
-ALTITUDE_MODE = {0: 2, 5: 2, 3: 1, 6: 1, 10: 4, 11: 4}
+ALTITUDE_MODE = {MAV_FRAME_GLOBAL: 2, MAV_FRAME_GLOBAL_INT: 2, MAV_FRAME_GLOBAL_RELATIVE_ALT: 1,
+                 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 1, MAV_FRAME_GLOBAL_TERRAIN_ALT: 4,
+                 MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: 4}
 DEFAULT_HOVER_SPEED_MPS = 5.0
 DEFAULT_CRUISE_SPEED_MPS = 15.0
 _INT32_MAX = 2**31 - 1

@@ -19,6 +19,8 @@ from .fence import FenceResult, fence_polygons
 from .items import (
     GLOBAL_FRAMES,
     LOCATION_COMMANDS,
+    MAV_AUTOPILOT_ARDUPILOTMEGA,
+    MAV_AUTOPILOT_PX4,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
@@ -43,6 +45,9 @@ from .items import (
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
     MAV_MISSION_TYPE_RALLY,
+    MAV_TYPE_FIXED_WING,
+    MAV_TYPE_QUADROTOR,
+    MAV_TYPE_VTOL_QUADROTOR,
     Mission,
     MissionItem,
     deg_to_e7,
@@ -50,6 +55,11 @@ from .items import (
 from .sampling import PathCheck, SegmentCheck, acceptance_radii, sample_indices, sample_waypoints
 
 __all__ = [
+    "MAV_AUTOPILOT_ARDUPILOTMEGA",
+    "MAV_AUTOPILOT_PX4",
+    "MAV_TYPE_FIXED_WING",
+    "MAV_TYPE_QUADROTOR",
+    "MAV_TYPE_VTOL_QUADROTOR",
     "GLOBAL_FRAMES",
     "LOCATION_COMMANDS",
     "MAV_CMD_DO_CHANGE_SPEED",
