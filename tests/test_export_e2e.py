@@ -4,6 +4,8 @@ the spline, checked independently of the planner's own checks."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +14,11 @@ from pymavlink import mavwp
 
 from stealthplan.errors import NoPathError, ScenarioError
 from stealthplan.outputs import write_plan_outputs
-from stealthplan.pipeline import plan_mission
-from stealthplan.scenario import load_scenario
+from stealthplan.pipeline import PlanResult, plan_mission
+from stealthplan.scenario import Scenario, load_scenario
 
 KINDS = ("hills", "ridges", "valley")
 SEEDS = range(12)
-OUTCOMES: dict[int, str] = {}
 
 
 def scenario_text(seed: int) -> str:
@@ -82,18 +83,45 @@ def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(np.hypot(*(p[:, None, :] - proj).transpose(2, 0, 1)))
 
 
+@dataclass(frozen=True, eq=False)
+class Outcome:
+    """"planned" with the scenario and its result, or the error's class name."""
+
+    kind: str
+    scenario: Scenario | None = None
+    result: PlanResult | None = None
+
+
+@pytest.fixture(scope="module")
+def plan_seed(tmp_path_factory: pytest.TempPathFactory) -> Callable[[int], Outcome]:
+    """Plans a seed's scenario once per module run, whichever test asks first (so the tests
+    pass in any order and under -k)."""
+    done: dict[int, Outcome] = {}
+
+    def get(seed: int) -> Outcome:
+        if seed not in done:
+            sc_path = tmp_path_factory.mktemp(f"seed{seed}") / "s.toml"
+            sc_path.write_text(scenario_text(seed))
+            sc = load_scenario(sc_path)
+            try:
+                done[seed] = Outcome("planned", sc, plan_mission(sc))
+            except (NoPathError, ScenarioError) as exc:
+                # infeasible scenarios may fail (never export); an end on unflyable ground
+                # is exit 2
+                done[seed] = Outcome(type(exc).__name__)
+        return done[seed]
+
+    return get
+
+
 @pytest.mark.parametrize("seed", SEEDS)
-def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path) -> None:
-    sc_path = tmp_path / "s.toml"
-    sc_path.write_text(scenario_text(seed))
-    sc = load_scenario(sc_path)
-    try:
-        result = plan_mission(sc)
-    except (NoPathError, ScenarioError) as exc:
-        # infeasible scenarios may fail (never export); an end on unflyable ground is exit 2
-        OUTCOMES[seed] = type(exc).__name__
-        return
-    OUTCOMES[seed] = "planned"
+def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path,
+                                             plan_seed: Callable[[int], Outcome]) -> None:
+    planned = plan_seed(seed)
+    if planned.kind != "planned":
+        return  # counted by test_most_random_scenarios_were_planned
+    sc, result = planned.scenario, planned.result
+    assert sc is not None and result is not None
     out = tmp_path / "out"
     out.mkdir()
     write_plan_outputs(result, out, plot=False)
@@ -136,7 +164,7 @@ def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path) -> None:
     assert all(it.frame == 0 and abs(it.z - sc.flight.threshold_altitude_m) < 0.01 for it in nav)
 
 
-def test_most_random_scenarios_were_planned() -> None:
-    # runs after the cases above (file order): the checks above must have had work to do
-    assert len(OUTCOMES) == len(SEEDS)
-    assert sum(v == "planned" for v in OUTCOMES.values()) >= len(SEEDS) // 2, OUTCOMES
+def test_most_random_scenarios_were_planned(plan_seed: Callable[[int], Outcome]) -> None:
+    # the checks above must have had work to do: at least half the seeds plan
+    outcomes = {seed: plan_seed(seed).kind for seed in SEEDS}
+    assert sum(v == "planned" for v in outcomes.values()) >= len(SEEDS) // 2, outcomes
