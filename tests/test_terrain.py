@@ -7,12 +7,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rasterio
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pyproj import Transformer
 from rasterio.transform import from_origin
 
 from stealthplan.errors import ResourceError, TerrainError
 from stealthplan.geodesy import LocalFrame
-from stealthplan.terrain import Terrain, load_terrain_file, synthetic_terrain
+from stealthplan.terrain import (
+    Terrain,
+    bilinear,
+    bilinear_at,
+    load_terrain_file,
+    synthetic_terrain,
+)
 
 UTM = "EPSG:32616"  # zone 16N covers lon -90..-84
 E0, N0 = 740_000.0, 4_040_000.0  # about 36.5 N, -84.3 E
@@ -165,6 +173,53 @@ def test_cell_geometry_and_bilinear() -> None:
     assert float(t.sample(10.0, 10.0)) == pytest.approx(15.0)
     assert float(t.sample_max(10.0, 10.0)) == 30.0
     assert t.transform == (0.0, 10.0, 0.0, 20.0, 0.0, -10.0)
+
+
+def numpy_bilinear(grid: np.ndarray, fr: np.ndarray, fc: np.ndarray) -> np.ndarray:
+    """The vectorised numpy formula terrain.bilinear was before it ran the compiled rule."""
+    rows, cols = grid.shape
+    fr = np.clip(np.asarray(fr, dtype=np.float64), 0.0, rows - 1.0)
+    fc = np.clip(np.asarray(fc, dtype=np.float64), 0.0, cols - 1.0)
+    r0 = np.minimum(np.floor(fr).astype(np.intp), max(rows - 2, 0))
+    c0 = np.minimum(np.floor(fc).astype(np.intp), max(cols - 2, 0))
+    r1 = np.minimum(r0 + 1, rows - 1)
+    c1 = np.minimum(c0 + 1, cols - 1)
+    tr = fr - r0
+    tc = fc - c0
+    top = grid[r0, c0] * (1.0 - tc) + grid[r0, c1] * tc
+    bot = grid[r1, c0] * (1.0 - tc) + grid[r1, c1] * tc
+    return np.asarray(top * (1.0 - tr) + bot * tr, dtype=np.float64)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 30), cols=st.integers(1, 30),
+       f32=st.booleans(), nodata=st.booleans())
+def test_bilinear_is_the_numpy_formula_bitwise(seed: int, rows: int, cols: int, f32: bool,
+                                               nodata: bool) -> None:
+    """The one compiled bilinear rule gives, bit for bit, the numpy formula it replaced: float32
+    grids (rho) and float64 ones, NaN cells, points beyond the edges, 1-row and 1-column grids,
+    integer indices (cell centres) and broadcast shapes."""
+    rng = np.random.default_rng(seed)
+    grid = rng.normal(size=(rows, cols)) * 10.0 ** rng.integers(-3, 4)
+    if nodata:
+        grid[rng.random(grid.shape) < 0.2] = np.nan
+    if f32:
+        grid = grid.astype(np.float32)
+    fr = rng.uniform(-2.0, rows + 1.0, 200)
+    fc = rng.uniform(-2.0, cols + 1.0, 200)
+    fr[:40] = np.round(fr[:40])
+    fc[20:60] = np.round(fc[20:60])
+    want = numpy_bilinear(grid, fr, fc)
+    got = bilinear(grid, fr, fc)
+    assert got.dtype == np.float64 and got.shape == want.shape
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal([bilinear_at(grid, a, b) for a, b in zip(fr, fc, strict=True)], want,
+                          equal_nan=True)
+    grid2 = bilinear(grid, fr.reshape(10, 20), fc[0])  # broadcast: one column index
+    assert grid2.shape == (10, 20)
+    assert np.array_equal(grid2.ravel(), numpy_bilinear(grid, fr, np.full(200, fc[0])),
+                          equal_nan=True)
+    assert bilinear(grid, np.float64(fr[0]), fc[0]).shape == ()
 
 
 def test_geocentric_crs_refused_with_reason(tmp_path: Path) -> None:

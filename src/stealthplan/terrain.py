@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from .geodesy import LocalFrame
 
@@ -112,22 +113,46 @@ class Terrain:
         return mask
 
 
-def bilinear(grid: npt.NDArray[np.floating], fr: FloatArray, fc: FloatArray) -> FloatArray:
-    """Bilinear interpolation of ``grid`` at fractional (row, col), clamped to the grid."""
+def bilinear(grid: npt.NDArray[np.floating], fr: npt.ArrayLike, fc: npt.ArrayLike) -> FloatArray:
+    """Bilinear interpolation of ``grid`` at fractional (row, col), clamped to the grid
+    (:func:`bilinear_at` at every point; ``fr`` and ``fc`` broadcast). A float32 grid is read
+    exactly (as its float64 copy would be). NaN coordinates raise ValueError."""
+    r, c = np.broadcast_arrays(np.asarray(fr, dtype=np.float64),
+                               np.asarray(fc, dtype=np.float64))
+    if np.isnan(r).any() or np.isnan(c).any():
+        raise ValueError("bilinear: NaN fractional index")
+    out = np.empty(r.shape)
+    _bilinear_all(grid, np.ascontiguousarray(r).reshape(-1), np.ascontiguousarray(c).reshape(-1),
+                  out.reshape(-1))
+    return out
+
+
+@njit(cache=True)
+def bilinear_at(grid: np.ndarray, fr: float, fc: float) -> float:
+    """``grid`` bilinear at fractional (row, col) ``(fr, fc)`` (integers are cell centres),
+    clamped to the grid: the one bilinear rule of the grids, compiled (:func:`bilinear` and
+    the trajectory's segment costs run it). Terms in float64 whatever the grid's dtype.
+    (The fairing reads its fields through a variant with a gradient:
+    :func:`stealthplan.trajectory.fields.bilinear_grad`.)"""
     rows, cols = grid.shape
-    fr = np.clip(np.asarray(fr, dtype=np.float64), 0.0, rows - 1.0)
-    fc = np.clip(np.asarray(fc, dtype=np.float64), 0.0, cols - 1.0)
-    r0 = np.minimum(np.floor(fr).astype(np.intp), max(rows - 2, 0))
-    c0 = np.minimum(np.floor(fc).astype(np.intp), max(cols - 2, 0))
-    r1 = np.minimum(r0 + 1, rows - 1)
-    c1 = np.minimum(c0 + 1, cols - 1)
+    fr = min(max(fr, 0.0), rows - 1.0)
+    fc = min(max(fc, 0.0), cols - 1.0)
+    r0 = min(int(math.floor(fr)), max(rows - 2, 0))
+    c0 = min(int(math.floor(fc)), max(cols - 2, 0))
+    r1 = min(r0 + 1, rows - 1)
+    c1 = min(c0 + 1, cols - 1)
     tr = fr - r0
     tc = fc - c0
-    g = grid
-    top = g[r0, c0] * (1.0 - tc) + g[r0, c1] * tc
-    bot = g[r1, c0] * (1.0 - tc) + g[r1, c1] * tc
-    out: FloatArray = np.asarray(top * (1.0 - tr) + bot * tr, dtype=np.float64)
-    return out
+    top = grid[r0, c0] * (1.0 - tc) + grid[r0, c1] * tc
+    bot = grid[r1, c0] * (1.0 - tc) + grid[r1, c1] * tc
+    return float(top * (1.0 - tr) + bot * tr)
+
+
+@njit(cache=True, nogil=True)
+def _bilinear_all(grid: np.ndarray, fr: FloatArray, fc: FloatArray, out: FloatArray) -> None:
+    """:func:`bilinear_at` at each (fr[i], fc[i]), into ``out``."""
+    for i in range(fr.shape[0]):
+        out[i] = bilinear_at(grid, fr[i], fc[i])
 
 
 # --------------------------------------------------------------------------- synthetic

@@ -84,7 +84,11 @@ def bilinear_grad(flat: np.ndarray, off: int, gr: int, gc: int, pad: int, h: flo
     """Bilinear value and gradient at (x, y) of the (gr, gc) field at ``flat[off:]`` whose
     west and north edges are x0 and ytop, cell h; clamped beyond the edge. With ``pad`` > 0
     the field is the stored (gr - 2 pad, gc - 2 pad) grid padded by ``pad`` cells of its edge
-    values (numpy's "edge" mode), read without making the padded copy."""
+    values (numpy's "edge" mode), read without making the padded copy.
+
+    A variant of :func:`stealthplan.terrain.bilinear_at`, kept apart because its results
+    differ: the index is clamped to ``gr - 1.000001`` (not ``gr - 1``), so the last row and
+    column interpolate from the cells before them and the gradient stays defined there."""
     fr = min(max((ytop - y) / h - 0.5, 0.0), gr - 1.000001)
     fc = min(max((x - x0) / h - 0.5, 0.0), gc - 1.000001)
     r0 = int(math.floor(fr))

@@ -15,26 +15,10 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from ..terrain import bilinear_at
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
-
-
-@njit(cache=True)
-def bilinear_at(grid: np.ndarray, fr: float, fc: float) -> float:
-    """``grid`` bilinear at fractional (row, col) ``(fr, fc)`` (integers are cell centres),
-    clamped to the grid: :func:`stealthplan.terrain.bilinear` at one point."""
-    rows, cols = grid.shape
-    fr = min(max(fr, 0.0), rows - 1.0)
-    fc = min(max(fc, 0.0), cols - 1.0)
-    r0 = min(int(math.floor(fr)), max(rows - 2, 0))
-    c0 = min(int(math.floor(fc)), max(cols - 2, 0))
-    r1 = min(r0 + 1, rows - 1)
-    c1 = min(c0 + 1, cols - 1)
-    tr = fr - r0
-    tc = fc - c0
-    top = grid[r0, c0] * (1.0 - tc) + grid[r0, c1] * tc
-    bot = grid[r1, c0] * (1.0 - tc) + grid[r1, c1] * tc
-    return float(top * (1.0 - tr) + bot * tr)
 
 
 @njit(cache=True)
