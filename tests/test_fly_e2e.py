@@ -75,10 +75,10 @@ def test_plan_upload_fly_stays_stealthy(name: str, tmp_path: Path) -> None:
     assert not w.risk.high_risk[r, c].any(), f"flown into radar coverage at {where[:5]}"
     # reached the goal: the last waypoint is the goal, within the acceptance radius + a step
     goal = np.array(w.goal_xy_m)
-    assert float(np.hypot(*(xy - goal).T).min()) <= 1.5 * params.min_turn_radius_m(
+    assert float(np.hypot(*(xy - goal).T).min()) <= 1.5 * params.turn_radius_m(
         sc.flight.speed_mps)
     assert max(abs(p.bank_deg) for p in track) <= sc.flight.max_bank_deg + 1e-9
     # cross-track error against the uploaded polyline (home + waypoints)
     print(f"{name}: cross-track error mean {xte.mean():.1f} m, 95% {np.percentile(xte, 95):.1f}"
           f" m, max {xte.max():.1f} m over {len(xy)} track points")
-    assert np.percentile(xte, 95) < params.min_turn_radius_m(sc.flight.speed_mps)
+    assert np.percentile(xte, 95) < params.turn_radius_m(sc.flight.speed_mps)

@@ -17,14 +17,15 @@ from scipy.ndimage import distance_transform_edt
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from stealthplan.envelope import FlightEnvelope
 from stealthplan.errors import NoPathError
 from stealthplan.geodesy import LocalFrame
 from stealthplan.radar import Radar, RiskField, risk_field
 from stealthplan.rcs import read_rcs_csv
+from stealthplan.scenario import FlightSpec
 from stealthplan.terrain import Terrain
 from stealthplan.trajectory import (
     BLENDING,
-    FlightLimits,
     Trajectory,
     all_in_blocks,
     check_flyable,
@@ -44,6 +45,7 @@ from stealthplan.trajectory.clearance import _edt, clearance_field
 from stealthplan.trajectory.fairing import _design_matrices, _fault_windows, _points_along
 from stealthplan.trajectory.fields import Grid, Grids
 from stealthplan.trajectory.objective import FairingObjective
+from stealthplan.vehicle import FlightParams
 
 FRAME = LocalFrame.centred(36.5, -84.4)
 RCS = Path(__file__).parent / "data" / "rcs"
@@ -131,18 +133,19 @@ def independent_check(traj: Trajectory, passable: np.ndarray, cell: float,
 
 
 def scenario(seed: int, n: int, cell: float, n_radars: int, masking: bool
-             ) -> tuple[Terrain, RiskField, np.ndarray, FlightLimits]:
+             ) -> tuple[Terrain, RiskField, np.ndarray, FlightEnvelope]:
     rng = np.random.default_rng(seed + 1000)
     t = hills(seed, n, cell)
     thr = float(np.quantile(t.elevation_m, 0.7)) + 20.0
-    lim = FlightLimits(speed_mps=float(rng.uniform(18, 30)),
-                       max_bank_deg=float(rng.uniform(25, 45)), threshold_m=thr, clearance_m=20.0)
+    lim = FlightEnvelope(speed_mps=float(rng.uniform(18, 30)),
+                         max_bank_deg=float(rng.uniform(25, 45)), threshold_altitude_m=thr,
+                         clearance_m=20.0)
     w = n * cell
     radars = [Radar(x_m=float(rng.uniform(0.1, 0.9) * w), y_m=float(rng.uniform(0.1, 0.9) * w),
                     range_m=float(rng.uniform(0.1, 0.25) * w), height_agl_m=10.0,
                     masking=masking) for _ in range(n_radars)]
     risk = risk_field(t, radars, np.full(t.shape, thr))
-    passable = t.flyable(threshold_m=thr, clearance_m=20.0) & ~risk.high_risk
+    passable = t.flyable(threshold_altitude_m=thr, clearance_m=20.0) & ~risk.high_risk
     return t, risk, passable, lim
 
 
@@ -264,11 +267,23 @@ def test_sample_spacing_and_length() -> None:
     assert np.all(c.curvature(u) > 0)  # counter-clockwise = left turn = positive
 
 
-def test_flight_limits() -> None:
-    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=500.0, clearance_m=30.0)
+def test_flight_envelope() -> None:
+    lim = FlightEnvelope(speed_mps=25.0, max_bank_deg=30.0, threshold_altitude_m=500.0,
+                         clearance_m=30.0)
     assert lim.min_turn_radius_m == pytest.approx(625.0 / (9.80665 * math.tan(math.pi / 6)))
     with pytest.raises(ValueError):
-        FlightLimits(speed_mps=25.0, max_bank_deg=90.0, threshold_m=1.0, clearance_m=0.0)
+        FlightEnvelope(speed_mps=25.0, max_bank_deg=90.0, threshold_altitude_m=1.0, clearance_m=0.0)
+    # one envelope: the scenario's [flight] and the simulated vehicle extend it
+    spec = FlightSpec(threshold_altitude_m=500.0, speed_mps=25.0, max_bank_deg=30.0)
+    sim = FlightParams(speed_mps=25.0, max_bank_deg=30.0, dt_s=0.1)
+    assert isinstance(spec, FlightEnvelope) and isinstance(sim, FlightEnvelope)
+    assert spec.min_turn_radius_m == sim.min_turn_radius_m == lim.min_turn_radius_m
+    assert sim.turn_radius_m(50.0) == pytest.approx(4.0 * lim.min_turn_radius_m)
+    assert sim.max_lateral_accel_mps2 == pytest.approx(9.80665 / math.sqrt(3.0))
+    with pytest.raises(ValueError):
+        FlightParams(max_bank_deg=0.0)
+    with pytest.raises(TypeError):
+        FlightSpec()  # type: ignore[call-arg]  # a scenario must give its threshold
 
 
 # ---------------------------------------------------------------------------------------------
@@ -463,7 +478,8 @@ def test_a_polyline_passes_iff_each_of_its_legs_does(seed: int, margin: float) -
     elev = np.where(passable, 100.0, 900.0)
     t = Terrain(elevation_m=elev, cell_size_m=cell, frame=FRAME)
     risk = risk_field(t, [], np.full(t.shape, 300.0))
-    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    lim = FlightEnvelope(speed_mps=25.0, max_bank_deg=30.0, threshold_altitude_m=300.0,
+                         clearance_m=30.0)
     poly = rng.uniform(2 * cell, (n - 2) * cell, (int(rng.integers(2, 8)), 2))
     kw = dict(terrain=t, risk=risk, passable=passable, limits=lim, check_turn=False,
               margin_m=margin)
@@ -552,7 +568,8 @@ def test_fairing_lowers_the_cost_of_an_exposed_route() -> None:
     radars = [Radar(x_m=1800.0, y_m=1650.0, range_m=700.0, masking=False),
               Radar(x_m=1000.0, y_m=2100.0, range_m=500.0, masking=False)]
     risk = risk_field(t, radars, np.full(t.shape, 300.0))
-    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    lim = FlightEnvelope(speed_mps=25.0, max_bank_deg=30.0, threshold_altitude_m=300.0,
+                         clearance_m=30.0)
     passable = ~risk.high_risk
     xy = grid_path(passable, risk.rho.astype(float), 30.0, (60, 2), (60, 117))
     assert xy is not None
@@ -597,8 +614,9 @@ def test_check_flyable_reports_what_and_where() -> None:
     t = Terrain(elevation_m=e, cell_size_m=30.0, frame=FRAME)
     radar = Radar(x_m=300.0, y_m=300.0, range_m=200.0, masking=False)
     risk = risk_field(t, [radar], np.full(t.shape, 150.0))
-    lim = FlightLimits(speed_mps=20.0, max_bank_deg=30.0, threshold_m=150.0, clearance_m=50.0)
-    passable = t.flyable(threshold_m=150.0, clearance_m=50.0) & ~risk.high_risk
+    lim = FlightEnvelope(speed_mps=20.0, max_bank_deg=30.0, threshold_altitude_m=150.0,
+                         clearance_m=50.0)
+    passable = t.flyable(threshold_altitude_m=150.0, clearance_m=50.0) & ~risk.high_risk
     assert risk.high_risk.any()
     across = Trajectory.from_control_points(np.linspace([100.0, 1050.0], [1700.0, 1050.0], 12))
     v = check_flyable(across, terrain=t, risk=risk, passable=passable, limits=lim)
@@ -644,7 +662,7 @@ def test_planned_trajectories_are_flyable_or_no_path(
     assert np.allclose(traj.evaluate([traj.u_max])[0], xy[-1], atol=1e-9)
     assert independent_check(traj, passable, cell, lim.min_turn_radius_m, cell / 20.0) == []
     assert rep.required_turn_radius_m >= rep.min_turn_radius_m
-    assert rep.max_terrain_under_path_m <= lim.threshold_m - lim.clearance_m
+    assert rep.max_terrain_under_path_m <= lim.threshold_altitude_m - lim.clearance_m
     assert not rep.intrudes_high_risk
     # Exposure as reported agrees with an independent trapezoid along scipy's curve.
     spl = BSpline(traj.knots, traj.control_points_xy_m, 3)
@@ -747,8 +765,9 @@ def test_hairpin_beyond_turn_limit_raises_no_path() -> None:
     e[5:35, 12] = 100.0  # back up
     t = Terrain(elevation_m=e, cell_size_m=cell, frame=FRAME)
     risk = risk_field(t, [], np.full((n, n), 500.0))
-    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=500.0, clearance_m=30.0)
-    passable = t.flyable(threshold_m=500.0, clearance_m=30.0)
+    lim = FlightEnvelope(speed_mps=25.0, max_bank_deg=30.0, threshold_altitude_m=500.0,
+                         clearance_m=30.0)
+    passable = t.flyable(threshold_altitude_m=500.0, clearance_m=30.0)
     xy = grid_path(passable, risk.rho.astype(float), cell, (5, 10), (5, 12))
     assert xy is not None
     with pytest.raises(NoPathError) as ei:
@@ -760,7 +779,8 @@ def test_gentle_route_is_planned_and_report_is_json_safe() -> None:
     t = flat(100, 30.0)
     radar = Radar(x_m=1500.0, y_m=1300.0, range_m=600.0, masking=False)
     risk = risk_field(t, [radar], np.full(t.shape, 300.0))
-    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    lim = FlightEnvelope(speed_mps=25.0, max_bank_deg=30.0, threshold_altitude_m=300.0,
+                         clearance_m=30.0)
     passable = ~risk.high_risk
     xy = grid_path(passable, risk.rho.astype(float), 30.0, (90, 5), (90, 95))
     assert xy is not None

@@ -64,7 +64,7 @@ def test_flies_mission_reaches_last_waypoint_within_bank_limit() -> None:
     assert f.reached == list(range(1, 7))
     last = f.xy[-1]
     assert last is not None
-    r_min = params.min_turn_radius_m(25.0)
+    r_min = params.turn_radius_m(25.0)
     assert math.hypot(f.x_m - last[0], f.y_m - last[1]) <= r_min + 25.0 * params.dt_s
     assert f.max_bank_deg_seen <= 30.0 + 1e-9
     assert f.max_bank_deg_seen > 29.0  # the limit was reached, so it was what bound the turn
@@ -82,7 +82,7 @@ def test_turn_radius_never_below_minimum() -> None:
         f.step(0.5)
         xs.append(f.x_m)
         ys.append(f.y_m)
-    r_min = params.min_turn_radius_m(30.0)
+    r_min = params.turn_radius_m(30.0)
     # radius of the circle through three samples 0.5 s apart (exact arcs in between)
     for i in range(1, len(xs) - 1):
         a = math.dist((xs[i - 1], ys[i - 1]), (xs[i], ys[i]))
@@ -100,7 +100,7 @@ def test_turn_radius_never_below_minimum() -> None:
        st.floats(15.0, 40.0), st.floats(10.0, 45.0))
 def test_any_mission_is_flown_within_limits(pts, speed, bank) -> None:
     params = FlightParams(speed_mps=speed, max_bank_deg=bank, dt_s=0.1)
-    r = params.min_turn_radius_m(speed)
+    r = params.turn_radius_m(speed)
     # keep successive waypoints farther apart than a turn circle so each is reachable
     keep = []
     prev = (0.0, 0.0)
@@ -159,7 +159,7 @@ def test_fake_vehicle_flies_on_mission_start_and_streams(tmp_path: Path) -> None
     frame = LocalFrame.centred(*HOME)
     ex, ey = frame.from_wgs84(last.lat_deg, last.lon_deg)
     fx, fy = frame.from_wgs84(float(rows[-1]["lat_deg"]), float(rows[-1]["lon_deg"]))
-    r_min = FlightParams().min_turn_radius_m(25.0)
+    r_min = FlightParams().turn_radius_m(25.0)
     assert math.hypot(float(fx - ex), float(fy - ey)) <= r_min + 5.0
 
 

@@ -146,7 +146,7 @@ def flight_altitude(scenario: Scenario, terrain: Terrain) -> FloatArray:
 def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -> BoolArray:
     """Section 4: terrain <= threshold - clearance and z <= threshold (NODATA never)."""
     f = scenario.flight
-    mask = terrain.flyable(threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    mask = terrain.flyable(threshold_altitude_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
     return np.asarray(mask & (altitude_m <= f.threshold_altitude_m + 1e-9))
 
 
@@ -287,15 +287,14 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         sample_waypoints,
     )
     from .rcs import read_rcs_csv
-    from .trajectory import FlightLimits, check_flyable, plan_trajectory
+    from .trajectory import check_flyable, plan_trajectory
 
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     timings = dict(world.timings_s)
     f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
-    limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    limits = f  # the [flight] table is the flight envelope the trajectory keeps to
     with _stage("trajectory", timings, on_stage):
         rcs = None
         if scenario.aircraft.rcs_table is not None:

@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from .envelope import FlightEnvelope
 from .errors import ScenarioError
 
 SYNTHETIC_KINDS = ("hills", "ridges", "valley")
@@ -58,16 +59,14 @@ class TerrainSpec:
     relief_m: float = 500.0
 
 
-@dataclass(frozen=True)
-class FlightSpec:
-    """The aircraft's flight envelope (eq. 1) and the user threshold (section 4)."""
+@dataclass(frozen=True, kw_only=True)
+class FlightSpec(FlightEnvelope):
+    """``[flight]``: the flight envelope (eq. 1, the user threshold of section 4; required
+    here) and the altitude frame the mission is flown in."""
 
-    threshold_altitude_m: float
-    clearance_m: float = 30.0
+    threshold_altitude_m: float = field()  # no default: a scenario must set it
     altitude_frame: Literal["amsl", "relative", "terrain"] = "amsl"
     terrain_agl_m: float | None = None
-    speed_mps: float = 25.0
-    max_bank_deg: float = 30.0
 
 
 @dataclass(frozen=True)

@@ -106,10 +106,10 @@ class Terrain:
         out: FloatArray = np.max(stacked, axis=0)  # NaN propagates
         return out
 
-    def flyable(self, *, threshold_m: float, clearance_m: float) -> BoolArray:
+    def flyable(self, *, threshold_altitude_m: float, clearance_m: float) -> BoolArray:
         """Section 4's node extraction: cells with terrain <= threshold - clearance."""
         with np.errstate(invalid="ignore"):
-            mask: BoolArray = np.asarray(self.elevation_m <= threshold_m - clearance_m)
+            mask: BoolArray = np.asarray(self.elevation_m <= threshold_altitude_m - clearance_m)
         return mask
 
 

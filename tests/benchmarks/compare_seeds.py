@@ -53,10 +53,15 @@ def _helpers() -> tuple[object, object, object]:
 
 
 def limits(speed: float, bank: float, thr: float, clearance: float) -> object:
-    if hasattr(traj, "FlightEnvelope"):
-        return traj.FlightEnvelope(speed_mps=speed, max_bank_deg=bank,
-                                   threshold_altitude_m=thr, clearance_m=clearance)
-    return traj.FlightLimits(speed_mps=speed, max_bank_deg=bank, threshold_m=thr,
+    try:
+        from stealthplan.envelope import FlightEnvelope
+    except ImportError:  # before the envelope merge
+        pass
+    else:
+        return FlightEnvelope(speed_mps=speed, max_bank_deg=bank, threshold_altitude_m=thr,
+                              clearance_m=clearance)
+    return traj.FlightLimits(speed_mps=speed, max_bank_deg=bank,  # type: ignore[attr-defined]
+                             threshold_m=thr,
                              clearance_m=clearance)
 
 

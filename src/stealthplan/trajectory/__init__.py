@@ -21,7 +21,6 @@ One concept per module, the compiled kernels beside the concept they serve:
 
 from .bspline import BLENDING, DEGREE, Trajectory, basis_derivatives, clamped_knots
 from .flyability import Violation, check_flyable, circumradius, default_step_m, densify
-from .limits import G_MPS2, FlightLimits
 from .planner import (
     DETOUR,
     EXPOSED_SHARE,
@@ -46,8 +45,6 @@ __all__ = [
     "DEGREE",
     "DETOUR",
     "EXPOSED_SHARE",
-    "G_MPS2",
-    "FlightLimits",
     "Trajectory",
     "TrajectoryReport",
     "Violation",

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ..envelope import FlightEnvelope
 from ..radar import RiskField
 from ..terrain import Terrain
 from .bspline import Trajectory
-from .limits import FlightLimits
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -74,12 +74,12 @@ def true_runs(mask: BoolArray) -> list[tuple[int, int]]:
 
 def _cell_violations(
     x: FloatArray, y: FloatArray, ok: BoolArray, br: npt.NDArray[np.intp],
-    bc: npt.NDArray[np.intp], *, terrain: Terrain, risk: RiskField, limits: FlightLimits,
+    bc: npt.NDArray[np.intp], *, terrain: Terrain, risk: RiskField, limits: FlightEnvelope,
 ) -> list[Violation]:
     """One violation per run of failing points (``ok``, ``br``, ``bc`` from _box_cells_ok)."""
     out: list[Violation] = []
     rows, cols = terrain.shape
-    ceiling = limits.threshold_m - limits.clearance_m
+    ceiling = limits.threshold_altitude_m - limits.clearance_m
     for a, b in true_runs(~ok):
         i = a + (b - a) // 2
         r, k = int(br[i]), int(bc[i])
@@ -134,7 +134,7 @@ def sample_checks(
     return SampleChecks(u, pts, ok, br, bc, kappa)
 
 
-def default_step_m(terrain: Terrain, limits: FlightLimits) -> float:
+def default_step_m(terrain: Terrain, limits: FlightEnvelope) -> float:
     """Check step (m): fine against both the cell size and the turn radius, but never below
     cell/64 (a near-zero turn radius must not ask for billions of samples)."""
     return float(max(min(terrain.cell_size_m / 8.0, limits.min_turn_radius_m / 16.0),
@@ -147,7 +147,7 @@ def check_flyable(
     terrain: Terrain,
     risk: RiskField,
     passable: BoolArray,
-    limits: FlightLimits,
+    limits: FlightEnvelope,
     step_m: float | None = None,
     check_turn: bool | None = None,
     radius_margin: float = 1.0,

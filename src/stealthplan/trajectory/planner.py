@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from ..envelope import FlightEnvelope
 from ..errors import NoPathError
 from ..radar import RiskField
 from ..terrain import Terrain
@@ -25,7 +26,6 @@ from .clearance import clearance_field
 from .fairing import fair_control_points
 from .fields import Grid
 from .flyability import Violation, check_flyable, default_step_m, sample_checks, true_runs
-from .limits import FlightLimits
 from .quadrature import exposure, exposure_rcs
 from .raster import all_in_blocks
 from .shortcut import middle_knots, resample_polyline, shortcut_path
@@ -77,7 +77,7 @@ def plan_trajectory(
     terrain: Terrain,
     risk: RiskField,
     passable: BoolArray,
-    limits: FlightLimits,
+    limits: FlightEnvelope,
     rcs: RcsTable | None = None,
     risk_weight: float = 50.0,
     track_margin_m: float = 0.0,
@@ -123,7 +123,7 @@ def plan_trajectory(
 
 def fit_spline(
     safe_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
-    limits: FlightLimits, risk_weight: float, margin_m: float = 0.0,
+    limits: FlightEnvelope, risk_weight: float, margin_m: float = 0.0,
 ) -> tuple[FloatArray, list[Violation]]:
     """Control points of a faired spline over a safe polyline and its remaining violations
     (empty when flyable with a 2 % turn-radius margin and ``margin_m`` lateral clearance)."""
@@ -240,7 +240,7 @@ def fit_spline(
 
 def trajectory_report(
     traj: Trajectory, grid_path_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField,
-    limits: FlightLimits, rcs: RcsTable | None = None, edges: int = 0,
+    limits: FlightEnvelope, rcs: RcsTable | None = None, edges: int = 0,
 ) -> TrajectoryReport:
     """The SPEC section 5 figures of a trajectory, integrated independently of its planning."""
     step = default_step_m(terrain, limits)

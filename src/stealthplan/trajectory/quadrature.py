@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from ..envelope import G_MPS2
 from ..radar import RiskField
 from .bspline import DEGREE, Trajectory
-from .limits import G_MPS2
 
 if TYPE_CHECKING:
     from ..rcs import RcsTable

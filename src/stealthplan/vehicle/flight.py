@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..envelope import G_MPS2, FlightEnvelope
 from ..geodesy import LocalFrame
 from ..mission import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -29,30 +30,21 @@ from ..mission import (
     MissionItem,
 )
 
-G_MPS2 = 9.80665
 _NAV_TO_POINT = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND}
 _ENDS_MISSION = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
 
-@dataclass(frozen=True)
-class FlightParams:
-    """Airframe and guidance settings: speed (m/s), bank limit (deg), L1 distance (m,
-    default twice the minimum turn radius), acceptance radius (m, default the minimum turn
-    radius), climb rate (m/s), integration step (s)."""
+@dataclass(frozen=True, kw_only=True)
+class FlightParams(FlightEnvelope):
+    """The flight envelope (speed, m/s, and bank limit, deg; no threshold: the vehicle flies
+    its mission's altitudes) and guidance settings: L1 distance (m, default twice the minimum
+    turn radius), acceptance radius (m, default the minimum turn radius), climb rate (m/s),
+    integration step (s)."""
 
-    speed_mps: float = 25.0
-    max_bank_deg: float = 30.0
     l1_m: float | None = None
     acceptance_m: float | None = None
     climb_mps: float = 5.0
     dt_s: float = 0.05
-
-    @property
-    def max_lateral_mps2(self) -> float:
-        return G_MPS2 * math.tan(math.radians(self.max_bank_deg))
-
-    def min_turn_radius_m(self, speed_mps: float) -> float:
-        return speed_mps**2 / self.max_lateral_mps2
 
 
 @dataclass(frozen=True)
@@ -173,7 +165,7 @@ class Flight:
         climb = max(-p.climb_mps * dt, min(p.climb_mps * dt, want_alt - self.alt_m))
         self.alt_m += climb
         v = self.v_mps
-        r_min = p.min_turn_radius_m(v)
+        r_min = p.turn_radius_m(v)
         l1 = p.l1_m if p.l1_m is not None else 2.0 * r_min
         accept = p.acceptance_m if p.acceptance_m is not None else r_min
         u = 0.0
@@ -211,7 +203,7 @@ class Flight:
                 eta = (los - self.phi_rad + math.pi) % (2 * math.pi) - math.pi
                 s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
                 u = 2.0 * v * v * s / l1
-        umax = p.max_lateral_mps2
+        umax = p.max_lateral_accel_mps2
         u = max(-umax, min(umax, u))
         self.bank_rad = math.atan(u / G_MPS2)  # eq. 3
         self.max_bank_deg_seen = max(self.max_bank_deg_seen, abs(math.degrees(self.bank_rad)))
