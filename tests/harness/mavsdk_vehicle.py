@@ -5,32 +5,31 @@ protocol in the MAVSDK team's C++ library, ``pip install mavsdk`` >= 4, which sh
 MAVSDK runs as an autopilot component (system 1, component 1, heartbeating MAV_TYPE_GENERIC /
 MAV_AUTOPILOT_GENERIC) on ``udpin://host:port``; a ground station reaches it with
 ``udpout:host:port``. What MAVSDK reports it received is collected in ``incoming``.
+
+Test harness (it needs the test extra's ``mavsdk``): it lives in tests/, not in the wheel.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import socket
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
+if __name__ == "__main__":
+    import sys
 
-from pymavlink import mavutil
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src"))
 
-from ..mission import Autopilot, Mission, MissionItem
-from .relay import UdpForwarder
-from .server import TlogWriter
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
+from stealthplan.mavlink import mavutil
+from stealthplan.mission import Autopilot, Mission, MissionItem
+from stealthplan.vehicle.relay import UdpForwarder
+from stealthplan.vehicle.server import TlogWriter
 
 
 def mavsdk_version() -> str:
@@ -155,6 +154,12 @@ class MavsdkVehicle:
                 self._cond.wait(left)
             return True
 
+    def wait_for(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until ``cond()`` (checked whenever a MAVSDK callback reported something)
+        holds (True) or ``timeout_s`` passed (False)."""
+        with self._cond:
+            return self._cond.wait_for(cond, timeout_s)
+
     def _on_incoming(self, result: Any, plan: Any, _ud: Any) -> None:
         inc = Incoming(result.name, tuple(_item(it) for it in plan.mission_items))
         with self._cond:
@@ -164,10 +169,12 @@ class MavsdkVehicle:
     def _on_current(self, item: Any, _ud: Any) -> None:
         with self._cond:
             self.current_seqs.append(int(item.seq))
+            self._cond.notify_all()
 
     def _on_clear(self, mission_type: Any, _ud: Any) -> None:
         with self._cond:
             self.clears.append(int(mission_type))
+            self._cond.notify_all()
 
 
 class RecordingTap(UdpForwarder):
@@ -218,12 +225,12 @@ def sample_mission(autopilot: Autopilot = "ardupilot", *, waypoints: int = 40) -
     ArduPilot (home at seq 0) or PX4 (no home item) layout."""
     import numpy as np
 
-    from ..mission import MissionSettings, build_mission
+    from stealthplan.mission import MissionSettings, build_mission
 
     t = np.linspace(0.0, 1.0, waypoints)
     wp = np.c_[36.52 + 0.05 * t + 0.004 * np.sin(9 * t), -84.38 + 0.06 * t + 0.003 * np.cos(7 * t)]
-    settings = MissionSettings(altitude_frame="relative", threshold_m=560.0, speed_mps=21.5,
-                               takeoff_alt_m=40.0, autopilot=autopilot)
+    settings = MissionSettings(altitude_frame="relative", threshold_altitude_m=560.0,
+                               speed_mps=21.5, takeoff_alt_m=40.0, autopilot=autopilot)
     fence = [np.array([[36.54, -84.37], [36.54, -84.36], [36.55, -84.36], [36.55, -84.37]])]
     return build_mission(wp, home_lat_deg=36.52, home_lon_deg=-84.38, home_ground_m=301.25,
                          waypoint_ground_m=300.0 + 20.0 * np.sin(5 * t),
@@ -240,7 +247,7 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 def record_upload(out: str | Path, mission: Mission) -> list[Incoming]:
     """Upload ``mission`` (verified) to MAVSDK through a RecordingTap writing ``out``;
     returns what MAVSDK reported it received."""
-    from ..link import upload_mission
+    from stealthplan.link import upload_mission
 
     vport, tport = free_udp_port(), free_udp_port()
     with MavsdkVehicle(vport) as vehicle, RecordingTap(tport, ("127.0.0.1", vport), out):
@@ -251,7 +258,7 @@ def record_upload(out: str | Path, mission: Mission) -> list[Incoming]:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Re-record sitl_fixtures/mavsdk_upload.tlog: python -m stealthplan.vehicle.mavsdk_vehicle
+    """Re-record sitl_fixtures/mavsdk_upload.tlog: python3 tests/harness/mavsdk_vehicle.py
     OUTDIR (only when the uploader's behaviour changes on purpose)."""
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("outdir", type=Path)
