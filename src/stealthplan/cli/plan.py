@@ -28,6 +28,8 @@ def register(sub: Subcommands) -> None:
                     help="then upload the mission to this vehicle and verify it (exit 4 if not)")
     pl.add_argument("--timeout", type=positive_float, metavar="S",
                     help="with --upload: overall timeout")
+    pl.add_argument("--signing-key", type=Path, metavar="FILE",
+                    help="with --upload: MAVLink 2 signing key file (see upload --help)")
     pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
 
@@ -46,6 +48,11 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     from ..pipeline import plan_mission
     from ..scenario import load_scenario
 
+    key = None
+    if args.upload:  # a bad key file fails before any planning or writing
+        from .signing import signing_key
+
+        key = signing_key(args)
     scenario = load_scenario(args.scenario)
     result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
     con.stage("writing files")
@@ -73,7 +80,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     if args.upload:
         from .link import upload_result
 
-        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout)
+        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key)
     return 0
 
 

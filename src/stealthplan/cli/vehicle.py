@@ -8,6 +8,7 @@ from pathlib import Path
 from ..errors import InputError
 from .args import Subcommands, add_command, positive_float
 from .console import Console
+from .signing import add_signing_key, signing_key
 
 
 def register(sub: Subcommands) -> None:
@@ -33,18 +34,29 @@ def register(sub: Subcommands) -> None:
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
     fv.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
     fv.add_argument("--exit-after-flight", action="store_true")
+    add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
+                    "it has a key: unsigned or wrongly signed mission messages and commands, "
+                    "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
 
 
 def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
+    from ..signing import TimestampStore
     from ..vehicle import FlightParams, load_script, run_vehicle
 
     script = load_script(args.script) if args.script is not None else None
     if not 0 < args.max_bank < 90:
         raise InputError(f"must be in (0, 90), got {args.max_bank:g}", key="--max-bank")
-    con.info(f"fake vehicle listening on {args.connect} (Ctrl-C to stop)")
-    run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
-                autostart=args.autostart, time_scale=args.time_scale,
-                flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
-                track_out=args.track_out, record=args.record, duration_s=args.duration,
-                exit_after_flight=args.exit_after_flight, on_event=con.debug)
+    key = signing_key(args)
+    store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
+    con.info(f"fake vehicle listening on {args.connect}"
+             + (f", enforcing signing with key {key.fingerprint}" if key is not None else "")
+             + " (Ctrl-C to stop)")
+    v = run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
+                    autostart=args.autostart, time_scale=args.time_scale,
+                    flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
+                    track_out=args.track_out, record=args.record, duration_s=args.duration,
+                    exit_after_flight=args.exit_after_flight, on_event=con.debug,
+                    signing_key=key, signing_store=store)
+    if v.signing is not None:
+        con.debug(v.signing.stats.summary())
     return 0

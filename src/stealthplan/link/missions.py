@@ -73,15 +73,18 @@ def upload_mission(
     retries: int = DEFAULT_RETRIES,
     target_system: int | None = None,
     target_component: int | None = None,
+    signing_key: Any = None,
 ) -> UploadReport:
     """Upload a Mission's items, then its fence and rally lists (when present), each verified.
 
     ``target`` is a connection string or an open Link. On failure the vehicle is read back
     to learn what it now holds, the LinkError message says so, and with
     ``clear_on_failure`` the failed list is cleared (and that is read back too).
+    ``signing_key`` signs a link opened here (``connect``); an open Link is as it was opened.
     """
     link, owned = open_link(target, connect_timeout_s=connect_timeout_s,
-                            target_system=target_system, target_component=target_component)
+                            target_system=target_system, target_component=target_component,
+                            signing_key=signing_key)
     t0 = time.monotonic()
     lists = mission_lists(mission)
     total = sum(len(items) for _, items in lists)
@@ -110,6 +113,11 @@ def upload_mission(
             results=tuple(results), duration_s=time.monotonic() - t0,
             target_system=link.target_system, target_component=link.target_component,
         )
+    except LinkError as exc:
+        err = link.explain(exc)
+        if err is exc:
+            raise
+        raise err from exc
     finally:
         if owned:
             link.close()
@@ -179,6 +187,7 @@ def download_mission(
     target_system: int | None = None,
     target_component: int | None = None,
     progress: Progress | None = None,
+    signing_key: Any = None,
 ) -> Mission:
     """Read mission, fence and rally lists into a Mission (home from mission item 0).
 
@@ -186,7 +195,8 @@ def download_mission(
     gives empty lists for them; the mission list itself must download.
     """
     link, owned = open_link(target, connect_timeout_s=connect_timeout_s,
-                            target_system=target_system, target_component=target_component)
+                            target_system=target_system, target_component=target_component,
+                            signing_key=signing_key)
     kw: dict[str, Any] = dict(timeout_s=timeout_s, item_timeout_s=item_timeout_s,
                               count_timeout_s=count_timeout_s, retries=retries)
     try:
@@ -197,6 +207,11 @@ def download_mission(
                 extra[mtype] = download(link, mission_type=mtype, **kw)
             except LinkError:
                 extra[mtype] = []
+    except LinkError as exc:
+        err = link.explain(exc)
+        if err is exc:
+            raise
+        raise err from exc
     finally:
         if owned:
             link.close()
