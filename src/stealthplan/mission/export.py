@@ -14,10 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ..envelope import FlightEnvelope
 from ..radar import RiskField
 from ..scenario import FlightSpec, MissionSpec
 from ..terrain import Terrain
-from ..trajectory import FlightLimits, Trajectory, check_flyable, exposure
+from ..trajectory import Trajectory, check_flyable, exposure
 from .builder import MissionSettings, build_mission
 from .fence import fence_polygons
 from .items import Mission
@@ -77,7 +78,7 @@ def mission_settings(flight: FlightSpec, spec: MissionSpec) -> MissionSettings:
 
 def rtl_leg(*, goal_xy_m: tuple[float, float], home_xy_m: tuple[float, float],
             terrain: Terrain, risk: RiskField, passable: BoolArray,
-            limits: FlightLimits) -> RtlLeg:
+            limits: FlightEnvelope) -> RtlLeg:
     """What the straight RTL leg from the goal to home crosses (see :class:`RtlLeg`)."""
     leg = np.array([goal_xy_m, home_xy_m])
     kinds = {v.kind for v in check_flyable(leg, terrain=terrain, risk=risk, passable=passable,
@@ -94,7 +95,7 @@ def export_mission(
     terrain: Terrain,
     risk: RiskField,
     passable: BoolArray,
-    limits: FlightLimits,
+    limits: FlightEnvelope,
     start_xy_m: tuple[float, float],
     goal_xy_m: tuple[float, float],
     margin_m: float,
