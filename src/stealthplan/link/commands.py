@@ -1,9 +1,10 @@
 """One-message requests with one awaited reply (clear, set-current, mission start), all
-through ``request``: send, wait for the reply up to ``timeout_s``, resend up to ``retries``
-times, stop at the first reply that accepts or refuses."""
+through ``request``: send, wait for the reply (the link's RTO, at most ``timeout_s``), resend
+up to ``retries`` times, stop at the first reply that accepts or refuses."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -42,11 +43,13 @@ class Exchange(Transfer):
         self.retries = retries
         self.no_answer = no_answer
         self.attempt = 0
+        self.sent_at = 0.0
         self.handlers = {reply_type: self.on_reply}
 
     def _send(self) -> Outcome:
+        self.sent_at = time.monotonic()
         self.send(self.attempt)
-        self.arm(self.timeout_s)
+        self.arm(self.link.rtt.rto(self.timeout_s))
         return Step.CONTINUE
 
     def start(self) -> Outcome:
@@ -54,10 +57,15 @@ class Exchange(Transfer):
 
     def on_reply(self, msg: Any) -> Outcome:
         verdict = self.check(msg)
-        return Step.CONTINUE if verdict is None else verdict
+        if verdict is None:
+            return Step.CONTINUE
+        if self.attempt == 0:  # Karn's rule: only a request sent once is a sample
+            self.link.rtt.sample(time.monotonic() - self.sent_at)
+        return verdict
 
     def on_timeout(self) -> Outcome:
         self.attempt += 1
+        self.link.rtt.expired()
         if self.attempt > self.retries:
             return self.no_answer
         return self._send()

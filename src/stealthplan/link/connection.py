@@ -14,6 +14,7 @@ from typing import Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink, mavutil
+from .pacing import VehicleTimer
 from .rtt import RttEstimator
 
 #: MAVLink system id a ground station uses by convention.
@@ -35,7 +36,8 @@ class Link:
 
     All sends go through one lock so the heartbeat thread and transfers never interleave a
     packet; only the caller's thread receives. ``rtt`` holds the round trips measured on
-    this link (request to answer), shared by every transfer over it.
+    this link (request to answer) and ``vehicle_timer`` the vehicle's re-request timer, both
+    shared by every transfer over it.
     """
 
     def __init__(
@@ -51,6 +53,7 @@ class Link:
         self.target_component = target_component
         self.stats = LinkStats()
         self.rtt = RttEstimator()
+        self._vehicle_timer: VehicleTimer | None = None
         self.vehicle_heartbeat: Any = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -70,6 +73,13 @@ class Link:
     @property
     def source_component(self) -> int:
         return int(self.conn.mav.srcComponent)
+
+    def vehicle_timer(self, default_s: float) -> VehicleTimer:
+        """The vehicle's re-request timer (prior from its heartbeat's autopilot, else
+        ``default_s``; refined by what transfers see)."""
+        if self._vehicle_timer is None:
+            self._vehicle_timer = VehicleTimer.for_heartbeat(self.vehicle_heartbeat, default_s)
+        return self._vehicle_timer
 
     # ------------------------------------------------------------------ sending
 

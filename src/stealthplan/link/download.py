@@ -1,9 +1,13 @@
 """Download as a state machine: MISSION_REQUEST_LIST until MISSION_COUNT, then one
-MISSION_REQUEST_INT per item (resent on timeout), then MISSION_ACK ACCEPTED."""
+MISSION_REQUEST_INT per item (resent on timeout), then MISSION_ACK ACCEPTED.
+
+The ground station drives a download, so its timeouts are the RTO of the link's measured
+round trips (RFC 6298, ``rtt``), with the devguide's timeouts as the ceiling."""
 
 from __future__ import annotations
 
 import enum
+import time
 from typing import Any
 
 from ..errors import LinkError
@@ -24,6 +28,18 @@ from .transfer import (
     run,
 )
 from .wire import item_from_msg
+
+#: Shortest resend timeout of a request (s). Each request that reaches the vehicle costs
+#: it one of its own retries (MAVSDK answers one item at most 5 times, then abandons the
+#: download), so a request is not resent before a loaded ground station could have seen
+#: the answer.
+REQUEST_FLOOR_S = 0.1
+#: Timeouts in a row of one request before an earlier item is asked for.
+WALK_BACK_AFTER = 2
+#: Deepest walk back (items); past it the item itself is asked for again.
+MAX_WALK_BACK = 4
+#: Timeouts allowed per retry between two new items (walking back costs a few).
+MISSES_PER_RETRY = 3
 
 
 class DownloadPhase(enum.Enum):
@@ -46,7 +62,11 @@ class Download(Transfer):
         self.phase = DownloadPhase.LIST
         self.count = 0
         self.items: list[MissionItem] = []
-        self.tries = 0
+        self.tries = 0  # timeouts in a row of the current request
+        self.misses = 0  # timeouts since the last new item
+        self.asking = 0  # the item requested: the next one, or one before it (walking back)
+        self.sends = 0  # transmissions of the current request (Karn's rule)
+        self.sent_at = 0.0
         # A NACK may be a late answer to something earlier (a repeated upload item), so it
         # is remembered for the error message, not fatal: the request is resent.
         self.nack = ""
@@ -69,17 +89,26 @@ class Download(Transfer):
         return "MISSION_COUNT" if self.phase is DownloadPhase.LIST else f"item {self.seq}"
 
     def _request(self) -> None:
+        """(Re)send the current request; wait the RTO of the measured round trips."""
+        self.sends += 1
+        self.sent_at = time.monotonic()
         if self.phase is DownloadPhase.LIST:
             self.link.send("mission_request_list", self.mission_type)
-            self.arm(self.count_timeout_s)
+            self.arm(self.link.rtt.rto(self.count_timeout_s, floor_s=REQUEST_FLOOR_S))
         else:
-            self.link.send("mission_request_int", len(self.items), self.mission_type)
-            self.arm(self.item_timeout_s)
+            self.link.send("mission_request_int", self.asking, self.mission_type)
+            self.arm(self.link.rtt.rto(self.item_timeout_s, floor_s=REQUEST_FLOOR_S))
+
+    def _answered(self) -> None:
+        """The current request was answered: a round-trip sample if it went out once."""
+        if self.sends == 1:
+            self.link.rtt.sample(time.monotonic() - self.sent_at)
 
     def _next(self) -> Outcome:
         """Request the next item, or end the transfer after the last one."""
-        self.tries = 0
+        self.tries = self.misses = self.sends = 0
         self.nack = ""
+        self.asking = len(self.items)
         if len(self.items) >= self.count:
             self.link.send("mission_ack", mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
             return Step.DONE
@@ -93,15 +122,28 @@ class Download(Transfer):
     # ------------------------------------------------------------------ handlers
 
     def on_count(self, msg: Any) -> Outcome:
-        if self.phase is not DownloadPhase.LIST or not self.mine(msg, self.mission_type):
+        if not self.mine(msg, self.mission_type):
             return Step.CONTINUE
+        if self.phase is DownloadPhase.ITEMS:
+            if not self.items:
+                # The vehicle repeats its count (MAVSDK, every 0.5 s) until a request
+                # arrives: ours was lost, ask again now.
+                self._request()
+            return Step.CONTINUE
+        self._answered()
         self.count = int(msg.count)
         self.phase = DownloadPhase.ITEMS
         return self._next()
 
     def on_item(self, msg: Any) -> Outcome:
-        if (self.phase is not DownloadPhase.ITEMS or int(msg.seq) != self.seq
+        if (self.phase is not DownloadPhase.ITEMS or int(msg.seq) != self.asking
                 or not self.mine(msg, self.mission_type)):
+            return Step.CONTINUE
+        self._answered()
+        if self.asking < len(self.items):  # walking back: on to the item after it
+            self.asking += 1
+            self.tries = self.sends = 0
+            self._request()
             return Step.CONTINUE
         self.items.append(item_from_msg(msg))
         if self.progress is not None:
@@ -115,12 +157,23 @@ class Download(Transfer):
 
     def on_timeout(self) -> Outcome:
         self.tries += 1
-        if self.tries > self.retries:
+        self.misses += 1
+        self.link.rtt.expired()
+        if self.tries > self.retries or self.misses > MISSES_PER_RETRY * self.retries:
             return LinkError(
                 f"{self.kind} download failed: no {self.what} after {self.retries} "
                 f"retries{self._said()}",
                 result=self.nack or "timeout", stage="download", seq=self.seq,
             )
+        if self.phase is DownloadPhase.ITEMS and self.tries >= WALK_BACK_AFTER:
+            # MAVSDK answers a request only up to one past the last item it was asked
+            # for, and a late copy of an earlier request moves that back: ask for an
+            # earlier item (1, 2, 4 back), then walk forward again.
+            back = 2 ** (self.tries - WALK_BACK_AFTER)
+            if back > MAX_WALK_BACK:  # each earlier request costs MAVSDK a retry (5 end it)
+                back = 0
+            self.asking = max(0, len(self.items) - back)
+            self.sends = 0
         self._request()
         return Step.CONTINUE
 

@@ -3,8 +3,9 @@
 SRTT and RTTVAR are smoothed from request-to-answer samples (alpha 1/8, beta 1/4); the
 timeout is RTO = SRTT + max(G, 4 RTTVAR), clamped to [floor, ceiling]. Karn's rule: a
 request that was sent more than once gives no sample (which copy was answered is unknown).
-Without samples the timeout is the ceiling's initial value; each expiry doubles it up to the
-ceiling (RFC 6298 section 5.5), and the next clean sample resets the back-off.
+Without samples the timeout is RFC 6298's initial 1 s (at most the ceiling); each expiry
+doubles it up to the ceiling (RFC 6298 section 5.5), and the next clean sample resets the
+back-off.
 
 The ceiling is the devguide's timeout for the message concerned (1.5 s for a list or
 command, 0.25 s for an item), so a silent link is never waited on longer than the devguide
@@ -20,9 +21,11 @@ BETA = 1 / 4
 K = 4
 #: Clock granularity G (s): the vehicle's own loop (ArduPilot 50-400 Hz) and ours (5 ms).
 GRANULARITY_S = 0.01
+#: Timeout before the first sample (s), RFC 6298's initial RTO (at most the ceiling).
+INITIAL_S = 1.0
 #: Never resend sooner than this (s): a scheduler hiccup on a busy ground station is longer
 #: than a loopback round trip, and a resend it causes costs the vehicle a duplicate.
-FLOOR_S = 0.05
+FLOOR_S = 0.02
 
 
 @dataclass
@@ -53,6 +56,7 @@ class RttEstimator:
     def rto(self, ceiling_s: float, *, floor_s: float = FLOOR_S) -> float:
         """The retransmission timeout (s), at most ``ceiling_s``."""
         if self.srtt_s is None:
-            return ceiling_s
-        base = self.srtt_s + max(GRANULARITY_S, K * self.rttvar_s)
-        return min(ceiling_s, max(floor_s, base) * 2**self.backoff)
+            base = INITIAL_S
+        else:
+            base = max(floor_s, self.srtt_s + max(GRANULARITY_S, K * self.rttvar_s))
+        return min(ceiling_s, base * 2**self.backoff)

@@ -57,6 +57,13 @@ class UploadPhase(enum.Enum):
     UNCONFIRMED = "last item sent, not acknowledged"
 
 
+#: Timeouts in a row answered by resending at once; after these, the vehicle's timer is
+#: given room to re-request.
+QUICK_RESENDS = 3
+#: Longest run of items offered at once after a timeout.
+MAX_OFFER = 4
+
+
 def default_timeout(count: int) -> float:
     """Overall upload budget (s): generous enough for a 20 %-loss link (a stall costs a
     few item timeouts per item)."""
@@ -64,7 +71,17 @@ def default_timeout(count: int) -> float:
 
 
 class Upload(Transfer):
-    """The ground station's side of one list upload."""
+    """The ground station's side of one list upload.
+
+    Timeouts adapt to the link: after an item (or the count) the vehicle's next request is
+    awaited for the RTO of the measured round trips (``link.rtt``; the devguide timeouts are
+    the ceiling). When it does not come, either the item or the request was lost, so the
+    item last asked for is resent and the one after it offered too: the vehicle takes
+    whichever it wants (ArduPilot answers the other with MAV_MISSION_INVALID_SEQUENCE,
+    MAVSDK ignores it) instead of waiting for its own re-request timer. After the last item
+    only silence can tell a lost MISSION_ACK; 1.5 x the vehicle's timer of it, with our
+    resends in it, ends the transfer unconfirmed, and a read-back decides.
+    """
 
     def __init__(self, link: Link, items: Sequence[MissionItem], *, mission_type: int,
                  count_timeout_s: float, item_timeout_s: float, retries: int,
@@ -79,14 +96,18 @@ class Upload(Transfer):
         self.retries = retries
         self.progress = progress
         self.budget = budget
+        self.vehicle = link.vehicle_timer(count_timeout_s)
+        self.vehicle.new_transfer()
         self.phase = UploadPhase.COUNT
         self.requested: set[int] = set()
-        self.sent: set[int] = set()
-        self.last_sent: int | None = None  # None only in phase COUNT
-        self.timed_out_resend: int | None = None  # the item last resent because nothing came
-        self.probed: set[int] = set()
+        self.sends: dict[int, int] = {}  # times each item went out (Karn's rule)
+        self.first_sent_at: dict[int, float] = {}
+        self.count_sends = 0
+        self.count_sent_at = 0.0
+        self.wanted: int | None = None  # the item the vehicle last asked for
+        self.highest = -1  # the highest item it asked for
+        self.last_heard = 0.0
         self.requests = self.resends = self.invalid_seq = self.silent = 0
-        self.wait_s = count_timeout_s
         self.unconfirmed_how = ""
         self.unconfirmed_result = ""
         self.reboots_before = link.stats.reboots_seen
@@ -98,14 +119,45 @@ class Upload(Transfer):
 
     # ------------------------------------------------------------------ helpers
 
+    def _send_count(self) -> None:
+        self.count_sends += 1
+        self.count_sent_at = time.monotonic()
+        self.link.send("mission_count", self.n, self.mission_type)
+        self.arm(self.link.rtt.rto(self.count_timeout_s))
+
     def _send_item(self, seq: int) -> None:
-        self.sent.add(seq)
+        if seq not in self.sends:
+            self.first_sent_at[seq] = time.monotonic()
+        self.sends[seq] = self.sends.get(seq, 0) + 1
         self.link.send("mission_item_int", *item_args(self.items[seq], seq, self.mission_type))
-        self.last_sent = seq
+
+    def _sample_rtt(self, seq: int, now: float) -> None:
+        """A first request for ``seq`` answers the one transmission of what came before it
+        (Karn's rule: nothing sent twice is sampled)."""
+        if seq in self.requested:
+            return
+        if seq == 0 and self.phase is UploadPhase.COUNT and self.count_sends == 1:
+            self.link.rtt.sample(now - self.count_sent_at)
+        elif seq > 0 and self.sends.get(seq - 1) == 1:
+            self.link.rtt.sample(now - self.first_sent_at[seq - 1])
+
+    def _final_out(self) -> bool:
+        return self.n > 0 and (self.n - 1) in self.sends
+
+    def _silence_deadline(self) -> float:
+        """When silence after the last item means its MISSION_ACK was lost."""
+        since = max(self.last_heard, self.first_sent_at.get(self.n - 1, 0.0))
+        return since + self.vehicle.silence_s()
+
+    def _arm_item_timer(self, *, at_least_s: float = 0.0) -> None:
+        wait = max(at_least_s, self.link.rtt.rto(self.item_timeout_s))
+        if self._final_out():
+            wait = min(wait, max(0.0, self._silence_deadline() - time.monotonic()))
+        self.arm(wait)
 
     def _where(self) -> str:
         if self.link.stats.reboots_seen > self.reboots_before:
-            at = "" if self.last_sent is None else f" at item {self.last_sent}"
+            at = "" if self.wanted is None else f" at item {self.wanted}"
             return f"the vehicle rebooted during the transfer{at}"
         return f"after {len(self.requested)} of {self.n} items"
 
@@ -119,14 +171,10 @@ class Upload(Transfer):
         self.unconfirmed_how, self.unconfirmed_result = how, result
         return Step.DONE
 
-    def _last_item_out(self) -> bool:
-        return self.n > 0 and self.last_sent == self.n - 1
-
     # ------------------------------------------------------------------ state machine
 
     def start(self) -> Outcome:
-        self.link.send("mission_count", self.n, self.mission_type)
-        self.arm(self.wait_s)
+        self._send_count()
         return Step.CONTINUE
 
     def on_request(self, msg: Any) -> Outcome:
@@ -138,16 +186,21 @@ class Upload(Transfer):
                 f"vehicle requested {self.kind} item {seq} of a {self.n}-item upload",
                 "what the vehicle holds is unknown", result="protocol", stage="item", seq=seq,
             )
+        now = time.monotonic()
+        self._sample_rtt(seq, now)
+        if seq > 0:  # item 0 is re-requested on every repeated count: not the timer
+            self.vehicle.request(self.mission_type, seq, now)
         self.phase = UploadPhase.ITEMS
         self.silent = 0
+        self.last_heard = now
         self.requests += 1
         if seq in self.requested:
             self.resends += 1
         self.requested.add(seq)
+        self.wanted = seq
+        self.highest = max(self.highest, seq)
         self._send_item(seq)
-        self.timed_out_resend = None
-        self.wait_s = self.item_timeout_s
-        self.arm(self.wait_s)
+        self._arm_item_timer()
         if self.progress is not None:
             self.progress(len(self.requested), self.n)
         return Step.CONTINUE
@@ -159,86 +212,87 @@ class Upload(Transfer):
         if code == mavlink.MAV_MISSION_ACCEPTED:
             # Only an ACK after the last item (or to an empty upload) ends it; an earlier
             # one is a stale or duplicated answer to something else.
-            if self.n == 0 or (self.n - 1) in self.sent:
+            if self.n == 0 or self._final_out():
                 self.phase = UploadPhase.ACCEPTED
                 return Step.DONE
             return Step.CONTINUE
         if code == mavlink.MAV_MISSION_INVALID_SEQUENCE:
-            return self._on_invalid_sequence()
-        if code == mavlink.MAV_MISSION_ERROR and (self.n - 1) in self.sent \
-                and self._last_item_out():
+            # ArduPilot's answer to a repeated (or offered) item: the transfer goes on, and
+            # the vehicle is still in it.
+            self.invalid_seq += 1
+            self.silent = 0
+            self.last_heard = time.monotonic()
+            return Step.CONTINUE
+        if code == mavlink.MAV_MISSION_ERROR and self._final_out() \
+                and self.wanted is not None and self.wanted >= self.n - 2:
             # ArduPilot answers a repeated final item with MAV_MISSION_ERROR once the upload
             # is complete, so a lost ACCEPTED looks like this.
             return self._unconfirmed("answered with MAV_MISSION_ERROR", "MAV_MISSION_ERROR")
         return self._rejected(code)
 
-    def _on_invalid_sequence(self) -> Outcome:
-        # ArduPilot's answer to a repeated item: the transfer goes on.
-        self.invalid_seq += 1
-        self.silent = 0
-        k = self.timed_out_resend
-        if k is not None and k + 1 < self.n and k + 1 not in self.probed:
-            # The vehicle has item k, so its request for k+1 was lost and it re-requests
-            # only after ~1 s (ArduPilot): offer k+1 now. A vehicle that wants another item
-            # answers INVALID_SEQUENCE again, harmlessly.
-            self.probed.add(k + 1)
-            self._send_item(k + 1)
-            self.timed_out_resend = None
-            self.arm(self.wait_s)
-        return Step.CONTINUE
-
     def _rejected(self, code: int) -> Outcome:
         name = result_name(code)
-        if self.last_sent is None:
+        if self.wanted is None:
             if code == mavlink.MAV_MISSION_NO_SPACE:
                 text = f"vehicle has no space for {self.n} {self.kind} items ({name})"
             else:
                 text = f"vehicle rejected the {self.kind} upload of {self.n} items ({name})"
             stage = "count"
         elif code == mavlink.MAV_MISSION_OPERATION_CANCELLED:
-            text = f"vehicle cancelled the {self.kind} upload at item {self.last_sent} ({name})"
+            text = f"vehicle cancelled the {self.kind} upload at item {self.wanted} ({name})"
             stage = "item"
         else:
-            text = f"vehicle rejected {self.kind} item {self.last_sent} ({name})"
+            text = f"vehicle rejected {self.kind} item {self.wanted} ({name})"
             stage = "item"
         if self.link.stats.reboots_seen > self.reboots_before:
             text += f" ({self._where()})"
         return TransferError(text, f"the vehicle keeps its previous {self.kind}",
-                             result=name, stage=stage, seq=self.last_sent)
+                             result=name, stage=stage, seq=self.wanted)
 
     def on_timeout(self) -> Outcome:
         self.silent += 1
-        if self.silent > self.retries and self._last_item_out():
+        self.link.rtt.expired()
+        if self._final_out() and (self.silent > self.retries
+                                  or time.monotonic() >= self._silence_deadline()):
             # Silence after the last item: its ACCEPTED may have been lost, and a vehicle
             # that ignores a repeated final item (MAVSDK) never says more.
             return self._unconfirmed("did not acknowledge", "timeout")
         if self.silent > self.retries:
-            what = ("no answer to MISSION_COUNT" if self.last_sent is None
-                    else f"no answer after item {self.last_sent}")
+            what = ("no answer to MISSION_COUNT" if self.wanted is None
+                    else f"no answer after item {self.wanted}")
             return TransferError(
                 f"{self.kind} upload failed: {what} after {self.retries} retries "
                 f"({self._where()})",
                 "what the vehicle holds is unknown",
-                result="timeout", stage=self._stage(), seq=self.last_sent,
+                result="timeout", stage=self._stage(), seq=self.wanted,
             )
         self.resends += 1
-        if self.last_sent is None:
-            self.link.send("mission_count", self.n, self.mission_type)
-        else:
-            k = self.last_sent
-            self._send_item(k)
-            self.timed_out_resend = k
-            # back off: a vehicle that restarts its re-request timer on every repeated item
-            # (MAVSDK, 0.5 s) would otherwise never ask again
-            self.wait_s = min(2.0 * self.wait_s, self.count_timeout_s)
-        self.arm(self.wait_s)
+        if self.wanted is None:
+            self._send_count()
+            return Step.CONTINUE
+        if self.silent > QUICK_RESENDS:
+            # Still nothing: let the vehicle's own re-request say what it wants (MAVSDK
+            # restarts its timer on every item it ignores, so resending would starve it).
+            self._arm_item_timer(at_least_s=self.vehicle.silence_s())
+            return Step.CONTINUE
+        # The item or the request after it was lost: the vehicle wants one from the item
+        # it last asked for to one past the highest we sent (it may have taken an offered
+        # item). Also the highest asked for, in case the last request was a late duplicate.
+        top = max(self.sends)
+        offer = {self.wanted, self.wanted + 1, self.highest, self.highest + 1, top, top + 1}
+        if top + 1 - self.wanted <= MAX_OFFER:
+            offer.update(range(self.wanted, top + 2))
+        for seq in sorted(offer):
+            if seq < self.n:
+                self._send_item(seq)
+        self._arm_item_timer()
         return Step.CONTINUE
 
     def on_expired(self) -> TransferError:
         return TransferError(
             f"{self.kind} upload timed out after {self.budget.timeout_s:g} s ({self._where()})",
             "what the vehicle holds is unknown",
-            result="timeout", stage=self._stage(), seq=self.last_sent,
+            result="timeout", stage=self._stage(), seq=self.wanted,
         )
 
 
@@ -263,12 +317,17 @@ def upload(
     """
     t0 = time.monotonic()
     budget = Budget(default_timeout(len(items)) if timeout_s is None else timeout_s)
-    up = Upload(link, items, mission_type=mission_type, count_timeout_s=count_timeout_s,
-                item_timeout_s=item_timeout_s, retries=retries, progress=progress,
-                budget=budget)
-    run(up, budget)
-    unconfirmed = up.phase is UploadPhase.UNCONFIRMED
-    if verify or unconfirmed:
+    requests = resends = invalid_seq = 0
+    for attempt in (1, 2):
+        up = Upload(link, items, mission_type=mission_type, count_timeout_s=count_timeout_s,
+                    item_timeout_s=item_timeout_s, retries=retries, progress=progress,
+                    budget=budget)
+        run(up, budget)
+        requests, resends = requests + up.requests, resends + up.resends
+        invalid_seq += up.invalid_seq
+        unconfirmed = up.phase is UploadPhase.UNCONFIRMED
+        if not (verify or unconfirmed):
+            break
         check = read_back(link, items, mission_type=mission_type, check_home=check_home,
                           attempts=3, timeout_s=max(budget.left(), 5.0),
                           count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s,
@@ -276,19 +335,25 @@ def upload(
         if check.error is not None:
             raise check.error
         assert check.items is not None
-        if check.difference is not None:
-            seq, why = check.difference
-            holds = f"the vehicle holds {len(check.items)} {up.kind} items that are not this file"
-            if unconfirmed:
-                raise TransferError(
-                    f"vehicle {up.unconfirmed_how} the last {up.kind} item and the "
-                    f"read-back differs at item {seq}: {why}", holds,
-                    result=up.unconfirmed_result, stage="ack", seq=up.n - 1,
-                )
-            raise TransferError(f"{up.kind} read-back differs at item {seq}: {why}", holds,
-                                result="mismatch", stage="verify", seq=seq)
+        if check.difference is None:
+            break
+        seq, why = check.difference
+        holds = f"the vehicle holds {len(check.items)} {up.kind} items that are not this file"
+        if unconfirmed and attempt == 1 and not budget.expired():
+            # The last item's fate was unknown and the vehicle does not hold the file (it
+            # was still waiting for that item, and MAVSDK stores what it has when it gives
+            # up): upload it once more.
+            continue
+        if unconfirmed:
+            raise TransferError(
+                f"vehicle {up.unconfirmed_how} the last {up.kind} item and the "
+                f"read-back differs at item {seq}: {why}", holds,
+                result=up.unconfirmed_result, stage="ack", seq=up.n - 1,
+            )
+        raise TransferError(f"{up.kind} read-back differs at item {seq}: {why}", holds,
+                            result="mismatch", stage="verify", seq=seq)
     return UploadResult(
-        mission_type=mission_type, count=up.n, requests=up.requests, resends=up.resends,
-        invalid_sequence_acks=up.invalid_seq, duration_s=time.monotonic() - t0,
+        mission_type=mission_type, count=up.n, requests=requests, resends=resends,
+        invalid_sequence_acks=invalid_seq, duration_s=time.monotonic() - t0,
         verified=verify or unconfirmed, final_ack_lost=unconfirmed,
     )

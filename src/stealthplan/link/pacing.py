@@ -1,0 +1,68 @@
+"""How long a vehicle waits before it re-requests an item it asked for (its own timer),
+per autopilot and as measured on the link.
+
+An upload is paced by the vehicle: when an item or the vehicle's next request is lost,
+whoever's timer runs out first resends. The ground station resends after its RTO (a few
+round trips), but after the last item it cannot tell a lost MISSION_ACK (the vehicle is
+done and, like MAVSDK, may ignore a repeated item) from a lost item (the vehicle will ask
+again when its timer runs out). Silence for 1.5 x the vehicle's timer, with our resends in
+it, tells them apart, so that is how long we wait before reading back.
+
+Known timers (s): ArduPilot's MissionItemProtocol re-requests after 1 s (our fake vehicle
+does the same); MAVSDK's MissionRawServer (a generic autopilot) after 0.5 s, measured
+(5 requests, then it gives up). Others: the devguide's 1.5 s until a re-request is seen.
+Every re-request seen on the link (the same item asked for again) refines the estimate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..mavlink import mavlink
+
+#: The vehicle's re-request timer by MAV_AUTOPILOT (s).
+REREQUEST_S = {
+    mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: 1.0,
+    mavlink.MAV_AUTOPILOT_GENERIC: 0.5,
+}
+#: Re-requests closer together than this are a duplicated packet, not the vehicle's timer.
+MIN_TIMER_S = 0.2
+#: How many vehicle timers of silence after the last item mean its ACK was lost.
+SILENCE_FACTOR = 1.5
+
+
+@dataclass
+class VehicleTimer:
+    """The vehicle's re-request timer: a prior from its autopilot, then the shortest
+    interval between two requests for the same item seen on the link (a lost request can
+    only make an interval longer)."""
+
+    prior_s: float
+    measured_s: float | None = None
+    seen: dict[tuple[int, int], float] = field(default_factory=dict)
+
+    @classmethod
+    def for_heartbeat(cls, heartbeat: Any, default_s: float) -> VehicleTimer:
+        autopilot = getattr(heartbeat, "autopilot", None)
+        return cls(prior_s=REREQUEST_S.get(autopilot, default_s))
+
+    @property
+    def timer_s(self) -> float:
+        return self.measured_s if self.measured_s is not None else self.prior_s
+
+    def silence_s(self) -> float:
+        """Silence after the last item that means its ACK was lost (s)."""
+        return SILENCE_FACTOR * self.timer_s
+
+    def request(self, mission_type: int, seq: int, now: float) -> None:
+        """Note a request for ``seq`` at ``now``; a repeat measures the timer."""
+        key = (mission_type, seq)
+        before = self.seen.get(key)
+        self.seen[key] = now
+        if before is not None and now - before >= MIN_TIMER_S:
+            dt = now - before
+            self.measured_s = dt if self.measured_s is None else min(self.measured_s, dt)
+
+    def new_transfer(self) -> None:
+        self.seen.clear()
