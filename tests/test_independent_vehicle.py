@@ -153,12 +153,12 @@ def settle(conn: link.Link, quiet_s: float = 1.2, limit_s: float = 20.0) -> None
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
 def test_through_lossy_relay(seed: int) -> None:
-    # 20 % loss, 5 % duplicates each way between our uploader and MAVSDK: success only
-    # with exactly the file on MAVSDK, otherwise a LinkError.
+    # 20 % loss, 5 % duplicates each way between our uploader and MAVSDK: the upload (44
+    # mission items and a fence) must succeed, with exactly the file on MAVSDK.
     old = replace(sample_mission("px4", waypoints=4), fence=())
-    new = sample_mission("ardupilot", waypoints=12)
+    new = sample_mission("ardupilot", waypoints=40)
     script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=seed)
     vport, rport = free_udp_port(), free_udp_port()
     with MavsdkVehicle(vport) as v, link.connect(v.url, timeout_s=5.0) as direct:
@@ -171,8 +171,8 @@ def test_through_lossy_relay(seed: int) -> None:
             except LinkError as exc:
                 err = exc
         assert relay.up.dropped + relay.down.dropped > 0
-        # with the uploader's resend back-off, silent-final-item read-back and download
-        # retries, these seeds land (before those, 0 of 16 seeds did against MAVSDK)
+        # adaptive timeouts, offered items, the silence rule after the last item and the
+        # read-back's walk back (issue 16): every seed lands
         assert err is None, f"lossy upload to MAVSDK failed: {err}"
         if err is None:
             assert all(r.verified for r in report.results)

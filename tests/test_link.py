@@ -495,7 +495,7 @@ def test_download_mission_reads_all_lists(udp_vehicle) -> None:
     assert got.home_lat_deg == mission.items[0].lat_deg
 
 
-@pytest.mark.parametrize("seed", [11, 12])
+@pytest.mark.parametrize("seed", [11, 12, 13])
 def test_through_lossy_relay(seed: int) -> None:
     # The faults live in a relay between two real sockets, not in the vehicle.
     from stealthplan.vehicle import LossyRelay
@@ -504,12 +504,9 @@ def test_through_lossy_relay(seed: int) -> None:
     script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=seed)
     with FakeVehicle(f"udpin:127.0.0.1:{vport}", script=fast_vehicle(FaultScript())) as vehicle, \
             LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
-        items = make_items(20)
-        try:
-            link.upload_mission(f"udpout:127.0.0.1:{rport}", Mission(items=tuple(items)), **FAST)
-        except LinkError as exc:
-            assert exc.stage and str(exc)
-            assert_failure_left(vehicle, exc, previous=[], new=items)
-            return
+        items = make_items(40)
+        report = link.upload_mission(f"udpout:127.0.0.1:{rport}", Mission(items=tuple(items)),
+                                     **FAST)
+        assert all(r.verified for r in report.results)
         assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
         assert relay.up.dropped + relay.down.dropped > 0

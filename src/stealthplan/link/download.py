@@ -29,11 +29,6 @@ from .transfer import (
 )
 from .wire import item_from_msg
 
-#: Shortest resend timeout of a request (s). Each request that reaches the vehicle costs
-#: it one of its own retries (MAVSDK answers one item at most 5 times, then abandons the
-#: download), so a request is not resent before a loaded ground station could have seen
-#: the answer.
-REQUEST_FLOOR_S = 0.1
 #: Timeouts in a row of one request before an earlier item is asked for.
 WALK_BACK_AFTER = 2
 #: Deepest walk back (items); past it the item itself is asked for again.
@@ -59,6 +54,7 @@ class Download(Transfer):
         self.item_timeout_s = item_timeout_s
         self.retries = retries
         self.progress = progress
+        self.vehicle = link.vehicle_timer(count_timeout_s)
         self.phase = DownloadPhase.LIST
         self.count = 0
         self.items: list[MissionItem] = []
@@ -94,10 +90,10 @@ class Download(Transfer):
         self.sent_at = time.monotonic()
         if self.phase is DownloadPhase.LIST:
             self.link.send("mission_request_list", self.mission_type)
-            self.arm(self.link.rtt.rto(self.count_timeout_s, floor_s=REQUEST_FLOOR_S))
+            self.arm(self.link.rtt.rto(self.count_timeout_s, floor_s=self.vehicle.request_floor_s))
         else:
             self.link.send("mission_request_int", self.asking, self.mission_type)
-            self.arm(self.link.rtt.rto(self.item_timeout_s, floor_s=REQUEST_FLOOR_S))
+            self.arm(self.link.rtt.rto(self.item_timeout_s, floor_s=self.vehicle.request_floor_s))
 
     def _answered(self) -> None:
         """The current request was answered: a round-trip sample if it went out once."""
@@ -165,7 +161,8 @@ class Download(Transfer):
                 f"retries{self._said()}",
                 result=self.nack or "timeout", stage="download", seq=self.seq,
             )
-        if self.phase is DownloadPhase.ITEMS and self.tries >= WALK_BACK_AFTER:
+        if (self.phase is DownloadPhase.ITEMS and self.tries >= WALK_BACK_AFTER
+                and not self.vehicle.stateless_downloads):
             # MAVSDK answers a request only up to one past the last item it was asked
             # for, and a late copy of an earlier request moves that back: ask for an
             # earlier item (1, 2, 4 back), then walk forward again.

@@ -1,5 +1,5 @@
-"""How long a vehicle waits before it re-requests an item it asked for (its own timer),
-per autopilot and as measured on the link.
+"""What the vehicle does, per autopilot and as measured on the link: how long it waits
+before it re-requests an item it asked for (its own timer), and how it serves downloads.
 
 An upload is paced by the vehicle: when an item or the vehicle's next request is lost,
 whoever's timer runs out first resends. The ground station resends after its RTO (a few
@@ -20,12 +20,19 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..mavlink import mavlink
+from .rtt import FLOOR_S
 
 #: The vehicle's re-request timer by MAV_AUTOPILOT (s).
 REREQUEST_S = {
     mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: 1.0,
     mavlink.MAV_AUTOPILOT_GENERIC: 0.5,
 }
+#: Autopilots that answer any download request on its own (ArduPilot). Others may keep a
+#: pointer (MAVSDK answers only up to one past the last item asked for, and an item at most
+#: 5 times): their requests are resent no sooner than ``CAREFUL_REQUEST_FLOOR_S`` and a
+#: stuck download walks back.
+STATELESS_DOWNLOADS = {mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}
+CAREFUL_REQUEST_FLOOR_S = 0.1
 #: Re-requests closer together than this are a duplicated packet, not the vehicle's timer.
 MIN_TIMER_S = 0.2
 #: How many vehicle timers of silence after the last item mean its ACK was lost.
@@ -39,13 +46,20 @@ class VehicleTimer:
     only make an interval longer)."""
 
     prior_s: float
+    stateless_downloads: bool = False
     measured_s: float | None = None
     seen: dict[tuple[int, int], float] = field(default_factory=dict)
 
     @classmethod
     def for_heartbeat(cls, heartbeat: Any, default_s: float) -> VehicleTimer:
         autopilot = getattr(heartbeat, "autopilot", None)
-        return cls(prior_s=REREQUEST_S.get(autopilot, default_s))
+        return cls(prior_s=REREQUEST_S.get(autopilot, default_s),
+                   stateless_downloads=autopilot in STATELESS_DOWNLOADS)
+
+    @property
+    def request_floor_s(self) -> float:
+        """Shortest resend timeout of a download request (s)."""
+        return FLOOR_S if self.stateless_downloads else CAREFUL_REQUEST_FLOOR_S
 
     @property
     def timer_s(self) -> float:

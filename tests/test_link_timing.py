@@ -1,0 +1,79 @@
+"""The link's timing rules as pure functions: RFC 6298 retransmission timeouts and the
+vehicle's re-request timer (issue 16 section 3). No sockets, no clocks."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from stealthplan.link.pacing import SILENCE_FACTOR, VehicleTimer
+from stealthplan.link.rtt import FLOOR_S, INITIAL_S, RttEstimator
+from stealthplan.mavlink import mavlink
+
+
+def test_rto_follows_rfc6298() -> None:
+    est = RttEstimator()
+    assert est.rto(1.5) == INITIAL_S  # no sample yet: RFC 6298's initial 1 s
+    assert est.rto(0.25) == 0.25  # ... never above the devguide ceiling
+    est.sample(0.2)  # first sample: SRTT = R, RTTVAR = R / 2
+    assert (est.srtt_s, est.rttvar_s) == (0.2, 0.1)
+    assert est.rto(1.5) == pytest.approx(0.2 + 4 * 0.1)
+    est.sample(0.1)  # RTTVAR = 3/4 RTTVAR + 1/4 |SRTT - R|, then SRTT = 7/8 SRTT + 1/8 R
+    assert est.rttvar_s == pytest.approx(0.75 * 0.1 + 0.25 * 0.1)
+    assert est.srtt_s == pytest.approx(0.875 * 0.2 + 0.125 * 0.1)
+    assert est.rto(1.5) == pytest.approx(est.srtt_s + 4 * est.rttvar_s)
+
+
+def test_backoff_doubles_to_the_ceiling_and_a_sample_resets_it() -> None:
+    est = RttEstimator()
+    est.sample(0.05)
+    base = est.rto(1.5)
+    est.expired()
+    assert est.rto(1.5) == pytest.approx(2 * base)
+    for _ in range(10):
+        est.expired()
+    assert est.rto(1.5) == 1.5
+    est.sample(0.05)
+    assert est.rto(1.5) < 2 * base
+
+
+@given(st.lists(st.floats(0.0, 2.0), min_size=1, max_size=50), st.floats(0.05, 3.0))
+def test_rto_is_within_floor_and_ceiling(samples: list[float], ceiling: float) -> None:
+    est = RttEstimator()
+    for r in samples:
+        est.sample(r)
+    rto = est.rto(ceiling)
+    assert min(FLOOR_S, ceiling) <= rto <= ceiling
+    # never sooner than the smoothed round trip (below the ceiling)
+    assert rto >= min(ceiling, est.srtt_s or 0.0)
+
+
+def heartbeat(autopilot: int) -> SimpleNamespace:
+    return SimpleNamespace(autopilot=autopilot)
+
+
+def test_vehicle_timer_prior_by_autopilot() -> None:
+    ardupilot = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA), 1.5)
+    mavsdk = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_GENERIC), 1.5)
+    other = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_PX4), 1.5)
+    assert (ardupilot.timer_s, mavsdk.timer_s, other.timer_s) == (1.0, 0.5, 1.5)
+    assert ardupilot.stateless_downloads and not mavsdk.stateless_downloads
+    assert mavsdk.request_floor_s > ardupilot.request_floor_s
+    assert mavsdk.silence_s() == SILENCE_FACTOR * 0.5
+
+
+def test_vehicle_timer_learns_the_shortest_re_request() -> None:
+    t = VehicleTimer(prior_s=1.5)
+    t.request(0, 5, 10.0)
+    t.request(0, 5, 10.05)  # a duplicated packet, not the timer
+    assert t.measured_s is None and t.timer_s == 1.5
+    t.request(0, 5, 10.75)  # 0.7 s after the last request for item 5
+    t.request(0, 6, 11.0)
+    t.request(0, 6, 12.4)  # a lost re-request makes an interval longer, never shorter
+    assert t.measured_s == pytest.approx(0.7)
+    t.new_transfer()
+    t.request(0, 5, 20.0)  # a new transfer: item 5 again is not a re-request
+    assert t.measured_s == pytest.approx(0.7)
