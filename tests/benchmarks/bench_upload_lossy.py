@@ -27,16 +27,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "src"))
+sys.path.insert(0, str(ROOT / "tests"))  # the harness
 
+from harness.mavsdk_vehicle import MavsdkVehicle, free_udp_port, sample_mission  # noqa: E402
+from harness.record_fixtures import fixture_mission  # noqa: E402
 from stealthplan import link  # noqa: E402
 from stealthplan.errors import LinkError  # noqa: E402
 from stealthplan.vehicle import FakeVehicle, LossyRelay, load_script  # noqa: E402
-from stealthplan.vehicle.mavsdk_vehicle import (  # noqa: E402
-    MavsdkVehicle,
-    free_udp_port,
-    sample_mission,
-)
-from stealthplan.vehicle.replay import fixture_mission  # noqa: E402
 
 LOSSY = ROOT / "sitl_fixtures" / "lossy_20.toml"
 

@@ -1,0 +1,147 @@
+"""The link commands of the CLI: ``upload``, ``download`` and ``plan --upload``, signed with
+``--signing-key`` (:mod:`.signing`).
+
+A thin layer over :mod:`stealthplan.link`; exit 4 on any link or vehicle failure (SPEC
+section 4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..errors import InputError
+from .args import Subcommands, add_command, positive_float
+from .console import Console
+from .signing import add_signing_key, describe, report_drops, signing_key
+
+if TYPE_CHECKING:
+    from ..mission import Mission
+    from ..signing import SigningKey
+
+
+def _target_ids(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--system", type=int, metavar="N",
+                   help="target system id (default: from the autopilot's heartbeat)")
+    p.add_argument("--component", type=int, metavar="N",
+                   help="target component id (default: from the autopilot's heartbeat)")
+    p.add_argument("--timeout", type=positive_float, metavar="S",
+                   help="overall timeout in seconds (default: 20 s + 0.5 s per item)")
+
+
+def register(sub: Subcommands) -> None:
+    """Add ``upload`` and ``download`` to the main parser's subcommands."""
+    up = add_command(sub, "upload", cmd_upload,
+                     help="upload a .waypoints or .plan file and verify it",
+                     description="Upload a mission over the MAVLink mission protocol. "
+                     "Success only after MISSION_ACK ACCEPTED and, unless --no-verify, a "
+                     "read-back that matches the file.")
+    up.add_argument("file", type=Path, help="mission file (.waypoints or .plan)")
+    up.add_argument("--connect", required=True, metavar="URL",
+                    help="pymavlink connection string (udpout:HOST:PORT, udpin:, tcp:, /dev/tty..)")
+    up.add_argument("--fence", type=Path, metavar="FILE",
+                    help="also upload this fence file (.waypoints, MAV_MISSION_TYPE_FENCE)")
+    up.add_argument("--no-verify", action="store_true", help="skip the read-back check")
+    up.add_argument("--clear-on-failure", action="store_true",
+                    help="after a failed upload leave the vehicle empty rather than partial")
+    up.add_argument("--ignore-home", action="store_true",
+                    help="do not compare item 0 (a real ArduPilot replaces it with its home)")
+    up.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                    help="convention of a .waypoints file (a .plan records its own)")
+    _target_ids(up)
+    add_signing_key(up)
+
+    down = add_command(sub, "download", cmd_download,
+                       help="read the vehicle's mission into a file")
+    down.add_argument("--connect", required=True, metavar="URL")
+    down.add_argument("--out", type=Path, required=True, metavar="FILE",
+                      help=".waypoints or .plan (a fence goes beside a .waypoints file)")
+    _target_ids(down)
+    add_signing_key(down)
+
+
+def _bar(con: Console, label: str) -> Callable[[int, int], None]:
+    def progress(done: int, total: int) -> None:
+        con.bar(done, total, label)
+
+    return progress
+
+
+def _summary(report: Any, verified: bool) -> str:
+    from ..link import mission_type_name
+
+    parts = [f"{r.count} {mission_type_name(r.mission_type)} items" for r in report.results]
+    check = "verified by read-back" if verified else "not verified (--no-verify)"
+    return (f"uploaded {', '.join(parts) or 'nothing'} to system {report.target_system} "
+            f"component {report.target_component} in {report.duration_s:.1f} s; {check}")
+
+
+def upload_result(mission: Mission, url: str, con: Console, *, timeout_s: float | None = None,
+                  verify: bool = True, clear_on_failure: bool = False, check_home: bool = True,
+                  target_system: int | None = None,
+                  target_component: int | None = None,
+                  key: SigningKey | None = None) -> int:
+    """Upload ``mission`` (signed with ``key``, if any) and report; LinkError propagates
+    (exit 4)."""
+    from ..link import connect, upload_mission
+
+    con.info(f"connecting to {url} ...{describe(key)}")
+    link = connect(url, target_system=target_system, target_component=target_component,
+                   signing_key=key)
+    try:
+        report = upload_mission(link, mission, timeout_s=timeout_s, verify=verify,
+                                clear_on_failure=clear_on_failure, check_home=check_home,
+                                progress=_bar(con, "upload"))
+    finally:
+        report_drops(link, con)
+        link.close()
+    con.info(_summary(report, verify))
+    return 0
+
+
+def cmd_upload(args: argparse.Namespace, con: Console) -> int:
+    from ..formats import read_mission
+    from ..formats.waypoints import read_fence
+
+    key = signing_key(args)
+    mission = read_mission(args.file, autopilot=args.autopilot)
+    if args.fence is not None:
+        mission = dataclasses.replace(mission, fence=tuple(read_fence(args.fence)))
+    if not mission.items:
+        raise InputError("no mission items to upload", file=str(args.file))
+    return upload_result(mission, args.connect, con, timeout_s=args.timeout,
+                         verify=not args.no_verify, clear_on_failure=args.clear_on_failure,
+                         check_home=not args.ignore_home, target_system=args.system,
+                         target_component=args.component, key=key)
+
+
+def cmd_download(args: argparse.Namespace, con: Console) -> int:
+    from ..formats import plan, waypoints
+    from ..link import connect, download_mission
+
+    out: Path = args.out
+    suffix = out.suffix.lower()
+    if suffix not in (".plan", ".waypoints"):
+        raise InputError(f"unknown mission file type {suffix!r} (expected .waypoints or .plan)",
+                         file=str(out))
+    key = signing_key(args)
+    con.info(f"connecting to {args.connect} ...{describe(key)}")
+    link = connect(args.connect, target_system=args.system, target_component=args.component,
+                   signing_key=key)
+    try:
+        mission = download_mission(link, timeout_s=args.timeout, progress=_bar(con, "download"))
+    finally:
+        report_drops(link, con)
+        link.close()
+    if suffix == ".plan":
+        plan.write(out, mission)
+    else:
+        waypoints.write(out, mission)
+        if mission.fence:
+            waypoints.write_fence(out.with_name(out.stem + ".fence.waypoints"), mission)
+    con.info(f"downloaded {len(mission.items)} mission items, {len(mission.fence)} fence "
+             f"items, {len(mission.rally)} rally points to {out}")
+    return 0
