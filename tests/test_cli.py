@@ -151,10 +151,10 @@ def test_replanning_replaces_output(write_scenario, run_cli, tmp_path: Path) -> 
 
 PLAN_FILES = {"mission.waypoints", "mission.plan", "path.geojson", "report.json", "plot.png"}
 
-#: The moments a plan reports (stealthplan.cli.events), in order.
+#: Moments a plan reports (stealthplan.cli.events), in order (tests/test_reliability.py
+#: kills at each file).
 MOMENTS = ["ready", "stage terrain", "stage risk", "stage search", "stage trajectory",
-           "stage export", "stage writing files", "file mission.waypoints", "file mission.plan",
-           "file path.geojson", "file report.json", "file plot.png", "committed"]
+           "stage export", "stage writing files", "file report.json", "committed"]
 
 
 def _check_interrupted(code: int, err: str, out: Path, tmp_path: Path, moment: str) -> bool:

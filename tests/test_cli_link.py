@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -25,8 +24,9 @@ def start_vehicle(port: int, *extra: str) -> subprocess.Popen[str]:
         [sys.executable, "-m", "stealthplan.cli", "fake-vehicle", "--connect",
          f"udpin:127.0.0.1:{port}", "--duration", "60", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)  # let it bind its socket
-    assert proc.poll() is None, proc.communicate()
+    assert proc.stderr is not None
+    line = proc.stderr.readline()  # printed once its socket is bound
+    assert line.startswith("fake vehicle listening on "), (line, proc.communicate())
     return proc
 
 

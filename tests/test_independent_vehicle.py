@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import struct
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -56,16 +56,6 @@ def assert_exact(sent: Sequence[MissionItem], got: Sequence[MissionItem],
         assert (b.param1, b.param2, b.param3, b.param4) == \
             (f32(a.param1), f32(a.param2), f32(a.param3), f32(a.param4)), i
         assert (b.lat_e7, b.lon_e7, b.alt_m) == (a.lat_e7, a.lon_e7, f32(a.alt_m)), i
-
-
-def eventually(cond: Callable[[], bool], timeout_s: float = 2.0) -> bool:
-    """``cond()`` within ``timeout_s`` (MAVSDK runs its callbacks on a thread of its own)."""
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
 
 
 def holds(vehicle: MavsdkVehicle, mission_type: int) -> tuple[str, tuple[MissionItem, ...]]:
@@ -144,9 +134,9 @@ def test_replace_set_current_and_clear(vehicle: MavsdkVehicle, conn: link.Link) 
     # the shorter upload replaced the longer one whole (no stale tail)
     assert_exact(short.items, link.download(conn, retries=3), MAV_MISSION_TYPE_MISSION)
     link.set_current(conn, 3, retries=3)
-    assert eventually(lambda: vehicle.current_seqs[-1:] == [3])
+    assert vehicle.wait_until(lambda: vehicle.current_seqs[-1:] == [3], 2.0)
     link.clear(conn, MAV_MISSION_TYPE_MISSION, retries=3)
-    assert eventually(lambda: vehicle.clears[-1:] == [MAV_MISSION_TYPE_MISSION])
+    assert vehicle.wait_until(lambda: vehicle.clears[-1:] == [MAV_MISSION_TYPE_MISSION], 2.0)
     assert link.download(conn, retries=3) == []
 
 

@@ -10,11 +10,7 @@ to their readers (through a scenario and the CLI where the CLI reads them).
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -22,6 +18,7 @@ import numpy as np
 import pytest
 from pymavlink import mavwp
 
+from harness.events import EventedRun
 from stealthplan.errors import InputError
 from stealthplan.formats import plan as plan_format
 from stealthplan.formats import read_mission
@@ -555,88 +552,86 @@ def test_degenerate_with_plot_and_fields(run_cli: RunCli, write_scenario,
 
 # ------------------------------------------------------------------------------ signals
 
-def _big_scenario(tmp_path: Path) -> Path:
-    big = _replace(SMALL, ("size = [30, 30]", "size = [1500, 1500]"),
-                   ("cell_size_m = 50.0", "cell_size_m = 2.0"),
-                   (START, "x_m = 20.0\ny_m = 20.0"), (GOAL, "x_m = 2900.0\ny_m = 2900.0"))
-    sc = tmp_path / "big.toml"
-    sc.write_text(big + "[[radar]]\nx_m = 1500.0\ny_m = 1500.0\ndetection_range_m = 60.0\n")
-    return sc
-
-
-def _spawn_plan(sc: Path, out: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "stealthplan.cli", "plan", str(sc),
-                             "--out", str(out)], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+def _run(sc: Path, out: Path) -> EventedRun:
+    return EventedRun("plan", sc, "--out", out)
 
 
 @pytest.mark.slow
 def test_sigterm_mid_plan_leaves_output_as_it_was(tmp_path: Path) -> None:
-    sc = _big_scenario(tmp_path)
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "sentinel.txt").write_text("keep me")
-    proc = _spawn_plan(sc, out)
-    time.sleep(2.5)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    if proc.returncode == 0:
-        pytest.fail("plan finished before SIGTERM; make the scenario larger")
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
-    assert err.strip().splitlines()[-1] == PREFIX + "interrupted; nothing was written"
-    assert snapshot(out) == {"sentinel.txt": b"keep me"}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml", "out"]
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("delay_s", [1.0, 3.0])
-def test_sigkill_never_leaves_a_partial_out_dir(tmp_path: Path, delay_s: float) -> None:
-    """SIGKILL cannot be caught: a temp dir may remain, but --out is absent or untouched."""
-    sc = _big_scenario(tmp_path)
-    fresh = tmp_path / "fresh"
-    proc = _spawn_plan(sc, fresh)
-    time.sleep(delay_s)
-    proc.kill()
-    proc.communicate(timeout=60)
-    assert proc.returncode == -signal.SIGKILL
-    assert not fresh.exists()
-    leftovers = [p.name for p in tmp_path.iterdir() if p.name not in ("big.toml",)]
-    assert all(n.startswith(".fresh.tmp-") for n in leftovers), leftovers
-    # the next run into the same --out sweeps the dead run's temp dir (its pid is gone)
-    from stealthplan.outputs import atomic_dir
-
-    with atomic_dir(fresh) as tmp:
-        (tmp / "x").write_text("x")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml", "fresh"]
-
-
-@pytest.mark.slow
-def test_sigkill_while_writing_keeps_old_output(tmp_path: Path) -> None:
-    """Kill a small plan at many moments (some during the writing stage): every time the
-    old --out is intact, or (once the rename happened) complete."""
     sc = tmp_path / "s.toml"
     sc.write_text(SMALL)
     out = tmp_path / "out"
     out.mkdir()
     (out / "sentinel.txt").write_text("keep me")
-    seen_new = seen_old = 0
-    for delay_s in np.linspace(0.5, 6.0, 8):
-        proc = _spawn_plan(sc, out)
-        time.sleep(float(delay_s))
-        proc.kill()
-        proc.communicate(timeout=60)
+    run = _run(sc, out)
+    run.run_to("stage trajectory")
+    run.signal(signal.SIGTERM)
+    run.resume()
+    code, err = run.finish()
+    assert code == 130, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == PREFIX + "interrupted; nothing was written"
+    assert snapshot(out) == {"sentinel.txt": b"keep me"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("moment", ["stage search", "file report.json"])
+def test_sigkill_never_leaves_a_partial_out_dir(tmp_path: Path, moment: str) -> None:
+    """SIGKILL cannot be caught: a temp dir may remain, but --out is absent."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(SMALL)
+    fresh = tmp_path / "fresh"
+    run = _run(sc, fresh)
+    run.run_to(moment)
+    run.proc.kill()
+    code, _ = run.finish()
+    assert code == -signal.SIGKILL
+    assert not fresh.exists()
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name != "s.toml"]
+    assert all(n.startswith(".fresh.tmp-") for n in leftovers), leftovers
+    # killed while writing: the dead run's temp dir is there, with what it had written
+    assert bool(leftovers) == moment.startswith("file"), leftovers
+    # the next run into the same --out sweeps the dead run's temp dir (its pid is gone)
+    from stealthplan.outputs import atomic_dir
+
+    with atomic_dir(fresh) as tmp:
+        (tmp / "x").write_text("x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fresh", "s.toml"]
+
+
+WRITE_MOMENTS = ["stage writing files", "file mission.waypoints", "file mission.plan",
+                 "file path.geojson", "file report.json", "file plot.png", "committed"]
+
+
+@pytest.mark.slow
+def test_sigkill_while_writing_keeps_old_output(tmp_path: Path) -> None:
+    """Kill a plan at each moment of the writing stage: before the new directory is in place
+    the old --out is intact; from then on it is the new one, complete."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(SMALL)
+    out = tmp_path / "out"
+    for moment in WRITE_MOMENTS:
+        out.mkdir(exist_ok=True)
+        (out / "sentinel.txt").write_text("keep me")
+        run = _run(sc, out)
+        run.run_to(moment)
+        run.proc.kill()
+        code, _ = run.finish()
+        assert code == -signal.SIGKILL, moment
         names = {p.name for p in out.iterdir()}
-        if names == {"sentinel.txt"}:
-            seen_old += 1
-            assert (out / "sentinel.txt").read_text() == "keep me"
+        if moment != "committed":
+            assert snapshot(out) == {"sentinel.txt": b"keep me"}, moment
         else:
-            seen_new += 1
             assert {"mission.waypoints", "mission.plan", "path.geojson", "report.json",
-                    "plot.png"} <= names, names
+                    "plot.png"} <= names and "sentinel.txt" not in names, names
             json.loads((out / "report.json").read_text())
-            break  # the new output replaced the old; later kills test nothing new
-    assert seen_old + seen_new >= 1
+    # killed after the rename, before the old output was deleted: the next run sweeps it
+    from stealthplan.outputs import atomic_dir
+
+    with atomic_dir(out):
+        pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
 
 
 # ------------------------------------------------------------------------------ memory limit

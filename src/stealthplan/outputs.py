@@ -29,12 +29,14 @@ def _pid_alive(pid: int) -> bool:
 
 
 def _sweep_stale(parent: Path, name: str) -> None:
-    """Remove temporary directories that a killed run (SIGKILL, power loss) left beside
-    ``name``; their names carry the writer's pid, so a live concurrent run's are kept."""
-    for d in parent.glob(f".{name}.tmp-*-*"):
-        pid_text = d.name[len(f".{name}.tmp-"):].split("-", 1)[0]
-        if d.is_dir() and pid_text.isdigit() and not _pid_alive(int(pid_text)):
-            shutil.rmtree(d, ignore_errors=True)
+    """Remove the temporary directories (new output being written, old output being
+    replaced) that a killed run (SIGKILL, power loss) left beside ``name``; their names carry
+    the writer's pid, so a live concurrent run's are kept."""
+    for kind in ("tmp", "old"):
+        for d in parent.glob(f".{name}.{kind}-*-*"):
+            pid_text = d.name[len(f".{name}.{kind}-"):].split("-", 1)[0]
+            if d.is_dir() and pid_text.isdigit() and not _pid_alive(int(pid_text)):
+                shutil.rmtree(d, ignore_errors=True)
 
 
 @contextlib.contextmanager
@@ -63,7 +65,8 @@ def atomic_dir(out: Path, *,
         if out.exists() and not out.is_dir():
             raise InputError("exists and is not a directory", file=str(out))
         if out.exists():
-            backup = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=parent))
+            backup = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-{os.getpid()}-",
+                                           dir=parent))
             backup.rmdir()
             os.replace(out, backup)
         os.replace(tmp, out)

@@ -17,7 +17,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -153,14 +153,13 @@ class MavsdkVehicle:
 
     def wait_incoming(self, count: int, timeout_s: float) -> bool:
         """Wait until MAVSDK has reported ``count`` uploads (True) or ``timeout_s`` passed."""
-        deadline = time.monotonic() + timeout_s
+        return self.wait_until(lambda: len(self.incoming) >= count, timeout_s)
+
+    def wait_until(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until ``cond()`` holds (True) or ``timeout_s`` passed; ``cond`` is tested
+        again at each of MAVSDK's callbacks (which run on a thread of its own)."""
         with self._cond:
-            while len(self.incoming) < count:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(left)
-            return True
+            return self._cond.wait_for(cond, timeout_s)
 
     def _on_incoming(self, result: Any, plan: Any, _ud: Any) -> None:
         inc = Incoming(result.name, tuple(_item(it) for it in plan.mission_items))
@@ -171,10 +170,12 @@ class MavsdkVehicle:
     def _on_current(self, item: Any, _ud: Any) -> None:
         with self._cond:
             self.current_seqs.append(int(item.seq))
+            self._cond.notify_all()
 
     def _on_clear(self, mission_type: Any, _ud: Any) -> None:
         with self._cond:
             self.clears.append(int(mission_type))
+            self._cond.notify_all()
 
 
 class RecordingTap(UdpForwarder):

@@ -41,10 +41,11 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
     script = load_script(args.script) if args.script is not None else None
     if not 0 < args.max_bank < 90:
         raise InputError(f"must be in (0, 90), got {args.max_bank:g}", key="--max-bank")
-    con.info(f"fake vehicle listening on {args.connect} (Ctrl-C to stop)")
     run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
                 autostart=args.autostart, time_scale=args.time_scale,
                 flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
                 track_out=args.track_out, record=args.record, duration_s=args.duration,
-                exit_after_flight=args.exit_after_flight, on_event=con.debug)
+                exit_after_flight=args.exit_after_flight, on_event=con.debug,
+                on_ready=lambda v: con.info(f"fake vehicle listening on {args.connect} "
+                                            "(Ctrl-C to stop)"))
     return 0

@@ -492,12 +492,16 @@ def run_vehicle(
     duration_s: float | None = None,
     exit_after_flight: bool = False,
     on_event: Callable[[str], None] | None = None,
+    on_ready: Callable[[FakeVehicle], None] | None = None,
 ) -> FakeVehicle:
     """Run the fake vehicle in this thread until interrupted (or ``duration_s``, or, with
-    ``exit_after_flight``, the end of a flight). Returns the vehicle for inspection."""
+    ``exit_after_flight``, the end of a flight). ``on_ready(vehicle)`` is called once its
+    connection is open (a udpin/tcpin socket bound). Returns the vehicle for inspection."""
     v = FakeVehicle(url, script=script, fly=fly, autostart=autostart, time_scale=time_scale,
                     flight_params=flight_params, track_out=track_out, record=record,
                     on_event=on_event)
+    if on_ready is not None:
+        on_ready(v)
     end = None if duration_s is None else time.monotonic() + duration_s
     try:
         while end is None or time.monotonic() < end:
