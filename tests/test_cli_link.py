@@ -24,9 +24,10 @@ def start_vehicle(port: int, *extra: str) -> subprocess.Popen[str]:
         [sys.executable, "-m", "stealthplan.cli", "fake-vehicle", "--connect",
          f"udpin:127.0.0.1:{port}", "--duration", "60", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # its first line says it is up; a ground station's connect then waits for its heartbeat
     assert proc.stderr is not None
-    line = proc.stderr.readline()  # printed once its socket is bound
-    assert line.startswith("fake vehicle listening on "), (line, proc.communicate())
+    line = proc.stderr.readline()
+    assert "fake vehicle listening on" in line, (line, proc.communicate())
     return proc
 
 

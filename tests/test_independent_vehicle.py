@@ -134,9 +134,9 @@ def test_replace_set_current_and_clear(vehicle: MavsdkVehicle, conn: link.Link) 
     # the shorter upload replaced the longer one whole (no stale tail)
     assert_exact(short.items, link.download(conn, retries=3), MAV_MISSION_TYPE_MISSION)
     link.set_current(conn, 3, retries=3)
-    assert vehicle.wait_until(lambda: vehicle.current_seqs[-1:] == [3], 2.0)
+    assert vehicle.wait_for(lambda: vehicle.current_seqs[-1:] == [3], 2.0)
     link.clear(conn, MAV_MISSION_TYPE_MISSION, retries=3)
-    assert vehicle.wait_until(lambda: vehicle.clears[-1:] == [MAV_MISSION_TYPE_MISSION], 2.0)
+    assert vehicle.wait_for(lambda: vehicle.clears[-1:] == [MAV_MISSION_TYPE_MISSION], 2.0)
     assert link.download(conn, retries=3) == []
 
 

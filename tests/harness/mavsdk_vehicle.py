@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import socket
 import threading
 import time
@@ -27,17 +26,10 @@ if __name__ == "__main__":
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src"))
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil
-
+from stealthplan.mavlink import mavutil
 from stealthplan.mission import Autopilot, Mission, MissionItem
 from stealthplan.vehicle.relay import UdpForwarder
 from stealthplan.vehicle.server import TlogWriter
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
 
 
 def mavsdk_version() -> str:
@@ -153,11 +145,11 @@ class MavsdkVehicle:
 
     def wait_incoming(self, count: int, timeout_s: float) -> bool:
         """Wait until MAVSDK has reported ``count`` uploads (True) or ``timeout_s`` passed."""
-        return self.wait_until(lambda: len(self.incoming) >= count, timeout_s)
+        return self.wait_for(lambda: len(self.incoming) >= count, timeout_s)
 
-    def wait_until(self, cond: Callable[[], bool], timeout_s: float) -> bool:
-        """Wait until ``cond()`` holds (True) or ``timeout_s`` passed; ``cond`` is tested
-        again at each of MAVSDK's callbacks (which run on a thread of its own)."""
+    def wait_for(self, cond: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until ``cond()`` (checked whenever a MAVSDK callback reported something)
+        holds (True) or ``timeout_s`` passed (False)."""
         with self._cond:
             return self._cond.wait_for(cond, timeout_s)
 

@@ -10,7 +10,6 @@ protocol); the replay vehicle sends its own 1 Hz heartbeats.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from collections.abc import Sequence
@@ -18,15 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink import mavutil
-
+from ..mavlink import mavlink, mavutil
 from ..mission import MissionItem
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect("ardupilotmega")
 
 _CLOCK_MESSAGES = {"HEARTBEAT", "SYSTEM_TIME", "BAD_DATA"}
 
@@ -189,4 +181,4 @@ class ReplayVehicle:
 
 
 def mav_custom_mode_flag() -> int:
-    return int(mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    return int(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
