@@ -7,7 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 from pymavlink import mavwp
 
 from stealthplan.errors import NoPathError, ScenarioError
@@ -17,7 +16,6 @@ from stealthplan.scenario import load_scenario
 
 KINDS = ("hills", "ridges", "valley")
 SEEDS = range(12)
-OUTCOMES: dict[int, str] = {}
 
 
 def scenario_text(seed: int) -> str:
@@ -82,18 +80,17 @@ def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(np.hypot(*(p[:, None, :] - proj).transpose(2, 0, 1)))
 
 
-@pytest.mark.parametrize("seed", SEEDS)
-def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path) -> None:
+def exported_polyline_case(seed: int, tmp_path: Path) -> str:
+    """Plan random scenario ``seed``, export it and check the written .waypoints file
+    independently; returns "planned", or the error of an infeasible scenario (never
+    exported): "NoPathError", or "ScenarioError" for an end on unflyable ground (exit 2)."""
     sc_path = tmp_path / "s.toml"
     sc_path.write_text(scenario_text(seed))
     sc = load_scenario(sc_path)
     try:
         result = plan_mission(sc)
     except (NoPathError, ScenarioError) as exc:
-        # infeasible scenarios may fail (never export); an end on unflyable ground is exit 2
-        OUTCOMES[seed] = type(exc).__name__
-        return
-    OUTCOMES[seed] = "planned"
+        return type(exc).__name__
     out = tmp_path / "out"
     out.mkdir()
     write_plan_outputs(result, out, plot=False)
@@ -134,9 +131,20 @@ def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path) -> None:
     assert d2.max() <= sc.mission.tolerance_m + 0.05
     # altitude: the threshold in frame 0
     assert all(it.frame == 0 and abs(it.z - sc.flight.threshold_altitude_m) < 0.01 for it in nav)
+    return "planned"
 
 
-def test_most_random_scenarios_were_planned() -> None:
-    # runs after the cases above (file order): the checks above must have had work to do
-    assert len(OUTCOMES) == len(SEEDS)
-    assert sum(v == "planned" for v in OUTCOMES.values()) >= len(SEEDS) // 2, OUTCOMES
+def test_exported_polylines_are_safe_and_close(tmp_path: Path) -> None:
+    """Every random scenario that plans exports a safe polyline close to its spline, and
+    enough of them plan for that to mean something. A scenario whose start or goal lies on
+    unflyable ground (ScenarioError) is assumed away. Measured: of the 12 seeds 6 plan, 4 end
+    in NoPathError, 2 in ScenarioError (of seeds 12-23: 7, 4, 1); the floor, half of the
+    cases that reach the planner, leaves room for one to turn infeasible."""
+    outcomes = {}
+    for seed in SEEDS:
+        d = tmp_path / f"seed{seed}"
+        d.mkdir()
+        outcomes[seed] = exported_polyline_case(seed, d)
+    cases = sum(v != "ScenarioError" for v in outcomes.values())
+    planned = sum(v == "planned" for v in outcomes.values())
+    assert cases >= 8 and planned >= 0.5 * cases, outcomes

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -379,15 +380,10 @@ def test_bad_arguments_are_value_errors() -> None:
 # property: paths never cut corners nor touch impassable cells
 
 
-@settings(max_examples=60, deadline=None)
-@given(
-    rows=st.integers(1, 12), cols=st.integers(1, 12), seed=st.integers(0, 2**32 - 1),
-    obstacles=st.floats(0.0, 0.5), w=st.sampled_from([0.0, 0.3, 0.5, 0.8, 1.0]),
-    beta=st.sampled_from([0.0, 2.0]), plain=st.booleans(),
-)
-def test_property_paths_are_valid_and_failures_are_real(
-    rows: int, cols: int, seed: int, obstacles: float, w: float, beta: float, plain: bool
-) -> None:
+def property_case(rows: int, cols: int, seed: int, obstacles: float, w: float, beta: float,
+                  plain: bool) -> str:
+    """One random grid: a found path is valid and never cheaper than Dijkstra's; a failure
+    is real (Dijkstra finds none either). Returns "path" or "no_path"."""
     rng = np.random.default_rng(seed)
     passable = rng.random((rows, cols)) >= obstacles
     rho = rng.random((rows, cols)) * 2.0
@@ -398,9 +394,30 @@ def test_property_paths_are_valid_and_failures_are_real(
     if not np.isfinite(dist[goal]):
         with pytest.raises(NoPathError):
             run(passable, rho, start, goal, w, lam=1.5, beta=beta, plain=plain)
-        return
+        return "no_path"
     path = run(passable, rho, start, goal, w, lam=1.5, beta=beta, plain=plain)
     assert_valid_path(path, passable, rho, 1.5, start, goal)
     assert path.path_cost >= dist[goal] * (1 - 1e-12)
     if plain or (w == 1.0 and beta == 0.0):
         assert path.path_cost == pytest.approx(dist[goal], rel=1e-9)
+    return "path"
+
+
+def test_property_paths_are_valid_and_failures_are_real() -> None:
+    """Most cases find a path, so the path checks have work to do: of 3000 cases drawn from
+    these strategies 87 % did (the rest check the NoPathError branch), so a floor of 60 % of
+    the 60 cases fails by chance with probability < 1e-8."""
+    outcomes: Counter[str] = Counter()
+
+    @settings(max_examples=60, deadline=None, database=None)
+    @given(
+        rows=st.integers(1, 12), cols=st.integers(1, 12), seed=st.integers(0, 2**32 - 1),
+        obstacles=st.floats(0.0, 0.5), w=st.sampled_from([0.0, 0.3, 0.5, 0.8, 1.0]),
+        beta=st.sampled_from([0.0, 2.0]), plain=st.booleans(),
+    )
+    def case(rows: int, cols: int, seed: int, obstacles: float, w: float, beta: float,
+             plain: bool) -> None:
+        outcomes[property_case(rows, cols, seed, obstacles, w, beta, plain)] += 1
+
+    case()
+    assert outcomes["path"] >= 0.6 * sum(outcomes.values()), outcomes

@@ -4,11 +4,12 @@ and flyability of planned trajectories checked independently (scipy's BSpline, o
 from __future__ import annotations
 
 import math
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import simpson
 from scipy.interpolate import BSpline
@@ -605,28 +606,23 @@ def test_check_flyable_reports_what_and_where() -> None:
     assert "off_grid" in [x.kind for x in v]
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10_000), cell=st.sampled_from([30.0, 60.0, 90.0]),
-       n_radars=st.integers(0, 4), masking=st.booleans())
-# the coarse levels once went round an obstacle the grid path threads: a curve twice the
-# grid path's length, four times its exposure, and still flyable (kept: it was "ok")
-@example(seed=1374, cell=90.0, n_radars=1, masking=True)
-def test_planned_trajectories_are_flyable_or_no_path(
-    seed: int, cell: float, n_radars: int, masking: bool
-) -> None:
+def planned_trajectory_case(seed: int, cell: float, n_radars: int, masking: bool) -> str:
+    """Plan one random scenario and check the result independently; returns the outcome:
+    "planned", "no_path" (NoPathError, exit 3) or "no_grid_path" (no start/goal or grid
+    path to smooth)."""
     n = int(3600 / cell)
     t, risk, passable, lim = scenario(seed, n, cell, n_radars, masking)
     se = corners(passable)
     if se is None:
-        return
+        return "no_grid_path"
     xy = grid_path(passable, risk.rho.astype(float), cell, *se)
     if xy is None or len(xy) < 2:
-        return
+        return "no_grid_path"
     try:
         traj, rep = plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim)
     except NoPathError as exc:
         assert exc.exit_code == 3
-        return
+        return "no_path"
     assert np.array_equal(traj.evaluate([traj.u_min])[0], xy[0])
     assert np.allclose(traj.evaluate([traj.u_max])[0], xy[-1], atol=1e-9)
     assert independent_check(traj, passable, cell, lim.min_turn_radius_m, cell / 20.0) == []
@@ -642,6 +638,32 @@ def test_planned_trajectories_are_flyable_or_no_path(
     assert rep.exposure == pytest.approx(indep, rel=2e-2, abs=1e-3)
     # Never much worse than the grid path it smooths (documented margin: 10 % + 1 m).
     assert rep.exposure <= 1.10 * rep.grid_path_exposure + 1.0
+    return "planned"
+
+
+def test_planned_trajectories_are_flyable_or_no_path() -> None:
+    """Random scenarios: every planned curve passes the independent checks, and most cases
+    really plan (the checks had work to do). Scenarios without a grid path to smooth are
+    assumed away (hypothesis draws others). Measured on 61 random cases: 47 planned, 14 had
+    no grid path, none ended in NoPathError; the floor, 60 % of the cases that reach the
+    planner, leaves room for a few to turn infeasible."""
+    outcomes: Counter[str] = Counter()
+
+    @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+              database=None)
+    @given(seed=st.integers(0, 10_000), cell=st.sampled_from([30.0, 60.0, 90.0]),
+           n_radars=st.integers(0, 4), masking=st.booleans())
+    # the coarse levels once went round an obstacle the grid path threads: a curve twice the
+    # grid path's length, four times its exposure, and still flyable (kept: it was "ok")
+    @example(seed=1374, cell=90.0, n_radars=1, masking=True)
+    def case(seed: int, cell: float, n_radars: int, masking: bool) -> None:
+        outcome = planned_trajectory_case(seed, cell, n_radars, masking)
+        outcomes[outcome] += 1
+        assume(outcome != "no_grid_path")
+
+    case()
+    cases = outcomes["planned"] + outcomes["no_path"]
+    assert cases >= 8 and outcomes["planned"] >= 0.6 * cases, outcomes
 
 
 @pytest.mark.parametrize(("seed", "cell"), [(1, 30.0), (10, 30.0), (15, 30.0), (30, 30.0),
