@@ -38,7 +38,7 @@ def test_plan_writes_every_file(planned: tuple[Path, Path]) -> None:
     _, out = planned
     names = {p.name for p in out.iterdir()}
     assert {"mission.waypoints", "mission.plan", "path.geojson", "report.json", "plot.png",
-            "fields.npz"} <= names
+            "fields.npz", "fields.tif"} <= names
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".out.")]
 
 

@@ -644,7 +644,7 @@ def planned_trajectory_case(seed: int, cell: float, n_radars: int, masking: bool
 def test_planned_trajectories_are_flyable_or_no_path() -> None:
     """Random scenarios: every planned curve passes the independent checks, and most cases
     really plan (the checks had work to do). Scenarios without a grid path to smooth are
-    assumed away (hypothesis draws others). Measured on 61 random cases: 47 planned, 14 had
+    assumed away (hypothesis draws others). Measured on 120 random cases: 85 planned, 35 had
     no grid path, none ended in NoPathError; the floor, 60 % of the cases that reach the
     planner, leaves room for a few to turn infeasible."""
     outcomes: Counter[str] = Counter()

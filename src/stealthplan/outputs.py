@@ -86,7 +86,8 @@ def atomic_dir(out: Path, *,
 
 
 def fields_arrays(result: PlanResult) -> dict[str, Any]:
-    """The arrays of fields.npz, named as SPEC section 4 names them."""
+    """The arrays of fields.npz, named as SPEC section 4 names them; ``transform`` in the
+    coordinates of ``crs_wkt``."""
     w = result.world
     n = len(w.risk.radars)
     rows, cols = w.terrain.shape
@@ -98,17 +99,53 @@ def fields_arrays(result: PlanResult) -> dict[str, Any]:
         "flyable": w.flyable,
         "rho": w.risk.rho,
         "visible": visible,
-        "transform": np.array(w.terrain.transform, dtype=np.float64),
+        "transform": np.array(w.terrain.crs_transform, dtype=np.float64),
         "crs_wkt": np.array(w.terrain.frame.crs_wkt),
     }
+
+
+def fields_bands(result: PlanResult) -> list[tuple[str, str, np.ndarray]]:
+    """The layers of fields.tif: (description, unit, rows x cols array), in band order."""
+    f = fields_arrays(result)
+    bands = [("elevation_m", "m", f["elevation_m"]), ("flyable", "", f["flyable"]),
+             ("rho", "", f["rho"])]
+    for i, radar in enumerate(result.world.risk.radars):
+        bands.append((f"visible {i}: {radar.name}", "", f["visible"][i]))
+    return bands
+
+
+def write_fields_geotiff(path: Path, result: PlanResult) -> None:
+    """fields.tif: the fields.npz layers as one float32 GeoTIFF in the planning grid's CRS
+    (elevation_m, flyable 0/1, rho, then each radar's visibility 0/1), with band
+    descriptions and units; NaN is nodata (elevation where the DEM has none)."""
+    import rasterio
+    from rasterio.crs import CRS
+    from rasterio.transform import Affine
+
+    terrain = result.world.terrain
+    rows, cols = terrain.shape
+    bands = fields_bands(result)
+    tiled = rows >= 256 and cols >= 256
+    with rasterio.open(
+        path, "w", driver="GTiff", width=cols, height=rows, count=len(bands),
+        dtype="float32", crs=CRS.from_wkt(terrain.frame.crs_wkt),
+        transform=Affine.from_gdal(*terrain.crs_transform), nodata=float("nan"),
+        compress="deflate", predictor=3, tiled=tiled, BIGTIFF="IF_SAFER",
+        **({"blockxsize": 256, "blockysize": 256} if tiled else {}),
+    ) as ds:
+        for k, (name, unit, arr) in enumerate(bands, start=1):
+            ds.write(np.asarray(arr, dtype=np.float32), k)
+            ds.set_band_description(k, name)
+            if unit:
+                ds.set_band_unit(k, unit)
 
 
 def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = False,
                        plot: bool = True, kml: bool = False,
                        on_file: Callable[[Path], None] | None = None) -> list[Path]:
     """Write mission.waypoints, mission.plan, path.geojson, report.json, plot.png (and
-    fields.npz, the fence file, mission.kml when asked) into ``out``; returns the paths.
-    ``on_file(path)`` is called after each file is written."""
+    fields.npz with fields.tif, the fence file, mission.kml when asked) into ``out``; returns
+    the paths. ``on_file(path)`` is called after each file is written."""
     from .formats import geojson, plan, waypoints
 
     w = result.world
@@ -148,6 +185,9 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
     if save_fields:
         p = out / "fields.npz"
         np.savez_compressed(p, **fields_arrays(result))
+        done(p)
+        p = out / "fields.tif"
+        write_fields_geotiff(p, result)
         done(p)
     if kml:
         from .formats import kml as kml_format

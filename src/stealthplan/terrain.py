@@ -52,6 +52,13 @@ class Terrain:
         c = self.cell_size_m
         return (0.0, c, 0.0, self.height_m, 0.0, -c)
 
+    @property
+    def crs_transform(self) -> tuple[float, float, float, float, float, float]:
+        """GDAL geotransform of the grid in its frame's CRS coordinates (what GDAL, rasterio
+        and QGIS read with ``frame.crs_wkt``): the local one shifted by the frame's origin."""
+        c = self.cell_size_m
+        return (self.frame.x0_m, c, 0.0, self.frame.y0_m + self.height_m, 0.0, -c)
+
     def cell_centre(self, row: npt.ArrayLike, col: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Local (x_m, y_m) of cell centres."""
         c = self.cell_size_m
