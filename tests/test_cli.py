@@ -57,6 +57,28 @@ def test_report_has_spec_keys(planned: tuple[Path, Path]) -> None:
     assert report["mission"]["rtl_leg_intrudes_high_risk"] is False
     assert report["mission"]["rtl_leg_exposure"] > 0
     assert report["trajectory"]["track_margin_m"] == 25.0
+    # every exposure (eq. 9, a length) also under a name with its unit
+    exposures = [k for k in report["trajectory"] if "exposure" in k and not k.endswith("_m")]
+    assert {"exposure", "straight_line_exposure", "grid_path_exposure"} <= set(exposures)
+    for k in exposures:
+        assert report["trajectory"][f"{k}_m"] == report["trajectory"][k]
+    assert report["mission"]["rtl_leg_exposure_m"] == report["mission"]["rtl_leg_exposure"]
+
+
+def test_summary_line_gives_every_figure_its_unit(write_scenario, run_cli,
+                                                  tmp_path: Path) -> None:
+    import re
+
+    code, _, err = run_cli("plan", write_scenario(BASE_SCENARIO + RADARS), "--out",
+                           tmp_path / "o", "--no-plot")
+    assert code == 0, err
+    line = next(x for x in err.splitlines() if "nodes explored" in x)
+    figures = re.findall(r"(?<![\w.])(-?\d[\d.]*(?:e[+-]?\d+)?) (\w+)", line)
+    assert len(figures) == 6, line
+    units = [u for _, u in figures]
+    assert units == ["nodes", "km", "km", "km", "m", "mission"], line
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert float(figures[4][0]) == pytest.approx(report["trajectory"]["exposure_m"], rel=1e-2)
 
 
 def test_waypoints_load_in_pymavlink(planned: tuple[Path, Path]) -> None:
@@ -113,6 +135,8 @@ def test_sweep_formats(write_scenario, run_cli) -> None:
     assert code == 0 and out.splitlines()[0] == "w,explored_nodes,path_cost,exposure,length_m"
     code, out, _ = run_cli("sweep", sc, "--w", "0.2")
     assert code == 0 and "w is not used" in out
+    assert out.split()[:9] == ["w", "explored", "nodes", "path", "cost", "(m)", "exposure",
+                                "(m)", "length"]
 
 
 def test_failed_plan_leaves_existing_output_untouched(write_scenario, run_cli,

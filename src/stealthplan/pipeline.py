@@ -386,6 +386,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                                passable=world.passable, limits=limits,
                                                check_turn=False)}
         report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
+        report["mission"]["rtl_leg_exposure_m"] = report["mission"]["rtl_leg_exposure"]
         report["mission"]["rtl_leg_intrudes_high_risk"] = "high_risk" in kinds
         report["mission"]["rtl_leg_over_unflyable_terrain"] = "terrain" in kinds
     report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
@@ -405,6 +406,9 @@ def build_report(world: World, path: GridPath, trep: Any, mission: Any, wps: Flo
     sc = world.scenario
     nav = mission.nav_waypoints
     t = trep.as_dict()
+    # eq. 9's exposure is a length (rho is dimensionless): each SPEC key keeps its name and
+    # gets a twin with the unit
+    t.update({f"{k}_m": v for k, v in list(t.items()) if "exposure" in k})
     legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
     return {
         "scenario": sc.name,

@@ -58,9 +58,9 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     t = r.get("trajectory", {})
     m = r.get("mission", {})
     con.info(f"{scenario.name}: {s['explored_nodes']} nodes explored, path "
-             f"{s['path_length_m'] / 1000:.2f} km (cost {s['path_cost']:.1f})"
-             + (f", trajectory {t['length_m'] / 1000:.2f} km, exposure {t['exposure']:.3g}"
-                if t else "")
+             f"{s['path_length_m'] / 1000:.2f} km (cost {s['path_cost'] / 1000:.2f} km)"
+             + (f", trajectory {t['length_m'] / 1000:.2f} km, exposure "
+                f"{t['exposure_m']:.3g} m" if t else "")
              + (f", {m['items']} mission items" if m else ""))
     crossed = [what for key, what in (("rtl_leg_intrudes_high_risk", "radar coverage"),
                                       ("rtl_leg_over_unflyable_terrain", "terrain above the "
@@ -98,10 +98,10 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
             out.write(f"{w},{r.explored_nodes},{r.path_cost:.6g},{r.exposure:.6g},"
                       f"{r.length_m:.6g}\n")
     else:
-        out.write(f"{'w':>14}  {'explored nodes':>14}  {'path cost':>10}  {'exposure':>10}  "
-                  f"{'length (m)':>10}\n")
+        out.write(f"{'w':>14}  {'explored nodes':>14}  {'path cost (m)':>13}  "
+                  f"{'exposure (m)':>12}  {'length (m)':>10}\n")
         for r in rows:
             w = "w is not used" if r.w is None else f"{r.w:g}"
-            out.write(f"{w:>14}  {r.explored_nodes:>14}  {r.path_cost:>10.1f}  "
-                      f"{r.exposure:>10.3g}  {r.length_m:>10.1f}\n")
+            out.write(f"{w:>14}  {r.explored_nodes:>14}  {r.path_cost:>13.1f}  "
+                      f"{r.exposure:>12.3g}  {r.length_m:>10.1f}\n")
     return 0
