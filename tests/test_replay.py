@@ -1,5 +1,11 @@
 """Replay the vehicle side of recorded exchanges (sitl_fixtures/*.tlog) and check our
-uploader sends, field by field, what the recording holds."""
+uploader sends, field by field, what the recording holds.
+
+The recordings are regression locks of our own exchanges (our uploader against our fake
+vehicle, see sitl_fixtures/README.md): replaying them says the uploader still does what it
+did. Beside them, an independent oracle reads each tlog with pymavlink's own log reader
+(``mavutil.mavlink_connection`` on the file, not our ``read_tlog``) and checks the exchange
+against the MAVLink mission protocol and the session's mission values."""
 
 from __future__ import annotations
 
@@ -7,6 +13,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from pymavlink import mavutil
 
 from conftest import free_port
 from harness.record_fixtures import SESSIONS
@@ -71,3 +78,58 @@ def test_replay_catches_a_changed_item() -> None:
     assert ("MISSION_ITEM_INT", "z") in fields
     # and the read-back from the recording (the original mission) fails verification too
     assert err is not None and err.stage == "verify" and err.seq == 5
+
+
+def _tlog_messages(path: Path) -> list:
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    try:
+        while (m := log.recv_match(blocking=False)) is not None:
+            out.append(m)
+    finally:
+        log.close()
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(SESSIONS))
+def test_recording_by_mavutil_follows_the_mission_protocol(name: str) -> None:
+    """pymavlink's tlog reader parses every packet (no BAD_DATA, times in order); for each
+    list the ground station sent MISSION_COUNT with the session's length and each item only
+    after the vehicle asked for it, with the session mission's values on the wire, and the
+    vehicle's last MISSION_ACK is ACCEPTED (or, for the NACK session, the recorded error)."""
+    msgs = _tlog_messages(FIXTURES / f"{name}.tlog")
+    assert msgs and not [m for m in msgs if m.get_type() == "BAD_DATA"]
+    times = [m._timestamp for m in msgs]
+    assert times == sorted(times)
+    _, make, fails = SESSIONS[name]
+    mission = make()
+    lists = [(0, mission.items)] + ([(1, mission.fence)] if mission.fence else [])
+    mav = mavutil.mavlink
+    for mtype, want in lists:
+        mine = [m for m in msgs if getattr(m, "mission_type", 0) == mtype]
+        gcs = [m for m in mine if m.get_srcSystem() == 255]
+        veh = [m for m in mine if m.get_srcSystem() == 1]
+        counts = [m.count for m in gcs if m.get_type() == "MISSION_COUNT"]
+        assert counts and set(counts) == {len(want)}, (mtype, counts)
+        requested: set[int] = set()
+        sent: dict[int, object] = {}
+        for m in mine:
+            t = m.get_type()
+            if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and m.get_srcSystem() == 1:
+                requested.add(m.seq)
+            elif t == "MISSION_ITEM_INT" and m.get_srcSystem() == 255 and m.seq not in sent:
+                assert m.seq in requested, (mtype, m.seq)
+                sent[m.seq] = m
+        acks = [m.type for m in veh if m.get_type() == "MISSION_ACK"]
+        if fails:
+            assert acks[-1] == mav.MAV_MISSION_INVALID_PARAM1 and max(sent) == 7
+        else:
+            assert acks[-1] == mav.MAV_MISSION_ACCEPTED
+            assert sorted(sent) == list(range(len(want)))
+        for seq, m in sent.items():
+            it = want[seq]
+            assert (m.command, m.frame, m.x, m.y) == (it.command, it.frame, it.lat_e7,
+                                                      it.lon_e7), (mtype, seq)
+            assert m.z == pytest.approx(it.alt_m, abs=1e-4)
+            assert [m.param1, m.param2, m.param3, m.param4] == pytest.approx(
+                [it.param1, it.param2, it.param3, it.param4], abs=1e-6)
