@@ -52,9 +52,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     it restores the caller's handlers.
     """
     with Interrupts(leave_default=argv is None) as interrupts:
-        args = build_parser().parse_args(argv)
-        con = Console(quiet=args.quiet, verbose=args.verbose)
+        con = Console()
         try:
+            args = build_parser().parse_args(argv)
+            con.quiet, con.verbose = args.quiet, args.verbose
             events.emit("ready")
             code: int = args.handler(args, con)
             interrupts.check()
