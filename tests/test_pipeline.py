@@ -100,7 +100,8 @@ SPEC5_KEYS = {
     "mission": ["items", "waypoints", "frame", "altitude_m", "autopilot", "fence_items",
                 "max_leg_m", "tolerance_m"],
 }
-RTL_KEYS = ["rtl_leg_exposure", "rtl_leg_intrudes_high_risk", "rtl_leg_over_unflyable_terrain"]
+RTL_KEYS = ["rtl_leg_exposure", "rtl_leg_exposure_m", "rtl_leg_intrudes_high_risk",
+            "rtl_leg_over_unflyable_terrain"]
 
 
 @pytest.mark.parametrize("end", ["rtl", "loiter"])
@@ -120,7 +121,12 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     assert list(d["mission"]) == (SPEC5_KEYS["mission"] + (RTL_KEYS if end == "rtl" else [])
                                   + ["fence_polygons", "fence_skipped_regions"])
     traj = list(r.trajectory_report.as_dict())
-    assert list(d["trajectory"]) == [*traj, "track_margin_m"]
+    # each exposure (a length, eq. 9) also with its unit (issue 16)
+    twins = [f"{k}_m" for k in traj if "exposure" in k]
+    assert twins == ["exposure_m", "straight_line_exposure_m", "grid_path_exposure_m",
+                     "exposure_rcs_m"]
+    assert list(d["trajectory"]) == [*traj, *twins, "track_margin_m"]
+    assert all(d["trajectory"][k] == d["trajectory"][k[:-2]] for k in twins)
     # the typed values are the serialised ones, and agree with the plan they describe
     m = r.report.mission
     assert d["mission"]["items"] == m.items == len(r.mission.items)
