@@ -4,18 +4,15 @@ the spline, checked independently of the planner's own checks."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pytest
 from pymavlink import mavwp
 
 from stealthplan.errors import NoPathError, ScenarioError
 from stealthplan.outputs import write_plan_outputs
-from stealthplan.pipeline import PlanResult, plan_mission
-from stealthplan.scenario import Scenario, load_scenario
+from stealthplan.pipeline import plan_mission
+from stealthplan.scenario import load_scenario
 
 KINDS = ("hills", "ridges", "valley")
 SEEDS = range(12)
@@ -83,45 +80,17 @@ def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.asarray(np.hypot(*(p[:, None, :] - proj).transpose(2, 0, 1)))
 
 
-@dataclass(frozen=True, eq=False)
-class Outcome:
-    """"planned" with the scenario and its result, or the error's class name."""
-
-    kind: str
-    scenario: Scenario | None = None
-    result: PlanResult | None = None
-
-
-@pytest.fixture(scope="module")
-def plan_seed(tmp_path_factory: pytest.TempPathFactory) -> Callable[[int], Outcome]:
-    """Plans a seed's scenario once per module run, whichever test asks first (so the tests
-    pass in any order and under -k)."""
-    done: dict[int, Outcome] = {}
-
-    def get(seed: int) -> Outcome:
-        if seed not in done:
-            sc_path = tmp_path_factory.mktemp(f"seed{seed}") / "s.toml"
-            sc_path.write_text(scenario_text(seed))
-            sc = load_scenario(sc_path)
-            try:
-                done[seed] = Outcome("planned", sc, plan_mission(sc))
-            except (NoPathError, ScenarioError) as exc:
-                # infeasible scenarios may fail (never export); an end on unflyable ground
-                # is exit 2
-                done[seed] = Outcome(type(exc).__name__)
-        return done[seed]
-
-    return get
-
-
-@pytest.mark.parametrize("seed", SEEDS)
-def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path,
-                                             plan_seed: Callable[[int], Outcome]) -> None:
-    planned = plan_seed(seed)
-    if planned.kind != "planned":
-        return  # counted by test_most_random_scenarios_were_planned
-    sc, result = planned.scenario, planned.result
-    assert sc is not None and result is not None
+def exported_polyline_case(seed: int, tmp_path: Path) -> str:
+    """Plan random scenario ``seed``, export it and check the written .waypoints file
+    independently; returns "planned", or the error of an infeasible scenario (never
+    exported): "NoPathError", or "ScenarioError" for an end on unflyable ground (exit 2)."""
+    sc_path = tmp_path / "s.toml"
+    sc_path.write_text(scenario_text(seed))
+    sc = load_scenario(sc_path)
+    try:
+        result = plan_mission(sc)
+    except (NoPathError, ScenarioError) as exc:
+        return type(exc).__name__
     out = tmp_path / "out"
     out.mkdir()
     write_plan_outputs(result, out, plot=False)
@@ -162,9 +131,20 @@ def test_exported_polyline_is_safe_and_close(seed: int, tmp_path: Path,
     assert d2.max() <= sc.mission.tolerance_m + 0.05
     # altitude: the threshold in frame 0
     assert all(it.frame == 0 and abs(it.z - sc.flight.threshold_altitude_m) < 0.01 for it in nav)
+    return "planned"
 
 
-def test_most_random_scenarios_were_planned(plan_seed: Callable[[int], Outcome]) -> None:
-    # the checks above must have had work to do: at least half the seeds plan
-    outcomes = {seed: plan_seed(seed).kind for seed in SEEDS}
-    assert sum(v == "planned" for v in outcomes.values()) >= len(SEEDS) // 2, outcomes
+def test_exported_polylines_are_safe_and_close(tmp_path: Path) -> None:
+    """Every random scenario that plans exports a safe polyline close to its spline, and
+    enough of them plan for that to mean something. A scenario whose start or goal lies on
+    unflyable ground (ScenarioError) is assumed away. Measured: of the 12 seeds 6 plan, 4 end
+    in NoPathError, 2 in ScenarioError (of seeds 12-23: 7, 4, 1); the floor, half of the
+    cases that reach the planner, leaves room for one to turn infeasible."""
+    outcomes = {}
+    for seed in SEEDS:
+        d = tmp_path / f"seed{seed}"
+        d.mkdir()
+        outcomes[seed] = exported_polyline_case(seed, d)
+    cases = sum(v != "ScenarioError" for v in outcomes.values())
+    planned = sum(v == "planned" for v in outcomes.values())
+    assert cases >= 8 and planned >= 0.5 * cases, outcomes

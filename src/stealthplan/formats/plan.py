@@ -46,7 +46,7 @@ from ..mission import (
     deg_to_e7,
     fence_items,
 )
-from . import atomic_write_bytes, read_text
+from .text import atomic_write_bytes, read_text
 
 #: .plan firmwareType: a MAV_AUTOPILOT.
 FIRMWARE_TYPE: dict[Autopilot, int] = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA,

@@ -29,7 +29,7 @@ from ..mission import (
     deg_to_e7,
 )
 from ..scenario import AUTOPILOTS
-from . import atomic_write_bytes, format_float32, read_text
+from .text import atomic_write_bytes, format_float32, read_text
 
 HEADER = "QGC WPL 110"
 _INT32_MAX = 2**31 - 1
