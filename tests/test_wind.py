@@ -70,7 +70,7 @@ def test_turn_in_a_tailwind_is_wider_over_the_ground() -> None:
     # track is a trochoid whose extent along the wind grows by the drift over one circle
     items = mission_from_local([(50_000.0, 0.0)])
     params = FlightParams(speed_mps=25.0, max_bank_deg=30.0)
-    u = params.max_lateral_mps2
+    u = params.max_lateral_accel_mps2
     period = 2 * math.pi * 25.0 / u
     out = {}
     for w in (Wind(), Wind(10.0, 270.0)):

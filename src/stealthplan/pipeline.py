@@ -25,7 +25,7 @@ from .report import MissionReport, Report, SearchReport, TrajectorySection
 from .scenario import Position, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
-from .trajectory import FlightLimits, Trajectory, TrajectoryReport, exposure, plan_trajectory
+from .trajectory import Trajectory, TrajectoryReport, exposure, plan_trajectory
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -149,7 +149,7 @@ def flight_altitude(scenario: Scenario, terrain: Terrain) -> FloatArray:
 def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -> BoolArray:
     """Section 4: terrain <= threshold - clearance and z <= threshold (NODATA never)."""
     f = scenario.flight
-    mask = terrain.flyable(threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    mask = terrain.flyable(threshold_altitude_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
     return np.asarray(mask & (altitude_m <= f.threshold_altitude_m + 1e-9))
 
 
@@ -285,9 +285,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
-    limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m,
-                          wind_mps=f.wind.worst_mps)
+    limits = f  # the [flight] table is the flight envelope the trajectory keeps to
     with _stage("trajectory", timings, on_stage):
         rcs = None
         if scenario.aircraft.rcs_table is not None:

@@ -10,10 +10,11 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
+from .envelope import FlightEnvelope
 from .errors import ScenarioError
 from .wind import Wind
 
@@ -73,16 +74,14 @@ class TerrainSpec:
     relief_m: float = 500.0
 
 
-@dataclass(frozen=True)
-class FlightSpec:
-    """The aircraft's flight envelope (eq. 1) and the user threshold (section 4)."""
+@dataclass(frozen=True, kw_only=True)
+class FlightSpec(FlightEnvelope):
+    """``[flight]``: the flight envelope (eq. 1, the user threshold of section 4; required
+    here) and the altitude frame the mission is flown in."""
 
-    threshold_altitude_m: float
-    clearance_m: float = 30.0
+    threshold_altitude_m: float = field()  # no default: a scenario must set it
     altitude_frame: AltitudeFrame = "amsl"
     terrain_agl_m: float | None = None
-    speed_mps: float = 25.0
-    max_bank_deg: float = 30.0
     wind_mps: float = 0.0
     wind_from_deg: float = 0.0
     gust_mps: float = 0.0
@@ -91,6 +90,12 @@ class FlightSpec:
     def wind(self) -> Wind:
         """The forecast wind the plan allows for (issue 17)."""
         return Wind(self.wind_mps, self.wind_from_deg, self.gust_mps)
+
+    @property
+    def ground_speed_mps(self) -> float:
+        """The fastest ground speed the turns must allow for: a tailwind of the steady wind
+        plus the gusts, at any heading (issue 17)."""
+        return self.speed_mps + self.wind.worst_mps
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-G_MPS2 = 9.80665
+from .envelope import G_MPS2
 
 
 @dataclass(frozen=True)

@@ -15,12 +15,12 @@ from types import ModuleType
 
 from .. import __version__
 from ..errors import StealthplanError
-from . import events, fly, link, plan, vehicle
+from . import events, fly, link, plan, signing, vehicle
 from .console import PROG, Console
 from .interrupts import Interrupts, caused_by_interrupt
 
 #: The command modules, in the order ``--help`` lists their commands.
-COMMAND_MODULES: tuple[ModuleType, ...] = (plan, link, vehicle, fly)
+COMMAND_MODULES: tuple[ModuleType, ...] = (plan, link, vehicle, signing, fly)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,9 +52,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     it restores the caller's handlers.
     """
     with Interrupts(leave_default=argv is None) as interrupts:
-        args = build_parser().parse_args(argv)
-        con = Console(quiet=args.quiet, verbose=args.verbose)
+        con = Console()
         try:
+            args = build_parser().parse_args(argv)
+            con.quiet, con.verbose = args.quiet, args.verbose
             events.emit("ready")
             code: int = args.handler(args, con)
             interrupts.check()

@@ -8,6 +8,7 @@ from pathlib import Path
 from ..errors import InputError
 from .args import Subcommands, add_command, non_negative_float, positive_float
 from .console import Console
+from .signing import add_signing_key, signing_key
 
 
 def register(sub: Subcommands) -> None:
@@ -42,9 +43,13 @@ def register(sub: Subcommands) -> None:
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
     fv.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
     fv.add_argument("--exit-after-flight", action="store_true")
+    add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
+                    "it has a key: unsigned or wrongly signed mission messages and commands, "
+                    "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
 
 
 def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
+    from ..signing import TimestampStore
     from ..vehicle import FlightParams, load_script, run_vehicle
     from ..vehicle.fdm import FlightModel
     from ..wind import Wind
@@ -62,11 +67,19 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         if args.aircraft not in (names := available_aircraft()):
             raise InputError(f"no JSBSim aircraft {args.aircraft!r}; available: "
                              f"{', '.join(names)}", key="--aircraft")
-    con.info(f"fake vehicle listening on {args.connect} (Ctrl-C to stop)")
-    run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
-                autostart=args.autostart, time_scale=args.time_scale,
-                flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
-                flight_model=FlightModel(fdm=args.fdm, aircraft=args.aircraft, wind=wind),
-                track_out=args.track_out, record=args.record, duration_s=args.duration,
-                exit_after_flight=args.exit_after_flight, on_event=con.debug)
+    key = signing_key(args)
+    store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
+    listening = (f"fake vehicle listening on {args.connect}"
+                 + (f", enforcing signing with key {key.fingerprint}" if key is not None else "")
+                 + " (Ctrl-C to stop)")
+    v = run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
+                    autostart=args.autostart, time_scale=args.time_scale,
+                    flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
+                    flight_model=FlightModel(fdm=args.fdm, aircraft=args.aircraft, wind=wind),
+                    track_out=args.track_out, record=args.record, duration_s=args.duration,
+                    exit_after_flight=args.exit_after_flight, on_event=con.debug,
+                    signing_key=key, signing_store=store,
+                    on_ready=lambda _: con.info(listening))  # once its socket is bound
+    if v.signing is not None:
+        con.debug(v.signing.stats.summary())
     return 0

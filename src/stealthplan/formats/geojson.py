@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import InputError
-from . import atomic_write_bytes, read_text
+from .text import atomic_write_bytes, read_text
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -12,8 +12,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from . import atomic_write_bytes
 from .geojson import PathLayers
+from .text import atomic_write_bytes
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..envelope import G_MPS2, FlightEnvelope
 from ..geodesy import LocalFrame
 from ..mission import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -30,34 +31,25 @@ from ..mission import (
 )
 from ..wind import Wind
 
-G_MPS2 = 9.80665
 _NAV_TO_POINT = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND}
 _ENDS_MISSION = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
 
-@dataclass(frozen=True)
-class FlightParams:
-    """Airframe and guidance settings: speed (m/s), bank limit (deg); the L1 distance (m):
+@dataclass(frozen=True, kw_only=True)
+class FlightParams(FlightEnvelope):
+    """The flight envelope (speed, m/s, and bank limit, deg; no threshold: the vehicle flies
+    its mission's altitudes) and guidance settings. The L1 distance (m):
     fixed by ``l1_m``, else ArduPlane's ``NAVL1_PERIOD``/``NAVL1_DAMPING`` rule
     ``L1 = damping * period * v_g / pi`` (defaults 17 s, 0.75, with its gain 4 damping^2),
     else (``l1_period_s=None``) twice the minimum turn radius with Park's gain 2; WP_RADIUS
     (m, default the minimum turn radius over the ground); climb rate (m/s), step (s)."""
 
-    speed_mps: float = 25.0
-    max_bank_deg: float = 30.0
     l1_m: float | None = None
     acceptance_m: float | None = None
     l1_period_s: float | None = 17.0  # ArduPlane NAVL1_PERIOD default; None: 2 R_min
     l1_damping: float = 0.75
     climb_mps: float = 5.0
     dt_s: float = 0.05
-
-    @property
-    def max_lateral_mps2(self) -> float:
-        return G_MPS2 * math.tan(math.radians(self.max_bank_deg))
-
-    def min_turn_radius_m(self, speed_mps: float) -> float:
-        return speed_mps**2 / self.max_lateral_mps2
 
 
 @dataclass(frozen=True)
@@ -214,7 +206,7 @@ class Flight:
         else:
             gx, gy = self.ground_velocity()
             vg, course = math.hypot(gx, gy), math.atan2(gy, gx)
-        r_min = p.min_turn_radius_m(vg)
+        r_min = p.turn_radius_m(vg)
         if p.l1_m is not None:
             l1 = p.l1_m
         elif p.l1_period_s is not None:  # AP_L1_Control: 0.3183099 * damping * period * v_g
@@ -265,7 +257,7 @@ class Flight:
         if cmd is None:
             return
         u, want_alt = cmd
-        umax = self.params.max_lateral_mps2
+        umax = self.params.max_lateral_accel_mps2
         self._integrate(max(-umax, min(umax, u)), want_alt, dt)
         self.max_bank_deg_seen = max(self.max_bank_deg_seen, abs(math.degrees(self.bank_rad)))
         self.t_s += dt

@@ -23,10 +23,11 @@ import math
 import os
 from collections.abc import Sequence
 
+from ..envelope import G_MPS2
 from ..errors import ScenarioError
 from ..mission import MissionItem
 from ..wind import Wind
-from .flight import G_MPS2, Flight, FlightParams
+from .flight import Flight, FlightParams
 
 FT_M = 0.3048
 KT_MPS = 0.514444
