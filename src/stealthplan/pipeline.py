@@ -20,7 +20,7 @@ import numpy.typing as npt
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
 from .radar import Radar, RiskField, risk_field
-from .scenario import Position, Scenario
+from .scenario import Position, RadarSpec, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 
@@ -153,16 +153,23 @@ def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -
 def build_radars(scenario: Scenario, terrain: Terrain) -> tuple[Radar, ...]:
     """The scenario's radars in the local frame. Terrain masking needs the site on the DEM
     (the terrain between an off-grid radar and the area is unknown)."""
+    return local_radars(scenario.radars, terrain, source=scenario.source)
+
+
+def local_radars(specs: Sequence[RadarSpec], terrain: Terrain, *, source: str,
+                 key: str = "radar") -> tuple[Radar, ...]:
+    """``specs`` as Radars in the local frame (ScenarioError names ``source`` and
+    ``key[i]`` for a masked site off the DEM)."""
     frame = terrain.frame
     out = []
-    for i, spec in enumerate(scenario.radars):
+    for i, spec in enumerate(specs):
         x, y = _local(frame, spec.position)
         if spec.masking and not bool(terrain.contains(x, y)):
             raise ScenarioError(
                 f"site ({x:.0f}, {y:.0f}) m is outside the terrain grid (0..{terrain.width_m:.0f}"
                 f" x 0..{terrain.height_m:.0f} m): terrain masking needs the site on the DEM; "
-                "extend the DEM or set masking = false", file=scenario.source,
-                key=f"radar[{i}]")
+                "extend the DEM or set masking = false", file=source,
+                key=f"{key}[{i}]")
         out.append(Radar(x_m=x, y_m=y, range_m=spec.detection_range_m,
                          height_agl_m=spec.height_agl_m, weight=spec.weight,
                          masking=spec.masking, name=spec.name))
@@ -275,121 +282,172 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
+def flight_limits(scenario: Scenario) -> Any:
+    """The scenario's FlightLimits (speed, bank, threshold, clearance)."""
+    from .trajectory import FlightLimits
+
+    f = scenario.flight
+    return FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
+                        threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+
+
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
-    from .fence import fence_polygons
-    from .mission import (
-        MissionSettings,
-        acceptance_radii,
-        build_mission,
-        sample_waypoints,
-    )
-    from .rcs import read_rcs_csv
-    from .trajectory import FlightLimits, check_flyable, plan_trajectory
-
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     timings = dict(world.timings_s)
-    f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
-    limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
     with _stage("trajectory", timings, on_stage):
-        rcs = None
-        if scenario.aircraft.rcs_table is not None:
-            rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
-        route = _grid_route(world, path)
-        margin = scenario.mission.track_margin_m
-        try:
-            traj, trep = plan_trajectory(
-                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
-                track_margin_m=margin)
-        except NoPathError:
-            if margin <= 0:
-                raise
-            # too tight for the margin: plan on the bare constraints and say so in the report
-            margin = 0.0
-            traj, trep = plan_trajectory(
-                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
+        traj, trep, margin = trajectory_stage(world, path)
     with _stage("export", timings, on_stage):
-        m = scenario.mission
-        terrain = world.terrain
+        exported = export_stage(world, traj, margin_m=margin)
+    return finish_plan(world, path, traj, trep, exported, timings, margin_m=margin)
 
-        def path_ok(poly: FloatArray) -> bool:
-            # a polyline's check samples are its legs' (trajectory.densify): it passes iff
-            # every leg does
-            return not check_flyable(poly, terrain=terrain, risk=world.risk,
-                                     passable=world.passable, limits=limits, check_turn=False,
-                                     margin_m=margin)
 
-        def segment_ok(a: FloatArray, b: FloatArray) -> bool:
-            return path_ok(np.vstack([a, b]))
+def trajectory_stage(world: World, path: GridPath, *,
+                     route_xy_m: FloatArray | None = None) -> tuple[Any, Any, float]:
+    """The flyable B-spline along ``path`` (section 5.2; ``route_xy_m`` instead of the grid
+    path's own polyline if given) with its report and the track margin kept (m): the
+    scenario's, or 0 where the route is too tight for it (the report says so)."""
+    from .rcs import read_rcs_csv
+    from .trajectory import plan_trajectory
 
-        # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
-        # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
-        # tolerance.
-        step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
-                   math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
-        sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
-        dense = traj.sample(step)
-        wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
-                               max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
-                               passable=world.passable, cell_size_m=terrain.cell_size_m,
-                               margin_m=margin, path_ok=path_ok)
-        # centimetres (radii: decimetres): MAVLink carries float32, and round values read
-        # back from the vehicle the same as they were written
-        radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
-        frame = terrain.frame
-        # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
-        # would make the aircraft turn back over home after the climb-out.
-        nav = wps[1:]
-        radii = radii[1:]
-        lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
-        home_lat, home_lon = frame.point_to_wgs84(*world.start_xy_m)
-        home_ground = round(float(terrain.sample(*world.start_xy_m)), 2)
-        fences_xy: list[FloatArray] = []
-        fences_ll: list[FloatArray] = []
-        skipped = 0
-        if world.risk.high_risk.any():
-            # PX4 stores 64 fence vertices by default; ArduPilot's FENCE_TOTAL is larger
-            fr = fence_polygons(world.risk.high_risk, cell_size_m=terrain.cell_size_m,
-                                tolerance_m=terrain.cell_size_m,
-                                max_total_vertices=64 if m.autopilot == "px4" else None,
-                                keep_clear_xy=wps)
-            fences_xy = [np.asarray(q) for q in fr.polygons_xy_m]
-            skipped = fr.skipped_regions
-        if m.fence:
-            for poly in fences_xy:
-                pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
-                fences_ll.append(np.column_stack([pl, po]))
-        settings = MissionSettings(
-            altitude_frame=f.altitude_frame, threshold_m=f.threshold_altitude_m,
-            terrain_agl_m=f.terrain_agl_m, speed_mps=f.speed_mps, end=m.end,
-            autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
-        mission = build_mission(
-            np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
-            home_ground_m=home_ground,
-            waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
-            acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
+    scenario = world.scenario
+    limits = flight_limits(scenario)
+    rcs = None
+    if scenario.aircraft.rcs_table is not None:
+        rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
+    route = _grid_route(world, path) if route_xy_m is None else route_xy_m
+    margin = scenario.mission.track_margin_m
+    try:
+        traj, trep = plan_trajectory(
+            route, terrain=world.terrain, risk=world.risk, passable=world.passable,
+            limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
+            track_margin_m=margin)
+    except NoPathError:
+        if margin <= 0:
+            raise
+        # too tight for the margin: plan on the bare constraints and say so in the report
+        margin = 0.0
+        traj, trep = plan_trajectory(
+            route, terrain=world.terrain, risk=world.risk, passable=world.passable,
+            limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
+    return traj, trep, margin
+
+
+@dataclass(frozen=True, eq=False)
+class Exported:
+    """What the export stage makes of a trajectory: the mission, the waypoints (local m, the
+    first one the start), the fence polygons (local m) and the fence regions left out."""
+
+    mission: Any
+    waypoints_xy_m: FloatArray
+    fence_polygons_xy_m: list[FloatArray]
+    fence_skipped_regions: int
+    home_xy_m: tuple[float, float]
+
+
+def export_stage(world: World, traj: Any, *, margin_m: float,
+                 home_xy_m: tuple[float, float] | None = None) -> Exported:
+    """Waypoints sampled from ``traj`` within tolerance, checked leg by leg, and the MAVLink
+    mission around them (SPEC section 6); home at ``home_xy_m`` (default: the start)."""
+    from .fence import fence_polygons
+    from .mission import MissionSettings, acceptance_radii, build_mission, sample_waypoints
+    from .trajectory import check_flyable
+
+    scenario = world.scenario
+    f = scenario.flight
+    limits = flight_limits(scenario)
+    m = scenario.mission
+    terrain = world.terrain
+    margin = margin_m
+    home_xy = world.start_xy_m if home_xy_m is None else home_xy_m
+
+    def path_ok(poly: FloatArray) -> bool:
+        # a polyline's check samples are its legs' (trajectory.densify): it passes iff
+        # every leg does
+        return not check_flyable(poly, terrain=terrain, risk=world.risk,
+                                 passable=world.passable, limits=limits, check_turn=False,
+                                 margin_m=margin)
+
+    def segment_ok(a: FloatArray, b: FloatArray) -> bool:
+        return path_ok(np.vstack([a, b]))
+
+    # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
+    # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
+    # tolerance.
+    step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
+               math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
+    sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
+    dense = traj.sample(step)
+    wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
+                           max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
+                           passable=world.passable, cell_size_m=terrain.cell_size_m,
+                           margin_m=margin, path_ok=path_ok)
+    # centimetres (radii: decimetres): MAVLink carries float32, and round values read
+    # back from the vehicle the same as they were written
+    radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
+    frame = terrain.frame
+    # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
+    # would make the aircraft turn back over home after the climb-out.
+    nav = wps[1:]
+    radii = radii[1:]
+    lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
+    home_lat, home_lon = frame.point_to_wgs84(*home_xy)
+    home_ground = round(float(terrain.sample(*home_xy)), 2)
+    fences_xy: list[FloatArray] = []
+    fences_ll: list[FloatArray] = []
+    skipped = 0
+    if world.risk.high_risk.any():
+        # PX4 stores 64 fence vertices by default; ArduPilot's FENCE_TOTAL is larger
+        fr = fence_polygons(world.risk.high_risk, cell_size_m=terrain.cell_size_m,
+                            tolerance_m=terrain.cell_size_m,
+                            max_total_vertices=64 if m.autopilot == "px4" else None,
+                            keep_clear_xy=wps)
+        fences_xy = [np.asarray(q) for q in fr.polygons_xy_m]
+        skipped = fr.skipped_regions
+    if m.fence:
+        for poly in fences_xy:
+            pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
+            fences_ll.append(np.column_stack([pl, po]))
+    settings = MissionSettings(
+        altitude_frame=f.altitude_frame, threshold_m=f.threshold_altitude_m,
+        terrain_agl_m=f.terrain_agl_m, speed_mps=f.speed_mps, end=m.end,
+        autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
+    mission = build_mission(
+        np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
+        home_ground_m=home_ground,
+        waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
+        acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
+    return Exported(mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
+                    fence_skipped_regions=skipped, home_xy_m=home_xy)
+
+
+def finish_plan(world: World, path: GridPath, traj: Any, trep: Any, exported: Exported,
+                timings: dict[str, float], *, margin_m: float) -> PlanResult:
+    """The PlanResult and its report (SPEC section 5) of a planned and exported route."""
+    from .trajectory import check_flyable, exposure
+
+    m = world.scenario.mission
+    mission = exported.mission
+    wps = exported.waypoints_xy_m
+    fences_xy = exported.fence_polygons_xy_m
     report = build_report(world, path, trep, mission, wps, timings)
-    report["trajectory"]["track_margin_m"] = margin
+    report["trajectory"]["track_margin_m"] = margin_m
     if m.end == "rtl":
         # ArduPilot and PX4 fly RTL straight home: that leg is not planned and may be seen
-        from .trajectory import exposure
-
-        leg = np.array([world.goal_xy_m, world.start_xy_m])
-        kinds = {v.kind for v in check_flyable(leg, terrain=terrain, risk=world.risk,
-                                               passable=world.passable, limits=limits,
+        leg = np.array([world.goal_xy_m, exported.home_xy_m])
+        kinds = {v.kind for v in check_flyable(leg, terrain=world.terrain, risk=world.risk,
+                                               passable=world.passable,
+                                               limits=flight_limits(world.scenario),
                                                check_turn=False)}
         report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
         report["mission"]["rtl_leg_intrudes_high_risk"] = "high_risk" in kinds
         report["mission"]["rtl_leg_over_unflyable_terrain"] = "terrain" in kinds
     report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
-    report["mission"]["fence_skipped_regions"] = skipped
+    report["mission"]["fence_skipped_regions"] = exported.fence_skipped_regions
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
                       report=report)

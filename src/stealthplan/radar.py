@@ -204,6 +204,43 @@ def risk_field(
     stays at a few grids plus one bit per radar and cell, never a radars x cells stack.
     """
     radars = tuple(radars)
+    alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
+    rho, high, bits, ant = _radar_layers(terrain, radars, alt, high_risk_ratio=high_risk_ratio,
+                                         curvature=curvature, workers=workers)
+    return RiskField(
+        terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
+        visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
+    )
+
+
+def extend_risk_field(
+    risk: RiskField, radars: tuple[Radar, ...] | list[Radar], *, curvature: bool = True,
+    workers: int | None = None,
+) -> RiskField:
+    """``risk`` plus ``radars`` (eqs. 5-9): only the new radars' viewsheds and rho_i are
+    computed, and added to a copy of the field (the re-plan's pop-up radars). Equal to
+    ``risk_field`` over all the radars up to float32 rounding of the sum's order."""
+    radars = tuple(radars)
+    if not radars:
+        return risk
+    rho, high, bits, ant = _radar_layers(risk.terrain, radars, risk.altitude_m,
+                                         high_risk_ratio=risk.high_risk_ratio,
+                                         curvature=curvature, workers=workers)
+    rho += risk.rho
+    high |= risk.high_risk
+    return RiskField(
+        terrain=risk.terrain, radars=risk.radars + radars, altitude_m=risk.altitude_m, rho=rho,
+        high_risk=high, visible_bits=np.concatenate([risk.visible_bits, bits]),
+        antenna_alt_m=risk.antenna_alt_m + tuple(ant), high_risk_ratio=risk.high_risk_ratio,
+    )
+
+
+def _radar_layers(
+    terrain: Terrain, radars: tuple[Radar, ...], alt: FloatArray, *, high_risk_ratio: float,
+    curvature: bool, workers: int | None,
+) -> tuple[npt.NDArray[np.float32], BoolArray, npt.NDArray[np.uint8], list[float]]:
+    """sum_i rho_i, the high-risk mask, the packed V_i bits and the antenna altitudes of
+    ``radars`` (z per cell ``alt``)."""
     rows, cols = terrain.shape
     c = terrain.cell_size_m
     bits = np.zeros((len(radars), (rows * cols + 7) // 8), dtype=np.uint8)
@@ -211,7 +248,6 @@ def risk_field(
     for r in radars:
         ground = float(terrain.sample(r.x_m, r.y_m))
         ant.append((ground if math.isfinite(ground) else 0.0) + r.height_agl_m)
-    alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
     no_vis = np.ones((1, 1), dtype=np.bool_)
     # One float32 copy of the terrain shared by all radars halves the sweeps' memory traffic
     # (1 mm steps at 10 km: far below any DEM's accuracy), and its transpose for the sweeps'
@@ -250,7 +286,4 @@ def risk_field(
     for extra_rho, extra_high in parts[1:]:
         rho += extra_rho
         high |= extra_high
-    return RiskField(
-        terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
-        visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
-    )
+    return rho, high, bits, ant

@@ -432,8 +432,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
                     aircraft=aircraft)
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file (SPEC section 2)."""
+def _read_toml(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     src = str(path)
     try:
@@ -443,9 +442,38 @@ def load_scenario(path: str | Path) -> Scenario:
     except OSError as exc:
         raise ScenarioError(f"cannot read: {exc.strerror}", file=src) from None
     try:
-        data = tomllib.loads(text.decode("utf-8-sig"))  # a BOM (Windows editors) is fine
+        return tomllib.loads(text.decode("utf-8-sig"))  # a BOM (Windows editors) is fine
     except UnicodeDecodeError:
         raise ScenarioError("not UTF-8 text", file=src) from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"invalid TOML: {exc}", file=src) from None
-    return parse_scenario(data, source=src, base_dir=p.parent.resolve())
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file (SPEC section 2)."""
+    data = _read_toml(path)
+    return parse_scenario(data, source=str(path), base_dir=Path(path).parent.resolve())
+
+
+def load_radar_file(path: str | Path) -> tuple[RadarSpec, ...]:
+    """Read a threats file: one or more ``[[radar]]`` tables as in a scenario (SPEC section
+    4, ``replan --radar``); ScenarioError names the file and the key."""
+    src = str(path)
+    r = _Reader(_read_toml(path), "", src)
+    if not r.has("radar"):
+        raise r.fail("radar", "missing: a threats file holds [[radar]] tables")
+    v = r.raw("radar")
+    if not isinstance(v, list) or not v:
+        raise r.fail("radar", "must be a non-empty array of tables ([[radar]])")
+    out: list[RadarSpec] = []
+    for i, item in enumerate(v):
+        if not isinstance(item, dict):
+            raise ScenarioError("must be a table", file=src, key=f"radar[{i}]")
+        spec = _radar(_Reader(item, f"radar[{i}].", src), i)
+        if not spec.name or spec.name == f"radar {i + 1}":
+            spec = RadarSpec(position=spec.position, detection_range_m=spec.detection_range_m,
+                             height_agl_m=spec.height_agl_m, weight=spec.weight,
+                             masking=spec.masking, name=f"{Path(src).stem} {i + 1}")
+        out.append(spec)
+    r.finish()
+    return tuple(out)

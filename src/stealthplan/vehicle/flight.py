@@ -5,6 +5,13 @@
 command is the L1 law ``u = 2 v^2 sin(eta) / L1`` (eta: angle from the velocity to the
 point L1 ahead on the current leg), clipped to the bank limit. No sockets, no clock: the
 caller steps it.
+
+As ArduPilot's AP_Mission does, the flight keeps the active navigation command in RAM and reads
+the next one from the stored mission only when that one completes (``items`` may be replaced or
+rewritten in place under it: a new upload changes what comes next, not what is flown now), and
+``set_current`` starts the given item at once from where the aircraft is. Besides AUTO it flies
+LOITER (a circle of ``loiter_radius_m`` around the point where it was commanded) and RTL (to
+home, then LOITER there), ArduPlane's modes 12 and 11.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,22 +76,28 @@ class TrackPoint:
     bank_deg: float
     speed_mps: float
     seq: int
+    mode: str = "AUTO"
+
+
+#: ArduPlane custom modes (HEARTBEAT custom_mode) of the modes the fake flies.
+PLANE_MODES = {"MANUAL": 0, "AUTO": 10, "RTL": 11, "LOITER": 12}
 
 
 class Flight:
     """State of one flight through ``items`` (ArduPilot layout: seq 0 is home)."""
 
     def __init__(self, items: Sequence[MissionItem], params: FlightParams, *,
-                 start_seq: int | None = None) -> None:
+                 start_seq: int | None = None,
+                 on_load: Callable[[int], None] | None = None) -> None:
         if not items:
             raise ValueError("cannot fly an empty mission")
-        self.items = list(items)
+        self.items: Sequence[MissionItem] = items  # the stored mission, read as it is flown
         self.params = params
-        home = self.items[0]
+        self.on_load = on_load
+        home = items[0]
         self.home_lat_deg, self.home_lon_deg = home.lat_deg, home.lon_deg
         self.home_alt_m = home.alt_m
         self.frame = LocalFrame.centred(self.home_lat_deg, self.home_lon_deg)
-        self.xy = [self._local(it) for it in self.items]
         self.x_m, self.y_m = 0.0, 0.0
         self.alt_m = self.home_alt_m
         self.v_mps = params.speed_mps
@@ -93,15 +106,58 @@ class Flight:
         self.seq = start_seq if start_seq is not None else (1 if len(items) > 1 else 0)
         self.leg_start = (0.0, 0.0)
         self.done = False
+        self.mode = "AUTO"
         self.reached: list[int] = []
         self.max_bank_deg_seen = 0.0
+        # the active navigation command, held in RAM as AP_Mission's _nav_cmd is
+        self._active: tuple[int, MissionItem, tuple[float, float] | None] | None = None
+        self._loiter_centre = (0.0, 0.0)
+        self._loiter_alt_m = self.home_alt_m
         # launch heading: toward the first item away from home (a takeoff item placed at
         # home itself gives no direction; the launch is lined up with the first leg)
-        first = next((q for q in self.xy[self.seq:]
+        first = next((q for q in (self._local(it) for it in list(items)[self.seq:])
                       if q is not None and math.hypot(q[0], q[1]) > 1.0), None)
         self.phi_rad = 0.0 if first is None else math.atan2(first[1], first[0])
         self.track: list[TrackPoint] = []
         self._sample()
+
+    @property
+    def xy(self) -> list[tuple[float, float] | None]:
+        """Local metres (from home) of the stored items (None: no position)."""
+        return [self._local(it) for it in self.items]
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        return self.params.min_turn_radius_m(self.v_mps)
+
+    def set_current(self, seq: int) -> None:
+        """MISSION_SET_CURRENT in flight (AP_Mission::set_current_cmd while running): drop the
+        active command and start item ``seq`` now, its leg starting where the aircraft is."""
+        if self.done:
+            return
+        self.seq = seq
+        self._active = None
+        self.leg_start = (self.x_m, self.y_m)
+
+    def reload(self) -> None:
+        """Forget the in-RAM command (a reboot): the current item is read again from storage."""
+        self._active = None
+
+    def set_mode(self, mode: str) -> None:
+        """Switch to ``mode`` ("AUTO", "LOITER", "RTL"); LOITER circles the current point."""
+        if mode not in ("AUTO", "LOITER", "RTL"):
+            raise ValueError(f"mode {mode!r} is not flown by the fake vehicle")
+        if mode == "LOITER":
+            self._start_loiter(self.x_m, self.y_m, self.alt_m)
+        elif mode == "AUTO" and self.mode != "AUTO":
+            self._active = None
+            self.leg_start = (self.x_m, self.y_m)
+        self.mode = mode
+
+    def _start_loiter(self, x: float, y: float, alt: float) -> None:
+        self.mode = "LOITER"
+        self._loiter_centre = (x, y)
+        self._loiter_alt_m = alt
 
     def _local(self, item: MissionItem) -> tuple[float, float] | None:
         if item.lat_e7 == 0 and item.lon_e7 == 0:
@@ -129,29 +185,41 @@ class Flight:
             t_s=self.t_s, x_m=self.x_m, y_m=self.y_m, lat_deg=lat, lon_deg=lon,
             alt_m=self.alt_m, heading_deg=self.heading_deg,
             bank_deg=math.degrees(self.bank_rad), speed_mps=self.v_mps, seq=self.seq,
+            mode=self.mode,
         ))
 
     def _advance_seq(self) -> None:
         self.reached.append(self.seq)
         self.seq += 1
+        self._active = None
         if self.seq >= len(self.items):
             self.done = True
 
     def _target(self) -> tuple[float, float] | None:
-        """The current leg's end point, skipping DO items and executing them."""
+        """The active leg's end point. A new one is read from storage (DO items on the way
+        executed) only when the previous one completed or set_current dropped it."""
         while not self.done:
+            if self._active is not None and self._active[0] == self.seq:
+                item, xy = self._active[1], self._active[2]
+                if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                    return (0.0, 0.0)
+                return xy  # None only for a takeoff: climb straight ahead
+            if self.seq >= len(self.items):
+                self.done = True
+                break
             item = self.items[self.seq]
+            if self.on_load is not None:
+                self.on_load(self.seq)
             if item.command == MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     self.v_mps = float(item.param2)
                 self._advance_seq()
                 continue
-            if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                return (0.0, 0.0)
-            if item.command == MAV_CMD_NAV_TAKEOFF:
-                return self.xy[self.seq]  # None: climb straight ahead
-            if item.command in _NAV_TO_POINT and self.xy[self.seq] is not None:
-                return self.xy[self.seq]
+            xy = self._local(item)
+            if (item.command in (MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF)
+                    or (item.command in _NAV_TO_POINT and xy is not None)):
+                self._active = (self.seq, item, xy)
+                continue
             self._advance_seq()  # nothing to fly to
         return None
 
@@ -165,10 +233,13 @@ class Flight:
 
     def _step_once(self, dt: float) -> None:
         p = self.params
-        target = self._target()
-        if self.done:
+        if self.mode != "AUTO":
+            self._step_mode(dt)
             return
-        item = self.items[self.seq]
+        target = self._target()
+        if self.done or self._active is None:
+            return
+        item = self._active[1]
         want_alt = self._target_alt(item)
         climb = max(-p.climb_mps * dt, min(p.climb_mps * dt, want_alt - self.alt_m))
         self.alt_m += climb
@@ -211,6 +282,38 @@ class Flight:
                 eta = (los - self.phi_rad + math.pi) % (2 * math.pi) - math.pi
                 s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
                 u = 2.0 * v * v * s / l1
+        self._integrate(u, dt)
+
+    def _step_mode(self, dt: float) -> None:
+        """LOITER: L1 on a circle around the loiter point; RTL: to home, then LOITER."""
+        p = self.params
+        v = self.v_mps
+        r_min = p.min_turn_radius_m(v)
+        l1 = p.l1_m if p.l1_m is not None else 2.0 * r_min
+        if self.mode == "RTL":
+            want_alt = self.home_alt_m + max(self.alt_m - self.home_alt_m, 0.0)
+            tx, ty = 0.0, 0.0
+            if math.hypot(self.x_m, self.y_m) <= 2.0 * r_min:
+                self._start_loiter(0.0, 0.0, self.alt_m)
+        else:
+            want_alt = self._loiter_alt_m
+        climb = max(-p.climb_mps * dt, min(p.climb_mps * dt, want_alt - self.alt_m))
+        self.alt_m += climb
+        if self.mode == "LOITER":
+            # the point L1 ahead on a circle of radius 1.5 R_min, counter-clockwise
+            cx, cy = self._loiter_centre
+            radius = 1.5 * r_min
+            ang = math.atan2(self.y_m - cy, self.x_m - cx)
+            ahead = ang + min(l1 / radius, math.pi / 2)
+            tx, ty = cx + radius * math.cos(ahead), cy + radius * math.sin(ahead)
+        los = math.atan2(ty - self.y_m, tx - self.x_m)
+        eta = (los - self.phi_rad + math.pi) % (2 * math.pi) - math.pi
+        s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
+        self._integrate(2.0 * v * v * s / l1, dt)
+
+    def _integrate(self, u: float, dt: float) -> None:
+        p = self.params
+        v = self.v_mps
         umax = p.max_lateral_mps2
         u = max(-umax, min(umax, u))
         self.bank_rad = math.atan(u / G_MPS2)  # eq. 3
@@ -231,16 +334,18 @@ class Flight:
 
 
 def write_track_csv(track: Sequence[TrackPoint], path: str | Path) -> None:
-    """Flown track as CSV, one row per sample (SI units, degrees)."""
+    """Flown track as CSV, one row per sample (SI units, degrees): ``seq`` is the mission item
+    flown, ``mode`` the flight mode (AUTO, LOITER, RTL); one file for the whole flight, across
+    re-uploads and set-current."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["t_s", "lat_deg", "lon_deg", "alt_m", "x_m", "y_m", "heading_deg",
-                    "bank_deg", "speed_mps", "seq"])
+                    "bank_deg", "speed_mps", "seq", "mode"])
         for p in track:
             w.writerow([f"{p.t_s:.2f}", f"{p.lat_deg:.8f}", f"{p.lon_deg:.8f}",
                         f"{p.alt_m:.2f}", f"{p.x_m:.2f}", f"{p.y_m:.2f}",
                         f"{p.heading_deg:.2f}", f"{p.bank_deg:.3f}", f"{p.speed_mps:.2f}",
-                        p.seq])
+                        p.seq, p.mode])
 
 
 def write_track_geojson(track: Sequence[TrackPoint], path: str | Path, *,

@@ -5,6 +5,42 @@ Mission server behaviour follows ArduPilot's MissionItemProtocol: items are pull
 one, the awaited item is re-requested every ``rerequest_s`` and the upload cancelled
 (MAV_MISSION_OPERATION_CANCELLED) after ``give_up_s`` without one; an out-of-order item gets
 MAV_MISSION_INVALID_SEQUENCE; an item while no upload runs gets MAV_MISSION_ERROR.
+
+What ArduPilot holds and flies when a mission is uploaded while it flies in AUTO (read in
+ArduPilot's source, libraries/GCS_MAVLink/MissionItemProtocol.cpp,
+MissionItemProtocol_Waypoints.cpp, libraries/AP_Mission/AP_Mission.cpp,
+libraries/GCS_MAVLink/GCS_Common.cpp), and what ``storage = "in_place"`` and the flight mimic:
+
+- MISSION_COUNT: ``handle_mission_count`` calls ``truncate(packet)``, i.e.
+  ``AP_Mission::truncate(count)``: the stored list only shrinks, to ``count`` items, at once
+  (``_cmd_total.set_and_save``). Nothing is copied aside: there is no staging buffer.
+- Each MISSION_ITEM_INT is written to storage as it arrives: ``handle_mission_item`` calls
+  ``replace_item`` (``AP_Mission::replace_cmd``, a ``write_cmd_to_storage``) for
+  ``seq < item_count()`` and ``append_item`` (``add_cmd``, which grows ``_cmd_total``) for
+  ``seq == item_count()``. A NACK (a rejected item) or the upload timeout
+  (``MissionItemProtocol::update``: MAV_MISSION_OPERATION_CANCELLED) only ends the transfer;
+  nothing is rolled back. So after a failure at item k the vehicle holds new items 0..k-1, then
+  the old items k..min(old count, new count)-1: a mixed mission.
+- The vehicle keeps flying: nothing in the protocol stops the mission, changes the mode or
+  touches the current index. The active navigation command is a copy in RAM
+  (``AP_Mission::_nav_cmd``); ``replace_cmd`` says "replacing the current active command will
+  have no effect until the command is restarted". When it completes, ``advance_current_nav_cmd``
+  reads the next index from storage, whatever that now holds (ArduPilot issue #2445). Copter,
+  Rover and Blimp restart the current command when they see the mission change
+  (``mis_change_detector``); ArduPlane has no such check, and the fake is a plane.
+- MISSION_SET_CURRENT (``handle_mission_set_current`` -> ``AP_Mission::set_current_cmd``) and
+  MAV_CMD_DO_SET_MISSION_CURRENT: refused for an index >= the item count or a mission of only
+  home; while the mission runs, ``advance_current_nav_cmd(index)`` starts that item at once
+  (DO items on the way are run), in AUTO, with no mode change; the answer is a MISSION_CURRENT
+  carrying the requested seq.
+
+The fake's clock is simulated time (``time_scale`` simulated seconds per real second, as SITL's
+``--speedup``): ``time_boot_ms`` in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
+A reboot while flying (issue 14's fault) does not stop the aircraft: it flies on unheard while
+booting and then resumes the stored mission at the current index, read again from storage
+(ArduPilot's watchdog restore of ``persistent_data.waypoint_num``).
+``mixed_loads`` counts every time the flight read an item from storage that came from neither
+the last complete upload nor matched it: flying a mixed mission.
 """
 
 from __future__ import annotations
@@ -26,7 +62,7 @@ from pymavlink import mavutil
 
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
-from .flight import Flight, FlightParams, write_track_csv, write_track_geojson
+from .flight import PLANE_MODES, Flight, FlightParams, write_track_csv, write_track_geojson
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
     os.environ["MAVLINK20"] = "1"
@@ -40,6 +76,11 @@ PLANE_MODE_MANUAL = 0
 PLANE_MODE_AUTO = 10
 MAV_CMD_MISSION_START = 300
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_SYSTEM_TIME = 2
+MSG_ID_GLOBAL_POSITION_INT = 33
+MSG_ID_MISSION_CURRENT = 42
 
 ACCEPTED = 0
 ERROR = 1
@@ -121,6 +162,10 @@ class FakeVehicle:
         self._thread: threading.Thread | None = None
         self._recorder = TlogWriter(record) if record is not None else None
         self.missions: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self._last_complete: list[MissionItem] = []
+        self.mixed_loads = 0
+        self.mixed_seqs: list[int] = []
+        self.set_currents: list[tuple[float, int]] = []  # (flight time s, seq) accepted
         self.current_seq = 0
         self.flight: Flight | None = None
         self.flight_done = threading.Event()
@@ -148,6 +193,8 @@ class FakeVehicle:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        if self.track_out is not None and self.flight is not None and not self.flight_done.is_set():
+            self.write_track(self.track_out)  # a flight still going (loitering): all so far
         try:
             self.conn.close()
         except OSError:
@@ -220,10 +267,23 @@ class FakeVehicle:
     # ------------------------------------------------------------------ periodic
 
     def _boot_ms(self, now: float) -> int:
-        return int((now - self._boot_t0) * 1000)
+        # simulated time since boot (SITL's --speedup scales it the same way)
+        return int(max(0.0, now - self._boot_t0) * self.time_scale * 1000)
+
+    @property
+    def mode(self) -> str:
+        """The flight mode the heartbeat reports (MANUAL on the ground)."""
+        if not self._flying or self.flight is None:
+            return "MANUAL"
+        return self.flight.mode
+
+    def _send_mission_current(self) -> None:
+        self._send("mission_current", self.current_seq,
+                   max(len(self.missions[MAV_MISSION_TYPE_MISSION]) - 1, 0))
 
     def _periodic(self, now: float) -> None:
         if now < self._booting_until:
+            self._fly(now)  # the aircraft flies on while its autopilot reboots
             return
         if now - self._last_hb >= 1.0:
             self._last_hb = now
@@ -231,12 +291,11 @@ class FakeVehicle:
             if self._flying:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             self._send("heartbeat", MAV_TYPE_FIXED_WING, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                       PLANE_MODE_AUTO if self._flying else PLANE_MODE_MANUAL,
+                       PLANE_MODES[self.mode],
                        mavlink.MAV_STATE_ACTIVE if self._flying else mavlink.MAV_STATE_STANDBY)
             self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
             if self._flying or self.flight is not None:
-                self._send("mission_current", self.current_seq,
-                           len(self.missions[MAV_MISSION_TYPE_MISSION]))
+                self._send_mission_current()
         rx = self._rx
         if rx is not None and not self.script.vehicle.silent:
             v = self.script.vehicle
@@ -258,7 +317,7 @@ class FakeVehicle:
             self._send("mission_item_reached", seq)
         if f.seq != self.current_seq and not f.done:
             self.current_seq = f.seq
-            self._send("mission_current", f.seq, len(f.items))
+            self._send_mission_current()
         if now - self._last_pos >= 0.1 or f.done:
             self._last_pos = now
             lat, lon = f.latlon()
@@ -285,11 +344,30 @@ class FakeVehicle:
         write_track_csv(self.flight.track, cs)
         return gj, cs
 
+    def _store(self, mt: int, items: list[MissionItem]) -> None:
+        """Replace the stored list of ``mt`` (the flight reads the mission list as it flies)."""
+        with self._lock:
+            self.missions[mt] = items
+        if mt == MAV_MISSION_TYPE_MISSION and self.flight is not None:
+            self.flight.items = items
+
+    def _on_load(self, seq: int) -> None:
+        """The flight read item ``seq`` from storage: count it if it is neither the last
+        complete upload's item nor equal to it (a mixed mission flown)."""
+        stored = self.missions[MAV_MISSION_TYPE_MISSION]
+        last = self._last_complete
+        if stored == last:
+            return
+        if seq >= len(last) or seq >= len(stored) or stored[seq] != last[seq]:
+            self.mixed_loads += 1
+            self.mixed_seqs.append(seq)
+            self._event(f"flying item {seq} of a mixed mission")
+
     def start_flight(self) -> bool:
         items = self.missions[MAV_MISSION_TYPE_MISSION]
         if not self.fly or len(items) < 2:
             return False
-        self.flight = Flight(items, self.flight_params)
+        self.flight = Flight(items, self.flight_params, on_load=self._on_load)
         self.current_seq = self.flight.seq
         self._flying = True
         self.flight_done.clear()
@@ -310,7 +388,8 @@ class FakeVehicle:
         v = self.script.vehicle
         self.reboots += 1
         self._rx = None
-        self._flying = False
+        if self.flight is not None:
+            self.flight.reload()
         self._in.clear()
         self._out.clear()
         self._booting_until = now + v.reboot_s
@@ -333,6 +412,9 @@ class FakeVehicle:
             return
         if t == "MISSION_SET_CURRENT":
             self._set_current(int(m.seq))
+            return
+        if t == "SET_MODE":
+            self._set_mode(int(m.custom_mode))
             return
         if v.silent or not t.startswith("MISSION_") or mt not in self.missions:
             return
@@ -371,8 +453,12 @@ class FakeVehicle:
             if self._rx is not None:
                 self._ack(m, ERROR, mt)
                 return
-            with self._lock:
-                self.missions[mt] = []
+            if mt == MAV_MISSION_TYPE_MISSION and self._flying:
+                self._ack(m, ERROR, mt)  # AP_Mission::clear refuses while the mission runs
+                return
+            self._store(mt, [])
+            if mt == MAV_MISSION_TYPE_MISSION:
+                self._last_complete = []
             self._ack(m, ACCEPTED, mt)
         # MISSION_ACK from the GCS ends a download: nothing to do.
 
@@ -388,12 +474,12 @@ class FakeVehicle:
             self._ack(m, NO_SPACE, mt)
             return
         if v.storage == "in_place":
-            with self._lock:
-                self.missions[mt] = self.missions[mt][:count]
+            del self.missions[mt][count:]  # AP_Mission::truncate, in the list flown
         if count == 0:
             self._rx = None
-            with self._lock:
-                self.missions[mt] = []
+            self._store(mt, [])
+            if mt == MAV_MISSION_TYPE_MISSION:
+                self._last_complete = []
             self._ack(m, ACCEPTED, mt)
             return
         self._rx = _Upload(mt, count, m.get_srcSystem(), m.get_srcComponent(),
@@ -443,8 +529,9 @@ class FakeVehicle:
                 else:
                     stored.append(item)
         if rx.next_seq >= rx.count:
-            with self._lock:
-                self.missions[mt] = [replace(it) for it in rx.items]
+            self._store(mt, [replace(it) for it in rx.items])
+            if mt == MAV_MISSION_TYPE_MISSION:
+                self._last_complete = list(self.missions[mt])
             self._rx = None
             self.uploads_completed += 1
             self._event(f"accepted {rx.count} items of mission_type {mt}")
@@ -454,16 +541,21 @@ class FakeVehicle:
         else:
             self._request(rx, now)
 
-    def _set_current(self, seq: int) -> None:
+    def _set_current(self, seq: int) -> bool:
+        """AP_Mission::set_current_cmd: refused past the end or on a mission of only home."""
         items = self.missions[MAV_MISSION_TYPE_MISSION]
-        if not 0 <= seq < max(len(items), 1):
+        if not 0 <= seq < len(items) or len(items) == 1:
             self._send("statustext", mavlink.MAV_SEVERITY_WARNING,
                        f"mission item {seq} does not exist".encode())
-            return
+            return False
+        seq = max(seq, 1)  # index 0 restarts the mission at its first command
         self.current_seq = seq
         if self.flight is not None and self._flying:
-            self.flight.seq = seq
-        self._send("mission_current", seq, len(items))
+            self.flight.set_current(seq)
+            self.set_currents.append((self.flight.t_s, seq))
+            self._event(f"set current {seq} in {self.flight.mode}")
+        self._send_mission_current()
+        return True
 
     def _command(self, m: Any, now: float) -> None:
         cmd = int(m.command)
@@ -472,11 +564,36 @@ class FakeVehicle:
             ok = self.start_flight() if not self._flying else True
             result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
         elif cmd == MAV_CMD_DO_SET_MISSION_CURRENT:
-            self._set_current(int(m.param1))
-            result = mavlink.MAV_RESULT_ACCEPTED
+            ok = self._set_current(int(m.param1))
+            result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_DO_SET_MODE:
+            ok = self._set_mode(int(m.param2))
+            result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        elif cmd == MAV_CMD_REQUEST_MESSAGE:
+            result = self._request_message(int(m.param1), now)
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self._send("command_ack", cmd, result, 0, 0, src[0], src[1])
+
+    def _set_mode(self, custom_mode: int) -> bool:
+        names = {v: k for k, v in PLANE_MODES.items()}
+        name = names.get(custom_mode)
+        if name is None or name == "MANUAL" or self.flight is None or not self._flying:
+            return False
+        self.flight.set_mode(name)
+        self._event(f"mode {name}")
+        return True
+
+    def _request_message(self, msg_id: int, now: float) -> int:
+        if msg_id == MSG_ID_SYSTEM_TIME:
+            self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
+        elif msg_id == MSG_ID_MISSION_CURRENT:
+            self._send_mission_current()
+        elif msg_id == MSG_ID_GLOBAL_POSITION_INT and self.flight is not None:
+            self._last_pos = -1e9  # the next tick streams one
+        else:
+            return int(mavlink.MAV_RESULT_DENIED)
+        return int(mavlink.MAV_RESULT_ACCEPTED)
 
 
 def run_vehicle(
