@@ -262,9 +262,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_link_commands(sub: Any) -> None:
-    from . import cli_link
+    from . import cli_link, cli_replan
 
     cli_link.add_commands(sub, _common)
+    cli_replan.add_commands(sub, _common)
 
 
 # ------------------------------------------------------------------------------ commands

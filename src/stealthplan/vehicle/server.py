@@ -35,7 +35,7 @@ libraries/GCS_MAVLink/GCS_Common.cpp), and what ``storage = "in_place"`` and the
   carrying the requested seq.
 
 The fake's clock is simulated time (``time_scale`` simulated seconds per real second, as SITL's
-``--speedup``): ``time_boot_ms`` in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
+``--speedup``; it may be changed in flight, as SITL's SIM_SPEEDUP may): ``time_boot_ms`` in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
 A reboot while flying (issue 14's fault) does not stop the aircraft: it flies on unheard while
 booting and then resumes the stored mission at the current index, read again from storage
 (ArduPilot's watchdog restore of ``persistent_data.waypoint_num``).
@@ -177,6 +177,11 @@ class FakeVehicle:
         self._rebooted_once = False
         self._booting_until = 0.0
         self._boot_t0 = time.monotonic()
+        # the simulated clock: advanced by real time x time_scale (which may change in
+        # flight, as SITL's SIM_SPEEDUP may), and its value at the last boot
+        self._sim_s = 0.0
+        self._sim_real = time.monotonic()
+        self._boot_sim_s = 0.0
         self._last_hb = -1e9
         self._last_pos = -1e9
         self._last_real = time.monotonic()
@@ -268,7 +273,10 @@ class FakeVehicle:
 
     def _boot_ms(self, now: float) -> int:
         # simulated time since boot (SITL's --speedup scales it the same way)
-        return int(max(0.0, now - self._boot_t0) * self.time_scale * 1000)
+        if now > self._sim_real:
+            self._sim_s += (now - self._sim_real) * self.time_scale
+            self._sim_real = now
+        return int(max(0.0, self._sim_s - self._boot_sim_s) * 1000)
 
     @property
     def mode(self) -> str:
@@ -394,6 +402,8 @@ class FakeVehicle:
         self._out.clear()
         self._booting_until = now + v.reboot_s
         self._boot_t0 = now + v.reboot_s
+        self._boot_ms(now)
+        self._boot_sim_s = self._sim_s + v.reboot_s * self.time_scale
         self._last_hb = -1e9
         self._event("rebooting")
 
@@ -536,7 +546,7 @@ class FakeVehicle:
             self.uploads_completed += 1
             self._event(f"accepted {rx.count} items of mission_type {mt}")
             self._ack(m, ACCEPTED, mt)
-            if mt == MAV_MISSION_TYPE_MISSION and self.autostart and self.fly:
+            if mt == MAV_MISSION_TYPE_MISSION and self.autostart and self.fly and not self._flying:
                 self.start_flight()
         else:
             self._request(rx, now)

@@ -1,0 +1,253 @@
+"""The in-flight commands of the CLI: ``replan`` (once) and ``guard`` (a warm session that
+re-plans whenever a threats file appears). Thin: :mod:`stealthplan.replan` does the work.
+
+Exit codes as ``upload`` (SPEC section 4): 2 a bad scenario or threats file (read before the
+link is touched), 3 no stealthy route from where the vehicle is (its mission untouched unless
+``--on-fail`` is given), 4 no vehicle, no state, not in AUTO, or the new mission could not be put
+on board (then ``--on-fail``, default loiter, has run and the message says what it did).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .cli import atomic_dir, positive_float
+from .errors import NoPathError
+
+if TYPE_CHECKING:
+    from .cli import Console
+    from .link import Link
+    from .planner import Planner
+    from .radar import Radar
+    from .replan import LatencyModel
+
+
+def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
+    """Register ``replan`` and ``guard``."""
+    rp = sub.add_parser(
+        "replan", help="re-plan in flight around pop-up radars and fly the new route at once",
+        description="Read the vehicle's position, velocity and current item, plan from where "
+        "it will be when the new mission is on board to the scenario's goal against the "
+        "scenario's radars plus each --radar file, write --out as plan does (report.json gains "
+        "a replan block), upload with read-back and make the first new waypoint current, "
+        "without a stop, a loiter or a mode change.")
+    rp.add_argument("scenario", type=Path, help="scenario TOML file")
+    rp.add_argument("--connect", required=True, metavar="URL", help="pymavlink connection")
+    rp.add_argument("--radar", type=Path, action="append", default=[], metavar="FILE",
+                    help="a threats file of [[radar]] tables (repeatable)")
+    rp.add_argument("--out", type=Path, required=True, help="output directory")
+    _shared(rp)
+    common(rp)
+    rp.set_defaults(handler=cmd_replan)
+
+    gd = sub.add_parser(
+        "guard", help="keep a planner warm and re-plan when a threats file appears",
+        description="Watch --threats for new *.toml threats files; on each, re-plan in flight "
+        "against every threat seen so far (as replan does) and write DIR/NNN-NAME/. A bad file "
+        "is reported and skipped; the vehicle is not touched for it.")
+    gd.add_argument("scenario", type=Path)
+    gd.add_argument("--connect", required=True, metavar="URL")
+    gd.add_argument("--threats", type=Path, required=True, metavar="DIR",
+                    help="directory watched for threats files")
+    gd.add_argument("--out", type=Path, required=True, metavar="DIR",
+                    help="one sub-directory per re-plan")
+    gd.add_argument("--poll", type=positive_float, default=0.1, metavar="S",
+                    help="how often to look for new files (default 0.1 s)")
+    gd.add_argument("--max-replans", type=int, metavar="N", help="stop after N re-plans")
+    gd.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
+    _shared(gd)
+    common(gd)
+    gd.set_defaults(handler=cmd_guard)
+
+
+def _shared(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--on-fail", choices=("loiter", "rtl", "keep"), default=None,
+                   help="if the new mission cannot be put on board: loiter where the vehicle "
+                   "is (default), rtl, or keep the previous mission; with no route (exit 3) "
+                   "the vehicle keeps its mission unless this is given")
+    p.add_argument("--connect-timeout", type=positive_float, default=5.0, metavar="S",
+                   help="wait this long for the vehicle's heartbeat (default 5 s)")
+    p.add_argument("--no-plot", action="store_true", help="skip plot.png")
+
+
+def _radars(planner: Planner, files: Sequence[Path]) -> tuple[Radar, ...]:
+    from .scenario import load_radar_file
+
+    out: list[Radar] = []
+    for f in files:
+        out.extend(planner.radars_from_specs(load_radar_file(f), source=str(f)))
+    return tuple(out)
+
+
+def _probe(link: Link, planner: Planner, radars: Sequence[Radar], con: Console
+           ) -> LatencyModel:
+    """The first latency model: the link's probed round trip and loss, and the time of one
+    re-plan from where the vehicle is now (which also computes the pop-ups' viewsheds)."""
+    from .planner import departure_from
+    from .replan import LatencyModel, LinkSettings
+    from .vehicle_state import probe_round_trip, read_vehicle_state
+
+    rt = probe_round_trip(link)
+    state = read_vehicle_state(link)
+    if state.mode != "AUTO":
+        from .errors import LinkError
+
+        raise LinkError(f"the vehicle is in {state.mode}, not AUTO: replan changes the route of "
+                        "a mission being flown (set AUTO first)", result="mode", stage="state")
+    t = time.perf_counter()
+    rp = planner.replan(departure_from(planner, state.lat_deg, state.lon_deg,
+                                       course_rad=state.course_rad,
+                                       speed_mps=max(state.ground_speed_mps, 1.0)),
+                        radars=radars)
+    plan_s = time.perf_counter() - t
+    con.debug(f"probe re-plan stages {rp.timings_s}; rejected: {list(rp.rejected)}")
+    con.debug(f"probe: round trip {rt.rtt_s * 1000:.1f} ms, {rt.lost_fraction:.0%} lost; "
+              f"re-plan {plan_s:.2f} s")
+    return LatencyModel.from_probe(plan_s, rt, item_timeout_s=LinkSettings().item_timeout_s)
+
+
+def _write(out: Path, replanned: Any, block: dict[str, Any], *, plot: bool) -> None:
+    from .outputs import write_plan_outputs
+
+    plan = replanned.plan
+    plan.report["replan"] = block
+    with atomic_dir(out) as tmp:
+        write_plan_outputs(plan, tmp, plot=plot)
+
+
+def _no_path(link: Link, args: argparse.Namespace, exc: NoPathError, con: Console) -> int:
+    """No route: the vehicle keeps its mission unless --on-fail was given."""
+    from .errors import LinkError
+    from .vehicle_state import set_mode
+
+    if args.on_fail in ("loiter", "rtl"):
+        mode = "LOITER" if args.on_fail == "loiter" else "RTL"
+        try:
+            set_mode(link, mode)
+            con.error(f"{exc}; the vehicle was commanded to {mode} (--on-fail)")
+        except LinkError as err:
+            con.error(f"{exc}; commanding {mode} failed too ({err})")
+    else:
+        con.error(f"{exc}; the vehicle keeps its mission")
+    return exc.exit_code
+
+
+def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: LatencyModel,
+              args: argparse.Namespace, con: Console, out: Path, *, t_event: float,
+              old: Any = None, tracker: Any = None) -> tuple[int, Any]:
+    from .errors import LinkError
+    from .replan import ReplanFailed, replan_in_flight
+
+    try:
+        outcome = replan_in_flight(link, planner, radars, model=model, old_items=old,
+                                   on_fail=args.on_fail or "loiter", t_event=t_event,
+                                   tracker=tracker, on_stage=con.stage)
+    except NoPathError as exc:
+        con.close()
+        return _no_path(link, args, exc, con), None
+    except ReplanFailed as exc:
+        con.close()
+        if exc.replanned is not None:
+            _write(out, exc.replanned, exc.report, plot=not args.no_plot)
+        con.error(str(exc))
+        return exc.exit_code, None
+    except LinkError as exc:
+        con.close()
+        con.error(str(exc))
+        return exc.exit_code, None
+    block = outcome.report
+    lat = block["latency"]
+    con.stage("writing files")
+    _write(out, outcome.replanned, block, plot=not args.no_plot)
+    con.close()
+    t = outcome.replanned.plan.report["trajectory"]
+    con.info(f"re-planned around {len(radars)} pop-up radar(s): {len(outcome.items)} items "
+             f"({block['kept_items']} kept), item {outcome.current_seq} current; latency "
+             f"{lat['measured_s']:.2f} s (predicted {lat['predicted_s']:.2f} s), start off by "
+             f"{block['outcome']['prediction_error_m']:.0f} m; trajectory "
+             f"{t['length_m'] / 1000:.2f} km, exposure {t['exposure']:.3g}")
+    con.info(f"wrote {out}/")
+    return 0, outcome
+
+
+def cmd_replan(args: argparse.Namespace, con: Console) -> int:
+    from .link import connect
+    from .planner import Planner
+    from .scenario import load_radar_file, load_scenario
+
+    t_event = time.monotonic()
+    scenario = load_scenario(args.scenario)
+    for f in args.radar:
+        load_radar_file(f)  # bad keys: exit 2 before anything else
+    planner = Planner(scenario, on_stage=con.stage)
+    radars = _radars(planner, args.radar)
+    con.close()
+    con.info(f"connecting to {args.connect} ...")
+    with connect(args.connect, timeout_s=args.connect_timeout) as link:
+        try:
+            model = _probe(link, planner, radars, con)
+        except NoPathError as exc:
+            con.close()
+            return _no_path(link, args, exc, con)
+        code, _ = _run_once(link, planner, radars, model, args, con, args.out,
+                            t_event=t_event)
+        return code
+
+
+def cmd_guard(args: argparse.Namespace, con: Console) -> int:
+    from .errors import StealthplanError
+    from .link import connect
+    from .planner import Planner
+    from .scenario import load_scenario
+    from .vehicle_state import StateTracker
+
+    scenario = load_scenario(args.scenario)
+    if not args.threats.is_dir():
+        from .errors import InputError
+
+        raise InputError("not a directory", file=str(args.threats))
+    planner = Planner(scenario, on_stage=con.stage)
+    con.close()
+    seen: dict[Path, float] = {p: p.stat().st_mtime for p in args.threats.glob("*.toml")}
+    threats: list[Radar] = []
+    con.info(f"connecting to {args.connect} ...")
+    end = math.inf if args.duration is None else time.monotonic() + args.duration
+    done = 0
+    worst = 0
+    old: Any = None  # the items last put on board (None: read them from the vehicle)
+    with connect(args.connect, timeout_s=args.connect_timeout) as link:
+        tracker = StateTracker(link)
+        model = _probe(link, planner, (), con)
+        con.info(f"guarding: watching {args.threats}/ for threats files (Ctrl-C to stop)")
+        while time.monotonic() < end and (args.max_replans is None or done < args.max_replans):
+            new = [p for p in sorted(args.threats.glob("*.toml"))
+                   if seen.get(p) != p.stat().st_mtime]
+            if not new:
+                msg = link.recv(args.poll)
+                if msg is not None:
+                    tracker.update(msg)
+                continue
+            t_event = time.monotonic()
+            fresh: list[Radar] = []
+            for p in new:
+                seen[p] = p.stat().st_mtime
+                try:
+                    fresh.extend(_radars(planner, [p]))
+                except StealthplanError as exc:
+                    con.error(f"{exc} (skipped; the vehicle is not touched)")
+                    worst = max(worst, exc.exit_code)
+            if not fresh:
+                continue
+            threats.extend(fresh)
+            done += 1
+            out = args.out / f"{done:03d}-{new[-1].stem}"
+            code, outcome = _run_once(link, planner, threats, model, args, con, out,
+                                      t_event=t_event, tracker=tracker, old=old)
+            old = outcome.items if outcome is not None else None
+            worst = max(worst, code)
+    return worst

@@ -1,0 +1,412 @@
+"""Re-plan in flight (SPEC section 4 ``replan``, issue 14): read the vehicle, predict where it
+will be when the new mission is on board, plan from there, upload with read-back and make the
+vehicle fly the new route at once, in AUTO, without a stop, a loiter or a mode change.
+
+Never a mixed mission. ArduPilot writes uploaded items over the stored ones as they arrive and
+keeps flying (see ``vehicle/server.py``): an upload that stops at item k leaves new items before
+k and old ones after, and the vehicle reads them as it reaches them. So:
+
+- the uploaded list starts with the vehicle's own items 0..j-1, unchanged, where j lies beyond
+  everything the vehicle can reach during the upload (dead reckoning with the measured latency
+  and a margin); the new route follows from j. Rewriting an item with itself changes nothing,
+  so while the transfer runs, and after any failure before item j, the vehicle flies exactly
+  its old mission;
+- after a read-back that matches, MISSION_SET_CURRENT makes the first new waypoint ahead of the
+  vehicle current (confirmed by MISSION_CURRENT), which ArduPilot starts at once in AUTO;
+- a failed upload is retried; if it still fails, what the vehicle holds is read back and the
+  ``on_fail`` action runs: ``loiter`` (the default) circles where the aircraft is, which was
+  checked out of every radar's coverage, the new one included, and holds it there until the
+  crew decides: a half-written mission, or the old one that flies into the new radar, is what
+  a crew would least want flown, and one mode command gets through a failing link far more
+  easily than a mission. ``rtl`` flies straight home (ArduPlane's RTL, not a planned route:
+  it may cross coverage); ``keep`` restores the old mission (re-uploads it if it is no longer
+  intact, and loiters if even that fails).
+
+Latency (from the state read to the new mission verified on board) is measured, never guessed:
+the plan time and the upload time per item are EWMAs of the previous re-plans of the session
+(or of a first probe re-plan and the link's probed round trip and loss), converted to vehicle
+seconds by the vehicle's measured clock rate.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from .errors import LinkError, NoPathError
+from .link import Link, download, set_current, upload
+from .mission import (
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_WAYPOINT,
+    MissionItem,
+)
+from .planner import Departure, Planner, Replanned
+from .radar import Radar
+from .vehicle_state import RoundTrip, StateTracker, VehicleState, read_vehicle_state, set_mode
+
+FloatArray = npt.NDArray[np.float64]
+OnFail = str  # "loiter" | "rtl" | "keep"
+ON_FAIL_CHOICES = ("loiter", "rtl", "keep")
+_END_COMMANDS = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
+
+
+@dataclass
+class LatencyModel:
+    """What a re-plan costs on this link, in our seconds: plan time and upload time per item
+    (upload and read-back), EWMAs of the measured ones (``alpha`` the weight of the newest)."""
+
+    plan_s: float
+    per_item_s: float
+    fixed_s: float
+    alpha: float = 0.5
+    samples: int = 0
+
+    @classmethod
+    def from_probe(cls, plan_s: float, rt: RoundTrip, *, item_timeout_s: float) -> LatencyModel:
+        """From a probe re-plan's time and the probed link: an item costs two round trips
+        (upload and read-back), plus a resend timeout for each lost one."""
+        delivered = max(1.0 - rt.lost_fraction, 0.2)
+        per_item = 2.0 * (rt.rtt_s / delivered + rt.lost_fraction / delivered * item_timeout_s)
+        return cls(plan_s=plan_s, per_item_s=per_item, fixed_s=4.0 * rt.rtt_s / delivered)
+
+    def predict_s(self, items: int) -> float:
+        return self.plan_s + self.fixed_s + self.per_item_s * items
+
+    def update(self, *, plan_s: float, upload_s: float, items: int) -> None:
+        a = self.alpha
+        self.plan_s = a * plan_s + (1 - a) * self.plan_s
+        per_item = max(upload_s - self.fixed_s, 0.0) / max(items, 1)
+        self.per_item_s = a * per_item + (1 - a) * self.per_item_s
+        self.samples += 1
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Transfer timeouts for a vehicle in the air: short, so a dead link is found quickly."""
+
+    count_timeout_s: float = 0.5
+    item_timeout_s: float = 0.2
+    retries: int = 8
+    upload_attempts: int = 3
+    state_timeout_s: float = 3.0
+    #: the longest wait for the vehicle to reach the departure's leg before the switch
+    switch_wait_s: float = 60.0
+
+
+@dataclass(frozen=True, eq=False)
+class ReplanOutcome:
+    """A re-plan that reached the vehicle: the plan, the uploaded items, the item made
+    current, and the report.json ``replan`` block."""
+
+    replanned: Replanned
+    items: tuple[MissionItem, ...]
+    current_seq: int
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+class ReplanFailed(LinkError):
+    """The new mission could not be put on board; ``report`` says what the vehicle does now
+    (the on-fail action taken) for report.json."""
+
+    def __init__(self, message: str, *, report: dict[str, Any], replanned: Replanned | None,
+                 result: str = "", stage: str = "") -> None:
+        super().__init__(message, result=result, stage=stage)
+        self.report = report
+        self.replanned = replanned
+
+
+def _positions(planner: Planner, items: Sequence[MissionItem]) -> list[tuple[int, FloatArray]]:
+    """(seq, local xy) of the items that fly to a position (home and DO items left out)."""
+    frame = planner.world.terrain.frame
+    out = []
+    for it in items:
+        if it.seq == 0 or it.command not in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM,
+                                             MAV_CMD_NAV_LAND):
+            continue
+        if it.lat_e7 == 0 and it.lon_e7 == 0:
+            continue
+        x, y = frame.point_from_wgs84(it.lat_deg, it.lon_deg)
+        out.append((it.seq, np.array([x, y], dtype=np.float64)))
+    return out
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Where the vehicle is predicted to be when the new mission is on board: local metres,
+    course, the vehicle seconds ahead, and j, the first old item that may be replaced."""
+
+    departure: Departure
+    ahead_s: float
+    keep_items: int
+    leg_seq: int  # the old item the vehicle flies toward at the departure
+
+
+def predict(planner: Planner, state: VehicleState, old: Sequence[MissionItem], *,
+            latency_s: float, margin_s: float) -> Prediction:
+    """Dead-reckon ``latency_s`` (our seconds, times the vehicle's clock rate) along the
+    route the vehicle flies (its position, then its mission's waypoints from the current
+    item); without a mission ahead, straight along the velocity. ``keep_items`` covers what
+    it can reach in ``latency_s + margin_s`` plus a turn radius."""
+    frame = planner.world.terrain.frame
+    x, y = frame.point_from_wgs84(state.lat_deg, state.lon_deg)
+    here = np.array([x, y], dtype=np.float64)
+    speed = max(state.ground_speed_mps, 1.0)
+    ahead_s = latency_s * state.clock_rate
+    dist = speed * ahead_s
+    reach = speed * (latency_s + margin_s) * state.clock_rate + 2.0 * planner.min_turn_radius_m
+    pts = [(state.mission_seq, here)] + [(s, p) for s, p in _positions(planner, old)
+                                         if s >= state.mission_seq]
+    last_wp = max((it.seq for it in old if it.command == MAV_CMD_NAV_WAYPOINT and it.seq > 0),
+                  default=0)
+    keep = min(state.mission_seq + 1, last_wp + 1)
+    pos, course = here, state.course_rad
+    walked = 0.0
+    placed = False
+    leg_seq = state.mission_seq
+    for (_, a), (seq_b, b) in zip(pts[:-1], pts[1:], strict=False):
+        leg = float(np.hypot(*(b - a)))
+        if leg < 1e-6:
+            continue
+        if not placed and walked + leg >= dist:
+            pos = a + (b - a) * (dist - walked) / leg
+            course = math.atan2(b[1] - a[1], b[0] - a[0])
+            placed = True
+            leg_seq = seq_b
+        if walked < reach and seq_b <= last_wp:
+            keep = max(keep, seq_b + 1)
+        walked += leg
+    if not placed and len(pts) > 1:
+        raise NoPathError(
+            f"with the measured latency ({latency_s:.1f} s, {ahead_s:.0f} s of the vehicle's "
+            f"time) the vehicle would be past its last waypoint ({walked:.0f} m ahead) before "
+            "a new mission could be on board")
+    if not placed:  # no mission ahead: straight along the velocity
+        pos = here + dist * np.array([math.cos(state.course_rad), math.sin(state.course_rad)])
+        course = state.course_rad
+    dep = Departure(x_m=float(pos[0]), y_m=float(pos[1]), course_rad=course, speed_mps=speed)
+    keep = max(keep, leg_seq + 1)
+    return Prediction(departure=dep, ahead_s=ahead_s, keep_items=keep, leg_seq=leg_seq)
+
+
+def splice(old: Sequence[MissionItem], keep: int, route: Sequence[MissionItem], *,
+           departure_latlon: tuple[float, float]) -> tuple[MissionItem, ...]:
+    """The old items 0..keep-1 unchanged, then the new route, resequenced, with a waypoint
+    at the departure before its first one (where the lead-in starts)."""
+    from .mission import deg_to_e7
+
+    head = [replace(it, current=0) for it in old[:keep]]
+    route = list(route)
+    k = next((i for i, it in enumerate(route) if it.command == MAV_CMD_NAV_WAYPOINT), None)
+    if k is not None:
+        lat, lon = departure_latlon
+        route.insert(k, replace(route[k], lat_e7=deg_to_e7(lat), lon_e7=deg_to_e7(lon),
+                                param2=10.0))
+    tail = [replace(it, seq=keep + i, current=0) for i, it in enumerate(route)]
+    return tuple(head + tail)
+
+
+def first_waypoint_ahead(planner: Planner, items: Sequence[MissionItem], keep: int,
+                         departure: Departure, where_xy: FloatArray) -> int:
+    """The seq of the first new NAV_WAYPOINT at least half a turn radius ahead of the
+    vehicle along the new route (its lead-in starts at the predicted departure)."""
+    new = [(s, p) for s, p in _positions(planner, items) if s >= keep]
+    if not new:
+        raise LinkError("the new route has no waypoint", result="protocol", stage="set_current")
+    poly = np.vstack([[departure.x_m, departure.y_m]] + [p for _, p in new])
+    seg = np.diff(poly, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    # the vehicle's along-route position: its projection on the legs of the first few km
+    best, s_v = math.inf, 0.0
+    for k in range(len(seg)):
+        if cum[k] > 5000.0 + float(np.hypot(*(where_xy - poly[0]))):
+            break
+        ln = max(seg_len[k], 1e-9)
+        t = float(np.clip(np.dot(where_xy - poly[k], seg[k]) / ln**2, 0.0, 1.0))
+        d = float(np.hypot(*(where_xy - (poly[k] + t * seg[k]))))
+        if d < best:
+            best, s_v = d, float(cum[k] + t * ln)
+    need = s_v + 0.5 * planner.min_turn_radius_m
+    for (seq, _), s_wp in zip(new, cum[1:], strict=True):
+        if s_wp > need:
+            return seq
+    return new[-1][0]
+
+
+def _holds(link: Link, want: Sequence[MissionItem], old: Sequence[MissionItem],
+           ls: LinkSettings) -> str:
+    """What the vehicle holds: "new", "old", "mixed" or "unknown" (no read-back)."""
+    from .link import compare_items
+
+    try:
+        got = download(link, timeout_s=8.0, count_timeout_s=ls.count_timeout_s,
+                       item_timeout_s=ls.item_timeout_s, retries=ls.retries)
+    except LinkError:
+        return "unknown"
+    if compare_items(list(want), got) is None:
+        return "new"
+    if compare_items(list(old), got) is None:
+        return "old"
+    return "mixed"
+
+
+def _fall_back(link: Link, on_fail: OnFail, old: Sequence[MissionItem], holds: str,
+               ls: LinkSettings) -> str:
+    """Run ``on_fail``; return what was done."""
+    if on_fail == "keep":
+        if holds == "old":
+            return "kept: the vehicle holds and flies its previous mission, intact"
+        try:
+            upload(link, old, count_timeout_s=ls.count_timeout_s,
+                   item_timeout_s=ls.item_timeout_s, retries=ls.retries)
+            return "kept: the previous mission was uploaded again and verified"
+        except LinkError as exc:
+            note = f"restoring the previous mission failed too ({exc}); "
+            on_fail = "loiter"
+    else:
+        note = ""
+    mode = "LOITER" if on_fail == "loiter" else "RTL"
+    try:
+        set_mode(link, mode)
+    except LinkError as exc:
+        return f"{note}commanding {mode} failed too ({exc}); the vehicle holds a {holds} mission"
+    return f"{note}the vehicle was commanded to {mode} (it holds a {holds} mission)"
+
+
+def replan_in_flight(
+    link: Link,
+    planner: Planner,
+    radars: Sequence[Radar],
+    *,
+    model: LatencyModel,
+    old_items: Sequence[MissionItem] | None = None,
+    on_fail: OnFail = "loiter",
+    settings: LinkSettings = LinkSettings(),
+    tracker: StateTracker | None = None,
+    t_event: float | None = None,
+    on_stage: Callable[[str], None] | None = None,
+    attempt_hook: Callable[[int], None] | None = None,
+) -> ReplanOutcome:
+    """One re-plan of a vehicle flying in AUTO against ``radars`` (pop-ups, in the planner's
+    local frame). ``t_event`` (our monotonic clock) is when the threat became known, for the
+    report. Raises LinkError (exit 4) for a vehicle not in AUTO or without state,
+    NoPathError (exit 3) before anything is sent, ReplanFailed (exit 4) after an upload that
+    failed and the on-fail action."""
+    ls = settings
+    say = on_stage or (lambda _s: None)
+    say("vehicle state")
+    state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker)
+    t_state = state.received_s
+    if state.mode != "AUTO":
+        raise LinkError(f"the vehicle is in {state.mode}, not AUTO: replan changes the route of a"
+                        " mission being flown (set AUTO first)", result="mode", stage="state")
+    if old_items is None:
+        say("reading the vehicle's mission")
+        old_items = download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
+                             item_timeout_s=ls.item_timeout_s, retries=ls.retries)
+    old = tuple(old_items)
+    n_est = len(old) + 4
+    elapsed = time.monotonic() - t_state
+    predicted_s = elapsed + model.predict_s(n_est)
+    pred = predict(planner, state, old, latency_s=predicted_s, margin_s=0.5 * predicted_s + 1.0)
+    say("planning")
+    t_plan = time.perf_counter()
+    rp = planner.replan(pred.departure, radars=radars)
+    plan_s = time.perf_counter() - t_plan
+    for why in rp.rejected:
+        say(f"planning (rejected {why})")
+    lat0, lon0 = planner.world.terrain.frame.point_to_wgs84(pred.departure.x_m,
+                                                            pred.departure.y_m)
+    items = splice(old, pred.keep_items, rp.route_items, departure_latlon=(lat0, lon0))
+    block: dict[str, Any] = {
+        "state": state.as_dict(),
+        "predicted_start": {
+            "x_m": pred.departure.x_m, "y_m": pred.departure.y_m,
+            "lat_deg": None, "lon_deg": None,
+            "course_deg": (90.0 - math.degrees(pred.departure.course_rad)) % 360.0,
+            "ahead_vehicle_s": pred.ahead_s, "lead_in_m": rp.lead_in_m,
+        },
+        "kept_items": pred.keep_items, "uploaded_items": len(items),
+        "popup_radars": [r.name for r in radars], "on_fail": on_fail,
+        "search_window": list(rp.window),
+        "latency": {"predicted_s": predicted_s, "plan_s": plan_s},
+    }
+    block["predicted_start"]["lat_deg"], block["predicted_start"]["lon_deg"] = lat0, lon0
+    say("uploading")
+    t_up = time.monotonic()
+    errors: list[str] = []
+    for attempt in range(ls.upload_attempts):
+        if attempt_hook is not None:
+            attempt_hook(attempt)
+        try:
+            upload(link, items, count_timeout_s=ls.count_timeout_s,
+                   item_timeout_s=ls.item_timeout_s, retries=ls.retries,
+                   timeout_s=10.0 + 0.3 * len(items))
+            break
+        except LinkError as exc:
+            errors.append(str(exc))
+    else:
+        holds = _holds(link, items, old, ls)
+        if holds != "new":
+            done = _fall_back(link, on_fail, old, holds, ls)
+            block["outcome"] = {"uploaded": False, "errors": errors, "holds": holds,
+                                "action": done}
+            raise ReplanFailed(f"the new mission could not be put on board after "
+                               f"{ls.upload_attempts} attempts ({errors[-1]}); {done}",
+                               report=block, replanned=rp, result="upload", stage="upload")
+    upload_s = time.monotonic() - t_up
+    # the switch: the kept items are the old ones, so the vehicle flies its old route until
+    # it is on the leg holding the departure; then the departure's waypoint is made current
+    # (straight ahead on that leg), or, if it is past it already, the first new waypoint ahead
+    say("set current")
+    frame = planner.world.terrain.frame
+    wait_end = time.monotonic() + ls.switch_wait_s
+    verified_at: np.ndarray | None = None
+    while True:
+        now_state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
+                                       span_s=0.0)
+        if verified_at is None:
+            vx, vy = frame.point_from_wgs84(now_state.lat_deg, now_state.lon_deg)
+            verified_at = np.array([vx, vy], dtype=np.float64)
+        if now_state.mission_seq >= pred.leg_seq or time.monotonic() > wait_end:
+            break
+    wx, wy = frame.point_from_wgs84(now_state.lat_deg, now_state.lon_deg)
+    where = np.array([wx, wy], dtype=np.float64)
+    t_switch = time.monotonic()
+    dep_seq = pred.keep_items + 1  # DO_CHANGE_SPEED, then the departure's waypoint
+    seq = first_waypoint_ahead(planner, items, pred.keep_items, pred.departure, where)
+    course = np.array([math.cos(pred.departure.course_rad), math.sin(pred.departure.course_rad)])
+    before = float(np.dot(np.array([pred.departure.x_m, pred.departure.y_m]) - where, course))
+    if now_state.mission_seq <= pred.leg_seq and before > 0.5 * planner.min_turn_radius_m:
+        seq = dep_seq
+    try:
+        set_current(link, seq, timeout_s=max(0.3, 4 * ls.item_timeout_s), retries=ls.retries)
+    except LinkError as exc:
+        done = _fall_back(link, on_fail, old, "new", ls)
+        block["outcome"] = {"uploaded": True, "set_current": False, "action": done}
+        raise ReplanFailed(f"the new mission is on board but item {seq} was not made current "
+                           f"({exc}); {done}", report=block, replanned=rp, result="timeout",
+                           stage="set_current") from exc
+    t_done = t_up + upload_s  # the new mission verified on board
+    model.update(plan_s=plan_s, upload_s=upload_s, items=len(items))
+    err = float(np.hypot(verified_at[0] - pred.departure.x_m,
+                         verified_at[1] - pred.departure.y_m))
+    block["latency"].update({
+        "measured_s": t_done - t_state, "upload_s": upload_s,
+        "vehicle_s": (t_done - t_state) * state.clock_rate,
+        "from_threat_s": None if t_event is None else t_done - t_event,
+        "clock_rate": state.clock_rate, "switch_wait_s": t_switch - t_done,
+        "switched_s": time.monotonic() - t_state,
+    })
+    block["outcome"] = {"uploaded": True, "set_current": seq, "attempts": len(errors) + 1,
+                        "errors": errors, "prediction_error_m": err,
+                        "vehicle_mode": now_state.mode}
+    return ReplanOutcome(replanned=rp, items=items, current_seq=seq, report=block)
