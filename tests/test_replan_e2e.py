@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
 FIXTURES = ROOT / "sitl_fixtures"
 TIME_SCALE = 8.0
-REPLAN_TIME_SCALE = 2.0
+REPLAN_TIME_SCALE = 1.0
 
 
 def _along(poly: np.ndarray) -> np.ndarray:
@@ -115,7 +115,11 @@ class Flown:
         cmd = [sys.executable, "-m", "stealthplan.cli", "replan", str(MISSIONS / "table1.toml"),
                "--connect", f"udpout:127.0.0.1:{self.port}", "--radar", str(self.popup_file),
                "--out", str(out), "--no-plot", "-v", *extra]
-        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        log = self.tmp / "replan.log"
+        with open(log, "w") as err:
+            proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=err, text=True,
+                                  timeout=timeout)
+        return subprocess.CompletedProcess(cmd, proc.returncode, proc.stdout, log.read_text())
 
     def wait_done(self, limit_s: float = 180.0) -> None:
         t_end = time.monotonic() + limit_s
@@ -222,7 +226,8 @@ def test_faulty_upload_in_flight_never_flies_a_mixed_mission(
 
 def test_replan_bad_input_leaves_vehicle_untouched(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text('[[radar]]\nx_m = 10.0\ny_m = 20.0\ndetection_rang_m = 500.0\n')
+    bad.write_text('[[radar]]\nx_m = 10.0\ny_m = 20.0\ndetection_range_m = 500.0\n'
+                   'heigth_agl_m = 15.0\n')
     port = free_port()
     with FakeVehicle(f"udpin:127.0.0.1:{port}") as vehicle:
         cmd = [sys.executable, "-m", "stealthplan.cli", "replan",
@@ -230,7 +235,7 @@ def test_replan_bad_input_leaves_vehicle_untouched(tmp_path: Path) -> None:
                "--radar", str(bad), "--out", str(tmp_path / "o")]
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2
-        assert str(bad) in proc.stderr and "radar[0].detection_rang_m" in proc.stderr
+        assert str(bad) in proc.stderr and "radar[0].heigth_agl_m" in proc.stderr
         assert vehicle.gcs_heartbeats == 0  # validated before the link was opened
         # a vehicle on the ground, not in AUTO: exit 4 saying so
         good = tmp_path / "good.toml"

@@ -84,30 +84,18 @@ def _radars(planner: Planner, files: Sequence[Path]) -> tuple[Radar, ...]:
     return tuple(out)
 
 
-def _probe(link: Link, planner: Planner, radars: Sequence[Radar], con: Console
-           ) -> LatencyModel:
-    """The first latency model: the link's probed round trip and loss, and the time of one
-    re-plan from where the vehicle is now (which also computes the pop-ups' viewsheds)."""
-    from .planner import departure_from
+def _probe(link: Link, planner: Planner, con: Console) -> LatencyModel:
+    """The first latency model: the link's probed round trip and loss, and as the plan time
+    the session's own preparation time on this machine (a first estimate: replan_in_flight
+    plans again if the measured plan time shows it was short)."""
     from .replan import LatencyModel, LinkSettings
     from .vehicle_state import probe_round_trip, read_vehicle_state
 
+    read_vehicle_state(link, mode="AUTO")
     rt = probe_round_trip(link)
-    state = read_vehicle_state(link)
-    if state.mode != "AUTO":
-        from .errors import LinkError
-
-        raise LinkError(f"the vehicle is in {state.mode}, not AUTO: replan changes the route of "
-                        "a mission being flown (set AUTO first)", result="mode", stage="state")
-    t = time.perf_counter()
-    rp = planner.replan(departure_from(planner, state.lat_deg, state.lon_deg,
-                                       course_rad=state.course_rad,
-                                       speed_mps=max(state.ground_speed_mps, 1.0)),
-                        radars=radars)
-    plan_s = time.perf_counter() - t
-    con.debug(f"probe re-plan stages {rp.timings_s}; rejected: {list(rp.rejected)}")
+    plan_s = max(sum(planner.world.timings_s.values()), 0.2)
     con.debug(f"probe: round trip {rt.rtt_s * 1000:.1f} ms, {rt.lost_fraction:.0%} lost; "
-              f"re-plan {plan_s:.2f} s")
+              f"first plan-time estimate {plan_s:.2f} s")
     return LatencyModel.from_probe(plan_s, rt, item_timeout_s=LinkSettings().item_timeout_s)
 
 
@@ -189,11 +177,7 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
     con.close()
     con.info(f"connecting to {args.connect} ...")
     with connect(args.connect, timeout_s=args.connect_timeout) as link:
-        try:
-            model = _probe(link, planner, radars, con)
-        except NoPathError as exc:
-            con.close()
-            return _no_path(link, args, exc, con)
+        model = _probe(link, planner, con)
         code, _ = _run_once(link, planner, radars, model, args, con, args.out,
                             t_event=t_event)
         return code
@@ -222,7 +206,7 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
     old: Any = None  # the items last put on board (None: read them from the vehicle)
     with connect(args.connect, timeout_s=args.connect_timeout) as link:
         tracker = StateTracker(link)
-        model = _probe(link, planner, (), con)
+        model = _probe(link, planner, con)
         con.info(f"guarding: watching {args.threats}/ for threats files (Ctrl-C to stop)")
         while time.monotonic() < end and (args.max_replans is None or done < args.max_replans):
             new = [p for p in sorted(args.threats.glob("*.toml"))

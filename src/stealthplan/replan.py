@@ -23,9 +23,11 @@ k and old ones after, and the vehicle reads them as it reaches them. So:
   intact, and loiters if even that fails).
 
 Latency (from the state read to the new mission verified on board) is measured, never guessed:
-the plan time and the upload time per item are EWMAs of the previous re-plans of the session
-(or of a first probe re-plan and the link's probed round trip and loss), converted to vehicle
-seconds by the vehicle's measured clock rate.
+the plan time and the upload time per item come from the previous re-plans of the session (at
+first: the session's own preparation time and the link's probed round trip and loss), converted
+to vehicle seconds by the vehicle's measured clock rate. After each plan the measured plan time
+is checked: if the vehicle would have passed the departure by the end of the upload, the plan
+is made again from a new prediction (at most ``plan_rounds`` times).
 """
 
 from __future__ import annotations
@@ -80,9 +82,14 @@ class LatencyModel:
     def predict_s(self, items: int) -> float:
         return self.plan_s + self.fixed_s + self.per_item_s * items
 
-    def update(self, *, plan_s: float, upload_s: float, items: int) -> None:
+    def update_plan(self, plan_s: float) -> None:
+        """A measured plan time: a longer one is taken at once (an underestimate flies the
+        vehicle past the departure), a shorter one by the EWMA."""
         a = self.alpha
-        self.plan_s = a * plan_s + (1 - a) * self.plan_s
+        self.plan_s = plan_s if plan_s > self.plan_s else a * plan_s + (1 - a) * self.plan_s
+
+    def update(self, *, upload_s: float, items: int) -> None:
+        a = self.alpha
         per_item = max(upload_s - self.fixed_s, 0.0) / max(items, 1)
         self.per_item_s = a * per_item + (1 - a) * self.per_item_s
         self.samples += 1
@@ -99,6 +106,9 @@ class LinkSettings:
     state_timeout_s: float = 3.0
     #: the longest wait for the vehicle to reach the departure's leg before the switch
     switch_wait_s: float = 60.0
+    #: plans at most: the first from the model's prediction, the next if the vehicle would
+    #: have passed the departure by the end of the upload
+    plan_rounds: int = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,6 +204,29 @@ def predict(planner: Planner, state: VehicleState, old: Sequence[MissionItem], *
     dep = Departure(x_m=float(pos[0]), y_m=float(pos[1]), course_rad=course, speed_mps=speed)
     keep = max(keep, leg_seq + 1)
     return Prediction(departure=dep, ahead_s=ahead_s, keep_items=keep, leg_seq=leg_seq)
+
+
+def route_distance(planner: Planner, state: VehicleState, old: Sequence[MissionItem],
+                   departure: Departure) -> float:
+    """Distance (m) along the route the vehicle flies (its position, then its mission's
+    waypoints from the current item) to the departure; -inf if it is not ahead on it."""
+    frame = planner.world.terrain.frame
+    x, y = frame.point_from_wgs84(state.lat_deg, state.lon_deg)
+    pts = [np.array([x, y], dtype=np.float64)] + [p for s, p in _positions(planner, old)
+                                                   if s >= state.mission_seq]
+    target = np.array([departure.x_m, departure.y_m])
+    walked = 0.0
+    tol = max(5.0, 0.1 * planner.min_turn_radius_m)
+    for a, b in zip(pts[:-1], pts[1:], strict=False):
+        leg = float(np.hypot(*(b - a)))
+        if leg < 1e-6:
+            continue
+        t = float(np.dot(target - a, b - a) / leg**2)
+        off = float(np.hypot(*(target - (a + np.clip(t, 0.0, 1.0) * (b - a)))))
+        if off <= tol and -1e-9 <= t <= 1.0 + 1e-9:
+            return walked + t * leg
+        walked += leg
+    return -math.inf
 
 
 def splice(old: Sequence[MissionItem], keep: int, route: Sequence[MissionItem], *,
@@ -303,26 +336,46 @@ def replan_in_flight(
     ls = settings
     say = on_stage or (lambda _s: None)
     say("vehicle state")
-    state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker)
+    state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker, mode="AUTO")
     t_state = state.received_s
-    if state.mode != "AUTO":
-        raise LinkError(f"the vehicle is in {state.mode}, not AUTO: replan changes the route of a"
-                        " mission being flown (set AUTO first)", result="mode", stage="state")
     if old_items is None:
         say("reading the vehicle's mission")
         old_items = download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
                              item_timeout_s=ls.item_timeout_s, retries=ls.retries)
     old = tuple(old_items)
     n_est = len(old) + 4
-    elapsed = time.monotonic() - t_state
-    predicted_s = elapsed + model.predict_s(n_est)
-    pred = predict(planner, state, old, latency_s=predicted_s, margin_s=0.5 * predicted_s + 1.0)
-    say("planning")
-    t_plan = time.perf_counter()
-    rp = planner.replan(pred.departure, radars=radars)
-    plan_s = time.perf_counter() - t_plan
-    for why in rp.rejected:
-        say(f"planning (rejected {why})")
+    rounds = 0
+    plan_s = 0.0
+    while True:
+        # predict with the model, plan, then check with what the plan really took that the
+        # vehicle will still be short of the departure when the upload is done; if not, the
+        # model has learnt the plan time: predict and plan again
+        rounds += 1
+        elapsed = time.monotonic() - state.received_s
+        predicted_s = elapsed + model.predict_s(n_est)
+        pred = predict(planner, state, old, latency_s=predicted_s,
+                       margin_s=0.5 * predicted_s + 1.0)
+        say("planning")
+        t_plan = time.perf_counter()
+        rp = planner.replan(pred.departure, radars=radars)
+        plan_s = time.perf_counter() - t_plan
+        for why in rp.rejected:
+            say(f"planning (rejected {why})")
+        model.update_plan(plan_s)
+        n_est = len(rp.route_items) + pred.keep_items + 1
+        if rounds >= ls.plan_rounds:
+            break
+        now_state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
+                                       span_s=0.2, mode="AUTO")
+        to_go = route_distance(planner, now_state, old, pred.departure)
+        then = (now_state.ground_speed_mps * now_state.clock_rate
+                * (model.fixed_s + model.per_item_s * n_est))
+        if to_go - then > 0.5 * planner.min_turn_radius_m:
+            break
+        say(f"planning again: the vehicle would be {then - to_go:.0f} m past the departure "
+            "when the upload is done")
+        state = now_state
+    t_state = state.received_s
     lat0, lon0 = planner.world.terrain.frame.point_to_wgs84(pred.departure.x_m,
                                                             pred.departure.y_m)
     items = splice(old, pred.keep_items, rp.route_items, departure_latlon=(lat0, lon0))
@@ -337,7 +390,7 @@ def replan_in_flight(
         "kept_items": pred.keep_items, "uploaded_items": len(items),
         "popup_radars": [r.name for r in radars], "on_fail": on_fail,
         "search_window": list(rp.window),
-        "latency": {"predicted_s": predicted_s, "plan_s": plan_s},
+        "latency": {"predicted_s": predicted_s, "plan_s": plan_s, "plan_rounds": rounds},
     }
     block["predicted_start"]["lat_deg"], block["predicted_start"]["lon_deg"] = lat0, lon0
     say("uploading")
@@ -396,7 +449,7 @@ def replan_in_flight(
                            f"({exc}); {done}", report=block, replanned=rp, result="timeout",
                            stage="set_current") from exc
     t_done = t_up + upload_s  # the new mission verified on board
-    model.update(plan_s=plan_s, upload_s=upload_s, items=len(items))
+    model.update(upload_s=upload_s, items=len(items))
     err = float(np.hypot(verified_at[0] - pred.departure.x_m,
                          verified_at[1] - pred.departure.y_m))
     block["latency"].update({

@@ -150,12 +150,23 @@ def drain(link: Link, *, tracker: StateTracker | None = None, limit_s: float = 0
     return n
 
 
+def _check_mode(hb: Any, mode: str | None) -> None:
+    if mode is None or hb is None:
+        return
+    now = mavutil.mode_string_v10(hb)
+    if now != mode:
+        raise LinkError(f"the vehicle is in {now}, not {mode}: replan changes the route of a "
+                        f"mission being flown (set {mode} first)", result="mode", stage="state")
+
+
 def read_vehicle_state(link: Link, *, timeout_s: float = 3.0, span_s: float = 0.3,
-                       tracker: StateTracker | None = None) -> VehicleState:
+                       tracker: StateTracker | None = None,
+                       mode: str | None = None) -> VehicleState:
     """The vehicle's state from fresh messages: GLOBAL_POSITION_INT over at least ``span_s``
     of our clock (the last one is the state; the span gives the vehicle's clock rate),
     MISSION_CURRENT and HEARTBEAT, within ``timeout_s``; LinkError (exit 4) names what did not
-    come. Messages queued before the call are read first and not used for the position."""
+    come. Messages queued before the call are read first and not used for the position.
+    With ``mode``, a heartbeat in another mode raises LinkError at once, saying so."""
     drain(link, tracker=tracker)
     tr = StateTracker(link)
     if tracker is not None and tracker.heartbeat is not None:
@@ -164,6 +175,7 @@ def read_vehicle_state(link: Link, *, timeout_s: float = 3.0, span_s: float = 0.
         tr.heartbeat = link.vehicle_heartbeat
     if tracker is not None and tracker.current is not None:
         tr.current = tracker.current
+    _check_mode(tr.heartbeat, mode)
     # MISSION_CURRENT streams at ~1 Hz: ask for one now (ArduPilot answers REQUEST_MESSAGE)
     link.send("command_long", MAV_CMD_REQUEST_MESSAGE, 0, MSG_ID_MISSION_CURRENT,
               0, 0, 0, 0, 0, 0)
@@ -190,6 +202,8 @@ def read_vehicle_state(link: Link, *, timeout_s: float = 3.0, span_s: float = 0.
             tr.update(msg)
             if tracker is not None:
                 tracker.update(msg)
+            if msg.get_type() == "HEARTBEAT":
+                _check_mode(tr.heartbeat, mode)
     return tr.state()
 
 

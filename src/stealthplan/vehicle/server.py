@@ -34,8 +34,9 @@ libraries/GCS_MAVLink/GCS_Common.cpp), and what ``storage = "in_place"`` and the
   (DO items on the way are run), in AUTO, with no mode change; the answer is a MISSION_CURRENT
   carrying the requested seq.
 
-The fake's clock is simulated time (``time_scale`` simulated seconds per real second, as SITL's
-``--speedup``; it may be changed in flight, as SITL's SIM_SPEEDUP may): ``time_boot_ms`` in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
+The fake's clock is simulated time (``time_scale`` simulated seconds per real second, as
+SITL's ``--speedup``; it may be changed in flight, as SITL's SIM_SPEEDUP may): ``time_boot_ms``
+in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
 A reboot while flying (issue 14's fault) does not stop the aircraft: it flies on unheard while
 booting and then resumes the stored mission at the current index, read again from storage
 (ArduPilot's watchdog restore of ``persistent_data.waypoint_num``).
