@@ -12,17 +12,20 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
+from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
+from .rcs import read_rcs_csv
+from .report import MissionReport, Report, SearchReport, TrajectorySection
 from .scenario import Position, RadarSpec, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
+from .trajectory import FlightLimits, Trajectory, TrajectoryReport, exposure, plan_trajectory
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -57,12 +60,12 @@ class PlanResult:
 
     world: World
     grid_path: GridPath
-    trajectory: Any
-    trajectory_report: Any
-    mission: Any
+    trajectory: Trajectory
+    trajectory_report: TrajectoryReport
+    mission: Mission
     waypoints_xy_m: FloatArray
     fence_polygons_xy_m: list[FloatArray]
-    report: dict[str, Any]
+    report: Report
 
 
 def available_memory_bytes() -> int:
@@ -239,8 +242,6 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
 
 def grid_path_exposure(world: World, path: GridPath) -> float:
     """Exposure (eq. 9) along the grid path's cell-centre polyline."""
-    from .trajectory import exposure
-
     return exposure(path.xy_m, world.risk)
 
 
@@ -282,10 +283,8 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
-def flight_limits(scenario: Scenario) -> Any:
+def flight_limits(scenario: Scenario) -> FlightLimits:
     """The scenario's FlightLimits (speed, bank, threshold, clearance)."""
-    from .trajectory import FlightLimits
-
     f = scenario.flight
     return FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
                         threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
@@ -297,29 +296,34 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     timings = dict(world.timings_s)
+    f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
+    limits = flight_limits(scenario)
     with _stage("trajectory", timings, on_stage):
         traj, trep, margin = trajectory_stage(world, path)
     with _stage("export", timings, on_stage):
-        exported = export_stage(world, traj, margin_m=margin)
-    return finish_plan(world, path, traj, trep, exported, timings, margin_m=margin)
+        export = export_mission(
+            traj, flight=f, spec=scenario.mission, terrain=world.terrain, risk=world.risk,
+            passable=world.passable, limits=limits, start_xy_m=world.start_xy_m,
+            goal_xy_m=world.goal_xy_m, margin_m=margin)
+    report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
+    return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
+                      mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
+                      fence_polygons_xy_m=export.fence_polygons_xy_m, report=report)
 
 
-def trajectory_stage(world: World, path: GridPath, *,
-                     route_xy_m: FloatArray | None = None) -> tuple[Any, Any, float]:
-    """The flyable B-spline along ``path`` (section 5.2; ``route_xy_m`` instead of the grid
-    path's own polyline if given) with its report and the track margin kept (m): the
-    scenario's, or 0 where the route is too tight for it (the report says so)."""
-    from .rcs import read_rcs_csv
-    from .trajectory import plan_trajectory
-
+def trajectory_stage(world: World, path: GridPath
+                     ) -> tuple[Trajectory, TrajectoryReport, float]:
+    """The flyable B-spline along ``path`` (section 5.2) with its report and the track
+    margin kept (m): the scenario's, or 0 where the route is too tight for it (the report
+    says so). ``plan`` and the re-plan (``planner.Planner``) both call it."""
     scenario = world.scenario
     limits = flight_limits(scenario)
     rcs = None
     if scenario.aircraft.rcs_table is not None:
         rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
-    route = _grid_route(world, path) if route_xy_m is None else route_xy_m
+    route = _grid_route(world, path)
     margin = scenario.mission.track_margin_m
     try:
         traj, trep = plan_trajectory(
@@ -337,150 +341,28 @@ def trajectory_stage(world: World, path: GridPath, *,
     return traj, trep, margin
 
 
-@dataclass(frozen=True, eq=False)
-class Exported:
-    """What the export stage makes of a trajectory: the mission, the waypoints (local m, the
-    first one the start), the fence polygons (local m) and the fence regions left out."""
-
-    mission: Any
-    waypoints_xy_m: FloatArray
-    fence_polygons_xy_m: list[FloatArray]
-    fence_skipped_regions: int
-    home_xy_m: tuple[float, float]
-
-
-def export_stage(world: World, traj: Any, *, margin_m: float,
-                 home_xy_m: tuple[float, float] | None = None) -> Exported:
-    """Waypoints sampled from ``traj`` within tolerance, checked leg by leg, and the MAVLink
-    mission around them (SPEC section 6); home at ``home_xy_m`` (default: the start)."""
-    from .fence import fence_polygons
-    from .mission import MissionSettings, acceptance_radii, build_mission, sample_waypoints
-    from .trajectory import check_flyable
-
-    scenario = world.scenario
-    f = scenario.flight
-    limits = flight_limits(scenario)
-    m = scenario.mission
-    terrain = world.terrain
-    margin = margin_m
-    home_xy = world.start_xy_m if home_xy_m is None else home_xy_m
-
-    def path_ok(poly: FloatArray) -> bool:
-        # a polyline's check samples are its legs' (trajectory.densify): it passes iff
-        # every leg does
-        return not check_flyable(poly, terrain=terrain, risk=world.risk,
-                                 passable=world.passable, limits=limits, check_turn=False,
-                                 margin_m=margin)
-
-    def segment_ok(a: FloatArray, b: FloatArray) -> bool:
-        return path_ok(np.vstack([a, b]))
-
-    # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
-    # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
-    # tolerance.
-    step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
-               math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
-    sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
-    dense = traj.sample(step)
-    wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
-                           max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
-                           passable=world.passable, cell_size_m=terrain.cell_size_m,
-                           margin_m=margin, path_ok=path_ok)
-    # centimetres (radii: decimetres): MAVLink carries float32, and round values read
-    # back from the vehicle the same as they were written
-    radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
-    frame = terrain.frame
-    # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
-    # would make the aircraft turn back over home after the climb-out.
-    nav = wps[1:]
-    radii = radii[1:]
-    lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
-    home_lat, home_lon = frame.point_to_wgs84(*home_xy)
-    home_ground = round(float(terrain.sample(*home_xy)), 2)
-    fences_xy: list[FloatArray] = []
-    fences_ll: list[FloatArray] = []
-    skipped = 0
-    if world.risk.high_risk.any():
-        # PX4 stores 64 fence vertices by default; ArduPilot's FENCE_TOTAL is larger
-        fr = fence_polygons(world.risk.high_risk, cell_size_m=terrain.cell_size_m,
-                            tolerance_m=terrain.cell_size_m,
-                            max_total_vertices=64 if m.autopilot == "px4" else None,
-                            keep_clear_xy=wps)
-        fences_xy = [np.asarray(q) for q in fr.polygons_xy_m]
-        skipped = fr.skipped_regions
-    if m.fence:
-        for poly in fences_xy:
-            pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
-            fences_ll.append(np.column_stack([pl, po]))
-    settings = MissionSettings(
-        altitude_frame=f.altitude_frame, threshold_m=f.threshold_altitude_m,
-        terrain_agl_m=f.terrain_agl_m, speed_mps=f.speed_mps, end=m.end,
-        autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
-    mission = build_mission(
-        np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
-        home_ground_m=home_ground,
-        waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
-        acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
-    return Exported(mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
-                    fence_skipped_regions=skipped, home_xy_m=home_xy)
-
-
-def finish_plan(world: World, path: GridPath, traj: Any, trep: Any, exported: Exported,
-                timings: dict[str, float], *, margin_m: float) -> PlanResult:
-    """The PlanResult and its report (SPEC section 5) of a planned and exported route."""
-    from .trajectory import check_flyable, exposure
-
-    m = world.scenario.mission
-    mission = exported.mission
-    wps = exported.waypoints_xy_m
-    fences_xy = exported.fence_polygons_xy_m
-    report = build_report(world, path, trep, mission, wps, timings)
-    report["trajectory"]["track_margin_m"] = margin_m
-    if m.end == "rtl":
-        # ArduPilot and PX4 fly RTL straight home: that leg is not planned and may be seen
-        leg = np.array([world.goal_xy_m, exported.home_xy_m])
-        kinds = {v.kind for v in check_flyable(leg, terrain=world.terrain, risk=world.risk,
-                                               passable=world.passable,
-                                               limits=flight_limits(world.scenario),
-                                               check_turn=False)}
-        report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
-        report["mission"]["rtl_leg_intrudes_high_risk"] = "high_risk" in kinds
-        report["mission"]["rtl_leg_over_unflyable_terrain"] = "terrain" in kinds
-    report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
-    report["mission"]["fence_skipped_regions"] = exported.fence_skipped_regions
-    return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
-                      mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
-                      report=report)
-
-
-def _json_float(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
-def build_report(world: World, path: GridPath, trep: Any, mission: Any, wps: FloatArray,
-                 timings: dict[str, float]) -> dict[str, Any]:
-    """report.json (SPEC section 5)."""
+def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
+                 *, track_margin_m: float, timings_s: dict[str, float]) -> Report:
+    """report.json (SPEC section 5) of one plan."""
     sc = world.scenario
+    mission = export.mission
     nav = mission.nav_waypoints
-    t = trep.as_dict()
+    wps = export.waypoints_xy_m
     legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
-    return {
-        "scenario": sc.name,
-        "search": {
-            "w": sc.search.w, "explored_nodes": int(path.explored_nodes),
-            "path_cost": _json_float(path.path_cost), "path_length_m": _json_float(path.length_m),
-            "cells": int(len(path.cells)), "grid_shape": list(world.terrain.shape),
-            "cell_size_m": world.terrain.cell_size_m,
-            "passable_cells": int(world.passable.sum()),
-            "high_risk_cells": int(world.risk.high_risk.sum()),
-        },
-        "trajectory": t,
-        "mission": {
-            "items": len(mission.items), "waypoints": len(nav),
-            "frame": int(nav[0].frame) if nav else None,
-            "altitude_m": float(nav[0].alt_m) if nav else None,
-            "autopilot": mission.autopilot, "fence_items": len(mission.fence),
-            "max_leg_m": float(legs.max()), "tolerance_m": sc.mission.tolerance_m,
-        },
-        "timings_s": {k: round(v, 4) for k, v in timings.items()},
-    }
+    search_report = SearchReport(
+        w=sc.search.w, explored_nodes=int(path.explored_nodes), path_cost=path.path_cost,
+        path_length_m=path.length_m, cells=int(len(path.cells)),
+        grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
+        passable_cells=int(world.passable.sum()),
+        high_risk_cells=int(world.risk.high_risk.sum()))
+    mission_report = MissionReport(
+        items=len(mission.items), waypoints=len(nav),
+        frame=int(nav[0].frame) if nav else None,
+        altitude_m=float(nav[0].alt_m) if nav else None, autopilot=mission.autopilot,
+        fence_items=len(mission.fence), max_leg_m=float(legs.max()),
+        tolerance_m=sc.mission.tolerance_m, rtl_leg=export.rtl_leg,
+        fence_polygons=len(export.fence_polygons_xy_m) if sc.mission.fence else 0,
+        fence_skipped_regions=export.fence_skipped_regions)
+    return Report(scenario=sc.name, search=search_report,
+                  trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m),
+                  mission=mission_report, timings_s=dict(timings_s))

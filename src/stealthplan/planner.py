@@ -5,7 +5,8 @@ risk once (``pipeline.prepare``). ``replan(start, radars=...)`` then adds only t
 viewsheds and rho_i to the kept field (``radar.extend_risk_field``, eqs. 5-9, cached per radar),
 searches (eq. 10) from the end of a lead-in to the goal inside a window around the start and
 the goal (the whole grid if the window has no path), and runs the same trajectory and export
-stages as ``plan`` (``pipeline.trajectory_stage``, ``export_stage``, ``finish_plan``).
+stages as ``plan`` (``pipeline.trajectory_stage``, ``mission.export_mission``,
+``pipeline.build_report``).
 
 Leaving along the velocity (a departure from the paper, which plans from rest): the route
 starts with a straight lead-in of ``lead_in_m`` (>= the minimum turn radius R_min) along the
@@ -33,8 +34,7 @@ from .pipeline import (
     PlanResult,
     World,
     _grid_route,
-    export_stage,
-    finish_plan,
+    build_report,
     flight_limits,
     local_radars,
     prepare,
@@ -163,6 +163,7 @@ class Planner:
 
     def _replan_with(self, world: World, departure: Departure, lead_m: float,
                      timings: dict[str, float], on_stage: StageCallback | None) -> Replanned:
+        from .mission import export_mission
         from .trajectory import Trajectory, check_flyable, trajectory_report
 
         terrain = world.terrain
@@ -213,10 +214,19 @@ class Planner:
             on_stage("export")
         r0, c0 = (int(v) for v in terrain.cell_of(*p0))
         from_p0 = replace(world, start_xy_m=(float(p0[0]), float(p0[1])), start_cell=(r0, c0))
-        exported = export_stage(from_p0, traj, margin_m=margin, home_xy_m=self.home_xy_m)
-        exported = replace(exported, mission=_airborne(exported.mission))
+        export = export_mission(
+            traj, flight=self.scenario.flight, spec=self.scenario.mission, terrain=terrain,
+            risk=world.risk, passable=world.passable, limits=self.limits,
+            start_xy_m=from_p0.start_xy_m, goal_xy_m=world.goal_xy_m, margin_m=margin,
+            home_xy_m=self.home_xy_m)
+        mission = _airborne(export.mission)
+        export = replace(export, mission=mission)
         timings["export"] = time.perf_counter() - t
-        plan = finish_plan(from_p0, path, traj, trep, exported, dict(timings), margin_m=margin)
+        report = build_report(from_p0, path, trep, export, track_margin_m=margin,
+                              timings_s=dict(timings))
+        plan = PlanResult(world=from_p0, grid_path=path, trajectory=traj, trajectory_report=trep,
+                          mission=mission, waypoints_xy_m=export.waypoints_xy_m,
+                          fence_polygons_xy_m=export.fence_polygons_xy_m, report=report)
         return Replanned(plan=plan, departure=departure,
                          lead_in_end_xy_m=(float(p1[0]), float(p1[1])), lead_in_m=lead_m,
                          window=window, timings_s=timings)

@@ -15,10 +15,9 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink import mavutil
-
 from .errors import LinkError
 from .link import Link
+from .mavlink import mavutil
 
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_DO_SET_MODE = 176

@@ -12,25 +12,27 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .cli import atomic_dir, positive_float
-from .errors import NoPathError
+from ..errors import NoPathError
+from ..outputs import atomic_dir
+from .args import Subcommands, add_command, positive_float
+from .console import Console
 
 if TYPE_CHECKING:
-    from .cli import Console
-    from .link import Link
-    from .planner import Planner
-    from .radar import Radar
-    from .replan import LatencyModel
+    from ..link import Link
+    from ..planner import Planner
+    from ..radar import Radar
+    from ..replan import LatencyModel
 
 
-def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """Register ``replan`` and ``guard``."""
-    rp = sub.add_parser(
-        "replan", help="re-plan in flight around pop-up radars and fly the new route at once",
+def register(sub: Subcommands) -> None:
+    """Add ``replan`` and ``guard`` to the main parser's subcommands."""
+    rp = add_command(
+        sub, "replan", cmd_replan,
+        help="re-plan in flight around pop-up radars and fly the new route at once",
         description="Read the vehicle's position, velocity and current item, plan from where "
         "it will be when the new mission is on board to the scenario's goal against the "
         "scenario's radars plus each --radar file, write --out as plan does (report.json gains "
@@ -42,11 +44,9 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
                     help="a threats file of [[radar]] tables (repeatable)")
     rp.add_argument("--out", type=Path, required=True, help="output directory")
     _shared(rp)
-    common(rp)
-    rp.set_defaults(handler=cmd_replan)
 
-    gd = sub.add_parser(
-        "guard", help="keep a planner warm and re-plan when a threats file appears",
+    gd = add_command(
+        sub, "guard", cmd_guard, help="keep a planner warm and re-plan when a threats file appears",
         description="Watch --threats for new *.toml threats files; on each, re-plan in flight "
         "against every threat seen so far (as replan does) and write DIR/NNN-NAME/. A bad file "
         "is reported and skipped; the vehicle is not touched for it.")
@@ -61,8 +61,6 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     gd.add_argument("--max-replans", type=int, metavar="N", help="stop after N re-plans")
     gd.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
     _shared(gd)
-    common(gd)
-    gd.set_defaults(handler=cmd_guard)
 
 
 def _shared(p: argparse.ArgumentParser) -> None:
@@ -76,7 +74,7 @@ def _shared(p: argparse.ArgumentParser) -> None:
 
 
 def _radars(planner: Planner, files: Sequence[Path]) -> tuple[Radar, ...]:
-    from .scenario import load_radar_file
+    from ..scenario import load_radar_file
 
     out: list[Radar] = []
     for f in files:
@@ -88,8 +86,8 @@ def _probe(link: Link, planner: Planner, con: Console) -> LatencyModel:
     """The first latency model: the link's probed round trip and loss, and as the plan time
     the session's own preparation time on this machine (a first estimate: replan_in_flight
     plans again if the measured plan time shows it was short)."""
-    from .replan import LatencyModel, LinkSettings
-    from .vehicle_state import probe_round_trip, read_vehicle_state
+    from ..replan import LatencyModel, LinkSettings
+    from ..vehicle_state import probe_round_trip, read_vehicle_state
 
     read_vehicle_state(link, mode="AUTO")
     rt = probe_round_trip(link)
@@ -100,18 +98,21 @@ def _probe(link: Link, planner: Planner, con: Console) -> LatencyModel:
 
 
 def _write(out: Path, replanned: Any, block: dict[str, Any], *, plot: bool) -> None:
-    from .outputs import write_plan_outputs
+    from dataclasses import replace
 
-    plan = replanned.plan
-    plan.report["replan"] = block
+    from ..outputs import write_plan_outputs
+    from ..report import ReplanSection
+
+    plan = replace(replanned.plan, report=replace(replanned.plan.report,
+                                                  replan=ReplanSection(block)))
     with atomic_dir(out) as tmp:
         write_plan_outputs(plan, tmp, plot=plot)
 
 
 def _no_path(link: Link, args: argparse.Namespace, exc: NoPathError, con: Console) -> int:
     """No route: the vehicle keeps its mission unless --on-fail was given."""
-    from .errors import LinkError
-    from .vehicle_state import set_mode
+    from ..errors import LinkError
+    from ..vehicle_state import set_mode
 
     if args.on_fail in ("loiter", "rtl"):
         mode = "LOITER" if args.on_fail == "loiter" else "RTL"
@@ -128,8 +129,8 @@ def _no_path(link: Link, args: argparse.Namespace, exc: NoPathError, con: Consol
 def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: LatencyModel,
               args: argparse.Namespace, con: Console, out: Path, *, t_event: float,
               old: Any = None, tracker: Any = None) -> tuple[int, Any]:
-    from .errors import LinkError
-    from .replan import ReplanFailed, replan_in_flight
+    from ..errors import LinkError
+    from ..replan import ReplanFailed, replan_in_flight
 
     try:
         outcome = replan_in_flight(link, planner, radars, model=model, old_items=old,
@@ -153,7 +154,7 @@ def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: Late
     con.stage("writing files")
     _write(out, outcome.replanned, block, plot=not args.no_plot)
     con.close()
-    t = outcome.replanned.plan.report["trajectory"]
+    t = outcome.replanned.plan.report.trajectory.as_dict()
     con.info(f"re-planned around {len(radars)} pop-up radar(s): {len(outcome.items)} items "
              f"({block['kept_items']} kept), item {outcome.current_seq} current; latency "
              f"{lat['measured_s']:.2f} s (predicted {lat['predicted_s']:.2f} s), start off by "
@@ -164,9 +165,9 @@ def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: Late
 
 
 def cmd_replan(args: argparse.Namespace, con: Console) -> int:
-    from .link import connect
-    from .planner import Planner
-    from .scenario import load_radar_file, load_scenario
+    from ..link import connect
+    from ..planner import Planner
+    from ..scenario import load_radar_file, load_scenario
 
     t_event = time.monotonic()
     scenario = load_scenario(args.scenario)
@@ -184,15 +185,15 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
 
 
 def cmd_guard(args: argparse.Namespace, con: Console) -> int:
-    from .errors import StealthplanError
-    from .link import connect
-    from .planner import Planner
-    from .scenario import load_scenario
-    from .vehicle_state import StateTracker
+    from ..errors import StealthplanError
+    from ..link import connect
+    from ..planner import Planner
+    from ..scenario import load_scenario
+    from ..vehicle_state import StateTracker
 
     scenario = load_scenario(args.scenario)
     if not args.threats.is_dir():
-        from .errors import InputError
+        from ..errors import InputError
 
         raise InputError("not a directory", file=str(args.threats))
     planner = Planner(scenario, on_stage=con.stage)
