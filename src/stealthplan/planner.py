@@ -81,11 +81,18 @@ class Replanned:
     window: tuple[int, int, int, int]
     timings_s: dict[str, float] = field(default_factory=dict)
     rejected: tuple[str, ...] = ()  # why shorter lead-ins were not flyable
+    rejoin_seq: int | None = None  # the vehicle's own item the route rejoins (local plan)
 
     @property
     def route_items(self) -> tuple[Any, ...]:
-        """The items after home: DO_CHANGE_SPEED, the NAV_WAYPOINTs, the end item."""
-        return tuple(self.plan.mission.items[1:])
+        """The items after home: DO_CHANGE_SPEED, the NAV_WAYPOINTs, the end item; for a
+        local plan (``rejoin_seq``) without the end item and the last waypoint (the rejoin
+        point, the vehicle's own item ``rejoin_seq``)."""
+        items = tuple(self.plan.mission.items[1:])
+        if self.rejoin_seq is None:
+            return items
+        last = max(i for i, it in enumerate(items) if it.command == 16)
+        return items[:last]
 
 
 class Planner:
@@ -127,16 +134,28 @@ class Planner:
         return replace(self.world, risk=risk, passable=self.world.flyable & ~risk.high_risk)
 
     def replan(self, departure: Departure, *, radars: Sequence[Radar] = (),
-               on_stage: StageCallback | None = None) -> Replanned:
+               on_stage: StageCallback | None = None,
+               route_ahead: Sequence[tuple[int, FloatArray]] = ()) -> Replanned:
         """Plan from ``departure`` to the scenario's goal against the briefed radars plus
         ``radars``. Raises NoPathError (exit 3) if the departure is in coverage or over
-        unflyable terrain, or no flyable route leaves along the course."""
+        unflyable terrain, or no flyable route leaves along the course.
+
+        ``route_ahead`` (seq, local xy) are the waypoints the vehicle flies now, from the
+        departure on: given, the plan is local. It ends on the first of them at least 3 R_min
+        past the last stretch of that route which the new field makes high-risk (or over
+        unflyable terrain), and the vehicle flies its own route from there (``rejoin_seq``);
+        if that route is clear, or no such waypoint exists, the plan goes to the goal."""
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         if on_stage is not None:
             on_stage("risk")
         world = self.world_with(radars)
         timings["risk"] = time.perf_counter() - t0
+        rejoin = self._rejoin(world, departure, route_ahead)
+        if rejoin is not None:
+            seq, xy = rejoin
+            r, c = (int(v) for v in world.terrain.cell_of(*xy))
+            world = replace(world, goal_xy_m=(float(xy[0]), float(xy[1])), goal_cell=(r, c))
         terrain = world.terrain
         p0 = np.array([departure.x_m, departure.y_m])
         where = f"the vehicle at ({p0[0]:.0f}, {p0[1]:.0f}) m"
@@ -157,7 +176,11 @@ class Planner:
             except NoPathError as exc:
                 errors.append(f"lead-in {lead:.0f} m: {exc}")
                 continue
-            return replace(out, rejected=tuple(errors))
+            return replace(out, rejected=tuple(errors),
+                           rejoin_seq=None if rejoin is None else rejoin[0])
+        if rejoin is not None:
+            # no local way round: plan to the goal
+            return self.replan(departure, radars=radars, on_stage=on_stage)
         raise NoPathError("no flyable route leaves along the current course; " + "; ".join(
             errors[-1:]))
 
@@ -230,6 +253,34 @@ class Planner:
         return Replanned(plan=plan, departure=departure,
                          lead_in_end_xy_m=(float(p1[0]), float(p1[1])), lead_in_m=lead_m,
                          window=window, timings_s=timings)
+
+    def _rejoin(self, world: World, departure: Departure,
+                route_ahead: Sequence[tuple[int, FloatArray]]
+                ) -> tuple[int, FloatArray] | None:
+        """Where a local re-plan rejoins the vehicle's route (see ``replan``), or None."""
+        if not route_ahead:
+            return None
+        pts = np.vstack([[departure.x_m, departure.y_m]] + [p for _, p in route_ahead])
+        seqs = [-1] + [s for s, _ in route_ahead]
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        step = 0.5 * world.terrain.cell_size_m
+        along = np.arange(0.0, cum[-1] + step, step)
+        k = np.clip(np.searchsorted(cum, along, side="right") - 1, 0, len(pts) - 2)
+        t = ((along - cum[k]) / np.maximum(cum[k + 1] - cum[k], 1e-9))[:, None]
+        xy = pts[k] + t * (pts[k + 1] - pts[k])
+        terrain = world.terrain
+        rows, cols = terrain.shape
+        r, c = terrain.cell_of(xy[:, 0], xy[:, 1])
+        inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        bad = ~inside
+        bad[inside] = ~world.passable[r[inside], c[inside]]
+        if not bad.any():
+            return None
+        need = float(along[np.nonzero(bad)[0][-1]]) + 3.0 * self.min_turn_radius_m
+        for i in range(1, len(pts)):
+            if cum[i] >= need:
+                return seqs[i], pts[i]
+        return None
 
     def _search(self, world: World) -> tuple[GridPath, tuple[int, int, int, int]]:
         """Eq. 10 from the world's start to its goal, first inside a window around both

@@ -357,7 +357,8 @@ def replan_in_flight(
                        margin_s=0.5 * predicted_s + 1.0)
         say("planning")
         t_plan = time.perf_counter()
-        rp = planner.replan(pred.departure, radars=radars)
+        ahead = [(sq, xy) for sq, xy in _positions(planner, old) if sq >= pred.leg_seq]
+        rp = planner.replan(pred.departure, radars=radars, route_ahead=ahead)
         plan_s = time.perf_counter() - t_plan
         for why in rp.rejected:
             say(f"planning (rejected {why})")
@@ -372,13 +373,16 @@ def replan_in_flight(
                 * (model.fixed_s + model.per_item_s * n_est))
         if to_go - then > 0.5 * planner.min_turn_radius_m:
             break
-        say(f"planning again: the vehicle would be {then - to_go:.0f} m past the departure "
-            "when the upload is done")
+        past = ("is past the departure already" if not math.isfinite(to_go) else
+                f"would be {then - to_go:.0f} m past the departure when the upload is done")
+        say(f"planning again: the vehicle {past}")
         state = now_state
     t_state = state.received_s
     lat0, lon0 = planner.world.terrain.frame.point_to_wgs84(pred.departure.x_m,
                                                             pred.departure.y_m)
-    items = splice(old, pred.keep_items, rp.route_items, departure_latlon=(lat0, lon0))
+    rest = () if rp.rejoin_seq is None else old[rp.rejoin_seq:]
+    items = splice(old, pred.keep_items, (*rp.route_items, *rest),
+                   departure_latlon=(lat0, lon0))
     block: dict[str, Any] = {
         "state": state.as_dict(),
         "predicted_start": {
@@ -388,6 +392,7 @@ def replan_in_flight(
             "ahead_vehicle_s": pred.ahead_s, "lead_in_m": rp.lead_in_m,
         },
         "kept_items": pred.keep_items, "uploaded_items": len(items),
+        "rejoins_item": rp.rejoin_seq,
         "popup_radars": [r.name for r in radars], "on_fail": on_fail,
         "search_window": list(rp.window),
         "latency": {"predicted_s": predicted_s, "plan_s": plan_s, "plan_rounds": rounds},

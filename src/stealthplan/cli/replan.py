@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import NoPathError
-from ..outputs import atomic_dir
 from .args import Subcommands, add_command, positive_float
 from .console import Console
 
@@ -100,7 +99,7 @@ def _probe(link: Link, planner: Planner, con: Console) -> LatencyModel:
 def _write(out: Path, replanned: Any, block: dict[str, Any], *, plot: bool) -> None:
     from dataclasses import replace
 
-    from ..outputs import write_plan_outputs
+    from ..outputs import atomic_dir, write_plan_outputs
     from ..report import ReplanSection
 
     plan = replace(replanned.plan, report=replace(replanned.plan.report,
