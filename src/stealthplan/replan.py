@@ -291,12 +291,14 @@ def _holds(link: Link, want: Sequence[MissionItem], old: Sequence[MissionItem],
     return "mixed"
 
 
-def _fall_back(link: Link, on_fail: OnFail, old: Sequence[MissionItem], holds: str,
+def _fall_back(link: Link, on_fail: OnFail, old: Sequence[MissionItem] | None, holds: str,
                ls: LinkSettings) -> str:
     """Run ``on_fail``; return what was done."""
     if on_fail == "keep":
         if holds == "old":
             return "kept: the vehicle holds and flies its previous mission, intact"
+        if old is None:
+            return "kept: the vehicle flies whatever it holds (not read)"
         try:
             upload(link, old, count_timeout_s=ls.count_timeout_s,
                    item_timeout_s=ls.item_timeout_s, retries=ls.retries)
@@ -340,8 +342,16 @@ def replan_in_flight(
     t_state = state.received_s
     if old_items is None:
         say("reading the vehicle's mission")
-        old_items = download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
-                             item_timeout_s=ls.item_timeout_s, retries=ls.retries)
+        try:
+            old_items = download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
+                                 item_timeout_s=ls.item_timeout_s, retries=ls.retries)
+        except LinkError as exc:
+            # no new mission can be put on board safely without knowing the old one
+            done = _fall_back(link, on_fail, None, "unknown", ls)
+            raise ReplanFailed(f"cannot read the vehicle's mission ({exc}), so no new one can "
+                               f"be put on board safely; {done}",
+                               report={"outcome": {"uploaded": False, "action": done}},
+                               replanned=None, result=exc.result, stage="download") from exc
     old = tuple(old_items)
     n_est = len(old) + 4
     rounds = 0
