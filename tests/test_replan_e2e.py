@@ -251,3 +251,35 @@ def test_replan_bad_input_leaves_vehicle_untouched(tmp_path: Path) -> None:
     proc = subprocess.run([*cmd, "--connect-timeout", "1"], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 4 and "no autopilot heartbeat" in proc.stderr
+
+
+@pytest.mark.slow
+def test_guard_replans_when_a_threats_file_appears(tmp_path: Path) -> None:
+    fl = Flown(tmp_path)
+    threats = tmp_path / "threats"
+    threats.mkdir()
+    out = tmp_path / "guard"
+    with fl.vehicle:
+        fl.fly_to_trigger()
+        fl.vehicle.time_scale = REPLAN_TIME_SCALE
+        cmd = [sys.executable, "-m", "stealthplan.cli", "guard", str(MISSIONS / "table1.toml"),
+               "--connect", f"udpout:127.0.0.1:{fl.port}", "--threats", str(threats),
+               "--out", str(out), "--no-plot", "--max-replans", "1", "--duration", "150"]
+        proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+        assert proc.stderr is not None
+        for line in proc.stderr:  # warm: the planner is ready and watching
+            if line.startswith("guarding"):
+                break
+        (threats / "typo.toml").write_text("[[radar]]\nx_m = 1.0\ny_m = 1.0\nrange_m = 5.0\n")
+        (threats / "popup.toml").write_text(fl.popup_file.read_text())
+        err = proc.communicate(timeout=200)[1]
+        fl.vehicle.time_scale = TIME_SCALE
+        # the bad file is reported, skipped, and the worst exit code is its 2
+        assert proc.returncode == 2, err
+        assert "typo.toml: radar[0]" in err and "Traceback" not in err
+        fl.wait_done()
+    done = sorted(out.iterdir())
+    assert [d.name for d in done] == ["001-popup"]
+    report = json.loads((done[0] / "report.json").read_text())
+    assert report["replan"]["popup_radars"] == ["pop-up"]
+    _check_flown_after(fl, report)

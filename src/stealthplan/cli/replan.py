@@ -218,10 +218,12 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
                 continue
             t_event = time.monotonic()
             fresh: list[Radar] = []
+            named: list[Path] = []
             for p in new:
                 seen[p] = p.stat().st_mtime
                 try:
                     fresh.extend(_radars(planner, [p]))
+                    named.append(p)
                 except StealthplanError as exc:
                     con.error(f"{exc} (skipped; the vehicle is not touched)")
                     worst = max(worst, exc.exit_code)
@@ -229,7 +231,7 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
                 continue
             threats.extend(fresh)
             done += 1
-            out = args.out / f"{done:03d}-{new[-1].stem}"
+            out = args.out / f"{done:03d}-{named[-1].stem}"
             code, outcome = _run_once(link, planner, threats, model, args, con, out,
                                       t_event=t_event, tracker=tracker, old=old)
             old = outcome.items if outcome is not None else None
