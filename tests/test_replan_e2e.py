@@ -148,7 +148,7 @@ def _check_flown_after(fl: Flown, report: dict[str, Any]) -> dict[str, float]:
     assert not fl.risk.high_risk[r, c].any(), "flown into a radar's coverage"
     assert max(abs(p.bank_deg) for p in track) <= fl.sc.flight.max_bank_deg + 1e-9
     goal = np.array(fl.world.goal_xy_m)
-    r_min = fl.params.min_turn_radius_m(fl.sc.flight.speed_mps)
+    r_min = fl.params.turn_radius_m(fl.sc.flight.speed_mps)
     assert float(np.hypot(*(xy - goal).T).min()) <= 1.5 * r_min, "the goal was not reached"
     # no circling: the heading never turns through a full circle after the re-plan
     hdg = np.unwrap(np.radians([p.heading_deg for p in after]))

@@ -22,10 +22,10 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import read_rcs_csv
 from .report import MissionReport, Report, SearchReport, TrajectorySection
-from .scenario import Position, RadarSpec, Scenario
+from .scenario import FlightSpec, Position, RadarSpec, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
-from .trajectory import FlightLimits, Trajectory, TrajectoryReport, exposure, plan_trajectory
+from .trajectory import Trajectory, TrajectoryReport, exposure, plan_trajectory
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -149,7 +149,7 @@ def flight_altitude(scenario: Scenario, terrain: Terrain) -> FloatArray:
 def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -> BoolArray:
     """Section 4: terrain <= threshold - clearance and z <= threshold (NODATA never)."""
     f = scenario.flight
-    mask = terrain.flyable(threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    mask = terrain.flyable(threshold_altitude_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
     return np.asarray(mask & (altitude_m <= f.threshold_altitude_m + 1e-9))
 
 
@@ -283,11 +283,9 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
-def flight_limits(scenario: Scenario) -> FlightLimits:
-    """The scenario's FlightLimits (speed, bank, threshold, clearance)."""
-    f = scenario.flight
-    return FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                        threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+def flight_limits(scenario: Scenario) -> FlightSpec:
+    """The flight envelope the trajectory keeps to: the scenario's [flight] table."""
+    return scenario.flight
 
 
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,

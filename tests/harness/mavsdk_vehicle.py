@@ -145,14 +145,7 @@ class MavsdkVehicle:
 
     def wait_incoming(self, count: int, timeout_s: float) -> bool:
         """Wait until MAVSDK has reported ``count`` uploads (True) or ``timeout_s`` passed."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while len(self.incoming) < count:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(left)
-            return True
+        return self.wait_for(lambda: len(self.incoming) >= count, timeout_s)
 
     def wait_for(self, cond: Callable[[], bool], timeout_s: float) -> bool:
         """Wait until ``cond()`` (checked whenever a MAVSDK callback reported something)

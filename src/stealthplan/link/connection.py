@@ -1,8 +1,11 @@
 """One connection to one vehicle: the place links are opened (``connect``) and the one
 place messages are received (``Link.recv_any``), with 1 Hz GCS heartbeats from a thread.
 
-A check every received message must pass (MAVLink signing, issue 18) belongs in
-``Link._accept``; everything the transfers see comes through it.
+With a signing key (:mod:`stealthplan.signing`), the connection is signed before anything
+is sent, and pymavlink's parser, with our signature check, turns every packet that is not
+correctly signed and fresh into BAD_DATA, which ``Link._accept`` drops: the transfers never
+see one. ``Link.signing`` holds the counters; ``explain`` names signing when it is why a
+transfer failed.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from typing import Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink, mavutil
+from .pacing import VehicleTimer
 from .rtt import RttEstimator
 
 #: MAVLink system id a ground station uses by convention.
@@ -35,7 +39,8 @@ class Link:
 
     All sends go through one lock so the heartbeat thread and transfers never interleave a
     packet; only the caller's thread receives. ``rtt`` holds the round trips measured on
-    this link (request to answer), shared by every transfer over it.
+    this link (request to answer) and ``vehicle_timer`` the vehicle's re-request timer, both
+    shared by every transfer over it.
     """
 
     def __init__(
@@ -51,7 +56,12 @@ class Link:
         self.target_component = target_component
         self.stats = LinkStats()
         self.rtt = RttEstimator()
+        self._vehicle_timer: VehicleTimer | None = None
         self.vehicle_heartbeat: Any = None
+        #: The connection's :class:`stealthplan.signing.Signing`, None on an unsigned link.
+        self.signing: Any = None
+        #: Whether the vehicle's heartbeat came signed (a vehicle that ignores unsigned input).
+        self.vehicle_signs = False
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._boot_ms: int | None = None
@@ -70,6 +80,13 @@ class Link:
     @property
     def source_component(self) -> int:
         return int(self.conn.mav.srcComponent)
+
+    def vehicle_timer(self, default_s: float) -> VehicleTimer:
+        """The vehicle's re-request timer (prior from its heartbeat's autopilot, else
+        ``default_s``; refined by what transfers see)."""
+        if self._vehicle_timer is None:
+            self._vehicle_timer = VehicleTimer.for_heartbeat(self.vehicle_heartbeat, default_s)
+        return self._vehicle_timer
 
     # ------------------------------------------------------------------ sending
 
@@ -145,10 +162,19 @@ class Link:
 
     # ------------------------------------------------------------------ lifecycle
 
+    def explain(self, exc: LinkError) -> LinkError:
+        """``exc`` with the signing diagnosis where signing explains the failure
+        (:func:`stealthplan.signing.explain`), else ``exc`` itself."""
+        from ..signing import explain
+
+        return explain(self, exc)
+
     def close(self) -> None:
         self._stop.set()
         if self._hb_thread is not None:
             self._hb_thread.join(timeout=2.0)
+        if self.signing is not None:
+            self.signing.close()  # stores the last timestamp used
         try:
             self.conn.close()
         except OSError:
@@ -167,13 +193,14 @@ def open_link(
     connect_timeout_s: float,
     target_system: int | None,
     target_component: int | None,
+    signing_key: Any = None,
 ) -> tuple[Link, bool]:
     """``target`` as a Link: opened by ``connect`` from a connection string (then the
     second value is True: the caller closes it) or given already open."""
     if isinstance(target, Link):
         return target, False
     return connect(target, timeout_s=connect_timeout_s, target_system=target_system,
-                   target_component=target_component), True
+                   target_component=target_component, signing_key=signing_key), True
 
 
 def connect(
@@ -186,11 +213,14 @@ def connect(
     timeout_s: float = 10.0,
     baud: int = 57600,
     heartbeat_interval_s: float = 1.0,
+    signing_key: Any = None,
 ) -> Link:
     """Open ``url`` (any pymavlink connection string) and wait for an autopilot heartbeat.
 
     GCS heartbeats start at once (so a udpin vehicle learns our address); the target ids
-    come from the first non-GCS heartbeat unless given.
+    come from the first non-GCS heartbeat unless given. With ``signing_key`` (a
+    :class:`stealthplan.signing.SigningKey`) the link is signed before anything is sent,
+    and a link on which every vehicle message fails the check fails naming signing.
     """
     try:
         conn = mavutil.mavlink_connection(
@@ -202,17 +232,27 @@ def connect(
         )
     except (OSError, ValueError) as exc:
         raise LinkError(f"cannot open {url}: {exc}", result="connect", stage="connect") from exc
+    signing = None
+    if signing_key is not None:
+        from ..signing import apply_to
+
+        try:
+            signing = apply_to(conn, signing_key)
+        except BaseException:
+            conn.close()
+            raise
     link = Link(conn, target_system=target_system or 0, target_component=target_component or 0,
                 heartbeat_interval_s=heartbeat_interval_s)
+    link.signing = signing
     deadline = time.monotonic() + timeout_s
     while True:
         left = deadline - time.monotonic()
         if left <= 0:
             link.close()
-            raise LinkError(
+            raise link.explain(LinkError(
                 f"no autopilot heartbeat on {url} within {timeout_s:g} s",
                 result="timeout", stage="connect",
-            )
+            ))
         msg = link.recv_any(left)
         if msg is None or msg.get_type() != "HEARTBEAT":
             continue
@@ -225,4 +265,6 @@ def connect(
         link.target_system = msg.get_srcSystem()
         link.target_component = msg.get_srcComponent()
         link.vehicle_heartbeat = msg
+        link.vehicle_signs = bool(msg.get_header().incompat_flags
+                                  & mavlink.MAVLINK_IFLAG_SIGNED)
         return link

@@ -23,6 +23,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..envelope import G_MPS2, FlightEnvelope
 from ..geodesy import LocalFrame
 from ..mission import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -36,30 +37,21 @@ from ..mission import (
     MissionItem,
 )
 
-G_MPS2 = 9.80665
 _NAV_TO_POINT = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND}
 _ENDS_MISSION = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
 
-@dataclass(frozen=True)
-class FlightParams:
-    """Airframe and guidance settings: speed (m/s), bank limit (deg), L1 distance (m,
-    default twice the minimum turn radius), acceptance radius (m, default the minimum turn
-    radius), climb rate (m/s), integration step (s)."""
+@dataclass(frozen=True, kw_only=True)
+class FlightParams(FlightEnvelope):
+    """The flight envelope (speed, m/s, and bank limit, deg; no threshold: the vehicle flies
+    its mission's altitudes) and guidance settings: L1 distance (m, default twice the minimum
+    turn radius), acceptance radius (m, default the minimum turn radius), climb rate (m/s),
+    integration step (s)."""
 
-    speed_mps: float = 25.0
-    max_bank_deg: float = 30.0
     l1_m: float | None = None
     acceptance_m: float | None = None
     climb_mps: float = 5.0
     dt_s: float = 0.05
-
-    @property
-    def max_lateral_mps2(self) -> float:
-        return G_MPS2 * math.tan(math.radians(self.max_bank_deg))
-
-    def min_turn_radius_m(self, speed_mps: float) -> float:
-        return speed_mps**2 / self.max_lateral_mps2
 
 
 @dataclass(frozen=True)
@@ -128,7 +120,7 @@ class Flight:
 
     @property
     def min_turn_radius_m(self) -> float:
-        return self.params.min_turn_radius_m(self.v_mps)
+        return self.params.turn_radius_m(self.v_mps)
 
     def set_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT in flight (AP_Mission::set_current_cmd while running): drop the
@@ -244,7 +236,7 @@ class Flight:
         climb = max(-p.climb_mps * dt, min(p.climb_mps * dt, want_alt - self.alt_m))
         self.alt_m += climb
         v = self.v_mps
-        r_min = p.min_turn_radius_m(v)
+        r_min = p.turn_radius_m(v)
         l1 = p.l1_m if p.l1_m is not None else 2.0 * r_min
         accept = p.acceptance_m if p.acceptance_m is not None else r_min
         u = 0.0
@@ -288,7 +280,7 @@ class Flight:
         """LOITER: L1 on a circle around the loiter point; RTL: to home, then LOITER."""
         p = self.params
         v = self.v_mps
-        r_min = p.min_turn_radius_m(v)
+        r_min = p.turn_radius_m(v)
         l1 = p.l1_m if p.l1_m is not None else 2.0 * r_min
         if self.mode == "RTL":
             want_alt = self.home_alt_m + max(self.alt_m - self.home_alt_m, 0.0)
@@ -314,7 +306,7 @@ class Flight:
     def _integrate(self, u: float, dt: float) -> None:
         p = self.params
         v = self.v_mps
-        umax = p.max_lateral_mps2
+        umax = p.max_lateral_accel_mps2
         u = max(-umax, min(umax, u))
         self.bank_rad = math.atan(u / G_MPS2)  # eq. 3
         self.max_bank_deg_seen = max(self.max_bank_deg_seen, abs(math.degrees(self.bank_rad)))
