@@ -70,6 +70,9 @@ def _shared(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect-timeout", type=positive_float, default=5.0, metavar="S",
                    help="wait this long for the vehicle's heartbeat (default 5 s)")
     p.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    from .signing import add_signing_key
+
+    add_signing_key(p)
 
 
 def _radars(planner: Planner, files: Sequence[Path]) -> tuple[Radar, ...]:
@@ -172,11 +175,14 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     for f in args.radar:
         load_radar_file(f)  # bad keys: exit 2 before anything else
+    from .signing import describe, signing_key
+
+    key = signing_key(args)  # a bad key file: exit 2 before the link is touched
     planner = Planner(scenario, on_stage=con.stage)
     radars = _radars(planner, args.radar)
     con.close()
-    con.info(f"connecting to {args.connect} ...")
-    with connect(args.connect, timeout_s=args.connect_timeout) as link:
+    con.info(f"connecting to {args.connect}{describe(key)} ...")
+    with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key) as link:
         model = _probe(link, planner, con)
         code, _ = _run_once(link, planner, radars, model, args, con, args.out,
                             t_event=t_event)
@@ -195,16 +201,19 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
         from ..errors import InputError
 
         raise InputError("not a directory", file=str(args.threats))
+    from .signing import describe, signing_key
+
+    key = signing_key(args)
     planner = Planner(scenario, on_stage=con.stage)
     con.close()
     seen: dict[Path, float] = {p: p.stat().st_mtime for p in args.threats.glob("*.toml")}
     threats: list[Radar] = []
-    con.info(f"connecting to {args.connect} ...")
+    con.info(f"connecting to {args.connect}{describe(key)} ...")
     end = math.inf if args.duration is None else time.monotonic() + args.duration
     done = 0
     worst = 0
     old: Any = None  # the items last put on board (None: read them from the vehicle)
-    with connect(args.connect, timeout_s=args.connect_timeout) as link:
+    with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key) as link:
         tracker = StateTracker(link)
         model = _probe(link, planner, con)
         con.info(f"guarding: watching {args.threats}/ for threats files (Ctrl-C to stop)")
