@@ -22,7 +22,7 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import read_rcs_csv
 from .report import MissionReport, Report, SearchReport, TrajectorySection
-from .scenario import Position, Scenario
+from .scenario import FlightSpec, Position, RadarSpec, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, exposure, plan_trajectory
@@ -156,16 +156,23 @@ def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -
 def build_radars(scenario: Scenario, terrain: Terrain) -> tuple[Radar, ...]:
     """The scenario's radars in the local frame. Terrain masking needs the site on the DEM
     (the terrain between an off-grid radar and the area is unknown)."""
+    return local_radars(scenario.radars, terrain, source=scenario.source)
+
+
+def local_radars(specs: Sequence[RadarSpec], terrain: Terrain, *, source: str,
+                 key: str = "radar") -> tuple[Radar, ...]:
+    """``specs`` as Radars in the local frame (ScenarioError names ``source`` and
+    ``key[i]`` for a masked site off the DEM)."""
     frame = terrain.frame
     out = []
-    for i, spec in enumerate(scenario.radars):
+    for i, spec in enumerate(specs):
         x, y = _local(frame, spec.position)
         if spec.masking and not bool(terrain.contains(x, y)):
             raise ScenarioError(
                 f"site ({x:.0f}, {y:.0f}) m is outside the terrain grid (0..{terrain.width_m:.0f}"
                 f" x 0..{terrain.height_m:.0f} m): terrain masking needs the site on the DEM; "
-                "extend the DEM or set masking = false", file=scenario.source,
-                key=f"radar[{i}]")
+                "extend the DEM or set masking = false", file=source,
+                key=f"{key}[{i}]")
         out.append(Radar(x_m=x, y_m=y, range_m=spec.detection_range_m,
                          height_agl_m=spec.height_agl_m, weight=spec.weight,
                          masking=spec.masking, name=spec.name))
@@ -276,6 +283,11 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
+def flight_limits(scenario: Scenario) -> FlightSpec:
+    """The flight envelope the trajectory keeps to: the scenario's [flight] table."""
+    return scenario.flight
+
+
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
@@ -285,26 +297,9 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
-    limits = f  # the [flight] table is the flight envelope the trajectory keeps to
+    limits = flight_limits(scenario)
     with _stage("trajectory", timings, on_stage):
-        rcs = None
-        if scenario.aircraft.rcs_table is not None:
-            rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
-        route = _grid_route(world, path)
-        margin = scenario.mission.track_margin_m
-        try:
-            traj, trep = plan_trajectory(
-                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
-                track_margin_m=margin)
-        except NoPathError:
-            if margin <= 0:
-                raise
-            # too tight for the margin: plan on the bare constraints and say so in the report
-            margin = 0.0
-            traj, trep = plan_trajectory(
-                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
+        traj, trep, margin = trajectory_stage(world, path)
     with _stage("export", timings, on_stage):
         export = export_mission(
             traj, flight=f, spec=scenario.mission, terrain=world.terrain, risk=world.risk,
@@ -314,6 +309,34 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
                       fence_polygons_xy_m=export.fence_polygons_xy_m, report=report)
+
+
+def trajectory_stage(world: World, path: GridPath
+                     ) -> tuple[Trajectory, TrajectoryReport, float]:
+    """The flyable B-spline along ``path`` (section 5.2) with its report and the track
+    margin kept (m): the scenario's, or 0 where the route is too tight for it (the report
+    says so). ``plan`` and the re-plan (``planner.Planner``) both call it."""
+    scenario = world.scenario
+    limits = flight_limits(scenario)
+    rcs = None
+    if scenario.aircraft.rcs_table is not None:
+        rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
+    route = _grid_route(world, path)
+    margin = scenario.mission.track_margin_m
+    try:
+        traj, trep = plan_trajectory(
+            route, terrain=world.terrain, risk=world.risk, passable=world.passable,
+            limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
+            track_margin_m=margin)
+    except NoPathError:
+        if margin <= 0:
+            raise
+        # too tight for the margin: plan on the bare constraints and say so in the report
+        margin = 0.0
+        traj, trep = plan_trajectory(
+            route, terrain=world.terrain, risk=world.risk, passable=world.passable,
+            limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
+    return traj, trep, margin
 
 
 def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,

@@ -123,7 +123,8 @@ class MissionReport:
 class Report:
     """report.json. ``timings_s`` maps stage name to wall seconds (written rounded to 0.1 ms).
     ``detection`` is reserved for the route's detection probability (SPEC section 5,
-    issue 11): written, between ``mission`` and ``timings_s``, only when set."""
+    issue 11): written, between ``mission`` and ``timings_s``, only when set; so is
+    ``replan``, the re-plan in flight (:class:`ReplanSection`)."""
 
     scenario: str
     search: SearchReport
@@ -131,6 +132,7 @@ class Report:
     mission: MissionReport
     timings_s: Mapping[str, float] = field(default_factory=dict)
     detection: ReportSection | None = None
+    replan: ReportSection | None = None
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -139,9 +141,23 @@ class Report:
         }
         if self.detection is not None:
             out["detection"] = self.detection.as_dict()
+        if self.replan is not None:
+            out["replan"] = self.replan.as_dict()
         out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
         return out
 
     def to_json(self) -> str:
         """The text of report.json (2-space indent, a final newline; NaN is refused)."""
         return json.dumps(self.as_dict(), indent=2, allow_nan=False) + "\n"
+
+
+@dataclass(frozen=True)
+class ReplanSection:
+    """report.json ``replan`` (SPEC section 4, issue 14): the vehicle state read, the
+    predicted start, the latency and what happened on board, as ``replan.replan_in_flight``
+    builds it (plain JSON values)."""
+
+    data: Mapping[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.data)

@@ -99,8 +99,11 @@ def export_mission(
     start_xy_m: tuple[float, float],
     goal_xy_m: tuple[float, float],
     margin_m: float,
+    home_xy_m: tuple[float, float] | None = None,
 ) -> MissionExport:
-    """The mission for a flyable ``trajectory`` from start to goal (SPEC section 6).
+    """The mission for a flyable ``trajectory`` from start to goal (SPEC section 6); home
+    (item 0, and where RTL flies) at ``home_xy_m``, by default the start (a re-plan in
+    flight starts where the aircraft is, its home stays where it took off).
 
     Every leg between waypoints passes the same terrain/high-risk check as the curve, with
     the lateral ``margin_m`` the trajectory was planned with.
@@ -131,8 +134,9 @@ def export_mission(
     nav = wps[1:]
     radii = radii[1:]
     lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
-    home_lat, home_lon = frame.point_to_wgs84(*start_xy_m)
-    home_ground = round(float(terrain.sample(*start_xy_m)), 2)
+    home_xy = start_xy_m if home_xy_m is None else home_xy_m
+    home_lat, home_lon = frame.point_to_wgs84(*home_xy)
+    home_ground = round(float(terrain.sample(*home_xy)), 2)
     fences_xy: list[FloatArray] = []
     skipped = 0
     if risk.high_risk.any():
@@ -155,7 +159,7 @@ def export_mission(
         fence_polygons_latlon=fences_ll)
     leg = None
     if spec.end == "rtl":
-        leg = rtl_leg(goal_xy_m=goal_xy_m, home_xy_m=start_xy_m, terrain=terrain, risk=risk,
+        leg = rtl_leg(goal_xy_m=goal_xy_m, home_xy_m=home_xy, terrain=terrain, risk=risk,
                       passable=passable, limits=limits)
     return MissionExport(mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
                          fence_skipped_regions=skipped, rtl_leg=leg)

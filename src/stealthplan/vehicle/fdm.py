@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,11 +23,12 @@ class FlightModel:
     wind: Wind = Wind()
 
     def fly(self, items: Sequence[MissionItem], params: FlightParams, *,
-            start_seq: int | None = None) -> Flight:
-        """A new flight of ``items`` under this model."""
+            start_seq: int | None = None,
+            on_load: Callable[[int], None] | None = None) -> Flight:
+        """A new flight of ``items`` under this model (``on_load``: see ``Flight``)."""
         if self.fdm == "jsbsim":
             from .jsbsim_flight import JSBSimFlight
 
             return JSBSimFlight(items, params, aircraft=self.aircraft, wind=self.wind,
-                                start_seq=start_seq)
-        return Flight(items, params, start_seq=start_seq, wind=self.wind)
+                                start_seq=start_seq, on_load=on_load)
+        return Flight(items, params, start_seq=start_seq, wind=self.wind, on_load=on_load)

@@ -1,10 +1,18 @@
 """Bank-to-turn flight of an accepted mission (paper eq. 1) under L1 guidance.
 
 ``x' = v cos(phi)``, ``y' = v sin(phi)``, ``phi' = u / v`` with ``|u| <= g tan(max_bank)``
-(eqs. 1 and 3; phi the heading from east, counter-clockwise). The lateral acceleration
-command is the L1 law ``u = 2 v^2 sin(eta) / L1`` (eta: angle from the velocity to the
-point L1 ahead on the current leg), clipped to the bank limit. No sockets, no clock: the
-caller steps it.
+(eqs. 1 and 3; phi the heading from east, counter-clockwise), in an air mass that moves with
+the wind. The lateral acceleration command is ArduPlane's L1 law ``u = 4 zeta^2 v_g^2
+sin(eta) / L1`` with ``L1 = zeta * period * v_g / pi`` (eta: angle from the ground track to
+the point L1 ahead on the current leg; v_g the ground speed), clipped to the bank limit.
+No sockets, no clock: the caller steps it.
+
+As ArduPilot's AP_Mission does, the flight keeps the active navigation command in RAM and reads
+the next one from the stored mission only when that one completes (``items`` may be replaced or
+rewritten in place under it: a new upload changes what comes next, not what is flown now), and
+``set_current`` starts the given item at once from where the aircraft is. Besides AUTO it flies
+LOITER (a circle of ``loiter_radius_m`` around the point where it was commanded) and RTL (to
+home, then LOITER there), ArduPlane's modes 12 and 11.
 """
 
 from __future__ import annotations
@@ -12,7 +20,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -66,23 +74,29 @@ class TrackPoint:
     bank_deg: float
     speed_mps: float
     seq: int
+    mode: str = "AUTO"
+
+
+#: ArduPlane custom modes (HEARTBEAT custom_mode) of the modes the fake flies.
+PLANE_MODES = {"MANUAL": 0, "AUTO": 10, "RTL": 11, "LOITER": 12}
 
 
 class Flight:
     """State of one flight through ``items`` (ArduPilot layout: seq 0 is home)."""
 
     def __init__(self, items: Sequence[MissionItem], params: FlightParams, *,
-                 start_seq: int | None = None, wind: Wind | None = None) -> None:
+                 start_seq: int | None = None, wind: Wind | None = None,
+                 on_load: Callable[[int], None] | None = None) -> None:
         if not items:
             raise ValueError("cannot fly an empty mission")
-        self.items = list(items)
+        self.items: Sequence[MissionItem] = items  # the stored mission, read as it is flown
         self.params = params
         self.wind = wind if wind is not None else Wind()
-        home = self.items[0]
+        self.on_load = on_load
+        home = items[0]
         self.home_lat_deg, self.home_lon_deg = home.lat_deg, home.lon_deg
         self.home_alt_m = home.alt_m
         self.frame = LocalFrame.centred(self.home_lat_deg, self.home_lon_deg)
-        self.xy = [self._local(it) for it in self.items]
         self.x_m, self.y_m = 0.0, 0.0
         self.alt_m = self.home_alt_m
         self.v_mps = params.speed_mps
@@ -91,15 +105,58 @@ class Flight:
         self.seq = start_seq if start_seq is not None else (1 if len(items) > 1 else 0)
         self.leg_start = (0.0, 0.0)
         self.done = False
+        self.mode = "AUTO"
         self.reached: list[int] = []
         self.max_bank_deg_seen = 0.0
+        # the active navigation command, held in RAM as AP_Mission's _nav_cmd is
+        self._active: tuple[int, MissionItem, tuple[float, float] | None] | None = None
+        self._loiter_centre = (0.0, 0.0)
+        self._loiter_alt_m = self.home_alt_m
         # launch heading: toward the first item away from home (a takeoff item placed at
         # home itself gives no direction; the launch is lined up with the first leg)
-        first = next((q for q in self.xy[self.seq:]
+        first = next((q for q in (self._local(it) for it in list(items)[self.seq:])
                       if q is not None and math.hypot(q[0], q[1]) > 1.0), None)
         self.phi_rad = 0.0 if first is None else math.atan2(first[1], first[0])
         self.track: list[TrackPoint] = []
         self._sample()
+
+    @property
+    def xy(self) -> list[tuple[float, float] | None]:
+        """Local metres (from home) of the stored items (None: no position)."""
+        return [self._local(it) for it in self.items]
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        return self.params.turn_radius_m(self.v_mps)
+
+    def set_current(self, seq: int) -> None:
+        """MISSION_SET_CURRENT in flight (AP_Mission::set_current_cmd while running): drop the
+        active command and start item ``seq`` now, its leg starting where the aircraft is."""
+        if self.done:
+            return
+        self.seq = seq
+        self._active = None
+        self.leg_start = (self.x_m, self.y_m)
+
+    def reload(self) -> None:
+        """Forget the in-RAM command (a reboot): the current item is read again from storage."""
+        self._active = None
+
+    def set_mode(self, mode: str) -> None:
+        """Switch to ``mode`` ("AUTO", "LOITER", "RTL"); LOITER circles the current point."""
+        if mode not in ("AUTO", "LOITER", "RTL"):
+            raise ValueError(f"mode {mode!r} is not flown by the fake vehicle")
+        if mode == "LOITER":
+            self._start_loiter(self.x_m, self.y_m, self.alt_m)
+        elif mode == "AUTO" and self.mode != "AUTO":
+            self._active = None
+            self.leg_start = (self.x_m, self.y_m)
+        self.mode = mode
+
+    def _start_loiter(self, x: float, y: float, alt: float) -> None:
+        self.mode = "LOITER"
+        self._loiter_centre = (x, y)
+        self._loiter_alt_m = alt
 
     def _local(self, item: MissionItem) -> tuple[float, float] | None:
         if item.lat_e7 == 0 and item.lon_e7 == 0:
@@ -127,29 +184,41 @@ class Flight:
             t_s=self.t_s, x_m=self.x_m, y_m=self.y_m, lat_deg=lat, lon_deg=lon,
             alt_m=self.alt_m, heading_deg=self.heading_deg,
             bank_deg=math.degrees(self.bank_rad), speed_mps=self.v_mps, seq=self.seq,
+            mode=self.mode,
         ))
 
     def _advance_seq(self) -> None:
         self.reached.append(self.seq)
         self.seq += 1
+        self._active = None
         if self.seq >= len(self.items):
             self.done = True
 
     def _target(self) -> tuple[float, float] | None:
-        """The current leg's end point, skipping DO items and executing them."""
+        """The active leg's end point. A new one is read from storage (DO items on the way
+        executed) only when the previous one completed or set_current dropped it."""
         while not self.done:
+            if self._active is not None and self._active[0] == self.seq:
+                item, xy = self._active[1], self._active[2]
+                if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                    return (0.0, 0.0)
+                return xy  # None only for a takeoff: climb straight ahead
+            if self.seq >= len(self.items):
+                self.done = True
+                break
             item = self.items[self.seq]
+            if self.on_load is not None:
+                self.on_load(self.seq)
             if item.command == MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     self.v_mps = float(item.param2)
                 self._advance_seq()
                 continue
-            if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                return (0.0, 0.0)
-            if item.command == MAV_CMD_NAV_TAKEOFF:
-                return self.xy[self.seq]  # None: climb straight ahead
-            if item.command in _NAV_TO_POINT and self.xy[self.seq] is not None:
-                return self.xy[self.seq]
+            xy = self._local(item)
+            if (item.command in (MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF)
+                    or (item.command in _NAV_TO_POINT and xy is not None)):
+                self._active = (self.seq, item, xy)
+                continue
             self._advance_seq()  # nothing to fly to
         return None
 
@@ -161,16 +230,47 @@ class Flight:
             self._step_once(min(self.params.dt_s, t_end - self.t_s))
         return self.reached[before:]
 
+    def ground_velocity(self) -> tuple[float, float]:
+        """Velocity over the ground (east, north), m/s: airspeed along the heading plus wind."""
+        we, wn = self.wind.east_north_mps
+        return (self.v_mps * math.cos(self.phi_rad) + we,
+                self.v_mps * math.sin(self.phi_rad) + wn)
+
+    def _ground(self) -> tuple[float, float]:
+        """Ground speed (m/s) and course (rad from east, counter-clockwise)."""
+        if self.wind.calm:
+            return self.v_mps, self.phi_rad
+        gx, gy = self.ground_velocity()
+        return math.hypot(gx, gy), math.atan2(gy, gx)
+
+    def _l1(self, vg: float) -> tuple[float, float]:
+        """The L1 distance (m) and gain at ground speed ``vg`` (FlightParams' rule)."""
+        p = self.params
+        if p.l1_m is not None:
+            return p.l1_m, 2.0
+        if p.l1_period_s is not None:  # AP_L1_Control: 0.3183099 * damping * period * v_g
+            return max(p.l1_damping * p.l1_period_s * vg / math.pi, 1.0), 4.0 * p.l1_damping**2
+        return 2.0 * self.params.turn_radius_m(vg), 2.0
+
+    def _toward(self, sx: float, sy: float, vg: float, course: float) -> float:
+        """The L1 lateral acceleration (m/s^2) toward the point (sx, sy) (eq. 3's u)."""
+        l1, k = self._l1(vg)
+        los = math.atan2(sy - self.y_m, sx - self.x_m)
+        eta = (los - course + math.pi) % (2 * math.pi) - math.pi
+        s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
+        return k * vg * vg * s / l1
+
     def _next_turn_deg(self, target: tuple[float, float]) -> float:
         """Turn at ``target`` onto the leg after it (deg, 0..180); 90 where none follows."""
         ax, ay = self.leg_start
         bx, by = target
         for k in range(self.seq + 1, len(self.items)):
             item = self.items[k]
+            nxt: tuple[float, float] | None
             if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                nxt: tuple[float, float] | None = (0.0, 0.0)
+                nxt = (0.0, 0.0)
             elif item.command in _NAV_TO_POINT:
-                nxt = self.xy[k]
+                nxt = self._local(item)
             else:
                 continue
             if nxt is None:
@@ -180,39 +280,34 @@ class Flight:
             return abs(math.degrees((h2 - h1 + math.pi) % (2 * math.pi) - math.pi))
         return 90.0
 
-    def ground_velocity(self) -> tuple[float, float]:
-        """Velocity over the ground (east, north), m/s: airspeed along the heading plus wind."""
-        we, wn = self.wind.east_north_mps
-        return (self.v_mps * math.cos(self.phi_rad) + we,
-                self.v_mps * math.sin(self.phi_rad) + wn)
+    def _step_once(self, dt: float) -> None:
+        if self.mode != "AUTO":
+            self._step_mode(dt)
+            return
+        cmd = self._guidance()
+        if cmd is None:
+            return
+        u, want_alt = cmd
+        self._fly(u, want_alt, dt)
 
     def _guidance(self) -> tuple[float, float] | None:
-        """ArduPlane-style L1 guidance: the lateral acceleration (m/s^2) and the altitude (m)
-        to hold now, or None when the mission is over.
+        """ArduPlane-style L1 guidance in AUTO: the lateral acceleration (m/s^2) and the
+        altitude (m) to hold now, or None when there is nothing to fly.
 
-        ``u = 2 v_g^2 sin(eta) / L1`` over the ground (eta from the ground track to the point
+        ``u = K v_g^2 sin(eta) / L1`` over the ground (eta from the ground track to the point
         L1 ahead on the leg); a waypoint counts as reached at the finish line, or within
         ArduPlane's ``turn_distance``: min(WP_RADIUS, L1), scaled by turn angle / 90 below 90
         degrees (AP_L1_Control::turn_distance).
         """
         p = self.params
         target = self._target()
-        if self.done:
+        if self.done or self._active is None:
             return None
-        item = self.items[self.seq]
+        item = self._active[1]
         want_alt = self._target_alt(item)
-        if self.wind.calm:
-            vg, course = self.v_mps, self.phi_rad
-        else:
-            gx, gy = self.ground_velocity()
-            vg, course = math.hypot(gx, gy), math.atan2(gy, gx)
+        vg, course = self._ground()
         r_min = p.turn_radius_m(vg)
-        if p.l1_m is not None:
-            l1 = p.l1_m
-        elif p.l1_period_s is not None:  # AP_L1_Control: 0.3183099 * damping * period * v_g
-            l1 = max(p.l1_damping * p.l1_period_s * vg / math.pi, 1.0)
-        else:
-            l1 = 2.0 * r_min
+        l1, _ = self._l1(vg)
         wp_radius = p.acceptance_m if p.acceptance_m is not None else r_min
         if target is None:  # takeoff without a position: climb on the current heading
             if abs(want_alt - self.alt_m) < 0.5:
@@ -245,18 +340,31 @@ class Flight:
             ahead = math.sqrt(max(l1 * l1 - xtrack * xtrack, 0.0))
             s_along = min(max(along, 0.0) + ahead, leg)
             sx, sy = ax + tx * s_along, ay + ty * s_along
-        los = math.atan2(sy - py, sx - px)
-        eta = (los - course + math.pi) % (2 * math.pi) - math.pi
-        s = math.copysign(1.0, eta) if abs(eta) > math.pi / 2 else math.sin(eta)
-        # Park's law (K = 2) by default; ArduPlane's K_L1 = 4 damping^2 with its L1 rule
-        k = 4.0 * p.l1_damping**2 if p.l1_m is None and p.l1_period_s is not None else 2.0
-        return k * vg * vg * s / l1, want_alt
+        return self._toward(sx, sy, vg, course), want_alt
 
-    def _step_once(self, dt: float) -> None:
-        cmd = self._guidance()
-        if cmd is None:
-            return
-        u, want_alt = cmd
+    def _step_mode(self, dt: float) -> None:
+        """LOITER: L1 on a circle around the loiter point; RTL: to home, then LOITER."""
+        vg, course = self._ground()
+        r_min = self.params.turn_radius_m(vg)
+        l1, _ = self._l1(vg)
+        if self.mode == "RTL":
+            want_alt = self.home_alt_m + max(self.alt_m - self.home_alt_m, 0.0)
+            tx, ty = 0.0, 0.0
+            if math.hypot(self.x_m, self.y_m) <= 2.0 * r_min:
+                self._start_loiter(0.0, 0.0, self.alt_m)
+        else:
+            want_alt = self._loiter_alt_m
+        if self.mode == "LOITER":
+            # the point L1 ahead on a circle of radius 1.5 R_min, counter-clockwise
+            cx, cy = self._loiter_centre
+            radius = 1.5 * r_min
+            ang = math.atan2(self.y_m - cy, self.x_m - cx)
+            ahead = ang + min(l1 / radius, math.pi / 2)
+            tx, ty = cx + radius * math.cos(ahead), cy + radius * math.sin(ahead)
+        self._fly(self._toward(tx, ty, vg, course), want_alt, dt)
+
+    def _fly(self, u: float, want_alt: float, dt: float) -> None:
+        """One step under the command ``u`` (clipped to the bank limit) toward ``want_alt``."""
         umax = self.params.max_lateral_accel_mps2
         self._integrate(max(-umax, min(umax, u)), want_alt, dt)
         self.max_bank_deg_seen = max(self.max_bank_deg_seen, abs(math.degrees(self.bank_rad)))
@@ -289,16 +397,18 @@ class Flight:
 
 
 def write_track_csv(track: Sequence[TrackPoint], path: str | Path) -> None:
-    """Flown track as CSV, one row per sample (SI units, degrees)."""
+    """Flown track as CSV, one row per sample (SI units, degrees): ``seq`` is the mission item
+    flown, ``mode`` the flight mode (AUTO, LOITER, RTL); one file for the whole flight, across
+    re-uploads and set-current."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["t_s", "lat_deg", "lon_deg", "alt_m", "x_m", "y_m", "heading_deg",
-                    "bank_deg", "speed_mps", "seq"])
+                    "bank_deg", "speed_mps", "seq", "mode"])
         for p in track:
             w.writerow([f"{p.t_s:.2f}", f"{p.lat_deg:.8f}", f"{p.lon_deg:.8f}",
                         f"{p.alt_m:.2f}", f"{p.x_m:.2f}", f"{p.y_m:.2f}",
                         f"{p.heading_deg:.2f}", f"{p.bank_deg:.3f}", f"{p.speed_mps:.2f}",
-                        p.seq])
+                        p.seq, p.mode])
 
 
 def write_track_geojson(track: Sequence[TrackPoint], path: str | Path, *,

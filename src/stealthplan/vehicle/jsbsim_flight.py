@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from ..envelope import G_MPS2
 from ..errors import ScenarioError
@@ -53,10 +53,11 @@ class JSBSimFlight(Flight):
 
     def __init__(self, items: Sequence[MissionItem], params: FlightParams, *,
                  aircraft: str = DEFAULT_AIRCRAFT, wind: Wind | None = None,
-                 start_seq: int | None = None) -> None:
+                 start_seq: int | None = None,
+                 on_load: Callable[[int], None] | None = None) -> None:
         import jsbsim
 
-        super().__init__(items, params, start_seq=start_seq, wind=wind)
+        super().__init__(items, params, start_seq=start_seq, wind=wind, on_load=on_load)
         names = available_aircraft()
         if aircraft not in names:
             raise ScenarioError(f"no JSBSim aircraft {aircraft!r}; available: "
