@@ -59,3 +59,10 @@ class LinkError(StealthplanError):
         self.stage = stage
         self.seq = seq
         super().__init__(message)
+
+
+class ClusterError(StealthplanError):
+    """The Dask cluster cannot be reached, lost its workers or its scheduler. Exit 4, as a
+    link failure: the address is in the message."""
+
+    exit_code = 4

@@ -1,0 +1,180 @@
+"""Uncertainty draws on a real Dask cluster: `dask scheduler` and two `dask worker` processes
+on loopback, against the same draws run in this process (bitwise), plus the failure paths."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import BASE_SCENARIO, RADARS, free_port
+from stealthplan import distributed
+from stealthplan.errors import ClusterError
+from stealthplan.pipeline import build_radars
+from stealthplan.radar import risk_field
+from stealthplan.scenario import load_scenario
+from stealthplan.uncertainty import (
+    DrawPlan,
+    Ensemble,
+    RadarUncertainty,
+    compute_draws,
+    load_grid,
+    run_draws,
+)
+
+pytestmark = pytest.mark.slow
+
+STARTUP_S = 180.0  # a loaded 2-core machine starts a dask process in 5-30 s
+ROUTE = np.array([[300.0, 300.0], [1200.0, 1900.0], [2700.0, 2700.0]])
+
+
+def _dask(*args: str, log: Path) -> subprocess.Popen[bytes]:
+    fh = log.open("wb")
+    # the dask CLI of this interpreter; workers import this checkout (PYTHONPATH is inherited)
+    cmd = [sys.executable, "-m", "distributed.cli.dask_" + args[0], *args[1:]]
+    return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=os.environ.copy(),
+                            start_new_session=True)
+
+
+def _stop(p: subprocess.Popen[bytes]) -> None:
+    if p.poll() is None:
+        p.send_signal(signal.SIGTERM)
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=15)
+
+
+@contextmanager
+def _cluster(logs: Path) -> Iterator[tuple[str, dict[str, subprocess.Popen[bytes]]]]:
+    """A scheduler and workers w0, w1 (one thread, 1 GiB, no nanny: a kill is a death)."""
+    from distributed import Client
+
+    port = free_port(__import__("socket").SOCK_STREAM)
+    address = f"tcp://127.0.0.1:{port}"
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        procs["scheduler"] = _dask("scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                   "--no-dashboard", log=logs / "scheduler.log")
+        for name in ("w0", "w1"):
+            procs[name] = _dask("worker", address, "--name", name, "--nthreads", "1",
+                                "--memory-limit", "1GiB", "--no-nanny", "--no-dashboard",
+                                "--host", "127.0.0.1", "--death-timeout", "120",
+                                log=logs / f"{name}.log")
+        deadline = time.monotonic() + STARTUP_S
+        with Client(address, timeout=STARTUP_S, set_as_default=False) as c:
+            while len(c.nthreads()) < 2:
+                dead = [n for n, p in procs.items() if p.poll() is not None]
+                if dead or time.monotonic() > deadline:
+                    text = "\n".join((logs / f"{n}.log").read_text()[-2000:] for n in procs)
+                    pytest.fail(f"dask cluster did not start ({dead} exited):\n{text}")
+                time.sleep(0.5)
+        yield address, procs
+    finally:
+        for name in ("w0", "w1", "scheduler"):
+            if name in procs:
+                _stop(procs[name])
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory
+            ) -> Iterator[tuple[str, dict[str, subprocess.Popen[bytes]]]]:
+    with _cluster(tmp_path_factory.mktemp("dask-logs")) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory: pytest.TempPathFactory) -> str:
+    p = tmp_path_factory.mktemp("scen") / "scenario.toml"
+    p.write_text(BASE_SCENARIO + RADARS)
+    return str(p)
+
+
+def _plan(path: str, samples: int = 16) -> DrawPlan:
+    sc = load_scenario(path)
+    radars = build_radars(sc, load_grid(path).terrain)
+    unc = (RadarUncertainty(200.0, 50.0), RadarUncertainty(120.0, 0.0))
+    return DrawPlan(radars=radars, uncertainties=unc, seed=5, samples=samples)
+
+
+def _assert_same(a: Ensemble, b: Ensemble) -> None:
+    assert np.array_equal(a.rho_sum, b.rho_sum)
+    assert a.rho_sum.tobytes() == b.rho_sum.tobytes()  # bitwise, not merely equal
+    assert np.array_equal(a.high_count, b.high_count)
+    assert np.array_equal(a.seen_count, b.seen_count)
+    assert [r.index for r in a.records] == [r.index for r in b.records]
+    for x, y in zip(a.records, b.records, strict=True):
+        assert x.radars == y.radars and x.antenna_alt_m == y.antenna_alt_m
+        assert x.visible_z == y.visible_z
+
+
+def _local(path: str, plan: DrawPlan) -> Ensemble:
+    distributed.clear_cache()
+    shape = load_grid(path).terrain.shape
+    return run_draws(plan, grid_key=path, shape=shape)
+
+
+def test_draws_on_the_cluster_equal_the_local_run(cluster, scenario: str) -> None:  # type: ignore[no-untyped-def]
+    address, _ = cluster
+    plan = _plan(scenario)
+    local = _local(scenario, plan)
+    shape = local.shape
+    distributed.clear_cache()  # nothing loaded here: the workers load the terrain themselves
+    with distributed.DaskRunner(address) as runner:
+        remote = run_draws(plan, grid_key=scenario, runner=runner, shape=shape)
+        workers = set(runner.workers())
+        held = runner.client.run(distributed.cached_keys)
+    assert distributed.cached_keys() == []
+    _assert_same(local, remote)
+    assert len(workers) == 2
+    assert set(remote.workers) <= workers  # every piece ran on a worker, none here
+    assert local.workers == ["local"] * len(plan.pieces())
+    for w in set(remote.workers):
+        assert held[w] == [scenario]  # it loaded the scenario's terrain from the path
+    nominal = risk_field(load_grid(scenario).terrain, plan.radars, load_grid(scenario).altitude_m)
+    p_local = local.route_p_detect(ROUTE, nominal, speed_mps=20.0)
+    p_remote = remote.route_p_detect(ROUTE, nominal, speed_mps=20.0)
+    assert p_local.tobytes() == p_remote.tobytes()
+    assert np.ptp(p_local) > 0.0
+
+
+def test_unreachable_scheduler_is_a_clean_cluster_error() -> None:
+    port = free_port(__import__("socket").SOCK_STREAM)  # nothing listens there
+    address = f"tcp://127.0.0.1:{port}"
+    t0 = time.monotonic()
+    with pytest.raises(ClusterError, match=address) as info:
+        distributed.DaskRunner(address, timeout_s=2.0)
+    assert time.monotonic() - t0 < 30.0
+    assert info.value.exit_code == 4
+    assert "\n" not in str(info.value)
+
+
+def test_a_worker_dying_mid_run_still_gives_the_same_draws(tmp_path: Path,
+                                                           scenario: str) -> None:
+    plan = _plan(scenario, samples=24)
+    local = _local(scenario, plan)
+    distributed.clear_cache()
+    with _cluster(tmp_path) as (address, procs), distributed.DaskRunner(address) as runner:
+        names = {a: info["name"] for a, info in
+                 runner.client.scheduler_info()["workers"].items()}
+        ens = Ensemble.empty(plan, local.shape)
+        pieces = [(plan, idx) for idx in plan.pieces()]
+        killed = ""
+        for chunk in runner.map(compute_draws, pieces, loader=load_grid, key=scenario):
+            ens.add(chunk)
+            if not killed:  # the worker that ran the first piece dies with results on it
+                killed = chunk.worker
+                procs[names[killed]].kill()
+                procs[names[killed]].wait(timeout=30)
+        alive = runner.workers()
+    _assert_same(local, ens)
+    assert killed in names and alive == sorted(set(names) - {killed})
