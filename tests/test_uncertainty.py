@@ -40,14 +40,16 @@ def scenario_path(tmp_path_factory: pytest.TempPathFactory) -> str:
 
 
 def setup(path: str, *, sigma_p: float = 150.0, sigma_r: float = 60.0, samples: int = 10,
-          seed: int = 3, certain_second: bool = True):  # type: ignore[no-untyped-def]
+          seed: int = 3, certain_second: bool = True,
+          window: float | None = None):  # type: ignore[no-untyped-def]
     sc = load_scenario(path)
     grid = load_grid(path)
     radars = build_radars(sc, grid.terrain)
     unc = [RadarUncertainty(sigma_p, sigma_r)] * len(radars)
     if certain_second:
         unc[1] = RadarUncertainty()
-    plan = DrawPlan(radars=radars, uncertainties=tuple(unc), seed=seed, samples=samples)
+    plan = DrawPlan(radars=radars, uncertainties=tuple(unc), seed=seed, samples=samples,
+                    window_ranges=window)
     return sc, grid, plan
 
 
@@ -105,11 +107,10 @@ def test_pieces_are_independent_of_how_the_draws_are_grouped(scenario_path: str)
     assert rec.radars == ens.records[7].radars
     assert rec.visible_z == ens.records[7].visible_z
     # and it is what risk_field says of the drawn radar
-    drawn = draw_radars(plan.radars, plan.uncertainties, seed=plan.seed, index=7,
-                        extent_m=(grid.terrain.width_m, grid.terrain.height_m))
+    drawn = plan.drawn(7, grid.terrain)
     rf = risk_field(grid.terrain, [drawn[0]], grid.altitude_m)
     assert np.array_equal(alone.rho_sum, rf.rho.astype(np.float64))
-    assert np.array_equal(rec.visible_bits(0), rf.visible_bits[0])
+    assert np.array_equal(rec.visible_window(0), rf.visible(0))
     # same seed, same ensemble; another seed, another one
     again = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
     assert np.array_equal(again.rho_sum, ens.rho_sum)
@@ -126,8 +127,7 @@ def test_expected_risk_is_the_mean_over_the_draws(scenario_path: str) -> None:
     # independently: the mean of whole draws' fields, the certain radar in every one
     fields = []
     for d in range(6):
-        drawn = draw_radars(plan.radars, plan.uncertainties, seed=plan.seed, index=d,
-                            extent_m=(grid.terrain.width_m, grid.terrain.height_m))
+        drawn = plan.drawn(d, grid.terrain)
         fields.append(risk_field(grid.terrain, drawn, grid.altitude_m))
     mean = np.mean([f.rho.astype(np.float64) for f in fields], axis=0)
     np.testing.assert_allclose(exp.rho, mean, rtol=2e-6, atol=1e-12)
@@ -148,8 +148,7 @@ def test_route_p_detect_over_draws_matches_each_draw(scenario_path: str) -> None
     sens = [Sensor(pfa=1e-6, scan_period_s=6.0), Sensor(pfa=1e-5, scan_period_s=4.0)]
     got = ens.route_p_detect(ROUTE, nominal, speed_mps=20.0, sensors=sens)
     for d in range(8):
-        drawn = draw_radars(plan.radars, plan.uncertainties, seed=plan.seed, index=d,
-                            extent_m=(grid.terrain.width_m, grid.terrain.height_m))
+        drawn = plan.drawn(d, grid.terrain)
         want = route_detection(ROUTE, risk_field(grid.terrain, drawn, grid.altitude_m),
                                speed_mps=20.0, sensors=sens).p_detect
         assert got[d] == pytest.approx(want, rel=1e-12, abs=1e-15)
@@ -157,9 +156,11 @@ def test_route_p_detect_over_draws_matches_each_draw(scenario_path: str) -> None
     assert p95(got) == float(np.percentile(got, 95))
 
 
-def test_tiny_sigmas_reproduce_the_nominal_figures(scenario_path: str) -> None:
+@pytest.mark.parametrize("window", [None, 1.0, 2.0])
+def test_tiny_sigmas_reproduce_the_nominal_figures(scenario_path: str,
+                                                   window: float | None) -> None:
     sc, grid, plan = setup(scenario_path, sigma_p=1e-6, sigma_r=1e-6, samples=4,
-                           certain_second=False)
+                           certain_second=False, window=window)
     ens = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
     nominal = risk_field(grid.terrain, plan.radars, grid.altitude_m)
     none = risk_field(grid.terrain, [], grid.altitude_m)
@@ -167,6 +168,32 @@ def test_tiny_sigmas_reproduce_the_nominal_figures(scenario_path: str) -> None:
     p = ens.route_p_detect(ROUTE, nominal, speed_mps=20.0)
     want = route_detection(ROUTE, nominal, speed_mps=20.0).p_detect
     assert p == pytest.approx([want] * 4, rel=1e-6)
+
+
+def test_windowed_draws_keep_the_nominal_far_field(scenario_path: str) -> None:
+    sc, grid, plan = setup(scenario_path, samples=4, window=1.0, certain_second=False)
+    t = grid.terrain
+    wins = [plan.window(i, t) for i in range(2)]
+    assert all(w != (0, 59, 0, 59) for w in wins)  # partial windows on this grid
+    ens = run_draws(plan, grid_key=scenario_path, shape=t.shape)
+    none = risk_field(t, [], grid.altitude_m)
+    nominal = risk_field(t, plan.radars, grid.altitude_m)
+    got = ens.expected_risk(none, nominal).rho
+    # independently: per draw and radar, the drawn radar's whole-grid field in its window,
+    # the nominal radar's field outside
+    want = np.zeros(t.shape)
+    for d in range(4):
+        drawn = plan.drawn(d, t)
+        for i, (r0, r1, c0, c1) in enumerate(wins):
+            inside = np.zeros(t.shape, dtype=bool)
+            inside[r0:r1 + 1, c0:c1 + 1] = True
+            assert inside[t.cell_of(drawn[i].x_m, drawn[i].y_m)]
+            moved = risk_field(t, [drawn[i]], grid.altitude_m).rho
+            fixed = risk_field(t, [plan.radars[i]], grid.altitude_m).rho
+            want += np.where(inside, moved, fixed)
+    np.testing.assert_allclose(got, want / 4, rtol=2e-6, atol=1e-12)
+    assert ens.records[0].visible_window(0).shape == (wins[0][1] - wins[0][0] + 1,
+                                                      wins[0][3] - wins[0][2] + 1)
 
 
 def test_bad_plans_are_refused(scenario_path: str) -> None:

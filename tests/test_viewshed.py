@@ -316,3 +316,28 @@ def test_visibility_is_monotone_in_target_altitude(
     v_low = viewshed(elev, cell_m, ro, co, obs, low, curvature=curvature)
     v_high = viewshed(elev, cell_m, ro, co, obs, high, curvature=curvature)
     assert not (v_low & ~v_high).any()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), rows=st.integers(8, 70), cols=st.integers(8, 70),
+       frac=st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0)),
+       pads=st.tuples(*[st.integers(0, 40)] * 4), agl=st.floats(0.0, 80.0),
+       per_cell=st.booleans())
+def test_a_window_is_bitwise_the_whole_grid_inside_it(seed, rows, cols, frac, pads, agl,
+                                                      per_cell) -> None:
+    rng = np.random.default_rng(seed)
+    z = rng.normal(0.0, 30.0, (rows, cols)).cumsum(axis=0).cumsum(axis=1) / 5.0
+    z = z.astype(np.float32)
+    orow, ocol = frac[0] * (rows - 1), frac[1] * (cols - 1)
+    own_r, own_c = int(np.floor(orow + 0.5)), int(np.floor(ocol + 0.5))
+    win = (max(own_r - pads[0], 0), min(own_r + pads[1], rows - 1),
+           max(own_c - pads[2], 0), min(own_c + pads[3], cols - 1))
+    obs = float(z[own_r, own_c]) + agl
+    target = (z.astype(np.float64) + 40.0) if per_cell else float(z.max() - 20.0)
+    full = viewshed(z, 30.0, orow, ocol, obs, target)
+    part = viewshed(z, 30.0, orow, ocol, obs, target, window=win)
+    r0, r1, c0, c1 = win
+    assert np.array_equal(part[r0:r1 + 1, c0:c1 + 1], full[r0:r1 + 1, c0:c1 + 1])
+    outside = np.ones_like(part)
+    outside[r0:r1 + 1, c0:c1 + 1] = False
+    assert not part[outside].any()

@@ -14,7 +14,14 @@ altitude and the certain radars' field do not move and are computed once. The dr
 into fixed pieces of ``DRAWS_PER_PIECE``; a piece returns running sums over its draws (the
 risk, and counts of the draws that mark a cell high-risk or see it) plus each draw's line of
 sight, packed and compressed (~1 MB for 20 radars on 13 M cells), so that the route planned
-afterwards gets its P_detect in every draw without a second round of viewsheds. Pieces are
+afterwards gets its P_detect in every draw without a second round of viewsheds.
+
+A departure, for speed: a drawn radar's viewshed covers only its window, the square within
+``window_ranges`` (5) R_max + 3 sigma of its nominal site (a window viewshed is bitwise the
+whole grid's inside it, viewshed.py); beyond it, where the radar's risk is below alpha / 5^4,
+the draw keeps the radar's nominal field (site and R_max as given), rho and line of sight,
+for the risk and for the looks of P_detect. ``window_ranges = None`` drops the
+approximation. Tiny sigmas give back the nominal figures exactly either way. Pieces are
 reduced in piece order, whatever ran them (distributed.py): the sums are bitwise the same on
 one machine or a cluster.
 """
@@ -25,11 +32,13 @@ import math
 import threading
 import zlib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from .detection import (
     Looks,
@@ -41,8 +50,9 @@ from .detection import (
     packed_bits_at,
     route_detection,
 )
-from .radar import Radar, RiskField, risk_field
+from .radar import MIN_RANGE_M, Radar, RiskField, risk_field
 from .terrain import Terrain
+from .viewshed import viewshed
 
 if TYPE_CHECKING:
     from .distributed import Runner
@@ -60,6 +70,9 @@ MAX_SAMPLES = 65535
 RISK_THREADS = 2
 #: A cell is high-risk under uncertainty where it is in at least this share of the draws.
 HIGH_RISK_SHARE = 0.5
+#: Draw windows reach this many R_max (plus 3 sigma) from the nominal site: beyond, a radar's
+#: risk is below 1/5^4 = 0.16 % of its level at R_max and its nominal field stands in.
+DEFAULT_WINDOW_RANGES = 5.0
 
 
 @dataclass(frozen=True)
@@ -105,13 +118,20 @@ def draw_radars(radars: Sequence[Radar], uncertainties: Sequence[RadarUncertaint
 
 @dataclass(frozen=True)
 class DrawPlan:
-    """What the draws need besides the terrain: small, sent with every piece."""
+    """What the draws need besides the terrain: small, sent with every piece.
+
+    ``window_ranges`` k: a drawn radar's own viewshed covers the square within
+    ``k R_max + 3 position_sigma_m`` of its nominal site; beyond it, where its risk is below
+    ``alpha / k^4`` of its level at R_max, it keeps its nominal field (site and R_max as given),
+    the same in every draw. ``None``: every draw's viewshed covers the whole grid.
+    """
 
     radars: tuple[Radar, ...]
     uncertainties: tuple[RadarUncertainty, ...]
     seed: int = 0
     samples: int = DEFAULT_SAMPLES
     high_risk_ratio: float = 1.0
+    window_ranges: float | None = DEFAULT_WINDOW_RANGES
 
     def __post_init__(self) -> None:
         if len(self.radars) != len(self.uncertainties):
@@ -120,6 +140,9 @@ class DrawPlan:
         if not 1 <= self.samples <= MAX_SAMPLES:
             raise ValueError(f"invalid value for 'samples'; must be in 1..{MAX_SAMPLES}, "
                              f"got {self.samples}")
+        if self.window_ranges is not None and not self.window_ranges >= 1.0:
+            raise ValueError(f"invalid value for 'window_ranges'; must be >= 1, got "
+                             f"{self.window_ranges}")
 
     @property
     def uncertain_indices(self) -> tuple[int, ...]:
@@ -131,28 +154,74 @@ class DrawPlan:
         return [tuple(range(a, min(a + DRAWS_PER_PIECE, n))) for a in
                 range(0, n, DRAWS_PER_PIECE)]
 
+    def window(self, i: int, terrain: Terrain) -> Window:
+        """Radar i's draw window (row0, row1, col0, col1), inclusive, on ``terrain``."""
+        rows, cols = terrain.shape
+        if self.window_ranges is None:
+            return (0, rows - 1, 0, cols - 1)
+        r, u = self.radars[i], self.uncertainties[i]
+        half = math.ceil((self.window_ranges * r.range_m + 3.0 * u.position_sigma_m)
+                         / terrain.cell_size_m)
+        fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+        own_r = min(max(int(math.floor(float(fr) + 0.5)), 0), rows - 1)
+        own_c = min(max(int(math.floor(float(fc) + 0.5)), 0), cols - 1)
+        return (max(own_r - half, 0), min(own_r + half, rows - 1),
+                max(own_c - half, 0), min(own_c + half, cols - 1))
+
+    def drawn(self, index: int, terrain: Terrain) -> tuple[Radar, ...]:
+        """Draw ``index``'s radars, each uncertain one kept on its window's cells (a draw
+        beyond it, k R_max + 3 sigma away, is vanishingly rare) and on the grid."""
+        out = list(draw_radars(self.radars, self.uncertainties, seed=self.seed, index=index,
+                               extent_m=(terrain.width_m, terrain.height_m)))
+        c = terrain.cell_size_m
+        rows = terrain.shape[0]
+        eps = 1e-3 * c
+        for i in self.uncertain_indices:
+            r0, r1, c0, c1 = self.window(i, terrain)
+            r = out[i]
+            x = min(max(r.x_m, c0 * c + eps), (c1 + 1) * c - eps)
+            y = min(max(r.y_m, (rows - r1 - 1) * c + eps), (rows - r0) * c - eps)
+            if (x, y) != (r.x_m, r.y_m):
+                out[i] = replace(r, x_m=x, y_m=y)
+        return tuple(out)
+
+
+Window = tuple[int, int, int, int]
+
 
 @dataclass(frozen=True, eq=False)
 class GridContext:
-    """What does not move between draws: the terrain and the flight altitude z(p) per cell."""
+    """What does not move between draws: the terrain and the flight altitude z(p) per cell
+    (``memo`` keeps what is derived from them once per process: float32 terrain copies, the
+    nominal far fields)."""
 
     terrain: Terrain
     altitude_m: FloatArray
+    memo: dict[object, object] = field(default_factory=dict, repr=False)
 
 
 @dataclass(frozen=True, eq=False)
 class DrawRecord:
     """One draw's uncertain radars (in DrawPlan.uncertain_indices order): where they stood,
-    their antenna altitudes and their lines of sight (zlib-compressed packbits rows)."""
+    their antenna altitudes, their windows and their lines of sight in them (zlib-compressed
+    packbits of the window, b"" for a radar without masking)."""
 
     index: int
     radars: tuple[Radar, ...]
     antenna_alt_m: tuple[float, ...]
+    windows: tuple[Window, ...]
     visible_z: tuple[bytes, ...]
 
-    def visible_bits(self, k: int) -> npt.NDArray[np.uint8]:
-        """The k-th uncertain radar's packed V bits (as RiskField.visible_bits rows)."""
-        return np.frombuffer(zlib.decompress(self.visible_z[k]), dtype=np.uint8)
+    def visible_window(self, k: int) -> BoolArray:
+        """The k-th uncertain radar's V on its window (rows x cols of the window)."""
+        r0, r1, c0, c1 = self.windows[k]
+        shape = (r1 - r0 + 1, c1 - c0 + 1)
+        if not self.radars[k].masking:
+            return np.ones(shape, dtype=bool)
+        bits = np.frombuffer(zlib.decompress(self.visible_z[k]), dtype=np.uint8)
+        out: BoolArray = np.unpackbits(bits, count=shape[0] * shape[1]).reshape(shape
+                                                                                ).astype(bool)
+        return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,6 +236,52 @@ class DrawChunk:
     worker: str = "local"
 
 
+@dataclass(frozen=True, eq=False)
+class _PlanContext:
+    elev32: npt.NDArray[np.float32]
+    elev32_t: npt.NDArray[np.float32]
+    windows: dict[int, Window]
+    far_rho: npt.NDArray[np.float32]  # uncertain radars' nominal rho outside their windows
+    far_high: BoolArray
+    far_seen: BoolArray
+
+
+def _plan_context(grid: GridContext, plan: DrawPlan) -> _PlanContext:
+    """Per process and plan, once: float32 terrain (and transpose) and the nominal far field."""
+    key = ("plan", plan.radars, plan.uncertainties, plan.window_ranges, plan.high_risk_ratio)
+    hit = grid.memo.get(key)
+    if isinstance(hit, _PlanContext):
+        return hit
+    terrain = grid.terrain
+    rows, cols = terrain.shape
+    e32 = grid.memo.get("elev32")
+    if not isinstance(e32, np.ndarray):
+        e32 = np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
+        grid.memo["elev32"] = e32
+        grid.memo["elev32_t"] = np.ascontiguousarray(e32.T)
+    e32_t = grid.memo["elev32_t"]
+    assert isinstance(e32_t, np.ndarray)
+    windows = {i: plan.window(i, terrain) for i in plan.uncertain_indices}
+    far = np.zeros((rows, cols), dtype=np.float32)
+    far_high = np.zeros((rows, cols), dtype=bool)
+    far_seen = np.zeros((rows, cols), dtype=bool)
+    for i, (r0, r1, c0, c1) in windows.items():
+        if (r0, r1, c0, c1) == (0, rows - 1, 0, cols - 1):
+            continue
+        rf = risk_field(terrain, [plan.radars[i]], grid.altitude_m,
+                        high_risk_ratio=plan.high_risk_ratio, workers=1)
+        rho, high, vis = rf.rho.copy(), rf.high_risk.copy(), rf.visible(0)
+        for a in (rho, high, vis):
+            a[r0:r1 + 1, c0:c1 + 1] = 0
+        far += rho
+        far_high |= high
+        far_seen |= vis
+    ctx = _PlanContext(elev32=e32, elev32_t=e32_t, windows=windows, far_rho=far,
+                       far_high=far_high, far_seen=far_seen)
+    grid.memo[key] = ctx
+    return ctx
+
+
 def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) -> DrawChunk:
     """Run the draws ``piece = (plan, indices)`` in index order on ``grid``."""
     from .distributed import where
@@ -174,27 +289,105 @@ def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) ->
     plan, indices = piece
     terrain = grid.terrain
     rows, cols = terrain.shape
+    ctx = _plan_context(grid, plan)
     unc = plan.uncertain_indices
+    alt = np.ascontiguousarray(grid.altitude_m, dtype=np.float64)
+    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    target: FloatArray | float = float(alt.flat[0]) if constant else alt
+    alt_grid = np.zeros((1, 1)) if constant else alt
+    alt_scalar = float(alt.flat[0]) if constant else 0.0
+    n_threads = max(1, min(RISK_THREADS, len(unc)))
     rho_sum = np.zeros((rows, cols), dtype=np.float64)
     high = np.zeros((rows, cols), dtype=np.uint16)
     seen = np.zeros((rows, cols), dtype=np.uint16)
     records = []
     for d in indices:
-        drawn = draw_radars(plan.radars, plan.uncertainties, seed=plan.seed, index=d,
-                            extent_m=(terrain.width_m, terrain.height_m))
-        subset = [drawn[i] for i in unc]
-        rf = risk_field(terrain, subset, grid.altitude_m, high_risk_ratio=plan.high_risk_ratio,
-                        workers=RISK_THREADS)
-        rho_sum += rf.rho
-        high += rf.high_risk
-        if len(subset):
-            any_bits = np.bitwise_or.reduce(rf.visible_bits, axis=0)
-            seen += np.unpackbits(any_bits, count=rows * cols).reshape(rows, cols)
+        drawn = plan.drawn(d, terrain)
+        ant = [_antenna_alt(terrain, drawn[i]) for i in unc]
+        vis_z: list[bytes] = [b""] * len(unc)
+
+        def run(ks: list[int], drawn: tuple[Radar, ...] = drawn, ant: list[float] = ant,
+                vis_z: list[bytes] = vis_z
+                ) -> tuple[npt.NDArray[np.float32], BoolArray, BoolArray]:
+            rho_t = np.zeros((rows, cols), dtype=np.float32)
+            high_t = np.zeros((rows, cols), dtype=bool)
+            seen_t = np.zeros((rows, cols), dtype=bool)
+            for k in ks:
+                r = drawn[unc[k]]
+                r0, r1, c0, c1 = win = ctx.windows[unc[k]]
+                if r.masking:
+                    fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+                    vis = viewshed(ctx.elev32, terrain.cell_size_m, float(fr), float(fc),
+                                   ant[k], target, elevation_t_m=ctx.elev32_t, window=win)
+                    part = np.ascontiguousarray(vis[r0:r1 + 1, c0:c1 + 1])
+                    vis_z[k] = zlib.compress(np.packbits(part).tobytes(), 1)
+                else:
+                    vis = np.ones((1, 1), dtype=np.bool_)
+                    part = np.ones((r1 - r0 + 1, c1 - c0 + 1), dtype=bool)
+                _accumulate_window(rho_t, high_t, vis, alt_grid, alt_scalar,
+                                   terrain.cell_size_m, r.x_m, r.y_m, ant[k], r.range_m,
+                                   r.weight, plan.high_risk_ratio, r.masking,
+                                   np.array(win, dtype=np.int64))
+                seen_t[r0:r1 + 1, c0:c1 + 1] |= part
+            return rho_t, high_t, seen_t
+
+        chunks = [list(range(k, len(unc), n_threads)) for k in range(n_threads)]
+        if n_threads == 1:
+            parts = [run(chunks[0])]
+        else:
+            with ThreadPoolExecutor(max_workers=n_threads) as pool:
+                parts = list(pool.map(run, chunks))
+        rho, high_d, seen_d = parts[0]
+        for extra_rho, extra_high, extra_seen in parts[1:]:
+            rho += extra_rho
+            high_d |= extra_high
+            seen_d |= extra_seen
+        rho += ctx.far_rho
+        rho_sum += rho
+        high += high_d | ctx.far_high
+        seen += seen_d | ctx.far_seen
         records.append(DrawRecord(
-            index=d, radars=tuple(subset), antenna_alt_m=rf.antenna_alt_m,
-            visible_z=tuple(zlib.compress(b.tobytes(), 1) for b in rf.visible_bits)))
+            index=d, radars=tuple(drawn[i] for i in unc), antenna_alt_m=tuple(ant),
+            windows=tuple(ctx.windows[i] for i in unc), visible_z=tuple(vis_z)))
     return DrawChunk(indices=tuple(indices), rho_sum=rho_sum, high_count=high, seen_count=seen,
                      records=tuple(records), worker=where())
+
+
+def _antenna_alt(terrain: Terrain, r: Radar) -> float:
+    """The antenna's altitude (m AMSL): the terrain at the site plus height_agl_m, as
+    radar.risk_field puts it."""
+    ground = float(terrain.sample(r.x_m, r.y_m))
+    return (ground if math.isfinite(ground) else 0.0) + r.height_agl_m
+
+
+@njit(cache=True, nogil=True)
+def _accumulate_window(rho, high, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
+                       weight, ratio_threshold, masking, win):
+    """radar._accumulate's rho_i (eq. 8, the same arithmetic) on the cells of ``win`` only."""
+    rows, cols = rho.shape
+    rmax2 = range_m * range_m
+    min2 = MIN_RANGE_M * MIN_RANGE_M
+    per_cell = alt.shape[0] == rows and alt.shape[1] == cols
+    dz = alt_scalar - rz
+    dz2 = dz * dz
+    for r in range(win[0], win[1] + 1):
+        y = (rows - r - 0.5) * cell
+        dy2 = (y - ry) * (y - ry)
+        for c in range(win[2], win[3] + 1):
+            if masking and not vis[r, c]:
+                continue
+            x = (c + 0.5) * cell
+            if per_cell:
+                dz = alt[r, c] - rz
+                dz2 = dz * dz
+            d2 = (x - rx) * (x - rx) + dy2 + dz2
+            if d2 < min2:
+                d2 = min2
+            q = rmax2 / d2
+            ratio = weight * q * q
+            rho[r, c] += ratio
+            if ratio >= ratio_threshold:
+                high[r, c] = True
 
 
 def load_grid(scenario_path: str) -> GridContext:
@@ -245,9 +438,10 @@ class Ensemble:
 
     def expected_risk(self, fixed: RiskField, nominal: RiskField) -> RiskField:
         """The risk field to plan on: E[rho] = rho of the certain radars (``fixed``) plus the
-        mean over the draws of the uncertain ones'; high-risk where ``fixed`` is or where the
-        draws are in at least HIGH_RISK_SHARE of them. The line of sight, antennas and radars
-        are ``nominal``'s (its exact per-point rho serves the nominal exposure figures)."""
+        mean over the draws of the uncertain ones' (their far fields included); high-risk
+        where ``fixed`` is or where the draws are in at least HIGH_RISK_SHARE of them. The
+        line of sight, antennas and radars are ``nominal``'s (its exact per-point rho serves
+        the nominal exposure figures)."""
         n = self.samples
         rho = (fixed.rho.astype(np.float64) + self.rho_sum / n).astype(np.float32)
         high = fixed.high_risk | (self.high_count >= math.ceil(HIGH_RISK_SHARE * n))
@@ -283,7 +477,10 @@ class Ensemble:
         unc = self.plan.uncertain_indices
         log_fixed = sum(math.log1p(-p) if p < 1.0 else -math.inf
                         for i, p in enumerate(base.per_radar) if i not in unc)
-        cache: dict[float, tuple[Looks, FloatArray, npt.NDArray[np.int64]]] = {}
+        rows, cols = self.shape
+        cache: dict[float, tuple[Looks, FloatArray, npt.NDArray[np.int64],
+                                 npt.NDArray[np.int64]]] = {}
+        far: dict[int, FloatArray] = {}
         out = np.empty(self.samples, dtype=np.float64)
         for d, rec in enumerate(self.records):
             log_miss = log_fixed
@@ -292,17 +489,27 @@ class Ensemble:
                 if s.scan_period_s not in cache:
                     lk = look_schedule(polyline_xy_m, speed_mps=speed_mps,
                                        scan_period_s=s.scan_period_s)
+                    flat = flat_cells(nominal, lk.xy_m)
                     cache[s.scan_period_s] = (lk, nominal.altitude_at(lk.xy_m[:, 0],
                                                                       lk.xy_m[:, 1]),
-                                              flat_cells(nominal, lk.xy_m))
-                lk, z, flat = cache[s.scan_period_s]
+                                              flat // cols, flat % cols)
+                lk, z, row, col = cache[s.scan_period_s]
+                if i not in far:  # looks beyond the window: the nominal radar (constant)
+                    n = nominal.radars[i]
+                    vis_n = (packed_bits_at(nominal.visible_bits[i], row * cols + col)
+                             if n.masking else np.ones(len(row), dtype=bool))
+                    far[i] = look_pd(lk, z, vis_n, radar_xy_m=(n.x_m, n.y_m),
+                                     antenna_alt_m=nominal.antenna_alt_m[i],
+                                     range_m=n.range_m, pfa=s.pfa, rcs=rcs)
+                r0, r1, c0, c1 = rec.windows[k]
+                inside = (row >= r0) & (row <= r1) & (col >= c0) & (col <= c1)
                 r = rec.radars[k]
-                vis = (packed_bits_at(rec.visible_bits(k), flat) if r.masking
-                       else np.ones(len(flat), dtype=bool))
+                vis = np.zeros(len(row), dtype=bool)
+                vis[inside] = rec.visible_window(k)[row[inside] - r0, col[inside] - c0]
                 pd = look_pd(lk, z, vis, radar_xy_m=(r.x_m, r.y_m),
                              antenna_alt_m=rec.antenna_alt_m[k], range_m=r.range_m, pfa=s.pfa,
                              rcs=rcs)
-                p = cumulative_probability(pd)
+                p = cumulative_probability(np.where(inside, pd, far[i]))
                 log_miss += math.log1p(-p) if p < 1.0 else -math.inf
             out[d] = -math.expm1(log_miss)
         return out

@@ -51,6 +51,7 @@ def viewshed(
     curvature: bool = True,
     k_factor: float = 4.0 / 3.0,
     elevation_t_m: npt.NDArray[np.floating] | None = None,
+    window: tuple[int, int, int, int] | None = None,
 ) -> BoolArray:
     """Line of sight from an antenna at fractional (``obs_row``, ``obs_col``), ``obs_alt_m`` m AMSL,
     to a target at ``target_alt_m`` (m AMSL, per cell or scalar) above each cell centre.
@@ -61,6 +62,11 @@ def viewshed(
     ``curvature`` applies ``h - d^2 / (2 k_factor R)`` with R = 6371 km. ``elevation_t_m`` is
     the same grid transposed (C-contiguous, same dtype), if the caller has one to share:
     the east and west cones read it along rows, not down columns.
+
+    ``window = (row0, row1, col0, col1)`` (inclusive, containing the antenna's cell) computes
+    only the cells inside it, bitwise as the whole grid would (same rays, spaced for the whole
+    grid; a window cell depends only on the rays within a cell of the window, which never
+    leave it on their way in); cells outside it are False.
     """
     elev = np.asarray(elevation_m)
     if elev.ndim != 2 or elev.size == 0:
@@ -104,10 +110,20 @@ def viewshed(
         if elev_t.shape != (cols, rows) or elev_t.dtype != elev.dtype:
             raise ValueError(f"elevation_t_m must be the {cols}x{rows} transpose, same dtype")
         elev_t = np.ascontiguousarray(elev_t)
-    vis = np.empty((rows, cols), dtype=np.bool_)
+    if window is None:
+        win = np.array([0, rows - 1, 0, cols - 1], dtype=np.int64)
+        vis = np.empty((rows, cols), dtype=np.bool_)
+    else:
+        r0, r1, c0, c1 = (int(v) for v in window)
+        own_r, own_c = int(math.floor(obs_row + 0.5)), int(math.floor(obs_col + 0.5))
+        if not (0 <= r0 <= own_r <= r1 < rows and 0 <= c0 <= own_c <= c1 < cols):
+            raise ValueError(f"window {window} must lie in the {rows}x{cols} grid and contain "
+                             f"the antenna's cell ({own_r}, {own_c})")
+        win = np.array([r0, r1, c0, c1], dtype=np.int64)
+        vis = np.zeros((rows, cols), dtype=np.bool_)
     _sweep(
         elev, elev_t, float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m),
-        tz_grid, tz_scalar, use_scalar, curv_per_m2, vis, RAYS_PER_CELL, HALF_REACH,
+        tz_grid, tz_scalar, use_scalar, curv_per_m2, vis, RAYS_PER_CELL, HALF_REACH, win,
     )
     return vis
 
@@ -207,6 +223,7 @@ def _cone(
     co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
     along_rows: bool, step: int, rays_per_cell: float, half_reach: float,
+    win: npt.NDArray[np.int64],
 ) -> None:
     """Sweep one cone (E, W, S or N: ``along_rows`` picks the major axis, ``step`` its sign).
 
@@ -217,13 +234,16 @@ def _cone(
     rays bracketing it at the previous line (linear in slope); then every ray takes in the
     terrain where it crosses this line and, nearer than ``half_reach`` cells, at sub-steps
     back to the previous line. The horizon never depends on the targets, so visibility is
-    monotone in target altitude.
+    monotone in target altitude. Only lines and cells inside ``win`` (row0, row1, col0, col1)
+    are visited, and only the rays within a cell of it; the rays are those of the whole grid.
     """
     rows, cols = elev.shape
     if along_rows:
-        n_major, n_minor, om, on = rows, cols, ro, co
+        n_major, om, on = rows, ro, co
+        major_lo, major_hi, minor_lo, minor_hi = win[0], win[1], win[2], win[3]
     else:
-        n_major, n_minor, om, on = cols, rows, co, ro
+        n_major, om, on = cols, co, ro
+        major_lo, major_hi, minor_lo, minor_hi = win[2], win[3], win[0], win[1]
     own_major = int(math.floor(om + 0.5))
     own_minor = int(math.floor(on + 0.5))
     if step > 0:
@@ -235,6 +255,9 @@ def _cone(
     if (last - first) * step < 0:
         return
     reach = abs(last - om)  # major distance of the far edge, cells
+    last = min(last, major_hi) if step > 0 else max(last, major_lo)
+    if (last - first) * step < 0:
+        return
     n_rays = int(math.ceil(reach * rays_per_cell))  # rays each side of the axis
     slope_step = 1.0 / n_rays
     horizon = np.full(2 * n_rays + 1, _NO_HORIZON, dtype=np.float64)
@@ -250,8 +273,8 @@ def _cone(
         dm = abs(i - om)
         # 1) this line's cells in the cone, against the horizon up to the previous line.
         if dm >= 1.0:
-            lo = max(int(math.ceil(on - dm)), 0)
-            hi = min(int(math.floor(on + dm)), n_minor - 1)
+            lo = max(int(math.ceil(on - dm)), minor_lo)
+            hi = min(int(math.floor(on + dm)), minor_hi)
             scale = n_rays / dm
             for n in range(lo, hi + 1):
                 dn = n - on
@@ -269,9 +292,10 @@ def _cone(
                 dist2 = dm * dm + dn * dn
                 # target tangent >= horizon, times the distance; not (<) so NaN is visible
                 vis[r, c] = not (tz - curv_cell2 * dist2 - obs < h * math.sqrt(dist2))
-        # 2) the rays crossing this line inside the grid (or within a cell of it) take it in.
-        j_lo = max(int(math.floor((-1.0 - on) / dm * n_rays)) + n_rays + 1, 0)
-        j_hi = min(int(math.ceil((n_minor - on) / dm * n_rays)) + n_rays - 1, 2 * n_rays)
+        # 2) the rays crossing this line inside the window (or within a cell of it) take it in.
+        j_lo = max(int(math.floor((float(minor_lo - 1) - on) / dm * n_rays)) + n_rays + 1, 0)
+        j_hi = min(int(math.ceil((float(minor_hi + 1) - on) / dm * n_rays)) + n_rays - 1,
+                   2 * n_rays)
         # Sub-steps between this line and the previous one: the tangent z / d changes fastest
         # near the antenna, so there the rays sample every 1/8 cell, then every 1/2 cell.
         sub = 1
@@ -294,17 +318,19 @@ def _sweep(
     elev: npt.NDArray[np.floating], elev_t: npt.NDArray[np.floating], cell_m: float, ro: float,
     co: float, obs: float,
     tz_grid: FloatArray, tz_scalar: float, use_scalar: bool, curv: float, vis: BoolArray,
-    rays_per_cell: float, half_reach: float,
+    rays_per_cell: float, half_reach: float, win: npt.NDArray[np.int64],
 ) -> None:
-    """Fill ``vis``: four cones, then the antenna's own cell and its 8 neighbours."""
+    """Fill ``vis`` inside ``win``: four cones, then the antenna's own cell and its 8
+    neighbours."""
     rows, cols = elev.shape
     for along_rows in (False, True):
         for step in (1, -1):
             # rays of the east/west cones cross columns: read those as rows of the transpose
             _cone(elev, elev if along_rows else elev_t, cell_m, ro, co, obs, tz_grid,
-                  tz_scalar, use_scalar, curv, vis, along_rows, step, rays_per_cell, half_reach)
+                  tz_scalar, use_scalar, curv, vis, along_rows, step, rays_per_cell, half_reach,
+                  win)
     r_own = int(math.floor(ro + 0.5))
     c_own = int(math.floor(co + 0.5))
-    for r in range(max(r_own - 1, 0), min(r_own + 2, rows)):
-        for c in range(max(c_own - 1, 0), min(c_own + 2, cols)):
+    for r in range(max(r_own - 1, win[0]), min(r_own + 2, win[1] + 1)):
+        for c in range(max(c_own - 1, win[2]), min(c_own + 2, win[3] + 1)):
             vis[r, c] = True
