@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, Protocol, TypeVar
 
-from .errors import ClusterError
+from .errors import ClusterError, StealthplanError
 
 C = TypeVar("C")
 P = TypeVar("P")
@@ -91,8 +91,21 @@ def clear_cache() -> None:
 
 
 def run_piece(fn: Callable[[C, P], R], loader: Callable[[str], C], key: str, piece: P) -> R:
-    """One piece where it runs: the context from the process cache, then ``fn``."""
-    return fn(cached(loader, key), piece)
+    """One piece where it runs: the context from the process cache, then ``fn``. A worker
+    that cannot load the context (the scenario or terrain unreadable there, say) raises the
+    same error, naming the worker."""
+    try:
+        context = cached(loader, key)
+    except StealthplanError as exc:
+        here = where()
+        if here == "local":
+            raise
+        try:
+            named = type(exc)(f"{exc} (on Dask worker {here})")
+        except TypeError:
+            named = ClusterError(f"Dask worker {here} cannot load {key}: {exc}")
+        raise named from None
+    return fn(context, piece)
 
 
 class Runner(Protocol):

@@ -138,8 +138,12 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
         from .plot import plot_plan
 
         p = out / "plot.png"
+        share = None
+        if result.ensemble is not None and result.nominal_world is not None:
+            share = result.ensemble.seen_share(result.nominal_world.risk)
         plot_plan(p, world=w, grid_xy_m=result.grid_path.xy_m, spline_xy_m=spline_xy,
-                  waypoints_xy_m=result.waypoints_xy_m[1:])
+                  waypoints_xy_m=result.waypoints_xy_m[1:], detection=result.detection,
+                  seen_share=share)
         done(p)
     if save_fields:
         p = out / "fields.npz"

@@ -11,21 +11,35 @@ import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
+from .detection import RouteDetection, Sensor, route_detection
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
 from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import read_rcs_csv
-from .report import MissionReport, Report, SearchReport, TrajectorySection
+from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
 from .scenario import Position, Scenario
 from .search import GridPath, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import FlightLimits, Trajectory, TrajectoryReport, exposure, plan_trajectory
+from .uncertainty import (
+    DrawPlan,
+    Ensemble,
+    GridContext,
+    RadarUncertainty,
+    load_grid,
+    run_draws,
+)
+
+if TYPE_CHECKING:
+    from .distributed import Runner
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -66,6 +80,13 @@ class PlanResult:
     waypoints_xy_m: FloatArray
     fence_polygons_xy_m: list[FloatArray]
     report: Report
+    #: the route's detection probability against the nominal radars (SPEC section 3)
+    detection: RouteDetection | None = None
+    #: with uncertain radars: the draws, the route's P_detect in each, and the nominal world
+    #: (``world`` is the expected-risk world with robust = "mean")
+    ensemble: Ensemble | None = None
+    p_detect_draws: FloatArray | None = None
+    nominal_world: World | None = None
 
 
 def available_memory_bytes() -> int:
@@ -247,21 +268,61 @@ class SweepRow:
     path_cost: float
     exposure: float
     length_m: float
+    #: P_detect of the grid path's polyline flown at speed_mps (SPEC section 3)
+    p_detect: float = 0.0
+
+
+def sensors_of(scenario: Scenario) -> tuple[Sensor, ...]:
+    """Each radar's pfa and scan period (SPEC section 2)."""
+    return tuple(Sensor(pfa=r.pfa, scan_period_s=r.scan_period_s) for r in scenario.radars)
+
+
+def sweep_row(world: World, piece: tuple[float | None, float | None]) -> SweepRow:
+    """One row of Table 1: ``piece = (w, beta)``, w None for plain A*."""
+    w, beta = piece
+    path = run_search(world, w=w, beta=beta, plain_astar=w is None)
+    det = route_detection(path.xy_m, world.risk, speed_mps=world.scenario.flight.speed_mps,
+                          sensors=sensors_of(world.scenario))
+    return SweepRow(w=w, explored_nodes=path.explored_nodes, path_cost=path.path_cost,
+                    exposure=grid_path_exposure(world, path), length_m=path.length_m,
+                    p_detect=det.p_detect)
+
+
+def load_world(scenario_path: str) -> World:
+    """The world of a scenario file, as a sweep worker builds it for itself."""
+    from .scenario import load_scenario
+
+    return prepare(load_scenario(scenario_path))
+
+
+def scenario_key(scenario: Scenario) -> str:
+    """The key pieces load the scenario by where they run: its file's absolute path."""
+    return str(Path(scenario.source).resolve())
 
 
 def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
-          max_memory_bytes: int | None = None,
-          on_stage: StageCallback | None = None) -> list[SweepRow]:
+          max_memory_bytes: int | None = None, on_stage: StageCallback | None = None,
+          runner: Runner | None = None) -> list[SweepRow]:
     """Table 1 for ``scenario``: the plain A* row, then one row per w (``beta`` overrides
-    ``search.node_risk_weight``)."""
-    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+    ``search.node_risk_weight``). The rows are independent pieces: on ``runner`` (a Dask
+    cluster, distributed.py) each worker builds the world from the scenario file itself."""
+    from .distributed import DaskRunner, LocalRunner, prime
+
+    pieces: list[tuple[float | None, float | None]] = [(w, beta) for w in [None, *ws]]
+    key = scenario_key(scenario)
+    if runner is None or not isinstance(runner, DaskRunner):
+        world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+        prime(load_world, key, world)
+        runner = runner or LocalRunner()
+    elif not Path(key).is_file():
+        raise ScenarioError("the scenario must be a file the cluster's workers can read",
+                            file=scenario.source)
     rows: list[SweepRow] = []
-    for w in [None, *ws]:
+    for (w, _), row in zip(pieces, runner.map(sweep_row, pieces, loader=load_world, key=key),
+                           strict=True):
         if on_stage is not None:
             on_stage("search" if w is None else f"search w={w:g}")
-        path = run_search(world, w=w, beta=beta, plain_astar=w is None)
-        rows.append(SweepRow(w=w, explored_nodes=path.explored_nodes, path_cost=path.path_cost,
-                             exposure=grid_path_exposure(world, path), length_m=path.length_m))
+        rows.append(row)
     return rows
 
 
@@ -276,13 +337,90 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
+def draw_plan(scenario: Scenario, world: World) -> DrawPlan:
+    """The uncertainty draws of the scenario's radars (SPEC section 2)."""
+    s = scenario.search
+    unc = tuple(RadarUncertainty(position_sigma_m=r.position_sigma_m,
+                                 detection_range_sigma_m=r.detection_range_sigma_m)
+                for r in scenario.radars)
+    return DrawPlan(radars=world.risk.radars, uncertainties=unc, seed=s.seed,
+                    samples=s.samples, high_risk_ratio=s.high_risk_ratio)
+
+
+#: Working memory of the draws besides the kept records: sums, counts and per-thread grids.
+DRAW_BYTES_PER_CELL = 40
+
+
+def check_draw_memory(scenario: Scenario, world: World, plan: DrawPlan, *,
+                      max_memory_bytes: int | None = None) -> None:
+    """Refuse ``search.samples`` whose kept lines of sight (at worst one bit per window cell,
+    uncompressed) and running sums would not fit in memory."""
+    cells = world.terrain.shape[0] * world.terrain.shape[1]
+    per_draw = 0
+    for i in plan.uncertain_indices:
+        r0, r1, c0, c1 = plan.window(i, world.terrain)
+        per_draw += ((r1 - r0 + 1) * (c1 - c0 + 1) + 7) // 8
+    limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
+    need = plan.samples * per_draw + cells * (DRAW_BYTES_PER_CELL + BYTES_PER_CELL)
+    if need > limit:
+        raise ScenarioError(
+            f"{plan.samples} draws of {len(plan.uncertain_indices)} uncertain radars on "
+            f"{cells:,} cells may need {need / 2**30:.1f} GiB, over the limit of "
+            f"{limit / 2**30:.1f} GiB; use fewer samples or raise --max-memory",
+            file=scenario.source, key="search.samples")
+
+
+def run_uncertainty(scenario: Scenario, world: World, *, runner: Runner | None = None,
+                    max_memory_bytes: int | None = None) -> Ensemble:
+    """The scenario's draws, on ``runner`` (default: this process; the world's terrain is
+    reused here, a worker loads it from the scenario file)."""
+    from .distributed import DaskRunner, prime
+
+    plan = draw_plan(scenario, world)
+    check_draw_memory(scenario, world, plan, max_memory_bytes=max_memory_bytes)
+    key = scenario_key(scenario)
+    if isinstance(runner, DaskRunner) and not Path(key).is_file():
+        raise ScenarioError("the scenario must be a file the cluster's workers can read",
+                            file=scenario.source)
+    prime(load_grid, key, GridContext(terrain=world.terrain, altitude_m=world.altitude_m))
+    return run_draws(plan, grid_key=key, runner=runner, shape=world.terrain.shape)
+
+
+def robust_world(world: World, ensemble: Ensemble) -> World:
+    """The world planned on with robust = "mean": the expected risk over the draws."""
+    sc = world.scenario
+    certain = [r for r, spec in zip(world.risk.radars, sc.radars, strict=True)
+               if not spec.uncertain]
+    fixed = risk_field(world.terrain, certain, world.altitude_m,
+                       high_risk_ratio=sc.search.high_risk_ratio)
+    risk = ensemble.expected_risk(fixed, world.risk)
+    for key, (row, col) in (("start", world.start_cell), ("goal", world.goal_cell)):
+        if risk.high_risk[row, col]:
+            raise ScenarioError(
+                "inside the coverage of the uncertain radars in at least half of the draws "
+                f"(search.robust = \"mean\", {ensemble.samples} draws)", file=sc.source,
+                key=key)
+    return replace(world, risk=risk, passable=world.flyable & ~risk.high_risk)
+
+
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
-                 on_stage: StageCallback | None = None) -> PlanResult:
+                 on_stage: StageCallback | None = None,
+                 runner: Runner | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
-    flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
+    flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6), and
+    the route's detection probability, over the draws of uncertain radars too (``runner``
+    runs the draws: this process by default, or a Dask cluster)."""
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+    nominal = world
     timings = dict(world.timings_s)
     f = scenario.flight
+    ensemble = None
+    if any(r.uncertain for r in scenario.radars):
+        with _stage("uncertainty", timings, on_stage):
+            ensemble = run_uncertainty(scenario, world, runner=runner,
+                                       max_memory_bytes=max_memory_bytes)
+            if scenario.search.robust == "mean":
+                world = robust_world(world, ensemble)
     with _stage("search", timings, on_stage):
         path = run_search(world)
     limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
@@ -311,10 +449,25 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             traj, flight=f, spec=scenario.mission, terrain=world.terrain, risk=world.risk,
             passable=world.passable, limits=limits, start_xy_m=world.start_xy_m,
             goal_xy_m=world.goal_xy_m, margin_m=margin)
+    with _stage("detection", timings, on_stage):
+        # the waypoint polyline from the first NAV_WAYPOINT (the first sample is home)
+        wps = export.waypoints_xy_m
+        poly = wps[1:] if len(wps) > 1 else wps
+        sensors = sensors_of(scenario)
+        det = route_detection(poly, nominal.risk, speed_mps=f.speed_mps, sensors=sensors,
+                              rcs=rcs)
+        p_draws = None
+        if ensemble is not None:
+            p_draws = ensemble.route_p_detect(poly, nominal.risk, speed_mps=f.speed_mps,
+                                              sensors=sensors, rcs=rcs)
     report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
+    report = replace(report, detection=DetectionReport.of(det, p_draws,
+                                                          robust=scenario.search.robust))
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
-                      fence_polygons_xy_m=export.fence_polygons_xy_m, report=report)
+                      fence_polygons_xy_m=export.fence_polygons_xy_m, report=report,
+                      detection=det, ensemble=ensemble, p_detect_draws=p_draws,
+                      nominal_world=nominal)
 
 
 def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,

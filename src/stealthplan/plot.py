@@ -110,6 +110,8 @@ def _rect(fig_in: tuple[float, float], r: tuple[float, float, float, float]
 
 
 _TERRAIN_ALPHA, _UNFLY_ALPHA, _RISK_ALPHA = 0.55, 0.45, 0.45
+_UNCERTAIN_ALPHA = 0.6
+_UNCERTAIN_RGB = (0.42, 0.1, 0.6)
 
 
 def _colours(cmap_name: str, z01: npt.NDArray[np.floating]) -> npt.NDArray[np.float32]:
@@ -245,9 +247,13 @@ def _contour_labels(ax: Any, cs: Any, *, fontsize: float, fmt: str, colour: str)
 
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
-              title: str = "") -> None:
+              title: str = "", detection: Any = None,
+              seen_share: npt.NDArray[np.floating] | None = None) -> None:
     """Map (contours, radars, masked coverage, start, goal, grid path, spline, waypoints) and
-    the route profile (terrain and flight altitude, risk along the route)."""
+    the route profile (terrain and flight altitude, risk along the route). ``detection`` (a
+    detection.RouteDetection of the waypoint polyline) adds the cumulative P_detect to the
+    profile; ``seen_share`` (rows x cols, the share of uncertainty draws in which a radar
+    sees each cell) shades the map where coverage is uncertain (0 < share < 1)."""
     terrain = world.terrain
     risk = world.risk
     km = 1e-3
@@ -272,6 +278,19 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
                 min(cols, int(np.ceil(lay.map_in[2] * DPI))))
     rgb, rho_norm = _map_image(world, shape_px)
     ax.imshow(rgb, extent=extent, origin="upper", interpolation="nearest")
+    if seen_share is not None:
+        ri = ((np.arange(shape_px[0]) + 0.5) * (rows / shape_px[0])).astype(np.intp)
+        ci = ((np.arange(shape_px[1]) + 0.5) * (cols / shape_px[1])).astype(np.intp)
+        share = np.asarray(seen_share, dtype=np.float32)[np.ix_(ri, ci)]
+        some = (share > 0.0) & (share < 1.0)
+        if some.any():
+            # opaque where a cell is seen in half the draws, clear where in none or all
+            layer = np.zeros(share.shape + (4,), dtype=np.float32)
+            layer[..., :3] = np.asarray(_UNCERTAIN_RGB, dtype=np.float32)
+            layer[..., 3] = np.float32(_UNCERTAIN_ALPHA) * 4.0 * share * (1.0 - share)
+            ax.imshow(layer, extent=extent, origin="upper", interpolation="nearest")
+            ax.plot([], [], "s", ms=8, color=_UNCERTAIN_RGB, alpha=_UNCERTAIN_ALPHA,
+                    label="coverage uncertain (seen in ~half the draws)")
     # Contours from at most ~600 cells across: on rough terrain a finer grid only adds tiny
     # closed loops, each labelled, which costs seconds and clutters the map.
     kc = max(1, int(np.ceil(max(rows, cols) / 600)))
@@ -361,5 +380,21 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
         tw.plot(s, risk.rho_at(dense[:, 0], dense[:, 1]), color="red", lw=1.0)
         tw.set_ylabel("risk rho", color="red")
         tw.set_ylim(bottom=0)
+    if detection is not None and waypoints_xy_m is not None and len(waypoints_xy_m):
+        # P_detect after the looks so far, along the waypoint polyline (flown from the first
+        # NAV_WAYPOINT), placed on the route's distance axis from the start
+        wp = np.asarray(waypoints_xy_m, dtype=np.float64)
+        d = np.linspace(0.0, float(_cumlen(wp)[-1]), 400)
+        lead = float(np.hypot(*(wp[0] - np.asarray(route[0], dtype=np.float64))))
+        tp = prof.twinx()  # its ticks inside the panel: the right margin holds rho's
+        tp.plot((d + lead) * km, detection.profile(d), color=_UNCERTAIN_RGB, lw=1.3)
+        tp.set_ylim(0.0, max(1.05 * float(detection.p_detect), 1e-6))
+        tp.tick_params(axis="y", direction="in", pad=-4, labelsize=7,
+                       labelcolor=_UNCERTAIN_RGB, colors=_UNCERTAIN_RGB)
+        for lab in tp.get_yticklabels():
+            lab.set_horizontalalignment("right")
+        tp.text(0.995, 0.97, f"P_detect so far (total {detection.p_detect:.3g})",
+                transform=tp.transAxes, ha="right", va="top", fontsize=7,
+                color=_UNCERTAIN_RGB, bbox={"fc": "white", "ec": "none", "alpha": 0.7})
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     plt.close(fig)

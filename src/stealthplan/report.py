@@ -15,6 +15,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import numpy as np
+import numpy.typing as npt
+
+from .detection import RouteDetection
 from .mission import RtlLeg
 from .trajectory import TrajectoryReport
 
@@ -103,6 +107,36 @@ class MissionReport:
             out["rtl_leg_over_unflyable_terrain"] = self.rtl_leg.over_unflyable_terrain
         out["fence_polygons"] = self.fence_polygons
         out["fence_skipped_regions"] = self.fence_skipped_regions
+        return out
+
+
+@dataclass(frozen=True)
+class DetectionReport:
+    """The route's detection probability (SPEC sections 3 and 5): against the radars as given,
+    and where any radar is uncertain, its mean and 95th percentile over the draws."""
+
+    p_detect: float
+    per_radar: tuple[float, ...]
+    samples: int | None = None
+    p_detect_mean: float | None = None
+    p_detect_p95: float | None = None
+    robust: str = "nominal"
+
+    @classmethod
+    def of(cls, detection: RouteDetection, draws: npt.NDArray[np.float64] | None, *,
+           robust: str = "nominal") -> DetectionReport:
+        if draws is None:
+            return cls(p_detect=detection.p_detect, per_radar=detection.per_radar,
+                       robust=robust)
+        return cls(p_detect=detection.p_detect, per_radar=detection.per_radar,
+                   samples=len(draws), p_detect_mean=float(np.mean(draws)),
+                   p_detect_p95=float(np.percentile(draws, 95)), robust=robust)
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"p_detect": self.p_detect, "per_radar": list(self.per_radar)}
+        if self.samples is not None:
+            out["uncertain"] = {"samples": self.samples, "p_detect_mean": self.p_detect_mean,
+                                "p_detect_p95": self.p_detect_p95, "robust": self.robust}
         return out
 
 

@@ -33,6 +33,9 @@ MAX_HEIGHT_M = 1.0e5  # altitudes, clearances, heights: 100 km
 MAX_CELL_M = 1.0e5
 MAX_WEIGHT = 1.0e6  # alpha_i, lambda, beta
 MIN_TOLERANCE_M = 0.01  # about one degE7 step (1.1 cm): finer cannot be written
+ROBUST_MODES = ("nominal", "mean")
+MAX_SAMPLES = 65535  # uncertainty.MAX_SAMPLES: draws are counted in uint16
+MAX_SCAN_PERIOD_S = 86400.0
 
 
 def unsupported_altitude_frame(autopilot: str, altitude_frame: str) -> str | None:
@@ -94,16 +97,30 @@ class RadarSpec:
     weight: float = 1.0
     masking: bool = True
     name: str = ""
+    #: 1-sigma errors of the site (each horizontal axis) and of R_max (SPEC section 2)
+    position_sigma_m: float = 0.0
+    detection_range_sigma_m: float = 0.0
+    #: the detection model's scan period and false-alarm probability per look (section 3)
+    scan_period_s: float = 10.0
+    pfa: float = 1e-6
+
+    @property
+    def uncertain(self) -> bool:
+        return self.position_sigma_m > 0.0 or self.detection_range_sigma_m > 0.0
 
 
 @dataclass(frozen=True)
 class SearchSpec:
-    """Weights of eq. 10 and eq. 11."""
+    """Weights of eq. 10 and eq. 11; ``robust`` plans on the nominal radars or on the
+    expected risk over ``samples`` draws of the uncertain ones, seeded by ``seed``."""
 
     w: float = 0.2
     risk_weight: float = 50.0
     node_risk_weight: float = 1.0
     high_risk_ratio: float = 1.0
+    robust: Literal["nominal", "mean"] = "nominal"
+    samples: int = 32
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -360,9 +377,14 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
     weight = r.number("weight", 1.0, ge=0.0, le=MAX_WEIGHT)
     masking = r.boolean("masking", True)
     name = r.string("name", f"radar {index + 1}")
+    sigma_p = r.number("position_sigma_m", 0.0, ge=0.0, le=MAX_DISTANCE_M)
+    sigma_r = r.number("detection_range_sigma_m", 0.0, ge=0.0, le=MAX_DISTANCE_M)
+    period = r.number("scan_period_s", 10.0, gt=0.0, le=MAX_SCAN_PERIOD_S)
+    pfa = r.number("pfa", 1e-6, gt=0.0, lt=1.0)
     r.finish()
     return RadarSpec(position=pos, detection_range_m=rng, height_agl_m=height, weight=weight,
-                     masking=masking, name=name)
+                     masking=masking, name=name, position_sigma_m=sigma_p,
+                     detection_range_sigma_m=sigma_r, scan_period_s=period, pfa=pfa)
 
 
 def _search(r: _Reader) -> SearchSpec:
@@ -371,7 +393,15 @@ def _search(r: _Reader) -> SearchSpec:
         risk_weight=r.number("risk_weight", 50.0, ge=0.0, le=MAX_WEIGHT),
         node_risk_weight=r.number("node_risk_weight", 1.0, ge=0.0, le=MAX_WEIGHT),
         high_risk_ratio=r.number("high_risk_ratio", 1.0, gt=0.0),
+        robust=r.string("robust", "nominal", ROBUST_MODES),  # type: ignore[arg-type]
+        samples=r.integer("samples", 32, ge=1),
+        seed=r.integer("seed", 0, ge=0),
     )
+    if spec.samples > MAX_SAMPLES:
+        raise r.fail("samples", f"must be <= {MAX_SAMPLES} (draws are counted in 16 bits), "
+                     f"got {spec.samples}")
+    if spec.seed >= 2**128:
+        raise r.fail("seed", f"must be < 2^128, got {spec.seed}")
     r.finish()
     return spec
 

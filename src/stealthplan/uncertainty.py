@@ -400,6 +400,16 @@ def load_grid(scenario_path: str) -> GridContext:
     return GridContext(terrain=terrain, altitude_m=flight_altitude(scenario, terrain))
 
 
+@dataclass(frozen=True, eq=False)
+class ExpectedRiskField(RiskField):
+    """The expected risk over the draws, planned on with ``robust = "mean"``. Its exact
+    per-point rho (``rho_at``, the exposure integrals) is the expected grid, bilinear, as
+    there is no closed form for the mean; per-radar figures stay the nominal radars'."""
+
+    def rho_at(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
+        return self.sample(x_m, y_m)
+
+
 @dataclass(eq=False)
 class Ensemble:
     """The draws, reduced: uncertain radars' mean risk, counts, and every draw's record."""
@@ -436,7 +446,7 @@ class Ensemble:
     def samples(self) -> int:
         return len(self.records)
 
-    def expected_risk(self, fixed: RiskField, nominal: RiskField) -> RiskField:
+    def expected_risk(self, fixed: RiskField, nominal: RiskField) -> ExpectedRiskField:
         """The risk field to plan on: E[rho] = rho of the certain radars (``fixed``) plus the
         mean over the draws of the uncertain ones' (their far fields included); high-risk
         where ``fixed`` is or where the draws are in at least HIGH_RISK_SHARE of them. The
@@ -445,10 +455,11 @@ class Ensemble:
         n = self.samples
         rho = (fixed.rho.astype(np.float64) + self.rho_sum / n).astype(np.float32)
         high = fixed.high_risk | (self.high_count >= math.ceil(HIGH_RISK_SHARE * n))
-        return RiskField(terrain=nominal.terrain, radars=nominal.radars,
-                         altitude_m=nominal.altitude_m, rho=rho, high_risk=high,
-                         visible_bits=nominal.visible_bits, antenna_alt_m=nominal.antenna_alt_m,
-                         high_risk_ratio=nominal.high_risk_ratio)
+        return ExpectedRiskField(terrain=nominal.terrain, radars=nominal.radars,
+                                 altitude_m=nominal.altitude_m, rho=rho, high_risk=high,
+                                 visible_bits=nominal.visible_bits,
+                                 antenna_alt_m=nominal.antenna_alt_m,
+                                 high_risk_ratio=nominal.high_risk_ratio)
 
     def seen_share(self, nominal: RiskField) -> npt.NDArray[np.float32]:
         """Share of the draws in which any radar sees each cell (certain radars always do

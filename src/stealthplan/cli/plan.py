@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from ..errors import InputError
 from . import events
@@ -30,6 +33,7 @@ def register(sub: Subcommands) -> None:
                     help="with --upload: overall timeout")
     pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
+    _scheduler_args(pl)
 
     sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario")
     sw.add_argument("scenario", type=Path)
@@ -39,6 +43,30 @@ def register(sub: Subcommands) -> None:
                     help="override search.node_risk_weight (0: w = 0.5 explores as plain A*)")
     sw.add_argument("--format", choices=("table", "csv", "json"), default="table")
     sw.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    _scheduler_args(sw)
+
+
+def _scheduler_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the independent pieces (uncertainty draws, sweep rows) on this "
+                   "Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: on this machine)")
+    p.add_argument("--scheduler-timeout", type=positive_float, metavar="S", default=10.0,
+                   help="with --scheduler: seconds to wait for it (default 10; exit 4)")
+
+
+@contextmanager
+def _runner(args: argparse.Namespace) -> Iterator[Any]:
+    """The Dask runner for --scheduler (closed after the command), else None (local)."""
+    if not args.scheduler:
+        yield None
+        return
+    from ..distributed import DaskRunner
+
+    runner = DaskRunner(args.scheduler, timeout_s=args.scheduler_timeout)
+    try:
+        yield runner
+    finally:
+        runner.close()
 
 
 def cmd_plan(args: argparse.Namespace, con: Console) -> int:
@@ -47,7 +75,9 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     from ..scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
+    with _runner(args) as runner:
+        result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage,
+                              runner=runner)
     con.stage("writing files")
     with atomic_dir(args.out, on_commit=con.committed) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
@@ -61,7 +91,8 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
              f"{s['path_length_m'] / 1000:.2f} km (cost {s['path_cost']:.1f})"
              + (f", trajectory {t['length_m'] / 1000:.2f} km, exposure {t['exposure']:.3g}"
                 if t else "")
-             + (f", {m['items']} mission items" if m else ""))
+             + (f", {m['items']} mission items" if m else "")
+             + _p_detect_text(r.get("detection")))
     crossed = [what for key, what in (("rtl_leg_intrudes_high_risk", "radar coverage"),
                                       ("rtl_leg_over_unflyable_terrain", "terrain above the "
                                        "threshold")) if m.get(key)]
@@ -77,6 +108,17 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     return 0
 
 
+def _p_detect_text(det: dict[str, Any] | None) -> str:
+    if not det:
+        return ""
+    text = f", P_detect {det['p_detect']:.3g}"
+    unc = det.get("uncertain")
+    if unc:
+        text += (f" (over {unc['samples']} draws of the uncertain radars: mean "
+                 f"{unc['p_detect_mean']:.3g}, 95th percentile {unc['p_detect_p95']:.3g})")
+    return text
+
+
 def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     from ..pipeline import sweep
     from ..scenario import load_scenario
@@ -84,24 +126,25 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
         raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
-    rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
-                 on_stage=con.stage)
+    with _runner(args) as runner:
+        rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
+                     on_stage=con.stage, runner=runner)
     con.close()
     out = sys.stdout
     if args.format == "json":
         json.dump([r.__dict__ for r in rows], out, indent=1)
         out.write("\n")
     elif args.format == "csv":
-        out.write("w,explored_nodes,path_cost,exposure,length_m\n")
+        out.write("w,explored_nodes,path_cost,exposure,length_m,p_detect\n")
         for r in rows:
             w = "" if r.w is None else f"{r.w:g}"
             out.write(f"{w},{r.explored_nodes},{r.path_cost:.6g},{r.exposure:.6g},"
-                      f"{r.length_m:.6g}\n")
+                      f"{r.length_m:.6g},{r.p_detect:.6g}\n")
     else:
         out.write(f"{'w':>14}  {'explored nodes':>14}  {'path cost':>10}  {'exposure':>10}  "
-                  f"{'length (m)':>10}\n")
+                  f"{'length (m)':>10}  {'P_detect':>9}\n")
         for r in rows:
             w = "w is not used" if r.w is None else f"{r.w:g}"
             out.write(f"{w:>14}  {r.explored_nodes:>14}  {r.path_cost:>10.1f}  "
-                      f"{r.exposure:>10.3g}  {r.length_m:>10.1f}\n")
+                      f"{r.exposure:>10.3g}  {r.length_m:>10.1f}  {r.p_detect:>9.3g}\n")
     return 0
