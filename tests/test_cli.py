@@ -101,7 +101,9 @@ def test_sweep_formats(write_scenario, run_cli) -> None:
     assert code == 0
     rows = json.loads(out)
     assert [r["w"] for r in rows] == [None, 0.0, 0.5, 1.0]
-    assert set(rows[0]) == {"w", "explored_nodes", "path_cost", "exposure", "length_m"}
+    assert set(rows[0]) == {"w", "explored_nodes", "path_cost", "exposure", "length_m",
+                            "p_detect"}
+    assert all(0.0 <= r["p_detect"] <= 1.0 for r in rows)
     # w = 1 is the optimum of the graph: no row is cheaper
     assert rows[-1]["path_cost"] <= min(r["path_cost"] for r in rows) + 1e-9
     # with beta = 0, w = 0.5 explores exactly what plain A* explores (SPEC section 3)
@@ -110,7 +112,8 @@ def test_sweep_formats(write_scenario, run_cli) -> None:
     assert code == 0 and a_star["explored_nodes"] == half["explored_nodes"]
     assert a_star["path_cost"] == half["path_cost"]
     code, out, _ = run_cli("sweep", sc, "--w", "0.2", "--format", "csv")
-    assert code == 0 and out.splitlines()[0] == "w,explored_nodes,path_cost,exposure,length_m"
+    assert code == 0
+    assert out.splitlines()[0] == "w,explored_nodes,path_cost,exposure,length_m,p_detect"
     code, out, _ = run_cli("sweep", sc, "--w", "0.2")
     assert code == 0 and "w is not used" in out
 

@@ -3,6 +3,7 @@ on loopback, against the same draws run in this process (bitwise), plus the fail
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -139,7 +140,7 @@ def test_draws_on_the_cluster_equal_the_local_run(cluster, scenario: str) -> Non
     assert set(remote.workers) <= workers  # every piece ran on a worker, none here
     assert local.workers == ["local"] * len(plan.pieces())
     for w in set(remote.workers):
-        assert held[w] == [scenario]  # it loaded the scenario's terrain from the path
+        assert scenario in held[w]  # it loaded the scenario's terrain from the path
     nominal = risk_field(load_grid(scenario).terrain, plan.radars, load_grid(scenario).altitude_m)
     p_local = local.route_p_detect(ROUTE, nominal, speed_mps=20.0)
     p_remote = remote.route_p_detect(ROUTE, nominal, speed_mps=20.0)
@@ -178,3 +179,30 @@ def test_a_worker_dying_mid_run_still_gives_the_same_draws(tmp_path: Path,
         alive = runner.workers()
     _assert_same(local, ens)
     assert killed in names and alive == sorted(set(names) - {killed})
+
+
+def test_plan_and_sweep_with_scheduler_equal_the_local_run(cluster, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                                           run_cli) -> None:
+    address, _ = cluster
+    from test_robust import UNCERTAIN
+
+    sc = tmp_path / "unc.toml"
+    sc.write_text(BASE_SCENARIO + UNCERTAIN + '\n[search]\nrobust = "mean"\nsamples = 12\n')
+    reports = []
+    for name, extra in (("local", []), ("cluster", ["--scheduler", address])):
+        distributed.clear_cache()
+        code, _, err = run_cli("plan", sc, "--out", tmp_path / name, "--no-plot", *extra)
+        assert code == 0, err
+        r = json.loads((tmp_path / name / "report.json").read_text())
+        r.pop("timings_s")
+        reports.append(r)
+    assert reports[0] == reports[1]
+    assert reports[0]["detection"]["uncertain"]["samples"] == 12
+    assert ((tmp_path / "local" / "mission.waypoints").read_bytes()
+            == (tmp_path / "cluster" / "mission.waypoints").read_bytes())
+    rows = []
+    for extra in ([], ["--scheduler", address]):
+        code, out, err = run_cli("sweep", sc, "--w", "0,0.5,1", "--format", "json", *extra)
+        assert code == 0, err
+        rows.append(json.loads(out))
+    assert rows[0] == rows[1] and [r["w"] for r in rows[0]] == [None, 0.0, 0.5, 1.0]

@@ -115,7 +115,10 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     r = plan_mission(load_scenario(write_scenario(text)))
     d = json.loads(r.report.to_json())
     assert d == r.report.as_dict()
-    assert list(d) == ["scenario", "search", "trajectory", "mission", "timings_s"]
+    assert list(d) == ["scenario", "search", "trajectory", "mission", "detection", "timings_s"]
+    assert list(d["detection"]) == ["p_detect", "per_radar"]  # no uncertain radar here
+    assert d["detection"]["p_detect"] == r.detection.p_detect
+    assert len(d["detection"]["per_radar"]) == 2
     assert list(d["search"]) == SPEC5_KEYS["search"]
     assert list(d["mission"]) == (SPEC5_KEYS["mission"] + (RTL_KEYS if end == "rtl" else [])
                                   + ["fence_polygons", "fence_skipped_regions"])
@@ -131,9 +134,10 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
         assert d["mission"]["rtl_leg_exposure"] == m.rtl_leg.exposure_m >= 0.0
     assert d["search"]["grid_shape"] == list(r.world.terrain.shape)
     assert d["search"]["explored_nodes"] == r.grid_path.explored_nodes
-    assert set(d["timings_s"]) == {"terrain", "risk", "search", "trajectory", "export"}
+    assert set(d["timings_s"]) == {"terrain", "risk", "search", "trajectory", "export",
+                                   "detection"}
     # the reserved fields appear only once set
-    assert "method" not in d["trajectory"] and "detection" not in d
+    assert "method" not in d["trajectory"]
 
     @dataclasses.dataclass(frozen=True)
     class Detection:
