@@ -127,3 +127,30 @@ def test_unreachable_scheduler_exit_4_naming_it(write_scenario, run_cli,
         assert err.strip().splitlines() == [err.strip()]
         assert address in err and "Dask scheduler" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_plot_shades_uncertain_coverage_and_profiles_p_detect(write_scenario,
+                                                             tmp_path: Path) -> None:
+    from PIL import Image
+
+    from stealthplan.plot import plot_plan
+
+    r = plan_mission(load_scenario(write_scenario(BASE_SCENARIO + UNCERTAIN + _search())))
+    assert r.ensemble is not None and r.nominal_world is not None
+    share = r.ensemble.seen_share(r.nominal_world.risk)
+    assert np.any((share > 0) & (share < 1))
+    spline = r.trajectory.sample(10.0)
+    kw = dict(world=r.world, grid_xy_m=r.grid_path.xy_m, spline_xy_m=spline,
+              waypoints_xy_m=r.waypoints_xy_m[1:])
+    plot_plan(tmp_path / "a.png", **kw)
+    plot_plan(tmp_path / "b.png", **kw, detection=r.detection, seen_share=share)
+    a = np.asarray(Image.open(tmp_path / "a.png").convert("RGB"), dtype=int)
+    b = np.asarray(Image.open(tmp_path / "b.png").convert("RGB"), dtype=int)
+    assert a.shape == b.shape
+    changed = np.any(a != b, axis=2)
+    top, bottom = changed[: a.shape[0] * 2 // 3], changed[a.shape[0] * 3 // 4:]
+    assert top.mean() > 0.01  # the map's shading
+    assert bottom.any()  # the profile's P_detect curve
+    # shaded pixels lean purple: more blue than green where they changed on the map
+    diff = b[: a.shape[0] * 2 // 3][top] - a[: a.shape[0] * 2 // 3][top]
+    assert np.mean(diff[:, 2] - diff[:, 1]) > 0
