@@ -335,8 +335,7 @@ def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) ->
         if n_threads == 1:
             parts = [run(chunks[0])]
         else:
-            with ThreadPoolExecutor(max_workers=n_threads) as pool:
-                parts = list(pool.map(run, chunks))
+            parts = list(_pool().map(run, chunks))
         rho, high_d, seen_d = parts[0]
         for extra_rho, extra_high, extra_seen in parts[1:]:
             rho += extra_rho
@@ -351,6 +350,20 @@ def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) ->
             windows=tuple(ctx.windows[i] for i in unc), visible_z=tuple(vis_z)))
     return DrawChunk(indices=tuple(indices), rho_sum=rho_sum, high_count=high, seen_count=seen,
                      records=tuple(records), worker=where())
+
+
+_pool_lock = threading.Lock()
+_pools: list[ThreadPoolExecutor] = []
+
+
+def _pool() -> ThreadPoolExecutor:
+    """One pool of RISK_THREADS threads per process, reused by every draw: fresh threads per
+    draw made the allocator open arenas that kept their freed grids (a worker grew to 4 GiB)."""
+    with _pool_lock:
+        if not _pools:
+            _pools.append(ThreadPoolExecutor(max_workers=RISK_THREADS,
+                                             thread_name_prefix="stealthplan-draws"))
+        return _pools[0]
 
 
 def _antenna_alt(terrain: Terrain, r: Radar) -> float:

@@ -7,7 +7,7 @@ peak RSS is the run's own:
 * local: ``uncertainty.run_draws`` in process (the viewsheds' two threads), wall and peak RSS
   against the bars (60 s, 2 GiB), and the route's P_detect over the draws;
 * cluster: the same draws on a loopback ``dask scheduler`` with two ``dask worker`` processes
-  (one thread each, ``--memory-limit 4GiB``): wall, ratio to local, each worker's peak RSS,
+  (one thread each, ``--memory-limit 8GiB``): wall, ratio to local, each worker's peak RSS,
   and that the sums are bitwise the local ones;
 * the reference: one nominal risk field of the same 20 radars (what a plan computes once),
   so the per-draw cost is given in risk fields.
@@ -54,15 +54,15 @@ grid = load_grid(path)
 distributed.prime(load_grid, path, grid)
 radars = build_radars(sc, grid.terrain)
 t_load = time.perf_counter() - t0
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 nominal = risk_field(grid.terrain, radars, grid.altitude_m)
-t_field = time.perf_counter() - t0
+t_field, c_field = time.perf_counter() - t0, time.process_time() - c0
 plan = DrawPlan(radars=radars, uncertainties=(RadarUncertainty(sigma_p, sigma_r),) * len(radars),
                 seed=1, samples=draws)
 runner = distributed.runner_for(address or None, timeout_s=60.0)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 ens = run_draws(plan, grid_key=path, runner=runner, shape=grid.terrain.shape)
-t_draws = time.perf_counter() - t0
+t_draws, c_draws = time.perf_counter() - t0, time.process_time() - c0
 from stealthplan.pipeline import _local
 a, b = _local(grid.terrain.frame, sc.start), _local(grid.terrain.frame, sc.goal)
 route = np.array([a, (b[0], a[1]), b])  # along the south and east edges, round the radars
@@ -78,6 +78,7 @@ if address:
 u = resource.getrusage(resource.RUSAGE_SELF)
 bits = sum(len(z) for r in ens.records for z in r.visible_z)
 print(json.dumps({"load_s": t_load, "field_s": t_field, "draws_s": t_draws, "route_s": t_route,
+                  "field_cpu_s": c_field, "draws_cpu_s": c_draws,
                   "rss_kb": u.ru_maxrss, "cpu_s": u.ru_utime + u.ru_stime,
                   "digest": hashlib.sha256(ens.rho_sum.tobytes() + ens.seen_count.tobytes()
                                            + ens.high_count.tobytes()).hexdigest(),
@@ -123,7 +124,7 @@ def start_cluster(logs: Path) -> tuple[str, list[subprocess.Popen[bytes]]]:
     for k in range(2):
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-             "--memory-limit", "4GiB", "--no-dashboard", "--host", "127.0.0.1",
+             "--memory-limit", "8GiB", "--no-dashboard", "--host", "127.0.0.1",
              "--name", f"w{k}"], stdout=(logs / f"w{k}.log").open("wb"),
             stderr=subprocess.STDOUT, env=env, start_new_session=True))
     with Client(address, timeout=120, set_as_default=False) as c:
@@ -139,6 +140,7 @@ def main() -> None:
     ap.add_argument("--sigma-r", type=float, default=400.0)
     ap.add_argument("--workdir", type=Path, default=Path("/work/wt/benchtile"))
     ap.add_argument("--no-cluster", action="store_true")
+    ap.add_argument("--no-local", action="store_true", help="the cluster run only")
     a = ap.parse_args()
     a.workdir.mkdir(parents=True, exist_ok=True)
     tif = a.workdir / "tile-3601-7.tif"
@@ -148,7 +150,11 @@ def main() -> None:
     make_scenario(sc, tif, a.radars, 7, 820.0)
     print(f"{a.draws} draws x {a.radars} uncertain radars (sigma {a.sigma_p:g} m position, "
           f"{a.sigma_r:g} m R_max) on {tif.name}, {os.cpu_count()} cores")
-    loc = child(sc, a.draws, a.sigma_p, a.sigma_r, "")
+    if a.no_local:
+        loc = json.loads((a.workdir / "bench-unc-local.json").read_text())
+    else:
+        loc = child(sc, a.draws, a.sigma_p, a.sigma_r, "")
+        (a.workdir / "bench-unc-local.json").write_text(json.dumps(loc))
     per_draw = loc["draws_s"] / a.draws
     print(f"local:   draws {loc['draws_s']:6.1f} s (bar {BAR_S:.0f} s: "
           f"{loc['draws_s'] / BAR_S:.2f})  process wall {loc['wall_s']:.1f} s  CPU "
@@ -157,6 +163,11 @@ def main() -> None:
     print(f"         one nominal risk field of the {a.radars} radars {loc['field_s']:.2f} s; "
           f"per draw {per_draw:.2f} s = {per_draw / loc['field_s']:.2f} risk fields; "
           f"route P over draws {loc['route_s']:.2f} s; records {loc['records_mb']:.1f} MB")
+    cpu_draw = loc["draws_cpu_s"] / a.draws
+    print(f"         CPU (all threads, robust to other load): draws {loc['draws_cpu_s']:.1f} s "
+          f"(/ {os.cpu_count()} cores = {loc['draws_cpu_s'] / (os.cpu_count() or 1):.1f} s), "
+          f"per draw {cpu_draw:.2f} s = {cpu_draw / loc['field_cpu_s']:.2f} risk fields "
+          f"({loc['field_cpu_s']:.2f} s CPU each)")
     print(f"         route P_detect mean {loc['p_mean']:.4g}, p95 {loc['p95']:.4g}")
     if a.no_cluster:
         return
