@@ -8,6 +8,7 @@ Run (only when the uploader's behaviour changes on purpose):
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,6 +20,7 @@ if __name__ == "__main__":
 from stealthplan.errors import LinkError
 from stealthplan.link import connect, upload_mission
 from stealthplan.mission import Mission, MissionItem, deg_to_e7
+from stealthplan.signing import SigningKey
 from stealthplan.vehicle import FakeVehicle, FaultScript, parse_script
 
 
@@ -56,12 +58,26 @@ SESSIONS: dict[str, tuple[dict[str, Any], Callable[[], Mission], bool]] = {
 }
 
 
+#: The key of the signed recordings: public (it is in this file), for tests only; never fly
+#: with it.
+FIXTURE_SIGNING_KEY = SigningKey(hashlib.sha256(
+    b"stealthplan sitl_fixtures signing key: public, for tests only").digest())
+
+#: Sessions recorded on a signed link (FIXTURE_SIGNING_KEY at both ends): the upload of
+#: ``upload_verify``, every message signed.
+SIGNED_SESSIONS: dict[str, tuple[dict[str, Any], Callable[[], Mission], bool]] = {
+    "signed_upload": ({}, lambda: Mission(items=tuple(fixture_mission(20))), False),
+}
+
+
 def record_session(name: str, out: str | Path, *, port: int) -> None:
     """Record session ``name`` between our uploader and the fake vehicle into ``out``."""
-    script_table, make, fails = SESSIONS[name]
+    key = FIXTURE_SIGNING_KEY if name in SIGNED_SESSIONS else None
+    script_table, make, fails = {**SESSIONS, **SIGNED_SESSIONS}[name]
     script: FaultScript = parse_script(script_table, path=f"<session {name}>")
-    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=script, record=out), \
-            connect(f"udpout:127.0.0.1:{port}", timeout_s=5.0) as conn:
+    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=script, record=out,
+                     signing_key=key), \
+            connect(f"udpout:127.0.0.1:{port}", timeout_s=5.0, signing_key=key) as conn:
         try:
             upload_mission(conn, make())
         except LinkError:
@@ -78,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("outdir", type=Path)
     ap.add_argument("--port", type=int, default=14600)
     args = ap.parse_args(argv)
-    for i, name in enumerate(SESSIONS):
+    for i, name in enumerate({**SESSIONS, **SIGNED_SESSIONS}):
         record_session(name, args.outdir / f"{name}.tlog", port=args.port + i)
 
 

@@ -1,4 +1,5 @@
-"""The link commands of the CLI: ``upload``, ``download`` and ``plan --upload``.
+"""The link commands of the CLI: ``upload``, ``download`` and ``plan --upload``, signed with
+``--signing-key`` (:mod:`.signing`).
 
 A thin layer over :mod:`stealthplan.link`; exit 4 on any link or vehicle failure (SPEC
 section 4).
@@ -15,9 +16,11 @@ from typing import TYPE_CHECKING, Any
 from ..errors import InputError
 from .args import Subcommands, add_command, positive_float
 from .console import Console
+from .signing import add_signing_key, describe, report_drops, signing_key
 
 if TYPE_CHECKING:
     from ..mission import Mission
+    from ..signing import SigningKey
 
 
 def _target_ids(p: argparse.ArgumentParser) -> None:
@@ -49,6 +52,7 @@ def register(sub: Subcommands) -> None:
     up.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
                     help="convention of a .waypoints file (a .plan records its own)")
     _target_ids(up)
+    add_signing_key(up)
 
     down = add_command(sub, "download", cmd_download,
                        help="read the vehicle's mission into a file")
@@ -56,6 +60,7 @@ def register(sub: Subcommands) -> None:
     down.add_argument("--out", type=Path, required=True, metavar="FILE",
                       help=".waypoints or .plan (a fence goes beside a .waypoints file)")
     _target_ids(down)
+    add_signing_key(down)
 
 
 def _bar(con: Console, label: str) -> Callable[[int, int], None]:
@@ -77,15 +82,22 @@ def _summary(report: Any, verified: bool) -> str:
 def upload_result(mission: Mission, url: str, con: Console, *, timeout_s: float | None = None,
                   verify: bool = True, clear_on_failure: bool = False, check_home: bool = True,
                   target_system: int | None = None,
-                  target_component: int | None = None) -> int:
-    """Upload ``mission`` and report; LinkError propagates (exit 4)."""
-    from ..link import upload_mission
+                  target_component: int | None = None,
+                  key: SigningKey | None = None) -> int:
+    """Upload ``mission`` (signed with ``key``, if any) and report; LinkError propagates
+    (exit 4)."""
+    from ..link import connect, upload_mission
 
-    con.info(f"connecting to {url} ...")
-    report = upload_mission(url, mission, timeout_s=timeout_s, verify=verify,
-                            clear_on_failure=clear_on_failure, check_home=check_home,
-                            progress=_bar(con, "upload"), target_system=target_system,
-                            target_component=target_component)
+    con.info(f"connecting to {url} ...{describe(key)}")
+    link = connect(url, target_system=target_system, target_component=target_component,
+                   signing_key=key)
+    try:
+        report = upload_mission(link, mission, timeout_s=timeout_s, verify=verify,
+                                clear_on_failure=clear_on_failure, check_home=check_home,
+                                progress=_bar(con, "upload"))
+    finally:
+        report_drops(link, con)
+        link.close()
     con.info(_summary(report, verify))
     return 0
 
@@ -94,6 +106,7 @@ def cmd_upload(args: argparse.Namespace, con: Console) -> int:
     from ..formats import read_mission
     from ..formats.waypoints import read_fence
 
+    key = signing_key(args)
     mission = read_mission(args.file, autopilot=args.autopilot)
     if args.fence is not None:
         mission = dataclasses.replace(mission, fence=tuple(read_fence(args.fence)))
@@ -102,22 +115,27 @@ def cmd_upload(args: argparse.Namespace, con: Console) -> int:
     return upload_result(mission, args.connect, con, timeout_s=args.timeout,
                          verify=not args.no_verify, clear_on_failure=args.clear_on_failure,
                          check_home=not args.ignore_home, target_system=args.system,
-                         target_component=args.component)
+                         target_component=args.component, key=key)
 
 
 def cmd_download(args: argparse.Namespace, con: Console) -> int:
     from ..formats import plan, waypoints
-    from ..link import download_mission
+    from ..link import connect, download_mission
 
     out: Path = args.out
     suffix = out.suffix.lower()
     if suffix not in (".plan", ".waypoints"):
         raise InputError(f"unknown mission file type {suffix!r} (expected .waypoints or .plan)",
                          file=str(out))
-    con.info(f"connecting to {args.connect} ...")
-    mission = download_mission(args.connect, timeout_s=args.timeout,
-                               target_system=args.system, target_component=args.component,
-                               progress=_bar(con, "download"))
+    key = signing_key(args)
+    con.info(f"connecting to {args.connect} ...{describe(key)}")
+    link = connect(args.connect, target_system=args.system, target_component=args.component,
+                   signing_key=key)
+    try:
+        mission = download_mission(link, timeout_s=args.timeout, progress=_bar(con, "download"))
+    finally:
+        report_drops(link, con)
+        link.close()
     if suffix == ".plan":
         plan.write(out, mission)
     else:

@@ -5,6 +5,11 @@ A recording is a pymavlink tlog (8-byte big-endian usec timestamp + raw MAVLink 
 message) holding both directions, as the fake vehicle's ``record=`` option writes it.
 HEARTBEAT and SYSTEM_TIME are left out of the comparison (they follow the clock, not the
 protocol); the replay vehicle sends its own 1 Hz heartbeats.
+
+A signed recording is played with its key (``signing_key``): the stub signs what it sends
+(fresh timestamps: the recorded ones would be refused as a replay) and takes only correctly
+signed, fresh messages from the ground station, as the fake vehicle does with a key; a
+message signed in the recording that comes unsigned counts as a mismatch.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from typing import Any
 
 from ..mavlink import mavlink, mavutil
 from ..mission import MissionItem
+from ..signing import ARDUPILOT_UNSIGNED_OK, SigningKey, apply_to
 
 _CLOCK_MESSAGES = {"HEARTBEAT", "SYSTEM_TIME", "BAD_DATA"}
 
@@ -96,11 +102,13 @@ class ReplayVehicle:
 
     def __init__(self, url: str, recording: Sequence[Recorded] | str | Path, *,
                  step_timeout_s: float = 3.0, vehicle_system: int = 1,
-                 vehicle_component: int = 1) -> None:
+                 vehicle_component: int = 1, signing_key: SigningKey | None = None) -> None:
         self.events = (read_tlog(recording, vehicle_system=vehicle_system)
                        if isinstance(recording, str | Path) else list(recording))
         self.conn = mavutil.mavlink_connection(url, source_system=vehicle_system,
                                                source_component=vehicle_component)
+        self.signing = (apply_to(self.conn, signing_key, allow_unsigned=ARDUPILOT_UNSIGNED_OK,
+                                 store=None) if signing_key is not None else None)
         self.step_timeout_s = step_timeout_s
         self.result = ReplayResult(expected=sum(not e.from_vehicle for e in self.events))
         self._stop = threading.Event()
@@ -170,6 +178,8 @@ class ReplayVehicle:
             res.compared += 1
             want = _fields(ev.msg)
             have = _fields(got)
+            if _signed(ev.msg) and not getattr(got, "_signed", False):
+                res.mismatches.append((i, ev.msg.get_type(), "signed", True, False))
             if got.get_type() != ev.msg.get_type():
                 res.mismatches.append((i, ev.msg.get_type(), "type", ev.msg.get_type(),
                                        got.get_type()))
@@ -178,6 +188,11 @@ class ReplayVehicle:
                 if not _same(value, have.get(key)):
                     res.mismatches.append((i, ev.msg.get_type(), key, value, have.get(key)))
         res.done = True
+
+
+def _signed(msg: Any) -> bool:
+    """Whether a packet carries a signature (MAVLINK_IFLAG_SIGNED), checked or not."""
+    return bool(msg.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED)
 
 
 def mav_custom_mode_flag() -> int:
