@@ -70,6 +70,9 @@ class TrajectorySection:
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = dict(self.figures.as_dict())
+        # eq. 9's exposure is a length (rho is dimensionless): each SPEC key keeps its name
+        # and gets a twin that carries the unit
+        out.update({f"{k}_m": v for k, v in list(out.items()) if "exposure" in k})
         out["track_margin_m"] = self.track_margin_m
         if self.method is not None:
             out["method"] = self.method
@@ -103,6 +106,7 @@ class MissionReport:
         }
         if self.rtl_leg is not None:
             out["rtl_leg_exposure"] = self.rtl_leg.exposure_m
+            out["rtl_leg_exposure_m"] = self.rtl_leg.exposure_m
             out["rtl_leg_intrudes_high_risk"] = self.rtl_leg.intrudes_high_risk
             out["rtl_leg_over_unflyable_terrain"] = self.rtl_leg.over_unflyable_terrain
         out["fence_polygons"] = self.fence_polygons
