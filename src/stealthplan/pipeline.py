@@ -286,7 +286,6 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         build_mission,
         sample_waypoints,
     )
-    from .rcs import read_rcs_csv
     from .trajectory import FlightLimits, check_flyable, plan_trajectory
 
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
@@ -297,9 +296,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
                           threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
     with _stage("trajectory", timings, on_stage):
-        rcs = None
-        if scenario.aircraft.rcs_table is not None:
-            rcs = read_rcs_csv(scenario.aircraft.rcs_table, nominal_m2=scenario.aircraft.rcs_m2)
+        rcs = scenario.aircraft.table
         route = _grid_route(world, path)
         margin = scenario.mission.track_margin_m
         try:

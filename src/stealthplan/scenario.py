@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ScenarioError
+from .rcs import RcsTable, read_rcs_csv, reference_rcs_m2
 
 SYNTHETIC_KINDS = ("hills", "ridges", "valley")
 ALTITUDE_FRAMES = ("amsl", "relative", "terrain")
@@ -80,6 +81,8 @@ class RadarSpec:
     weight: float = 1.0
     masking: bool = True
     name: str = ""
+    #: The eq. 7 ``rcs_m2`` R_max was computed for (None when ``detection_range_m`` is given).
+    rcs_m2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -109,10 +112,14 @@ class MissionSpec:
 
 @dataclass(frozen=True)
 class AircraftSpec:
-    """Optional radar signature: nominal RCS and an aspect/bank RCS table (eqs. 2-4)."""
+    """The radar signature (eqs. 2-4): ``rcs_m2`` as given (None if not), the RCS table's
+    path and the table itself, and sigma_ref, the one reference RCS of every radar's R_max
+    (:func:`stealthplan.rcs.reference_rcs_m2`); the table's ratios are to sigma_ref."""
 
-    rcs_m2: float = 1.0
+    rcs_m2: float | None = None
     rcs_table: Path | None = None
+    table: RcsTable | None = None
+    reference_rcs_m2: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -326,6 +333,7 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
     pos = _position(r)
     height = r.number("height_agl_m", 10.0, ge=0.0, le=MAX_HEIGHT_M)
     present = [k for k in EQ7_KEYS if r.has(k)]
+    rcs_eq7: float | None = None
     if r.has("detection_range_m"):
         if present:
             raise r.fail(present[0], "give detection_range_m or the eq. 7 parameters, not both")
@@ -336,6 +344,7 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
             raise r.fail(missing[0], "missing: the eq. 7 parameters need all of "
                          + ", ".join(EQ7_KEYS))
         vals = {k: r.number(k, gt=0.0) for k in EQ7_KEYS}
+        rcs_eq7 = vals["rcs_m2"]
         rng = detection_range_m(**vals)
         if not (math.isfinite(rng) and 0 < rng <= MAX_DISTANCE_M):
             raise r.fail("power_w", f"eq. 7 gives an unusable detection range {rng:g} m "
@@ -348,7 +357,7 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
     name = r.string("name", f"radar {index + 1}")
     r.finish()
     return RadarSpec(position=pos, detection_range_m=rng, height_agl_m=height, weight=weight,
-                     masking=masking, name=name)
+                     masking=masking, name=name, rcs_m2=rcs_eq7)
 
 
 def _search(r: _Reader) -> SearchSpec:
@@ -380,15 +389,27 @@ def _mission(r: _Reader) -> MissionSpec:
 
 
 def _aircraft(r: _Reader, base: Path) -> AircraftSpec:
-    rcs = r.number("rcs_m2", 1.0, gt=0.0, le=1e9)
-    table = None
+    rcs = r.optional_number("rcs_m2", gt=0.0, le=1e9)
+    path = None
     if r.has("rcs_table"):
         rel = r.string("rcs_table")
-        table = (base / rel).resolve()
-        if not table.is_file():
+        path = (base / rel).resolve()
+        if not path.is_file():
             raise r.fail("rcs_table", f"no such file: {rel}")
     r.finish()
-    return AircraftSpec(rcs_m2=rcs, rcs_table=table)
+    return AircraftSpec(rcs_m2=rcs, rcs_table=path)
+
+
+def _signature(spec: AircraftSpec, radars: list[RadarSpec], source: str) -> AircraftSpec:
+    """The table read (errors name the CSV) and sigma_ref reconciled across the aircraft and
+    every eq. 7 radar (errors name the disagreeing key)."""
+    table = read_rcs_csv(spec.rcs_table, nominal_m2=1.0) if spec.rcs_table else None
+    ref = reference_rcs_m2(aircraft_m2=spec.rcs_m2, radar_m2=[rd.rcs_m2 for rd in radars],
+                           table=table, source=source)
+    if table is not None:
+        table = table.with_nominal(ref)
+    return AircraftSpec(rcs_m2=spec.rcs_m2, rcs_table=spec.rcs_table, table=table,
+                        reference_rcs_m2=ref)
 
 
 def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Scenario:
@@ -416,6 +437,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     search = _search(r.table("search")) if r.has("search") else SearchSpec()
     mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
     aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
+    aircraft = _signature(aircraft, radars, source)
     if mission.autopilot == "px4" and flight.altitude_frame == "terrain":
         # checked here, not only when the items are built, so it fails before any work
         raise ScenarioError("PX4 does not support terrain-relative mission altitudes "
