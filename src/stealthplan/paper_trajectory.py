@@ -1,0 +1,324 @@
+"""The paper's own trajectory (section 5.2, eqs. 11-12, Listing 2) as written: method "paper".
+
+Section 5.2, step by step, and where the text leaves a choice:
+
+1. *"We begin by splitting each edge of the path into three segments, each one described by
+   a different B-spline curve."* Which path's edges: the grid path has an edge per cell,
+   which would put two knots in every cell (thousands of control points), against *"only a
+   few control points"* and Figure 10's few long strokes. We take the edges of the
+   line-of-sight (string-pulled) path, ``shortcut_path``: the straight segments the grid path
+   reduces to (Figure 9: *"straight line segments"* between the nodes). Each edge a -> b
+   gets two *middle knots*, at its thirds.
+2. *"The goal now is to find the (x, y) locations which minimize the exposure to the enemy
+   radar for the middle knots. We apply the graph search algorithm to look for the middle
+   knots with minimal risk cost for each edge of the path."* The graph: layers of
+   candidates, one layer per knot in route order; the path's vertices are one fixed
+   candidate each (the start and the goal are fixed, *"An initial spline knot is fixed at
+   the UAV starting location"*), a middle knot's candidates lie on the normal through its
+   third point. How many candidates: the paper is silent; we offer the grid's own
+   resolution, ``k`` whole cells either side for ``k = 0 .. MAX_OFFSET_CELLS`` but never
+   more than L/6 (a knot stays nearer its own third than the next), so at most 9 per knot.
+   An arc of the graph joins candidates of consecutive layers whose straight segment stays
+   over passable cells; its cost is eq. 11 on that segment, ``L (1 + lambda mean rho(L/6,
+   L/2, 5L/6))`` (the edge cost the search used, SPEC section 3; with an RCS table each
+   radar's rho is scaled by sigma at the segment's heading, mu = 0). The least-cost path
+   through the layers (a DP over a layered DAG: Dijkstra's answer on this graph) gives the
+   knots.
+3. *"We determine the interpolating curve ... The interpolation problem is solved by
+   assuming p = 3, which produces the C^2 cubic spline"* and *"the unknown variables p_j are
+   n + 3"*: interpolate, not approximate. The knots Q_0..Q_n get parameters u_hat_j = j
+   (uniform: the spans Listing 2's blending matrix evaluates, ``t in [0, 1]`` per span; the
+   paper gives no other), the eq. 12 knot vector (end multiplicity four, n + 7 knots), and
+   the n + 3 control points solve the n + 1 interpolation conditions plus two end tangents
+   (*"based on tangent vectors"*): C'(0) = Q_1 - Q_0 and C'(n) = Q_n - Q_{n-1}, the
+   directions of the first and last segment. This is exactly scipy's
+   ``make_interp_spline(j, Q, k=3, bc_type=([(1, D_0)], [(1, D_n)]))`` (the tests compare).
+   The curve is evaluated by :class:`Trajectory`: Listing 2's matrix on the uniform spans.
+   *"some experimentally defined knots are added by the algorithm in order to smoothen the
+   spline curve"* does not say which; we add none, so the method stays the paper's and no
+   tuning hides in it.
+4. *"it is not possible to obtain a path with sharp corners that is not flyable"*: C^2 is
+   not a turn-radius bound, so the curve is checked like the default method's
+   (``check_flyable``: turn radius, terrain, high risk, track margin) and reported as it
+   is; the pipeline refuses to export an unflyable one (exit 3 with the violation).
+
+Where this departs from the paper: eq. 11's ``alpha_j / d^4`` is our normalised rho (SPEC
+section 3: terrain-masked, ``(R_max / R)^4``), plus the length term of the search's edge cost
+so that the knots do not run off sideways for free.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+from scipy.linalg import solve_banded
+
+from .radar import RiskField
+from .rcs import RcsTable, aspect_deg, elevation_deg
+from .terrain import Terrain
+from .trajectory import (
+    FlightLimits,
+    Trajectory,
+    TrajectoryReport,
+    Violation,
+    basis_derivatives,
+    check_flyable,
+    clamped_knots,
+    default_step_m,
+    shortcut_path,
+    trajectory_report,
+)
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Candidates either side of a third point, in whole cells (never beyond L/6).
+MAX_OFFSET_CELLS = 4
+METHOD = "paper"
+
+
+@dataclass(frozen=True, eq=False)
+class PaperTrajectory:
+    """The section 5.2 curve and what it was made from.
+
+    ``edges_xy_m`` the string-pulled path's vertices, ``knots_xy_m`` the interpolated knots
+    Q_0..Q_n (vertices and the chosen middle knots), ``violations`` what check_flyable found
+    (empty when flyable), ``knot_cost`` the eq. 11 cost of the knot polyline (m).
+    """
+
+    trajectory: Trajectory
+    report: TrajectoryReport
+    edges_xy_m: FloatArray
+    knots_xy_m: FloatArray
+    violations: list[Violation]
+    knot_cost: float
+
+    @property
+    def flyable(self) -> bool:
+        return not self.violations
+
+
+# ---------------------------------------------------------------------------------------------
+# the graph search of the middle knots
+
+
+@njit(cache=True, nogil=True)
+def _segments_clear(passable, ax, ay, bx, by, cell, out):  # type: ignore[no-untyped-def]
+    """out[k]: every cell within 1/16 cell of segment k is passable (1/8-cell steps)."""
+    rows, cols = passable.shape
+    h = cell / 16.0
+    for k in range(ax.shape[0]):
+        length = math.hypot(bx[k] - ax[k], by[k] - ay[k])
+        n = max(1, int(math.ceil(length / (cell / 8.0))))
+        ok = True
+        for i in range(n + 1):
+            t = i / n
+            x = ax[k] + t * (bx[k] - ax[k])
+            y = ay[k] + t * (by[k] - ay[k])
+            for ox in (-h, h):
+                for oy in (-h, h):
+                    r = int(math.floor(rows - (y + oy) / cell))
+                    c = int(math.floor((x + ox) / cell))
+                    if r < 0 or r >= rows or c < 0 or c >= cols or not passable[r, c]:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        out[k] = ok
+
+
+def eq11_costs(a: FloatArray, b: FloatArray, *, risk: RiskField, risk_weight: float,
+               rcs: RcsTable | None = None) -> FloatArray:
+    """Eq. 11 cost (m) of segments a[k] -> b[k]: ``L (1 + lambda mean rho(L/6, L/2, 5L/6))``.
+
+    rho is bilinear on the risk grid, as the search reads it; with ``rcs`` each radar's exact
+    rho_i is scaled by sigma(aspect, elevation, 0) / sigma_ref at the segment's heading.
+    """
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    pts = np.concatenate([a + t * d for t in (1.0 / 6.0, 0.5, 5.0 / 6.0)])
+    if rcs is None or not risk.radars:
+        rho = risk.sample(pts[:, 0], pts[:, 1])
+    else:
+        heading = np.tile(np.arctan2(d[:, 1], d[:, 0]), 3)
+        rho = np.sum(risk.per_radar_at(pts[:, 0], pts[:, 1])
+                     * radar_sigma_ratio(pts, heading, risk=risk, rcs=rcs), axis=0)
+    mean = rho.reshape(3, -1).mean(axis=0)
+    out: FloatArray = length * (1.0 + risk_weight * mean)
+    return out
+
+
+def radar_sigma_ratio(pts: FloatArray, heading_rad: FloatArray, *, risk: RiskField,
+                      rcs: RcsTable, bank_deg: FloatArray | float = 0.0) -> FloatArray:
+    """sigma(lambda_i, phi_i, mu) / sigma_ref per radar and point (radars x N), eq. 2's
+    aspect and line-of-sight elevation from each radar's antenna to the aircraft at z(p)."""
+    z = risk.altitude_at(pts[:, 0], pts[:, 1])
+    out = np.empty((len(risk.radars), len(pts)))
+    for i, r in enumerate(risk.radars):
+        dx, dy = pts[:, 0] - r.x_m, pts[:, 1] - r.y_m
+        lam = aspect_deg(np.arctan2(dy, dx), heading_rad)
+        phi = elevation_deg(np.hypot(dx, dy), z - risk.antenna_alt_m[i])
+        out[i] = rcs.ratio(lam, bank_deg, elevation_deg=phi)
+    return out
+
+
+def merge_collinear(vertices: FloatArray, *, tol_m: float = 1e-6) -> FloatArray:
+    """The polyline without vertices that lie on the straight line through their neighbours
+    (within ``tol_m``, and going on in the same direction): a straight run is one edge."""
+    keep = [0]
+    for i in range(1, len(vertices) - 1):
+        a, b, c = vertices[keep[-1]], vertices[i], vertices[i + 1]
+        u, v = b - a, c - b
+        cross = abs(u[0] * v[1] - u[1] * v[0])
+        if not (cross <= tol_m * float(np.hypot(*(c - a))) and float(u @ v) > 0):
+            keep.append(i)
+    keep.append(len(vertices) - 1)
+    out: FloatArray = vertices[keep]
+    return out
+
+
+def middle_knot_layers(edges: FloatArray, cell_m: float) -> list[FloatArray]:
+    """Candidate layers in route order: a vertex is one candidate, each third point of an
+    edge ``2 k + 1`` on its normal (``k`` cells either side, ``k <= MAX_OFFSET_CELLS``,
+    ``k cell <= L / 6``), the unmoved third point first."""
+    layers = [edges[:1]]
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        d = b - a
+        length = float(np.hypot(*d))
+        n = np.array([-d[1], d[0]]) / length if length > 0 else np.zeros(2)
+        k_max = min(MAX_OFFSET_CELLS, int(math.floor(length / 6.0 / cell_m + 1e-9)))
+        ks = np.array([0] + [s * k for k in range(1, k_max + 1) for s in (1, -1)], dtype=float)
+        for frac in (1.0 / 3.0, 2.0 / 3.0):
+            layers.append(a + frac * d + ks[:, None] * cell_m * n)
+        layers.append(b[None, :])
+    return layers
+
+
+def search_knots(layers: list[FloatArray], *, risk: RiskField, passable: BoolArray,
+                 risk_weight: float, rcs: RcsTable | None = None) -> tuple[FloatArray, float]:
+    """Least eq. 11 cost path through the candidate layers (DP over the layered graph).
+
+    Returns the chosen knot per layer (n + 1, 2) and the path's cost (m); inf if no chain of
+    passable segments exists (then the unmoved third points are returned).
+    """
+    cell = float(risk.terrain.cell_size_m)
+    pas = np.ascontiguousarray(passable)
+    cost = np.zeros(1)
+    back: list[npt.NDArray[np.intp]] = []
+    for prev, cur in zip(layers[:-1], layers[1:], strict=True):
+        a = np.repeat(prev, len(cur), axis=0)
+        b = np.tile(cur, (len(prev), 1))
+        ok = np.empty(len(a), dtype=np.bool_)
+        _segments_clear(pas, a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(),
+                        cell, ok)
+        c = np.full(len(a), np.inf)
+        if ok.any():
+            c[ok] = eq11_costs(a[ok], b[ok], risk=risk, risk_weight=risk_weight, rcs=rcs)
+        total = cost[:, None] + c.reshape(len(prev), len(cur))
+        arg = np.argmin(total, axis=0)
+        back.append(arg)
+        cost = total[arg, np.arange(len(cur))]
+    best = float(cost[0])
+    if not math.isfinite(best):
+        return np.array([layer[0] for layer in layers]), math.inf
+    idx = [0]
+    for arg in reversed(back):
+        idx.append(int(arg[idx[-1]]))
+    idx.reverse()
+    return np.array([layer[i] for layer, i in zip(layers, idx, strict=True)]), best
+
+
+# ---------------------------------------------------------------------------------------------
+# the interpolating cubic B-spline on the eq. 12 knot vector
+
+
+def interpolate_knots(q: npt.ArrayLike) -> Trajectory:
+    """The C^2 cubic B-spline through Q_0..Q_n at u_hat_j = j on the eq. 12 knot vector, with
+    end tangents C'(0) = Q_1 - Q_0, C'(n) = Q_n - Q_{n-1}: n + 3 control points.
+
+    With uniform parameters the clamped basis is nonzero on three neighbours at each interior
+    knot, so the n - 1 interior conditions are a tridiagonal system (solved banded).
+    """
+    pts = np.asarray(q, dtype=np.float64).reshape(-1, 2)
+    n = len(pts) - 1
+    if n < 1:
+        raise ValueError("interpolation needs at least two knots")
+    m = n + 3
+    knots = clamped_knots(m)
+    d0 = pts[1] - pts[0]
+    dn = pts[n] - pts[n - 1]
+    ctrl = np.empty((m, 2))
+    ctrl[0], ctrl[-1] = pts[0], pts[n]
+    # C'(u_3) = 3 (P_1 - P_0) / (u_4 - u_1) with u_4 - u_1 = 1 (eq. 12, uniform u_hat)
+    ctrl[1] = pts[0] + d0 * (knots[4] - knots[1]) / 3.0
+    ctrl[-2] = pts[n] - dn * (knots[m + 2] - knots[m - 1]) / 3.0
+    if n >= 2:
+        u = np.arange(1, n, dtype=np.float64)
+        span = np.clip(np.searchsorted(knots, u, side="right") - 1, 3, m - 1).astype(np.intp)
+        basis = basis_derivatives(knots, span, u, 0)[0]  # (4, n - 1): P_{span-3+r}
+        # unknowns P_2..P_n (index j -> column j - 2); row i is the condition at u = i + 1
+        ab = np.zeros((3, n - 1))
+        rhs = pts[1:n].copy()
+        for i in range(n - 1):
+            for r in range(4):
+                j = int(span[i]) - 3 + r
+                w = float(basis[r, i])
+                if w == 0.0:
+                    continue
+                if j < 2 or j > n:
+                    rhs[i] -= w * ctrl[j]
+                else:
+                    ab[1 + i - (j - 2), j - 2] = w
+        ctrl[2:n + 1] = solve_banded((1, 1), ab, rhs)
+    return Trajectory(ctrl, knots)
+
+
+# ---------------------------------------------------------------------------------------------
+# the method
+
+
+def plan_paper_trajectory(
+    grid_path_xy_m: npt.ArrayLike,
+    *,
+    terrain: Terrain,
+    risk: RiskField,
+    passable: BoolArray,
+    limits: FlightLimits,
+    rcs: RcsTable | None = None,
+    risk_weight: float = 50.0,
+    track_margin_m: float = 0.0,
+) -> PaperTrajectory:
+    """Section 5.2 on a grid path: the edges' thirds, the middle knots by graph search on
+    eq. 11, the interpolating cubic B-spline (eq. 12, Listing 2), checked like ``"fair"``.
+
+    Never raises for an unflyable curve: it is returned with its ``violations`` (the
+    pipeline decides). ``track_margin_m`` is the lateral margin the check keeps.
+    """
+    xy = np.asarray(grid_path_xy_m, dtype=np.float64).reshape(-1, 2)
+    keep = np.concatenate([[True], np.any(np.diff(xy, axis=0) != 0, axis=1)])
+    xy = xy[keep]
+    if len(xy) < 2:
+        raise ValueError("a grid path needs two distinct points")
+    passable = np.asarray(passable, dtype=bool)
+    edges = merge_collinear(shortcut_path(xy, risk=risk, passable=passable,
+                                          risk_weight=risk_weight))
+    layers = middle_knot_layers(edges, float(terrain.cell_size_m))
+    knots, cost = search_knots(layers, risk=risk, passable=passable, risk_weight=risk_weight,
+                               rcs=rcs)
+    traj = interpolate_knots(knots)
+    step = default_step_m(terrain, limits)
+    # the default method's acceptance: one check step more than the margin, so that the
+    # export's own samples of the curve pass the margin too
+    check_m = track_margin_m + step if track_margin_m > 0 else 0.0
+    viol = check_flyable(traj, terrain=terrain, risk=risk, passable=passable, limits=limits,
+                         step_m=step, margin_m=check_m)
+    rep = trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits, rcs=rcs,
+                            edges=len(edges) - 1)
+    return PaperTrajectory(trajectory=traj, report=rep, edges_xy_m=edges, knots_xy_m=knots,
+                           violations=viol, knot_cost=cost)
