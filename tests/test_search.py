@@ -404,3 +404,162 @@ def test_property_paths_are_valid_and_failures_are_real(
     assert path.path_cost >= dist[goal] * (1 - 1e-12)
     if plain or (w == 1.0 and beta == 0.0):
         assert path.path_cost == pytest.approx(dist[goal], rel=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# aspect-aware edge costs (an RCS table): against an independent directed graph, and the
+# route they give against the uniform-sigma route
+
+
+def _aspect_world(seed: int, n: int, table_text: str, tmp_path):  # type: ignore[no-untyped-def]
+    from stealthplan.geodesy import LocalFrame
+    from stealthplan.radar import Radar, risk_field
+    from stealthplan.rcs import read_rcs_csv
+    from stealthplan.terrain import Terrain
+
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:n, 0:n].astype(float)
+    z = 100.0 + 250.0 * np.exp(-((yy - rng.uniform(0, n)) ** 2 + (xx - rng.uniform(0, n)) ** 2)
+                               / (2 * (0.15 * n) ** 2))
+    cell = 30.0
+    t = Terrain(elevation_m=z, cell_size_m=cell, frame=LocalFrame.centred(36.5, -84.4))
+    radars = [Radar(x_m=float(rng.uniform(0.2, 0.8) * n * cell),
+                    y_m=float(rng.uniform(0.2, 0.8) * n * cell), range_m=200.0,
+                    height_agl_m=float(rng.uniform(5, 400)), masking=bool(k % 2 == 0))
+              for k in range(2)]
+    risk = risk_field(t, radars, np.full(t.shape, 300.0))
+    p = tmp_path / "rcs.csv"
+    p.write_text(table_text)
+    return t, risk, read_rcs_csv(p, nominal_m2=0.7)
+
+
+ASPECT_ELEV = "aspect_deg,elevation_deg,rcs_m2\n" + "".join(
+    f"{a},{e},{v}\n" for a, e, v in [
+        (-180, -10, 0.2), (-180, 20, 0.5), (-90, -10, 2.0), (-90, 20, 1.0), (0, -10, 0.05),
+        (0, 20, 0.3), (90, -10, 1.5), (90, 20, 3.0)])
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_aspect_costs_match_an_independent_directed_graph(seed: int, tmp_path_factory) -> None:
+    from stealthplan.rcs import aspect_deg, elevation_deg
+    from stealthplan.search import aspect_field
+
+    n = 24
+    t, risk, table = _aspect_world(seed, n, ASPECT_ELEV, tmp_path_factory.mktemp("a"))
+    passable = ~risk.high_risk & (t.elevation_m < 280.0)
+    cells = np.argwhere(passable)
+    if len(cells) < 2:
+        return
+    start, goal = tuple(cells[0]), tuple(cells[-1])
+    # rho at heading h at every cell centre, straight from eqs. 2-4 and radar.py's rho_i
+    r_idx, c_idx = np.mgrid[0:n, 0:n]
+    x, y = (c_idx + 0.5).ravel() * 30.0, (n - r_idx - 0.5).ravel() * 30.0
+    per = risk.per_radar_at(x, y)
+    z = risk.altitude_at(x, y)
+
+    def rho_dir(h: float) -> np.ndarray:
+        acc = np.zeros(x.size)
+        for i, r in enumerate(risk.radars):
+            lam = aspect_deg(np.arctan2(y - r.y_m, x - r.x_m), h)
+            phi = elevation_deg(np.hypot(x - r.x_m, y - r.y_m), z - risk.antenna_alt_m[i])
+            acc += per[i] * table.ratio(lam, 0.0, elevation_deg=phi)
+        return acc.reshape(n, n)
+
+    lam_w = 40.0
+    src, dst, cost = [], [], []
+    for dr, dc in [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if (a, b) != (0, 0)]:
+        rd = rho_dir(math.atan2(-dr, dc))
+        for i, j in cells:
+            k, m = i + dr, j + dc
+            if not (0 <= k < n and 0 <= m < n and passable[k, m]):
+                continue
+            if dr and dc:
+                if not (passable[i, m] and passable[k, j]):
+                    continue
+                mean = (35 * (rd[i, j] + rd[k, m]) + 19 * (rd[i, m] + rd[k, j])) / 108
+                length = 30.0 * math.sqrt(2.0)
+            else:
+                mean, length = 0.5 * (rd[i, j] + rd[k, m]), 30.0
+            src.append(i * n + j)
+            dst.append(k * n + m)
+            cost.append(length * (1 + lam_w * mean))
+    g = sp.coo_matrix((cost, (src, dst)), shape=(n * n, n * n)).tocsr()
+    want = dijkstra(g, directed=True, indices=start[0] * n + start[1])[goal[0] * n + goal[1]]
+    af = aspect_field(risk, table)
+    if not np.isfinite(want):
+        with pytest.raises(NoPathError):
+            search(passable, risk.rho, 30.0, start, goal, w=1.0, risk_weight=lam_w,
+                   node_risk_weight=0.0, aspect=af)
+        return
+    got = search(passable, risk.rho, 30.0, start, goal, w=1.0, risk_weight=lam_w,
+                 node_risk_weight=0.0, aspect=af)
+    # the node values are float32 (as the plain search's rho): relative 1e-6
+    assert got.path_cost == pytest.approx(want, rel=2e-6)
+    cells = got.cells
+    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+    assert passable[cells[:, 0], cells[:, 1]].all()
+    assert np.abs(np.diff(cells, axis=0)).max() == 1
+    # the cost of the path found, by the independent graph, is what it reports
+    flat = cells[:, 0] * n + cells[:, 1]
+    assert sum(g[a, b] for a, b in zip(flat[:-1], flat[1:], strict=True)) == pytest.approx(
+        got.path_cost, rel=2e-6)
+
+
+NOSE_SMALL = ("aspect_deg,rcs_m2\n0,0.01\n30,0.05\n60,0.6\n90,1.0\n120,0.6\n150,0.05\n"
+              "180,0.01\n")
+
+
+def test_a_nose_on_small_table_turns_the_route_to_the_radar(tmp_path) -> None:
+    """With sigma small nose- and tail-on and large abeam, the aspect-aware route flies
+    towards and away from the radar where the uniform-sigma route flies round it."""
+    from stealthplan.geodesy import LocalFrame
+    from stealthplan.radar import Radar, risk_field
+    from stealthplan.rcs import aspect_deg, read_rcs_csv
+    from stealthplan.search import aspect_field
+    from stealthplan.terrain import Terrain
+
+    t = Terrain(elevation_m=np.full((120, 120), 100.0), cell_size_m=30.0,
+                frame=LocalFrame.centred(36.5, -84.4))
+    radar = Radar(x_m=1800.0, y_m=1800.0, range_m=600.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 400.0))
+    passable = ~risk.high_risk
+    p = tmp_path / "nose.csv"
+    p.write_text(NOSE_SMALL)
+    table = read_rcs_csv(p, nominal_m2=1.0)
+
+    def figures(path: GridPath) -> tuple[float, float, float]:
+        xy = path.xy_m
+        d = np.diff(xy, axis=0)
+        mid = 0.5 * (xy[1:] + xy[:-1])
+        seg = np.hypot(d[:, 0], d[:, 1]) * risk.rho_at(mid[:, 0], mid[:, 1])
+        lam = aspect_deg(np.arctan2(mid[:, 1] - 1800.0, mid[:, 0] - 1800.0),
+                         np.arctan2(d[:, 1], d[:, 0]))
+        # exposure-weighted |cos(aspect)|: 1 all nose- or tail-on, 0 all abeam
+        radial = float(np.sum(seg * np.abs(np.cos(np.radians(lam)))) / np.sum(seg))
+        return radial, float(np.sum(seg)), float(np.sum(seg * table.ratio(lam)))
+
+    kw = dict(w=1.0, risk_weight=500.0, node_risk_weight=0.0)
+    uniform = search(passable, risk.rho, 30.0, (60, 10), (60, 110), **kw)  # type: ignore[arg-type]
+    aware = search(passable, risk.rho, 30.0, (60, 10), (60, 110),
+                   aspect=aspect_field(risk, table), **kw)  # type: ignore[arg-type]
+    r_u, exp_u, rcs_u = figures(uniform)
+    r_a, exp_a, rcs_a = figures(aware)
+    assert r_a > r_u + 0.3  # measured: 0.85 vs 0.39
+    assert rcs_a < 0.5 * rcs_u  # the energy the radar gets back (sigma-weighted exposure)
+    assert exp_u < exp_a  # ... while under uniform sigma the uniform route is the better one
+
+
+def test_a_constant_table_is_the_uniform_search(tmp_path) -> None:
+    from stealthplan.search import aspect_field
+
+    t, risk, table = _aspect_world(5, 40, "aspect_deg,rcs_m2\n0,0.7\n180,0.7\n", tmp_path)
+    passable = ~risk.high_risk & (t.elevation_m < 280.0)
+    cells = np.argwhere(passable)
+    start, goal = tuple(cells[0]), tuple(cells[-1])
+    kw = dict(w=0.3, risk_weight=40.0, node_risk_weight=1.0)
+    a = search(passable, risk.rho, 30.0, start, goal, **kw)  # type: ignore[arg-type]
+    b = search(passable, risk.rho, 30.0, start, goal, aspect=aspect_field(risk, table),
+               **kw)  # type: ignore[arg-type]
+    assert b.path_cost == pytest.approx(a.path_cost, rel=1e-6)
+    assert abs(b.explored_nodes - a.explored_nodes) <= 0.02 * a.explored_nodes

@@ -21,7 +21,7 @@ from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
 from .radar import Radar, RiskField, risk_field
 from .scenario import Position, Scenario
-from .search import GridPath, search
+from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 
 FloatArray = npt.NDArray[np.float64]
@@ -221,13 +221,17 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
 def run_search(world: World, *, w: float | None = None, beta: float | None = None,
                plain_astar: bool = False) -> GridPath:
     """The weighted A* of eq. 10 on the world's graph (``w``, ``beta`` override the
-    scenario's ``search.w`` and ``search.node_risk_weight``)."""
+    scenario's ``search.w`` and ``search.node_risk_weight``); with an RCS table, each edge
+    priced at its heading to each radar (eqs. 2-4)."""
     s = world.scenario.search
+    table = world.scenario.aircraft.table
+    aspect = aspect_field(world.risk, table) if table is not None and world.risk.radars \
+        else None
     return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
                   world.start_cell, world.goal_cell, w=s.w if w is None else w,
                   risk_weight=s.risk_weight,
                   node_risk_weight=s.node_risk_weight if beta is None else beta,
-                  plain_astar=plain_astar)
+                  plain_astar=plain_astar, aspect=aspect)
 
 
 def grid_path_exposure(world: World, path: GridPath) -> float:

@@ -22,12 +22,21 @@ The queue loop is compiled with numba: a 4-ary min-heap with lazy deletion, edge
 on the fly from rho (no per-edge arrays), float64 g, and the parent of a cell stored as the
 uint8 number of the step that reached it: 13 bytes per cell in all for float32 rho (17 for
 float64: the padded working copy of rho keeps its dtype).
+
+Aspect-aware costs (an RCS table, eqs. 2-4): an edge a -> b in step direction k reads, in
+place of rho, ``rho_k = sum_i rho_i * sigma(lambda_i, phi_i, 0) / sigma_ref`` at the same
+nodes with the same weights, lambda_i the aspect of heading k seen from radar i, phi_i the
+line-of-sight elevation (bank 0 on a straight edge). rho_k is computed lazily, once per node
+the search touches, eight float32 values (32 bytes) in an array whose untouched pages never
+become resident; a node costs one atan2 (two with an elevation column) and eight table
+look-ups per visible radar.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -35,6 +44,10 @@ from numba import njit
 from scipy import ndimage
 
 from .errors import NoPathError
+
+if TYPE_CHECKING:
+    from .radar import RiskField
+    from .rcs import RcsTable
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -270,6 +283,224 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     return True, explored, g_goal, path
 
 
+# ---------------------------------------------------------------------------------------------
+# aspect-aware edge costs (an RCS table given): the same loop, rho per edge direction
+
+#: Aspect samples per degree of the search's sigma lookup table.
+LUT_PER_DEG = 4
+_LUT_N = 360 * LUT_PER_DEG
+#: Heading of each neighbour step of the kernels, in multiples of 45 deg (math: from east,
+#: counter-clockwise): N, E, S, W, NW, NE, SW, SE.
+_HEADING_45 = (2, 0, -2, 4, 3, 1, -3, -1)
+
+
+@njit(cache=True, nogil=True)
+def _node_dirs(  # type: ignore[no-untyped-def]
+    q, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, dirs, done
+):
+    """Fill dirs[q, k] = sum_i rho_i(q) sigma(lambda_i, phi_i, 0) / sigma_ref for the eight
+    step headings k, once per padded node q (rho_i as radar._accumulate computes it)."""
+    if done[q]:
+        return
+    done[q] = 1
+    r = q // pc - 1
+    c = q - (r + 1) * pc - 1
+    flat = r * cols + c
+    byte = flat >> 3
+    bit = 7 - (flat & 7)
+    x = (c + 0.5) * cell
+    y = (rows - r - 0.5) * cell
+    z = alt_scalar if alt.shape[0] == 1 and alt.shape[1] == 1 else alt[r, c]
+    acc = np.zeros(8)
+    ne = elev_ax.shape[0]
+    for i in range(par.shape[0]):
+        if par[i, 5] != 0.0 and ((bits[i, byte] >> bit) & 1) == 0:
+            continue
+        dx = x - par[i, 0]
+        dy = y - par[i, 1]
+        dz = z - par[i, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < 1.0:
+            d2 = 1.0
+        qq = par[i, 3] * par[i, 3] / d2
+        rho_i = par[i, 4] * qq * qq
+        # aspect lambda = theta - heading + 180 (eq. 2), on the table's fine aspect samples
+        theta = math.degrees(math.atan2(dy, dx))
+        f = ((theta + 180.0) * LUT_PER_DEG) % _LUT_N
+        i0 = int(f)
+        t = f - i0
+        ie = 0
+        we = 0.0
+        if ne > 1:
+            dh2 = dx * dx + dy * dy
+            app = dz - dh2 / curv if curv > 0.0 else dz
+            phi = math.degrees(math.atan2(app, math.sqrt(dh2)))
+            if phi >= elev_ax[ne - 1]:
+                ie = ne - 2
+                we = 1.0
+            elif phi > elev_ax[0]:
+                while elev_ax[ie + 1] < phi:
+                    ie += 1
+                we = (phi - elev_ax[ie]) / (elev_ax[ie + 1] - elev_ax[ie])
+        for k in range(8):
+            j = (i0 - _HEADING_45[k] * 45 * LUT_PER_DEG) % _LUT_N
+            v = lut[ie, j] * (1.0 - t) + lut[ie, j + 1] * t
+            if we != 0.0:
+                v = v * (1.0 - we) + (lut[ie + 1, j] * (1.0 - t) + lut[ie + 1, j + 1] * t) * we
+            acc[k] += rho_i * v
+    for k in range(8):
+        dirs[q, k] = acc[k]
+
+
+@njit(cache=True, nogil=True)
+def _expand_aspect(  # type: ignore[no-untyped-def]
+    g, rp, parent, hk, ht, size, pc, goal, gr, gc, cell, wg, wh, node_c, lam,
+    cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, dirs, done
+):
+    """_expand with each edge's rho taken at its own heading (dirs, filled lazily)."""
+    cap = hk.shape[0]
+    diag = cell * 1.4142135623730951
+    dr_ = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64)
+    dc_ = np.array([0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64)
+    off = dr_ * pc + dc_
+    explored = 0
+    ur = 0
+    uc = 0
+    while size > 0:
+        if size + 8 > cap:
+            return 2, size, explored, np.inf
+        u = np.int64(ht[0])
+        size -= 1
+        if size > 0:
+            _pop_root(hk, ht, size)
+        gu = g[u]
+        if gu == -np.inf:
+            continue
+        g[u] = -np.inf
+        explored += 1
+        if u == goal:
+            return 1, size, explored, gu
+        if wh != 0.0:
+            ur = u // pc
+            uc = u - ur * pc
+        _node_dirs(u, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv,
+                   dirs, done)
+        for k in range(8):
+            v = u + off[k]
+            gv = g[v]
+            if not gv > gu:
+                continue
+            _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax,
+                       curv, dirs, done)
+            if k >= 4:
+                s1 = u + dc_[k]
+                s2 = u + dr_[k] * pc
+                g1 = g[s1]
+                g2 = g[s2]
+                if g1 != g1 or g2 != g2:
+                    continue
+                _node_dirs(s1, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
+                           elev_ax, curv, dirs, done)
+                _node_dirs(s2, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
+                           elev_ax, curv, dirs, done)
+                mean = 35.0 * (np.float64(dirs[u, k]) + np.float64(dirs[v, k])) + 19.0 * (
+                    np.float64(dirs[s1, k]) + np.float64(dirs[s2, k])
+                )
+                cost = diag * (1.0 + lam * (mean / 108.0))
+            else:
+                cost = cell * (1.0 + lam * (0.5 * (np.float64(dirs[u, k])
+                                                   + np.float64(dirs[v, k]))))
+            t = gu + cost
+            if t < gv:
+                g[v] = t
+                parent[v] = k
+                f = wg * t
+                if wh != 0.0:
+                    dr = ur + dr_[k] - gr
+                    dc = uc + dc_[k] - gc
+                    f += wh * (cell * math.sqrt(float(dr * dr + dc * dc)))
+                if node_c != 0.0:
+                    f += node_c * np.float64(rp[v])
+                _sift_up(hk, ht, size, f, np.int32(v))
+                size += 1
+    return 0, size, explored, np.inf
+
+
+@njit(cache=True, nogil=True)
+def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
+    passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
+    par, bits, alt, alt_scalar, lut, elev_ax, curv
+):
+    """_astar_kernel with aspect-aware edge costs; also returns the nodes whose direction
+    rho was computed."""
+    pc = cols + 2
+    n = (rows + 2) * pc
+    g = np.full(n, np.nan)
+    rp = np.zeros(n, dtype=rho.dtype)
+    for r in range(rows):
+        for c in range(cols):
+            if passable[r * cols + c]:
+                q = (r + 1) * pc + c + 1
+                g[q] = np.inf
+                rp[q] = rho[r * cols + c]
+    parent = np.empty(n, dtype=np.uint8)
+    # touched lazily: only the pages of nodes the search reaches become resident
+    dirs = np.empty((n, 8), dtype=np.float32)
+    done = np.zeros(n, dtype=np.uint8)
+    gr = goal // cols + 1
+    gc = goal % cols + 1
+    s0 = (start // cols + 1) * pc + start % cols + 1
+    g0 = gr * pc + gc
+    hk = np.empty(cap, dtype=np.float64)
+    ht = np.empty(cap, dtype=np.int32)
+    g[s0] = 0.0
+    f0 = 0.0
+    if wh != 0.0:
+        sr = s0 // pc
+        f0 += wh * (cell * math.sqrt(float((sr - gr) ** 2 + (s0 - sr * pc - gc) ** 2)))
+    if node_c != 0.0:
+        f0 += node_c * np.float64(rp[s0])
+    hk[0] = f0
+    ht[0] = s0
+    size = 1
+    explored = 0
+    while True:
+        status, size, done_n, g_goal = _expand_aspect(
+            g, rp, parent, hk, ht, size, pc, g0, gr, gc, cell, wg, wh, node_c, lam,
+            cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, dirs, done
+        )
+        explored += done_n
+        if status != 2:
+            break
+        cap *= 2
+        nk = np.empty(cap, dtype=np.float64)
+        nt = np.empty(cap, dtype=np.int32)
+        nk[:size] = hk[:size]
+        nt[:size] = ht[:size]
+        hk = nk
+        ht = nt
+    evaluated = 0
+    for q in range(n):
+        evaluated += done[q]
+    if status == 0:
+        return False, explored, np.inf, np.empty(0, dtype=np.int64), evaluated
+    off = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64) * pc + np.array(
+        [0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64
+    )
+    m = 1
+    p = g0
+    while p != s0:
+        p -= off[parent[p]]
+        m += 1
+    path = np.empty(m, dtype=np.int64)
+    p = g0
+    for i in range(m - 1, -1, -1):
+        path[i] = (p // pc - 1) * cols + (p % pc - 1)
+        if i > 0:
+            p -= off[parent[p]]
+    return True, explored, g_goal, path, evaluated
+
+
 @njit(cache=True, nogil=True)
 def _first_bad_rho(passable, rho):  # type: ignore[no-untyped-def]
     # -1 if rho is finite and >= 0 on every passable cell, else the first offending index.
@@ -283,6 +514,47 @@ def _first_bad_rho(passable, rho):  # type: ignore[no-untyped-def]
 
 # ---------------------------------------------------------------------------------------------
 # public API
+
+
+@dataclass(frozen=True, eq=False)
+class AspectField:
+    """What the aspect-aware search reads to price an edge at its heading (eqs. 2-4).
+
+    Per radar (rows of ``radar_par``: x, y, antenna altitude, R_max, alpha, masking) rho_i is
+    computed at the node as ``radar.risk_field`` does (with its V_i bits) and scaled by
+    ``lut[ie, j] = sigma(j / LUT_PER_DEG deg, elevation_deg[ie], 0) / sigma_ref``: aspects on
+    a quarter-degree grid (linear between, exact for tables on quarter degrees), the table's
+    own elevation rows (linear between, as the table interpolates). Bank is 0: every edge
+    is straight. ``curvature_m`` is 2 k R of the 4/3-earth elevation (0: flat).
+    """
+
+    radar_par: FloatArray
+    visible_bits: npt.NDArray[np.uint8]
+    altitude_m: FloatArray
+    altitude_scalar_m: float
+    lut: FloatArray
+    elevation_deg: FloatArray
+    curvature_m: float
+
+
+def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True) -> AspectField:
+    """The :class:`AspectField` of a risk field's radars for an RCS table."""
+    from .rcs import EARTH_RADIUS_M, K_FACTOR
+
+    par = np.array([[r.x_m, r.y_m, risk.antenna_alt_m[i], r.range_m, r.weight,
+                     float(r.masking)] for i, r in enumerate(risk.radars)],
+                   dtype=np.float64).reshape(-1, 6)
+    elev = rcs.elevation_deg if rcs.elevation_deg.size else np.zeros(1)
+    aspects = np.arange(_LUT_N + 1, dtype=np.float64) / LUT_PER_DEG
+    lut = np.stack([rcs.ratio(aspects, 0.0, elevation_deg=e) for e in elev])
+    alt = np.ascontiguousarray(risk.altitude_m, dtype=np.float64)
+    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    return AspectField(
+        radar_par=par, visible_bits=risk.visible_bits,
+        altitude_m=np.zeros((1, 1)) if constant else alt,
+        altitude_scalar_m=float(alt.flat[0]) if constant else 0.0,
+        lut=np.ascontiguousarray(lut), elevation_deg=np.ascontiguousarray(elev, dtype=float),
+        curvature_m=2.0 * K_FACTOR * EARTH_RADIUS_M if curvature else 0.0)
 
 
 def _check_cell(name: str, cell: tuple[int, int], passable: BoolArray) -> tuple[int, int]:
@@ -308,12 +580,16 @@ def search(
     risk_weight: float,
     node_risk_weight: float,
     plain_astar: bool = False,
+    aspect: AspectField | None = None,
 ) -> GridPath:
     """Weighted A* of eq. 10 from ``start`` to ``goal`` (row, col) over the passable cells.
 
     Edge costs are eq. 11 (m); ``w`` in [0, 1] weighs g against h; ``node_risk_weight`` (beta)
     adds ``beta * cell_size_m * rho(n)`` to f. ``plain_astar`` uses ``f = g + h`` (Table 1's
-    "w is not used" row; beta ignored). Raises :class:`NoPathError` when start or goal is
+    "w is not used" row; beta ignored). With ``aspect`` (an RCS table given) each edge's
+    rho is each visible radar's rho_i times sigma at the edge's heading relative to that
+    radar (mu = 0 on a straight edge), the eq. 11 mean as above; beta's node term keeps the
+    field's rho (sigma_ref). Raises :class:`NoPathError` when start or goal is
     outside the grid or not passable, or the goal is unreachable.
     """
     passable = np.asarray(passable)
@@ -357,10 +633,20 @@ def search(
         wg, wh, node_c = float(w), 1.0 - float(w), float(node_risk_weight) * float(cell_size_m)
     s_flat = sr * cols + sc
     g_flat = gr * cols + gc
-    found, explored, cost, flat_path = _astar_kernel(
-        flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
-        wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
-    )
+    if aspect is None:
+        found, explored, cost, flat_path = _astar_kernel(
+            flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
+            wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
+        )
+    else:
+        if aspect.visible_bits.shape[1] * 8 < rows * cols:
+            raise ValueError("aspect field's visibility bits do not cover the grid")
+        found, explored, cost, flat_path, _ = _astar_aspect_kernel(
+            flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
+            wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
+            aspect.radar_par, aspect.visible_bits, aspect.altitude_m,
+            aspect.altitude_scalar_m, aspect.lut, aspect.elevation_deg, aspect.curvature_m,
+        )
     if not found:
         # The search exhausted the start's component, so `explored` is its exact size. Without
         # corner cutting a diagonal step joins cells already joined through its two side cells,

@@ -10,7 +10,7 @@ wall (interpreter start, imports, writing the files), peak RSS, the ratios to th
 share of trajectory + export (+ writing) in the wall time (bar 4).
 
     python3 tests/benchmarks/bench_plan.py [--size 3601] [--radars 20] [--threshold 820]
-        [--repeat 2] [--workdir DIR]   # DIR keeps the tile between runs
+        [--repeat 2] [--workdir DIR] [--rcs-table CSV]   # DIR keeps the tile between runs
 
 ``--threshold 760`` makes 13 % of the tile unflyable, a maze of fractal ridges (it failed
 with NoPathError after ~50 s before the second session; figures in tests/benchmarks/README.md).
@@ -53,7 +53,8 @@ def make_tile(path: Path, n: int, seed: int) -> None:
         ds.write(z.astype(np.int16), 1)
 
 
-def make_scenario(path: Path, tif: Path, radars: int, seed: int, threshold_m: float) -> None:
+def make_scenario(path: Path, tif: Path, radars: int, seed: int, threshold_m: float,
+                  rcs_table: Path | None = None) -> None:
     rng = np.random.default_rng(seed + 1)
     lines = [f'name = "bench-{radars}"', "[terrain]", f'file = "{tif.name}"',
              "[flight]", f"threshold_altitude_m = {threshold_m:.1f}", "clearance_m = 30.0",
@@ -63,6 +64,8 @@ def make_scenario(path: Path, tif: Path, radars: int, seed: int, threshold_m: fl
         lat, lon = rng.uniform(36.15, 36.85), rng.uniform(-84.35, -83.65)
         lines += ["[[radar]]", f'name = "r{i}"', f"lat = {lat:.5f}", f"lon = {lon:.5f}",
                   "height_agl_m = 20.0", f"detection_range_m = {rng.uniform(3000, 8000):.0f}"]
+    if rcs_table is not None:  # aspect-aware search and exposure (eqs. 2-4)
+        lines += ["[aircraft]", f'rcs_table = "{rcs_table.resolve()}"']
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -97,6 +100,8 @@ def main() -> None:
     ap.add_argument("--threshold", type=float, default=820.0,
                     help="flight threshold altitude, m AMSL (terrain spans 150..1050 m)")
     ap.add_argument("--repeat", type=int, default=2, help="warm runs (best is reported)")
+    ap.add_argument("--rcs-table", type=Path, default=None,
+                    help="an RCS table CSV for [aircraft] rcs_table (aspect-aware search)")
     ap.add_argument("--workdir", type=Path, default=None,
                     help="keep the tile here (reused when present) instead of a temp dir")
     a = ap.parse_args()
@@ -108,7 +113,7 @@ def main() -> None:
         if not tif.exists():
             make_tile(tif, a.size, a.seed)
         sc = work / "bench.toml"
-        make_scenario(sc, tif, a.radars, a.seed, a.threshold)
+        make_scenario(sc, tif, a.radars, a.seed, a.threshold, a.rcs_table)
         cache = tmp / "numba-cache"  # always fresh: the first run compiles
         print(f"tile {a.size} x {a.size} (EPSG:4326, 1 arc-second), {a.radars} masked radars, "
               f"threshold {a.threshold:g} m, {os.cpu_count()} cores")
