@@ -57,6 +57,7 @@ import numpy.typing as npt
 from numba import njit
 from scipy.linalg import solve_banded
 
+from .errors import NoPathError
 from .radar import RiskField
 from .rcs import RcsTable, aspect_deg, elevation_deg
 from .terrain import Terrain
@@ -304,7 +305,7 @@ def plan_paper_trajectory(
     keep = np.concatenate([[True], np.any(np.diff(xy, axis=0) != 0, axis=1)])
     xy = xy[keep]
     if len(xy) < 2:
-        raise ValueError("a grid path needs two distinct points")
+        raise NoPathError("start and goal coincide: nothing to fly")
     passable = np.asarray(passable, dtype=bool)
     edges = merge_collinear(shortcut_path(xy, risk=risk, passable=passable,
                                           risk_weight=risk_weight))

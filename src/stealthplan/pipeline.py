@@ -279,68 +279,129 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
+def flight_limits(scenario: Scenario) -> Any:
+    """The scenario's :class:`~stealthplan.trajectory.FlightLimits` (eq. 1)."""
+    from .trajectory import FlightLimits
+
+    f = scenario.flight
+    return FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
+                        threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+
+
+@dataclass(frozen=True, eq=False)
+class TrajectoryOutcome:
+    """One trajectory method's result on a route: the curve and its report (None if the
+    method found none), ``problem`` (None when flyable: the first violation or the reason),
+    and the track margin it was checked with."""
+
+    method: str
+    trajectory: Any
+    report: Any
+    problem: str | None
+    track_margin_m: float
+
+
+def _paper_problem(res: Any, limits: Any) -> str | None:
+    if not res.violations:
+        return None
+    v = res.violations[0]
+    kinds = sorted({x.kind for x in res.violations})
+    return (f"the paper's section 5.2 curve is not flyable near ({v.x_m:.0f}, {v.y_m:.0f}) m: "
+            f"{v.detail} ({len(res.violations)} problem spot(s): {', '.join(kinds)}; min turn "
+            f"radius {limits.min_turn_radius_m:.0f} m); nothing exported: [trajectory] "
+            "method = \"fair\" repairs it")
+
+
+def trajectory_outcome(world: World, route: FloatArray, *, method: str, limits: Any
+                       ) -> TrajectoryOutcome:
+    """Run one trajectory method (``"fair"`` or ``"paper"``) on a route, with the scenario's
+    track margin, and without it where the terrain is too tight for it (as ``plan``)."""
+    from .paper_trajectory import plan_paper_trajectory
+    from .trajectory import plan_trajectory
+
+    sc = world.scenario
+    kw: dict[str, Any] = dict(terrain=world.terrain, risk=world.risk, passable=world.passable,
+                              limits=limits, rcs=sc.aircraft.table,
+                              risk_weight=sc.search.risk_weight)
+    margins = [sc.mission.track_margin_m] + ([0.0] if sc.mission.track_margin_m > 0 else [])
+    out: TrajectoryOutcome | None = None
+    for margin in margins:
+        if method == "paper":
+            res = plan_paper_trajectory(route, track_margin_m=margin, **kw)
+            out = TrajectoryOutcome(method, res.trajectory, res.report,
+                                    _paper_problem(res, limits), margin)
+        else:
+            try:
+                traj, trep = plan_trajectory(route, track_margin_m=margin, **kw)
+                out = TrajectoryOutcome(method, traj, trep, None, margin)
+            except NoPathError as exc:
+                out = TrajectoryOutcome(method, None, None, str(exc), margin)
+        if out.problem is None:
+            break
+    assert out is not None
+    return out
+
+
+def mission_waypoints(world: World, traj: Any, *, limits: Any, margin_m: float) -> FloatArray:
+    """The fewest waypoints within ``mission.tolerance_m`` of the curve whose legs pass the
+    flyability check with the track margin (SPEC section 6); the first is the start."""
+    from .mission import sample_waypoints
+    from .trajectory import check_flyable
+
+    m = world.scenario.mission
+    terrain = world.terrain
+
+    def path_ok(poly: FloatArray) -> bool:
+        # a polyline's check samples are its legs' (trajectory.densify): it passes iff
+        # every leg does
+        return not check_flyable(poly, terrain=terrain, risk=world.risk,
+                                 passable=world.passable, limits=limits, check_turn=False,
+                                 margin_m=margin_m)
+
+    def segment_ok(a: FloatArray, b: FloatArray) -> bool:
+        return path_ok(np.vstack([a, b]))
+
+    # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
+    # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
+    # tolerance.
+    step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
+               math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
+    sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
+    dense = traj.sample(step)
+    wps: FloatArray = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
+                                       max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
+                                       passable=world.passable,
+                                       cell_size_m=terrain.cell_size_m, margin_m=margin_m,
+                                       path_ok=path_ok)
+    return wps
+
+
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
-    flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6)."""
+    the trajectory (``[trajectory] method``: eqs. 11-12), waypoint sampling and MAVLink items
+    (SPEC section 6). An unflyable curve raises :class:`NoPathError` (nothing exported)."""
     from .fence import fence_polygons
-    from .mission import (
-        MissionSettings,
-        acceptance_radii,
-        build_mission,
-        sample_waypoints,
-    )
-    from .trajectory import FlightLimits, check_flyable, plan_trajectory
+    from .mission import MissionSettings, acceptance_radii, build_mission
+    from .trajectory import check_flyable
 
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     timings = dict(world.timings_s)
     f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
-    limits = FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                          threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    limits = flight_limits(scenario)
+    method = scenario.trajectory.method
     with _stage("trajectory", timings, on_stage):
-        rcs = scenario.aircraft.table
         route = _grid_route(world, path)
-        margin = scenario.mission.track_margin_m
-        try:
-            traj, trep = plan_trajectory(
-                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
-                track_margin_m=margin)
-        except NoPathError:
-            if margin <= 0:
-                raise
-            # too tight for the margin: plan on the bare constraints and say so in the report
-            margin = 0.0
-            traj, trep = plan_trajectory(
-                route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-                limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
+        outcome = trajectory_outcome(world, route, method=method, limits=limits)
+        if outcome.problem is not None:
+            raise NoPathError(outcome.problem)
+        traj, trep, margin = outcome.trajectory, outcome.report, outcome.track_margin_m
     with _stage("export", timings, on_stage):
         m = scenario.mission
         terrain = world.terrain
-
-        def path_ok(poly: FloatArray) -> bool:
-            # a polyline's check samples are its legs' (trajectory.densify): it passes iff
-            # every leg does
-            return not check_flyable(poly, terrain=terrain, risk=world.risk,
-                                     passable=world.passable, limits=limits, check_turn=False,
-                                     margin_m=margin)
-
-        def segment_ok(a: FloatArray, b: FloatArray) -> bool:
-            return path_ok(np.vstack([a, b]))
-
-        # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
-        # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
-        # tolerance.
-        step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
-                   math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
-        sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
-        dense = traj.sample(step)
-        wps = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
-                               max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
-                               passable=world.passable, cell_size_m=terrain.cell_size_m,
-                               margin_m=margin, path_ok=path_ok)
+        wps = mission_waypoints(world, traj, limits=limits, margin_m=margin)
         # centimetres (radii: decimetres): MAVLink carries float32, and round values read
         # back from the vehicle the same as they were written
         radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
@@ -378,6 +439,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
     report = build_report(world, path, trep, mission, wps, timings)
     report["trajectory"]["track_margin_m"] = margin
+    report["trajectory"]["method"] = method
     if m.end == "rtl":
         # ArduPilot and PX4 fly RTL straight home: that leg is not planned and may be seen
         from .trajectory import exposure
@@ -394,6 +456,77 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
                       report=report)
+
+
+@dataclass(frozen=True, eq=False)
+class MethodRow:
+    """One trajectory method on one scenario (``stealthplan compare``): ``path_cost`` is the
+    search's objective along the curve, length + lambda * exposure (m); ``waypoints`` the
+    NAV_WAYPOINT count of the export (None: not flyable, nothing exported); ``time_s`` the
+    trajectory stage (both margins where the first fails)."""
+
+    method: str
+    flyable: bool
+    problem: str | None
+    exposure: float | None
+    exposure_rcs: float | None
+    length_m: float | None
+    path_cost: float | None
+    control_points: int | None
+    waypoints: int | None
+    time_s: float
+    trajectory: Any = field(repr=False, default=None)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-safe mapping of the figures (without the curve)."""
+        return {k: v for k, v in self.__dict__.items() if k != "trajectory"}
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """``compare``'s result: the world, the grid path both methods start from, one row each."""
+
+    world: World
+    grid_path: GridPath
+    rows: list[MethodRow]
+
+
+def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "paper"),
+                    max_memory_bytes: int | None = None,
+                    on_stage: StageCallback | None = None) -> Comparison:
+    """Every trajectory method on the same world and grid path, figures side by side."""
+    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+    if on_stage is not None:
+        on_stage("search")
+    path = run_search(world)
+    route = _grid_route(world, path)
+    limits = flight_limits(scenario)
+    lam = scenario.search.risk_weight
+    rows = []
+    for method in methods:
+        if on_stage is not None:
+            on_stage(f"trajectory {method}")
+        t0 = time.perf_counter()
+        out = trajectory_outcome(world, route, method=method, limits=limits)
+        dt = time.perf_counter() - t0
+        rep = out.report
+        wps = None
+        if out.problem is None:
+            if on_stage is not None:
+                on_stage(f"waypoints {method}")
+            # the first sample is the start (NAV_TAKEOFF), as plan exports it
+            wps = len(mission_waypoints(world, out.trajectory, limits=limits,
+                                        margin_m=out.track_margin_m)) - 1
+        rows.append(MethodRow(
+            method=method, flyable=out.problem is None, problem=out.problem,
+            exposure=None if rep is None else float(rep.exposure),
+            exposure_rcs=None if rep is None or rep.exposure_rcs is None
+            else float(rep.exposure_rcs),
+            length_m=None if rep is None else float(rep.length_m),
+            path_cost=None if rep is None else float(rep.length_m + lam * rep.exposure),
+            control_points=None if rep is None else int(rep.control_points),
+            waypoints=wps, time_s=dt, trajectory=out.trajectory))
+    return Comparison(world=world, grid_path=path, rows=rows)
 
 
 def _json_float(v: float) -> float | None:

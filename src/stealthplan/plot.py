@@ -243,11 +243,18 @@ def _contour_labels(ax: Any, cs: Any, *, fontsize: float, fmt: str, colour: str)
     return out
 
 
+_CURVE_COLOURS = ("k", "darkorange", "green")
+_CURVE_STYLES = ("-", "-", "-.")
+
+
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
-              title: str = "") -> None:
+              title: str = "",
+              curves: list[tuple[FloatArray, str]] | None = None) -> None:
     """Map (contours, radars, masked coverage, start, goal, grid path, spline, waypoints) and
-    the route profile (terrain and flight altitude, risk along the route)."""
+    the route profile (terrain and flight altitude, risk along the route). ``curves`` are
+    further (points, label) trajectories drawn over the map (``compare``: the paper's
+    Figure 10 with both methods); the profile follows the first of them without a spline."""
     terrain = world.terrain
     risk = world.risk
     km = 1e-3
@@ -320,6 +327,11 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
         ax.plot(drawn[:, 0] * km, drawn[:, 1] * km, "-", color="k", lw=1.8,
                 label="B-spline trajectory")
         marks.append(_densify(drawn, step_m) * km)
+    for k, (xy, label) in enumerate(curves or []):
+        drawn = _thin(np.asarray(xy, dtype=float), px_m)
+        ax.plot(drawn[:, 0] * km, drawn[:, 1] * km, _CURVE_STYLES[k % len(_CURVE_STYLES)],
+                color=_CURVE_COLOURS[k % len(_CURVE_COLOURS)], lw=1.6, label=label)
+        marks.append(_densify(drawn, step_m) * km)
     if waypoints_xy_m is not None and len(waypoints_xy_m):
         ax.plot(waypoints_xy_m[:, 0] * km, waypoints_xy_m[:, 1] * km, "o", ms=3.5,
                 mfc="yellow", mec="k", ls="none", label=f"waypoints ({len(waypoints_xy_m)})")
@@ -341,7 +353,8 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
                             pad=(pad_px / ax_w_px, pad_px / ax_h_px)))
 
     prof = fig.add_axes(_rect(fig_in, lay.profile_in))
-    route = spline_xy_m if spline_xy_m is not None else grid_xy_m
+    route = spline_xy_m if spline_xy_m is not None else (
+        curves[0][0] if curves else grid_xy_m)
     dense = _densify(route, max(terrain.cell_size_m / 3, 1.0))
     s = _cumlen(dense) * km
     ground = terrain.sample(dense[:, 0], dense[:, 1])

@@ -21,6 +21,7 @@ SYNTHETIC_KINDS = ("hills", "ridges", "valley")
 ALTITUDE_FRAMES = ("amsl", "relative", "terrain")
 END_ACTIONS = ("rtl", "loiter", "land", "none")
 AUTOPILOTS = ("ardupilot", "px4")
+TRAJECTORY_METHODS = ("fair", "paper")
 EQ7_KEYS = ("power_w", "gain", "aperture_m2", "dwell_s", "min_signal_j", "rcs_m2")
 # Generous physical bounds: they keep every later product (R_max^4 / R^4 * weight * lambda, a
 # float32 rho, a MAVLink float32 altitude) finite and message numbers short.
@@ -123,6 +124,14 @@ class AircraftSpec:
 
 
 @dataclass(frozen=True)
+class TrajectorySpec:
+    """How the trajectory is made: ``"fair"`` (the project's optimised, repaired spline) or
+    ``"paper"`` (section 5.2 as written; see ``paper_trajectory``)."""
+
+    method: Literal["fair", "paper"] = "fair"
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One mission, as described by one scenario file."""
 
@@ -136,6 +145,7 @@ class Scenario:
     search: SearchSpec = SearchSpec()
     mission: MissionSpec = MissionSpec()
     aircraft: AircraftSpec = AircraftSpec()
+    trajectory: TrajectorySpec = TrajectorySpec()
 
 
 class _Reader:
@@ -438,6 +448,12 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
     aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
     aircraft = _signature(aircraft, radars, source)
+    trajectory = TrajectorySpec()
+    if r.has("trajectory"):
+        tr = r.table("trajectory")
+        trajectory = TrajectorySpec(
+            method=tr.string("method", "fair", TRAJECTORY_METHODS))  # type: ignore[arg-type]
+        tr.finish()
     if mission.autopilot == "px4" and flight.altitude_frame == "terrain":
         # checked here, not only when the items are built, so it fails before any work
         raise ScenarioError("PX4 does not support terrain-relative mission altitudes "
@@ -451,7 +467,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     r.finish()
     return Scenario(name=name, source=source, terrain=terrain, flight=flight, start=start,
                     goal=goal, radars=tuple(radars), search=search, mission=mission,
-                    aircraft=aircraft)
+                    aircraft=aircraft, trajectory=trajectory)
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -15,12 +15,12 @@ from types import ModuleType
 
 from .. import __version__
 from ..errors import StealthplanError
-from . import events, link, plan, vehicle
+from . import compare, events, link, plan, vehicle
 from .console import PROG, Console
 from .interrupts import Interrupts, caused_by_interrupt
 
 #: The command modules, in the order ``--help`` lists their commands.
-COMMAND_MODULES: tuple[ModuleType, ...] = (plan, link, vehicle)
+COMMAND_MODULES: tuple[ModuleType, ...] = (plan, compare, link, vehicle)
 
 
 def build_parser() -> argparse.ArgumentParser:
