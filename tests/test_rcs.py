@@ -344,3 +344,27 @@ def test_scenario_reconciles_the_two_rcs_values(base_scenario: str, write_scenar
     line = err.strip()
     assert "\n" not in line and f"{p}: radar[0].rcs_m2: 2 m^2 disagrees with aircraft.rcs_m2" \
         in line, err
+
+
+def test_radar_sigma_ratio_uses_aspect_and_line_of_sight_elevation(tmp_path: Path) -> None:
+    from stealthplan.geodesy import LocalFrame
+    from stealthplan.radar import Radar, risk_field
+    from stealthplan.rcs import radar_sigma_ratio
+    from stealthplan.terrain import Terrain
+
+    t = Terrain(elevation_m=np.full((50, 50), 100.0), cell_size_m=100.0,
+                frame=LocalFrame.centred(36.5, -84.4))
+    radar = Radar(x_m=2500.0, y_m=2500.0, range_m=1000.0, height_agl_m=20.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 620.0))  # 500 m above the antenna
+    p = write(tmp_path, "aspect_deg,elevation_deg,rcs_m2\n0,0,1\n0,10,3\n90,0,5\n90,10,7\n"
+              "180,0,1\n180,10,3\n")
+    table = read_rcs_csv(p, nominal_m2=2.0)
+    # 5 km east of the radar flying west, straight at it: nose-on; elevation atan(500 / 5000)
+    # less the 4/3-earth drop of 1.47 m
+    pts = np.array([[7500.0, 2500.0], [2500.0, 7500.0]])
+    got = radar_sigma_ratio(pts, np.array([np.pi, 0.0]), risk=risk, rcs=table)
+    phi = np.degrees(np.arctan2(500.0 - 5000.0**2 / (2 * 4 / 3 * 6371000.0), 5000.0))
+    assert got.shape == (1, 2)
+    assert got[0, 0] == pytest.approx((1 + 2 * phi / 10) / 2.0, rel=1e-9)
+    # 5 km north flying east: the radar abeam on the right (aspect -90, mirrored to 90)
+    assert got[0, 1] == pytest.approx((5 + 2 * phi / 10) / 2.0, rel=1e-9)

@@ -59,7 +59,7 @@ from scipy.linalg import solve_banded
 
 from .errors import NoPathError
 from .radar import RiskField
-from .rcs import RcsTable, aspect_deg, elevation_deg
+from .rcs import RcsTable, radar_sigma_ratio
 from .terrain import Terrain
 from .trajectory import (
     FlightLimits,
@@ -152,20 +152,6 @@ def eq11_costs(a: FloatArray, b: FloatArray, *, risk: RiskField, risk_weight: fl
                      * radar_sigma_ratio(pts, heading, risk=risk, rcs=rcs), axis=0)
     mean = rho.reshape(3, -1).mean(axis=0)
     out: FloatArray = length * (1.0 + risk_weight * mean)
-    return out
-
-
-def radar_sigma_ratio(pts: FloatArray, heading_rad: FloatArray, *, risk: RiskField,
-                      rcs: RcsTable, bank_deg: FloatArray | float = 0.0) -> FloatArray:
-    """sigma(lambda_i, phi_i, mu) / sigma_ref per radar and point (radars x N), eq. 2's
-    aspect and line-of-sight elevation from each radar's antenna to the aircraft at z(p)."""
-    z = risk.altitude_at(pts[:, 0], pts[:, 1])
-    out = np.empty((len(risk.radars), len(pts)))
-    for i, r in enumerate(risk.radars):
-        dx, dy = pts[:, 0] - r.x_m, pts[:, 1] - r.y_m
-        lam = aspect_deg(np.arctan2(dy, dx), heading_rad)
-        phi = elevation_deg(np.hypot(dx, dy), z - risk.antenna_alt_m[i])
-        out[i] = rcs.ratio(lam, bank_deg, elevation_deg=phi)
     return out
 
 

@@ -312,20 +312,18 @@ def _paper_problem(res: Any, limits: Any) -> str | None:
             "method = \"fair\" repairs it")
 
 
-def trajectory_outcome(world: World, route: FloatArray, *, method: str, limits: Any
-                       ) -> TrajectoryOutcome:
-    """Run one trajectory method (``"fair"`` or ``"paper"``) on a route, with the scenario's
-    track margin, and without it where the terrain is too tight for it (as ``plan``)."""
+def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
+               passable: BoolArray, limits: Any, rcs: Any = None, risk_weight: float = 50.0,
+               track_margin_m: float = 0.0) -> TrajectoryOutcome:
+    """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
+    and without it where the terrain is too tight for it (as ``plan`` does)."""
     from .paper_trajectory import plan_paper_trajectory
     from .trajectory import plan_trajectory
 
-    sc = world.scenario
-    kw: dict[str, Any] = dict(terrain=world.terrain, risk=world.risk, passable=world.passable,
-                              limits=limits, rcs=sc.aircraft.table,
-                              risk_weight=sc.search.risk_weight)
-    margins = [sc.mission.track_margin_m] + ([0.0] if sc.mission.track_margin_m > 0 else [])
+    kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
+                              rcs=rcs, risk_weight=risk_weight)
     out: TrajectoryOutcome | None = None
-    for margin in margins:
+    for margin in [track_margin_m] + ([0.0] if track_margin_m > 0 else []):
         if method == "paper":
             res = plan_paper_trajectory(route, track_margin_m=margin, **kw)
             out = TrajectoryOutcome(method, res.trajectory, res.report,
@@ -342,21 +340,29 @@ def trajectory_outcome(world: World, route: FloatArray, *, method: str, limits: 
     return out
 
 
-def mission_waypoints(world: World, traj: Any, *, limits: Any, margin_m: float) -> FloatArray:
-    """The fewest waypoints within ``mission.tolerance_m`` of the curve whose legs pass the
+def trajectory_outcome(world: World, route: FloatArray, *, method: str, limits: Any
+                       ) -> TrajectoryOutcome:
+    """:func:`run_method` with the world's fields and the scenario's settings."""
+    sc = world.scenario
+    return run_method(route, method=method, terrain=world.terrain, risk=world.risk,
+                      passable=world.passable, limits=limits, rcs=sc.aircraft.table,
+                      risk_weight=sc.search.risk_weight,
+                      track_margin_m=sc.mission.track_margin_m)
+
+
+def mission_waypoints(traj: Any, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
+                      limits: Any, margin_m: float, tolerance_m: float,
+                      max_spacing_m: float) -> FloatArray:
+    """The fewest waypoints within ``tolerance_m`` of the curve whose legs pass the
     flyability check with the track margin (SPEC section 6); the first is the start."""
     from .mission import sample_waypoints
     from .trajectory import check_flyable
 
-    m = world.scenario.mission
-    terrain = world.terrain
-
     def path_ok(poly: FloatArray) -> bool:
         # a polyline's check samples are its legs' (trajectory.densify): it passes iff
         # every leg does
-        return not check_flyable(poly, terrain=terrain, risk=world.risk,
-                                 passable=world.passable, limits=limits, check_turn=False,
-                                 margin_m=margin_m)
+        return not check_flyable(poly, terrain=terrain, risk=risk, passable=passable,
+                                 limits=limits, check_turn=False, margin_m=margin_m)
 
     def segment_ok(a: FloatArray, b: FloatArray) -> bool:
         return path_ok(np.vstack([a, b]))
@@ -364,16 +370,33 @@ def mission_waypoints(world: World, traj: Any, *, limits: Any, margin_m: float) 
     # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
     # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
     # tolerance.
-    step = min(max(2.0 * m.tolerance_m, 1.0), 5.0, m.max_spacing_m,
-               math.sqrt(4.0 * m.tolerance_m * limits.min_turn_radius_m))
+    step = min(max(2.0 * tolerance_m, 1.0), 5.0, max_spacing_m,
+               math.sqrt(4.0 * tolerance_m * limits.min_turn_radius_m))
     sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
     dense = traj.sample(step)
-    wps: FloatArray = sample_waypoints(dense, tolerance_m=m.tolerance_m - sagitta,
-                                       max_spacing_m=m.max_spacing_m, segment_ok=segment_ok,
-                                       passable=world.passable,
-                                       cell_size_m=terrain.cell_size_m, margin_m=margin_m,
-                                       path_ok=path_ok)
+    wps: FloatArray = sample_waypoints(dense, tolerance_m=tolerance_m - sagitta,
+                                       max_spacing_m=max_spacing_m, segment_ok=segment_ok,
+                                       passable=passable, cell_size_m=terrain.cell_size_m,
+                                       margin_m=margin_m, path_ok=path_ok)
     return wps
+
+
+def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
+               waypoints: Callable[[Any, float], FloatArray]) -> MethodRow:
+    """The :class:`MethodRow` of an outcome; ``waypoints(traj, margin)`` samples a flyable
+    curve's waypoints (start included)."""
+    rep = out.report
+    wps = None if out.problem is not None else len(
+        waypoints(out.trajectory, out.track_margin_m)) - 1  # the start is NAV_TAKEOFF's
+    return MethodRow(
+        method=out.method, flyable=out.problem is None, problem=out.problem,
+        exposure=None if rep is None else float(rep.exposure),
+        exposure_rcs=None if rep is None or rep.exposure_rcs is None
+        else float(rep.exposure_rcs),
+        length_m=None if rep is None else float(rep.length_m),
+        path_cost=None if rep is None else float(rep.length_m + risk_weight * rep.exposure),
+        control_points=None if rep is None else int(rep.control_points),
+        waypoints=wps, time_s=time_s, trajectory=out.trajectory)
 
 
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
@@ -401,7 +424,9 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     with _stage("export", timings, on_stage):
         m = scenario.mission
         terrain = world.terrain
-        wps = mission_waypoints(world, traj, limits=limits, margin_m=margin)
+        wps = mission_waypoints(traj, terrain=terrain, risk=world.risk,
+                                passable=world.passable, limits=limits, margin_m=margin,
+                                tolerance_m=m.tolerance_m, max_spacing_m=m.max_spacing_m)
         # centimetres (radii: decimetres): MAVLink carries float32, and round values read
         # back from the vehicle the same as they were written
         radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
@@ -502,30 +527,23 @@ def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "pa
     route = _grid_route(world, path)
     limits = flight_limits(scenario)
     lam = scenario.search.risk_weight
+    m = scenario.mission
+
+    def waypoints(traj: Any, margin: float) -> FloatArray:
+        if on_stage is not None:
+            on_stage("waypoints")
+        return mission_waypoints(traj, terrain=world.terrain, risk=world.risk,
+                                 passable=world.passable, limits=limits, margin_m=margin,
+                                 tolerance_m=m.tolerance_m, max_spacing_m=m.max_spacing_m)
+
     rows = []
     for method in methods:
         if on_stage is not None:
             on_stage(f"trajectory {method}")
         t0 = time.perf_counter()
         out = trajectory_outcome(world, route, method=method, limits=limits)
-        dt = time.perf_counter() - t0
-        rep = out.report
-        wps = None
-        if out.problem is None:
-            if on_stage is not None:
-                on_stage(f"waypoints {method}")
-            # the first sample is the start (NAV_TAKEOFF), as plan exports it
-            wps = len(mission_waypoints(world, out.trajectory, limits=limits,
-                                        margin_m=out.track_margin_m)) - 1
-        rows.append(MethodRow(
-            method=method, flyable=out.problem is None, problem=out.problem,
-            exposure=None if rep is None else float(rep.exposure),
-            exposure_rcs=None if rep is None or rep.exposure_rcs is None
-            else float(rep.exposure_rcs),
-            length_m=None if rep is None else float(rep.length_m),
-            path_cost=None if rep is None else float(rep.length_m + lam * rep.exposure),
-            control_points=None if rep is None else int(rep.control_points),
-            waypoints=wps, time_s=dt, trajectory=out.trajectory))
+        rows.append(method_row(out, time_s=time.perf_counter() - t0, risk_weight=lam,
+                               waypoints=waypoints))
     return Comparison(world=world, grid_path=path, rows=rows)
 
 

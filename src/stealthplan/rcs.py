@@ -41,12 +41,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .radar import RiskField
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -258,6 +262,24 @@ def bank_deg(curvature_per_m: npt.ArrayLike, speed_mps: float) -> FloatArray:
     u = v^2 kappa), positive in right turns (kappa < 0: the curve turns clockwise)."""
     k = np.asarray(curvature_per_m, dtype=np.float64)
     out: FloatArray = np.degrees(np.arctan(-(speed_mps**2) * k / 9.80665))
+    return out
+
+
+def radar_sigma_ratio(pts: npt.ArrayLike, heading_rad: npt.ArrayLike, *, risk: RiskField,
+                      rcs: RcsTable, bank_deg: npt.ArrayLike = 0.0) -> FloatArray:
+    """sigma(lambda_i, phi_i, mu) / sigma_ref per radar and point (radars x N): eq. 2's
+    aspect of the aircraft at ``pts`` (N, 2) flying ``heading_rad`` and the line-of-sight
+    elevation from each radar's antenna to it at its flight altitude z(p), at bank
+    ``bank_deg`` (:func:`bank_deg` of the curvature). The factor on each radar's rho_i (the
+    exposure's and the detection SNR's, eq. 6)."""
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    z = risk.altitude_at(pts[:, 0], pts[:, 1])
+    out = np.empty((len(risk.radars), len(pts)))
+    for i, r in enumerate(risk.radars):
+        dx, dy = pts[:, 0] - r.x_m, pts[:, 1] - r.y_m
+        lam = aspect_deg(np.arctan2(dy, dx), heading_rad)
+        phi = elevation_deg(np.hypot(dx, dy), z - risk.antenna_alt_m[i])
+        out[i] = rcs.ratio(lam, bank_deg, elevation_deg=phi)
     return out
 
 
