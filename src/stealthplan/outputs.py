@@ -4,7 +4,6 @@ atomically (:func:`atomic_dir`)."""
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import shutil
 import tempfile
@@ -133,7 +132,7 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
     done(p)
 
     p = out / "report.json"
-    p.write_text(json.dumps(result.report, indent=2, allow_nan=False) + "\n")
+    p.write_text(result.report.to_json())
     done(p)
     if plot:
         from .plot import plot_plan

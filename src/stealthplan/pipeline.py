@@ -19,10 +19,21 @@ import numpy.typing as npt
 
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
+from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
-from .scenario import Position, Scenario
+from .report import MissionReport, Report, SearchReport, TrajectorySection
+from .scenario import FlightSpec, MissionSpec, Position, Scenario
 from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
+from .trajectory import (
+    FlightLimits,
+    Trajectory,
+    TrajectoryReport,
+    Violation,
+    exposure,
+    plan_trajectory,
+)
+from .trajectory.paper import plan_paper_trajectory
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -57,12 +68,12 @@ class PlanResult:
 
     world: World
     grid_path: GridPath
-    trajectory: Any
-    trajectory_report: Any
-    mission: Any
+    trajectory: Trajectory
+    trajectory_report: TrajectoryReport
+    mission: Mission
     waypoints_xy_m: FloatArray
     fence_polygons_xy_m: list[FloatArray]
-    report: dict[str, Any]
+    report: Report
 
 
 def available_memory_bytes() -> int:
@@ -236,8 +247,6 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
 
 def grid_path_exposure(world: World, path: GridPath) -> float:
     """Exposure (eq. 9) along the grid path's cell-centre polyline."""
-    from .trajectory import exposure
-
     return exposure(path.xy_m, world.risk)
 
 
@@ -279,10 +288,8 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
-def flight_limits(scenario: Scenario) -> Any:
-    """The scenario's :class:`~stealthplan.trajectory.FlightLimits` (eq. 1)."""
-    from .trajectory import FlightLimits
-
+def flight_limits(scenario: Scenario) -> FlightLimits:
+    """The scenario's flight envelope (eq. 1)."""
     f = scenario.flight
     return FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
                         threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
@@ -295,31 +302,28 @@ class TrajectoryOutcome:
     and the track margin it was checked with."""
 
     method: str
-    trajectory: Any
-    report: Any
+    trajectory: Trajectory | None
+    report: TrajectoryReport | None
     problem: str | None
     track_margin_m: float
 
 
-def _paper_problem(res: Any, limits: Any) -> str | None:
-    if not res.violations:
+def _paper_problem(violations: list[Violation], limits: FlightLimits) -> str | None:
+    if not violations:
         return None
-    v = res.violations[0]
-    kinds = sorted({x.kind for x in res.violations})
+    v = violations[0]
+    kinds = sorted({x.kind for x in violations})
     return (f"the paper's section 5.2 curve is not flyable near ({v.x_m:.0f}, {v.y_m:.0f}) m: "
-            f"{v.detail} ({len(res.violations)} problem spot(s): {', '.join(kinds)}; min turn "
+            f"{v.detail} ({len(violations)} problem spot(s): {', '.join(kinds)}; min turn "
             f"radius {limits.min_turn_radius_m:.0f} m); nothing exported: [trajectory] "
             "method = \"fair\" repairs it")
 
 
 def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
-               passable: BoolArray, limits: Any, rcs: Any = None, risk_weight: float = 50.0,
-               track_margin_m: float = 0.0) -> TrajectoryOutcome:
+               passable: BoolArray, limits: FlightLimits, rcs: Any = None,
+               risk_weight: float = 50.0, track_margin_m: float = 0.0) -> TrajectoryOutcome:
     """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
     and without it where the terrain is too tight for it (as ``plan`` does)."""
-    from .paper_trajectory import plan_paper_trajectory
-    from .trajectory import plan_trajectory
-
     kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
                               rcs=rcs, risk_weight=risk_weight)
     out: TrajectoryOutcome | None = None
@@ -327,7 +331,7 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
         if method == "paper":
             res = plan_paper_trajectory(route, track_margin_m=margin, **kw)
             out = TrajectoryOutcome(method, res.trajectory, res.report,
-                                    _paper_problem(res, limits), margin)
+                                    _paper_problem(res.violations, limits), margin)
         else:
             try:
                 traj, trep = plan_trajectory(route, track_margin_m=margin, **kw)
@@ -340,8 +344,8 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
     return out
 
 
-def trajectory_outcome(world: World, route: FloatArray, *, method: str, limits: Any
-                       ) -> TrajectoryOutcome:
+def trajectory_outcome(world: World, route: FloatArray, *, method: str,
+                       limits: FlightLimits) -> TrajectoryOutcome:
     """:func:`run_method` with the world's fields and the scenario's settings."""
     sc = world.scenario
     return run_method(route, method=method, terrain=world.terrain, risk=world.risk,
@@ -350,64 +354,11 @@ def trajectory_outcome(world: World, route: FloatArray, *, method: str, limits: 
                       track_margin_m=sc.mission.track_margin_m)
 
 
-def mission_waypoints(traj: Any, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
-                      limits: Any, margin_m: float, tolerance_m: float,
-                      max_spacing_m: float) -> FloatArray:
-    """The fewest waypoints within ``tolerance_m`` of the curve whose legs pass the
-    flyability check with the track margin (SPEC section 6); the first is the start."""
-    from .mission import sample_waypoints
-    from .trajectory import check_flyable
-
-    def path_ok(poly: FloatArray) -> bool:
-        # a polyline's check samples are its legs' (trajectory.densify): it passes iff
-        # every leg does
-        return not check_flyable(poly, terrain=terrain, risk=risk, passable=passable,
-                                 limits=limits, check_turn=False, margin_m=margin_m)
-
-    def segment_ok(a: FloatArray, b: FloatArray) -> bool:
-        return path_ok(np.vstack([a, b]))
-
-    # Samples every 2 x tolerance (1..5 m): between samples the curve leaves their chord by
-    # at most the sagitta step^2 / (8 R_min) (< 3 cm at R_min = 110 m), taken off the
-    # tolerance.
-    step = min(max(2.0 * tolerance_m, 1.0), 5.0, max_spacing_m,
-               math.sqrt(4.0 * tolerance_m * limits.min_turn_radius_m))
-    sagitta = step**2 / (8.0 * limits.min_turn_radius_m)  # <= tolerance / 2
-    dense = traj.sample(step)
-    wps: FloatArray = sample_waypoints(dense, tolerance_m=tolerance_m - sagitta,
-                                       max_spacing_m=max_spacing_m, segment_ok=segment_ok,
-                                       passable=passable, cell_size_m=terrain.cell_size_m,
-                                       margin_m=margin_m, path_ok=path_ok)
-    return wps
-
-
-def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
-               waypoints: Callable[[Any, float], FloatArray]) -> MethodRow:
-    """The :class:`MethodRow` of an outcome; ``waypoints(traj, margin)`` samples a flyable
-    curve's waypoints (start included)."""
-    rep = out.report
-    wps = None if out.problem is not None else len(
-        waypoints(out.trajectory, out.track_margin_m)) - 1  # the start is NAV_TAKEOFF's
-    return MethodRow(
-        method=out.method, flyable=out.problem is None, problem=out.problem,
-        exposure=None if rep is None else float(rep.exposure),
-        exposure_rcs=None if rep is None or rep.exposure_rcs is None
-        else float(rep.exposure_rcs),
-        length_m=None if rep is None else float(rep.length_m),
-        path_cost=None if rep is None else float(rep.length_m + risk_weight * rep.exposure),
-        control_points=None if rep is None else int(rep.control_points),
-        waypoints=wps, time_s=time_s, trajectory=out.trajectory)
-
-
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     the trajectory (``[trajectory] method``: eqs. 11-12), waypoint sampling and MAVLink items
     (SPEC section 6). An unflyable curve raises :class:`NoPathError` (nothing exported)."""
-    from .fence import fence_polygons
-    from .mission import MissionSettings, acceptance_radii, build_mission
-    from .trajectory import check_flyable
-
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     timings = dict(world.timings_s)
     f = scenario.flight
@@ -421,66 +372,16 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         if outcome.problem is not None:
             raise NoPathError(outcome.problem)
         traj, trep, margin = outcome.trajectory, outcome.report, outcome.track_margin_m
+        assert traj is not None and trep is not None
     with _stage("export", timings, on_stage):
-        m = scenario.mission
-        terrain = world.terrain
-        wps = mission_waypoints(traj, terrain=terrain, risk=world.risk,
-                                passable=world.passable, limits=limits, margin_m=margin,
-                                tolerance_m=m.tolerance_m, max_spacing_m=m.max_spacing_m)
-        # centimetres (radii: decimetres): MAVLink carries float32, and round values read
-        # back from the vehicle the same as they were written
-        radii = np.round(acceptance_radii(wps, min_turn_radius_m=limits.min_turn_radius_m), 1)
-        frame = terrain.frame
-        # The first sample is the start itself, where NAV_TAKEOFF already is: a waypoint there
-        # would make the aircraft turn back over home after the climb-out.
-        nav = wps[1:]
-        radii = radii[1:]
-        lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
-        home_lat, home_lon = frame.point_to_wgs84(*world.start_xy_m)
-        home_ground = round(float(terrain.sample(*world.start_xy_m)), 2)
-        fences_xy: list[FloatArray] = []
-        fences_ll: list[FloatArray] = []
-        skipped = 0
-        if world.risk.high_risk.any():
-            # PX4 stores 64 fence vertices by default; ArduPilot's FENCE_TOTAL is larger
-            fr = fence_polygons(world.risk.high_risk, cell_size_m=terrain.cell_size_m,
-                                tolerance_m=terrain.cell_size_m,
-                                max_total_vertices=64 if m.autopilot == "px4" else None,
-                                keep_clear_xy=wps)
-            fences_xy = [np.asarray(q) for q in fr.polygons_xy_m]
-            skipped = fr.skipped_regions
-        if m.fence:
-            for poly in fences_xy:
-                pl, po = frame.to_wgs84(poly[:, 0], poly[:, 1])
-                fences_ll.append(np.column_stack([pl, po]))
-        settings = MissionSettings(
-            altitude_frame=f.altitude_frame, threshold_m=f.threshold_altitude_m,
-            terrain_agl_m=f.terrain_agl_m, speed_mps=f.speed_mps, end=m.end,
-            autopilot=m.autopilot, takeoff_alt_m=m.takeoff_alt_m)
-        mission = build_mission(
-            np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
-            home_ground_m=home_ground,
-            waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
-            acceptance_radii_m=radii, settings=settings, fence_polygons_latlon=fences_ll)
-    report = build_report(world, path, trep, mission, wps, timings)
-    report["trajectory"]["track_margin_m"] = margin
-    report["trajectory"]["method"] = method
-    if m.end == "rtl":
-        # ArduPilot and PX4 fly RTL straight home: that leg is not planned and may be seen
-        from .trajectory import exposure
-
-        leg = np.array([world.goal_xy_m, world.start_xy_m])
-        kinds = {v.kind for v in check_flyable(leg, terrain=terrain, risk=world.risk,
-                                               passable=world.passable, limits=limits,
-                                               check_turn=False)}
-        report["mission"]["rtl_leg_exposure"] = exposure(leg, world.risk)
-        report["mission"]["rtl_leg_intrudes_high_risk"] = "high_risk" in kinds
-        report["mission"]["rtl_leg_over_unflyable_terrain"] = "terrain" in kinds
-    report["mission"]["fence_polygons"] = len(fences_xy) if m.fence else 0
-    report["mission"]["fence_skipped_regions"] = skipped
+        export = export_mission(
+            traj, flight=f, spec=scenario.mission, terrain=world.terrain, risk=world.risk,
+            passable=world.passable, limits=limits, start_xy_m=world.start_xy_m,
+            goal_xy_m=world.goal_xy_m, margin_m=margin)
+    report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
-                      mission=mission, waypoints_xy_m=wps, fence_polygons_xy_m=fences_xy,
-                      report=report)
+                      mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
+                      fence_polygons_xy_m=export.fence_polygons_xy_m, report=report)
 
 
 @dataclass(frozen=True, eq=False)
@@ -500,11 +401,51 @@ class MethodRow:
     control_points: int | None
     waypoints: int | None
     time_s: float
-    trajectory: Any = field(repr=False, default=None)
+    trajectory: Trajectory | None = field(repr=False, default=None)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-safe mapping of the figures (without the curve)."""
         return {k: v for k, v in self.__dict__.items() if k != "trajectory"}
+
+
+def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
+               export: Callable[[Trajectory, float], MissionExport]) -> MethodRow:
+    """The :class:`MethodRow` of an outcome; ``export(traj, margin)`` exports a flyable
+    curve as ``plan`` would (its NAV_WAYPOINT items are counted)."""
+    rep = out.report
+    wps = None
+    if out.problem is None and out.trajectory is not None:
+        wps = len(export(out.trajectory, out.track_margin_m).mission.nav_waypoints)
+    return MethodRow(
+        method=out.method, flyable=out.problem is None, problem=out.problem,
+        exposure=None if rep is None else float(rep.exposure),
+        exposure_rcs=None if rep is None or rep.exposure_rcs is None
+        else float(rep.exposure_rcs),
+        length_m=None if rep is None else float(rep.length_m),
+        path_cost=None if rep is None else float(rep.length_m + risk_weight * rep.exposure),
+        control_points=None if rep is None else int(rep.control_points),
+        waypoints=wps, time_s=time_s, trajectory=out.trajectory)
+
+
+def route_exporter(*, terrain: Terrain, risk: RiskField, passable: BoolArray,
+                   limits: FlightLimits, route: FloatArray, flight: FlightSpec | None = None,
+                   spec: MissionSpec | None = None
+                   ) -> Callable[[Trajectory, float], MissionExport]:
+    """``export(traj, margin)`` for :func:`method_row`: ``export_mission`` from the route's
+    start to its goal (default flight and mission settings from ``limits``)."""
+    fl = flight or FlightSpec(threshold_altitude_m=limits.threshold_m,
+                              clearance_m=limits.clearance_m, speed_mps=limits.speed_mps,
+                              max_bank_deg=limits.max_bank_deg)
+    ms = spec or MissionSpec()
+    start = (float(route[0, 0]), float(route[0, 1]))
+    goal = (float(route[-1, 0]), float(route[-1, 1]))
+
+    def export(traj: Trajectory, margin: float) -> MissionExport:
+        return export_mission(traj, flight=fl, spec=ms, terrain=terrain, risk=risk,
+                              passable=passable, limits=limits, start_xy_m=start,
+                              goal_xy_m=goal, margin_m=margin)
+
+    return export
 
 
 @dataclass(frozen=True, eq=False)
@@ -526,55 +467,46 @@ def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "pa
     path = run_search(world)
     route = _grid_route(world, path)
     limits = flight_limits(scenario)
-    lam = scenario.search.risk_weight
-    m = scenario.mission
-
-    def waypoints(traj: Any, margin: float) -> FloatArray:
-        if on_stage is not None:
-            on_stage("waypoints")
-        return mission_waypoints(traj, terrain=world.terrain, risk=world.risk,
-                                 passable=world.passable, limits=limits, margin_m=margin,
-                                 tolerance_m=m.tolerance_m, max_spacing_m=m.max_spacing_m)
-
+    export = route_exporter(terrain=world.terrain, risk=world.risk, passable=world.passable,
+                            limits=limits, route=route, flight=scenario.flight,
+                            spec=scenario.mission)
     rows = []
     for method in methods:
         if on_stage is not None:
             on_stage(f"trajectory {method}")
         t0 = time.perf_counter()
         out = trajectory_outcome(world, route, method=method, limits=limits)
-        rows.append(method_row(out, time_s=time.perf_counter() - t0, risk_weight=lam,
-                               waypoints=waypoints))
+        dt = time.perf_counter() - t0
+        if on_stage is not None and out.problem is None:
+            on_stage(f"export {method}")
+        rows.append(method_row(out, time_s=dt, risk_weight=scenario.search.risk_weight,
+                               export=export))
     return Comparison(world=world, grid_path=path, rows=rows)
 
 
-def _json_float(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
-def build_report(world: World, path: GridPath, trep: Any, mission: Any, wps: FloatArray,
-                 timings: dict[str, float]) -> dict[str, Any]:
-    """report.json (SPEC section 5)."""
+def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
+                 *, track_margin_m: float, timings_s: dict[str, float]) -> Report:
+    """report.json (SPEC section 5) of one plan."""
     sc = world.scenario
+    mission = export.mission
     nav = mission.nav_waypoints
-    t = trep.as_dict()
+    wps = export.waypoints_xy_m
     legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
-    return {
-        "scenario": sc.name,
-        "search": {
-            "w": sc.search.w, "explored_nodes": int(path.explored_nodes),
-            "path_cost": _json_float(path.path_cost), "path_length_m": _json_float(path.length_m),
-            "cells": int(len(path.cells)), "grid_shape": list(world.terrain.shape),
-            "cell_size_m": world.terrain.cell_size_m,
-            "passable_cells": int(world.passable.sum()),
-            "high_risk_cells": int(world.risk.high_risk.sum()),
-        },
-        "trajectory": t,
-        "mission": {
-            "items": len(mission.items), "waypoints": len(nav),
-            "frame": int(nav[0].frame) if nav else None,
-            "altitude_m": float(nav[0].alt_m) if nav else None,
-            "autopilot": mission.autopilot, "fence_items": len(mission.fence),
-            "max_leg_m": float(legs.max()), "tolerance_m": sc.mission.tolerance_m,
-        },
-        "timings_s": {k: round(v, 4) for k, v in timings.items()},
-    }
+    search_report = SearchReport(
+        w=sc.search.w, explored_nodes=int(path.explored_nodes), path_cost=path.path_cost,
+        path_length_m=path.length_m, cells=int(len(path.cells)),
+        grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
+        passable_cells=int(world.passable.sum()),
+        high_risk_cells=int(world.risk.high_risk.sum()))
+    mission_report = MissionReport(
+        items=len(mission.items), waypoints=len(nav),
+        frame=int(nav[0].frame) if nav else None,
+        altitude_m=float(nav[0].alt_m) if nav else None, autopilot=mission.autopilot,
+        fence_items=len(mission.fence), max_leg_m=float(legs.max()),
+        tolerance_m=sc.mission.tolerance_m, rtl_leg=export.rtl_leg,
+        fence_polygons=len(export.fence_polygons_xy_m) if sc.mission.fence else 0,
+        fence_skipped_regions=export.fence_skipped_regions)
+    return Report(scenario=sc.name, search=search_report,
+                  trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m,
+                                               method=sc.trajectory.method),
+                  mission=mission_report, timings_s=dict(timings_s))

@@ -26,7 +26,7 @@ from stealthplan.pipeline import (
     MethodRow,
     compare_methods,
     method_row,
-    mission_waypoints,
+    route_exporter,
     run_method,
 )
 from stealthplan.scenario import load_scenario
@@ -45,17 +45,14 @@ def random_rows(seed: int) -> list[MethodRow] | None:
     if xy is None or len(xy) < 3:
         return None
 
-    def wps(traj: Any, margin: float) -> np.ndarray:
-        return mission_waypoints(traj, terrain=t, risk=risk, passable=passable, limits=lim,
-                                 margin_m=margin, tolerance_m=5.0, max_spacing_m=1000.0)
-
+    export = route_exporter(terrain=t, risk=risk, passable=passable, limits=lim, route=xy)
     rows = []
     for method in ("fair", "paper"):
         t0 = time.perf_counter()
         out = run_method(xy, method=method, terrain=t, risk=risk, passable=passable,
                          limits=lim, risk_weight=50.0, track_margin_m=25.0)
         rows.append(method_row(out, time_s=time.perf_counter() - t0, risk_weight=50.0,
-                               waypoints=wps))
+                               export=export))
     return rows
 
 

@@ -53,7 +53,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
                            kml=args.kml, on_file=lambda p: events.emit(f"file {p.name}"))
     con.close()
-    r = result.report
+    r = result.report.as_dict()
     s = r["search"]
     t = r.get("trajectory", {})
     m = r.get("mission", {})

@@ -14,7 +14,9 @@ from scipy.interpolate import BSpline, make_interp_spline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from stealthplan.paper_trajectory import (
+from stealthplan.radar import Radar, risk_field
+from stealthplan.trajectory import BLENDING, FlightLimits, edge_risk_cost
+from stealthplan.trajectory.paper import (
     MAX_OFFSET_CELLS,
     eq11_costs,
     interpolate_knots,
@@ -22,8 +24,6 @@ from stealthplan.paper_trajectory import (
     plan_paper_trajectory,
     search_knots,
 )
-from stealthplan.radar import Radar, risk_field
-from stealthplan.trajectory import BLENDING, FlightLimits, edge_risk_cost
 from test_trajectory import corners, flat, grid_path, independent_check, scenario
 
 points = st.lists(st.tuples(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4)), min_size=2,

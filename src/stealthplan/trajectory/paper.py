@@ -57,22 +57,15 @@ import numpy.typing as npt
 from numba import njit
 from scipy.linalg import solve_banded
 
-from .errors import NoPathError
-from .radar import RiskField
-from .rcs import RcsTable, radar_sigma_ratio
-from .terrain import Terrain
-from .trajectory import (
-    FlightLimits,
-    Trajectory,
-    TrajectoryReport,
-    Violation,
-    basis_derivatives,
-    check_flyable,
-    clamped_knots,
-    default_step_m,
-    shortcut_path,
-    trajectory_report,
-)
+from ..errors import NoPathError
+from ..radar import RiskField
+from ..rcs import RcsTable, radar_sigma_ratio
+from ..terrain import Terrain
+from .bspline import Trajectory, basis_derivatives, clamped_knots
+from .flyability import Violation, check_flyable, default_step_m
+from .limits import FlightLimits
+from .planner import TrajectoryReport, trajectory_report
+from .shortcut import shortcut_path
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
