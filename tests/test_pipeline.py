@@ -120,7 +120,8 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     assert list(d["mission"]) == (SPEC5_KEYS["mission"] + (RTL_KEYS if end == "rtl" else [])
                                   + ["fence_polygons", "fence_skipped_regions"])
     traj = list(r.trajectory_report.as_dict())
-    assert list(d["trajectory"]) == [*traj, "track_margin_m"]
+    assert list(d["trajectory"]) == [*traj, "track_margin_m", "method"]
+    assert d["trajectory"]["method"] == "fair"
     # the typed values are the serialised ones, and agree with the plan they describe
     m = r.report.mission
     assert d["mission"]["items"] == m.items == len(r.mission.items)
@@ -133,7 +134,7 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     assert d["search"]["explored_nodes"] == r.grid_path.explored_nodes
     assert set(d["timings_s"]) == {"terrain", "risk", "search", "trajectory", "export"}
     # the reserved fields appear only once set
-    assert "method" not in d["trajectory"] and "detection" not in d
+    assert "detection" not in d
 
     @dataclasses.dataclass(frozen=True)
     class Detection:

@@ -56,9 +56,9 @@ class SearchReport:
 @dataclass(frozen=True)
 class TrajectorySection:
     """The curve's figures plus how it was planned: ``track_margin_m`` is the lateral margin
-    kept (0 where the terrain was too tight for the scenario's). ``method`` is reserved for
-    a second trajectory method (issue 9; ``control_points`` is already in the figures): it
-    is written only when set."""
+    kept (0 where the terrain was too tight for the scenario's). ``method`` is the scenario's
+    ``[trajectory] method`` (``"fair"`` or ``"paper"``; ``control_points`` is in the
+    figures); written when set, as ``plan`` always does."""
 
     figures: TrajectoryReport
     track_margin_m: float
