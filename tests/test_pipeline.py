@@ -89,9 +89,10 @@ def test_rcs_table_gives_second_exposure(base_scenario: str, write_scenario,
     t0, t1 = plain.report.trajectory.figures, with_rcs.report.trajectory.figures
     assert t0.exposure_rcs is None
     assert t1.exposure_rcs is not None and t1.exposure_rcs > 0
-    # same path, same nominal exposure; the aspect/bank-scaled figure differs
-    assert t1.exposure == pytest.approx(t0.exposure, rel=1e-9)
+    # the aspect/bank-scaled figure differs from the uniform one; and the search priced its
+    # edges with the table (eqs. 2-4: tests/test_search.py), so its path cost is another
     assert t1.exposure_rcs != pytest.approx(t1.exposure, rel=1e-3)
+    assert with_rcs.grid_path.path_cost != pytest.approx(plain.grid_path.path_cost, rel=1e-6)
 
 
 SPEC5_KEYS = {
