@@ -368,3 +368,20 @@ def test_radar_sigma_ratio_uses_aspect_and_line_of_sight_elevation(tmp_path: Pat
     assert got[0, 0] == pytest.approx((1 + 2 * phi / 10) / 2.0, rel=1e-9)
     # 5 km north flying east: the radar abeam on the right (aspect -90, mirrored to 90)
     assert got[0, 1] == pytest.approx((5 + 2 * phi / 10) / 2.0, rel=1e-9)
+
+
+def test_shipped_table_with_elevation_plans_from_the_cli(base_scenario: str, write_scenario,
+                                                         run_cli, tmp_path: Path) -> None:
+    import json
+
+    from conftest import RADARS
+
+    table = Path(__file__).resolve().parents[1] / "missions" / "rcs_uav.csv"
+    t = read_rcs_csv(table)
+    assert t.columns == ("aspect_deg", "elevation_deg") and t.symmetric_aspect
+    p = write_scenario(base_scenario + RADARS + f'[aircraft]\nrcs_table = "{table}"\n')
+    code, _, err = run_cli("plan", p, "--out", tmp_path / "out", "-q", "--no-plot")
+    assert code == 0, err
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())["trajectory"]
+    assert rep["exposure_rcs"] is not None and rep["exposure_rcs"] > 0
+    assert rep["exposure_rcs"] != pytest.approx(rep["exposure"], rel=1e-3)
