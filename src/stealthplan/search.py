@@ -325,10 +325,11 @@ def _node_dirs(  # type: ignore[no-untyped-def]
         qq = par[i, 3] * par[i, 3] / d2
         rho_i = par[i, 4] * qq * qq
         # aspect lambda = theta - heading + 180 (eq. 2), on the table's fine aspect samples
-        theta = math.degrees(math.atan2(dy, dx))
-        f = ((theta + 180.0) * LUT_PER_DEG) % _LUT_N
+        f = (math.degrees(math.atan2(dy, dx)) + 180.0) * LUT_PER_DEG  # in [0, _LUT_N]
         i0 = int(f)
         t = f - i0
+        if i0 >= _LUT_N:
+            i0 -= _LUT_N
         ie = 0
         we = 0.0
         if ne > 1:
@@ -343,7 +344,11 @@ def _node_dirs(  # type: ignore[no-untyped-def]
                     ie += 1
                 we = (phi - elev_ax[ie]) / (elev_ax[ie + 1] - elev_ax[ie])
         for k in range(8):
-            j = (i0 - _HEADING_45[k] * 45 * LUT_PER_DEG) % _LUT_N
+            j = i0 - _HEADING_45[k] * 45 * LUT_PER_DEG  # within one turn of [0, _LUT_N)
+            if j < 0:
+                j += _LUT_N
+            elif j >= _LUT_N:
+                j -= _LUT_N
             v = lut[ie, j] * (1.0 - t) + lut[ie, j + 1] * t
             if we != 0.0:
                 v = v * (1.0 - we) + (lut[ie + 1, j] * (1.0 - t) + lut[ie + 1, j + 1] * t) * we

@@ -57,15 +57,18 @@ def random_rows(seed: int) -> list[MethodRow] | None:
 
 
 def summary(name: str, sets: list[list[MethodRow]]) -> list[str]:
-    """Markdown rows: share flyable; means over the cases where both methods are flyable."""
-    both = [s for s in sets if all(r.flyable for r in s)]
+    """Markdown rows: share flyable; means over the cases where both methods are flyable
+    (one scenario: its own figures, flyable or not)."""
+    both = sets if len(sets) == 1 else [s for s in sets if all(r.flyable for r in s)]
     lines = []
     for k, method in enumerate(("fair", "paper")):
         fly = sum(s[k].flyable for s in sets)
 
         def mean(key: str, k: int = k) -> str:
             vals = [getattr(s[k], key) for s in both]
-            return f"{np.mean(vals):.4g}" if vals else "-"
+            if not vals or any(v is None for v in vals):
+                return "-"
+            return f"{np.mean(vals):.4g}"
 
         lines.append(f"| {name} | {method} | {fly}/{len(sets)} | {mean('exposure')} | "
                      f"{mean('length_m')} | {mean('path_cost')} | {mean('control_points')} | "
