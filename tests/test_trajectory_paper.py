@@ -14,8 +14,9 @@ from scipy.interpolate import BSpline, make_interp_spline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from stealthplan.envelope import FlightEnvelope
 from stealthplan.radar import Radar, risk_field
-from stealthplan.trajectory import BLENDING, FlightLimits, edge_risk_cost
+from stealthplan.trajectory import BLENDING, edge_risk_cost
 from stealthplan.trajectory.paper import (
     MAX_OFFSET_CELLS,
     eq11_costs,
@@ -125,7 +126,8 @@ def gentle() -> tuple:
     t = flat(100, 30.0)
     radar = Radar(x_m=1500.0, y_m=2700.0, range_m=500.0, masking=False)
     risk = risk_field(t, [radar], np.full(t.shape, 300.0))
-    lim = FlightLimits(speed_mps=25.0, max_bank_deg=30.0, threshold_m=300.0, clearance_m=30.0)
+    lim = FlightEnvelope(speed_mps=25.0, max_bank_deg=30.0, threshold_altitude_m=300.0,
+                         clearance_m=30.0)
     passable = ~risk.high_risk
     xy = grid_path(passable, risk.rho.astype(float), 30.0, (50, 5), (50, 95), lam=5.0)
     assert xy is not None

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from .envelope import FlightEnvelope
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
 from .mission import Mission, MissionExport, export_mission
@@ -25,14 +26,7 @@ from .report import MissionReport, Report, SearchReport, TrajectorySection
 from .scenario import FlightSpec, MissionSpec, Position, Scenario
 from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
-from .trajectory import (
-    FlightLimits,
-    Trajectory,
-    TrajectoryReport,
-    Violation,
-    exposure,
-    plan_trajectory,
-)
+from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
 from .trajectory.paper import plan_paper_trajectory
 
 FloatArray = npt.NDArray[np.float64]
@@ -157,7 +151,7 @@ def flight_altitude(scenario: Scenario, terrain: Terrain) -> FloatArray:
 def flyable_mask(scenario: Scenario, terrain: Terrain, altitude_m: FloatArray) -> BoolArray:
     """Section 4: terrain <= threshold - clearance and z <= threshold (NODATA never)."""
     f = scenario.flight
-    mask = terrain.flyable(threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
+    mask = terrain.flyable(threshold_altitude_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
     return np.asarray(mask & (altitude_m <= f.threshold_altitude_m + 1e-9))
 
 
@@ -288,13 +282,6 @@ def _grid_route(world: World, path: GridPath) -> FloatArray:
     return xy
 
 
-def flight_limits(scenario: Scenario) -> FlightLimits:
-    """The scenario's flight envelope (eq. 1)."""
-    f = scenario.flight
-    return FlightLimits(speed_mps=f.speed_mps, max_bank_deg=f.max_bank_deg,
-                        threshold_m=f.threshold_altitude_m, clearance_m=f.clearance_m)
-
-
 @dataclass(frozen=True, eq=False)
 class TrajectoryOutcome:
     """One trajectory method's result on a route: the curve and its report (None if the
@@ -308,7 +295,7 @@ class TrajectoryOutcome:
     track_margin_m: float
 
 
-def _paper_problem(violations: list[Violation], limits: FlightLimits) -> str | None:
+def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str | None:
     if not violations:
         return None
     v = violations[0]
@@ -320,7 +307,7 @@ def _paper_problem(violations: list[Violation], limits: FlightLimits) -> str | N
 
 
 def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
-               passable: BoolArray, limits: FlightLimits, rcs: Any = None,
+               passable: BoolArray, limits: FlightEnvelope, rcs: Any = None,
                risk_weight: float = 50.0, track_margin_m: float = 0.0) -> TrajectoryOutcome:
     """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
     and without it where the terrain is too tight for it (as ``plan`` does)."""
@@ -345,7 +332,7 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
 
 
 def trajectory_outcome(world: World, route: FloatArray, *, method: str,
-                       limits: FlightLimits) -> TrajectoryOutcome:
+                       limits: FlightEnvelope) -> TrajectoryOutcome:
     """:func:`run_method` with the world's fields and the scenario's settings."""
     sc = world.scenario
     return run_method(route, method=method, terrain=world.terrain, risk=world.risk,
@@ -364,7 +351,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     f = scenario.flight
     with _stage("search", timings, on_stage):
         path = run_search(world)
-    limits = flight_limits(scenario)
+    limits = f  # the [flight] table is the flight envelope the trajectory keeps to
     method = scenario.trajectory.method
     with _stage("trajectory", timings, on_stage):
         route = _grid_route(world, path)
@@ -428,12 +415,12 @@ def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
 
 
 def route_exporter(*, terrain: Terrain, risk: RiskField, passable: BoolArray,
-                   limits: FlightLimits, route: FloatArray, flight: FlightSpec | None = None,
+                   limits: FlightEnvelope, route: FloatArray, flight: FlightSpec | None = None,
                    spec: MissionSpec | None = None
                    ) -> Callable[[Trajectory, float], MissionExport]:
     """``export(traj, margin)`` for :func:`method_row`: ``export_mission`` from the route's
     start to its goal (default flight and mission settings from ``limits``)."""
-    fl = flight or FlightSpec(threshold_altitude_m=limits.threshold_m,
+    fl = flight or FlightSpec(threshold_altitude_m=limits.threshold_altitude_m,
                               clearance_m=limits.clearance_m, speed_mps=limits.speed_mps,
                               max_bank_deg=limits.max_bank_deg)
     ms = spec or MissionSpec()
@@ -466,7 +453,7 @@ def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "pa
         on_stage("search")
     path = run_search(world)
     route = _grid_route(world, path)
-    limits = flight_limits(scenario)
+    limits = scenario.flight
     export = route_exporter(terrain=world.terrain, risk=world.risk, passable=world.passable,
                             limits=limits, route=route, flight=scenario.flight,
                             spec=scenario.mission)

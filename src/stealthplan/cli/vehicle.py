@@ -48,15 +48,16 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         raise InputError(f"must be in (0, 90), got {args.max_bank:g}", key="--max-bank")
     key = signing_key(args)
     store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
-    con.info(f"fake vehicle listening on {args.connect}"
-             + (f", enforcing signing with key {key.fingerprint}" if key is not None else "")
-             + " (Ctrl-C to stop)")
+    listening = (f"fake vehicle listening on {args.connect}"
+                 + (f", enforcing signing with key {key.fingerprint}" if key is not None else "")
+                 + " (Ctrl-C to stop)")
     v = run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
                     autostart=args.autostart, time_scale=args.time_scale,
                     flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
                     track_out=args.track_out, record=args.record, duration_s=args.duration,
                     exit_after_flight=args.exit_after_flight, on_event=con.debug,
-                    signing_key=key, signing_store=store)
+                    signing_key=key, signing_store=store,
+                    on_ready=lambda _: con.info(listening))  # once its socket is bound
     if v.signing is not None:
         con.debug(v.signing.stats.summary())
     return 0

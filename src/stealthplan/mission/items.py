@@ -2,8 +2,9 @@
 and the MAVLink numbers they are made of.
 
 No sockets here: the link sends these, the formats write them. The numbers are pymavlink's
-own names for common.xml's enums, read from the generated dialect (constants only: setting up
-the wire protocol is the link's business).
+own names for common.xml's enums, read from its generated MAVLink 2 ``common`` module:
+constants only, so planning does not load ``mavutil`` (about 0.2 s); the wire set-up is
+:mod:`stealthplan.mavlink`'s.
 """
 
 from __future__ import annotations
@@ -43,6 +44,12 @@ MAV_CMD_NAV_RALLY_POINT: Final[int] = _mav.MAV_CMD_NAV_RALLY_POINT
 MAV_MISSION_TYPE_MISSION: Final[int] = _mav.MAV_MISSION_TYPE_MISSION
 MAV_MISSION_TYPE_FENCE: Final[int] = _mav.MAV_MISSION_TYPE_FENCE
 MAV_MISSION_TYPE_RALLY: Final[int] = _mav.MAV_MISSION_TYPE_RALLY
+
+MAV_AUTOPILOT_ARDUPILOTMEGA: Final[int] = _mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+MAV_AUTOPILOT_PX4: Final[int] = _mav.MAV_AUTOPILOT_PX4
+MAV_TYPE_FIXED_WING: Final[int] = _mav.MAV_TYPE_FIXED_WING
+MAV_TYPE_QUADROTOR: Final[int] = _mav.MAV_TYPE_QUADROTOR
+MAV_TYPE_VTOL_QUADROTOR: Final[int] = _mav.MAV_TYPE_VTOL_QUADROTOR
 
 #: Commands whose x/y/z are a position (QGC's "specifies coordinate"); used by the formats.
 LOCATION_COMMANDS: Final = frozenset({

@@ -24,7 +24,6 @@ One concept per module, the compiled kernels beside the concept they serve:
 
 from .bspline import BLENDING, DEGREE, Trajectory, basis_derivatives, clamped_knots
 from .flyability import Violation, check_flyable, circumradius, default_step_m, densify
-from .limits import G_MPS2, FlightLimits
 from .paper import PaperTrajectory, plan_paper_trajectory
 from .planner import (
     DETOUR,
@@ -50,8 +49,6 @@ __all__ = [
     "DEGREE",
     "DETOUR",
     "EXPOSED_SHARE",
-    "G_MPS2",
-    "FlightLimits",
     "PaperTrajectory",
     "Trajectory",
     "TrajectoryReport",

@@ -57,13 +57,13 @@ import numpy.typing as npt
 from numba import njit
 from scipy.linalg import solve_banded
 
+from ..envelope import FlightEnvelope
 from ..errors import NoPathError
 from ..radar import RiskField
 from ..rcs import RcsTable, radar_sigma_ratio
 from ..terrain import Terrain
 from .bspline import Trajectory, basis_derivatives, clamped_knots
 from .flyability import Violation, check_flyable, default_step_m
-from .limits import FlightLimits
 from .planner import TrajectoryReport, trajectory_report
 from .shortcut import shortcut_path
 
@@ -269,7 +269,7 @@ def plan_paper_trajectory(
     terrain: Terrain,
     risk: RiskField,
     passable: BoolArray,
-    limits: FlightLimits,
+    limits: FlightEnvelope,
     rcs: RcsTable | None = None,
     risk_weight: float = 50.0,
     track_margin_m: float = 0.0,
