@@ -89,9 +89,10 @@ def test_rcs_table_gives_second_exposure(base_scenario: str, write_scenario,
     t0, t1 = plain.report.trajectory.figures, with_rcs.report.trajectory.figures
     assert t0.exposure_rcs is None
     assert t1.exposure_rcs is not None and t1.exposure_rcs > 0
-    # same path, same nominal exposure; the aspect/bank-scaled figure differs
-    assert t1.exposure == pytest.approx(t0.exposure, rel=1e-9)
+    # the aspect/bank-scaled figure differs from the uniform one; and the search priced its
+    # edges with the table (eqs. 2-4: tests/test_search.py), so its path cost is another
     assert t1.exposure_rcs != pytest.approx(t1.exposure, rel=1e-3)
+    assert with_rcs.grid_path.path_cost != pytest.approx(plain.grid_path.path_cost, rel=1e-6)
 
 
 SPEC5_KEYS = {
@@ -128,7 +129,8 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     twins = [f"{k}_m" for k in traj if "exposure" in k]
     assert twins == ["exposure_m", "straight_line_exposure_m", "grid_path_exposure_m",
                      "exposure_rcs_m"]
-    assert list(d["trajectory"]) == [*traj, *twins, "track_margin_m"]
+    assert list(d["trajectory"]) == [*traj, *twins, "track_margin_m", "method"]
+    assert d["trajectory"]["method"] == "fair"
     assert all(d["trajectory"][k] == d["trajectory"][k[:-2]] for k in twins)
     # the typed values are the serialised ones, and agree with the plan they describe
     m = r.report.mission
@@ -142,8 +144,7 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     assert d["search"]["explored_nodes"] == r.grid_path.explored_nodes
     assert set(d["timings_s"]) == {"terrain", "risk", "search", "trajectory", "export",
                                    "detection"}
-    # the reserved fields appear only once set
-    assert "method" not in d["trajectory"]
+    # the optional sections serialise where they are set, in the SPEC's order
 
     @dataclasses.dataclass(frozen=True)
     class Detection:

@@ -13,22 +13,24 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from .detection import RouteDetection, Sensor, route_detection
+from .envelope import FlightEnvelope
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
 from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
-from .rcs import RcsTable, read_rcs_csv
+from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
-from .scenario import FlightSpec, Position, RadarSpec, Scenario
-from .search import GridPath, search
+from .scenario import FlightSpec, MissionSpec, Position, RadarSpec, Scenario
+from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
-from .trajectory import Trajectory, TrajectoryReport, exposure, plan_trajectory
+from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
+from .trajectory.paper import plan_paper_trajectory
 from .uncertainty import (
     DrawPlan,
     Ensemble,
@@ -252,13 +254,17 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
 def run_search(world: World, *, w: float | None = None, beta: float | None = None,
                plain_astar: bool = False) -> GridPath:
     """The weighted A* of eq. 10 on the world's graph (``w``, ``beta`` override the
-    scenario's ``search.w`` and ``search.node_risk_weight``)."""
+    scenario's ``search.w`` and ``search.node_risk_weight``); with an RCS table, each edge
+    priced at its heading to each radar (eqs. 2-4)."""
     s = world.scenario.search
+    table = world.scenario.aircraft.table
+    aspect = aspect_field(world.risk, table) if table is not None and world.risk.radars \
+        else None
     return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
                   world.start_cell, world.goal_cell, w=s.w if w is None else w,
                   risk_weight=s.risk_weight,
                   node_risk_weight=s.node_risk_weight if beta is None else beta,
-                  plain_astar=plain_astar)
+                  plain_astar=plain_astar, aspect=aspect)
 
 
 def grid_path_exposure(world: World, path: GridPath) -> float:
@@ -415,13 +421,73 @@ def robust_world(world: World, ensemble: Ensemble) -> World:
     return replace(world, risk=risk, passable=world.flyable & ~risk.high_risk)
 
 
+@dataclass(frozen=True, eq=False)
+class TrajectoryOutcome:
+    """One trajectory method's result on a route: the curve and its report (None if the
+    method found none), ``problem`` (None when flyable: the first violation or the reason),
+    and the track margin it was checked with."""
+
+    method: str
+    trajectory: Trajectory | None
+    report: TrajectoryReport | None
+    problem: str | None
+    track_margin_m: float
+
+
+def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str | None:
+    if not violations:
+        return None
+    v = violations[0]
+    kinds = sorted({x.kind for x in violations})
+    return (f"the paper's section 5.2 curve is not flyable near ({v.x_m:.0f}, {v.y_m:.0f}) m: "
+            f"{v.detail} ({len(violations)} problem spot(s): {', '.join(kinds)}; min turn "
+            f"radius {limits.min_turn_radius_m:.0f} m); nothing exported: [trajectory] "
+            "method = \"fair\" repairs it")
+
+
+def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
+               passable: BoolArray, limits: FlightEnvelope, rcs: Any = None,
+               risk_weight: float = 50.0, track_margin_m: float = 0.0) -> TrajectoryOutcome:
+    """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
+    and without it where the terrain is too tight for it (as ``plan`` does)."""
+    kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
+                              rcs=rcs, risk_weight=risk_weight)
+    out: TrajectoryOutcome | None = None
+    for margin in [track_margin_m] + ([0.0] if track_margin_m > 0 else []):
+        if method == "paper":
+            res = plan_paper_trajectory(route, track_margin_m=margin, **kw)
+            out = TrajectoryOutcome(method, res.trajectory, res.report,
+                                    _paper_problem(res.violations, limits), margin)
+        else:
+            try:
+                traj, trep = plan_trajectory(route, track_margin_m=margin, **kw)
+                out = TrajectoryOutcome(method, traj, trep, None, margin)
+            except NoPathError as exc:
+                out = TrajectoryOutcome(method, None, None, str(exc), margin)
+        if out.problem is None:
+            break
+    assert out is not None
+    return out
+
+
+def trajectory_outcome(world: World, route: FloatArray, *, method: str,
+                       limits: FlightEnvelope) -> TrajectoryOutcome:
+    """:func:`run_method` with the world's fields and the scenario's settings."""
+    sc = world.scenario
+    return run_method(route, method=method, terrain=world.terrain, risk=world.risk,
+                      passable=world.passable, limits=limits, rcs=sc.aircraft.table,
+                      risk_weight=sc.search.risk_weight,
+                      track_margin_m=sc.mission.track_margin_m)
+
+
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None,
                  runner: Runner | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
-    flyable B-spline (eqs. 11-12), waypoint sampling and MAVLink items (SPEC section 6), and
-    the route's detection probability, over the draws of uncertain radars too (``runner``
-    runs the draws: this process by default, or a Dask cluster)."""
+    the trajectory (``[trajectory] method``: eqs. 11-12), waypoint sampling and MAVLink items
+    (SPEC section 6), and the route's detection probability, over the draws of uncertain
+    radars too (``runner`` runs the draws: this process by default, or a Dask cluster). An
+    unflyable curve raises :class:`NoPathError` (nothing exported)."""
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     nominal = world
     timings = dict(world.timings_s)
@@ -467,34 +533,122 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
 
 def aircraft_rcs(scenario: Scenario) -> RcsTable | None:
     """The aircraft's RCS table (eqs. 2-4), where the scenario gives one."""
-    a = scenario.aircraft
-    return None if a.rcs_table is None else read_rcs_csv(a.rcs_table, nominal_m2=a.rcs_m2)
+    return scenario.aircraft.table
 
 
 def trajectory_stage(world: World, path: GridPath
                      ) -> tuple[Trajectory, TrajectoryReport, float]:
-    """The flyable B-spline along ``path`` (section 5.2) with its report and the track
-    margin kept (m): the scenario's, or 0 where the route is too tight for it (the report
-    says so). ``plan`` and the re-plan (``planner.Planner``) both call it."""
-    scenario = world.scenario
-    limits = flight_limits(scenario)
-    rcs = aircraft_rcs(scenario)
+    """The flyable B-spline along ``path`` by the scenario's ``[trajectory] method`` (section
+    5.2) with its report and the track margin kept (m): the scenario's, or 0 where the route
+    is too tight for it (the report says so). An unflyable curve raises NoPathError. ``plan``
+    and the re-plan (``planner.Planner``) both call it."""
+    outcome = trajectory_outcome(world, _grid_route(world, path),
+                                 method=world.scenario.trajectory.method,
+                                 limits=flight_limits(world.scenario))
+    if outcome.problem is not None:
+        raise NoPathError(outcome.problem)
+    assert outcome.trajectory is not None and outcome.report is not None
+    return outcome.trajectory, outcome.report, outcome.track_margin_m
+
+
+@dataclass(frozen=True, eq=False)
+class MethodRow:
+    """One trajectory method on one scenario (``stealthplan compare``): ``path_cost`` is the
+    search's objective along the curve, length + lambda * exposure (m); ``waypoints`` the
+    NAV_WAYPOINT count of the export (None: not flyable, nothing exported); ``time_s`` the
+    trajectory stage (both margins where the first fails)."""
+
+    method: str
+    flyable: bool
+    problem: str | None
+    exposure: float | None
+    exposure_rcs: float | None
+    length_m: float | None
+    path_cost: float | None
+    control_points: int | None
+    waypoints: int | None
+    time_s: float
+    trajectory: Trajectory | None = field(repr=False, default=None)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-safe mapping of the figures (without the curve)."""
+        return {k: v for k, v in self.__dict__.items() if k != "trajectory"}
+
+
+def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
+               export: Callable[[Trajectory, float], MissionExport]) -> MethodRow:
+    """The :class:`MethodRow` of an outcome; ``export(traj, margin)`` exports a flyable
+    curve as ``plan`` would (its NAV_WAYPOINT items are counted)."""
+    rep = out.report
+    wps = None
+    if out.problem is None and out.trajectory is not None:
+        wps = len(export(out.trajectory, out.track_margin_m).mission.nav_waypoints)
+    return MethodRow(
+        method=out.method, flyable=out.problem is None, problem=out.problem,
+        exposure=None if rep is None else float(rep.exposure),
+        exposure_rcs=None if rep is None or rep.exposure_rcs is None
+        else float(rep.exposure_rcs),
+        length_m=None if rep is None else float(rep.length_m),
+        path_cost=None if rep is None else float(rep.length_m + risk_weight * rep.exposure),
+        control_points=None if rep is None else int(rep.control_points),
+        waypoints=wps, time_s=time_s, trajectory=out.trajectory)
+
+
+def route_exporter(*, terrain: Terrain, risk: RiskField, passable: BoolArray,
+                   limits: FlightEnvelope, route: FloatArray, flight: FlightSpec | None = None,
+                   spec: MissionSpec | None = None
+                   ) -> Callable[[Trajectory, float], MissionExport]:
+    """``export(traj, margin)`` for :func:`method_row`: ``export_mission`` from the route's
+    start to its goal (default flight and mission settings from ``limits``)."""
+    fl = flight or FlightSpec(threshold_altitude_m=limits.threshold_altitude_m,
+                              clearance_m=limits.clearance_m, speed_mps=limits.speed_mps,
+                              max_bank_deg=limits.max_bank_deg)
+    ms = spec or MissionSpec()
+    start = (float(route[0, 0]), float(route[0, 1]))
+    goal = (float(route[-1, 0]), float(route[-1, 1]))
+
+    def export(traj: Trajectory, margin: float) -> MissionExport:
+        return export_mission(traj, flight=fl, spec=ms, terrain=terrain, risk=risk,
+                              passable=passable, limits=limits, start_xy_m=start,
+                              goal_xy_m=goal, margin_m=margin)
+
+    return export
+
+
+@dataclass(frozen=True, eq=False)
+class Comparison:
+    """``compare``'s result: the world, the grid path both methods start from, one row each."""
+
+    world: World
+    grid_path: GridPath
+    rows: list[MethodRow]
+
+
+def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "paper"),
+                    max_memory_bytes: int | None = None,
+                    on_stage: StageCallback | None = None) -> Comparison:
+    """Every trajectory method on the same world and grid path, figures side by side."""
+    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+    if on_stage is not None:
+        on_stage("search")
+    path = run_search(world)
     route = _grid_route(world, path)
-    margin = scenario.mission.track_margin_m
-    try:
-        traj, trep = plan_trajectory(
-            route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-            limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight,
-            track_margin_m=margin)
-    except NoPathError:
-        if margin <= 0:
-            raise
-        # too tight for the margin: plan on the bare constraints and say so in the report
-        margin = 0.0
-        traj, trep = plan_trajectory(
-            route, terrain=world.terrain, risk=world.risk, passable=world.passable,
-            limits=limits, rcs=rcs, risk_weight=scenario.search.risk_weight)
-    return traj, trep, margin
+    limits = scenario.flight
+    export = route_exporter(terrain=world.terrain, risk=world.risk, passable=world.passable,
+                            limits=limits, route=route, flight=scenario.flight,
+                            spec=scenario.mission)
+    rows = []
+    for method in methods:
+        if on_stage is not None:
+            on_stage(f"trajectory {method}")
+        t0 = time.perf_counter()
+        out = trajectory_outcome(world, route, method=method, limits=limits)
+        dt = time.perf_counter() - t0
+        if on_stage is not None and out.problem is None:
+            on_stage(f"export {method}")
+        rows.append(method_row(out, time_s=dt, risk_weight=scenario.search.risk_weight,
+                               export=export))
+    return Comparison(world=world, grid_path=path, rows=rows)
 
 
 def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
@@ -521,5 +675,6 @@ def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: M
         fence_skipped_regions=export.fence_skipped_regions)
     return Report(scenario=sc.name, search=search_report,
                   trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m,
-                                               wind=world.scenario.flight.wind),
+                                               wind=world.scenario.flight.wind,
+                                               method=sc.trajectory.method),
                   mission=mission_report, timings_s=dict(timings_s))

@@ -17,10 +17,14 @@ One concept per module, the compiled kernels beside the concept they serve:
 - :mod:`.fields`: bilinear grid fields with gradients; :mod:`.clearance`: the clearance field
 - :mod:`.objective`, :mod:`.lbfgs`, :mod:`.fairing`: the penalty optimisation
 - :mod:`.planner`: :func:`plan_trajectory`, the thin layer chaining the above
+- :mod:`.paper`: the paper's own section 5.2 method as written (``[trajectory] method =
+  "paper"``): thirds of each edge, middle knots by graph search on eq. 11, the interpolating
+  cubic on the eq. 12 knots; checked by :func:`check_flyable`, never repaired
 """
 
 from .bspline import BLENDING, DEGREE, Trajectory, basis_derivatives, clamped_knots
 from .flyability import Violation, check_flyable, circumradius, default_step_m, densify
+from .paper import PaperTrajectory, plan_paper_trajectory
 from .planner import (
     DETOUR,
     EXPOSED_SHARE,
@@ -45,6 +49,7 @@ __all__ = [
     "DEGREE",
     "DETOUR",
     "EXPOSED_SHARE",
+    "PaperTrajectory",
     "Trajectory",
     "TrajectoryReport",
     "Violation",
@@ -62,6 +67,7 @@ __all__ = [
     "exposure_rcs",
     "fit_spline",
     "middle_knots",
+    "plan_paper_trajectory",
     "plan_trajectory",
     "resample_polyline",
     "segment_clear",

@@ -4,13 +4,11 @@ and trajectories, and its RCS-weighted form (eqs. 2-6).
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
-from ..envelope import G_MPS2
 from ..radar import RiskField
 from .bspline import DEGREE, Trajectory
 
@@ -83,26 +81,26 @@ def exposure_rcs(
     traj: Trajectory, risk: RiskField, rcs: RcsTable, *, speed_mps: float,
     step_m: float | None = None,
 ) -> float:
-    """Exposure with each radar's term scaled by sigma(aspect_i, bank) / sigma_nominal (m).
+    """Exposure with each radar's term scaled by sigma(lambda_i, phi_i, mu) / sigma_ref (m).
 
-    Aspect ``lambda_i = theta_i - phi + pi`` (eq. 2: theta_i the azimuth of the aircraft from
-    radar i, phi the heading), so 0 deg is radar dead ahead; bank ``tan(mu) = v^2 kappa / g``
-    (eq. 3), positive in right turns. Received energy is linear in sigma (eq. 6), hence the
-    linear scaling of rho_i.
+    Eqs. 2-4 (:func:`stealthplan.rcs.radar_sigma_ratio`): aspect ``lambda_i = theta_i - psi +
+    pi`` (theta_i the azimuth of the aircraft from radar i, psi the heading), so 0 deg is the
+    radar dead ahead; elevation phi_i the line of sight from the antenna to the aircraft at
+    its flight altitude (not the pitch: nonzero in level flight); bank ``tan(mu) = v^2 kappa
+    / g`` (eq. 3), positive in right turns. Received energy is linear in sigma (eq. 6), hence
+    the linear scaling of rho_i.
     """
+    from ..rcs import bank_deg, radar_sigma_ratio
+
     step = risk.terrain.cell_size_m / 8.0 if step_m is None else float(step_m)
     u, w = _trajectory_quadrature(traj, step)
     pts = traj.evaluate(u)
     v = traj.derivative(u, 1)
     speed = np.hypot(v[:, 0], v[:, 1])
-    phi = np.arctan2(v[:, 1], v[:, 0])
-    bank_deg = np.degrees(np.arctan(-(speed_mps**2) * traj.curvature(u) / G_MPS2))
     if not risk.radars:
         return 0.0
-    per = risk.per_radar_at(pts[:, 0], pts[:, 1])  # (radars, N)
-    total = np.zeros(len(u))
-    for i, r in enumerate(risk.radars):
-        theta = np.arctan2(pts[:, 1] - r.y_m, pts[:, 0] - r.x_m)
-        aspect_deg = np.degrees(theta - phi + math.pi)
-        total += per[i] * rcs.ratio(aspect_deg, bank_deg)
+    mu = bank_deg(traj.curvature(u), speed_mps)
+    ratio = radar_sigma_ratio(pts, np.arctan2(v[:, 1], v[:, 0]), risk=risk, rcs=rcs,
+                              bank_deg=mu)
+    total = np.sum(risk.per_radar_at(pts[:, 0], pts[:, 1]) * ratio, axis=0)
     return float(np.dot(w * speed, total))
