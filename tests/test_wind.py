@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -86,3 +87,29 @@ def test_turn_in_a_tailwind_is_wider_over_the_ground() -> None:
     assert out[0.0][1] == pytest.approx(0.0, abs=1e-6)       # closed circle
     assert out[10.0][1] == pytest.approx(10.0 * period, rel=1e-9)  # drifted by w * T
     assert out[10.0][0] > 2 * r
+
+
+@pytest.mark.parametrize(("wind", "ground_mps"), [
+    (Wind(10.0, 270.0), 35.0),                          # from the west: a tailwind east
+    (Wind(10.0, 90.0), 15.0),                           # a headwind
+    (Wind(10.0, 0.0), math.sqrt(25.0**2 - 10.0**2)),    # across: crabbing
+])
+def test_detection_looks_follow_the_ground_speed(wind: Wind, ground_mps: float) -> None:
+    from stealthplan.detection import look_schedule
+
+    east = [(0.0, 0.0), (10_000.0, 0.0)]
+    calm = look_schedule(east, speed_mps=25.0, scan_period_s=10.0)
+    lk = look_schedule(east, speed_mps=25.0, scan_period_s=10.0, wind=wind)
+    assert calm.distance_m[1] == pytest.approx(250.0)
+    # looks every 10 s, each ground_mps * 10 m further along, until the polyline ends
+    n = int(10_000.0 / ground_mps // 10.0) + 1
+    assert len(lk.t_s) == n
+    assert lk.distance_m == pytest.approx(np.minimum(lk.t_s * ground_mps, 10_000.0), rel=1e-12)
+    # a dog-leg: the second leg's looks at its own ground speed
+    dog = [(0.0, 0.0), (1000.0, 0.0), (1000.0, 1000.0)]
+    lk2 = look_schedule(dog, speed_mps=25.0, scan_period_s=1.0, wind=Wind(10.0, 270.0))
+    t_turn = 1000.0 / 35.0
+    after = lk2.t_s > t_turn + 1e-9
+    vg_north = math.sqrt(25.0**2 - 10.0**2)
+    assert lk2.distance_m[after] == pytest.approx(
+        np.minimum(1000.0 + (lk2.t_s[after] - t_turn) * vg_north, 2000.0), rel=1e-12)

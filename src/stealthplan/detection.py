@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .radar import MIN_RANGE_M, RiskField
+from .wind import Wind
 
 if TYPE_CHECKING:
     from .rcs import RcsTable
@@ -89,9 +90,11 @@ class Looks:
 
 
 def look_schedule(polyline_xy_m: npt.ArrayLike, *, speed_mps: float,
-                  scan_period_s: float) -> Looks:
+                  scan_period_s: float, wind: Wind | None = None) -> Looks:
     """Positions at t_k = k T along ``polyline_xy_m`` flown at ``speed_mps`` from its first
-    vertex, for every t_k <= its flight time (length over the ground / speed)."""
+    vertex, for every t_k <= its flight time (length over the ground / speed). In a steady
+    ``wind`` each leg is flown at its own ground speed (``speed_mps`` is then the airspeed,
+    the aircraft crabbing to hold the leg's course; issue 17)."""
     xy = np.asarray(polyline_xy_m, dtype=np.float64).reshape(-1, 2)
     if len(xy) == 0:
         raise ValueError("the polyline has no vertices")
@@ -104,10 +107,19 @@ def look_schedule(polyline_xy_m: npt.ArrayLike, *, speed_mps: float,
         xy = xy[keep]
     legs = np.diff(xy, axis=0)
     cum = np.concatenate([[0.0], np.cumsum(np.hypot(legs[:, 0], legs[:, 1]))])
-    flight_s = float(cum[-1]) / speed_mps
-    n = int(math.floor(flight_s / scan_period_s * (1.0 + _LOOK_SLACK) + _LOOK_SLACK)) + 1
-    t = np.arange(n, dtype=np.float64) * scan_period_s
-    s = np.minimum(t * speed_mps, cum[-1])
+    if wind is None or wind.speed_mps == 0.0 or len(legs) == 0:
+        flight_s = float(cum[-1]) / speed_mps
+        n = int(math.floor(flight_s / scan_period_s * (1.0 + _LOOK_SLACK) + _LOOK_SLACK)) + 1
+        t = np.arange(n, dtype=np.float64) * scan_period_s
+        s = np.minimum(t * speed_mps, cum[-1])
+    else:
+        course = np.degrees(np.arctan2(legs[:, 0], legs[:, 1]))  # compass, from north
+        vg = np.array([wind.ground_speed_mps(speed_mps, float(c)) for c in course])
+        cum_t = np.concatenate([[0.0], np.cumsum(np.diff(cum) / vg)])
+        flight_s = float(cum_t[-1])
+        n = int(math.floor(flight_s / scan_period_s * (1.0 + _LOOK_SLACK) + _LOOK_SLACK)) + 1
+        t = np.arange(n, dtype=np.float64) * scan_period_s
+        s = np.interp(np.minimum(t, flight_s), cum_t, cum)
     pts = np.column_stack([np.interp(s, cum, xy[:, 0]), np.interp(s, cum, xy[:, 1])])
     if len(legs) == 0:
         heading = np.zeros(n)
@@ -207,7 +219,7 @@ def combine(per_radar: Sequence[float]) -> float:
 
 def route_detection(polyline_xy_m: npt.ArrayLike, risk: RiskField, *, speed_mps: float,
                     sensors: Sequence[Sensor] | None = None,
-                    rcs: RcsTable | None = None) -> RouteDetection:
+                    rcs: RcsTable | None = None, wind: Wind | None = None) -> RouteDetection:
     """P_detect of the waypoint polyline flown at ``speed_mps`` against ``risk``'s radars, V_i
     from its line of sight, the altitude z(p) from its flight-altitude grid (SPEC section 3).
     ``sensors`` gives each radar's pfa and scan period (default: 1e-6 and 10 s)."""
@@ -219,7 +231,8 @@ def route_detection(polyline_xy_m: npt.ArrayLike, risk: RiskField, *, speed_mps:
     out: list[RadarLooks] = []
     for i, (r, s) in enumerate(zip(radars, sens, strict=True)):
         if s.scan_period_s not in schedules:
-            lk = look_schedule(polyline_xy_m, speed_mps=speed_mps, scan_period_s=s.scan_period_s)
+            lk = look_schedule(polyline_xy_m, speed_mps=speed_mps, scan_period_s=s.scan_period_s,
+                               wind=wind)
             schedules[s.scan_period_s] = (lk, risk.altitude_at(lk.xy_m[:, 0], lk.xy_m[:, 1]),
                                           flat_cells(risk, lk.xy_m))
         lk, z, flat = schedules[s.scan_period_s]

@@ -516,11 +516,11 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         sensors = sensors_of(scenario)
         rcs = aircraft_rcs(scenario)
         det = route_detection(poly, nominal.risk, speed_mps=f.speed_mps, sensors=sensors,
-                              rcs=rcs)
+                              rcs=rcs, wind=f.wind)
         p_draws = None
         if ensemble is not None:
             p_draws = ensemble.route_p_detect(poly, nominal.risk, speed_mps=f.speed_mps,
-                                              sensors=sensors, rcs=rcs)
+                                              sensors=sensors, rcs=rcs, wind=f.wind)
     report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(det, p_draws,
                                                           robust=scenario.search.robust))

@@ -53,6 +53,7 @@ from .detection import (
 from .radar import MIN_RANGE_M, Radar, RiskField, risk_field
 from .terrain import Terrain
 from .viewshed import viewshed
+from .wind import Wind
 
 if TYPE_CHECKING:
     from .distributed import Runner
@@ -491,13 +492,13 @@ class Ensemble:
 
     def route_p_detect(self, polyline_xy_m: npt.ArrayLike, nominal: RiskField, *,
                        speed_mps: float, sensors: Sequence[Sensor] | None = None,
-                       rcs: RcsTable | None = None) -> FloatArray:
+                       rcs: RcsTable | None = None, wind: Wind | None = None) -> FloatArray:
         """P_detect of the route in each draw (draw order): the certain radars as in
         ``nominal``, the uncertain ones where the draw put them, seeing what they saw."""
         radars = nominal.radars
         sens = tuple(sensors) if sensors is not None else tuple(Sensor() for _ in radars)
         base = route_detection(polyline_xy_m, nominal, speed_mps=speed_mps, sensors=sens,
-                               rcs=rcs)
+                               rcs=rcs, wind=wind)
         unc = self.plan.uncertain_indices
         log_fixed = sum(math.log1p(-p) if p < 1.0 else -math.inf
                         for i, p in enumerate(base.per_radar) if i not in unc)
@@ -512,7 +513,7 @@ class Ensemble:
                 s = sens[i]
                 if s.scan_period_s not in cache:
                     lk = look_schedule(polyline_xy_m, speed_mps=speed_mps,
-                                       scan_period_s=s.scan_period_s)
+                                       scan_period_s=s.scan_period_s, wind=wind)
                     flat = flat_cells(nominal, lk.xy_m)
                     cache[s.scan_period_s] = (lk, nominal.altitude_at(lk.xy_m[:, 0],
                                                                       lk.xy_m[:, 1]),
