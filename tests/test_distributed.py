@@ -19,7 +19,7 @@ import pytest
 from conftest import BASE_SCENARIO, RADARS, free_port
 from stealthplan import distributed
 from stealthplan.errors import ClusterError
-from stealthplan.pipeline import build_radars
+from stealthplan.pipeline import build_radars, load_grid
 from stealthplan.radar import risk_field
 from stealthplan.scenario import load_scenario
 from stealthplan.uncertainty import (
@@ -27,7 +27,6 @@ from stealthplan.uncertainty import (
     Ensemble,
     RadarUncertainty,
     compute_draws,
-    load_grid,
     run_draws,
 )
 
@@ -121,7 +120,7 @@ def _assert_same(a: Ensemble, b: Ensemble) -> None:
 def _local(path: str, plan: DrawPlan) -> Ensemble:
     distributed.clear_cache()
     shape = load_grid(path).terrain.shape
-    return run_draws(plan, grid_key=path, shape=shape)
+    return run_draws(plan, grid_key=path, loader=load_grid, shape=shape)
 
 
 def test_draws_on_the_cluster_equal_the_local_run(cluster, scenario: str) -> None:  # type: ignore[no-untyped-def]
@@ -131,7 +130,7 @@ def test_draws_on_the_cluster_equal_the_local_run(cluster, scenario: str) -> Non
     shape = local.shape
     distributed.clear_cache()  # nothing loaded here: the workers load the terrain themselves
     with distributed.DaskRunner(address) as runner:
-        remote = run_draws(plan, grid_key=scenario, runner=runner, shape=shape)
+        remote = run_draws(plan, grid_key=scenario, loader=load_grid, runner=runner, shape=shape)
         workers = set(runner.workers())
         held = runner.client.run(distributed.cached_keys)
     assert distributed.cached_keys() == []

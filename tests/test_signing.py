@@ -26,6 +26,7 @@ from conftest import free_port
 from harness.record_fixtures import FIXTURE_SIGNING_KEY, fixture_fence, fixture_mission
 from stealthplan import link, signing
 from stealthplan.errors import InputError, LinkError
+from stealthplan.link.setup_signing import put_key_on_vehicle
 from stealthplan.mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, Mission
 from stealthplan.signing import (
     BAD_SIGNATURE,
@@ -657,7 +658,7 @@ def test_setup_signing_refused_while_armed(tmp_path: Path, vehicles: Any) -> Non
     upload(port, mission(12), None)
     assert wait_until(lambda: vehicle.flight is not None)
     with pytest.raises(LinkError) as ei:
-        signing.put_key_on_vehicle(f"udpout:127.0.0.1:{port}", key, retries=1,
+        put_key_on_vehicle(f"udpout:127.0.0.1:{port}", key, retries=1,
                                    answer_timeout_s=1.0)
     assert "Won't setup signing when armed" in str(ei.value)
     assert vehicle.signing is None

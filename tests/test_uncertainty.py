@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from conftest import BASE_SCENARIO, RADARS
 from stealthplan import distributed
 from stealthplan.detection import Sensor, route_detection
-from stealthplan.pipeline import build_radars, flight_altitude, load_terrain
+from stealthplan.pipeline import build_radars, flight_altitude, load_grid, load_terrain
 from stealthplan.radar import Radar, risk_field
 from stealthplan.scenario import load_scenario
 from stealthplan.uncertainty import (
@@ -24,7 +24,6 @@ from stealthplan.uncertainty import (
     compute_draws,
     draw_radars,
     draw_stream,
-    load_grid,
     p95,
     run_draws,
 )
@@ -97,7 +96,7 @@ def test_draw_statistics_follow_the_sigmas() -> None:
 
 def test_pieces_are_independent_of_how_the_draws_are_grouped(scenario_path: str) -> None:
     _, grid, plan = setup(scenario_path, samples=10)
-    ens = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
+    ens = run_draws(plan, grid_key=scenario_path, loader=load_grid, shape=grid.terrain.shape)
     assert [r.index for r in ens.records] == list(range(10))
     assert len(plan.pieces()) == math.ceil(10 / DRAWS_PER_PIECE)
     # one draw alone, in another "process" (a fresh context), is the same draw
@@ -112,15 +111,16 @@ def test_pieces_are_independent_of_how_the_draws_are_grouped(scenario_path: str)
     assert np.array_equal(alone.rho_sum, rf.rho.astype(np.float64))
     assert np.array_equal(rec.visible_window(0), rf.visible(0))
     # same seed, same ensemble; another seed, another one
-    again = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
+    again = run_draws(plan, grid_key=scenario_path, loader=load_grid, shape=grid.terrain.shape)
     assert np.array_equal(again.rho_sum, ens.rho_sum)
-    other = run_draws(replace(plan, seed=4), grid_key=scenario_path, shape=grid.terrain.shape)
+    other = run_draws(replace(plan, seed=4), grid_key=scenario_path, loader=load_grid,
+                      shape=grid.terrain.shape)
     assert not np.array_equal(other.rho_sum, ens.rho_sum)
 
 
 def test_expected_risk_is_the_mean_over_the_draws(scenario_path: str) -> None:
     sc, grid, plan = setup(scenario_path, samples=6)
-    ens = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
+    ens = run_draws(plan, grid_key=scenario_path, loader=load_grid, shape=grid.terrain.shape)
     nominal = risk_field(grid.terrain, plan.radars, grid.altitude_m)
     fixed = risk_field(grid.terrain, [plan.radars[1]], grid.altitude_m)
     exp = ens.expected_risk(fixed, nominal)
@@ -143,7 +143,7 @@ def test_expected_risk_is_the_mean_over_the_draws(scenario_path: str) -> None:
 
 def test_route_p_detect_over_draws_matches_each_draw(scenario_path: str) -> None:
     sc, grid, plan = setup(scenario_path, samples=8, sigma_p=120.0)
-    ens = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
+    ens = run_draws(plan, grid_key=scenario_path, loader=load_grid, shape=grid.terrain.shape)
     nominal = risk_field(grid.terrain, plan.radars, grid.altitude_m)
     sens = [Sensor(pfa=1e-6, scan_period_s=6.0), Sensor(pfa=1e-5, scan_period_s=4.0)]
     got = ens.route_p_detect(ROUTE, nominal, speed_mps=20.0, sensors=sens)
@@ -161,7 +161,7 @@ def test_tiny_sigmas_reproduce_the_nominal_figures(scenario_path: str,
                                                    window: float | None) -> None:
     sc, grid, plan = setup(scenario_path, sigma_p=1e-6, sigma_r=1e-6, samples=4,
                            certain_second=False, window=window)
-    ens = run_draws(plan, grid_key=scenario_path, shape=grid.terrain.shape)
+    ens = run_draws(plan, grid_key=scenario_path, loader=load_grid, shape=grid.terrain.shape)
     nominal = risk_field(grid.terrain, plan.radars, grid.altitude_m)
     none = risk_field(grid.terrain, [], grid.altitude_m)
     np.testing.assert_allclose(ens.expected_risk(none, nominal).rho, nominal.rho, rtol=1e-5)
@@ -175,7 +175,7 @@ def test_windowed_draws_keep_the_nominal_far_field(scenario_path: str) -> None:
     t = grid.terrain
     wins = [plan.window(i, t) for i in range(2)]
     assert all(w != (0, 59, 0, 59) for w in wins)  # partial windows on this grid
-    ens = run_draws(plan, grid_key=scenario_path, shape=t.shape)
+    ens = run_draws(plan, grid_key=scenario_path, loader=load_grid, shape=t.shape)
     none = risk_field(t, [], grid.altitude_m)
     nominal = risk_field(t, plan.radars, grid.altitude_m)
     got = ens.expected_risk(none, nominal).rho

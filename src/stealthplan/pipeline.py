@@ -36,7 +36,6 @@ from .uncertainty import (
     Ensemble,
     GridContext,
     RadarUncertainty,
-    load_grid,
     run_draws,
 )
 
@@ -355,6 +354,15 @@ def flight_limits(scenario: Scenario) -> FlightSpec:
     return scenario.flight
 
 
+def load_grid(scenario_path: str) -> GridContext:
+    """The terrain and flight altitude of a scenario file: what a worker loads for itself."""
+    from .scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    terrain = load_terrain(scenario)
+    return GridContext(terrain=terrain, altitude_m=flight_altitude(scenario, terrain))
+
+
 def draw_plan(scenario: Scenario, world: World) -> DrawPlan:
     """The uncertainty draws of the scenario's radars (SPEC section 2)."""
     s = scenario.search
@@ -401,7 +409,8 @@ def run_uncertainty(scenario: Scenario, world: World, *, runner: Runner | None =
         raise ScenarioError("the scenario must be a file the cluster's workers can read",
                             file=scenario.source)
     prime(load_grid, key, GridContext(terrain=world.terrain, altitude_m=world.altitude_m))
-    return run_draws(plan, grid_key=key, runner=runner, shape=world.terrain.shape)
+    return run_draws(plan, grid_key=key, loader=load_grid, runner=runner,
+                     shape=world.terrain.shape)
 
 
 def robust_world(world: World, ensemble: Ensemble) -> World:

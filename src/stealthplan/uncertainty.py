@@ -404,16 +404,6 @@ def _accumulate_window(rho, high, vis, alt, alt_scalar, cell, rx, ry, rz, range_
                 high[r, c] = True
 
 
-def load_grid(scenario_path: str) -> GridContext:
-    """The terrain and flight altitude of a scenario file: what a worker loads for itself."""
-    from .pipeline import flight_altitude, load_terrain
-    from .scenario import load_scenario
-
-    scenario = load_scenario(scenario_path)
-    terrain = load_terrain(scenario)
-    return GridContext(terrain=terrain, altitude_m=flight_altitude(scenario, terrain))
-
-
 @dataclass(frozen=True, eq=False)
 class ExpectedRiskField(RiskField):
     """The expected risk over the draws, planned on with ``robust = "mean"``. Its exact
@@ -540,18 +530,19 @@ class Ensemble:
         return out
 
 
-def run_draws(plan: DrawPlan, *, grid_key: str, runner: Runner | None = None,
-              shape: tuple[int, int],
+def run_draws(plan: DrawPlan, *, grid_key: str, loader: Callable[[str], GridContext],
+              runner: Runner | None = None, shape: tuple[int, int],
               on_progress: Callable[[int, int], None] | None = None) -> Ensemble:
     """All ``plan.samples`` draws through ``runner`` (default: this process), each piece on a
-    GridContext loaded by :func:`load_grid` from ``grid_key`` (a scenario path) where it runs,
+    GridContext loaded by ``loader`` (a module-level function, e.g.
+    :func:`stealthplan.pipeline.load_grid`) from ``grid_key`` (a scenario path) where it runs,
     reduced in piece order."""
     from .distributed import LocalRunner
 
     run = runner if runner is not None else LocalRunner()
     ens = Ensemble.empty(plan, shape)
     pieces = [(plan, idx) for idx in plan.pieces()]
-    for chunk in run.map(compute_draws, pieces, loader=load_grid, key=grid_key):
+    for chunk in run.map(compute_draws, pieces, loader=loader, key=grid_key):
         if chunk.rho_sum.shape != shape:
             raise ValueError(f"a piece ran on a {chunk.rho_sum.shape} grid, expected {shape} "
                              f"(is {grid_key} the same file where it ran?)")

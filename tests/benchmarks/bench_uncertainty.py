@@ -44,7 +44,8 @@ from stealthplan import distributed
 from stealthplan.pipeline import build_radars, flight_altitude, load_terrain
 from stealthplan.radar import risk_field
 from stealthplan.scenario import load_scenario
-from stealthplan.uncertainty import DrawPlan, RadarUncertainty, load_grid, run_draws
+from stealthplan.pipeline import load_grid
+from stealthplan.uncertainty import DrawPlan, RadarUncertainty, run_draws
 
 path, draws, sigma_p, sigma_r, address = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), \
     float(sys.argv[4]), sys.argv[5]
@@ -61,7 +62,7 @@ plan = DrawPlan(radars=radars, uncertainties=(RadarUncertainty(sigma_p, sigma_r)
                 seed=1, samples=draws)
 runner = distributed.runner_for(address or None, timeout_s=60.0)
 t0, c0 = time.perf_counter(), time.process_time()
-ens = run_draws(plan, grid_key=path, runner=runner, shape=grid.terrain.shape)
+ens = run_draws(plan, grid_key=path, loader=load_grid, runner=runner, shape=grid.terrain.shape)
 t_draws, c_draws = time.perf_counter() - t0, time.process_time() - c0
 from stealthplan.pipeline import _local
 a, b = _local(grid.terrain.frame, sc.start), _local(grid.terrain.frame, sc.goal)

@@ -71,7 +71,8 @@ def register(sub: Subcommands) -> None:
 
 
 def cmd_setup_signing(args: argparse.Namespace, con: Console) -> int:
-    from ..signing import load_key, put_key_on_vehicle
+    from ..link.setup_signing import put_key_on_vehicle
+    from ..signing import load_key
 
     key = signing_key(args)
     if key is None:
