@@ -12,6 +12,7 @@ Modules, in the order a message meets them:
 - ``connection``: ``connect`` (the one place a link is opened), ``Link`` (sends under one
   lock, the one receive path ``recv_any`` with its ``_accept`` hook, GCS heartbeats);
 - ``rtt``: round-trip estimates and retransmission timeouts (RFC 6298);
+- ``pacing``: what the vehicle does (its re-request timer, how it serves downloads);
 - ``transfer``: the state-machine frame (``Transfer``, ``Step``, ``run``), timeouts, names;
 - ``upload`` / ``download``: the two list transfers as state machines;
 - ``commands``: one request/reply helper for clear, set-current and mission start;
@@ -24,6 +25,7 @@ from .commands import clear, request, set_current, start_mission
 from .connection import Link, LinkStats, connect
 from .download import Download, DownloadPhase, download
 from .missions import UploadReport, download_mission, mission_lists, upload_mission
+from .pacing import VehicleTimer
 from .rtt import RttEstimator
 from .transfer import (
     DEFAULT_ITEM_TIMEOUT_S,
@@ -70,6 +72,7 @@ __all__ = [
     "UploadPhase",
     "UploadReport",
     "UploadResult",
+    "VehicleTimer",
     "clear",
     "compare_items",
     "connect",
