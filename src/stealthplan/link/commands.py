@@ -95,6 +95,8 @@ def clear(
     def check(msg: Any) -> Step | LinkError | None:
         if mission_type_of(msg) != mission_type or not link.is_for_us(msg):
             return None
+        if int(msg.type) == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+            return None  # a late answer to an upload's item, never to a clear
         if int(msg.type) == mavlink.MAV_MISSION_ACCEPTED:
             return Step.DONE
         name = result_name(int(msg.type))

@@ -172,7 +172,7 @@ def after_failure(
             clear(link, mission_type, timeout_s=count_timeout_s, retries=retries)
             note = f"{note}; cleared the {kind}, then {holds()}"
         except LinkError as err:
-            note = f"{note}; clearing failed: {err}"
+            note = f"{note}; clearing failed: {err}, then {holds()}"
     return TransferError(failure, note, result=exc.result, stage=exc.stage, seq=exc.seq)
 
 
