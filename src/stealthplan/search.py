@@ -234,7 +234,7 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
         f0 += node_c * np.float64(rp[s0])
     hk[0] = f0
     ht[0] = s0
-    size = 1
+    size = np.int64(1)  # not a literal 1: _expand compiles once, not once more for it
     explored = 0
     while True:
         status, size, done, g_goal = _expand(

@@ -10,6 +10,7 @@ from pathlib import Path
 from ..errors import InputError
 from . import events
 from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
+from .compiling import announce_compiles
 from .console import Console
 
 
@@ -54,7 +55,8 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
         key = signing_key(args)
     scenario = load_scenario(args.scenario)
-    result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
+    with announce_compiles(con.info):
+        result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
     con.stage("writing files")
     with atomic_dir(args.out, on_commit=con.committed) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
@@ -91,8 +93,9 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
         raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
-    rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
-                 on_stage=con.stage)
+    with announce_compiles(con.info):
+        rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
+                     on_stage=con.stage)
     con.close()
     out = sys.stdout
     if args.format == "json":

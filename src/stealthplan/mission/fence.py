@@ -57,7 +57,8 @@ def _area2(p: FloatArray) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _dp_keep(p: FloatArray, first: int, n: int, tol: float, keep: BoolArray) -> None:
+def _dp_keep(p: FloatArray, first: int | np.int64, n: int, tol: float,
+             keep: BoolArray) -> None:
     """Douglas-Peucker on the open chain p[first], p[first + 1], ... (n points, indices
     modulo len(p)): marks the kept chain indices (ends included) in ``keep``. Distances are
     |cross| / hypot as in the vectorised form, and the first maximum wins (np.argmax)."""
@@ -443,7 +444,7 @@ def _row_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray]:
 
 
 @njit(cache=True, nogil=True)
-def _root(parent: IntArray, x: int) -> int:
+def _root(parent: IntArray, x: int | np.int64) -> int | np.int64:
     while parent[x] != x:
         parent[x] = parent[parent[x]]  # path halving
         x = parent[x]
@@ -457,8 +458,10 @@ def _run_components(row: IntArray, start: IntArray,
     run, i.e. of its first cell row-major, as ``ndimage.label`` numbers them) and n."""
     n = row.shape[0]
     parent = np.arange(n)
-    k = 0
-    r = 0
+    # np.int64, not a literal 0: a literal would compile _root once more (numba types a call
+    # on a constant as a separate specialisation)
+    k = np.int64(0)
+    r = np.int64(0)
     while r < n:
         i = row[r]
         first = r
@@ -538,7 +541,7 @@ def _simplify_idx(p: FloatArray, tol: float) -> IntArray:
         if i == 0 or d > dmax:
             far, dmax = i, d
     ka = np.zeros(far + 1, dtype=np.bool_)
-    _dp_keep(p, 0, far + 1, tol, ka)
+    _dp_keep(p, np.int64(0), far + 1, tol, ka)  # not a literal 0: one specialisation
     kb = np.zeros(n - far + 1, dtype=np.bool_)
     _dp_keep(p, far, n - far + 1, tol, kb)
     cnt = 0

@@ -86,7 +86,7 @@ class FairingObjective:
         # objective and its gradient are bitwise what the vectorised formulas give. Long
         # windows run their rows on all cores (each row, and each control point's gradient,
         # is summed by one thread in the serial order).
-        par = n >= PARALLEL_ROWS
+        par = n >= PARALLEL_ROWS and self._rho_flat.size >= PARALLEL_CELLS
         (_fair_forward_par if par else _fair_forward)(
             b0.indptr, b0.indices, b0.data, b1.data, b2.data, p, x, v, a, sp)
         sp3 = sp**3
@@ -127,6 +127,10 @@ class FairingObjective:
 #: Sample rows from which the objective's passes run in parallel (below, threads cost more
 #: than they save).
 PARALLEL_ROWS = 512
+#: Grid cells from which the parallel variants are used at all: on smaller grids the whole
+#: trajectory takes about a second serially, and a parallel kernel costs 2-3x the compile time
+#: of its serial twin on a first run (the variants give bitwise the same results).
+PARALLEL_CELLS = 1_000_000
 
 
 @njit(cache=True, nogil=True)

@@ -53,8 +53,9 @@ def segment_clear(passable: np.ndarray, x0: float, y0: float, x1: float, y1: flo
                   cell: float, margin: float = 0.0) -> bool:
     """Every cell within 1/16 cell (or ``margin`` m, if larger) of the segment (x0, y0) -
     (x1, y1) (local m, cells of ``cell`` m) is passable (box test at 1/8-cell steps)."""
-    return segment_clear_fast(passable, np.zeros((0, 0), dtype=np.bool_), 1, x0, y0, x1, y1,
-                              cell, margin)
+    # np.int64(1), not a literal 1: one specialisation of segment_clear_fast for every caller
+    return segment_clear_fast(passable, np.zeros((0, 0), dtype=np.bool_), np.int64(1), x0,
+                              y0, x1, y1, cell, margin)
 
 
 def all_in_blocks(passable: BoolArray, b: int, *, from_south: bool) -> BoolArray:
@@ -104,8 +105,9 @@ def clear_blocks(passable: BoolArray, cell_m: float, margin_m: float = 0.0
 
 
 @njit(cache=True)
-def segment_clear_fast(passable: np.ndarray, safe: np.ndarray, b: int, x0: float, y0: float,
-                       x1: float, y1: float, cell: float, margin: float = 0.0) -> bool:
+def segment_clear_fast(passable: np.ndarray, safe: np.ndarray, b: int | np.int64, x0: float,
+                       y0: float, x1: float, y1: float, cell: float,
+                       margin: float = 0.0) -> bool:
     """:func:`segment_clear` with the blocks of :func:`clear_blocks` (``safe``, B = ``b``):
     the probes inside a safe block are skipped (each would pass: its box lies within the
     block's passable neighbours), so the answer is the same, in far fewer steps. An empty

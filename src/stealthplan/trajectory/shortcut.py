@@ -5,12 +5,15 @@ eq. 11 middle-knot search, and resampling of the resulting polyline.
 from __future__ import annotations
 
 import math
+import types
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit, prange
 
 from ..radar import RiskField
+from .objective import PARALLEL_CELLS
 from .raster import clear_blocks, segment_clear, segment_clear_fast, segment_cost
 
 FloatArray = npt.NDArray[np.float64]
@@ -21,9 +24,8 @@ BoolArray = npt.NDArray[np.bool_]
 _SHORTCUT_BATCH = 8
 
 
-@njit(cache=True, parallel=True)
-def _shortcut(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
-              rho: np.ndarray, cell: float, lam: float) -> np.ndarray:
+def _shortcut_py(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
+                 rho: np.ndarray, cell: float, lam: float) -> np.ndarray:
     """Greedy string pulling: from each kept vertex, the farthest later vertex reachable by a
     clear segment whose cost is no more than the grid steps it replaces."""
     n = xy.shape[0]
@@ -41,7 +43,7 @@ def _shortcut(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
         stop = n
         for j in range(i + 2, n):
             if not segment_clear_fast(passable, safe, b, xy[i, 0], xy[i, 1], xy[j, 0],
-                                      xy[j, 1], cell):
+                                      xy[j, 1], cell, 0.0):
                 stop = j
                 break
         # the costs of a batch of candidates at a time, on all cores; the first that
@@ -66,6 +68,21 @@ def _shortcut(xy: np.ndarray, passable: np.ndarray, safe: np.ndarray, b: int,
     return keep[: m + 1]
 
 
+def _variant(fn: Any, name: str) -> types.FunctionType:
+    """A copy of ``fn`` named ``name`` (numba keys its cache by the function's qualified
+    name: the serial and parallel kernels each get their own)."""
+    f = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    f.__qualname__ = name
+    f.__doc__ = fn.__doc__
+    return f
+
+
+#: The string pulling on all cores, and serially (prange is range there: the same result) for
+#: grids below PARALLEL_CELLS, where it compiles in a third of the time.
+_shortcut = njit(cache=True, parallel=True)(_variant(_shortcut_py, "_shortcut"))
+_shortcut_serial = njit(cache=True)(_variant(_shortcut_py, "_shortcut_serial"))
+
+
 def shortcut_path(
     grid_path_xy_m: FloatArray, *, risk: RiskField, passable: BoolArray, risk_weight: float
 ) -> FloatArray:
@@ -79,7 +96,8 @@ def shortcut_path(
     cell = float(risk.terrain.cell_size_m)
     pas = np.ascontiguousarray(passable)
     safe, b = clear_blocks(pas, cell)
-    keep = _shortcut(xy, pas, safe, b, rho, cell, float(risk_weight))
+    kernel = _shortcut if pas.size >= PARALLEL_CELLS else _shortcut_serial
+    keep = kernel(xy, pas, safe, b, rho, cell, float(risk_weight))
     out: FloatArray = xy[keep]
     return out
 
