@@ -66,7 +66,7 @@ def main() -> None:
         subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)],
                        check=True)
         subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q",
-                        "--no-deps", "--no-build-isolation", str(ROOT)], check=True)
+                        "--no-deps", str(ROOT)], check=True)
         env.pop("PYTHONPATH", None)
         env.pop("NUMBA_CACHE_DIR", None)
         cmd = [str(venv / "bin" / "stealthplan")]
