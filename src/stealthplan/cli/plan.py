@@ -13,6 +13,7 @@ from typing import Any
 from ..errors import InputError
 from . import events
 from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
+from .compiling import announce_compiles
 from .console import Console
 
 
@@ -82,7 +83,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
         key = signing_key(args)
     scenario = load_scenario(args.scenario)
-    with _runner(args) as runner:
+    with _runner(args) as runner, announce_compiles(con.info):
         result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage,
                               runner=runner)
     con.stage("writing files")
@@ -133,7 +134,7 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
         raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
-    with _runner(args) as runner:
+    with _runner(args) as runner, announce_compiles(con.info):
         rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
                      on_stage=con.stage, runner=runner)
     con.close()

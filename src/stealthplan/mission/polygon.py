@@ -28,7 +28,8 @@ def area2(p: FloatArray) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _dp_keep(p: FloatArray, first: int, n: int, tol: float, keep: BoolArray) -> None:
+def _dp_keep(p: FloatArray, first: int | np.int64, n: int, tol: float,
+             keep: BoolArray) -> None:
     """Douglas-Peucker on the open chain p[first], p[first + 1], ... (n points, indices
     modulo len(p)): marks the kept chain indices (ends included) in ``keep``. Distances are
     |cross| / hypot as in the vectorised form, and the first maximum wins (np.argmax)."""
@@ -348,7 +349,7 @@ def _simplify_idx(p: FloatArray, tol: float) -> IntArray:
         if i == 0 or d > dmax:
             far, dmax = i, d
     ka = np.zeros(far + 1, dtype=np.bool_)
-    _dp_keep(p, 0, far + 1, tol, ka)
+    _dp_keep(p, np.int64(0), far + 1, tol, ka)  # not a literal 0: one specialisation
     kb = np.zeros(n - far + 1, dtype=np.bool_)
     _dp_keep(p, far, n - far + 1, tol, kb)
     cnt = 0

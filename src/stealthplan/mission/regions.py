@@ -107,7 +107,7 @@ def _row_runs(mask: BoolArray) -> tuple[IntArray, IntArray, IntArray]:
 
 
 @njit(cache=True, nogil=True)
-def _root(parent: IntArray, x: int) -> int:
+def _root(parent: IntArray, x: int | np.int64) -> int | np.int64:
     while parent[x] != x:
         parent[x] = parent[parent[x]]  # path halving
         x = parent[x]
@@ -121,8 +121,10 @@ def _run_components(row: IntArray, start: IntArray,
     run, i.e. of its first cell row-major, as ``ndimage.label`` numbers them) and n."""
     n = row.shape[0]
     parent = np.arange(n)
-    k = 0
-    r = 0
+    # np.int64, not a literal 0: a literal would compile _root once more (numba types a call
+    # on a constant as a separate specialisation)
+    k = np.int64(0)
+    r = np.int64(0)
     while r < n:
         i = row[r]
         first = r
