@@ -5,6 +5,7 @@ at the goal; and a still-air plan flown in wind shows the overshoot the wind cau
 from __future__ import annotations
 
 import dataclasses
+import json
 from functools import cache
 from pathlib import Path
 
@@ -105,3 +106,30 @@ def test_unknown_aircraft_lists_the_available_ones() -> None:
     with pytest.raises(ScenarioError) as e:
         JSBSimFlight(list(res.mission.items), FlightParams(), aircraft="NoSuchPlane")
     assert "NoSuchPlane" in str(e.value) and "J3Cub" in str(e.value)
+
+
+def test_fly_cli_checks_the_track_and_refuses_bad_input(tmp_path: Path, run_cli) -> None:
+    # plan table1, fly its .plan through the CLI in JSBSim and in the point mass
+    res = planned("table1")
+    from stealthplan.outputs import write_plan_outputs
+
+    out = tmp_path / "plan"
+    out.mkdir()
+    write_plan_outputs(res, out, plot=False)
+    sc = MISSIONS / "table1.toml"
+    code, _, err = run_cli("fly", out / "mission.plan", "--scenario", sc, "--out",
+                           tmp_path / "flown")
+    assert code == 0, err
+    summary = json.loads((tmp_path / "flown.json").read_text())
+    assert summary["check"]["ok"] and summary["finished"]
+    assert summary["check"]["cross_track_m"]["max"] >= summary["check"]["cross_track_m"]["p95"]
+    track = (tmp_path / "flown.csv").read_text().splitlines()
+    assert track[0].startswith("t_s,lat_deg,lon_deg,alt_m") and len(track) > 100
+    # an aircraft JSBSim does not have: exit 2, listing the ones it has
+    code, _, err = run_cli("fly", out / "mission.plan", "--scenario", sc, "--fdm", "jsbsim",
+                           "--aircraft", "NoSuchPlane")
+    assert code == 2 and "NoSuchPlane" in err and "J3Cub" in err and "c172x" in err
+    assert len(err.strip().splitlines()) == 1
+    # wind as fast as the airspeed: exit 2 naming the option
+    code, _, err = run_cli("fly", out / "mission.plan", "--scenario", sc, "--wind-mps", "25")
+    assert code == 2 and "--wind-mps" in err

@@ -106,6 +106,14 @@ CASES: list[tuple[str, str, str, str]] = [
      "aircraft.rcs_m2"),
     ("aircraft missing table", "y_m = 2700.0\n",
      "y_m = 2700.0\n[aircraft]\nrcs_table = \"none.csv\"\n", "aircraft.rcs_table"),
+    ("wind as fast as the aircraft", "speed_mps = 20.0\n", "speed_mps = 20.0\nwind_mps = 20.0\n",
+     "flight.wind_mps"),
+    ("wind plus gust too fast", "speed_mps = 20.0\n",
+     "speed_mps = 20.0\nwind_mps = 12.0\ngust_mps = 9.0\n", "flight.gust_mps"),
+    ("negative wind", "speed_mps = 20.0\n", "speed_mps = 20.0\nwind_mps = -1.0\n",
+     "flight.wind_mps"),
+    ("wind direction out of range", "speed_mps = 20.0\n",
+     "speed_mps = 20.0\nwind_mps = 5.0\nwind_from_deg = 400.0\n", "flight.wind_from_deg"),
 ]
 
 
