@@ -29,7 +29,7 @@ from stealthplan.vehicle import FakeVehicle, FlightParams, load_script, parse_sc
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
 FIXTURES = ROOT / "sitl_fixtures"
-TIME_SCALE = 8.0
+TIME_SCALE = 30.0
 REPLAN_TIME_SCALE = 1.0
 
 
