@@ -2,6 +2,10 @@
 
 ``plan_mission`` chains the arrows of DESIGN.md and returns every intermediate value plus the
 report; the CLI, the sweep and library users all call it. Stage timings are measured here.
+The module holds the stages themselves (terrain, risk, the uncertainty draws' stage, search,
+the trajectory by method, the report) so that ``plan_mission``, ``sweep``, the method
+comparison (``comparison.py``) and the warm re-planner (``planner.py``) chain the same ones;
+the concepts each stage runs live in their own modules.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
-from .scenario import FlightSpec, MissionSpec, Position, RadarSpec, Scenario
+from .scenario import FlightSpec, Position, RadarSpec, Scenario
 from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
@@ -338,7 +342,7 @@ def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
     return rows
 
 
-def _grid_route(world: World, path: GridPath) -> FloatArray:
+def grid_route(world: World, path: GridPath) -> FloatArray:
     """The grid path's polyline with its ends moved from cell centres to the exact start and
     goal (each lies inside its end cell, so the end segments stay in passable cells)."""
     if len(path.xy_m) == 1:  # start and goal in one cell
@@ -551,113 +555,13 @@ def trajectory_stage(world: World, path: GridPath
     5.2) with its report and the track margin kept (m): the scenario's, or 0 where the route
     is too tight for it (the report says so). An unflyable curve raises NoPathError. ``plan``
     and the re-plan (``planner.Planner``) both call it."""
-    outcome = trajectory_outcome(world, _grid_route(world, path),
+    outcome = trajectory_outcome(world, grid_route(world, path),
                                  method=world.scenario.trajectory.method,
                                  limits=flight_limits(world.scenario))
     if outcome.problem is not None:
         raise NoPathError(outcome.problem)
     assert outcome.trajectory is not None and outcome.report is not None
     return outcome.trajectory, outcome.report, outcome.track_margin_m
-
-
-@dataclass(frozen=True, eq=False)
-class MethodRow:
-    """One trajectory method on one scenario (``stealthplan compare``): ``path_cost`` is the
-    search's objective along the curve, length + lambda * exposure (m); ``waypoints`` the
-    NAV_WAYPOINT count of the export (None: not flyable, nothing exported); ``time_s`` the
-    trajectory stage (both margins where the first fails)."""
-
-    method: str
-    flyable: bool
-    problem: str | None
-    exposure: float | None
-    exposure_rcs: float | None
-    length_m: float | None
-    path_cost: float | None
-    control_points: int | None
-    waypoints: int | None
-    time_s: float
-    trajectory: Trajectory | None = field(repr=False, default=None)
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-safe mapping of the figures (without the curve)."""
-        return {k: v for k, v in self.__dict__.items() if k != "trajectory"}
-
-
-def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
-               export: Callable[[Trajectory, float], MissionExport]) -> MethodRow:
-    """The :class:`MethodRow` of an outcome; ``export(traj, margin)`` exports a flyable
-    curve as ``plan`` would (its NAV_WAYPOINT items are counted)."""
-    rep = out.report
-    wps = None
-    if out.problem is None and out.trajectory is not None:
-        wps = len(export(out.trajectory, out.track_margin_m).mission.nav_waypoints)
-    return MethodRow(
-        method=out.method, flyable=out.problem is None, problem=out.problem,
-        exposure=None if rep is None else float(rep.exposure),
-        exposure_rcs=None if rep is None or rep.exposure_rcs is None
-        else float(rep.exposure_rcs),
-        length_m=None if rep is None else float(rep.length_m),
-        path_cost=None if rep is None else float(rep.length_m + risk_weight * rep.exposure),
-        control_points=None if rep is None else int(rep.control_points),
-        waypoints=wps, time_s=time_s, trajectory=out.trajectory)
-
-
-def route_exporter(*, terrain: Terrain, risk: RiskField, passable: BoolArray,
-                   limits: FlightEnvelope, route: FloatArray, flight: FlightSpec | None = None,
-                   spec: MissionSpec | None = None
-                   ) -> Callable[[Trajectory, float], MissionExport]:
-    """``export(traj, margin)`` for :func:`method_row`: ``export_mission`` from the route's
-    start to its goal (default flight and mission settings from ``limits``)."""
-    fl = flight or FlightSpec(threshold_altitude_m=limits.threshold_altitude_m,
-                              clearance_m=limits.clearance_m, speed_mps=limits.speed_mps,
-                              max_bank_deg=limits.max_bank_deg)
-    ms = spec or MissionSpec()
-    start = (float(route[0, 0]), float(route[0, 1]))
-    goal = (float(route[-1, 0]), float(route[-1, 1]))
-
-    def export(traj: Trajectory, margin: float) -> MissionExport:
-        return export_mission(traj, flight=fl, spec=ms, terrain=terrain, risk=risk,
-                              passable=passable, limits=limits, start_xy_m=start,
-                              goal_xy_m=goal, margin_m=margin)
-
-    return export
-
-
-@dataclass(frozen=True, eq=False)
-class Comparison:
-    """``compare``'s result: the world, the grid path both methods start from, one row each."""
-
-    world: World
-    grid_path: GridPath
-    rows: list[MethodRow]
-
-
-def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "paper"),
-                    max_memory_bytes: int | None = None,
-                    on_stage: StageCallback | None = None) -> Comparison:
-    """Every trajectory method on the same world and grid path, figures side by side."""
-    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
-    if on_stage is not None:
-        on_stage("search")
-    path = run_search(world)
-    route = _grid_route(world, path)
-    limits = scenario.flight
-    export = route_exporter(terrain=world.terrain, risk=world.risk, passable=world.passable,
-                            limits=limits, route=route, flight=scenario.flight,
-                            spec=scenario.mission)
-    rows = []
-    for method in methods:
-        if on_stage is not None:
-            on_stage(f"trajectory {method}")
-        t0 = time.perf_counter()
-        out = trajectory_outcome(world, route, method=method, limits=limits)
-        dt = time.perf_counter() - t0
-        if on_stage is not None and out.problem is None:
-            on_stage(f"export {method}")
-        rows.append(method_row(out, time_s=dt, risk_weight=scenario.search.risk_weight,
-                               export=export))
-    return Comparison(world=world, grid_path=path, rows=rows)
 
 
 def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,

@@ -33,9 +33,9 @@ from .errors import NoPathError, ScenarioError
 from .pipeline import (
     PlanResult,
     World,
-    _grid_route,
     build_report,
     flight_limits,
+    grid_route,
     local_radars,
     prepare,
     trajectory_stage,
@@ -228,7 +228,7 @@ class Planner:
             why = f"at ({v.x_m:.0f}, {v.y_m:.0f}) m: {v.detail}"
         if traj is None:
             raise NoPathError(f"the turn from the course onto the route is not flyable {why}")
-        route = np.vstack([p0, _grid_route(from_p1, path)])
+        route = np.vstack([p0, grid_route(from_p1, path)])
         trep = trajectory_report(traj, route, terrain=terrain, risk=world.risk,
                                  limits=self.limits)
         timings["trajectory"] = timings.get("trajectory", 0.0) + time.perf_counter() - t

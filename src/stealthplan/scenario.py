@@ -3,6 +3,9 @@
 The only module that knows the file format. Every rule raises :class:`ScenarioError` naming
 the file and the dotted key; unknown keys are rejected so that a typo is never silently
 ignored.
+
+Why one long module: it is the one place that knows the file format (SPEC section 2), so every
+table's reader and rule lives here; splitting it per table would scatter the format.
 """
 
 from __future__ import annotations

@@ -30,6 +30,11 @@ line-of-sight elevation (bank 0 on a straight edge). rho_k is computed lazily, o
 the search touches, eight float32 values (32 bytes) in an array whose untouched pages never
 become resident; a node costs one atan2 (two with an elevation column) and eight table
 look-ups per visible radar.
+
+Why one long module: the uniform and the aspect-aware kernels are two compiled copies of one
+queue loop (the aspect-aware one reads eight direction costs per node); sharing the loop
+through a callback would cost the uniform search its speed, and they are one concept, the eq.
+10 search.
 """
 
 from __future__ import annotations

@@ -19,6 +19,10 @@ What this module adds to pymavlink's implementation (``mavutil.setup_signing``):
   with at most 16 streams as in the C library;
 - counters of what was dropped and why, per sending system, and the diagnosis of a link on
   which the vehicle's messages all fail the check (``Signing.failure``).
+
+Why one long module: key files, the persistent timestamp, the signature check and its counters
+are the one concept of MAVLink 2 signing on a pymavlink connection; the exchange that puts a
+key on a vehicle is link/setup_signing.py.
 """
 
 from __future__ import annotations

@@ -24,6 +24,10 @@ for the risk and for the looks of P_detect. ``window_ranges = None`` drops the
 approximation. Tiny sigmas give back the nominal figures exactly either way. Pieces are
 reduced in piece order, whatever ran them (distributed.py): the sums are bitwise the same on
 one machine or a cluster.
+
+Why one long module: the draws, their compiled risk accumulation, the expected field and
+P_detect over the draws share the draw records; split, each part would need the others'
+internals.
 """
 
 from __future__ import annotations

@@ -22,13 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from stealthplan.pipeline import (
-    MethodRow,
-    compare_methods,
-    method_row,
-    route_exporter,
-    run_method,
-)
+from stealthplan.comparison import MethodRow, compare_methods, method_row, route_exporter
+from stealthplan.pipeline import run_method
 from stealthplan.scenario import load_scenario
 from test_trajectory import corners, grid_path, scenario
 

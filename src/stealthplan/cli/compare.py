@@ -45,7 +45,7 @@ def _fmt(v: Any) -> str:
 
 
 def cmd_compare(args: argparse.Namespace, con: Console) -> int:
-    from ..pipeline import compare_methods
+    from ..comparison import compare_methods
     from ..scenario import load_scenario
 
     scenario = load_scenario(args.scenario)

@@ -51,6 +51,10 @@ mission messages and commands, a wrong signature, a replayed or stale timestamp)
 before it is handled and counted in ``signing.stats``. SETUP_SIGNING is taken, as ArduPilot
 takes it, from any link that passes that check (any at all while it has no key), never while
 armed (flying); an all-zero key with timestamp 0 turns signing off.
+
+Why one long module: it is one concept, the vehicle side of the mission protocol (upload,
+download, commands, set-current in flight, storage modes, signing enforcement); the flight, the
+faults and the relay live in their own modules.
 """
 
 from __future__ import annotations
