@@ -184,6 +184,43 @@ def test_rcs_ratio_scales_the_snr(tmp_path: Path) -> None:
     assert np.all(got.looks[0].pd[last] > plain.looks[0].pd[last])
 
 
+def test_rcs_elevation_is_the_line_of_sight(tmp_path: Path) -> None:
+    # a table that depends on elevation only: the SNR's sigma must follow the line-of-sight
+    # elevation from the antenna (10 m) to the aircraft (300 m), which is not 0 in level flight
+    csv = tmp_path / "rcs.csv"
+    csv.write_text("elevation_deg,rcs_m2\n0,1.0\n10,3.0\n30,9.0\n")
+    table = read_rcs_csv(csv, nominal_m2=1.0)
+    t = flat()
+    radar = Radar(x_m=5000.0, y_m=2000.0, range_m=3000.0, height_agl_m=10.0, masking=False)
+    rf = risk_field(t, [radar], np.full(t.shape, ALT))
+    route = [[1500.0, 2600.0], [8500.0, 2600.0]]  # level, passing 600 m north of the radar
+    got = route_detection(route, rf, speed_mps=20.0, rcs=table)
+    lk = look_schedule(route, speed_mps=20.0, scan_period_s=10.0)
+    s0 = reference_snr(1e-6)
+    miss = 1.0
+    phis, pds = [], []
+    for x, y in lk.xy_m:
+        d = math.hypot(x - 5000.0, y - 2000.0)
+        # apparent height on the 4/3-earth: dz - d^2 / (2 k R)
+        h = (ALT - 10.0) - d * d / (2.0 * (4.0 / 3.0) * 6_371_000.0)
+        phi = math.degrees(math.atan(h / d))
+        phis.append(phi)
+        sigma = float(np.interp(phi, [0.0, 10.0, 30.0], [1.0, 3.0, 9.0]))
+        r = math.sqrt(d * d + (ALT - 10.0) ** 2)
+        pds.append(1e-6 ** (1.0 / (1.0 + s0 * sigma * (3000.0 / r) ** 4)) if r < 3000.0
+                   else None)
+        miss *= 1.0 - 1e-6 ** (1.0 / (1.0 + s0 * sigma * (3000.0 / r) ** 4))
+    assert max(phis) > 20.0 and min(phis) < 5.0  # the geometry spans the table
+    assert got.p_detect == pytest.approx(1.0 - miss, rel=1e-9)
+    pd = got.looks[0].pd
+    for k, want in enumerate(pds):
+        if want is not None:
+            assert pd[k] == pytest.approx(want, rel=1e-9)
+    # with the elevation ignored (sigma(0) = sigma_ref) every look would be seen less
+    plain = route_detection(route, rf, speed_mps=20.0).looks[0].pd
+    assert np.all(pd >= plain) and np.any(pd > 1.5 * plain)
+
+
 def test_sensor_validation() -> None:
     for bad in (0.0, 1.0, -0.1, 1.5):
         with pytest.raises(ValueError, match="pfa"):

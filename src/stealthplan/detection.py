@@ -25,6 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .radar import MIN_RANGE_M, RiskField
+from .rcs import aspect_deg, elevation_deg
 from .wind import Wind
 
 if TYPE_CHECKING:
@@ -142,10 +143,13 @@ def look_snr(looks: Looks, z_m: npt.ArrayLike, visible: npt.ArrayLike, *, radar_
     q = range_m * range_m / r2
     snr = reference_snr(pfa) * q * q
     if rcs is not None:
-        # aspect as eq. 2 (and exposure_rcs): theta - phi + pi, theta the radar-to-aircraft
-        # azimuth; a polyline leg is straight, so the bank is zero
-        aspect = np.degrees(np.arctan2(dy, dx) - looks.heading_rad + math.pi)
-        snr = snr * rcs.ratio(aspect, 0.0)
+        # eq. 2 as the exposure has it (rcs.radar_sigma_ratio): aspect theta - psi + pi, theta
+        # the radar-to-aircraft azimuth; elevation the line of sight from the antenna to the
+        # aircraft (not the pitch: not zero in level flight); a polyline leg is straight, so
+        # the bank is zero
+        aspect = aspect_deg(np.arctan2(dy, dx), looks.heading_rad)
+        phi = elevation_deg(np.hypot(dx, dy), dz)
+        snr = snr * rcs.ratio(aspect, 0.0, elevation_deg=phi)
     out: FloatArray = np.where(np.asarray(visible, dtype=bool), snr, 0.0)
     return out
 

@@ -35,6 +35,7 @@ from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
 from .trajectory.paper import plan_paper_trajectory
+from .trajectory.planner import UnflyableCurve
 from .uncertainty import (
     DrawPlan,
     Ensemble,
@@ -460,9 +461,13 @@ def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str |
 
 def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
                passable: BoolArray, limits: FlightEnvelope, rcs: Any = None,
-               risk_weight: float = 50.0, track_margin_m: float = 0.0) -> TrajectoryOutcome:
+               risk_weight: float = 50.0, track_margin_m: float = 0.0,
+               margin_budget_s: float | None = None) -> TrajectoryOutcome:
     """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
-    and without it where the terrain is too tight for it (as ``plan`` does)."""
+    and without it where the terrain is too tight for it (as ``plan`` does).
+    ``margin_budget_s`` bounds the fairing's time with the margin (``"fair"``: no repair
+    starts after it); then the curve faired so far is kept, with margin 0, where it is
+    flyable so, and else faired again without the margin (not bounded)."""
     kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
                               rcs=rcs, risk_weight=risk_weight)
     out: TrajectoryOutcome | None = None
@@ -472,9 +477,20 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
             out = TrajectoryOutcome(method, res.trajectory, res.report,
                                     _paper_problem(res.violations, limits), margin)
         else:
+            deadline = (None if margin_budget_s is None or margin == 0.0
+                        else time.monotonic() + margin_budget_s)
             try:
-                traj, trep = plan_trajectory(route, track_margin_m=margin, **kw)
+                traj, trep = plan_trajectory(route, track_margin_m=margin, deadline=deadline,
+                                             **kw)
                 out = TrajectoryOutcome(method, traj, trep, None, margin)
+            except UnflyableCurve as exc:
+                # bounded: the curve faired for the margin, where flyable without it, is
+                # taken as it is (no second fairing)
+                got = exc.as_faired(0.0) if deadline is not None else None
+                if got is not None:
+                    out = TrajectoryOutcome(method, got[0], got[1], None, 0.0)
+                    break
+                out = TrajectoryOutcome(method, None, None, str(exc), margin)
             except NoPathError as exc:
                 out = TrajectoryOutcome(method, None, None, str(exc), margin)
         if out.problem is None:
@@ -484,13 +500,15 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
 
 
 def trajectory_outcome(world: World, route: FloatArray, *, method: str,
-                       limits: FlightEnvelope) -> TrajectoryOutcome:
+                       limits: FlightEnvelope,
+                       margin_budget_s: float | None = None) -> TrajectoryOutcome:
     """:func:`run_method` with the world's fields and the scenario's settings."""
     sc = world.scenario
     return run_method(route, method=method, terrain=world.terrain, risk=world.risk,
                       passable=world.passable, limits=limits, rcs=sc.aircraft.table,
                       risk_weight=sc.search.risk_weight,
-                      track_margin_m=sc.mission.track_margin_m)
+                      track_margin_m=sc.mission.track_margin_m,
+                      margin_budget_s=margin_budget_s)
 
 
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
@@ -549,15 +567,17 @@ def aircraft_rcs(scenario: Scenario) -> RcsTable | None:
     return scenario.aircraft.table
 
 
-def trajectory_stage(world: World, path: GridPath
+def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | None = None
                      ) -> tuple[Trajectory, TrajectoryReport, float]:
     """The flyable B-spline along ``path`` by the scenario's ``[trajectory] method`` (section
     5.2) with its report and the track margin kept (m): the scenario's, or 0 where the route
     is too tight for it (the report says so). An unflyable curve raises NoPathError. ``plan``
-    and the re-plan (``planner.Planner``) both call it."""
+    and the re-plan (``planner.Planner``, with ``margin_budget_s``: see :func:`run_method`)
+    both call it."""
     outcome = trajectory_outcome(world, grid_route(world, path),
                                  method=world.scenario.trajectory.method,
-                                 limits=flight_limits(world.scenario))
+                                 limits=flight_limits(world.scenario),
+                                 margin_budget_s=margin_budget_s)
     if outcome.problem is not None:
         raise NoPathError(outcome.problem)
     assert outcome.trajectory is not None and outcome.report is not None

@@ -51,6 +51,9 @@ StageCallback = Callable[[str], None]
 LEAD_IN_FACTORS = (1.5, 2.5, 4.0)
 #: How many of the spline's first control points the join may leave out.
 JOIN_DROPS = 8
+#: The longest a re-plan spends fairing with the track margin before it settles for the
+#: curve without it (s); the default of ``Planner(margin_budget_s=...)``.
+MARGIN_BUDGET_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -100,8 +103,13 @@ class Planner:
     viewsheds and risk stay in memory between re-plans."""
 
     def __init__(self, scenario: Scenario, *, max_memory_bytes: int | None = None,
-                 on_stage: StageCallback | None = None) -> None:
+                 on_stage: StageCallback | None = None,
+                 margin_budget_s: float | None = MARGIN_BUDGET_S) -> None:
         self.scenario = scenario
+        #: a re-plan's time bound for keeping the track margin (None: as ``plan``, unbounded,
+        #: and deterministic); past it the curve is faired without the margin, which the
+        #: report's ``track_margin_m`` shows
+        self.margin_budget_s = margin_budget_s
         self.world: World = prepare(scenario, max_memory_bytes=max_memory_bytes,
                                     on_stage=on_stage)
         self.limits = flight_limits(scenario)
@@ -209,7 +217,8 @@ class Planner:
         t = time.perf_counter()
         if on_stage is not None:
             on_stage("trajectory")
-        spline, _, margin = trajectory_stage(from_p1, path)
+        spline, _, margin = trajectory_stage(from_p1, path,
+                                             margin_budget_s=self.margin_budget_s)
         # the flown curve: the lead-in's control points on the course line, then the
         # spline's (its first point is the lead-in's end); where that corner is too tight,
         # the spline's first control points are left out so the B-spline rounds it wider

@@ -57,6 +57,8 @@ from .vehicle_state import RoundTrip, StateTracker, VehicleState, read_vehicle_s
 FloatArray = npt.NDArray[np.float64]
 OnFail = str  # "loiter" | "rtl" | "keep"
 ON_FAIL_CHOICES = ("loiter", "rtl", "keep")
+#: how far beyond the predicted position a re-planned route departs, in turn radii
+SLACK_R_MIN = 0.75
 _END_COMMANDS = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
 
@@ -79,8 +81,11 @@ class LatencyModel:
         per_item = 2.0 * (rt.rtt_s / delivered + rt.lost_fraction / delivered * item_timeout_s)
         return cls(plan_s=plan_s, per_item_s=per_item, fixed_s=4.0 * rt.rtt_s / delivered)
 
-    def predict_s(self, items: int) -> float:
-        return self.plan_s + self.fixed_s + self.per_item_s * items
+    def predict_s(self, items: int, *, plan_floor_s: float = 0.0) -> float:
+        """The latency of a re-plan uploading ``items``, its plan time at least
+        ``plan_floor_s`` (the planner's time bound: an early estimate costs nothing, the switch
+        waits for the departure's leg, while a late one means planning again)."""
+        return max(self.plan_s, plan_floor_s) + self.fixed_s + self.per_item_s * items
 
     def update_plan(self, plan_s: float) -> None:
         """A measured plan time: a longer one is taken at once (an underestimate flies the
@@ -362,8 +367,13 @@ def replan_in_flight(
         # model has learnt the plan time: predict and plan again
         rounds += 1
         elapsed = time.monotonic() - state.received_s
-        predicted_s = elapsed + model.predict_s(n_est)
-        pred = predict(planner, state, old, latency_s=predicted_s,
+        predicted_s = elapsed + model.predict_s(n_est,
+                                                plan_floor_s=planner.margin_budget_s or 0.0)
+        # the departure lies SLACK_R_MIN turn radii beyond the predicted position: the check
+        # below wants half a radius to spare, and an early estimate costs nothing
+        slack_s = SLACK_R_MIN * planner.min_turn_radius_m / max(
+            state.ground_speed_mps * state.clock_rate, 1.0)
+        pred = predict(planner, state, old, latency_s=predicted_s + slack_s,
                        margin_s=0.5 * predicted_s + 1.0)
         say("planning")
         t_plan = time.perf_counter()
@@ -376,17 +386,19 @@ def replan_in_flight(
         n_est = len(rp.route_items) + pred.keep_items + 1
         if rounds >= ls.plan_rounds:
             break
-        now_state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
-                                       span_s=0.2, mode="AUTO")
-        to_go = route_distance(planner, now_state, old, pred.departure)
-        then = (now_state.ground_speed_mps * now_state.clock_rate
-                * (model.fixed_s + model.per_item_s * n_est))
+        # where the vehicle is now, dead-reckoned along its route as the prediction is (no
+        # second state read: it would cost a position interval or more)
+        v = state.ground_speed_mps * state.clock_rate
+        to_go = (route_distance(planner, state, old, pred.departure)
+                 - v * (time.monotonic() - state.received_s))
+        then = v * (model.fixed_s + model.per_item_s * n_est)
         if to_go - then > 0.5 * planner.min_turn_radius_m:
             break
-        past = ("is past the departure already" if not math.isfinite(to_go) else
+        past = ("is past the departure already" if to_go <= 0.0 else
                 f"would be {then - to_go:.0f} m past the departure when the upload is done")
         say(f"planning again: the vehicle {past}")
-        state = now_state
+        state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
+                                   span_s=0.2, mode="AUTO")
     t_state = state.received_s
     lat0, lon0 = planner.world.terrain.frame.point_to_wgs84(pred.departure.x_m,
                                                             pred.departure.y_m)
@@ -405,7 +417,8 @@ def replan_in_flight(
         "rejoins_item": rp.rejoin_seq,
         "popup_radars": [r.name for r in radars], "on_fail": on_fail,
         "search_window": list(rp.window),
-        "latency": {"predicted_s": predicted_s, "plan_s": plan_s, "plan_rounds": rounds},
+        "latency": {"predicted_s": predicted_s, "plan_s": plan_s, "plan_rounds": rounds,
+                    "departure_slack_s": slack_s},
     }
     block["predicted_start"]["lat_deg"], block["predicted_start"]["lon_deg"] = lat0, lon0
     say("uploading")

@@ -20,6 +20,8 @@ from .link import Link
 from .mavlink import mavutil
 
 MAV_CMD_REQUEST_MESSAGE = 512
+#: a tracker whose newest position is younger than this (s) is fed live
+LIVE_TRACKER_S = 0.3
 MAV_CMD_DO_SET_MODE = 176
 MSG_ID_SYSTEM_TIME = 2
 MSG_ID_MISSION_CURRENT = 42
@@ -165,9 +167,21 @@ def read_vehicle_state(link: Link, *, timeout_s: float = 3.0, span_s: float = 0.
     of our clock (the last one is the state; the span gives the vehicle's clock rate),
     MISSION_CURRENT and HEARTBEAT, within ``timeout_s``; LinkError (exit 4) names what did not
     come. Messages queued before the call are read first and not used for the position.
-    With ``mode``, a heartbeat in another mode raises LinkError at once, saying so."""
+    With ``mode``, a heartbeat in another mode raises LinkError at once, saying so.
+
+    A ``tracker`` fed as messages arrive (``guard`` reads the link all the time) gives the
+    clock's span: then one fresh GLOBAL_POSITION_INT is enough (a tenth of a second at
+    ArduPilot's 10 Hz instead of ``span_s``)."""
+    t_call = time.monotonic()
+    live = (tracker is not None and len(tracker.positions) >= 2
+            and t_call - tracker.positions[-1][0] < LIVE_TRACKER_S
+            and tracker.positions[-1][0] - tracker.positions[0][0] >= span_s)
     drain(link, tracker=tracker)
+    t_fresh = time.monotonic()  # what comes from now on was sent after the call
     tr = StateTracker(link)
+    if live:
+        assert tracker is not None
+        tr.positions = list(tracker.positions)
     if tracker is not None and tracker.heartbeat is not None:
         tr.heartbeat = tracker.heartbeat  # the mode is known; position must be fresh
     elif link.vehicle_heartbeat is not None:
@@ -183,6 +197,8 @@ def read_vehicle_state(link: Link, *, timeout_s: float = 3.0, span_s: float = 0.
 
     def short() -> list[str]:
         out = tr.missing()
+        if live and tr.positions[-1][0] <= t_fresh:
+            out.append("a GLOBAL_POSITION_INT sent after the request")
         if not out and tr.positions[-1][0] - tr.positions[0][0] < span_s:
             out.append(f"GLOBAL_POSITION_INT over {span_s:g} s (the vehicle's clock)")
         return out

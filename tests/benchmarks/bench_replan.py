@@ -60,12 +60,13 @@ def scenario_path(which: str, workdir: Path | None, tmp: Path) -> Path:
 
 def main() -> None:
     from stealthplan import link
+    from stealthplan.errors import NoPathError
     from stealthplan.pipeline import plan_mission
     from stealthplan.planner import Planner, departure_from
     from stealthplan.radar import Radar
     from stealthplan.replan import LatencyModel, LinkSettings, replan_in_flight
     from stealthplan.scenario import load_scenario
-    from stealthplan.vehicle_state import probe_round_trip, read_vehicle_state
+    from stealthplan.vehicle_state import StateTracker, probe_round_trip, read_vehicle_state
 
     ap = argparse.ArgumentParser()
     ap.add_argument("which", choices=("demo", "tile"))
@@ -73,6 +74,7 @@ def main() -> None:
     ap.add_argument("--warm", type=int, default=3)
     ap.add_argument("--ahead", type=float, default=0.35,
                     help="where the pop-ups go, as a share of the route")
+    ap.add_argument("-v", "--verbose", action="store_true", help="print each stage's time")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -127,16 +129,43 @@ def main() -> None:
                       f"{lat['upload_s']:.2f} s of {out.report['uploaded_items']} items)")
                 old = out.items
                 radars = [radar]
-                warm = []
-                for k in range(1, a.warm + 1):
+                warm: list[float] = []
+                tracker = StateTracker(conn)
+
+                def listen(seconds: float) -> None:
+                    # guard's idle loop: read the link, keep the tracker live
+                    end = time.monotonic() + seconds
+                    while time.monotonic() < end:
+                        msg = conn.recv(0.05)
+                        if msg is not None:
+                            tracker.update(msg)
+
+                k = 0
+                while len(warm) < a.warm and k < 4 * a.warm:
+                    k += 1
+                    listen(2.0)
                     radar = popup(k, planner)
                     t_event = time.monotonic()
-                    out = replan_in_flight(conn, planner, [*radars, radar], model=model,
-                                           old_items=old, t_event=t_event)
+
+                    def stage(what: str, t0: float = t_event) -> None:
+                        if a.verbose:
+                            print(f"      {time.monotonic() - t0:6.2f} s  {what}")
+                    try:
+                        out = replan_in_flight(conn, planner, [*radars, radar], model=model,
+                                               old_items=old, t_event=t_event, on_stage=stage,
+                                               tracker=tracker)
+                    except NoPathError as exc:
+                        # the pop-up closes the way to the goal (replan's exit 3, nothing
+                        # sent): the bench places the next one elsewhere
+                        print(f"      pop-up {k} skipped: {exc}"[:160])
+                        continue
                     radars.append(radar)
                     old = out.items
                     lat = out.report["latency"]
                     warm.append(lat["from_threat_s"])
+                    if a.verbose:
+                        print("      plan stages: " + ", ".join(
+                            f"{k} {v:.2f} s" for k, v in out.replanned.timings_s.items()))
                     print(f"warm  latency {lat['from_threat_s']:6.2f} s (plan {lat['plan_s']:.2f}"
                           f" s, upload+verify {lat['upload_s']:.2f} s of "
                           f"{out.report['uploaded_items']} items; predicted "

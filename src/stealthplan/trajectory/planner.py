@@ -10,6 +10,7 @@ fine; the result is checked densely (:mod:`.flyability`) and returned only if fl
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -71,6 +72,21 @@ class TrajectoryReport:
         return out
 
 
+#: a faired curve's turn radius is accepted from R_min times this
+RADIUS_MARGIN = 1.02
+
+
+class UnflyableCurve(NoPathError):
+    """No flyable spline with the track margin asked for; ``as_faired(margin_m)`` gives the
+    faired curve and its report if it is flyable with ``margin_m`` instead, else None."""
+
+    def __init__(self, message: str, *,
+                 as_faired: Callable[[float], tuple[Trajectory, TrajectoryReport] | None]
+                 ) -> None:
+        super().__init__(message)
+        self.as_faired = as_faired
+
+
 def plan_trajectory(
     grid_path_xy_m: npt.ArrayLike,
     *,
@@ -81,11 +97,13 @@ def plan_trajectory(
     rcs: RcsTable | None = None,
     risk_weight: float = 50.0,
     track_margin_m: float = 0.0,
+    deadline: float | None = None,
 ) -> tuple[Trajectory, TrajectoryReport]:
     """Flyable risk-aware cubic B-spline along a grid path (section 5.2), with its report.
 
     ``track_margin_m`` is kept between the curve and any unflyable or high-risk cell, for the
-    autopilot's cross-track error.
+    autopilot's cross-track error. ``deadline`` (``time.monotonic()``) stops the repairs that
+    would start after it (a re-plan in flight bounds its time so; see ``fit_spline``).
 
     Raises :class:`NoPathError` naming the place and the reason if no flyable spline is found.
     """
@@ -107,14 +125,28 @@ def plan_trajectory(
     safe = middle_knots(edges, risk=risk, passable=passable, risk_weight=risk_weight)
 
     ctrl, viol = fit_spline(safe, terrain=terrain, risk=risk, passable=passable, limits=limits,
-                            risk_weight=risk_weight, margin_m=track_margin_m)
+                            risk_weight=risk_weight, margin_m=track_margin_m, deadline=deadline)
     if viol:
         worst = viol[0]
         kinds = sorted({v.kind for v in viol})
-        raise NoPathError(
+        step = default_step_m(terrain, limits)
+
+        def as_faired(margin_m: float) -> tuple[Trajectory, TrajectoryReport] | None:
+            # the curve as faired, if flyable with a smaller track margin (checked as
+            # fit_spline accepts a curve)
+            traj = Trajectory.from_control_points(ctrl)
+            if check_flyable(traj, terrain=terrain, risk=risk, passable=passable,
+                             limits=limits, step_m=step, radius_margin=RADIUS_MARGIN,
+                             margin_m=margin_m + step if margin_m > 0 else 0.0):
+                return None
+            return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk,
+                                           limits=limits, rcs=rcs, edges=len(edges) - 1)
+
+        raise UnflyableCurve(
             f"no flyable trajectory near ({worst.x_m:.0f}, {worst.y_m:.0f}) m: {worst.detail}"
             f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
-            f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m"
+            f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m",
+            as_faired=as_faired,
         )
     traj = Trajectory.from_control_points(ctrl)
     return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
@@ -124,16 +156,22 @@ def plan_trajectory(
 def fit_spline(
     safe_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
     limits: FlightEnvelope, risk_weight: float, margin_m: float = 0.0,
+    deadline: float | None = None,
 ) -> tuple[FloatArray, list[Violation]]:
     """Control points of a faired spline over a safe polyline and its remaining violations
-    (empty when flyable with a 2 % turn-radius margin and ``margin_m`` lateral clearance)."""
+    (empty when flyable with a 2 % turn-radius margin and ``margin_m`` lateral clearance).
+
+    With ``deadline`` (a ``time.monotonic()`` value), no further candidate or repair starts
+    that would end after it (judged by the last one's time): the violations left are
+    returned, so the caller can settle for less (the re-plan in flight drops the track
+    margin then). Without it the result is deterministic."""
     safe = safe_xy_m
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
     pad = 2
     rho = Grid(risk.rho, cell, -pad * cell, (terrain.shape[0] + pad) * cell, pad=pad)
     step = default_step_m(terrain, limits)
-    margin = 1.02
+    margin = RADIUS_MARGIN
     # The export tests the waypoint legs against the same margin on its own samples of the
     # curve: accept the curve with one check step more, so its samples always pass there.
     check_m = margin_m + step if margin_m > 0 else 0.0
@@ -179,8 +217,18 @@ def fit_spline(
         grid = clearance_field(blocks, cell * f, safe, buffer, max_k=1)
         return lambda box, long: grid
 
+    took = [0.0]  # the last fairing's time (s), for the deadline
+
     def fair(ctrl: FloatArray, spacing: float, exposed_u: FloatArray, *,
              level: bool = False, rounds: int = 6) -> tuple[FloatArray, bool]:
+        t = time.monotonic()
+        try:
+            return _fair(ctrl, spacing, exposed_u, level=level, rounds=rounds)
+        finally:
+            took[0] = time.monotonic() - t
+
+    def _fair(ctrl: FloatArray, spacing: float, exposed_u: FloatArray, *,
+              level: bool, rounds: int) -> tuple[FloatArray, bool]:
         return fair_control_points(
             ctrl, field=level_field(spacing) if level else field, rho=rho,
             kappa_t=0.9 / r_min, margin_m=clear_m, spacing_m=spacing,
@@ -198,6 +246,10 @@ def fit_spline(
     def resampled(ctrl: FloatArray, spacing: float) -> FloatArray:
         dense = Trajectory.from_control_points(ctrl).sample(0.25 * spacing)
         return resample_polyline(dense, spacing)
+
+    def late() -> bool:
+        # another fairing like the last would end past the deadline
+        return deadline is not None and time.monotonic() + took[0] > deadline
 
     fine = float(np.clip(0.5 * r_min, 0.5 * cell, 3.0 * cell))
     total = float(np.sum(np.hypot(*np.diff(safe, axis=0).T)))
@@ -217,19 +269,19 @@ def fit_spline(
         ctrl = resampled(ctrl, coarse)
         ctrl, ok = fair(ctrl, coarse, exposed(ctrl))
         cost = path_cost(Trajectory.from_control_points(ctrl)) if ok else math.inf
-        if ok and cost > DETOUR * path_cost(safe):
+        if ok and cost > DETOUR * path_cost(safe) and not late():
             # the coarse levels went round what the finer path threads: a detour. The
             # fairing from the safe path is the other candidate; the cheaper one is kept.
             alt, alt_ok = fair(start, coarse, exposed_u)
             if alt_ok and path_cost(Trajectory.from_control_points(alt)) < cost:
                 ctrl = alt
-    if not ok:  # start again from the safe path
+    if not ok and not late():  # start again from the safe path
         ctrl, ok = fair(start, coarse, exposed_u)
     # Repairs of what is left, on finer control polygons: first resampled from the faired
     # curve (keeping what the cost optimisation gained), then restarted from the safe path.
     finest = max(0.5 * fine, total / 20_000.0)
     for spacing, restart in ((fine, False), (finest, False), (finest, True)):
-        if ok:
+        if ok or late():
             break
         if spacing >= coarse and not restart:
             continue

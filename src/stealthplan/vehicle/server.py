@@ -303,7 +303,9 @@ class FakeVehicle:
                 self._recorder.write(m)
             self._handle(m, now)
         self._periodic(now)
-        self._flush_out(now)
+        # what the handlers queued was stamped after ``now``: flush at the current time, so a
+        # reply leaves in this tick, not after the next tick's 5 ms wait for input
+        self._flush_out(time.monotonic())
 
     # ------------------------------------------------------------------ periodic
 
