@@ -5,6 +5,7 @@ there, as it writes ``__pycache__`` next to the installed modules after ``pip in
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +16,8 @@ from numba import njit
 
 from conftest import BASE_SCENARIO, RADARS
 from stealthplan.cli.compiling import MESSAGE, announce_compiles
+
+DEMO = Path(__file__).resolve().parents[1] / "missions" / "demo.toml"
 
 
 def _plan(sc: Path, out: Path, cache: Path, *extra: str) -> str:
@@ -68,3 +71,94 @@ def test_notice_fires_once_and_only_for_our_kernels() -> None:
     assert said == [MESSAGE]
     ours(np.zeros(3, dtype=np.float32))  # outside the block: the listener is gone
     assert said == [MESSAGE]
+
+
+def _compiled_by_demo(env: dict[str, str]) -> set[tuple[str, str, str]]:
+    # every stealthplan kernel signature a demo plan has in memory afterwards (compiled or
+    # loaded from the cache), from a fresh interpreter
+    code = (
+        "import gc\n"
+        "from numba.core.registry import CPUDispatcher\n"
+        "from stealthplan.scenario import load_scenario\n"
+        "from stealthplan.pipeline import plan_mission\n"
+        f"plan_mission(load_scenario({str(DEMO)!r}))\n"
+        "for o in gc.get_objects():\n"
+        "    if isinstance(o, CPUDispatcher) and o.py_func.__module__.startswith('stealthplan'):\n"
+        "        for s in o.signatures:\n"
+        "            print(o.py_func.__module__, o.py_func.__name__, tuple(map(str, s)), sep='|')\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=900)
+    assert p.returncode == 0, p.stderr
+    return {tuple(line.split("|")) for line in p.stdout.splitlines()}  # type: ignore[misc]
+
+
+def test_the_manifest_is_what_the_demo_compiles() -> None:
+    from stealthplan.kernels import MANIFEST
+
+    env = {**os.environ, "STEALTHPLAN_COMPILE_AHEAD": "0"}
+    got = _compiled_by_demo(env)
+    want = {(m, n, str(tuple(map(str, args)))) for m, n, args in MANIFEST}
+    assert {(m, n, s) for m, n, s in got} == want
+    assert len(MANIFEST) == len(want)  # no entry twice
+
+
+def test_compile_ahead_starts_on_our_first_compile_and_stops() -> None:
+    from stealthplan.kernels import compile_ahead
+
+    def probe(a):  # type: ignore[no-untyped-def]
+        return a.sum() + 1
+
+    def foreign(a):  # type: ignore[no-untyped-def]
+        return a.max() + 1
+
+    probe.__module__ = "stealthplan.probe_ahead"
+    foreign.__module__ = "elsewhere"
+    ours, theirs = njit(probe), njit(foreign)
+    with compile_ahead() as helper:
+        theirs(np.zeros(3))
+        assert helper.process is None  # someone else's kernel: not a cold stealthplan cache
+        ours(np.zeros(3))
+        p = helper.process
+        assert p is not None and p.poll() is None  # compiling the manifest beside us
+        assert p.args[1:] == ["-m", "stealthplan.kernels"]
+    # stopped with the block: exit 0 from its SIGTERM handler, or killed by the signal while
+    # still importing (before the handler, when nothing is being written)
+    p.wait(timeout=30)
+    assert p.returncode in (0, -signal.SIGTERM)
+    with compile_ahead() as again:  # a warm block: nothing compiles, no helper
+        ours(np.zeros(3))
+    assert again.process is None
+
+
+def test_compile_ahead_can_be_turned_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    from stealthplan.kernels import compile_ahead
+
+    def probe(a):  # type: ignore[no-untyped-def]
+        return a.sum() + 2
+
+    probe.__module__ = "stealthplan.probe_off"
+    monkeypatch.setenv("STEALTHPLAN_COMPILE_AHEAD", "0")
+    with compile_ahead() as helper:
+        njit(probe)(np.zeros(3))
+    assert helper.process is None
+
+
+@pytest.mark.slow
+def test_the_helper_leaves_nothing_for_the_demo_to_compile(tmp_path: Path) -> None:
+    # python -m stealthplan.kernels on a cold cache, then the demo on that cache: no kernel of
+    # ours compiles (the notice is tied to numba's compile events), and the plan is right
+    cache = tmp_path / "numba_cache"
+    cache.mkdir()
+    env = {k: v for k, v in os.environ.items() if k != "STEALTHPLAN_TEST_EVENTS"}
+    env["NUMBA_CACHE_DIR"] = str(cache)
+    subprocess.run([sys.executable, "-m", "stealthplan.kernels"], env=env, check=True,
+                   timeout=900)
+    assert any(cache.rglob("*.nbi"))
+    env["STEALTHPLAN_COMPILE_AHEAD"] = "0"
+    p = subprocess.run([sys.executable, "-m", "stealthplan.cli", "plan", str(DEMO), "--out",
+                        str(tmp_path / "out"), "--no-plot"], env=env, capture_output=True,
+                       text=True, timeout=900)
+    assert p.returncode == 0, p.stderr
+    assert MESSAGE not in p.stderr
+    assert (tmp_path / "out" / "mission.plan").is_file()

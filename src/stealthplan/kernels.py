@@ -1,0 +1,188 @@
+"""The numba kernels a plan compiles, and a second process that compiles them ahead.
+
+The first run after an install compiles every kernel it calls (numba, ``cache=True``), one
+after another in one process: most of that run's time, while the machine's other cores idle.
+:data:`MANIFEST` lists the kernels and signatures a plan of a small grid (below
+``objective.PARALLEL_CELLS``, the demo's) compiles, in the order the plan needs them. When
+the first of them starts compiling (so the cache is cold: a warm run never starts one),
+:func:`compile_ahead` starts ``python -m stealthplan.kernels``, which compiles the list from
+the end (the export's kernels first, the trajectory's next) into the same cache, while the
+plan itself compiles from the start (risk, search). Where the plan reaches a kernel the
+helper has cached, numba loads it instead of compiling (it reads the cache's index at each
+new signature); where both reach one, it is compiled twice, which costs only time. numba
+writes cache files atomically, so neither process sees a half-written one.
+
+The helper stops when the plan is done (:func:`compile_ahead` terminates it) or the list is.
+``STEALTHPLAN_COMPILE_AHEAD=0`` turns it off. A test checks the list against what a demo
+plan really compiles, so it cannot go stale unnoticed.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from numba import types as nt
+
+_F8_1 = nt.float64[::1]
+_F8_2 = nt.float64[:, ::1]
+_F8_3 = nt.float64[:, :, ::1]
+_F4_1 = nt.float32[::1]
+_F4_2 = nt.float32[:, ::1]
+_I8_1 = nt.int64[::1]
+_I8_2 = nt.int64[:, ::1]
+_I4_1 = nt.int32[::1]
+_U1_1 = nt.uint8[::1]
+_U1_2 = nt.uint8[:, ::1]
+_B_1 = nt.boolean[::1]
+_B_2 = nt.boolean[:, ::1]
+_F8, _I8, _B = nt.float64, nt.int64, nt.boolean
+
+#: (module, kernel, argument types) in the order a small-grid plan compiles them
+MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
+    # risk (eqs. 5-9)
+    ("stealthplan.terrain", "_bilinear_all", (_F8_2, _F8_1, _F8_1, _F8_1)),
+    ("stealthplan.terrain", "_bilinear_all", (_F4_2, _F8_1, _F8_1, _F8_1)),
+    ("stealthplan.viewshed", "_sweep",
+     (_F4_2, _F4_2, _F8, _F8, _F8, _F8, _F8_2, _F8, _B, _F8, _B_2, _F8, _F8, _I8_1)),
+    ("stealthplan.radar", "_accumulate",
+     (_F4_2, _B_2, _U1_1, _B_2, _F8_2, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _B)),
+    # search (eq. 10)
+    ("stealthplan.search", "_first_bad_rho", (_U1_1, _F4_1)),
+    ("stealthplan.search", "_astar_kernel",
+     (_U1_1, _F4_1, _I8, _I8, _F8, _I8, _I8, _F8, _F8, _F8, _F8, _I8)),
+    # trajectory (eqs. 11-12)
+    ("stealthplan.trajectory.raster", "_blocks_all", (_B_2, _I8, _I8, _B_2)),
+    ("stealthplan.trajectory.shortcut", "_shortcut_serial",
+     (_F8_2, _B_2, _B_2, _I8, _F4_2, _F8, _F8)),
+    ("stealthplan.trajectory.raster", "segment_clear",
+     (_B_2, _F8, _F8, _F8, _F8, _F8, nt.Omitted(0.0))),
+    ("stealthplan.trajectory.raster", "segment_cost", (_F4_2, _F8, _F8, _F8, _F8, _F8, _F8)),
+    ("stealthplan.trajectory.bspline", "_spline_eval",
+     (_F8_2, _F8_1, _B_1, _F8_1, _I8, _F8_2, _F8_2)),
+    ("stealthplan.trajectory.clearance", "_edt", (_B_2, _B)),
+    ("stealthplan.trajectory.clearance", "_signed", (_B_2, _F8_2, _F8_2, _F8)),
+    ("stealthplan.trajectory.bspline", "_basis_all", (_F8_1, _I8_1, _F8_1, _I8, _F8_3)),
+    ("stealthplan.trajectory.objective", "_fair_forward",
+     (_I4_1, _I4_1, _F8_1, _F8_1, _F8_1, _F8_2, _F8_2, _F8_2, _F8_2, _F8_1)),
+    ("stealthplan.trajectory.objective", "_fair_terms",
+     (_F8_2, _F8_2, _F8_2, _F8_1, _F8_1, _F8_1, _F8_1, _F4_1, _I8_1, _F8_1, _F8_1, _I8_2,
+      _F8_2, _I8_1, _F8_1, _F8_2, _F8_2, _F8_2, _F8_2)),
+    ("stealthplan.trajectory.objective", "_fair_backward",
+     (_I8_1, _I8_1, _F8_2, _F8_2, _F8_2, _F8_2, _F8_2)),
+    ("stealthplan.radar", "_rho_points",
+     (_F8_1, _F8_1, _F8_1, _I8_1, _F8_2, _U1_2, _B, _F8_2)),
+    # export (SPEC section 6)
+    ("stealthplan.mission.sampling", "_min_hop_dp",
+     (_F8_2, _F8, _F8, _I8_1, _B_2, _F8, _F8, _B_2, _I8)),
+    ("stealthplan.mission.regions", "_label_runs", (_B_2,)),
+    ("stealthplan.mission.regions", "_region_cells", (_I8_1, _I8_1, _I8_1, _I8, _I8)),
+    ("stealthplan.mission.polygon", "_simplify_idx", (_F8_2, _F8)),
+    ("stealthplan.mission.polygon", "_outside_parts", (_F8_2, _F8_2, _I8_1, _F8)),
+    ("stealthplan.mission.polygon", "verify_polygon", (_F8_2, _F8_2, _F8_2, _F8, _F8_2)),
+)
+
+
+def dispatcher(module: str, name: str) -> Any:
+    """The numba dispatcher ``module.name``."""
+    return getattr(importlib.import_module(module), name)
+
+
+def compile_all(*, reverse: bool = False) -> int:
+    """Compile (or load from the cache) every kernel of :data:`MANIFEST`, from the end with
+    ``reverse``; returns how many."""
+    order = reversed(MANIFEST) if reverse else iter(MANIFEST)
+    n = 0
+    for module, name, args in order:
+        dispatcher(module, name).compile(args)
+        n += 1
+    return n
+
+
+def _enabled() -> bool:
+    if os.environ.get("STEALTHPLAN_COMPILE_AHEAD", "1").strip() in ("0", "no", "false"):
+        return False
+    from numba.core import config
+
+    return not getattr(config, "DISABLE_JIT", False)
+
+
+class Helper:
+    """The helper process of one :func:`compile_ahead` block (``process`` None until our
+    first kernel starts compiling, and where it could not start)."""
+
+    def __init__(self) -> None:
+        self.process: subprocess.Popen[bytes] | None = None
+        self.tried = False
+
+    def start(self) -> None:
+        self.tried = True
+        try:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "stealthplan.kernels"], stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except OSError:
+            self.process = None  # no second process: the run compiles alone
+
+    def stop(self) -> None:
+        p = self.process
+        if p is not None and p.poll() is None:
+            p.terminate()  # it stops between two writes (see main)
+            try:
+                p.wait(timeout=0.2)
+            except subprocess.TimeoutExpired:
+                pass  # in LLVM still: it exits when that returns
+
+
+@contextmanager
+def compile_ahead() -> Iterator[Helper]:
+    """Within the block, start the helper process (``python -m stealthplan.kernels``) when the
+    first stealthplan kernel starts compiling; stop it at the end of the block."""
+    from numba.core import event
+
+    helper = Helper()
+
+    class _Listener(event.Listener):
+        def on_start(self, ev: Any) -> None:
+            if helper.tried or not _enabled():
+                return
+            disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+            module = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+            if module.startswith("stealthplan."):
+                helper.start()
+
+        def on_end(self, ev: Any) -> None:
+            pass
+
+    listener = _Listener()
+    event.register("numba:compile", listener)
+    try:
+        yield helper
+    finally:
+        event.unregister("numba:compile", listener)
+        helper.stop()
+
+
+def main() -> int:
+    """``python -m stealthplan.kernels``: compile the manifest from the end (the helper of
+    :func:`compile_ahead`); SIGTERM ends it cleanly (numba removes a half-written file)."""
+
+    def _stop(_sig: int, _frame: Any) -> None:
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, _stop)
+    try:
+        compile_all(reverse=True)
+    except SystemExit:
+        return 0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""The warm Planner's time bound on the track margin (issue 14) and the curve kept when the
+margin is out of reach (``UnflyableCurve.as_faired``)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from stealthplan.planner import Departure, Planner
+from stealthplan.radar import Radar
+from stealthplan.replan import LatencyModel
+from stealthplan.scenario import load_scenario
+from stealthplan.trajectory import check_flyable, plan_trajectory
+from stealthplan.trajectory import planner as traj_planner
+from stealthplan.trajectory.planner import UnflyableCurve
+from test_trajectory import corners, grid_path, scenario
+
+DEMO = Path(__file__).resolve().parents[1] / "missions" / "demo.toml"
+
+
+@pytest.fixture(scope="module")
+def demo() -> tuple[Any, np.ndarray]:
+    from stealthplan.pipeline import plan_mission
+
+    sc = load_scenario(DEMO)
+    return sc, np.asarray(plan_mission(sc).waypoints_xy_m)
+
+
+def _popup_case(route: np.ndarray) -> tuple[Departure, Radar, list[tuple[int, np.ndarray]]]:
+    # the vehicle at 20 % of the demo's route, a pop-up on the route at 43 % (a case where the
+    # 25 m track margin cannot be kept round the new coverage)
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+    i0 = int(np.searchsorted(cum, 0.2 * cum[-1]))
+    d = route[i0 + 1] - route[i0]
+    dep = Departure(x_m=float(route[i0][0]), y_m=float(route[i0][1]),
+                    course_rad=float(np.arctan2(d[1], d[0])), speed_mps=25.0)
+    x, y = route[int(np.searchsorted(cum, 0.43 * cum[-1]))]
+    radar = Radar(x_m=float(x), y_m=float(y), range_m=float(min(0.03 * cum[-1], 4000.0)),
+                  height_agl_m=15.0, name="pop-up")
+    return dep, radar, [(k, route[k]) for k in range(i0 + 1, len(route))]
+
+
+def _count_fairings(monkeypatch: pytest.MonkeyPatch) -> list[float]:
+    calls: list[float] = []
+    orig = traj_planner.fair_control_points
+
+    def counted(*a: Any, **k: Any) -> Any:
+        calls.append(k["spacing_m"])
+        return orig(*a, **k)
+
+    monkeypatch.setattr(traj_planner, "fair_control_points", counted)
+    return calls
+
+
+def test_bounded_margin_does_less_and_stays_flyable(demo: tuple[Any, np.ndarray],
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    sc, route = demo
+    dep, radar, ahead = _popup_case(route)
+    calls = _count_fairings(monkeypatch)
+    free = Planner(sc, margin_budget_s=None).replan(dep, radars=[radar], route_ahead=ahead)
+    n_free = len(calls)
+    calls.clear()
+    planner = Planner(sc, margin_budget_s=0.0)
+    bounded = planner.replan(dep, radars=[radar], route_ahead=ahead)
+    n_bounded = len(calls)
+    assert n_bounded < n_free  # no repair after the first fairing with the margin
+    world = bounded.plan.world
+    assert world.risk.radars[-1] == radar  # planned against the pop-up too
+    for rp in (free, bounded):
+        # turn radius, terrain and the high-risk cells (the pop-up's coverage among them)
+        assert not check_flyable(rp.plan.trajectory, terrain=world.terrain, risk=world.risk,
+                                 passable=world.passable, limits=planner.limits)
+        # the case: even unbounded, the 25 m margin cannot be kept round the new coverage
+        assert rp.plan.report.as_dict()["trajectory"]["track_margin_m"] == 0.0
+
+
+def test_as_faired_keeps_only_a_curve_flyable_with_the_smaller_margin() -> None:
+    t, risk, passable, lim = scenario(38, 40, 90.0, 3, False)
+    se = corners(passable)
+    assert se is not None
+    xy = grid_path(passable, risk.rho.astype(float), 90.0, *se)
+    assert xy is not None
+    with pytest.raises(UnflyableCurve) as err:  # a margin wider than the valleys
+        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                        track_margin_m=2000.0, deadline=time.monotonic())
+    assert err.value.as_faired(2000.0) is None  # what failed fails
+    got = err.value.as_faired(0.0)
+    if got is not None:  # taken only if flyable without the margin, by the independent check
+        traj, trep = got
+        assert not check_flyable(traj, terrain=t, risk=risk, passable=passable, limits=lim)
+        assert trep.control_points == traj.n_ctrl
+
+
+def test_latency_model_floor() -> None:
+    m = LatencyModel(plan_s=0.1, per_item_s=0.01, fixed_s=0.05)
+    assert m.predict_s(10) == pytest.approx(0.1 + 0.05 + 0.1)
+    assert m.predict_s(10, plan_floor_s=0.5) == pytest.approx(0.5 + 0.05 + 0.1)
+    m.update_plan(0.8)  # a longer plan is taken at once
+    assert m.predict_s(0, plan_floor_s=0.5) == pytest.approx(0.85)
