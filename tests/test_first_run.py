@@ -162,3 +162,19 @@ def test_the_helper_leaves_nothing_for_the_demo_to_compile(tmp_path: Path) -> No
     assert p.returncode == 0, p.stderr
     assert MESSAGE not in p.stderr
     assert (tmp_path / "out" / "mission.plan").is_file()
+
+
+def test_no_helper_for_a_large_grid() -> None:
+    # a grid of PARALLEL_CELLS or more runs the parallel kernels, which the manifest (the
+    # small-grid signatures) does not hold: compiling it ahead would only take the second core
+    from stealthplan.kernels import compile_ahead, expect_grid
+    from stealthplan.trajectory.objective import PARALLEL_CELLS
+
+    def probe(a):  # type: ignore[no-untyped-def]
+        return a.sum() + 3
+
+    probe.__module__ = "stealthplan.probe_large"
+    with compile_ahead() as helper:
+        expect_grid(PARALLEL_CELLS)
+        njit(probe)(np.zeros(3))
+    assert helper.process is None and not helper.tried

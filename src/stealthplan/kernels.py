@@ -4,13 +4,13 @@ The first run after an install compiles every kernel it calls (numba, ``cache=Tr
 after another in one process: most of that run's time, while the machine's other cores idle.
 :data:`MANIFEST` lists the kernels and signatures a plan of a small grid (below
 ``objective.PARALLEL_CELLS``, the demo's) compiles, in the order the plan needs them. When
-the first of them starts compiling (so the cache is cold: a warm run never starts one),
-:func:`compile_ahead` starts ``python -m stealthplan.kernels``, which compiles the list from
-the end (the export's kernels first, the trajectory's next) into the same cache, while the
-plan itself compiles from the start (risk, search). Where the plan reaches a kernel the
-helper has cached, numba loads it instead of compiling (it reads the cache's index at each
-new signature); where both reach one, it is compiled twice, which costs only time. numba
-writes cache files atomically, so neither process sees a half-written one.
+the first of them starts compiling on a small grid (so the cache is cold: a warm run never
+starts one), :func:`compile_ahead` starts ``python -m stealthplan.kernels``, which compiles
+the list from the end (the export's kernels first, the trajectory's next) into the same
+cache, while the plan itself compiles from the start (risk, search). Where the plan reaches
+a kernel the helper has cached, numba loads it instead of compiling (it reads the cache's
+index at each new signature); where both reach one, it is compiled twice, which costs only
+time. numba writes cache files atomically, so neither process sees a half-written one.
 
 The helper stops when the plan is done (:func:`compile_ahead` terminates it) or the list is.
 ``STEALTHPLAN_COMPILE_AHEAD=0`` turns it off. A test checks the list against what a demo
@@ -140,13 +140,31 @@ class Helper:
                 pass  # in LLVM still: it exits when that returns
 
 
+_grid_cells: list[int] = []  # the grid of the plan running, once its terrain is loaded
+
+
+def expect_grid(cells: int) -> None:
+    """The plan's grid has ``cells`` cells (``pipeline.prepare`` says so as the terrain is
+    loaded): from ``objective.PARALLEL_CELLS`` on, a plan runs the parallel kernels, which
+    the manifest does not hold, so no helper is started for it."""
+    _grid_cells[:] = [int(cells)]
+
+
+def _small_grid() -> bool:
+    from .trajectory.objective import PARALLEL_CELLS
+
+    return not _grid_cells or _grid_cells[0] < PARALLEL_CELLS
+
+
 @contextmanager
 def compile_ahead() -> Iterator[Helper]:
     """Within the block, start the helper process (``python -m stealthplan.kernels``) when the
-    first stealthplan kernel starts compiling; stop it at the end of the block."""
+    first stealthplan kernel starts compiling on a small grid (:func:`expect_grid`); stop it
+    at the end of the block."""
     from numba.core import event
 
     helper = Helper()
+    _grid_cells.clear()
 
     class _Listener(event.Listener):
         def on_start(self, ev: Any) -> None:
@@ -154,7 +172,7 @@ def compile_ahead() -> Iterator[Helper]:
                 return
             disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
             module = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
-            if module.startswith("stealthplan."):
+            if module.startswith("stealthplan.") and _small_grid():
                 helper.start()
 
         def on_end(self, ev: Any) -> None:

@@ -26,6 +26,7 @@ from .detection import RouteDetection, Sensor, route_detection
 from .envelope import FlightEnvelope
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
+from .kernels import expect_grid
 from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
@@ -239,6 +240,7 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
     timings: dict[str, float] = {}
     with _stage("terrain", timings, on_stage):
         terrain = load_terrain(scenario, max_memory_bytes=max_memory_bytes)
+        expect_grid(terrain.shape[0] * terrain.shape[1])  # for the first run's compiles
         altitude = flight_altitude(scenario, terrain)
         flyable = flyable_mask(scenario, terrain, altitude)
         start_xy = _local(terrain.frame, scenario.start)
