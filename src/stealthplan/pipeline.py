@@ -469,10 +469,11 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
     and without it where the terrain is too tight for it (as ``plan`` does).
     ``margin_budget_s`` bounds the fairing's time with the margin (``"fair"``: no repair
     starts after it); then the curve faired so far is kept, with margin 0, where it is
-    flyable so, and else faired again without the margin (not bounded)."""
+    flyable so, and else faired again without the margin from it (not bounded)."""
     kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
                               rcs=rcs, risk_weight=risk_weight)
     out: TrajectoryOutcome | None = None
+    warm = None  # bounded: the curve faired for the margin starts the fairing without it
     for margin in [track_margin_m] + ([0.0] if track_margin_m > 0 else []):
         if method == "paper":
             res = plan_paper_trajectory(route, track_margin_m=margin, **kw)
@@ -483,7 +484,7 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
                         else time.monotonic() + margin_budget_s)
             try:
                 traj, trep = plan_trajectory(route, track_margin_m=margin, deadline=deadline,
-                                             **kw)
+                                             warm_start=warm, **kw)
                 out = TrajectoryOutcome(method, traj, trep, None, margin)
             except UnflyableCurve as exc:
                 # bounded: the curve faired for the margin, where flyable without it, is
@@ -492,6 +493,8 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
                 if got is not None:
                     out = TrajectoryOutcome(method, got[0], got[1], None, 0.0)
                     break
+                if deadline is not None:
+                    warm = exc.control_points
                 out = TrajectoryOutcome(method, None, None, str(exc), margin)
             except NoPathError as exc:
                 out = TrajectoryOutcome(method, None, None, str(exc), margin)

@@ -53,7 +53,7 @@ LEAD_IN_FACTORS = (1.5, 2.5, 4.0)
 JOIN_DROPS = 8
 #: The longest a re-plan spends fairing with the track margin before it settles for the
 #: curve without it (s); the default of ``Planner(margin_budget_s=...)``.
-MARGIN_BUDGET_S = 0.5
+MARGIN_BUDGET_S = 0.4
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ round after round with rising constraint weights and widening windows.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -63,6 +64,7 @@ def fair_control_points(
     exposed: FloatArray, half: int,
     rounds: int = 6, per_span: int = 8, ftol: float = 1e-7,
     maxiter: int = 400, safe: FloatArray | None = None, chunk_spans: int = 0,
+    deadline: float | None = None,
 ) -> tuple[FloatArray, bool]:
     """Optimise the control points around the faults (``faults(p)``: parameters u of the
     failing samples) with rising constraint weights and widening windows until none is left;
@@ -75,7 +77,8 @@ def fair_control_points(
     ``chunk_spans`` spans, of a chunk of that many spans); ``faults`` also gives the
     parameters and points of cell faults. A cell fault still in place after a round at a
     raised weight means the curve is caught across an obstacle (a thin ridge pulls it both
-    ways): its window is laid back on the ``safe`` polyline, once, and the rounds go on."""
+    ways): its window is laid back on the ``safe`` polyline, once, and the rounds go on.
+    With ``deadline`` (``time.monotonic()``), no round starts after it (not done then)."""
     n = ctrl0.shape[0]
     p = ctrl0.copy()
     if faults is None:
@@ -90,7 +93,9 @@ def fair_control_points(
     length0 = float(np.sum(np.hypot(*np.diff(ctrl0, axis=0).T)))
     w = 1.0
     relaid = False
-    for _ in range(rounds):
+    for k in range(rounds):
+        if k and deadline is not None and time.monotonic() > deadline:
+            return p, False
         windows = _fault_windows(u_bad, n, half)
         free = np.concatenate([np.arange(a, b + 1) for a, b in windows])
         rows: list[npt.NDArray[np.intp]] = []

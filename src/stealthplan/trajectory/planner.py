@@ -78,13 +78,15 @@ RADIUS_MARGIN = 1.02
 
 class UnflyableCurve(NoPathError):
     """No flyable spline with the track margin asked for; ``as_faired(margin_m)`` gives the
-    faired curve and its report if it is flyable with ``margin_m`` instead, else None."""
+    faired curve and its report if it is flyable with ``margin_m`` instead, else None;
+    ``control_points`` are that curve's (a warm start for another fairing)."""
 
     def __init__(self, message: str, *,
-                 as_faired: Callable[[float], tuple[Trajectory, TrajectoryReport] | None]
-                 ) -> None:
+                 as_faired: Callable[[float], tuple[Trajectory, TrajectoryReport] | None],
+                 control_points: FloatArray) -> None:
         super().__init__(message)
         self.as_faired = as_faired
+        self.control_points = control_points
 
 
 def plan_trajectory(
@@ -98,12 +100,15 @@ def plan_trajectory(
     risk_weight: float = 50.0,
     track_margin_m: float = 0.0,
     deadline: float | None = None,
+    warm_start: FloatArray | None = None,
 ) -> tuple[Trajectory, TrajectoryReport]:
     """Flyable risk-aware cubic B-spline along a grid path (section 5.2), with its report.
 
     ``track_margin_m`` is kept between the curve and any unflyable or high-risk cell, for the
     autopilot's cross-track error. ``deadline`` (``time.monotonic()``) stops the repairs that
-    would start after it (a re-plan in flight bounds its time so; see ``fit_spline``).
+    would start after it (a re-plan in flight bounds its time so; see ``fit_spline``), and
+    ``warm_start`` control points (an earlier fairing's, e.g. ``UnflyableCurve``'s) replace
+    the coarse-to-fine levels.
 
     Raises :class:`NoPathError` naming the place and the reason if no flyable spline is found.
     """
@@ -125,7 +130,8 @@ def plan_trajectory(
     safe = middle_knots(edges, risk=risk, passable=passable, risk_weight=risk_weight)
 
     ctrl, viol = fit_spline(safe, terrain=terrain, risk=risk, passable=passable, limits=limits,
-                            risk_weight=risk_weight, margin_m=track_margin_m, deadline=deadline)
+                            risk_weight=risk_weight, margin_m=track_margin_m, deadline=deadline,
+                            warm_start=warm_start)
     if viol:
         worst = viol[0]
         kinds = sorted({v.kind for v in viol})
@@ -146,7 +152,7 @@ def plan_trajectory(
             f"no flyable trajectory near ({worst.x_m:.0f}, {worst.y_m:.0f}) m: {worst.detail}"
             f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
             f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m",
-            as_faired=as_faired,
+            as_faired=as_faired, control_points=ctrl,
         )
     traj = Trajectory.from_control_points(ctrl)
     return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
@@ -156,15 +162,17 @@ def plan_trajectory(
 def fit_spline(
     safe_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
     limits: FlightEnvelope, risk_weight: float, margin_m: float = 0.0,
-    deadline: float | None = None,
+    deadline: float | None = None, warm_start: FloatArray | None = None,
 ) -> tuple[FloatArray, list[Violation]]:
     """Control points of a faired spline over a safe polyline and its remaining violations
     (empty when flyable with a 2 % turn-radius margin and ``margin_m`` lateral clearance).
 
     With ``deadline`` (a ``time.monotonic()`` value), no further candidate or repair starts
-    that would end after it (judged by the last one's time): the violations left are
+    that would end after it (judged by the last one's time), nor a fairing round after it
+    (``fair_control_points``): the violations left are
     returned, so the caller can settle for less (the re-plan in flight drops the track
-    margin then). Without it the result is deterministic."""
+    margin then). Without it the result is deterministic. ``warm_start``: control points to
+    fair from at the coarse spacing instead of the multigrid levels."""
     safe = safe_xy_m
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
@@ -235,7 +243,7 @@ def fit_spline(
             risk_weight=risk_weight, faults=None if level else faults,
             exposed=exposed_u, half=int(math.ceil(2.0 * r_min / spacing)) + DEGREE,
             rounds=rounds, maxiter=100 if level else 150, safe=safe,
-            chunk_spans=max(4, int(math.ceil(2000.0 / spacing))))
+            chunk_spans=max(4, int(math.ceil(2000.0 / spacing))), deadline=deadline)
 
     def path_cost(path: Trajectory | FloatArray) -> float:
         # the search's objective, length + lambda * exposure (eq. 9 at cell steps)
@@ -260,7 +268,10 @@ def fit_spline(
     exposed_u = exposed(start)
     ok = False
     levels = [coarse * 2.0**k for k in range(5, 0, -1) if total / (coarse * 2.0**k) >= 16]
-    if exposed_u.size and levels:
+    if warm_start is not None:
+        # an earlier fairing of this route (with a wider margin): it has done the levels' work
+        ctrl, ok = fair(resampled(warm_start, coarse), coarse, exposed_u)
+    elif exposed_u.size and levels:
         # Coarse to fine (multigrid): moving a long stretch away from a radar is a few steps
         # for a few control points, and hundreds for many; each level starts the next.
         ctrl = resample_polyline(safe, levels[0])
