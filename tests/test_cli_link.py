@@ -84,3 +84,19 @@ def test_bad_file_is_exit_2_before_connecting(run_cli, tmp_path: Path) -> None:
     bad.write_text("QGC WPL 110\n0\t0\t0\t16\n")
     code, _, err = run_cli("upload", bad, "--connect", "udpout:127.0.0.1:9")
     assert code == 2 and str(bad) in err and "connecting" not in err
+
+
+def test_download_of_an_empty_vehicle(vehicle: int, run_cli, tmp_path: Path) -> None:
+    # nothing on board: .waypoints takes the empty list (QGC WPL 110 and nothing else), a
+    # .plan cannot (it needs the home item): exit 4 in one line, and no file left behind
+    url = f"udpout:127.0.0.1:{vehicle}"
+    out = tmp_path / "empty.waypoints"
+    code, _, err = run_cli("download", "--connect", url, "--out", out)
+    assert code == 0, err
+    assert out.read_text().splitlines() == ["QGC WPL 110"]
+    plan = tmp_path / "empty.plan"
+    code, _, err = run_cli("download", "--connect", url, "--out", plan)
+    assert code == 4, err
+    assert "Traceback" not in err
+    assert "no mission items" in err and str(plan) in err
+    assert not plan.exists()

@@ -138,6 +138,12 @@ def cmd_download(args: argparse.Namespace, con: Console) -> int:
         report_drops(link, con)
         link.close()
     if suffix == ".plan":
+        if not mission.items:
+            from ..errors import LinkError
+
+            raise LinkError("the vehicle holds no mission items: a .plan needs the home item "
+                            f"(seq 0), so nothing was written to {out} (a .waypoints file "
+                            "takes an empty list)", result="empty", stage="download")
         plan.write(out, mission)
     else:
         waypoints.write(out, mission)
