@@ -227,3 +227,26 @@ def test_geocentric_crs_refused_with_reason(tmp_path: Path) -> None:
     write_tif(p, np.full((5, 5), 10.0, np.float32), "EPSG:4978", from_origin(0, 50, 10, 10))
     with pytest.raises(TerrainError, match="geocentric"):
         load_terrain_file(p)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), voids=st.integers(0, 12))
+def test_ground_is_bilinear_or_the_holding_cell_next_to_voids(seed: int, voids: int) -> None:
+    # a mission's ground under a waypoint (export): the bilinear sample where every cell of
+    # its support is known; within half a cell of a void the cell holding the point, so a
+    # waypoint in a known cell always has a finite ground
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(100.0, 900.0, (9, 11))
+    z[rng.integers(0, 9, voids), rng.integers(0, 11, voids)] = np.nan
+    t = Terrain(elevation_m=z, cell_size_m=30.0, frame=LocalFrame.centred(0, 0))
+    x = rng.uniform(0.0, 11 * 30.0, 200)
+    y = rng.uniform(0.0, 9 * 30.0, 200)
+    got = t.ground_m(x, y)
+    bil = t.sample(x, y)
+    r = np.floor(9 - y / 30.0).astype(int)
+    c = np.floor(x / 30.0).astype(int)
+    held = z[r, c]
+    ok = np.isfinite(bil)
+    assert np.array_equal(got[ok], bil[ok])
+    assert np.array_equal(got[~ok], held[~ok], equal_nan=True)
+    assert np.all(np.isfinite(got[np.isfinite(held)]))

@@ -196,6 +196,7 @@ def test_evaluation_matches_scipy_bspline(pts: list[tuple[float, float]], seed: 
 
 @settings(max_examples=30, deadline=None)
 @given(pts=ctrl_strategy, seed=st.integers(0, 2**31))
+@example(pts=[(0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 3006.0)], seed=375351)
 def test_non_uniform_knots_match_scipy(pts: list[tuple[float, float]], seed: int) -> None:
     """The general Cox-de Boor path (non-uniform spans, no Listing 2 shortcut)."""
     ctrl = np.array(pts)
@@ -208,7 +209,11 @@ def test_non_uniform_knots_match_scipy(pts: list[tuple[float, float]], seed: int
     spl = BSpline(knots, ctrl, 3)
     u = rng.uniform(0.0, 10.0, 60)
     assert np.allclose(traj.evaluate(u), spl(u), rtol=0, atol=1e-9)
-    assert np.allclose(traj.derivative(u, 2), spl.derivative(2)(u), rtol=0, atol=1e-8)
+    # a short end span makes the second derivative huge (6.7e7 for a span of 0.013): the
+    # tolerance is a few hundred float64 ulps of its largest value
+    want = spl.derivative(2)(u)
+    tol = 1e-8 + 1e-13 * float(np.max(np.abs(want)))
+    assert np.allclose(traj.derivative(u, 2), want, rtol=0, atol=tol)
 
 
 def test_listing2_blending_matrix_is_uniform_bspline() -> None:

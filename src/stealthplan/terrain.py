@@ -99,6 +99,25 @@ class Terrain:
         """
         return bilinear(self.elevation_m, *self.fractional_index(x_m, y_m))
 
+    def ground_m(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
+        """Elevation (m) under points for a mission's ground figures: :meth:`sample`, or
+        where a NODATA cell takes part in it (a point within half a cell of a void or of the
+        grid's nodata border), the elevation of the cell holding the point; NaN only where
+        that cell is NODATA too or the point is off the grid."""
+        x = np.asarray(x_m, dtype=np.float64)
+        y = np.asarray(y_m, dtype=np.float64)
+        out = np.array(self.sample(x, y), dtype=np.float64)
+        bad = ~np.isfinite(out)
+        if bad.any():
+            xb, yb = np.broadcast_to(x, out.shape)[bad], np.broadcast_to(y, out.shape)[bad]
+            r, c = self.cell_of(xb, yb)
+            rows, cols = self.shape
+            inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+            held = np.full(r.shape, np.nan)
+            held[inside] = self.elevation_m[r[inside], c[inside]]
+            out[bad] = held
+        return out
+
     def sample_max(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
         """Highest of the (up to four) cell centres around each point: a conservative
         terrain height for clearance checks. NaN where any is NODATA."""

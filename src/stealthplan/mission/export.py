@@ -136,7 +136,7 @@ def export_mission(
     lat, lon = frame.to_wgs84(nav[:, 0], nav[:, 1])
     home_xy = start_xy_m if home_xy_m is None else home_xy_m
     home_lat, home_lon = frame.point_to_wgs84(*home_xy)
-    home_ground = round(float(terrain.sample(*home_xy)), 2)
+    home_ground = round(float(terrain.ground_m(*home_xy)), 2)
     fences_xy: list[FloatArray] = []
     skipped = 0
     if risk.high_risk.any():
@@ -154,7 +154,9 @@ def export_mission(
     mission = build_mission(
         np.column_stack([lat, lon]), home_lat_deg=home_lat, home_lon_deg=home_lon,
         home_ground_m=home_ground,
-        waypoint_ground_m=np.round(terrain.sample(nav[:, 0], nav[:, 1]), 2),
+        # a curve that keeps no track margin may pass within half a cell of a void, where
+        # the bilinear sample is NaN: the ground is then the cell's own
+        waypoint_ground_m=np.round(terrain.ground_m(nav[:, 0], nav[:, 1]), 2),
         acceptance_radii_m=radii, settings=mission_settings(flight, spec),
         fence_polygons_latlon=fences_ll)
     leg = None

@@ -94,7 +94,7 @@ def fair_control_points(
     w = 1.0
     relaid = False
     for k in range(rounds):
-        if k and deadline is not None and time.monotonic() > deadline:
+        if (k or faults is not None) and deadline is not None and time.monotonic() > deadline:
             return p, False
         windows = _fault_windows(u_bad, n, half)
         free = np.concatenate([np.arange(a, b + 1) for a, b in windows])
