@@ -12,7 +12,7 @@ import pytest
 
 from stealthplan.planner import Departure, Planner
 from stealthplan.radar import Radar
-from stealthplan.replan import LatencyModel
+from stealthplan.replan import PLAN_SAFETY, LatencyModel
 from stealthplan.scenario import load_scenario
 from stealthplan.trajectory import check_flyable, plan_trajectory
 from stealthplan.trajectory import planner as traj_planner
@@ -97,7 +97,9 @@ def test_as_faired_keeps_only_a_curve_flyable_with_the_smaller_margin() -> None:
 
 def test_latency_model_floor() -> None:
     m = LatencyModel(plan_s=0.1, per_item_s=0.01, fixed_s=0.05)
-    assert m.predict_s(10) == pytest.approx(0.1 + 0.05 + 0.1)
+    assert m.predict_s(10) == pytest.approx(PLAN_SAFETY * 0.1 + 0.05 + 0.1)
     assert m.predict_s(10, plan_floor_s=0.5) == pytest.approx(0.5 + 0.05 + 0.1)
     m.update_plan(0.8)  # a longer plan is taken at once
-    assert m.predict_s(0, plan_floor_s=0.5) == pytest.approx(0.85)
+    assert m.predict_s(0, plan_floor_s=0.5) == pytest.approx(PLAN_SAFETY * 0.8 + 0.05)
+    m.update_plan(0.4)  # a shorter one by the EWMA (alpha 0.5)
+    assert m.plan_s == pytest.approx(0.6)

@@ -59,6 +59,8 @@ OnFail = str  # "loiter" | "rtl" | "keep"
 ON_FAIL_CHOICES = ("loiter", "rtl", "keep")
 #: how far beyond the predicted position a re-planned route departs, in turn radii
 SLACK_R_MIN = 0.75
+#: the plan time predicted, in the model's (the last, or the longest lately)
+PLAN_SAFETY = 1.5
 _END_COMMANDS = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
 
@@ -82,10 +84,13 @@ class LatencyModel:
         return cls(plan_s=plan_s, per_item_s=per_item, fixed_s=4.0 * rt.rtt_s / delivered)
 
     def predict_s(self, items: int, *, plan_floor_s: float = 0.0) -> float:
-        """The latency of a re-plan uploading ``items``, its plan time at least
-        ``plan_floor_s`` (the planner's time bound: an early estimate costs nothing, the switch
-        waits for the departure's leg, while a late one means planning again)."""
-        return max(self.plan_s, plan_floor_s) + self.fixed_s + self.per_item_s * items
+        """The latency of a re-plan uploading ``items``, its plan time ``PLAN_SAFETY`` times
+        the model's and at least ``plan_floor_s`` (the planner's time bound): an early
+        estimate costs nothing, the switch waits for the departure's leg, while a late one
+        means planning again (re-plans differ: one that goes to the goal takes twice as long
+        as a local one)."""
+        return (max(PLAN_SAFETY * self.plan_s, plan_floor_s) + self.fixed_s
+                + self.per_item_s * items)
 
     def update_plan(self, plan_s: float) -> None:
         """A measured plan time: a longer one is taken at once (an underestimate flies the
