@@ -164,8 +164,11 @@ def main() -> None:
                     lat = out.report["latency"]
                     warm.append(lat["from_threat_s"])
                     if a.verbose:
+                        trep = out.replanned.plan.report.as_dict()["trajectory"]
                         print("      plan stages: " + ", ".join(
-                            f"{k} {v:.2f} s" for k, v in out.replanned.timings_s.items()))
+                            f"{k} {v:.2f} s" for k, v in out.replanned.timings_s.items())
+                            + f"; exposure {trep['exposure']:.1f}, track margin "
+                            f"{trep['track_margin_m']:g} m")
                     print(f"warm  latency {lat['from_threat_s']:6.2f} s (plan {lat['plan_s']:.2f}"
                           f" s, upload+verify {lat['upload_s']:.2f} s of "
                           f"{out.report['uploaded_items']} items; predicted "

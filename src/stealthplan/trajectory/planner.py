@@ -172,7 +172,8 @@ def fit_spline(
     (``fair_control_points``): the violations left are
     returned, so the caller can settle for less (the re-plan in flight drops the track
     margin then). Without it the result is deterministic. ``warm_start``: control points to
-    fair from at the coarse spacing instead of the multigrid levels."""
+    fair from at the coarse spacing, after the safe path and instead of the multigrid
+    levels."""
     safe = safe_xy_m
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
@@ -269,8 +270,11 @@ def fit_spline(
     ok = False
     levels = [coarse * 2.0**k for k in range(5, 0, -1) if total / (coarse * 2.0**k) >= 16]
     if warm_start is not None:
-        # an earlier fairing of this route (with a wider margin): it has done the levels' work
-        ctrl, ok = fair(resampled(warm_start, coarse), coarse, exposed_u)
+        # the safe path first (cheap where it works), then an earlier fairing of this route
+        # (with a wider margin), which has done the levels' work
+        ctrl, ok = fair(start, coarse, exposed_u)
+        if not ok:
+            ctrl, ok = fair(resampled(warm_start, coarse), coarse, exposed_u)
     elif exposed_u.size and levels:
         # Coarse to fine (multigrid): moving a long stretch away from a radar is a few steps
         # for a few control points, and hundreds for many; each level starts the next.
@@ -286,7 +290,7 @@ def fit_spline(
             alt, alt_ok = fair(start, coarse, exposed_u)
             if alt_ok and path_cost(Trajectory.from_control_points(alt)) < cost:
                 ctrl = alt
-    if not ok and not late():  # start again from the safe path
+    if not ok and not late() and warm_start is None:  # start again from the safe path
         ctrl, ok = fair(start, coarse, exposed_u)
     # Repairs of what is left, on finer control polygons: first resampled from the faired
     # curve (keeping what the cost optimisation gained), then restarted from the safe path.
