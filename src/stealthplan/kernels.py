@@ -24,7 +24,7 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -43,6 +43,9 @@ _U1_2 = nt.uint8[:, ::1]
 _B_1 = nt.boolean[::1]
 _B_2 = nt.boolean[:, ::1]
 _F8, _I8, _B = nt.float64, nt.int64, nt.boolean
+
+#: the modules whose kernels are ours
+PACKAGE = "stealthplan."
 
 #: (module, kernel, argument types) in the order a small-grid plan compiles them
 MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
@@ -157,23 +160,22 @@ def _small_grid() -> bool:
 
 
 @contextmanager
-def compile_ahead() -> Iterator[Helper]:
-    """Within the block, start the helper process (``python -m stealthplan.kernels``) when the
-    first stealthplan kernel starts compiling on a small grid (:func:`expect_grid`); stop it
-    at the end of the block."""
+def on_our_compiles(act: Callable[[], bool]) -> Iterator[None]:
+    """Within the block, call ``act()`` as each stealthplan kernel starts compiling (numba's
+    compile events, so never on a warm cache) until it returns True."""
     from numba.core import event
 
-    helper = Helper()
-    _grid_cells.clear()
+    done = False
 
     class _Listener(event.Listener):
         def on_start(self, ev: Any) -> None:
-            if helper.tried or not _enabled():
+            nonlocal done
+            if done:
                 return
             disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
             module = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
-            if module.startswith("stealthplan.") and _small_grid():
-                helper.start()
+            if module.startswith(PACKAGE):
+                done = act()
 
         def on_end(self, ev: Any) -> None:
             pass
@@ -181,9 +183,29 @@ def compile_ahead() -> Iterator[Helper]:
     listener = _Listener()
     event.register("numba:compile", listener)
     try:
-        yield helper
+        yield
     finally:
         event.unregister("numba:compile", listener)
+
+
+@contextmanager
+def compile_ahead() -> Iterator[Helper]:
+    """Within the block, start the helper process (``python -m stealthplan.kernels``) when the
+    first stealthplan kernel starts compiling on a small grid (:func:`expect_grid`); stop it
+    at the end of the block."""
+    helper = Helper()
+    _grid_cells.clear()
+
+    def start() -> bool:
+        if not _enabled() or not _small_grid():
+            return False
+        helper.start()
+        return True
+
+    try:
+        with on_our_compiles(start):
+            yield helper
+    finally:
         helper.stop()
 
 

@@ -11,38 +11,20 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
 
 MESSAGE = ("compiling the numerical kernels (first run after install; they are cached for "
            "later runs) ...")
-PACKAGE = "stealthplan."
 
 
 @contextmanager
 def announce_compiles(say: Callable[[str], None]) -> Iterator[None]:
     """Within the block, call ``say(MESSAGE)`` when the first stealthplan kernel starts
     compiling (at most once)."""
-    from numba.core import event
+    from ..kernels import on_our_compiles
 
-    said = False
+    def once() -> bool:
+        say(MESSAGE)
+        return True
 
-    class _Listener(event.Listener):
-        def on_start(self, ev: Any) -> None:
-            nonlocal said
-            if said:
-                return
-            disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
-            module = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
-            if module.startswith(PACKAGE):
-                said = True
-                say(MESSAGE)
-
-        def on_end(self, ev: Any) -> None:
-            pass
-
-    listener = _Listener()
-    event.register("numba:compile", listener)
-    try:
+    with on_our_compiles(once):
         yield
-    finally:
-        event.unregister("numba:compile", listener)
