@@ -73,12 +73,13 @@ def random_mask(rng: np.random.Generator) -> np.ndarray:
 
 
 @settings(max_examples=60, deadline=None)
-@given(seed=st.integers(0, 10**6))
-def test_regions_are_ndimage_label_order_boxes_and_boundaries(seed):
+@given(seed=st.integers(0, 10**6), compiled=st.sampled_from([True, False, None]))
+def test_regions_are_ndimage_label_order_boxes_and_boundaries(seed, compiled):
+    # the kernels (large grids), scipy (small ones) and the choice by size all give this
     mask = random_mask(np.random.default_rng(seed))
     labels, n = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
     boxes = ndimage.find_objects(labels)
-    got = regions.region_masks(mask)
+    got = regions.region_masks(mask, compiled=compiled)
     assert len(got) == n
     for lab, (box, (r0, c0, region, filled, er, ec)) in enumerate(
             zip(boxes, got, strict=True), start=1):

@@ -115,7 +115,7 @@ def test_compile_ahead_starts_on_our_first_compile_and_stops() -> None:
     probe.__module__ = "stealthplan.probe_ahead"
     foreign.__module__ = "elsewhere"
     ours, theirs = njit(probe), njit(foreign)
-    with compile_ahead() as helper:
+    with compile_ahead(early=False) as helper:  # the trigger alone (not the cache's probe)
         theirs(np.zeros(3))
         assert helper.process is None  # someone else's kernel: not a cold stealthplan cache
         ours(np.zeros(3))
@@ -126,7 +126,7 @@ def test_compile_ahead_starts_on_our_first_compile_and_stops() -> None:
     # still importing (before the handler, when nothing is being written)
     p.wait(timeout=30)
     assert p.returncode in (0, -signal.SIGTERM)
-    with compile_ahead() as again:  # a warm block: nothing compiles, no helper
+    with compile_ahead(early=False) as again:  # a warm block: nothing compiles, no helper
         ours(np.zeros(3))
     assert again.process is None
 
@@ -139,7 +139,7 @@ def test_compile_ahead_can_be_turned_off(monkeypatch: pytest.MonkeyPatch) -> Non
 
     probe.__module__ = "stealthplan.probe_off"
     monkeypatch.setenv("STEALTHPLAN_COMPILE_AHEAD", "0")
-    with compile_ahead() as helper:
+    with compile_ahead() as helper:  # neither the probe nor the trigger starts one
         njit(probe)(np.zeros(3))
     assert helper.process is None
 
@@ -152,9 +152,11 @@ def test_the_helper_leaves_nothing_for_the_demo_to_compile(tmp_path: Path) -> No
     cache.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "STEALTHPLAN_TEST_EVENTS"}
     env["NUMBA_CACHE_DIR"] = str(cache)
+    assert _cold(env)
     subprocess.run([sys.executable, "-m", "stealthplan.kernels"], env=env, check=True,
                    timeout=900)
     assert any(cache.rglob("*.nbi"))
+    assert not _cold(env)  # the probe finds the helper's first kernel: no helper at once
     env["STEALTHPLAN_COMPILE_AHEAD"] = "0"
     p = subprocess.run([sys.executable, "-m", "stealthplan.cli", "plan", str(DEMO), "--out",
                         str(tmp_path / "out"), "--no-plot"], env=env, capture_output=True,
@@ -174,7 +176,44 @@ def test_no_helper_for_a_large_grid() -> None:
         return a.sum() + 3
 
     probe.__module__ = "stealthplan.probe_large"
-    with compile_ahead() as helper:
+    with compile_ahead(early=False) as helper:
         expect_grid(PARALLEL_CELLS)
         njit(probe)(np.zeros(3))
     assert helper.process is None and not helper.tried
+
+
+def _cold(env: dict[str, str]) -> bool:
+    code = "from stealthplan.kernels import cache_is_cold; print(cache_is_cold())"
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    return {"True": True, "False": False}[p.stdout.strip()]
+
+
+def test_on_a_cold_cache_the_helper_starts_at_once(tmp_path: Path) -> None:
+    # a fresh cache: the probe finds it cold and the helper starts as the block opens,
+    # before any kernel compiles; a large grid, known later, stops it
+    env = {k: v for k, v in os.environ.items() if k != "STEALTHPLAN_TEST_EVENTS"}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path)
+    code = """
+from numba.core import event
+from stealthplan.kernels import compile_ahead, expect_grid
+from stealthplan.trajectory.objective import PARALLEL_CELLS
+compiles = []
+class L(event.Listener):
+    def on_start(self, ev): compiles.append(ev)
+    def on_end(self, ev): pass
+event.register("numba:compile", L())
+with compile_ahead() as h:
+    p = h.process
+    assert p is not None and p.poll() is None and not compiles, (p, compiles)
+    expect_grid(PARALLEL_CELLS - 1)  # small: it goes on
+    assert p.poll() is None
+    expect_grid(PARALLEL_CELLS)
+    p.wait(timeout=30)
+print("stopped", p.returncode)
+"""
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() in (["stopped", "0"], ["stopped", str(-signal.SIGTERM)])

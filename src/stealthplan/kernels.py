@@ -3,18 +3,20 @@
 The first run after an install compiles every kernel it calls (numba, ``cache=True``), one
 after another in one process: most of that run's time, while the machine's other cores idle.
 :data:`MANIFEST` lists the kernels and signatures a plan of a small grid (below
-``objective.PARALLEL_CELLS``, the demo's) compiles, in the order the plan needs them. When
-the first of them starts compiling on a small grid (so the cache is cold: a warm run never
-starts one), :func:`compile_ahead` starts ``python -m stealthplan.kernels``, which compiles
-the list from the end (the export's kernels first, the trajectory's next) into the same
-cache, while the plan itself compiles from the start (risk, search). Where the plan reaches
-a kernel the helper has cached, numba loads it instead of compiling (it reads the cache's
-index at each new signature); where both reach one, it is compiled twice, which costs only
-time. numba writes cache files atomically, so neither process sees a half-written one.
+``objective.PARALLEL_CELLS``, the demo's) compiles, in the order the plan needs them.
+:func:`compile_ahead` starts ``python -m stealthplan.kernels`` beside the plan as soon as it
+finds the cache cold (:func:`cache_is_cold`, before the plan has loaded its terrain), or else
+when the first of our kernels starts compiling (a warm run never starts one). The helper
+compiles the search's kernels while the plan compiles the risk's, then the list from the end
+(the export's, then the trajectory's), into the same cache. Where the plan reaches a kernel
+the helper has cached, numba loads it instead of compiling (it reads the cache's index at
+each new signature); where both reach one, it is compiled twice, which costs only time.
+numba writes cache files atomically, so neither process sees a half-written one.
 
-The helper stops when the plan is done (:func:`compile_ahead` terminates it) or the list is.
-``STEALTHPLAN_COMPILE_AHEAD=0`` turns it off. A test checks the list against what a demo
-plan really compiles, so it cannot go stale unnoticed.
+The helper stops when the plan is done (:func:`compile_ahead` terminates it), when the grid
+turns out large (:func:`expect_grid`), or when the list is. ``STEALTHPLAN_COMPILE_AHEAD=0``
+turns it off. A test checks the list against what a demo plan really compiles, so it cannot
+go stale unnoticed.
 """
 
 from __future__ import annotations
@@ -69,7 +71,6 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     ("stealthplan.trajectory.raster", "segment_cost", (_F4_2, _F8, _F8, _F8, _F8, _F8, _F8)),
     ("stealthplan.trajectory.bspline", "_spline_eval",
      (_F8_2, _F8_1, _B_1, _F8_1, _I8, _F8_2, _F8_2)),
-    ("stealthplan.trajectory.clearance", "_edt", (_B_2, _B)),
     ("stealthplan.trajectory.clearance", "_signed", (_B_2, _F8_2, _F8_2, _F8)),
     ("stealthplan.trajectory.bspline", "_basis_all", (_F8_1, _I8_1, _F8_1, _I8, _F8_3)),
     ("stealthplan.trajectory.objective", "_fair_forward",
@@ -84,8 +85,6 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     # export (SPEC section 6)
     ("stealthplan.mission.sampling", "_min_hop_dp",
      (_F8_2, _F8, _F8, _I8_1, _B_2, _F8, _F8, _B_2, _I8)),
-    ("stealthplan.mission.regions", "_label_runs", (_B_2,)),
-    ("stealthplan.mission.regions", "_region_cells", (_I8_1, _I8_1, _I8_1, _I8, _I8)),
     ("stealthplan.mission.polygon", "_simplify_idx", (_F8_2, _F8)),
     ("stealthplan.mission.polygon", "_outside_parts", (_F8_2, _F8_2, _I8_1, _F8)),
     ("stealthplan.mission.polygon", "verify_polygon", (_F8_2, _F8_2, _F8_2, _F8, _F8_2)),
@@ -97,12 +96,19 @@ def dispatcher(module: str, name: str) -> Any:
     return getattr(importlib.import_module(module), name)
 
 
-def compile_all(*, reverse: bool = False) -> int:
-    """Compile (or load from the cache) every kernel of :data:`MANIFEST`, from the end with
-    ``reverse``; returns how many."""
-    order = reversed(MANIFEST) if reverse else iter(MANIFEST)
+def helper_order() -> list[tuple[str, str, tuple[Any, ...]]]:
+    """The helper's order: the search's kernels first (the plan meanwhile compiles the
+    risk's, which take about as long, and then finds the search's cached), then the rest
+    from the end (the export's, then the trajectory's from its last), where the two meet."""
+    first = [k for k in MANIFEST if k[0] == "stealthplan.search"]
+    return first + [k for k in reversed(MANIFEST) if k not in first]
+
+
+def compile_all(*, ahead: bool = False) -> int:
+    """Compile (or load from the cache) every kernel of :data:`MANIFEST`, in the helper's
+    order (:func:`helper_order`) with ``ahead``; returns how many."""
     n = 0
-    for module, name, args in order:
+    for module, name, args in (helper_order() if ahead else MANIFEST):
         dispatcher(module, name).compile(args)
         n += 1
     return n
@@ -144,19 +150,36 @@ class Helper:
 
 
 _grid_cells: list[int] = []  # the grid of the plan running, once its terrain is loaded
+_running: list[Helper] = []  # the helper of the compile_ahead block running, if any
 
 
 def expect_grid(cells: int) -> None:
     """The plan's grid has ``cells`` cells (``pipeline.prepare`` says so as the terrain is
     loaded): from ``objective.PARALLEL_CELLS`` on, a plan runs the parallel kernels, which
-    the manifest does not hold, so no helper is started for it."""
+    the manifest does not hold, so no helper is started for it, and one started early (a
+    cold cache, before the grid was known) is stopped."""
     _grid_cells[:] = [int(cells)]
+    if not _small_grid():
+        for helper in _running:
+            helper.stop()
 
 
 def _small_grid() -> bool:
     from .trajectory.objective import PARALLEL_CELLS
 
     return not _grid_cells or _grid_cells[0] < PARALLEL_CELLS
+
+
+def cache_is_cold() -> bool:
+    """Is the manifest's last kernel (the helper's first) missing from numba's cache, as
+    numba looks it up (its index, this machine's CPU, the code's hash)? One cache read of one
+    kernel; False where it cannot tell (the first compile event then decides)."""
+    module, name, args = MANIFEST[-1]
+    try:
+        disp = dispatcher(module, name)
+        return disp._cache.load_overload(args, disp.targetctx) is None
+    except Exception:  # numba's internals moved: fall back, never fail a plan
+        return False
 
 
 @contextmanager
@@ -189,36 +212,45 @@ def on_our_compiles(act: Callable[[], bool]) -> Iterator[None]:
 
 
 @contextmanager
-def compile_ahead() -> Iterator[Helper]:
-    """Within the block, start the helper process (``python -m stealthplan.kernels``) when the
-    first stealthplan kernel starts compiling on a small grid (:func:`expect_grid`); stop it
-    at the end of the block."""
+def compile_ahead(*, early: bool = True) -> Iterator[Helper]:
+    """Within the block, run the helper process (``python -m stealthplan.kernels``) beside
+    the plan: at once where ``early`` and :func:`cache_is_cold` (so it compiles while the
+    plan still imports and loads its terrain), else when the first stealthplan kernel starts
+    compiling; never for a large grid (:func:`expect_grid`). It is stopped at the end of the
+    block."""
     helper = Helper()
     _grid_cells.clear()
+    _running[:] = [helper]
 
     def start() -> bool:
+        if helper.tried:
+            return True
         if not _enabled() or not _small_grid():
             return False
         helper.start()
         return True
 
     try:
+        if early and _enabled() and cache_is_cold():
+            helper.start()
         with on_our_compiles(start):
             yield helper
     finally:
+        _running.clear()
         helper.stop()
 
 
 def main() -> int:
-    """``python -m stealthplan.kernels``: compile the manifest from the end (the helper of
-    :func:`compile_ahead`); SIGTERM ends it cleanly (numba removes a half-written file)."""
+    """``python -m stealthplan.kernels``: compile the manifest in the helper's order (the
+    helper of :func:`compile_ahead`); SIGTERM ends it cleanly (numba removes a half-written
+    file)."""
 
     def _stop(_sig: int, _frame: Any) -> None:
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, _stop)
     try:
-        compile_all(reverse=True)
+        compile_all(ahead=True)
     except SystemExit:
         return 0
     return 0

@@ -264,8 +264,9 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
         cap *= 2
         nk = np.empty(cap, dtype=np.float64)
         nt = np.empty(cap, dtype=np.int32)
-        nk[:size] = hk[:size]
-        nt[:size] = ht[:size]
+        for q in range(size):  # a loop: a slice copy compiles numba's shape-error message
+            nk[q] = hk[q]
+            nt[q] = ht[q]
         hk = nk
         ht = nt
     if status == 0:
@@ -485,8 +486,9 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
         cap *= 2
         nk = np.empty(cap, dtype=np.float64)
         nt = np.empty(cap, dtype=np.int32)
-        nk[:size] = hk[:size]
-        nt[:size] = ht[:size]
+        for q in range(size):  # a loop: a slice copy compiles numba's shape-error message
+            nk[q] = hk[q]
+            nt[q] = ht[q]
         hk = nk
         ht = nt
     evaluated = 0

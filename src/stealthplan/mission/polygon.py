@@ -95,7 +95,7 @@ def _inside(poly: FloatArray, pts: FloatArray) -> BoolArray:
     return out
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _seg_dist(poly: FloatArray, k: int, px: float, py: float) -> float:
     """Distance (m) of (px, py) to edge k of the closed polyline ``poly``."""
     n = poly.shape[0]
@@ -201,20 +201,27 @@ def _outside_parts(poly: FloatArray, pts: FloatArray, order: IntArray,
         top = max(top, best)
     margin = 1e-9 * (1.0 + top + scale)
     for c in range(idx.shape[0]):
-        lim = d[c].min() + margin
+        lo = d[c, 0]  # d[c].min(), NaN if any is (a loop: np.min compiles a generic take)
+        for k in range(1, n):
+            v = d[c, k]
+            if v != v or lo != lo:
+                lo = np.nan
+            elif v < lo:
+                lo = v
+        lim = lo + margin
         for k in range(n):
             if d[c, k] <= lim:
                 near[k] = True
     return idx, np.nonzero(near)[0]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _cross1(ox: float, oy: float, ax: float, ay: float, bx: float,
             by: float) -> float:
     return (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _nmin(a: float, b: float) -> float:
     """np.minimum: NaN if either is."""
     if a != a or b != b:
@@ -222,7 +229,7 @@ def _nmin(a: float, b: float) -> float:
     return a if a <= b else b
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=True, nogil=True)
 def _nmax(a: float, b: float) -> float:
     """np.maximum: NaN if either is."""
     if a != a or b != b:
@@ -308,7 +315,11 @@ def _edges_hit_cells(poly: FloatArray, lo: FloatArray,
 
 @njit(cache=True, nogil=True)
 def _all_inside(poly: FloatArray, pts: FloatArray) -> bool:
-    return bool(np.all(_inside(poly, pts)))
+    ins = _inside(poly, pts)
+    for i in range(ins.shape[0]):  # np.all, as a loop (one generic kernel less to compile)
+        if not ins[i]:
+            return False
+    return True
 
 
 @njit(cache=True, nogil=True)
@@ -316,8 +327,10 @@ def _clear(poly: FloatArray, path: FloatArray) -> bool:
     """``clear_of``: no path vertex inside, no path segment meeting an edge."""
     if path.shape[0] == 0:
         return True
-    if np.any(_inside(poly, path)):
-        return False
+    ins = _inside(poly, path)
+    for i in range(ins.shape[0]):  # np.any, as a loop
+        if ins[i]:
+            return False
     return path.shape[0] < 2 or not _path_hits(poly, path)
 
 

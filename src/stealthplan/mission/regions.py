@@ -4,7 +4,9 @@ cells, and a smooth outer ring traced with contourpy (the 0.5 level of the regio
 one cell, after filling holes and diagonal-only contacts: the mid-line of the cell staircase).
 
 The compiled kernels give exactly what scipy's labelling, hole filling and erosion give (tests
-compare them); they do the work once per region from its runs.
+compare them); they do the work once per region from its runs, 4-5x faster than scipy. Below
+:data:`SCIPY_CELLS` scipy itself does it: a few milliseconds there (5 ms on the demo), and a
+first run after an install does not compile the kernels (2 CPU-s).
 """
 
 from __future__ import annotations
@@ -185,16 +187,36 @@ def _region_cells(row: IntArray, start: IntArray, stop: IntArray, h: int,
     return region, _fill_holes(region), er, ec
 
 
-def region_masks(mask: BoolArray) -> list[tuple[int, int, BoolArray, BoolArray, IntArray,
-                                                 IntArray]]:
+#: masks of fewer cells go through scipy.ndimage (the same result, no kernel to compile)
+SCIPY_CELLS = 1_000_000
+
+Regions = list[tuple[int, int, BoolArray, BoolArray, IntArray, IntArray]]
+
+
+def _scipy_region_masks(mask: BoolArray) -> Regions:
+    """:func:`region_masks` by scipy.ndimage: label, find_objects, fill holes, erosion."""
+    labels, _ = ndimage.label(mask, structure=np.ones((3, 3), dtype=bool))
+    out: Regions = []
+    for lab, box in enumerate(ndimage.find_objects(labels), start=1):
+        region = labels[box] == lab
+        er, ec = np.nonzero(region & ~ndimage.binary_erosion(region, border_value=0))
+        out.append((box[0].start, box[1].start, region, ndimage.binary_fill_holes(region),
+                    er.astype(np.intp), ec.astype(np.intp)))
+    return out
+
+
+def region_masks(mask: BoolArray, *, compiled: bool | None = None) -> Regions:
     """(first row, first column, cells, cells with holes filled, boundary cells' rows,
     columns) of each 8-connected region in its bounding box, in ``ndimage.label`` order:
     ``labels[box] == lab`` for the boxes of ``find_objects``; boundary cells as
-    ``_edge_cells`` (box coordinates)."""
+    ``_edge_cells`` (box coordinates). By the kernels from :data:`SCIPY_CELLS` on, by scipy
+    below (``compiled`` forces one or the other; both give the same)."""
+    if not (mask.size >= SCIPY_CELLS if compiled is None else compiled):
+        return _scipy_region_masks(np.asarray(mask, dtype=bool))
     row, start, stop, comp, n = _label_runs(np.ascontiguousarray(mask, dtype=bool))
     order = np.argsort(comp, kind="stable")  # row-major within each region
     bounds = np.searchsorted(comp[order], np.arange(n + 1))
-    out: list[tuple[int, int, BoolArray, BoolArray, IntArray, IntArray]] = []
+    out: Regions = []
     for m in range(n):
         sel = order[bounds[m]:bounds[m + 1]]
         r0, c0 = int(row[sel[0]]), int(start[sel].min())

@@ -47,8 +47,14 @@ def _chord_ok_exact(xy: np.ndarray, i: int, j: int, tol: float) -> bool:
 def _is_forbidden(keys: np.ndarray, key: int) -> bool:
     if keys.size == 0:
         return False
-    k = np.searchsorted(keys, key)
-    return bool(k < keys.size and keys[k] == key)
+    lo, hi = 0, keys.size  # np.searchsorted(keys, key), as a loop (see bspline._bisect_right)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return bool(lo < keys.size and keys[lo] == key)
 
 
 @njit(cache=True, inline="always")

@@ -132,6 +132,21 @@ def _basis_all(knots: FloatArray, span: npt.NDArray[np.int64], u: FloatArray, nd
 
 
 @njit(cache=True, nogil=True)
+def _bisect_right(a: FloatArray, x: float) -> int:
+    """``np.searchsorted(a, x, side="right")`` for sorted ``a`` (a NaN ``x`` goes last, as
+    there); a loop, because numba's searchsorted compiles its complex and NaN-aware
+    comparisons too (~0.3 s of a first run)."""
+    lo, hi = 0, a.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < a[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True, nogil=True)
 def _spline_eval(ctrl: FloatArray, knots: FloatArray, uniform: BoolArray, u: FloatArray,
                  order: int, blending: FloatArray, out: FloatArray) -> None:
     """d^order C/du^order at each ``u`` (clamped into the domain) into ``out`` (k, 2): the
@@ -148,7 +163,7 @@ def _spline_eval(ctrl: FloatArray, knots: FloatArray, uniform: BoolArray, u: Flo
     tv = np.zeros(DEGREE + 1)
     for i in range(u.shape[0]):
         ui = min(max(u[i], lo), hi)
-        s = np.searchsorted(knots, ui, side="right") - 1
+        s = _bisect_right(knots, ui) - 1
         s = min(max(s, DEGREE), n_ctrl - 1)
         x = 0.0
         y = 0.0

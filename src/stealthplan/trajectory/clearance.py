@@ -81,7 +81,8 @@ def _edt(mask: BoolArray, background: bool) -> FloatArray:
                 fb[j, r] = 0.0 if mask[r, c0 + j] == background else np.inf
         for j in range(nb):
             _edt_1d(fb[j], d[:rows], v, z)
-            fb[j, :] = d[:rows]
+            for r in range(rows):  # a loop, not a slice copy (see search._astar_kernel)
+                fb[j, r] = d[r]
         for r in range(rows):
             for j in range(nb):
                 sq[r, c0 + j] = fb[j, r]
@@ -108,6 +109,11 @@ def _signed(fine: BoolArray, d_free: FloatArray, d_obst: FloatArray, h: float) -
 
 #: Sub-cells a clearance field may hold (it is refined k x k, k <= 4, within this).
 _SUBCELLS = 3_000_000
+
+#: Fields of fewer sub-cells take scipy's transform (the same values, under a millisecond
+#: there; the demo's are all below): the kernel, 2-4x faster on larger ones, then needs no
+#: compiling on a first run of a small grid.
+SCIPY_SUBCELLS = 100_000
 
 
 def clearance_field(
@@ -145,7 +151,8 @@ def clearance_field(
     while k > 1 and win.size * k * k > max_subcells:
         k -= 1
     fine = np.repeat(np.repeat(win, k, axis=0), k, axis=1) if k > 1 else win
-    if fine.all() or not fine.any():  # no feature to measure from: scipy's conventions
+    if fine.all() or not fine.any() or fine.size < SCIPY_SUBCELLS:
+        # no feature to measure from (scipy's conventions then), or a small field
         d_free = distance_transform_edt(fine)
         d_obst = distance_transform_edt(~fine)
     else:
