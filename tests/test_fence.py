@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 from scipy import ndimage
 
-from stealthplan.mission import fence, polygon, regions
+from stealthplan.mission import fence, polygon, polygon_vec, regions
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "benchmarks"))
 import bench_fence as ref  # the previous implementation, verbatim
@@ -98,6 +98,8 @@ def test_simplify_ring_is_the_vectorised_douglas_peucker(seed, n, tol):
     ring = blob_ring(np.random.default_rng(seed), n)
     got, want = polygon.simplify_ring(ring, tol), ref.simplify_ring(ring, tol)
     assert got.shape == want.shape and np.array_equal(got, want)
+    vec = polygon.simplify_ring(ring, tol, compiled=False)  # the small grids' form
+    assert vec.shape == want.shape and np.array_equal(vec, want)
     assert np.array_equal(polygon.simplify_ring(ring[::-1], tol),
                           ref.simplify_ring(ring[::-1], tol))
 
@@ -123,6 +125,15 @@ def test_simplicity_clearance_and_containment_match_the_vectorised_forms(seed, n
     for cells in ((rows, cols), (rows[:1], cols[:1])):
         assert polygon.contains_cells(poly, *cells, n_rows=6, cell_size_m=scale) == \
             ref.contains_cells(poly, *cells, n_rows=6, cell_size_m=scale)
+    # the whole verdict, compiled and vectorised (small grids), on the same inputs
+    lo = np.ascontiguousarray(polygon.cell_lo(rows, cols, 6, scale))
+    corners = polygon.cell_corners(lo, scale)
+    want = 0
+    if ref.is_simple(poly) and ref.contains_cells(poly, rows, cols, n_rows=6,
+                                                   cell_size_m=scale):
+        want = 2 if ref.clear_of(poly, path) else 1
+    assert polygon.verify_polygon(poly, corners, lo, scale, path) == want
+    assert polygon_vec.verify_polygon(poly, corners, lo, scale, path) == want
 
 
 def test_containment_agrees_on_a_fitting_and_a_crossing_polygon():
@@ -149,6 +160,11 @@ def test_outside_distance_is_the_previous_one_and_the_formula_on_every_point(see
     # bitwise the previous implementation's, in any visiting order
     assert got == ref._outside_distance(q, pts)
     assert polygon.outside_distance(q, pts, rng.permutation(len(pts))) == got
+    assert polygon.outside_distance(q, pts, compiled=False) == got  # the small grids' form
+    scale = float(np.abs(q).max())
+    k_idx, k_edges = polygon._outside_parts(q, pts, polygon.angular_order(pts), scale)
+    v_idx, v_edges = polygon_vec.outside_parts(q, pts, scale)
+    assert np.array_equal(k_idx, v_idx) and np.array_equal(k_edges, v_edges)
     # and, within rounding, the largest point-to-boundary distance over all outside points
     # (the vectorised formula's last bit depends on how many rows it is given)
     out = pts[~MplPath(q).contains_points(pts)]
@@ -163,6 +179,7 @@ def test_outside_distance_is_the_previous_one_and_the_formula_on_every_point(see
         want = float(best.max())
     assert abs(got - want) <= 1e-12 * (1.0 + want)
     assert polygon.outside_distance(q, pts[:0]) == 0.0
+    assert polygon.outside_distance(q, pts[:0], compiled=False) == 0.0
 
 
 def blob_mask(rng: np.random.Generator, rows: int, cols: int) -> np.ndarray:
@@ -179,8 +196,11 @@ def blob_mask(rng: np.random.Generator, rows: int, cols: int) -> np.ndarray:
 
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 10**6), tol=st.sampled_from([5.0, 30.0, 90.0]),
-       budget=st.sampled_from([None, 20, 40]), with_path=st.booleans())
-def test_fence_polygons_are_the_previous_implementations(seed, tol, budget, with_path):
+       budget=st.sampled_from([None, 20, 40]), with_path=st.booleans(),
+       compiled=st.sampled_from([True, False, None]))
+def test_fence_polygons_are_the_previous_implementations(seed, tol, budget, with_path,
+                                                         compiled):
+    # the kernels (large grids), the vectorised forms (small ones) and the choice by size
     rng = np.random.default_rng(seed)
     mask = blob_mask(rng, 110, 140)
     cs = 30.0
@@ -189,7 +209,8 @@ def test_fence_polygons_are_the_previous_implementations(seed, tol, budget, with
         path = np.column_stack([rng.uniform(0, 140 * cs, 6), rng.uniform(0, 110 * cs, 6)])
     kw = dict(cell_size_m=cs, tolerance_m=tol, max_vertices=40, max_total_vertices=budget,
               keep_clear_xy=path)
-    got, want = fence.fence_polygons(mask, **kw), ref._reference_fence_polygons(mask, **kw)
+    got = fence.fence_polygons(mask, **kw, compiled=compiled)
+    want = ref._reference_fence_polygons(mask, **kw)
     assert got.skipped_regions == want.skipped_regions
     assert got.tolerances_m == want.tolerances_m
     assert len(got.polygons_xy_m) == len(want.polygons_xy_m)

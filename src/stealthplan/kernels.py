@@ -85,9 +85,6 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     # export (SPEC section 6)
     ("stealthplan.mission.sampling", "_min_hop_dp",
      (_F8_2, _F8, _F8, _I8_1, _B_2, _F8, _F8, _B_2, _I8)),
-    ("stealthplan.mission.polygon", "_simplify_idx", (_F8_2, _F8)),
-    ("stealthplan.mission.polygon", "_outside_parts", (_F8_2, _F8_2, _I8_1, _F8)),
-    ("stealthplan.mission.polygon", "verify_polygon", (_F8_2, _F8_2, _F8_2, _F8, _F8_2)),
 )
 
 

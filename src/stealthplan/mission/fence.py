@@ -36,7 +36,8 @@ from .polygon import (
     simplify_indices,
     verify_polygon,
 )
-from .regions import outer_ring, region_masks
+from .polygon_vec import verify_polygon as verify_polygon_vec
+from .regions import SCIPY_CELLS, outer_ring, region_masks
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -64,10 +65,10 @@ class _Region:
     order: IntArray  # the corners by angle about their centroid: along the boundary
 
 
-def _regions(mask: BoolArray, cs: float) -> list[_Region]:
+def _regions(mask: BoolArray, cs: float, compiled: bool) -> list[_Region]:
     n_rows = mask.shape[0]
     out: list[_Region] = []
-    for r0, c0, _, filled, er, ec in region_masks(mask):
+    for r0, c0, _, filled, er, ec in region_masks(mask, compiled=compiled):
         ring = np.ascontiguousarray(outer_ring(filled, r0, c0, n_rows, cs), dtype=np.float64)
         lo = np.ascontiguousarray(cell_lo(er + r0, ec + c0, n_rows, cs))
         corners = cell_corners(lo, cs)
@@ -77,7 +78,7 @@ def _regions(mask: BoolArray, cs: float) -> list[_Region]:
 
 
 def _candidate(reg: _Region, q: FloatArray, *, path: FloatArray, max_vertices: int,
-               cs: float) -> FloatArray | None:
+               cs: float, compiled: bool) -> FloatArray | None:
     """The verified offset of one simplified ring ``q``, or None if it fails or blocks."""
     if len(q) < 3 or area2(q) <= 0:
         return None
@@ -87,10 +88,11 @@ def _candidate(reg: _Region, q: FloatArray, *, path: FloatArray, max_vertices: i
         return None
     # The smallest outward offset that brings every boundary corner inside, grown a
     # little until the exact containment check passes.
-    d = outside_distance(q, reg.corners, reg.order) + 1e-6 * cs
+    d = outside_distance(q, reg.corners, reg.order, compiled=compiled) + 1e-6 * cs
+    verify = verify_polygon if compiled else verify_polygon_vec
     for _ in range(4):
         poly = offset_apply(q, frame, d)
-        verdict = verify_polygon(poly, reg.corners, reg.lo, cs, path) if area2(poly) > 0 else 0
+        verdict = verify(poly, reg.corners, reg.lo, cs, path) if area2(poly) > 0 else 0
         if verdict:
             return poly if verdict == 2 else None
         d = d * 1.1 + 0.01 * cs
@@ -105,6 +107,7 @@ def fence_polygons(
     max_vertices: int = 48,
     max_total_vertices: int | None = None,
     keep_clear_xy: npt.ArrayLike | None = None,
+    compiled: bool | None = None,
 ) -> FenceResult:
     """Exclusion polygons around the high-risk cells (bool mask, rows north to south).
 
@@ -113,7 +116,10 @@ def fence_polygons(
     polyline) is given, neither contains nor touches it. With ``max_total_vertices`` (the
     autopilot's fence storage: PX4 keeps 64 fence points by default) the tolerance is doubled
     until the total fits; if it never does, the last (coarsest) attempt is returned and the
-    caller can compare its vertex count. See the module docstring.
+    caller can compare its vertex count. See the module docstring. The geometry runs in
+    the compiled kernels from ``regions.SCIPY_CELLS`` cells on, in scipy and vectorised numpy
+    below (nothing to compile on a small grid's first run); ``compiled`` forces one or the
+    other, and both give the same polygons.
     """
     mask = np.asarray(high_risk, dtype=bool)
     if mask.ndim != 2:
@@ -122,24 +128,26 @@ def fence_polygons(
         raise ValueError("cell_size_m and tolerance_m must be > 0, max_vertices >= 4")
     path = (np.zeros((0, 2)) if keep_clear_xy is None
             else np.asarray(keep_clear_xy, dtype=np.float64).reshape(-1, 2))
-    regions = _regions(mask, cell_size_m)
+    if compiled is None:
+        compiled = mask.size >= SCIPY_CELLS
+    regions = _regions(mask, cell_size_m, compiled)
     # Outcome per region and distinct simplified ring: many tolerances give the same one.
     tried: list[dict[bytes, FloatArray | None]] = [{} for _ in regions]
     res = _fence_at(regions, tried, tolerance_m=tolerance_m, path=path,
-                    max_vertices=max_vertices, cs=cell_size_m)
+                    max_vertices=max_vertices, cs=cell_size_m, compiled=compiled)
     t = tolerance_m
     for _ in range(8):
         if max_total_vertices is None or sum(map(len, res.polygons_xy_m)) <= max_total_vertices:
             break
         t *= 2.0
         res = _fence_at(regions, tried, tolerance_m=t, path=path, max_vertices=max_vertices,
-                        cs=cell_size_m)
+                        cs=cell_size_m, compiled=compiled)
     return res
 
 
 def _fence_at(regions: list[_Region], tried: list[dict[bytes, FloatArray | None]], *,
               tolerance_m: float, path: FloatArray, max_vertices: int,
-              cs: float) -> FenceResult:
+              cs: float, compiled: bool) -> FenceResult:
     # Coarser first for the vertex budget, then finer to get clear of the path.
     schedule = [tolerance_m * 2.0 ** (k / 2) for k in range(0, 17)] + [
         tolerance_m * 2.0 ** (-k / 2) for k in range(1, 9)]
@@ -148,11 +156,11 @@ def _fence_at(regions: list[_Region], tried: list[dict[bytes, FloatArray | None]
     skipped = 0
     for reg, memo in zip(regions, tried, strict=True):
         for t in schedule:
-            idx = simplify_indices(reg.ring, t)
+            idx = simplify_indices(reg.ring, t, compiled=compiled)
             key = idx.tobytes()
             if key not in memo:
                 memo[key] = _candidate(reg, reg.ring[idx], path=path,
-                                       max_vertices=max_vertices, cs=cs)
+                                       max_vertices=max_vertices, cs=cs, compiled=compiled)
             poly = memo[key]
             if poly is not None:
                 polys.append(poly)

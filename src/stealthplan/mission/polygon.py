@@ -383,18 +383,23 @@ def _simplify_idx(p: FloatArray, tol: float) -> IntArray:
     return out
 
 
-def simplify_indices(p: FloatArray, tol: float) -> IntArray:
-    """Indices of ``simplify_ring(p, tol)`` into the contiguous float ring ``p``."""
+def simplify_indices(p: FloatArray, tol: float, *, compiled: bool = True) -> IntArray:
+    """Indices of ``simplify_ring(p, tol)`` into the contiguous float ring ``p`` (by the
+    kernel, or the same by :mod:`.polygon_vec` where not ``compiled``)."""
     if len(p) <= 3:
         return np.arange(len(p))
+    if not compiled:
+        from .polygon_vec import simplify_idx
+
+        return simplify_idx(p, tol)
     out: IntArray = _simplify_idx(p, tol)
     return out
 
 
-def simplify_ring(ring: FloatArray, tol: float) -> FloatArray:
+def simplify_ring(ring: FloatArray, tol: float, *, compiled: bool = True) -> FloatArray:
     """Douglas-Peucker on a closed ring (not repeated at the end), split at two far vertices."""
     p = np.ascontiguousarray(ring, dtype=np.float64)
-    out: FloatArray = p[simplify_indices(p, tol)]
+    out: FloatArray = p[simplify_indices(p, tol, compiled=compiled)]
     return out
 
 
@@ -510,17 +515,24 @@ def angular_order(pts: FloatArray) -> IntArray:
 
 
 def outside_distance(poly: FloatArray, pts: FloatArray,
-                      order: IntArray | None = None) -> float:
+                      order: IntArray | None = None, *, compiled: bool = True) -> float:
     """Largest distance (m) of the points outside ``poly`` from its boundary (0 if none);
-    ``order`` visits the points along the boundary (any permutation gives the same)."""
+    ``order`` visits the points along the boundary (any permutation gives the same). Not
+    ``compiled``: :mod:`.polygon_vec` picks the points and edges (the same ones)."""
     # A compiled pass picks the points within rounding of the maximum (and, for those, the
     # edges within rounding of their nearest); the vectorised formula below then runs on
     # those few, so the result is the one it gives on all points and edges. The rounding of
     # either form is ~1e-16 of the distance, the margin 1e-9 of the coordinates.
     q = np.ascontiguousarray(poly, dtype=np.float64)
-    if order is None:
-        order = angular_order(pts)
-    idx, edges = _outside_parts(q, pts, order, float(np.abs(poly).max()))
+    scale = float(np.abs(poly).max())
+    if not compiled:
+        from .polygon_vec import outside_parts
+
+        idx, edges = outside_parts(q, np.ascontiguousarray(pts, dtype=np.float64), scale)
+    else:
+        if order is None:
+            order = angular_order(pts)
+        idx, edges = _outside_parts(q, pts, order, scale)
     if len(idx) == 0:
         return 0.0
     out = pts[idx]
