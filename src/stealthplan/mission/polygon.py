@@ -14,6 +14,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from .polygon_vec import outside_parts, simplify_idx
+
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.intp]
@@ -240,7 +242,7 @@ def _nmax(a: float, b: float) -> float:
 @njit(cache=True, nogil=True)
 def _seg_hit(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float,
              dy: float) -> bool:
-    """One pair of ``segments_intersect``: closed segments ab and cd meet."""
+    """One pair of ``polygon_vec.segments_intersect``: closed segments ab and cd meet."""
     d1 = _cross1(cx, cy, dx, dy, ax, ay)
     d2 = _cross1(cx, cy, dx, dy, bx, by)
     d3 = _cross1(ax, ay, bx, by, cx, cy)
@@ -389,8 +391,6 @@ def simplify_indices(p: FloatArray, tol: float, *, compiled: bool = True) -> Int
     if len(p) <= 3:
         return np.arange(len(p))
     if not compiled:
-        from .polygon_vec import simplify_idx
-
         return simplify_idx(p, tol)
     out: IntArray = _simplify_idx(p, tol)
     return out
@@ -435,30 +435,6 @@ def offset_ring(ring: FloatArray, d: float) -> FloatArray:
     """Counter-clockwise ring moved outward by ``d`` (m): mitred, squared past a 2x miter."""
     p = np.asarray(ring, dtype=np.float64)
     return offset_apply(p, offset_frame(p), d)
-
-
-def _cross(o: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    r: FloatArray = (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (
-        a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
-    return r
-
-
-def segments_intersect(p1: FloatArray, p2: FloatArray, q1: FloatArray,
-                       q2: FloatArray) -> npt.NDArray[np.bool_]:
-    """Pairwise closed-segment intersection, (M,) x (V,) -> (M, V) (touching counts)."""
-    a, b = p1[:, None, :], p2[:, None, :]
-    c, d = q1[None, :, :], q2[None, :, :]
-    d1, d2 = _cross(c, d, a), _cross(c, d, b)
-    d3, d4 = _cross(a, b, c), _cross(a, b, d)
-    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
-    # Collinear pairs need overlapping extents as well.
-    col = (d1 == 0) & (d2 == 0)
-    ox = (np.minimum(a[..., 0], b[..., 0]) <= np.maximum(c[..., 0], d[..., 0])) & (
-        np.minimum(c[..., 0], d[..., 0]) <= np.maximum(a[..., 0], b[..., 0]))
-    oy = (np.minimum(a[..., 1], b[..., 1]) <= np.maximum(c[..., 1], d[..., 1])) & (
-        np.minimum(c[..., 1], d[..., 1]) <= np.maximum(a[..., 1], b[..., 1]))
-    out: npt.NDArray[np.bool_] = np.where(col, ox & oy, proper)
-    return out
 
 
 def _f64(a: npt.ArrayLike) -> FloatArray:
@@ -526,8 +502,6 @@ def outside_distance(poly: FloatArray, pts: FloatArray,
     q = np.ascontiguousarray(poly, dtype=np.float64)
     scale = float(np.abs(poly).max())
     if not compiled:
-        from .polygon_vec import outside_parts
-
         idx, edges = outside_parts(q, np.ascontiguousarray(pts, dtype=np.float64), scale)
     else:
         if order is None:

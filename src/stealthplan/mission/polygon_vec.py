@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from matplotlib.path import Path as MplPath
-
-from .polygon import segments_intersect
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -23,10 +20,36 @@ IntArray = npt.NDArray[np.intp]
 _CHUNK = 2048  # cells per Liang-Barsky block: memory bounded by edges x _CHUNK
 
 
+def _cross(o: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    r: FloatArray = (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (
+        a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
+    return r
+
+
+def segments_intersect(p1: FloatArray, p2: FloatArray, q1: FloatArray,
+                       q2: FloatArray) -> npt.NDArray[np.bool_]:
+    """Pairwise closed-segment intersection, (M,) x (V,) -> (M, V) (touching counts)."""
+    a, b = p1[:, None, :], p2[:, None, :]
+    c, d = q1[None, :, :], q2[None, :, :]
+    d1, d2 = _cross(c, d, a), _cross(c, d, b)
+    d3, d4 = _cross(a, b, c), _cross(a, b, d)
+    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    # Collinear pairs need overlapping extents as well.
+    col = (d1 == 0) & (d2 == 0)
+    ox = (np.minimum(a[..., 0], b[..., 0]) <= np.maximum(c[..., 0], d[..., 0])) & (
+        np.minimum(c[..., 0], d[..., 0]) <= np.maximum(a[..., 0], b[..., 0]))
+    oy = (np.minimum(a[..., 1], b[..., 1]) <= np.maximum(c[..., 1], d[..., 1])) & (
+        np.minimum(c[..., 1], d[..., 1]) <= np.maximum(a[..., 1], b[..., 1]))
+    out: npt.NDArray[np.bool_] = np.where(col, ox & oy, proper)
+    return out
+
+
 def inside(poly: FloatArray, pts: FloatArray) -> BoolArray:
     """matplotlib's ``Path(poly).contains_points(pts)`` (``polygon._inside``)."""
     if poly.shape[0] < 3 or pts.shape[0] == 0:
         return np.zeros(pts.shape[0], dtype=bool)
+    from matplotlib.path import Path as MplPath  # only where a small grid's fence needs it
+
     out: BoolArray = MplPath(poly).contains_points(pts)
     return out
 
