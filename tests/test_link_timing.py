@@ -77,3 +77,21 @@ def test_vehicle_timer_learns_the_shortest_re_request() -> None:
     t.new_transfer()
     t.request(0, 5, 20.0)  # a new transfer: item 5 again is not a re-request
     assert t.measured_s == pytest.approx(0.7)
+
+
+@given(held=st.integers(0, 5000), step=st.integers(0, 200))
+def test_a_stuck_walk_goes_back_in_rounds_that_cover_every_depth(held: int, step: int) -> None:
+    # MAVSDK's pointer may sit any number of items back: each round of the walk goes 1, 2,
+    # 4, ... items back within what is held and then asks the item itself, and round again
+    from stealthplan.link.download import walk_back
+
+    back = walk_back(held, step)
+    assert 0 <= back <= held
+    depth = max(1, held.bit_length())
+    one_round = [walk_back(held, step - step % (depth + 1) + j) for j in range(depth + 1)]
+    assert one_round[-1] == 0  # the item itself ends the round
+    if held:
+        # 1, 2, 4, ... the deepest reaches at least half of what is held
+        assert one_round[:-1] == [min(2**j, held) for j in range(depth)]
+        assert 2 * max(one_round) > held
+    assert walk_back(held, step + depth + 1) == back  # the rounds repeat

@@ -31,10 +31,25 @@ from .wire import item_from_msg
 
 #: Timeouts in a row of one request before an earlier item is asked for.
 WALK_BACK_AFTER = 2
-#: Deepest walk back (items); past it the item itself is asked for again.
-MAX_WALK_BACK = 4
 #: Timeouts allowed per retry between two new items (walking back costs a few).
 MISSES_PER_RETRY = 3
+
+
+def walk_back(held: int, step: int) -> int:
+    """How far before the next item (``held`` items in hand) the ``step``-th request of a
+    stuck download asks: 1, 2, 4, ... items back within what is held, then 0 (the item
+    itself), and round again.
+
+    MAVSDK answers a request only up to one past the last item it sent (its pointer), and
+    a late copy of an earlier request moves that back, by any number of items; then every
+    request past it is ignored (its timer is not even refreshed: five of its 0.5 s timeouts
+    end its side of the download, which then begins again from item 0). A request at or
+    before the pointer puts it back in step, and walking forward from there asks it only
+    new items. Round after round, the walk finds the pointer however far back it is; an
+    old item that arrives unasked shows where it is at once (``Download.on_item``)."""
+    depth = max(1, held.bit_length())  # back 1 .. 2**(depth - 1) <= held
+    k = step % (depth + 1)
+    return 0 if k == depth else min(2**k, held)
 
 
 class DownloadPhase(enum.Enum):
@@ -61,6 +76,8 @@ class Download(Transfer):
         self.tries = 0  # timeouts in a row of the current request
         self.misses = 0  # timeouts since the last new item
         self.asking = 0  # the item requested: the next one, or one before it (walking back)
+        self.anchor = 0  # where a stuck walk goes back from: the next item, or the vehicle's
+        # pointer as an unasked earlier item showed it
         self.sends = 0  # transmissions of the current request (Karn's rule)
         self.sent_at = 0.0
         # A NACK may be a late answer to something earlier (a repeated upload item), so it
@@ -104,7 +121,7 @@ class Download(Transfer):
         """Request the next item, or end the transfer after the last one."""
         self.tries = self.misses = self.sends = 0
         self.nack = ""
-        self.asking = len(self.items)
+        self.asking = self.anchor = len(self.items)
         if len(self.items) >= self.count:
             self.link.send("mission_ack", mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
             return Step.DONE
@@ -132,12 +149,23 @@ class Download(Transfer):
         return self._next()
 
     def on_item(self, msg: Any) -> Outcome:
-        if (self.phase is not DownloadPhase.ITEMS or int(msg.seq) != self.asking
-                or not self.mine(msg, self.mission_type)):
+        if self.phase is not DownloadPhase.ITEMS or not self.mine(msg, self.mission_type):
+            return Step.CONTINUE
+        seq = int(msg.seq)
+        if seq != self.asking:
+            if (not self.vehicle.stateless_downloads and seq + 1 < len(self.items)
+                    and seq + 1 != self.asking):
+                # an earlier item, unasked: a late copy of an earlier request reached the
+                # vehicle, whose pointer is now past this item, behind the one we want
+                # (requests beyond it are ignored): walk forward from there at once
+                self.asking = self.anchor = seq + 1
+                self.tries = self.sends = 0
+                self._request()
             return Step.CONTINUE
         self._answered()
         if self.asking < len(self.items):  # walking back: on to the item after it
             self.asking += 1
+            self.anchor = self.asking
             self.tries = self.sends = 0
             self._request()
             return Step.CONTINUE
@@ -163,13 +191,7 @@ class Download(Transfer):
             )
         if (self.phase is DownloadPhase.ITEMS and self.tries >= WALK_BACK_AFTER
                 and not self.vehicle.stateless_downloads):
-            # MAVSDK answers a request only up to one past the last item it was asked
-            # for, and a late copy of an earlier request moves that back: ask for an
-            # earlier item (1, 2, 4 back), then walk forward again.
-            back = 2 ** (self.tries - WALK_BACK_AFTER)
-            if back > MAX_WALK_BACK:  # each earlier request costs MAVSDK a retry (5 end it)
-                back = 0
-            self.asking = max(0, len(self.items) - back)
+            self.asking = self.anchor - walk_back(self.anchor, self.tries - WALK_BACK_AFTER)
             self.sends = 0
         self._request()
         return Step.CONTINUE

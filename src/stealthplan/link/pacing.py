@@ -29,10 +29,13 @@ REREQUEST_S = {
 }
 #: Autopilots that answer any download request on its own (ArduPilot). Others may keep a
 #: pointer (MAVSDK answers only up to one past the last item asked for, and an item at most
-#: 5 times): their requests are resent no sooner than ``CAREFUL_REQUEST_FLOOR_S`` and a
-#: stuck download walks back.
+#: 5 times): their requests are resent no sooner than ``CAREFUL_REQUEST_FLOOR_S`` (a resend
+#: before a late answer could arrive costs MAVSDK one of its 5), and a stuck download walks
+#: back (``download.walk_back``) or forward from where an unasked earlier item shows the
+#: pointer to be. 50 ms is 2.5-8 round trips at 6-20 ms: with it 73 items at 20 % loss each
+#: way took a median of 8.2-10.6 s over 3 x 10 seeded uploads (all exact), 11-13 s with 100 ms.
 STATELESS_DOWNLOADS = {mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}
-CAREFUL_REQUEST_FLOOR_S = 0.1
+CAREFUL_REQUEST_FLOOR_S = 0.05
 #: Re-requests closer together than this are a duplicated packet, not the vehicle's timer.
 MIN_TIMER_S = 0.2
 #: How many vehicle timers of silence after the last item mean its ACK was lost.
