@@ -580,3 +580,22 @@ def test_a_constant_table_is_the_uniform_search(tmp_path) -> None:
                **kw)  # type: ignore[arg-type]
     assert b.path_cost == pytest.approx(a.path_cost, rel=1e-6)
     assert abs(b.explored_nodes - a.explored_nodes) <= 0.02 * a.explored_nodes
+
+
+def test_heap_growth_gives_the_same_aspect_search(monkeypatch: pytest.MonkeyPatch,
+                                                  tmp_path) -> None:
+    # the aspect-aware kernel grows its open queue by the same _grow: tiny, the same search
+    import stealthplan.search as search_module
+    from stealthplan.search import aspect_field
+
+    t, risk, table = _aspect_world(3, 40, ASPECT_ELEV, tmp_path)
+    passable = ~risk.high_risk & (t.elevation_m < 280.0)
+    cells = np.argwhere(passable)
+    start, goal = tuple(cells[0]), tuple(cells[-1])
+    kw = dict(w=0.3, risk_weight=40.0, node_risk_weight=1.0, aspect=aspect_field(risk, table))
+    ref = search(passable, risk.rho, 30.0, start, goal, **kw)  # type: ignore[arg-type]
+    monkeypatch.setattr(search_module, "_HEAP_CAPACITY", 9)
+    small = search(passable, risk.rho, 30.0, start, goal, **kw)  # type: ignore[arg-type]
+    assert small.explored_nodes == ref.explored_nodes > 9
+    assert small.path_cost == ref.path_cost
+    np.testing.assert_array_equal(small.cells, ref.cells)

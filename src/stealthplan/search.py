@@ -143,6 +143,19 @@ def _pop_root(hk, ht, size):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
+def _grow(hk, ht, size):  # type: ignore[no-untyped-def]
+    """The heap's keys and nodes in arrays of twice the capacity (its first ``size``
+    entries copied by a loop: a slice copy compiles numba's shape-error message, 1.7 s of a
+    first run)."""
+    nk = np.empty(2 * hk.shape[0], dtype=np.float64)
+    nt = np.empty(2 * ht.shape[0], dtype=np.int32)
+    for q in range(size):
+        nk[q] = hk[q]
+        nt[q] = ht[q]
+    return nk, nt
+
+
+@njit(cache=True, nogil=True)
 def _expand(  # type: ignore[no-untyped-def]
     g, rp, parent, hk, ht, size, pc, goal, gr, gc, cell, wg, wh, node_c, lam
 ):
@@ -261,14 +274,7 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
         explored += done
         if status != 2:
             break
-        cap *= 2
-        nk = np.empty(cap, dtype=np.float64)
-        nt = np.empty(cap, dtype=np.int32)
-        for q in range(size):  # a loop: a slice copy compiles numba's shape-error message
-            nk[q] = hk[q]
-            nt[q] = ht[q]
-        hk = nk
-        ht = nt
+        hk, ht = _grow(hk, ht, size)
     if status == 0:
         return False, explored, np.inf, np.empty(0, dtype=np.int64)
     off = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64) * pc + np.array(
@@ -483,14 +489,7 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
         explored += done_n
         if status != 2:
             break
-        cap *= 2
-        nk = np.empty(cap, dtype=np.float64)
-        nt = np.empty(cap, dtype=np.int32)
-        for q in range(size):  # a loop: a slice copy compiles numba's shape-error message
-            nk[q] = hk[q]
-            nt[q] = ht[q]
-        hk = nk
-        ht = nt
+        hk, ht = _grow(hk, ht, size)
     evaluated = 0
     for q in range(n):
         evaluated += done[q]
