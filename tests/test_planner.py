@@ -10,13 +10,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-from stealthplan.planner import Departure, Planner
 from stealthplan.radar import Radar
-from stealthplan.replan import PLAN_SAFETY, LatencyModel
+from stealthplan.replan.inflight import PLAN_SAFETY, LatencyModel
+from stealthplan.replan.session import Departure, Planner
 from stealthplan.scenario import load_scenario
 from stealthplan.trajectory import check_flyable, plan_trajectory
-from stealthplan.trajectory import planner as traj_planner
-from stealthplan.trajectory.planner import UnflyableCurve
+from stealthplan.trajectory import fair as traj_planner
+from stealthplan.trajectory.fair import UnflyableCurve
 from test_trajectory import corners, grid_path, scenario
 
 DEMO = Path(__file__).resolve().parents[1] / "missions" / "demo.toml"

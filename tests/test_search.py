@@ -273,12 +273,12 @@ def test_node_risk_term_steers_but_keeps_a_valid_path() -> None:
 
 def test_heap_growth_gives_the_same_search(monkeypatch: pytest.MonkeyPatch) -> None:
     # Start the open queue tiny so the kernel's grow-and-resume path runs many times.
-    import stealthplan.search as search_module
+    import stealthplan.search.astar as search_astar
 
     passable, rho, start, goal = random_grid(2, (60, 60), obstacles=0.1)
     for w, beta in ((1.0, 0.0), (0.3, 1.0)):
         ref = run(passable, rho, start, goal, w, beta=beta)
-        monkeypatch.setattr(search_module, "_HEAP_CAPACITY", 9)
+        monkeypatch.setattr(search_astar, "_HEAP_CAPACITY", 9)
         small = run(passable, rho, start, goal, w, beta=beta)
         monkeypatch.undo()
         assert small.explored_nodes == ref.explored_nodes and small.path_cost == ref.path_cost
@@ -585,7 +585,7 @@ def test_a_constant_table_is_the_uniform_search(tmp_path) -> None:
 def test_heap_growth_gives_the_same_aspect_search(monkeypatch: pytest.MonkeyPatch,
                                                   tmp_path) -> None:
     # the aspect-aware kernel grows its open queue by the same _grow: tiny, the same search
-    import stealthplan.search as search_module
+    import stealthplan.search.astar as search_astar
     from stealthplan.search import aspect_field
 
     t, risk, table = _aspect_world(3, 40, ASPECT_ELEV, tmp_path)
@@ -594,7 +594,7 @@ def test_heap_growth_gives_the_same_aspect_search(monkeypatch: pytest.MonkeyPatc
     start, goal = tuple(cells[0]), tuple(cells[-1])
     kw = dict(w=0.3, risk_weight=40.0, node_risk_weight=1.0, aspect=aspect_field(risk, table))
     ref = search(passable, risk.rho, 30.0, start, goal, **kw)  # type: ignore[arg-type]
-    monkeypatch.setattr(search_module, "_HEAP_CAPACITY", 9)
+    monkeypatch.setattr(search_astar, "_HEAP_CAPACITY", 9)
     small = search(passable, risk.rho, 30.0, start, goal, **kw)  # type: ignore[arg-type]
     assert small.explored_nodes == ref.explored_nodes > 9
     assert small.path_cost == ref.path_cost

@@ -24,11 +24,11 @@ from pymavlink import mavutil
 
 from conftest import free_port
 from harness.record_fixtures import FIXTURE_SIGNING_KEY, fixture_fence, fixture_mission
-from stealthplan import link, signing
+from stealthplan import link
 from stealthplan.errors import InputError, LinkError
 from stealthplan.link.setup_signing import put_key_on_vehicle
-from stealthplan.mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, Mission
-from stealthplan.signing import (
+from stealthplan.mavlink import signing
+from stealthplan.mavlink.signing import (
     BAD_SIGNATURE,
     REPLAYED,
     SIGNING_FAILURE,
@@ -37,6 +37,7 @@ from stealthplan.signing import (
     SigningKey,
     TimestampStore,
 )
+from stealthplan.mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, Mission
 from stealthplan.vehicle import FakeVehicle, FaultScript, LossyRelay, load_script
 from stealthplan.vehicle.replay import ReplayVehicle, recorded_uploads
 

@@ -23,7 +23,7 @@ from .pipeline import (
     trajectory_outcome,
 )
 from .radar import RiskField
-from .scenario import FlightSpec, MissionSpec, Scenario
+from .scenario.spec import FlightSpec, MissionSpec, Scenario
 from .search import GridPath
 from .terrain import Terrain
 from .trajectory import Trajectory

@@ -52,15 +52,15 @@ PACKAGE = "stealthplan."
 #: (module, kernel, argument types) in the order a small-grid plan compiles them
 MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     # risk (eqs. 5-9)
-    ("stealthplan.terrain", "_bilinear_all", (_F8_2, _F8_1, _F8_1, _F8_1)),
-    ("stealthplan.terrain", "_bilinear_all", (_F4_2, _F8_1, _F8_1, _F8_1)),
+    ("stealthplan.terrain.grid", "_bilinear_all", (_F8_2, _F8_1, _F8_1, _F8_1)),
+    ("stealthplan.terrain.grid", "_bilinear_all", (_F4_2, _F8_1, _F8_1, _F8_1)),
     ("stealthplan.viewshed", "_sweep",
      (_F4_2, _F4_2, _F8, _F8, _F8, _F8, _F8_2, _F8, _B, _F8, _B_2, _F8, _F8, _I8_1)),
     ("stealthplan.radar", "_accumulate",
      (_F4_2, _B_2, _U1_1, _B_2, _F8_2, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _B)),
     # search (eq. 10)
-    ("stealthplan.search", "_first_bad_rho", (_U1_1, _F4_1)),
-    ("stealthplan.search", "_astar_kernel",
+    ("stealthplan.search.astar", "_first_bad_rho", (_U1_1, _F4_1)),
+    ("stealthplan.search.astar", "_astar_kernel",
      (_U1_1, _F4_1, _I8, _I8, _F8, _I8, _I8, _F8, _F8, _F8, _F8, _I8)),
     # trajectory (eqs. 11-12)
     ("stealthplan.trajectory.raster", "_blocks_all", (_B_2, _I8, _I8, _B_2)),
@@ -97,7 +97,7 @@ def helper_order() -> list[tuple[str, str, tuple[Any, ...]]]:
     """The helper's order: the search's kernels first (the plan meanwhile compiles the
     risk's, which take about as long, and then finds the search's cached), then the rest
     from the end (the export's, then the trajectory's from its last), where the two meet."""
-    first = [k for k in MANIFEST if k[0] == "stealthplan.search"]
+    first = [k for k in MANIFEST if k[0] == "stealthplan.search.astar"]
     return first + [k for k in reversed(MANIFEST) if k not in first]
 
 

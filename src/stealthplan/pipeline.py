@@ -31,12 +31,12 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
-from .scenario import FlightSpec, Position, RadarSpec, Scenario
+from .scenario.spec import FlightSpec, Position, RadarSpec, Scenario
 from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
+from .trajectory.fair import UnflyableCurve
 from .trajectory.paper import plan_paper_trajectory
-from .trajectory.planner import UnflyableCurve
 from .uncertainty import (
     DrawPlan,
     Ensemble,

@@ -61,12 +61,12 @@ def scenario_path(which: str, workdir: Path | None, tmp: Path) -> Path:
 def main() -> None:
     from stealthplan import link
     from stealthplan.errors import NoPathError
+    from stealthplan.link.telemetry import StateTracker, probe_round_trip, read_vehicle_state
     from stealthplan.pipeline import plan_mission
-    from stealthplan.planner import Planner, departure_from
     from stealthplan.radar import Radar
-    from stealthplan.replan import LatencyModel, LinkSettings, replan_in_flight
+    from stealthplan.replan.inflight import LatencyModel, LinkSettings, replan_in_flight
+    from stealthplan.replan.session import Planner, departure_from
     from stealthplan.scenario import load_scenario
-    from stealthplan.vehicle_state import StateTracker, probe_round_trip, read_vehicle_state
 
     ap = argparse.ArgumentParser()
     ap.add_argument("which", choices=("demo", "tile"))

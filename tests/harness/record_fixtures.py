@@ -19,8 +19,8 @@ if __name__ == "__main__":
 
 from stealthplan.errors import LinkError
 from stealthplan.link import connect, upload_mission
+from stealthplan.mavlink.signing import SigningKey
 from stealthplan.mission import Mission, MissionItem, deg_to_e7
-from stealthplan.signing import SigningKey
 from stealthplan.vehicle import FakeVehicle, FaultScript, parse_script
 
 

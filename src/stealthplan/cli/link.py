@@ -14,14 +14,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
-from ..scenario import AUTOPILOTS
+from ..scenario.spec import AUTOPILOTS
 from .args import Subcommands, add_command, positive_float
 from .console import Console
 from .signing import add_signing_key, describe, report_drops, signing_key
 
 if TYPE_CHECKING:
+    from ..mavlink.signing import SigningKey
     from ..mission import Mission
-    from ..signing import SigningKey
 
 
 def _target_ids(p: argparse.ArgumentParser) -> None:

@@ -22,9 +22,9 @@ from .console import Console
 
 if TYPE_CHECKING:
     from ..link import Link
-    from ..planner import Planner
     from ..radar import Radar
-    from ..replan import LatencyModel
+    from ..replan.inflight import LatencyModel
+    from ..replan.session import Planner
 
 
 def register(sub: Subcommands) -> None:
@@ -88,8 +88,8 @@ def _probe(link: Link, planner: Planner, con: Console) -> LatencyModel:
     """The first latency model: the link's probed round trip and loss, and as the plan time
     the session's own preparation time on this machine (a first estimate: replan_in_flight
     plans again if the measured plan time shows it was short)."""
-    from ..replan import LatencyModel, LinkSettings
-    from ..vehicle_state import probe_round_trip, read_vehicle_state
+    from ..link.telemetry import probe_round_trip, read_vehicle_state
+    from ..replan.inflight import LatencyModel, LinkSettings
 
     read_vehicle_state(link, mode="AUTO")
     rt = probe_round_trip(link)
@@ -114,7 +114,7 @@ def _write(out: Path, replanned: Any, block: dict[str, Any], *, plot: bool) -> N
 def _no_path(link: Link, args: argparse.Namespace, exc: NoPathError, con: Console) -> int:
     """No route: the vehicle keeps its mission unless --on-fail was given."""
     from ..errors import LinkError
-    from ..vehicle_state import set_mode
+    from ..link.telemetry import set_mode
 
     if args.on_fail in ("loiter", "rtl"):
         mode = "LOITER" if args.on_fail == "loiter" else "RTL"
@@ -132,7 +132,7 @@ def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: Late
               args: argparse.Namespace, con: Console, out: Path, *, t_event: float,
               old: Any = None, tracker: Any = None) -> tuple[int, Any]:
     from ..errors import LinkError
-    from ..replan import ReplanFailed, replan_in_flight
+    from ..replan.inflight import ReplanFailed, replan_in_flight
 
     try:
         outcome = replan_in_flight(link, planner, radars, model=model, old_items=old,
@@ -168,7 +168,7 @@ def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: Late
 
 def cmd_replan(args: argparse.Namespace, con: Console) -> int:
     from ..link import connect
-    from ..planner import Planner
+    from ..replan.session import Planner
     from ..scenario import load_radar_file, load_scenario
 
     t_event = time.monotonic()
@@ -192,9 +192,9 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
 def cmd_guard(args: argparse.Namespace, con: Console) -> int:
     from ..errors import StealthplanError
     from ..link import connect
-    from ..planner import Planner
+    from ..link.telemetry import StateTracker
+    from ..replan.session import Planner
     from ..scenario import load_scenario
-    from ..vehicle_state import StateTracker
 
     scenario = load_scenario(args.scenario)
     if not args.threats.is_dir():

@@ -16,7 +16,7 @@ from .args import Subcommands, add_command, positive_float
 from .console import Console
 
 if TYPE_CHECKING:
-    from ..signing import SigningKey
+    from ..mavlink.signing import SigningKey
 
 KEY_HELP = ("MAVLink 2 signing key file (32 raw bytes or 64 hex digits, mode 600): sign "
             "everything sent and accept only correctly signed, fresh messages (default: "
@@ -31,7 +31,7 @@ def add_signing_key(p: argparse.ArgumentParser, help_text: str = KEY_HELP) -> No
 def signing_key(args: argparse.Namespace) -> SigningKey | None:
     """The key of ``--signing-key`` or $STEALTHPLAN_SIGNING_KEY_FILE, loaded (exit 2 on a bad
     file, naming it), or None: no signing."""
-    from ..signing import resolve_key
+    from ..mavlink.signing import resolve_key
 
     return resolve_key(getattr(args, "signing_key", None))
 
@@ -72,7 +72,7 @@ def register(sub: Subcommands) -> None:
 
 def cmd_setup_signing(args: argparse.Namespace, con: Console) -> int:
     from ..link.setup_signing import put_key_on_vehicle
-    from ..signing import load_key
+    from ..mavlink.signing import load_key
 
     key = signing_key(args)
     if key is None:

@@ -49,7 +49,7 @@ def register(sub: Subcommands) -> None:
 
 
 def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
-    from ..signing import TimestampStore
+    from ..mavlink.signing import TimestampStore
     from ..vehicle import FlightParams, load_script, run_vehicle
     from ..vehicle.fdm import FlightModel
     from ..wind import Wind

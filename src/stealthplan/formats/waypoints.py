@@ -28,7 +28,7 @@ from ..mission import (
     MissionItem,
     deg_to_e7,
 )
-from ..scenario import AUTOPILOTS
+from ..scenario.spec import AUTOPILOTS
 from .text import atomic_write_bytes, format_float32, read_text
 
 HEADER = "QGC WPL 110"

@@ -21,6 +21,7 @@ Modules, in the order a message meets them:
 """
 
 from ..errors import LinkError
+from ..mavlink.wire import item_from_msg
 from .commands import clear, request, set_current, start_mission
 from .connection import Link, LinkStats, connect
 from .download import Download, DownloadPhase, download
@@ -48,7 +49,6 @@ from .verify import (
     item_difference,
     read_back,
 )
-from .wire import item_from_msg
 
 __all__ = [
     "ALT_TOLERANCE_M",

@@ -165,7 +165,7 @@ class Link:
     def explain(self, exc: LinkError) -> LinkError:
         """``exc`` with the signing diagnosis where signing explains the failure
         (:func:`stealthplan.signing.explain`), else ``exc`` itself."""
-        from ..signing import explain
+        from ..mavlink.signing import explain
 
         return explain(self, exc)
 
@@ -234,7 +234,7 @@ def connect(
         raise LinkError(f"cannot open {url}: {exc}", result="connect", stage="connect") from exc
     signing = None
     if signing_key is not None:
-        from ..signing import apply_to
+        from ..mavlink.signing import apply_to
 
         try:
             signing = apply_to(conn, signing_key)

@@ -12,6 +12,7 @@ from typing import Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink
+from ..mavlink.wire import item_from_msg
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .connection import Link
 from .transfer import (
@@ -27,7 +28,6 @@ from .transfer import (
     result_name,
     run,
 )
-from .wire import item_from_msg
 
 #: Timeouts in a row of one request before an earlier item is asked for.
 WALK_BACK_AFTER = 2

@@ -9,7 +9,7 @@ import time
 from dataclasses import dataclass
 
 from ..errors import InputError, LinkError
-from ..signing import (
+from ..mavlink.signing import (
     GCS_UNSIGNED_OK,
     MSG_ID_STATUSTEXT,
     SigningKey,

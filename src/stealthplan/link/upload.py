@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..mavlink import mavlink
+from ..mavlink.wire import item_args
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .connection import Link
 from .transfer import (
@@ -33,7 +34,6 @@ from .transfer import (
     run,
 )
 from .verify import read_back
-from .wire import item_args
 
 
 @dataclass(frozen=True)

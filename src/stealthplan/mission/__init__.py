@@ -12,7 +12,7 @@ No sockets here: the link sends these, the formats write them. The public names 
 modules are re-exported here.
 """
 
-from ..scenario import AltitudeFrame, Autopilot, EndAction
+from ..scenario.spec import AltitudeFrame, Autopilot, EndAction
 from .builder import MissionSettings, build_mission, fence_items, mission_frame
 from .export import MissionExport, RtlLeg, export_mission, mission_settings, sample_step_m
 from .fence import FenceResult, fence_polygons

@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import ScenarioError
-from ..scenario import (
+from ..scenario.spec import (
     ALTITUDE_FRAMES,
     AUTOPILOTS,
     END_ACTIONS,

@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from ..envelope import FlightEnvelope
 from ..radar import RiskField
-from ..scenario import FlightSpec, MissionSpec
+from ..scenario.spec import FlightSpec, MissionSpec
 from ..terrain import Terrain
 from ..trajectory import Trajectory, check_flyable, exposure
 from .builder import MissionSettings, build_mission

@@ -14,7 +14,7 @@ from typing import Final
 
 from pymavlink.dialects.v20 import common as _mav
 
-from ..scenario import Autopilot
+from ..scenario.spec import Autopilot
 
 MAV_FRAME_GLOBAL: Final[int] = _mav.MAV_FRAME_GLOBAL
 MAV_FRAME_MISSION: Final[int] = _mav.MAV_FRAME_MISSION

@@ -23,9 +23,7 @@ One concept per module, the compiled kernels beside the concept they serve:
 """
 
 from .bspline import BLENDING, DEGREE, Trajectory, basis_derivatives, clamped_knots
-from .flyability import Violation, check_flyable, circumradius, default_step_m, densify
-from .paper import PaperTrajectory, plan_paper_trajectory
-from .planner import (
+from .fair import (
     DETOUR,
     EXPOSED_SHARE,
     TrajectoryReport,
@@ -33,6 +31,8 @@ from .planner import (
     plan_trajectory,
     trajectory_report,
 )
+from .flyability import Violation, check_flyable, circumradius, default_step_m, densify
+from .paper import PaperTrajectory, plan_paper_trajectory
 from .quadrature import exposure, exposure_rcs
 from .raster import (
     all_in_blocks,

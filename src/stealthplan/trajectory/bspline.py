@@ -162,7 +162,7 @@ def _spline_eval(ctrl: FloatArray, knots: FloatArray, uniform: BoolArray, u: Flo
     ders = np.zeros((order + 1, DEGREE + 1))
     tv = np.zeros(DEGREE + 1)
     for i in range(u.shape[0]):
-        ui = min(max(u[i], lo), hi)
+        ui = float(min(max(float(u[i]), lo), hi))
         s = _bisect_right(knots, ui) - 1
         s = min(max(s, DEGREE), n_ctrl - 1)
         x = 0.0

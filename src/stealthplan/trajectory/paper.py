@@ -63,8 +63,8 @@ from ..radar import RiskField
 from ..rcs import RcsTable, radar_sigma_ratio
 from ..terrain import Terrain
 from .bspline import Trajectory, basis_derivatives, clamped_knots
+from .fair import TrajectoryReport, trajectory_report
 from .flyability import Violation, check_flyable, default_step_m
-from .planner import TrajectoryReport, trajectory_report
 from .shortcut import shortcut_path
 
 FloatArray = npt.NDArray[np.float64]

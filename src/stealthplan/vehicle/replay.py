@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from ..mavlink import mavlink, mavutil
+from ..mavlink.signing import ARDUPILOT_UNSIGNED_OK, SigningKey, apply_to
 from ..mission import MissionItem
-from ..signing import ARDUPILOT_UNSIGNED_OK, SigningKey, apply_to
 
 _CLOCK_MESSAGES = {"HEARTBEAT", "SYSTEM_TIME", "BAD_DATA"}
 

@@ -70,8 +70,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from ..mavlink import mavlink, mavutil
-from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
-from ..signing import (
+from ..mavlink.signing import (
     ARDUPILOT_UNSIGNED_OK,
     NEW_STREAM_WINDOW,
     Signing,
@@ -80,6 +79,7 @@ from ..signing import (
     apply_to,
     vehicle_timestamp,
 )
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
 from .fdm import FlightModel
 from .flight import PLANE_MODES, Flight, FlightParams, write_track_csv, write_track_geojson

@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .errors import NoPathError, ScenarioError
-from .pipeline import (
+from ..errors import NoPathError, ScenarioError
+from ..pipeline import (
     PlanResult,
     World,
     build_report,
@@ -40,9 +40,9 @@ from .pipeline import (
     prepare,
     trajectory_stage,
 )
-from .radar import Radar, RiskField, extend_risk_field
-from .scenario import RadarSpec, Scenario
-from .search import GridPath, search
+from ..radar import Radar, RiskField, extend_risk_field
+from ..scenario.spec import RadarSpec, Scenario
+from ..search import GridPath, search
 
 FloatArray = npt.NDArray[np.float64]
 StageCallback = Callable[[str], None]
@@ -194,8 +194,8 @@ class Planner:
 
     def _replan_with(self, world: World, departure: Departure, lead_m: float,
                      timings: dict[str, float], on_stage: StageCallback | None) -> Replanned:
-        from .mission import export_mission
-        from .trajectory import Trajectory, check_flyable, trajectory_report
+        from ..mission import export_mission
+        from ..trajectory import Trajectory, check_flyable, trajectory_report
 
         terrain = world.terrain
         p0 = np.array([departure.x_m, departure.y_m])
@@ -324,7 +324,7 @@ class Planner:
 
 def _airborne(mission: Any) -> Any:
     """The mission for an aircraft already flying: NAV_TAKEOFF dropped, items resequenced."""
-    from .mission import MAV_CMD_NAV_TAKEOFF
+    from ..mission import MAV_CMD_NAV_TAKEOFF
 
     items = [it for it in mission.items if it.command != MAV_CMD_NAV_TAKEOFF]
     return replace(mission, items=tuple(replace(it, seq=i) for i, it in enumerate(items)))

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError, LinkError
+from ..errors import InputError, LinkError
 
 #: Environment variable naming the key file when ``--signing-key`` is not given (for CI).
 KEY_FILE_ENV = "STEALTHPLAN_SIGNING_KEY_FILE"

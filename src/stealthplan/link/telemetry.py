@@ -15,9 +15,9 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from .errors import LinkError
-from .link import Link
-from .mavlink import mavutil
+from ..errors import LinkError
+from ..mavlink import mavutil
+from . import Link
 
 MAV_CMD_REQUEST_MESSAGE = 512
 #: a tracker whose newest position is younger than this (s) is fed live

@@ -41,18 +41,18 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from .errors import LinkError, NoPathError
-from .link import Link, download, set_current, upload
-from .mission import (
+from ..errors import LinkError, NoPathError
+from ..link import Link, download, set_current, upload
+from ..link.telemetry import RoundTrip, StateTracker, VehicleState, read_vehicle_state, set_mode
+from ..mission import (
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_UNLIM,
     MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_NAV_WAYPOINT,
     MissionItem,
 )
-from .planner import Departure, Planner, Replanned
-from .radar import Radar
-from .vehicle_state import RoundTrip, StateTracker, VehicleState, read_vehicle_state, set_mode
+from ..radar import Radar
+from .session import Departure, Planner, Replanned
 
 FloatArray = npt.NDArray[np.float64]
 OnFail = str  # "loiter" | "rtl" | "keep"
@@ -243,7 +243,7 @@ def splice(old: Sequence[MissionItem], keep: int, route: Sequence[MissionItem], 
            departure_latlon: tuple[float, float]) -> tuple[MissionItem, ...]:
     """The old items 0..keep-1 unchanged, then the new route, resequenced, with a waypoint
     at the departure before its first one (where the lead-in starts)."""
-    from .mission import deg_to_e7
+    from ..mission import deg_to_e7
 
     head = [replace(it, current=0) for it in old[:keep]]
     route = list(route)
@@ -287,7 +287,7 @@ def first_waypoint_ahead(planner: Planner, items: Sequence[MissionItem], keep: i
 def _holds(link: Link, want: Sequence[MissionItem], old: Sequence[MissionItem],
            ls: LinkSettings) -> str:
     """What the vehicle holds: "new", "old", "mixed" or "unknown" (no read-back)."""
-    from .link import compare_items
+    from ..link import compare_items
 
     try:
         got = download(link, timeout_s=8.0, count_timeout_s=ls.count_timeout_s,

@@ -44,7 +44,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from .detection import (
+from ..detection import (
     Looks,
     Sensor,
     cumulative_probability,
@@ -54,14 +54,14 @@ from .detection import (
     packed_bits_at,
     route_detection,
 )
-from .radar import MIN_RANGE_M, Radar, RiskField, risk_field
-from .terrain import Terrain
-from .viewshed import viewshed
-from .wind import Wind
+from ..radar import MIN_RANGE_M, Radar, RiskField, risk_field
+from ..terrain import Terrain
+from ..viewshed import viewshed
+from ..wind import Wind
 
 if TYPE_CHECKING:
-    from .distributed import Runner
-    from .rcs import RcsTable
+    from ..distributed import Runner
+    from ..rcs import RcsTable
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -289,7 +289,7 @@ def _plan_context(grid: GridContext, plan: DrawPlan) -> _PlanContext:
 
 def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) -> DrawChunk:
     """Run the draws ``piece = (plan, indices)`` in index order on ``grid``."""
-    from .distributed import where
+    from ..distributed import where
 
     plan, indices = piece
     terrain = grid.terrain
@@ -541,7 +541,7 @@ def run_draws(plan: DrawPlan, *, grid_key: str, loader: Callable[[str], GridCont
     GridContext loaded by ``loader`` (a module-level function, e.g.
     :func:`stealthplan.pipeline.load_grid`) from ``grid_key`` (a scenario path) where it runs,
     reduced in piece order."""
-    from .distributed import LocalRunner
+    from ..distributed import LocalRunner
 
     run = runner if runner is not None else LocalRunner()
     ens = Ensemble.empty(plan, shape)

@@ -48,11 +48,11 @@ import numpy.typing as npt
 from numba import njit
 from scipy import ndimage
 
-from .errors import NoPathError
+from ..errors import NoPathError
 
 if TYPE_CHECKING:
-    from .radar import RiskField
-    from .rcs import RcsTable
+    from ..radar import RiskField
+    from ..rcs import RcsTable
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -550,7 +550,7 @@ class AspectField:
 
 def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True) -> AspectField:
     """The :class:`AspectField` of a risk field's radars for an RCS table."""
-    from .rcs import EARTH_RADIUS_M, K_FACTOR
+    from ..rcs import EARTH_RADIUS_M, K_FACTOR
 
     par = np.array([[r.x_m, r.y_m, risk.antenna_alt_m[i], r.range_m, r.weight,
                      float(r.masking)] for i, r in enumerate(risk.radars)],

@@ -1,0 +1,1 @@
+"""Re-planning: the warm session (``session``) and the in-flight procedure (``inflight``)."""

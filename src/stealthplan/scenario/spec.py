@@ -1,0 +1,189 @@
+"""The scenario's spec types (SPEC section 2): frozen, validated dataclasses.
+
+The mission side imports these types, never the TOML reader (:mod:`.reader`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, get_args
+
+from ..envelope import FlightEnvelope
+from ..rcs import RcsTable
+from ..wind import Wind
+
+#: The choices of the scenario's string keys (SPEC section 2), each named once: the mission
+#: side (``stealthplan.mission``) imports them from here.
+AltitudeFrame = Literal["amsl", "relative", "terrain"]
+EndAction = Literal["rtl", "loiter", "land", "none"]
+Autopilot = Literal["ardupilot", "px4"]
+SYNTHETIC_KINDS = ("hills", "ridges", "valley")
+TrajectoryMethod = Literal["fair", "paper"]
+ALTITUDE_FRAMES: tuple[AltitudeFrame, ...] = get_args(AltitudeFrame)
+END_ACTIONS: tuple[EndAction, ...] = get_args(EndAction)
+AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
+TRAJECTORY_METHODS: tuple[TrajectoryMethod, ...] = get_args(TrajectoryMethod)
+EQ7_KEYS = ("power_w", "gain", "aperture_m2", "dwell_s", "min_signal_j", "rcs_m2")
+# Generous physical bounds: they keep every later product (R_max^4 / R^4 * weight * lambda, a
+# float32 rho, a MAVLink float32 altitude) finite and message numbers short.
+MAX_DISTANCE_M = 2.0e7  # half the Earth's circumference
+MAX_HEIGHT_M = 1.0e5  # altitudes, clearances, heights: 100 km
+MAX_CELL_M = 1.0e5
+MAX_WEIGHT = 1.0e6  # alpha_i, lambda, beta
+MIN_TOLERANCE_M = 0.01  # about one degE7 step (1.1 cm): finer cannot be written
+ROBUST_MODES = ("nominal", "mean")
+MAX_SAMPLES = 65535  # uncertainty.MAX_SAMPLES: draws are counted in uint16
+MAX_SCAN_PERIOD_S = 86400.0
+
+
+def unsupported_altitude_frame(autopilot: str, altitude_frame: str) -> str | None:
+    """Why ``autopilot`` cannot fly mission altitudes in ``altitude_frame``, or None."""
+    if autopilot == "px4" and altitude_frame == "terrain":
+        return ("PX4 does not support terrain-relative mission altitudes "
+                "(MAV_FRAME_GLOBAL_TERRAIN_ALT) with autopilot = \"px4\"; use \"amsl\" or "
+                "\"relative\"")
+    return None
+
+
+@dataclass(frozen=True)
+class Position:
+    """A point given either as WGS84 ``lat_deg``/``lon_deg`` or local ``x_m``/``y_m``."""
+
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    x_m: float | None = None
+    y_m: float | None = None
+
+    @property
+    def is_geographic(self) -> bool:
+        return self.lat_deg is not None
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """Where the elevation model comes from: a file, or a seeded synthetic generator."""
+
+    file: Path | None = None
+    synthetic: str | None = None
+    seed: int = 0
+    size: tuple[int, int] = (200, 200)
+    cell_size_m: float = 30.0
+    origin: Position | None = None
+    base_m: float = 200.0
+    relief_m: float = 500.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlightSpec(FlightEnvelope):
+    """``[flight]``: the flight envelope (eq. 1, the user threshold of section 4; required
+    here) and the altitude frame the mission is flown in."""
+
+    threshold_altitude_m: float = field()  # no default: a scenario must set it
+    altitude_frame: AltitudeFrame = "amsl"
+    terrain_agl_m: float | None = None
+    wind_mps: float = 0.0
+    wind_from_deg: float = 0.0
+    gust_mps: float = 0.0
+
+    @property
+    def wind(self) -> Wind:
+        """The forecast wind the plan allows for (issue 17)."""
+        return Wind(self.wind_mps, self.wind_from_deg, self.gust_mps)
+
+    @property
+    def ground_speed_mps(self) -> float:
+        """The fastest ground speed the turns must allow for: a tailwind of the steady wind
+        plus the gusts, at any heading (issue 17)."""
+        return self.speed_mps + self.wind.worst_mps
+
+
+@dataclass(frozen=True)
+class RadarSpec:
+    """One radar site (section 2.2); ``detection_range_m`` is R_max (eq. 7)."""
+
+    position: Position
+    detection_range_m: float
+    height_agl_m: float = 10.0
+    weight: float = 1.0
+    masking: bool = True
+    name: str = ""
+    #: 1-sigma errors of the site (each horizontal axis) and of R_max (SPEC section 2)
+    position_sigma_m: float = 0.0
+    detection_range_sigma_m: float = 0.0
+    #: the detection model's scan period and false-alarm probability per look (section 3)
+    scan_period_s: float = 10.0
+    pfa: float = 1e-6
+
+    @property
+    def uncertain(self) -> bool:
+        return self.position_sigma_m > 0.0 or self.detection_range_sigma_m > 0.0
+    #: The eq. 7 ``rcs_m2`` R_max was computed for (None when ``detection_range_m`` is given).
+    rcs_m2: float | None = None
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    """Weights of eq. 10 and eq. 11; ``robust`` plans on the nominal radars or on the
+    expected risk over ``samples`` draws of the uncertain ones, seeded by ``seed``."""
+
+    w: float = 0.2
+    risk_weight: float = 50.0
+    node_risk_weight: float = 1.0
+    high_risk_ratio: float = 1.0
+    robust: Literal["nominal", "mean"] = "nominal"
+    samples: int = 32
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """Waypoint sampling and the mission's shape."""
+
+    tolerance_m: float = 5.0
+    max_spacing_m: float = 1000.0
+    end: EndAction = "rtl"
+    autopilot: Autopilot = "ardupilot"
+    fence: bool = False
+    takeoff_alt_m: float = 30.0
+    #: Lateral clearance (m) kept between the route and unflyable or high-risk cells, for the
+    #: autopilot's cross-track error; dropped (and reported) where the terrain is too tight.
+    track_margin_m: float = 25.0
+
+
+@dataclass(frozen=True)
+class AircraftSpec:
+    """The radar signature (eqs. 2-4): ``rcs_m2`` as given (None if not), the RCS table's
+    path and the table itself, and sigma_ref, the one reference RCS of every radar's R_max
+    (:func:`stealthplan.rcs.reference_rcs_m2`); the table's ratios are to sigma_ref."""
+
+    rcs_m2: float | None = None
+    rcs_table: Path | None = None
+    table: RcsTable | None = None
+    reference_rcs_m2: float = 1.0
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """How the trajectory is made: ``"fair"`` (the project's optimised, repaired spline) or
+    ``"paper"`` (section 5.2 as written; see ``trajectory.paper``)."""
+
+    method: TrajectoryMethod = "fair"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One mission, as described by one scenario file."""
+
+    name: str
+    source: str
+    terrain: TerrainSpec
+    flight: FlightSpec
+    start: Position
+    goal: Position
+    radars: tuple[RadarSpec, ...] = ()
+    search: SearchSpec = SearchSpec()
+    mission: MissionSpec = MissionSpec()
+    aircraft: AircraftSpec = AircraftSpec()
+    trajectory: TrajectorySpec = TrajectorySpec()
+
+
