@@ -66,3 +66,17 @@ class ClusterError(StealthplanError):
     link failure: the address is in the message."""
 
     exit_code = 4
+
+
+class MissingExtraError(StealthplanError):
+    """An option needs an optional dependency that is not installed. Exit 2: the message
+    names the command that installs it."""
+
+    exit_code = 2
+
+    def __init__(self, option: str, extra: str, module: str) -> None:
+        self.option = option
+        self.extra = extra
+        self.module = module
+        super().__init__(f"{option} needs the '{extra}' extra ({module} is not installed): "
+                         f"pip install 'stealthplan[{extra}]'")

@@ -50,6 +50,10 @@ def cmd_fly(args: argparse.Namespace, con: Console) -> int:
     from ..vehicle import Flight, FlightParams, write_track_csv, write_track_geojson
     from ..wind import Wind, ground_turn_radius_m
 
+    if args.fdm == "jsbsim":
+        from .extras import require_extra
+
+        require_extra("jsbsim", "--fdm jsbsim")
     scenario = load_scenario(args.scenario)
     mission = read_mission(args.mission)
     f = scenario.flight

@@ -64,7 +64,9 @@ def _runner(args: argparse.Namespace) -> Iterator[Any]:
         yield None
         return
     from ..distributed import DaskRunner
+    from .extras import require_extra
 
+    require_extra("cluster", "--scheduler")
     runner = DaskRunner(args.scheduler, timeout_s=args.scheduler_timeout)
     try:
         yield runner

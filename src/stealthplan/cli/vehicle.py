@@ -62,6 +62,9 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         raise InputError(f"wind plus gust must be below the airspeed {args.speed:g} m/s, got "
                          f"{wind.worst_mps:g}", key="--wind-mps")
     if args.fdm == "jsbsim":
+        from .extras import require_extra
+
+        require_extra("jsbsim", "--fdm jsbsim")
         from ..vehicle.jsbsim_flight import available_aircraft
 
         if args.aircraft not in (names := available_aircraft()):
