@@ -94,7 +94,7 @@ def _compiled_by_demo(env: dict[str, str]) -> set[tuple[str, str, str]]:
 
 
 def test_the_manifest_is_what_the_demo_compiles() -> None:
-    from stealthplan.kernels import MANIFEST
+    from stealthplan.cli.compile_ahead import MANIFEST
 
     env = {**os.environ, "STEALTHPLAN_COMPILE_AHEAD": "0"}
     got = _compiled_by_demo(env)
@@ -104,7 +104,7 @@ def test_the_manifest_is_what_the_demo_compiles() -> None:
 
 
 def test_compile_ahead_starts_on_our_first_compile_and_stops() -> None:
-    from stealthplan.kernels import compile_ahead
+    from stealthplan.cli.compile_ahead import compile_ahead
 
     def probe(a):  # type: ignore[no-untyped-def]
         return a.sum() + 1
@@ -121,7 +121,7 @@ def test_compile_ahead_starts_on_our_first_compile_and_stops() -> None:
         ours(np.zeros(3))
         p = helper.process
         assert p is not None and p.poll() is None  # compiling the manifest beside us
-        assert p.args[1:] == ["-m", "stealthplan.kernels"]
+        assert p.args[1:] == ["-m", "stealthplan.cli.compile_ahead"]
     # stopped with the block: exit 0 from its SIGTERM handler, or killed by the signal while
     # still importing (before the handler, when nothing is being written)
     p.wait(timeout=30)
@@ -132,7 +132,7 @@ def test_compile_ahead_starts_on_our_first_compile_and_stops() -> None:
 
 
 def test_compile_ahead_can_be_turned_off(monkeypatch: pytest.MonkeyPatch) -> None:
-    from stealthplan.kernels import compile_ahead
+    from stealthplan.cli.compile_ahead import compile_ahead
 
     def probe(a):  # type: ignore[no-untyped-def]
         return a.sum() + 2
@@ -146,14 +146,14 @@ def test_compile_ahead_can_be_turned_off(monkeypatch: pytest.MonkeyPatch) -> Non
 
 @pytest.mark.slow
 def test_the_helper_leaves_nothing_for_the_demo_to_compile(tmp_path: Path) -> None:
-    # python -m stealthplan.kernels on a cold cache, then the demo on that cache: no kernel of
-    # ours compiles (the notice is tied to numba's compile events), and the plan is right
+    # python -m stealthplan.cli.compile_ahead on a cold cache, then the demo on that cache: no
+    # kernel of ours compiles (the notice is tied to numba's compile events), and the plan is right
     cache = tmp_path / "numba_cache"
     cache.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "STEALTHPLAN_TEST_EVENTS"}
     env["NUMBA_CACHE_DIR"] = str(cache)
     assert _cold(env)
-    subprocess.run([sys.executable, "-m", "stealthplan.kernels"], env=env, check=True,
+    subprocess.run([sys.executable, "-m", "stealthplan.cli.compile_ahead"], env=env, check=True,
                    timeout=900)
     assert any(cache.rglob("*.nbi"))
     assert not _cold(env)  # the probe finds the helper's first kernel: no helper at once
@@ -169,7 +169,7 @@ def test_the_helper_leaves_nothing_for_the_demo_to_compile(tmp_path: Path) -> No
 def test_no_helper_for_a_large_grid() -> None:
     # a grid of PARALLEL_CELLS or more runs the parallel kernels, which the manifest (the
     # small-grid signatures) does not hold: compiling it ahead would only take the second core
-    from stealthplan.kernels import compile_ahead, expect_grid
+    from stealthplan.cli.compile_ahead import compile_ahead
     from stealthplan.trajectory.objective import PARALLEL_CELLS
 
     def probe(a):  # type: ignore[no-untyped-def]
@@ -177,13 +177,13 @@ def test_no_helper_for_a_large_grid() -> None:
 
     probe.__module__ = "stealthplan.probe_large"
     with compile_ahead(early=False) as helper:
-        expect_grid(PARALLEL_CELLS)
+        helper.expect_grid(PARALLEL_CELLS)
         njit(probe)(np.zeros(3))
     assert helper.process is None and not helper.tried
 
 
 def _cold(env: dict[str, str]) -> bool:
-    code = "from stealthplan.kernels import cache_is_cold; print(cache_is_cold())"
+    code = "from stealthplan.cli.compile_ahead import cache_is_cold; print(cache_is_cold())"
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                        timeout=300)
     assert p.returncode == 0, p.stderr
@@ -197,7 +197,7 @@ def test_on_a_cold_cache_the_helper_starts_at_once(tmp_path: Path) -> None:
     env["NUMBA_CACHE_DIR"] = str(tmp_path)
     code = """
 from numba.core import event
-from stealthplan.kernels import compile_ahead, expect_grid
+from stealthplan.cli.compile_ahead import compile_ahead
 from stealthplan.trajectory.objective import PARALLEL_CELLS
 compiles = []
 class L(event.Listener):
@@ -207,9 +207,9 @@ event.register("numba:compile", L())
 with compile_ahead() as h:
     p = h.process
     assert p is not None and p.poll() is None and not compiles, (p, compiles)
-    expect_grid(PARALLEL_CELLS - 1)  # small: it goes on
+    h.expect_grid(PARALLEL_CELLS - 1)  # small: it goes on
     assert p.poll() is None
-    expect_grid(PARALLEL_CELLS)
+    h.expect_grid(PARALLEL_CELLS)
     p.wait(timeout=30)
 print("stopped", p.returncode)
 """

@@ -26,7 +26,6 @@ from .detection import RouteDetection, Sensor, route_detection
 from .envelope import FlightEnvelope
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
-from .kernels import expect_grid
 from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
@@ -235,12 +234,14 @@ def _endpoint(scenario: Scenario, key: str, xy: tuple[float, float], terrain: Te
 
 
 def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
-            on_stage: StageCallback | None = None) -> World:
+            on_stage: StageCallback | None = None,
+            on_grid: Callable[[int], None] | None = None) -> World:
     """Terrain, flight altitude, flyable nodes and the masked risk field (eqs. 5-9)."""
     timings: dict[str, float] = {}
     with _stage("terrain", timings, on_stage):
         terrain = load_terrain(scenario, max_memory_bytes=max_memory_bytes)
-        expect_grid(terrain.shape[0] * terrain.shape[1])  # for the first run's compiles
+        if on_grid is not None:  # the grid's size, as soon as it is known (the CLI's compiles)
+            on_grid(terrain.shape[0] * terrain.shape[1])
         altitude = flight_altitude(scenario, terrain)
         flyable = flyable_mask(scenario, terrain, altitude)
         start_xy = _local(terrain.frame, scenario.start)
@@ -321,7 +322,8 @@ def scenario_key(scenario: Scenario) -> str:
 
 def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
           max_memory_bytes: int | None = None, on_stage: StageCallback | None = None,
-          runner: Runner | None = None) -> list[SweepRow]:
+          runner: Runner | None = None,
+          on_grid: Callable[[int], None] | None = None) -> list[SweepRow]:
     """Table 1 for ``scenario``: the plain A* row, then one row per w (``beta`` overrides
     ``search.node_risk_weight``). The rows are independent pieces: on ``runner`` (a Dask
     cluster, distributed.py) each worker builds the world from the scenario file itself."""
@@ -330,7 +332,8 @@ def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
     pieces: list[tuple[float | None, float | None]] = [(w, beta) for w in [None, *ws]]
     key = scenario_key(scenario)
     if runner is None or not isinstance(runner, DaskRunner):
-        world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+        world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
+                        on_grid=on_grid)
         prime(load_world, key, world)
         runner = runner or LocalRunner()
     elif not Path(key).is_file():
@@ -518,13 +521,16 @@ def trajectory_outcome(world: World, route: FloatArray, *, method: str,
 
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None,
-                 runner: Runner | None = None) -> PlanResult:
+                 runner: Runner | None = None,
+                 on_grid: Callable[[int], None] | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     the trajectory (``[trajectory] method``: eqs. 11-12), waypoint sampling and MAVLink items
     (SPEC section 6), and the route's detection probability, over the draws of uncertain
     radars too (``runner`` runs the draws: this process by default, or a Dask cluster). An
-    unflyable curve raises :class:`NoPathError` (nothing exported)."""
-    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
+    unflyable curve raises :class:`NoPathError` (nothing exported). ``on_grid`` hears the
+    grid's cell count as soon as the terrain is loaded."""
+    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
+                    on_grid=on_grid)
     nominal = world
     timings = dict(world.timings_s)
     f = scenario.flight

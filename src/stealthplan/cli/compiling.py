@@ -20,7 +20,7 @@ MESSAGE = ("compiling the numerical kernels (first run after install; they are c
 def announce_compiles(say: Callable[[str], None]) -> Iterator[None]:
     """Within the block, call ``say(MESSAGE)`` when the first stealthplan kernel starts
     compiling (at most once)."""
-    from ..kernels import on_our_compiles
+    from .compile_ahead import on_our_compiles
 
     def once() -> bool:
         say(MESSAGE)

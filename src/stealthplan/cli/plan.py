@@ -85,11 +85,11 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
         key = signing_key(args)
     scenario = load_scenario(args.scenario)
-    from ..kernels import compile_ahead
+    from .compile_ahead import compile_ahead
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead():
+    with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead:
         result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage,
-                              runner=runner)
+                              runner=runner, on_grid=ahead.expect_grid)
     con.stage("writing files")
     with atomic_dir(args.out, on_commit=con.committed) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
@@ -138,11 +138,11 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
         raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
-    from ..kernels import compile_ahead
+    from .compile_ahead import compile_ahead
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead():
+    with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead:
         rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
-                     on_stage=con.stage, runner=runner)
+                     on_stage=con.stage, runner=runner, on_grid=ahead.expect_grid)
     con.close()
     out = sys.stdout
     if args.format == "json":

@@ -1,22 +1,24 @@
-"""The numba kernels a plan compiles, and a second process that compiles them ahead.
+"""Compile ahead (a CLI concern): the numba kernels a plan compiles, and a second process
+that compiles them ahead.
 
 The first run after an install compiles every kernel it calls (numba, ``cache=True``), one
 after another in one process: most of that run's time, while the machine's other cores idle.
 :data:`MANIFEST` lists the kernels and signatures a plan of a small grid (below
 ``objective.PARALLEL_CELLS``, the demo's) compiles, in the order the plan needs them.
-:func:`compile_ahead` starts ``python -m stealthplan.kernels`` beside the plan as soon as it
-finds the cache cold (:func:`cache_is_cold`, before the plan has loaded its terrain), or else
-when the first of our kernels starts compiling (a warm run never starts one). The helper
-compiles the search's kernels while the plan compiles the risk's, then the list from the end
+:func:`compile_ahead` starts ``python -m stealthplan.cli.compile_ahead`` beside the plan as
+soon as it finds the cache cold (:func:`cache_is_cold`, before the plan has loaded its
+terrain), or else when the first of our kernels starts compiling (a warm run never starts
+one). The helper compiles the search's kernels while the plan compiles the risk's, then the list from the end
 (the export's, then the trajectory's), into the same cache. Where the plan reaches a kernel
 the helper has cached, numba loads it instead of compiling (it reads the cache's index at
 each new signature); where both reach one, it is compiled twice, which costs only time.
 numba writes cache files atomically, so neither process sees a half-written one.
 
 The helper stops when the plan is done (:func:`compile_ahead` terminates it), when the grid
-turns out large (:func:`expect_grid`), or when the list is. ``STEALTHPLAN_COMPILE_AHEAD=0``
-turns it off. A test checks the list against what a demo plan really compiles, so it cannot
-go stale unnoticed.
+turns out large (:meth:`Helper.expect_grid`, which the CLI passes to the core as its
+``on_grid`` callback: the core only reports the grid's size), or when the list is.
+``STEALTHPLAN_COMPILE_AHEAD=0`` turns it off. A test checks the list against what a demo
+plan really compiles, so it cannot go stale unnoticed.
 """
 
 from __future__ import annotations
@@ -126,12 +128,27 @@ class Helper:
     def __init__(self) -> None:
         self.process: subprocess.Popen[bytes] | None = None
         self.tried = False
+        self.grid_cells: int | None = None  # the plan's grid, once its terrain is loaded
+
+    def expect_grid(self, cells: int) -> None:
+        """The plan's grid has ``cells`` cells (the core's ``on_grid`` callback): from
+        ``objective.PARALLEL_CELLS`` on, a plan runs the parallel kernels, which the manifest
+        does not hold, so no helper is started for it, and one started early (a cold cache,
+        before the grid was known) is stopped."""
+        self.grid_cells = int(cells)
+        if not self.small_grid():
+            self.stop()
+
+    def small_grid(self) -> bool:
+        from ..trajectory.objective import PARALLEL_CELLS
+
+        return self.grid_cells is None or self.grid_cells < PARALLEL_CELLS
 
     def start(self) -> None:
         self.tried = True
         try:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "stealthplan.kernels"], stdin=subprocess.DEVNULL,
+                [sys.executable, "-m", "stealthplan.cli.compile_ahead"], stdin=subprocess.DEVNULL,
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         except OSError:
             self.process = None  # no second process: the run compiles alone
@@ -144,27 +161,6 @@ class Helper:
                 p.wait(timeout=0.2)
             except subprocess.TimeoutExpired:
                 pass  # in LLVM still: it exits when that returns
-
-
-_grid_cells: list[int] = []  # the grid of the plan running, once its terrain is loaded
-_running: list[Helper] = []  # the helper of the compile_ahead block running, if any
-
-
-def expect_grid(cells: int) -> None:
-    """The plan's grid has ``cells`` cells (``pipeline.prepare`` says so as the terrain is
-    loaded): from ``objective.PARALLEL_CELLS`` on, a plan runs the parallel kernels, which
-    the manifest does not hold, so no helper is started for it, and one started early (a
-    cold cache, before the grid was known) is stopped."""
-    _grid_cells[:] = [int(cells)]
-    if not _small_grid():
-        for helper in _running:
-            helper.stop()
-
-
-def _small_grid() -> bool:
-    from .trajectory.objective import PARALLEL_CELLS
-
-    return not _grid_cells or _grid_cells[0] < PARALLEL_CELLS
 
 
 def cache_is_cold() -> bool:
@@ -210,19 +206,17 @@ def on_our_compiles(act: Callable[[], bool]) -> Iterator[None]:
 
 @contextmanager
 def compile_ahead(*, early: bool = True) -> Iterator[Helper]:
-    """Within the block, run the helper process (``python -m stealthplan.kernels``) beside
+    """Within the block, run the helper process (``python -m stealthplan.cli.compile_ahead``) beside
     the plan: at once where ``early`` and :func:`cache_is_cold` (so it compiles while the
     plan still imports and loads its terrain), else when the first stealthplan kernel starts
-    compiling; never for a large grid (:func:`expect_grid`). It is stopped at the end of the
+    compiling; never for a large grid (:meth:`Helper.expect_grid`). It is stopped at the end of the
     block."""
     helper = Helper()
-    _grid_cells.clear()
-    _running[:] = [helper]
 
     def start() -> bool:
         if helper.tried:
             return True
-        if not _enabled() or not _small_grid():
+        if not _enabled() or not helper.small_grid():
             return False
         helper.start()
         return True
@@ -233,12 +227,11 @@ def compile_ahead(*, early: bool = True) -> Iterator[Helper]:
         with on_our_compiles(start):
             yield helper
     finally:
-        _running.clear()
         helper.stop()
 
 
 def main() -> int:
-    """``python -m stealthplan.kernels``: compile the manifest in the helper's order (the
+    """``python -m stealthplan.cli.compile_ahead``: compile the manifest in the helper's order (the
     helper of :func:`compile_ahead`); SIGTERM ends it cleanly (numba removes a half-written
     file)."""
 
