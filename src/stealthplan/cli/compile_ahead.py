@@ -1,5 +1,5 @@
-"""Compile ahead (a CLI concern): the numba kernels a plan compiles, and a second process
-that compiles them ahead.
+"""Compile ahead (a CLI concern): the numba kernels a plan compiles, and a second process that
+compiles them ahead.
 
 The first run after an install compiles every kernel it calls (numba, ``cache=True``), one
 after another in one process: most of that run's time, while the machine's other cores idle.
@@ -7,18 +7,18 @@ after another in one process: most of that run's time, while the machine's other
 ``objective.PARALLEL_CELLS``, the demo's) compiles, in the order the plan needs them.
 :func:`compile_ahead` starts ``python -m stealthplan.cli.compile_ahead`` beside the plan as
 soon as it finds the cache cold (:func:`cache_is_cold`, before the plan has loaded its
-terrain), or else when the first of our kernels starts compiling (a warm run never starts
-one). The helper compiles the search's kernels while the plan compiles the risk's, then the list from the end
-(the export's, then the trajectory's), into the same cache. Where the plan reaches a kernel
-the helper has cached, numba loads it instead of compiling (it reads the cache's index at
-each new signature); where both reach one, it is compiled twice, which costs only time.
+terrain), or else when the first of our kernels starts compiling (a warm run never starts one).
+The helper compiles the search's kernels while the plan compiles the risk's, then the list from
+the end (the export's, then the trajectory's), into the same cache. Where the plan reaches a
+kernel the helper has cached, numba loads it instead of compiling (it reads the cache's index
+at each new signature); where both reach one, it is compiled twice, which costs only time.
 numba writes cache files atomically, so neither process sees a half-written one.
 
 The helper stops when the plan is done (:func:`compile_ahead` terminates it), when the grid
 turns out large (:meth:`Helper.expect_grid`, which the CLI passes to the core as its
 ``on_grid`` callback: the core only reports the grid's size), or when the list is.
-``STEALTHPLAN_COMPILE_AHEAD=0`` turns it off. A test checks the list against what a demo
-plan really compiles, so it cannot go stale unnoticed.
+``STEALTHPLAN_COMPILE_AHEAD=0`` turns it off. A test checks the list against what a demo plan
+really compiles, so it cannot go stale unnoticed.
 """
 
 from __future__ import annotations
