@@ -123,10 +123,10 @@ def main() -> None:
                 model = LatencyModel.from_probe(time.perf_counter() - t, rt,
                                                 item_timeout_s=LinkSettings().item_timeout_s)
                 out = replan_in_flight(conn, planner, [radar], model=model, t_event=t_event)
-                lat = out.report["latency"]
+                lat = out.report.as_dict()["latency"]
                 print(f"cold  latency {lat['from_threat_s']:6.2f} s (new session: prepare, "
                       f"probe, re-plan {lat['plan_s']:.2f} s, upload+verify "
-                      f"{lat['upload_s']:.2f} s of {out.report['uploaded_items']} items)")
+                      f"{lat['upload_s']:.2f} s of {out.report.uploaded_items} items)")
                 old = out.items
                 radars = [radar]
                 warm: list[float] = []
@@ -161,7 +161,7 @@ def main() -> None:
                         continue
                     radars.append(radar)
                     old = out.items
-                    lat = out.report["latency"]
+                    lat = out.report.as_dict()["latency"]
                     warm.append(lat["from_threat_s"])
                     if a.verbose:
                         trep = out.replanned.plan.report.as_dict()["trajectory"]
@@ -171,9 +171,9 @@ def main() -> None:
                             f"{trep['track_margin_m']:g} m")
                     print(f"warm  latency {lat['from_threat_s']:6.2f} s (plan {lat['plan_s']:.2f}"
                           f" s, upload+verify {lat['upload_s']:.2f} s of "
-                          f"{out.report['uploaded_items']} items; predicted "
+                          f"{out.report.uploaded_items} items; predicted "
                           f"{lat['predicted_s']:.2f} s; start off by "
-                          f"{out.report['outcome']['prediction_error_m']:.0f} m)")
+                          f"{out.report.as_dict()['outcome']['prediction_error_m']:.0f} m)")
                 bar = 1.5 if a.which == "demo" else 3.0
                 best = min(warm) if warm else math.nan
                 print(f"warm best {best:.2f} s, median {float(np.median(warm)):.2f} s; "

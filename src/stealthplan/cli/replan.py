@@ -24,7 +24,8 @@ if TYPE_CHECKING:
     from ..link import Link
     from ..radar import Radar
     from ..replan.inflight import LatencyModel
-    from ..replan.session import Planner
+    from ..replan.report import ReplanReport
+    from ..replan.session import Planner, Replanned
 
 
 def register(sub: Subcommands) -> None:
@@ -99,14 +100,12 @@ def _probe(link: Link, planner: Planner, con: Console) -> LatencyModel:
     return LatencyModel.from_probe(plan_s, rt, item_timeout_s=LinkSettings().item_timeout_s)
 
 
-def _write(out: Path, replanned: Any, block: dict[str, Any], *, plot: bool) -> None:
+def _write(out: Path, replanned: Replanned, block: ReplanReport, *, plot: bool) -> None:
     from dataclasses import replace
 
     from ..outputs import atomic_dir, write_plan_outputs
-    from ..report import ReplanSection
 
-    plan = replace(replanned.plan, report=replace(replanned.plan.report,
-                                                  replan=ReplanSection(block)))
+    plan = replace(replanned.plan, report=replace(replanned.plan.report, replan=block))
     with atomic_dir(out) as tmp:
         write_plan_outputs(plan, tmp, plot=plot)
 
@@ -152,15 +151,16 @@ def _run_once(link: Link, planner: Planner, radars: Sequence[Radar], model: Late
         con.error(str(exc))
         return exc.exit_code, None
     block = outcome.report
-    lat = block["latency"]
+    lat, result = block.latency, block.outcome
+    assert lat is not None and lat.measured_s is not None and result is not None
     con.stage("writing files")
     _write(out, outcome.replanned, block, plot=not args.no_plot)
     con.close()
     t = outcome.replanned.plan.report.trajectory.as_dict()
     con.info(f"re-planned around {len(radars)} pop-up radar(s): {len(outcome.items)} items "
-             f"({block['kept_items']} kept), item {outcome.current_seq} current; latency "
-             f"{lat['measured_s']:.2f} s (predicted {lat['predicted_s']:.2f} s), start off by "
-             f"{block['outcome']['prediction_error_m']:.0f} m; trajectory "
+             f"({block.kept_items} kept), item {outcome.current_seq} current; latency "
+             f"{lat.measured_s:.2f} s (predicted {lat.predicted_s:.2f} s), start off by "
+             f"{result.prediction_error_m:.0f} m; trajectory "
              f"{t['length_m'] / 1000:.2f} km, exposure {t['exposure']:.3g}")
     con.info(f"wrote {out}/")
     return 0, outcome

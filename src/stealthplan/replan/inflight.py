@@ -35,8 +35,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -52,6 +51,7 @@ from ..mission import (
     MissionItem,
 )
 from ..radar import Radar
+from .report import Latency, Outcome, PredictedStart, ReplanReport
 from .session import Departure, Planner, Replanned
 
 FloatArray = npt.NDArray[np.float64]
@@ -111,7 +111,11 @@ class LinkSettings:
 
     count_timeout_s: float = 0.5
     item_timeout_s: float = 0.2
-    retries: int = 8
+    #: resends in a row before a transfer is given up: 20 x 0.2 s lets an answering vehicle
+    #: stall 4 s (a loaded ground station or companion computer: with 8, a loaded CI machine
+    #: lost the old mission's read at item 11 after 1.8 s of 20 % loss, issue 23); a dead
+    #: link is still found by each transfer's overall budget (10 s for the read)
+    retries: int = 20
     upload_attempts: int = 3
     state_timeout_s: float = 3.0
     #: the longest wait for the vehicle to reach the departure's leg before the switch
@@ -129,14 +133,14 @@ class ReplanOutcome:
     replanned: Replanned
     items: tuple[MissionItem, ...]
     current_seq: int
-    report: dict[str, Any] = field(default_factory=dict)
+    report: ReplanReport
 
 
 class ReplanFailed(LinkError):
     """The new mission could not be put on board; ``report`` says what the vehicle does now
     (the on-fail action taken) for report.json."""
 
-    def __init__(self, message: str, *, report: dict[str, Any], replanned: Replanned | None,
+    def __init__(self, message: str, *, report: ReplanReport, replanned: Replanned | None,
                  result: str = "", stage: str = "") -> None:
         super().__init__(message, result=result, stage=stage)
         self.report = report
@@ -326,50 +330,46 @@ def _fall_back(link: Link, on_fail: OnFail, old: Sequence[MissionItem] | None, h
     return f"{note}the vehicle was commanded to {mode} (it holds a {holds} mission)"
 
 
-def replan_in_flight(
-    link: Link,
-    planner: Planner,
-    radars: Sequence[Radar],
-    *,
-    model: LatencyModel,
-    old_items: Sequence[MissionItem] | None = None,
-    on_fail: OnFail = "loiter",
-    settings: LinkSettings = LinkSettings(),
-    tracker: StateTracker | None = None,
-    t_event: float | None = None,
-    on_stage: Callable[[str], None] | None = None,
-    attempt_hook: Callable[[int], None] | None = None,
-) -> ReplanOutcome:
-    """One re-plan of a vehicle flying in AUTO against ``radars`` (pop-ups, in the planner's
-    local frame). ``t_event`` (our monotonic clock) is when the threat became known, for the
-    report. Raises LinkError (exit 4) for a vehicle not in AUTO or without state,
-    NoPathError (exit 3) before anything is sent, ReplanFailed (exit 4) after an upload that
-    failed and the on-fail action."""
-    ls = settings
-    say = on_stage or (lambda _s: None)
-    say("vehicle state")
-    state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker, mode="AUTO")
-    t_state = state.received_s
-    if old_items is None:
-        say("reading the vehicle's mission")
-        try:
-            old_items = download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
-                                 item_timeout_s=ls.item_timeout_s, retries=ls.retries)
-        except LinkError as exc:
-            # no new mission can be put on board safely without knowing the old one
-            done = _fall_back(link, on_fail, None, "unknown", ls)
-            raise ReplanFailed(f"cannot read the vehicle's mission ({exc}), so no new one can "
-                               f"be put on board safely; {done}",
-                               report={"outcome": {"uploaded": False, "action": done}},
-                               replanned=None, result=exc.result, stage="download") from exc
-    old = tuple(old_items)
+@dataclass(frozen=True, eq=False)
+class _Planned:
+    """The plan round's result: the state it started from, the prediction and the plan."""
+
+    state: VehicleState
+    pred: Prediction
+    replanned: Replanned
+    predicted_s: float
+    slack_s: float
+    plan_s: float
+    rounds: int
+
+
+def _read_old(link: Link, old_items: Sequence[MissionItem] | None, on_fail: OnFail,
+              ls: LinkSettings, say: Callable[[str], None]) -> tuple[MissionItem, ...]:
+    """The vehicle's mission: as given, or read back. Without it no new mission can be put
+    on board safely (the kept head must equal what it holds): the on-fail action, exit 4."""
+    if old_items is not None:
+        return tuple(old_items)
+    say("reading the vehicle's mission")
+    try:
+        return tuple(download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
+                              item_timeout_s=ls.item_timeout_s, retries=ls.retries))
+    except LinkError as exc:
+        done = _fall_back(link, on_fail, None, "unknown", ls)
+        raise ReplanFailed(f"cannot read the vehicle's mission ({exc}), so no new one can "
+                           f"be put on board safely; {done}",
+                           report=ReplanReport(outcome=Outcome(uploaded=False, action=done)),
+                           replanned=None, result=exc.result, stage="download") from exc
+
+
+def _plan(link: Link, planner: Planner, radars: Sequence[Radar], old: tuple[MissionItem, ...],
+          state: VehicleState, *, model: LatencyModel, ls: LinkSettings,
+          tracker: StateTracker | None, say: Callable[[str], None]) -> _Planned:
+    """Predict with the model, plan, then check with what the plan really took that the
+    vehicle will still be short of the departure when the upload is done; if not, the model
+    has learnt the plan time: predict and plan again (at most ``ls.plan_rounds`` rounds)."""
     n_est = len(old) + 4
     rounds = 0
-    plan_s = 0.0
     while True:
-        # predict with the model, plan, then check with what the plan really took that the
-        # vehicle will still be short of the departure when the upload is done; if not, the
-        # model has learnt the plan time: predict and plan again
         rounds += 1
         elapsed = time.monotonic() - state.received_s
         predicted_s = elapsed + model.predict_s(n_est,
@@ -389,8 +389,10 @@ def replan_in_flight(
             say(f"planning (rejected {why})")
         model.update_plan(plan_s)
         n_est = len(rp.route_items) + pred.keep_items + 1
+        planned = _Planned(state=state, pred=pred, replanned=rp, predicted_s=predicted_s,
+                           slack_s=slack_s, plan_s=plan_s, rounds=rounds)
         if rounds >= ls.plan_rounds:
-            break
+            return planned
         # where the vehicle is now, dead-reckoned along its route as the prediction is (no
         # second state read: it would cost a position interval or more)
         v = state.ground_speed_mps * state.clock_rate
@@ -398,36 +400,39 @@ def replan_in_flight(
                  - v * (time.monotonic() - state.received_s))
         then = v * (model.fixed_s + model.per_item_s * n_est)
         if to_go - then > 0.5 * planner.min_turn_radius_m:
-            break
+            return planned
         past = ("is past the departure already" if to_go <= 0.0 else
                 f"would be {then - to_go:.0f} m past the departure when the upload is done")
         say(f"planning again: the vehicle {past}")
         state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
                                    span_s=0.2, mode="AUTO")
-    t_state = state.received_s
+
+
+def _report(planner: Planner, planned: _Planned, items: Sequence[MissionItem],
+            radars: Sequence[Radar], on_fail: OnFail) -> ReplanReport:
+    """The ``replan`` block as far as the plan: state, predicted start, items, latency."""
+    pred, rp = planned.pred, planned.replanned
     lat0, lon0 = planner.world.terrain.frame.point_to_wgs84(pred.departure.x_m,
                                                             pred.departure.y_m)
-    rest = () if rp.rejoin_seq is None else old[rp.rejoin_seq:]
-    items = splice(old, pred.keep_items, (*rp.route_items, *rest),
-                   departure_latlon=(lat0, lon0))
-    block: dict[str, Any] = {
-        "state": state.as_dict(),
-        "predicted_start": {
-            "x_m": pred.departure.x_m, "y_m": pred.departure.y_m,
-            "lat_deg": None, "lon_deg": None,
-            "course_deg": (90.0 - math.degrees(pred.departure.course_rad)) % 360.0,
-            "ahead_vehicle_s": pred.ahead_s, "lead_in_m": rp.lead_in_m,
-        },
-        "kept_items": pred.keep_items, "uploaded_items": len(items),
-        "rejoins_item": rp.rejoin_seq,
-        "popup_radars": [r.name for r in radars], "on_fail": on_fail,
-        "search_window": list(rp.window),
-        "latency": {"predicted_s": predicted_s, "plan_s": plan_s, "plan_rounds": rounds,
-                    "departure_slack_s": slack_s},
-    }
-    block["predicted_start"]["lat_deg"], block["predicted_start"]["lon_deg"] = lat0, lon0
-    say("uploading")
-    t_up = time.monotonic()
+    return ReplanReport(
+        state=planned.state,
+        predicted_start=PredictedStart(
+            x_m=pred.departure.x_m, y_m=pred.departure.y_m, lat_deg=lat0, lon_deg=lon0,
+            course_deg=(90.0 - math.degrees(pred.departure.course_rad)) % 360.0,
+            ahead_vehicle_s=pred.ahead_s, lead_in_m=rp.lead_in_m),
+        kept_items=pred.keep_items, uploaded_items=len(items), rejoins_item=rp.rejoin_seq,
+        popup_radars=tuple(r.name for r in radars), on_fail=on_fail,
+        search_window=tuple(rp.window),
+        latency=Latency(predicted_s=planned.predicted_s, plan_s=planned.plan_s,
+                        plan_rounds=planned.rounds, departure_slack_s=planned.slack_s))
+
+
+def _upload(link: Link, items: Sequence[MissionItem], old: tuple[MissionItem, ...],
+            report: ReplanReport, rp: Replanned, *, on_fail: OnFail, ls: LinkSettings,
+            attempt_hook: Callable[[int], None] | None) -> list[str]:
+    """Upload with read-back, ``ls.upload_attempts`` times at most; returns the errors of
+    the attempts that failed. If all fail and the vehicle does not hold the new mission: the
+    on-fail action, and ReplanFailed."""
     errors: list[str] = []
     for attempt in range(ls.upload_attempts):
         if attempt_hook is not None:
@@ -436,26 +441,31 @@ def replan_in_flight(
             upload(link, items, count_timeout_s=ls.count_timeout_s,
                    item_timeout_s=ls.item_timeout_s, retries=ls.retries,
                    timeout_s=10.0 + 0.3 * len(items))
-            break
+            return errors
         except LinkError as exc:
             errors.append(str(exc))
-    else:
-        holds = _holds(link, items, old, ls)
-        if holds != "new":
-            done = _fall_back(link, on_fail, old, holds, ls)
-            block["outcome"] = {"uploaded": False, "errors": errors, "holds": holds,
-                                "action": done}
-            raise ReplanFailed(f"the new mission could not be put on board after "
-                               f"{ls.upload_attempts} attempts ({errors[-1]}); {done}",
-                               report=block, replanned=rp, result="upload", stage="upload")
-    upload_s = time.monotonic() - t_up
-    # the switch: the kept items are the old ones, so the vehicle flies its old route until
-    # it is on the leg holding the departure; then the departure's waypoint is made current
-    # (straight ahead on that leg), or, if it is past it already, the first new waypoint ahead
-    say("set current")
+    holds = _holds(link, items, old, ls)
+    if holds != "new":
+        done = _fall_back(link, on_fail, old, holds, ls)
+        raise ReplanFailed(
+            f"the new mission could not be put on board after {ls.upload_attempts} attempts "
+            f"({errors[-1]}); {done}",
+            report=report.with_outcome(Outcome(uploaded=False, errors=tuple(errors),
+                                               holds=holds, action=done)),
+            replanned=rp, result="upload", stage="upload")
+    return errors
+
+
+def _switch_seq(link: Link, planner: Planner, pred: Prediction, items: Sequence[MissionItem],
+                *, ls: LinkSettings, tracker: StateTracker | None
+                ) -> tuple[int, VehicleState, FloatArray, float]:
+    """The item to make current, once the vehicle is on the leg holding the departure (or
+    the wait is over): the departure's waypoint (straight ahead on that leg), or, if it is
+    past it already, the first new waypoint ahead. Also the state then, where the vehicle was
+    when the new mission was verified, and the time of the switch (our clock)."""
     frame = planner.world.terrain.frame
     wait_end = time.monotonic() + ls.switch_wait_s
-    verified_at: np.ndarray | None = None
+    verified_at: FloatArray | None = None
     while True:
         now_state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
                                        span_s=0.0)
@@ -473,26 +483,76 @@ def replan_in_flight(
     before = float(np.dot(np.array([pred.departure.x_m, pred.departure.y_m]) - where, course))
     if now_state.mission_seq <= pred.leg_seq and before > 0.5 * planner.min_turn_radius_m:
         seq = dep_seq
+    return seq, now_state, verified_at, t_switch
+
+
+def replan_in_flight(
+    link: Link,
+    planner: Planner,
+    radars: Sequence[Radar],
+    *,
+    model: LatencyModel,
+    old_items: Sequence[MissionItem] | None = None,
+    on_fail: OnFail = "loiter",
+    settings: LinkSettings = LinkSettings(),
+    tracker: StateTracker | None = None,
+    t_event: float | None = None,
+    on_stage: Callable[[str], None] | None = None,
+    attempt_hook: Callable[[int], None] | None = None,
+) -> ReplanOutcome:
+    """One re-plan of a vehicle flying in AUTO against ``radars`` (pop-ups, in the planner's
+    local frame): read the state and the old mission, plan (:func:`_plan`), splice, upload
+    (:func:`_upload`), switch (:func:`_switch_seq`). ``t_event`` (our monotonic clock) is when
+    the threat became known, for the report. Raises LinkError (exit 4) for a vehicle not in
+    AUTO or without state, NoPathError (exit 3) before anything is sent, ReplanFailed (exit 4)
+    after an upload that failed and the on-fail action."""
+    ls = settings
+    say = on_stage or (lambda _s: None)
+    say("vehicle state")
+    state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker, mode="AUTO")
+    old = _read_old(link, old_items, on_fail, ls, say)
+    planned = _plan(link, planner, radars, old, state, model=model, ls=ls, tracker=tracker,
+                    say=say)
+    state, pred, rp = planned.state, planned.pred, planned.replanned
+    t_state = state.received_s
+    lat0, lon0 = planner.world.terrain.frame.point_to_wgs84(pred.departure.x_m,
+                                                            pred.departure.y_m)
+    rest = () if rp.rejoin_seq is None else old[rp.rejoin_seq:]
+    items = splice(old, pred.keep_items, (*rp.route_items, *rest),
+                   departure_latlon=(lat0, lon0))
+    report = _report(planner, planned, items, radars, on_fail)
+    say("uploading")
+    t_up = time.monotonic()
+    errors = _upload(link, items, old, report, rp, on_fail=on_fail, ls=ls,
+                     attempt_hook=attempt_hook)
+    upload_s = time.monotonic() - t_up
+    # the switch: the kept items are the old ones, so the vehicle flies its old route until
+    # it is on the leg holding the departure; then a waypoint of the new route is made current
+    say("set current")
+    seq, now_state, verified_at, t_switch = _switch_seq(link, planner, pred, items, ls=ls,
+                                                        tracker=tracker)
     try:
         set_current(link, seq, timeout_s=max(0.3, 4 * ls.item_timeout_s), retries=ls.retries)
     except LinkError as exc:
         done = _fall_back(link, on_fail, old, "new", ls)
-        block["outcome"] = {"uploaded": True, "set_current": False, "action": done}
         raise ReplanFailed(f"the new mission is on board but item {seq} was not made current "
-                           f"({exc}); {done}", report=block, replanned=rp, result="timeout",
-                           stage="set_current") from exc
+                           f"({exc}); {done}",
+                           report=report.with_outcome(Outcome(uploaded=True, set_current=False,
+                                                              action=done)),
+                           replanned=rp, result="timeout", stage="set_current") from exc
     t_done = t_up + upload_s  # the new mission verified on board
     model.update(upload_s=upload_s, items=len(items))
     err = float(np.hypot(verified_at[0] - pred.departure.x_m,
                          verified_at[1] - pred.departure.y_m))
-    block["latency"].update({
-        "measured_s": t_done - t_state, "upload_s": upload_s,
-        "vehicle_s": (t_done - t_state) * state.clock_rate,
-        "from_threat_s": None if t_event is None else t_done - t_event,
-        "clock_rate": state.clock_rate, "switch_wait_s": t_switch - t_done,
-        "switched_s": time.monotonic() - t_state,
-    })
-    block["outcome"] = {"uploaded": True, "set_current": seq, "attempts": len(errors) + 1,
-                        "errors": errors, "prediction_error_m": err,
-                        "vehicle_mode": now_state.mode}
-    return ReplanOutcome(replanned=rp, items=items, current_seq=seq, report=block)
+    assert report.latency is not None
+    latency = replace(
+        report.latency, measured_s=t_done - t_state, upload_s=upload_s,
+        vehicle_s=(t_done - t_state) * state.clock_rate,
+        from_threat_s=None if t_event is None else t_done - t_event,
+        clock_rate=state.clock_rate, switch_wait_s=t_switch - t_done,
+        switched_s=time.monotonic() - t_state)
+    outcome = Outcome(uploaded=True, set_current=seq, attempts=len(errors) + 1,
+                      errors=tuple(errors), prediction_error_m=err,
+                      vehicle_mode=now_state.mode)
+    return ReplanOutcome(replanned=rp, items=items, current_seq=seq,
+                         report=report.with_outcome(outcome, latency=latency))
