@@ -111,11 +111,14 @@ class LinkSettings:
 
     count_timeout_s: float = 0.5
     item_timeout_s: float = 0.2
-    #: resends in a row before a transfer is given up: 20 x 0.2 s lets an answering vehicle
-    #: stall 4 s (a loaded ground station or companion computer: with 8, a loaded CI machine
-    #: lost the old mission's read at item 11 after 1.8 s of 20 % loss, issue 23); a dead
-    #: link is still found by each transfer's overall budget (10 s for the read)
-    retries: int = 20
+    #: resends in a row before an upload or a command is given up: few, since while an
+    #: upload waits the vehicle flies on toward the items it may replace
+    retries: int = 8
+    #: resends in a row before reading the vehicle's mission is given up: nothing is on
+    #: board yet and the prediction is made after the read, so a stall costs only time.
+    #: 20 x 0.2 s lets an answering vehicle stall 4 s (with 8, a loaded CI machine lost the
+    #: read at item 11 after 1.8 s of 20 % loss, issue 23); the read's budget is 10 s
+    read_retries: int = 20
     upload_attempts: int = 3
     state_timeout_s: float = 3.0
     #: the longest wait for the vehicle to reach the departure's leg before the switch
@@ -352,7 +355,7 @@ def _read_old(link: Link, old_items: Sequence[MissionItem] | None, on_fail: OnFa
     say("reading the vehicle's mission")
     try:
         return tuple(download(link, timeout_s=10.0, count_timeout_s=ls.count_timeout_s,
-                              item_timeout_s=ls.item_timeout_s, retries=ls.retries))
+                              item_timeout_s=ls.item_timeout_s, retries=ls.read_retries))
     except LinkError as exc:
         done = _fall_back(link, on_fail, None, "unknown", ls)
         raise ReplanFailed(f"cannot read the vehicle's mission ({exc}), so no new one can "
