@@ -431,15 +431,27 @@ def _report(planner: Planner, planned: _Planned, items: Sequence[MissionItem],
 
 
 def _upload(link: Link, items: Sequence[MissionItem], old: tuple[MissionItem, ...],
-            report: ReplanReport, rp: Replanned, *, on_fail: OnFail, ls: LinkSettings,
+            report: ReplanReport, rp: Replanned, *, keep: int, on_fail: OnFail,
+            ls: LinkSettings, tracker: StateTracker | None,
             attempt_hook: Callable[[int], None] | None) -> list[str]:
     """Upload with read-back, ``ls.upload_attempts`` times at most; returns the errors of
-    the attempts that failed. If all fail and the vehicle does not hold the new mission: the
-    on-fail action, and ReplanFailed."""
+    the attempts that failed. No retry starts once the vehicle flies toward an item past the
+    kept ones (``keep``): a failed attempt may have left new items there, and the vehicle
+    would read them from a mixed list. If all fail and the vehicle does not hold the new
+    mission: the on-fail action, and ReplanFailed."""
     errors: list[str] = []
+    attempts = 0
     for attempt in range(ls.upload_attempts):
+        if attempt > 0:
+            now = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
+                                     span_s=0.0)
+            if now.mission_seq >= keep - 1:
+                errors.append(f"no retry: the vehicle flies toward item {now.mission_seq}, "
+                              f"the last kept one is {keep - 1}")
+                break
         if attempt_hook is not None:
             attempt_hook(attempt)
+        attempts += 1
         try:
             upload(link, items, count_timeout_s=ls.count_timeout_s,
                    item_timeout_s=ls.item_timeout_s, retries=ls.retries,
@@ -451,7 +463,7 @@ def _upload(link: Link, items: Sequence[MissionItem], old: tuple[MissionItem, ..
     if holds != "new":
         done = _fall_back(link, on_fail, old, holds, ls)
         raise ReplanFailed(
-            f"the new mission could not be put on board after {ls.upload_attempts} attempts "
+            f"the new mission could not be put on board after {attempts} attempt(s) "
             f"({errors[-1]}); {done}",
             report=report.with_outcome(Outcome(uploaded=False, errors=tuple(errors),
                                                holds=holds, action=done)),
@@ -526,8 +538,8 @@ def replan_in_flight(
     report = _report(planner, planned, items, radars, on_fail)
     say("uploading")
     t_up = time.monotonic()
-    errors = _upload(link, items, old, report, rp, on_fail=on_fail, ls=ls,
-                     attempt_hook=attempt_hook)
+    errors = _upload(link, items, old, report, rp, keep=pred.keep_items, on_fail=on_fail,
+                     ls=ls, tracker=tracker, attempt_hook=attempt_hook)
     upload_s = time.monotonic() - t_up
     # the switch: the kept items are the old ones, so the vehicle flies its old route until
     # it is on the leg holding the departure; then a waypoint of the new route is made current
