@@ -17,38 +17,70 @@ from conftest import RADARS
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
 
+def reading_keys(row: dict) -> str:
+    """The [trajectory] table that plans ``row``'s method and reading."""
+    text = f'[trajectory]\nmethod = "{row["method"]}"\n'
+    if row["paper_fit"] is not None:
+        text += (f'paper_fit = "{row["paper_fit"]}"\n'
+                 f'paper_vertices = {str(row["paper_vertices"]).lower()}\n'
+                 f'paper_smoothing_knots = {str(row["paper_smoothing_knots"]).lower()}\n')
+        if row["paper_parametrization"] is not None:
+            text += f'paper_parametrization = "{row["paper_parametrization"]}"\n'
+    return text
+
+
 @pytest.mark.slow
-def test_compare_agrees_with_plan_for_each_method(base_scenario: str, write_scenario,
-                                                  run_cli, tmp_path: Path) -> None:
+def test_compare_agrees_with_plan_for_each_method_and_reading(
+        base_scenario: str, write_scenario, run_cli, tmp_path: Path) -> None:
     sc = write_scenario(base_scenario + RADARS)
     png = tmp_path / "cmp.png"
     code, out, err = run_cli("compare", sc, "--format", "json", "--plot", png, "-q")
     assert code == 0, err
-    rows = {r["method"]: r for r in json.loads(out)}
-    assert set(rows) == {"fair", "paper"}
+    rows = json.loads(out)
+    # fair, then the eight readings of section 5.2 (issue 27), each its own row
+    assert [r["method"] for r in rows] == ["fair"] + ["paper"] * 8
+    readings = {(r["paper_fit"], r["paper_parametrization"], r["paper_vertices"])
+                for r in rows[1:]}
+    assert len(readings) == 8
+    assert rows[0]["paper_fit"] is None and rows[0]["flyable"] is True
+    assert all(r["paper_parametrization"] is None for r in rows if r["paper_fit"] ==
+               "approximate")
     img = matplotlib.image.imread(png)
     assert img.ndim == 3 and img.shape[0] > 500 and img.shape[1] > 500
     assert not list(tmp_path.glob(".*tmp*"))
-    for method in ("fair", "paper"):
-        text = base_scenario + RADARS + f'[trajectory]\nmethod = "{method}"\n'
-        out_dir = tmp_path / method
-        code, _, err = run_cli("plan", write_scenario(text, f"{method}.toml"), "--out",
-                               out_dir, "-q", "--no-plot")
-        row = rows[method]
-        assert row["flyable"] is True and row["problem"] is None  # this route is gentle
+    flown = 0
+    for i, row in enumerate(rows):
+        out_dir = tmp_path / f"r{i}"
+        code, _, err = run_cli("plan", write_scenario(base_scenario + RADARS + reading_keys(row),
+                                                      f"r{i}.toml"),
+                               "--out", out_dir, "-q", "--no-plot")
+        if not row["flyable"]:
+            # plan refuses the same curve: exit 3 with the row's problem, nothing written
+            assert code == 3, err
+            assert err.strip().splitlines()[-1].endswith(row["problem"])
+            assert row["failures"] and row["waypoints"] is None
+            assert not out_dir.exists()
+            continue
+        flown += 1
         assert code == 0, err
+        assert row["problem"] is None and row["failures"] == []
         rep = json.loads((out_dir / "report.json").read_text())
         t = rep["trajectory"]
-        assert t["method"] == method
+        assert t["method"] == row["method"]
+        for key in ("paper_fit", "paper_parametrization", "paper_vertices",
+                    "paper_smoothing_knots"):
+            assert t.get(key) == row[key], key
         assert t["control_points"] == row["control_points"]
         assert t["exposure"] == pytest.approx(row["exposure"], rel=1e-12)
         assert t["length_m"] == pytest.approx(row["length_m"], rel=1e-12)
+        assert t["track_margin_m"] == row["track_margin_m"]
         assert row["path_cost"] == pytest.approx(t["length_m"] + 50.0 * t["exposure"])
         assert rep["mission"]["waypoints"] == row["waypoints"]
-    # the paper's curve: two middle knots per edge, and n + 1 knots give n + 3 control points
-    rep = json.loads((tmp_path / "paper" / "report.json").read_text())["trajectory"]
-    assert rep["control_points"] == 3 * rep["edges"] + 3
-    assert rows["paper"]["control_points"] < rows["fair"]["control_points"] / 4
+        if row["paper_fit"] == "interpolate":
+            # n + 1 fitted points give n + 3 control points: 3 per edge (+3) with the vertices
+            n_pts = 3 * t["edges"] + 1 if row["paper_vertices"] else 2 * t["edges"] + 2
+            assert t["control_points"] == n_pts + 2
+    assert flown >= 2  # fair and at least one reading fly this gentle route
 
 
 def test_compare_table_and_csv(base_scenario: str, write_scenario, run_cli) -> None:
@@ -56,20 +88,28 @@ def test_compare_table_and_csv(base_scenario: str, write_scenario, run_cli) -> N
     code, out, err = run_cli("compare", sc, "--format", "csv", "-q")
     assert code == 0, err
     rows = list(csv.DictReader(io.StringIO(out)))
-    assert [r["method"] for r in rows] == ["fair", "paper"]
+    assert [r["method"] for r in rows] == ["fair"] + ["paper"] * 8
     assert {"flyable", "exposure", "length_m", "path_cost", "control_points", "waypoints",
-            "time_s"} <= set(rows[0])
+            "time_s", "paper_fit", "paper_parametrization", "paper_vertices",
+            "failures"} <= set(rows[0])
     assert float(rows[0]["exposure"]) > 0
+    assert rows[0]["paper_fit"] == "" and rows[1]["paper_fit"] == "interpolate"
+    assert {r["paper_parametrization"] for r in rows[1:]} == {"uniform", "chord",
+                                                              "centripetal", ""}
     code, out, err = run_cli("compare", sc, "-q")
     assert code == 0, err
     lines = out.splitlines()
-    assert lines[0].split()[:3] == ["method", "flyable", "exposure"]
-    assert lines[1].split()[0] == "fair" and lines[2].split()[0] == "paper"
+    assert lines[0].split()[:3] == ["reading", "flyable", "failures"]
+    assert lines[1].split()[0] == "fair"
+    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices"]
+    assert len({ln.split()[1] for ln in lines[2:10]}) == 8
 
 
 def test_plan_with_an_unflyable_paper_curve_exits_3_and_writes_nothing(
         write_scenario, run_cli, tmp_path: Path) -> None:
-    text = (MISSIONS / "table1.toml").read_text() + '\n[trajectory]\nmethod = "paper"\n'
+    text = (MISSIONS / "table1.toml").read_text() + (
+        '\n[trajectory]\nmethod = "paper"\npaper_parametrization = "uniform"\n'
+        'paper_vertices = true\n')  # the reading first coded: a too-tight turn here
     out = tmp_path / "out"
     code, _, err = run_cli("plan", write_scenario(text), "--out", out)
     assert code == 3, err

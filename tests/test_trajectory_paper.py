@@ -1,4 +1,5 @@
-"""The paper's section 5.2 method: interpolation on the eq. 12 knots against scipy, Listing 2 on
+"""The paper's section 5.2 method, as first coded (``AS_CODED``; the other readings are in
+test_paper_readings.py): interpolation on the eq. 12 knots against scipy, Listing 2 on
 its spans, the middle-knot graph search against scipy's Dijkstra on the same graph built
 independently, and the method end to end on a gentle route and the seeded scenarios."""
 
@@ -18,6 +19,7 @@ from stealthplan.envelope import FlightEnvelope
 from stealthplan.radar import Radar, risk_field
 from stealthplan.trajectory import BLENDING, edge_risk_cost
 from stealthplan.trajectory.paper import (
+    AS_CODED,
     MAX_OFFSET_CELLS,
     eq11_costs,
     interpolate_knots,
@@ -137,7 +139,7 @@ def gentle() -> tuple:
 def test_gentle_route_is_the_paper_curve_through_its_knots() -> None:
     t, risk, passable, lim, xy = gentle()
     res = plan_paper_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
-                                risk_weight=5.0)
+                                risk_weight=5.0, reading=AS_CODED)
     traj = res.trajectory
     n_edges = len(res.edges_xy_m) - 1
     assert len(res.knots_xy_m) == 3 * n_edges + 1
@@ -170,7 +172,8 @@ def test_seeded_scenarios_are_checked_honestly(seed: int, n_radars: int,
     xy = grid_path(passable, risk.rho.astype(float), cell, *se)
     if xy is None or len(xy) < 3:
         return
-    res = plan_paper_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim)
+    res = plan_paper_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                                reading=AS_CODED)
     traj = res.trajectory
     np.testing.assert_allclose(traj.evaluate(np.arange(len(res.knots_xy_m), dtype=float)),
                                res.knots_xy_m, atol=1e-6)

@@ -1,9 +1,12 @@
-"""The trajectory methods side by side on one scenario (``stealthplan compare``, issue 13):
-each method (``"fair"``, ``"paper"``) on the same grid path, with the figures of the paper's
-comparison (flyable, exposure, length, path cost, control points, waypoints, time)."""
+"""The trajectory methods side by side on one scenario (``stealthplan compare``, issues 13 and
+27): ``"fair"`` and every reading of ``"paper"`` (section 5.2) on the same grid path, with the
+figures of the paper's comparison (flyable, exposure, length, path cost, control points,
+waypoints, time)."""
 
 from __future__ import annotations
 
+import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -23,10 +26,11 @@ from .pipeline import (
     trajectory_outcome,
 )
 from .radar import RiskField
-from .scenario.spec import FlightSpec, MissionSpec, Scenario
+from .scenario.spec import FlightSpec, MissionSpec, PaperReading, Scenario
 from .search import GridPath
 from .terrain import Terrain
 from .trajectory import Trajectory
+from .trajectory.paper import all_readings
 
 
 @dataclass(frozen=True, eq=False)
@@ -34,7 +38,11 @@ class MethodRow:
     """One trajectory method on one scenario (``stealthplan compare``): ``path_cost`` is the
     search's objective along the curve, length + lambda * exposure (m); ``waypoints`` the
     NAV_WAYPOINT count of the export (None: not flyable, nothing exported); ``time_s`` the
-    trajectory stage (both margins where the first fails)."""
+    trajectory stage (both margins where the first fails); the ``paper_*`` fields the
+    reading of a ``"paper"`` row (None for ``"fair"``; the parametrization is None for
+    ``"approximate"``), ``failures`` the violation kinds found (sorted),
+    ``required_turn_radius_m`` the curve's tightest turn, ``track_margin_m`` the margin it
+    was checked with (0 where the scenario's was dropped as too tight)."""
 
     method: str
     flyable: bool
@@ -47,10 +55,34 @@ class MethodRow:
     waypoints: int | None
     time_s: float
     trajectory: Trajectory | None = field(repr=False, default=None)
+    paper_fit: str | None = None
+    paper_parametrization: str | None = None
+    paper_vertices: bool | None = None
+    paper_smoothing_knots: bool | None = None
+    failures: tuple[str, ...] = ()
+    required_turn_radius_m: float | None = None
+    track_margin_m: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-safe mapping of the figures (without the curve)."""
-        return {k: v for k, v in self.__dict__.items() if k != "trajectory"}
+        """JSON-safe mapping of the figures (without the curve; a non-finite radius is
+        None)."""
+        out = {k: v for k, v in self.__dict__.items() if k != "trajectory"}
+        out["failures"] = list(self.failures)
+        r = out["required_turn_radius_m"]
+        if r is not None and not math.isfinite(r):
+            out["required_turn_radius_m"] = None
+        return out
+
+    @property
+    def label(self) -> str:
+        """``fair``, or ``paper`` with its reading (``paper interpolate/chord/knots``)."""
+        if self.paper_fit is None:
+            return self.method
+        reading = PaperReading(fit=self.paper_fit,  # type: ignore[arg-type]
+                               parametrization=self.paper_parametrization or "uniform",  # type: ignore[arg-type]
+                               vertices=bool(self.paper_vertices),
+                               smoothing_knots=bool(self.paper_smoothing_knots))
+        return f"{self.method} {reading.label}"
 
 
 def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
@@ -69,7 +101,22 @@ def method_row(out: TrajectoryOutcome, *, time_s: float, risk_weight: float,
         length_m=None if rep is None else float(rep.length_m),
         path_cost=None if rep is None else float(rep.length_m + risk_weight * rep.exposure),
         control_points=None if rep is None else int(rep.control_points),
-        waypoints=wps, time_s=time_s, trajectory=out.trajectory)
+        waypoints=wps, time_s=time_s, trajectory=out.trajectory,
+        **({} if out.reading is None else out.reading.as_fields()),  # type: ignore[arg-type]
+        failures=failure_kinds(out.problem),
+        required_turn_radius_m=None if rep is None else float(rep.required_turn_radius_m),
+        track_margin_m=out.track_margin_m)
+
+
+def failure_kinds(problem: str | None) -> tuple[str, ...]:
+    """The violation kinds named in a paper row's problem (``_paper_problem``'s "N problem
+    spot(s): kind, kind"), or ("no_path",) for another problem."""
+    if problem is None:
+        return ()
+    m = re.search(r"problem spot\(s\): ([a-z_, ]+);", problem)
+    if m is None:
+        return ("no_path",)
+    return tuple(k.strip() for k in m.group(1).split(","))
 
 
 def route_exporter(*, terrain: Terrain, risk: RiskField, passable: BoolArray,
@@ -95,7 +142,8 @@ def route_exporter(*, terrain: Terrain, risk: RiskField, passable: BoolArray,
 
 @dataclass(frozen=True, eq=False)
 class Comparison:
-    """``compare``'s result: the world, the grid path both methods start from, one row each."""
+    """``compare``'s result: the world, the grid path every method starts from, one row per
+    method and reading."""
 
     world: World
     grid_path: GridPath
@@ -103,9 +151,14 @@ class Comparison:
 
 
 def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "paper"),
+                    readings: Sequence[PaperReading] | None = None,
                     max_memory_bytes: int | None = None,
                     on_stage: StageCallback | None = None) -> Comparison:
-    """Every trajectory method on the same world and grid path, figures side by side."""
+    """Every trajectory method on the same world and grid path, figures side by side:
+    ``"paper"`` gives one row per reading (default :func:`all_readings`, with the scenario's
+    ``paper_smoothing_knots``)."""
+    if readings is None:
+        readings = all_readings(smoothing_knots=scenario.trajectory.paper.smoothing_knots)
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage)
     if on_stage is not None:
         on_stage("search")
@@ -116,14 +169,18 @@ def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "pa
                             limits=limits, route=route, flight=scenario.flight,
                             spec=scenario.mission)
     rows = []
+    runs: list[tuple[str, PaperReading | None]] = []
     for method in methods:
+        runs += [(method, r) for r in readings] if method == "paper" else [(method, None)]
+    for method, reading in runs:
+        name = method if reading is None else f"{method} {reading.label}"
         if on_stage is not None:
-            on_stage(f"trajectory {method}")
+            on_stage(f"trajectory {name}")
         t0 = time.perf_counter()
-        out = trajectory_outcome(world, route, method=method, limits=limits)
+        out = trajectory_outcome(world, route, method=method, limits=limits, paper=reading)
         dt = time.perf_counter() - t0
         if on_stage is not None and out.problem is None:
-            on_stage(f"export {method}")
+            on_stage(f"export {name}")
         rows.append(method_row(out, time_s=dt, risk_weight=scenario.search.risk_weight,
                                export=export))
     return Comparison(world=world, grid_path=path, rows=rows)

@@ -31,7 +31,7 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
-from .scenario.spec import FlightSpec, Position, RadarSpec, Scenario
+from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario
 from .search import GridPath, aspect_field, search
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
@@ -448,6 +448,7 @@ class TrajectoryOutcome:
     report: TrajectoryReport | None
     problem: str | None
     track_margin_m: float
+    reading: PaperReading | None = None  # method "paper": the reading of section 5.2
 
 
 def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str | None:
@@ -464,21 +465,26 @@ def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str |
 def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
                passable: BoolArray, limits: FlightEnvelope, rcs: Any = None,
                risk_weight: float = 50.0, track_margin_m: float = 0.0,
-               margin_budget_s: float | None = None) -> TrajectoryOutcome:
+               margin_budget_s: float | None = None, paper: PaperReading | None = None,
+               start_heading_rad: float | None = None) -> TrajectoryOutcome:
     """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
     and without it where the terrain is too tight for it (as ``plan`` does).
     ``margin_budget_s`` bounds the fairing's time with the margin (``"fair"``: no repair
     starts after it); then the curve faired so far is kept, with margin 0, where it is
-    flyable so, and else faired again without the margin from it (not bounded)."""
+    flyable so, and else faired again without the margin from it (not bounded).
+    ``paper`` is the reading of ``"paper"`` (default PaperReading()), ``start_heading_rad``
+    the aircraft's heading at the route's start where known (``"paper"`` only)."""
     kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
                               rcs=rcs, risk_weight=risk_weight)
     out: TrajectoryOutcome | None = None
     warm = None  # bounded: the curve faired for the margin starts the fairing without it
     for margin in [track_margin_m] + ([0.0] if track_margin_m > 0 else []):
         if method == "paper":
-            res = plan_paper_trajectory(route, track_margin_m=margin, **kw)
+            res = plan_paper_trajectory(route, track_margin_m=margin, reading=paper,
+                                        start_heading_rad=start_heading_rad, **kw)
             out = TrajectoryOutcome(method, res.trajectory, res.report,
-                                    _paper_problem(res.violations, limits), margin)
+                                    _paper_problem(res.violations, limits), margin,
+                                    reading=res.reading)
         else:
             deadline = (None if margin_budget_s is None or margin == 0.0
                         else time.monotonic() + margin_budget_s)
@@ -506,14 +512,19 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
 
 def trajectory_outcome(world: World, route: FloatArray, *, method: str,
                        limits: FlightEnvelope,
-                       margin_budget_s: float | None = None) -> TrajectoryOutcome:
-    """:func:`run_method` with the world's fields and the scenario's settings."""
+                       margin_budget_s: float | None = None,
+                       paper: PaperReading | None = None,
+                       start_heading_rad: float | None = None) -> TrajectoryOutcome:
+    """:func:`run_method` with the world's fields and the scenario's settings (``paper``:
+    the scenario's reading unless given)."""
     sc = world.scenario
     return run_method(route, method=method, terrain=world.terrain, risk=world.risk,
                       passable=world.passable, limits=limits, rcs=sc.aircraft.table,
                       risk_weight=sc.search.risk_weight,
                       track_margin_m=sc.mission.track_margin_m,
-                      margin_budget_s=margin_budget_s)
+                      margin_budget_s=margin_budget_s,
+                      paper=sc.trajectory.paper if paper is None else paper,
+                      start_heading_rad=start_heading_rad)
 
 
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
@@ -572,7 +583,8 @@ def aircraft_rcs(scenario: Scenario) -> RcsTable | None:
     return scenario.aircraft.table
 
 
-def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | None = None
+def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | None = None,
+                     start_heading_rad: float | None = None
                      ) -> tuple[Trajectory, TrajectoryReport, float]:
     """The flyable B-spline along ``path`` by the scenario's ``[trajectory] method`` (section
     5.2) with its report and the track margin kept (m): the scenario's, or 0 where the route
@@ -582,7 +594,8 @@ def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | N
     outcome = trajectory_outcome(world, grid_route(world, path),
                                  method=world.scenario.trajectory.method,
                                  limits=flight_limits(world.scenario),
-                                 margin_budget_s=margin_budget_s)
+                                 margin_budget_s=margin_budget_s,
+                                 start_heading_rad=start_heading_rad)
     if outcome.problem is not None:
         raise NoPathError(outcome.problem)
     assert outcome.trajectory is not None and outcome.report is not None
@@ -614,5 +627,8 @@ def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: M
     return Report(scenario=sc.name, search=search_report,
                   trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m,
                                                wind=world.scenario.flight.wind,
-                                               method=sc.trajectory.method),
+                                               method=sc.trajectory.method,
+                                               paper_reading=(sc.trajectory.paper
+                                                              if sc.trajectory.method
+                                                              == "paper" else None)),
                   mission=mission_report, timings_s=dict(timings_s))

@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from .detection import RouteDetection
 from .mission import RtlLeg
+from .scenario.spec import PaperReading
 from .trajectory import TrajectoryReport
 from .wind import Wind
 
@@ -69,6 +70,7 @@ class TrajectorySection:
     track_margin_m: float
     method: str | None = None
     wind: Wind | None = None
+    paper_reading: PaperReading | None = None  # method "paper": its paper_* keys
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = dict(self.figures.as_dict())
@@ -78,6 +80,8 @@ class TrajectorySection:
         out["track_margin_m"] = self.track_margin_m
         if self.method is not None:
             out["method"] = self.method
+        if self.paper_reading is not None:
+            out.update(self.paper_reading.as_fields())
         if self.wind is not None and not self.wind.calm:
             # the turn limit above (min_turn_radius_m) is the ground radius at the
             # worst-case ground speed: airspeed + wind + gust (a tailwind at any heading)

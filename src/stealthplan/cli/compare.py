@@ -1,5 +1,6 @@
-"""``compare``: the trajectory methods side by side on one scenario (the paper's section 5.2
-against the default fairing), as a table, CSV or JSON, and a Figure-10-style plot."""
+"""``compare``: the trajectory methods side by side on one scenario (every reading of the
+paper's section 5.2 against the default fairing), as a table, CSV or JSON, and a
+Figure-10-style plot."""
 
 from __future__ import annotations
 
@@ -14,24 +15,36 @@ from ..errors import InputError
 from .args import Subcommands, add_command, parse_size
 from .console import Console
 
-COLUMNS = ("method", "flyable", "exposure", "exposure_rcs", "length_m", "path_cost",
-           "control_points", "waypoints", "time_s", "problem")
+COLUMNS = ("method", "paper_fit", "paper_parametrization", "paper_vertices",
+           "paper_smoothing_knots", "flyable", "failures", "exposure", "exposure_rcs",
+           "length_m", "path_cost", "control_points", "waypoints", "required_turn_radius_m",
+           "track_margin_m", "time_s", "problem")
+#: The table's columns: the reading as one label, the figures, no problem text (below it).
+TABLE = ("reading", "flyable", "failures", "exposure", "exposure_rcs", "length_m",
+         "path_cost", "control_points", "waypoints", "required_turn_radius_m", "track_margin_m",
+         "time_s")
 
 
 def register(sub: Subcommands) -> None:
     """Add ``compare`` to the main parser's subcommands."""
     c = add_command(sub, "compare", cmd_compare,
-                    help="both trajectory methods (fair, paper) on one scenario",
-                    description="Plan the scenario's grid path once and run both trajectory "
+                    help="the trajectory methods (fair, every paper reading) on one scenario",
+                    description="Plan the scenario's grid path once and run the trajectory "
                     "methods on it: \"fair\" (the default: optimised and repaired) and "
-                    "\"paper\" (section 5.2 as written). Prints flyable, exposure (eq. 9), "
-                    "length, path cost (length + lambda * exposure), control points, "
-                    "waypoints (when flyable) and time per method.")
+                    "\"paper\" (section 5.2) under each of its readings (paper_fit, "
+                    "paper_parametrization, paper_vertices), one row each. Prints flyable, "
+                    "the failure kinds, exposure (eq. 9), length, path cost (length + lambda "
+                    "* exposure), control points, waypoints (when flyable), the tightest "
+                    "turn radius and time per row.")
     c.add_argument("scenario", type=Path, help="scenario TOML file")
     c.add_argument("--format", choices=("table", "csv", "json"), default="table")
     c.add_argument("--plot", type=Path, metavar="PNG",
                    help="also write a map with both curves (the paper's Figure 10)")
     c.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    c.add_argument("--smoothing-knots", choices=("scenario", "off", "on", "both"),
+                   default="scenario",
+                   help="the paper readings with the smoothing knots off, on, or both (default: "
+                   "the scenario's trajectory.paper_smoothing_knots)")
 
 
 def _fmt(v: Any) -> str:
@@ -39,6 +52,8 @@ def _fmt(v: Any) -> str:
         return "-"
     if isinstance(v, bool):
         return "yes" if v else "no"
+    if isinstance(v, list):
+        return ",".join(v) if v else "-"
     if isinstance(v, float):
         return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
     return str(v)
@@ -48,14 +63,20 @@ def cmd_compare(args: argparse.Namespace, con: Console) -> int:
     from ..comparison import compare_methods
     from ..scenario import load_scenario
 
+    from ..trajectory.paper import all_readings
+
     scenario = load_scenario(args.scenario)
-    res = compare_methods(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage)
+    smoothing = {"scenario": [scenario.trajectory.paper.smoothing_knots], "off": [False],
+                 "on": [True], "both": [False, True]}[args.smoothing_knots]
+    readings = [r for sm in smoothing for r in all_readings(smoothing_knots=sm)]
+    res = compare_methods(scenario, readings=readings, max_memory_bytes=args.max_memory,
+                          on_stage=con.stage)
     if args.plot is not None:
         from ..plot import plot_plan
 
         con.stage("writing plot")
         step = max(res.world.terrain.cell_size_m / 4.0, 1.0)
-        curves = [(r.trajectory.sample(step), f"{r.method}: {r.control_points} control points"
+        curves = [(r.trajectory.sample(step), f"{r.label}: {r.control_points} control points"
                    + ("" if r.flyable else " (NOT flyable)"))
                   for r in res.rows if r.trajectory is not None]
         target = args.plot.absolute()
@@ -71,6 +92,7 @@ def cmd_compare(args: argparse.Namespace, con: Console) -> int:
             tmp.unlink(missing_ok=True)
     con.close()
     rows = [r.as_dict() for r in res.rows]
+    labels = [r.label for r in res.rows]
     out = sys.stdout
     if args.format == "json":
         json.dump(rows, out, indent=1, allow_nan=False)
@@ -78,16 +100,20 @@ def cmd_compare(args: argparse.Namespace, con: Console) -> int:
     elif args.format == "csv":
         out.write(",".join(COLUMNS) + "\n")
         for r in rows:
-            cells = ["" if r[k] is None else str(r[k]) for k in COLUMNS]
+            cells = ["" if r[k] is None else
+                     ";".join(r[k]) if isinstance(r[k], list) else str(r[k]) for k in COLUMNS]
             cells[-1] = '"' + cells[-1].replace('"', '""') + '"' if cells[-1] else ""
             out.write(",".join(cells) + "\n")
     else:
-        shown = COLUMNS[:-1]
-        width = {k: max(len(k), *(len(_fmt(r[k])) for r in rows)) for k in shown}
-        out.write("  ".join(k.rjust(width[k]) for k in shown) + "\n")
+        for r, label in zip(rows, labels, strict=True):
+            r["reading"] = label
+        width = {k: max(len(k), *(len(_fmt(r[k])) for r in rows)) for k in TABLE}
+        out.write("  ".join(k.ljust(width[k]) if k == "reading" else k.rjust(width[k])
+                            for k in TABLE) + "\n")
         for r in rows:
-            out.write("  ".join(_fmt(r[k]).rjust(width[k]) for k in shown) + "\n")
+            out.write("  ".join(_fmt(r[k]).ljust(width[k]) if k == "reading"
+                                else _fmt(r[k]).rjust(width[k]) for k in TABLE) + "\n")
         for r in rows:
             if r["problem"]:
-                out.write(f"{r['method']}: {r['problem']}\n")
+                out.write(f"{r['reading']}: {r['problem']}\n")
     return 0

@@ -217,8 +217,11 @@ class Planner:
         t = time.perf_counter()
         if on_stage is not None:
             on_stage("trajectory")
+        # the course is the start tangent of method "paper" (section 5.2's initial knot,
+        # the aircraft's heading where known); "fair" leaves it to the join below
         spline, _, margin = trajectory_stage(from_p1, path,
-                                             margin_budget_s=self.margin_budget_s)
+                                             margin_budget_s=self.margin_budget_s,
+                                             start_heading_rad=departure.course_rad)
         # the flown curve: the lead-in's control points on the course line, then the
         # spline's (its first point is the lead-in's end); where that corner is too tight,
         # the spline's first control points are left out so the B-spline rounds it wider

@@ -30,12 +30,15 @@ from .spec import (
     MAX_SCAN_PERIOD_S,
     MAX_WEIGHT,
     MIN_TOLERANCE_M,
+    PAPER_FITS,
+    PAPER_PARAMETRIZATIONS,
     ROBUST_MODES,
     SYNTHETIC_KINDS,
     TRAJECTORY_METHODS,
     AircraftSpec,
     FlightSpec,
     MissionSpec,
+    PaperReading,
     Position,
     RadarSpec,
     Scenario,
@@ -344,6 +347,17 @@ def _signature(spec: AircraftSpec, radars: list[RadarSpec], source: str) -> Airc
                         reference_rcs_m2=ref)
 
 
+def _paper_reading(tr: _Reader) -> PaperReading:
+    """The ``paper_*`` keys of ``[trajectory]`` (SPEC section 2), defaults from PaperReading."""
+    d = PaperReading()
+    return PaperReading(
+        fit=tr.string("paper_fit", d.fit, PAPER_FITS),  # type: ignore[arg-type]
+        parametrization=tr.string("paper_parametrization",  # type: ignore[arg-type]
+                                  d.parametrization, PAPER_PARAMETRIZATIONS),
+        vertices=tr.boolean("paper_vertices", d.vertices),
+        smoothing_knots=tr.boolean("paper_smoothing_knots", d.smoothing_knots))
+
+
 def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> Scenario:
     """Validate a parsed TOML mapping into a :class:`Scenario`; paths relative to ``base_dir``."""
     r = _Reader(data, "", source)
@@ -374,7 +388,8 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     if r.has("trajectory"):
         tr = r.table("trajectory")
         trajectory = TrajectorySpec(
-            method=tr.string("method", "fair", TRAJECTORY_METHODS))  # type: ignore[arg-type]
+            method=tr.string("method", "fair", TRAJECTORY_METHODS),  # type: ignore[arg-type]
+            paper=_paper_reading(tr))
         tr.finish()
     why = unsupported_altitude_frame(mission.autopilot, flight.altitude_frame)
     if why is not None:

@@ -23,6 +23,10 @@ ALTITUDE_FRAMES: tuple[AltitudeFrame, ...] = get_args(AltitudeFrame)
 END_ACTIONS: tuple[EndAction, ...] = get_args(EndAction)
 AUTOPILOTS: tuple[Autopilot, ...] = get_args(Autopilot)
 TRAJECTORY_METHODS: tuple[TrajectoryMethod, ...] = get_args(TrajectoryMethod)
+PaperFit = Literal["interpolate", "approximate"]
+PaperParametrization = Literal["uniform", "chord", "centripetal"]
+PAPER_FITS: tuple[PaperFit, ...] = get_args(PaperFit)
+PAPER_PARAMETRIZATIONS: tuple[PaperParametrization, ...] = get_args(PaperParametrization)
 EQ7_KEYS = ("power_w", "gain", "aperture_m2", "dwell_s", "min_signal_j", "rcs_m2")
 # Generous physical bounds: they keep every later product (R_max^4 / R^4 * weight * lambda, a
 # float32 rho, a MAVLink float32 altitude) finite and message numbers short.
@@ -163,11 +167,46 @@ class AircraftSpec:
 
 
 @dataclass(frozen=True)
+class PaperReading:
+    """One reading of section 5.2 where the paper leaves a choice (``method = "paper"``; the
+    sentences each option reads are in ``trajectory.paper`` and docs/paper-readings.md):
+    ``fit`` interpolate the located points or take them as control points,
+    ``parametrization`` the u_hat_j of eq. 12 (interpolation only), ``vertices`` whether the
+    string-pulled vertices are interpolated too, ``smoothing_knots`` whether knots are added
+    where the check fails. The defaults are the reading that flies most often on the random
+    set (docs/paper-readings.md)."""
+
+    fit: PaperFit = "interpolate"
+    parametrization: PaperParametrization = "chord"
+    vertices: bool = False
+    smoothing_knots: bool = False
+
+    def as_fields(self) -> dict[str, str | bool | None]:
+        """The reading as compare's and report.json's ``paper_*`` fields (the parametrization
+        is None where it plays no part: ``fit = "approximate"``)."""
+        return {"paper_fit": self.fit,
+                "paper_parametrization": (None if self.fit == "approximate"
+                                          else self.parametrization),
+                "paper_vertices": self.vertices,
+                "paper_smoothing_knots": self.smoothing_knots}
+
+    @property
+    def label(self) -> str:
+        """A short name: ``interpolate/chord/knots`` (``+vertices`` where they are fitted
+        too, ``+smoothing`` with the smoothing knots)."""
+        parts = [self.fit] + ([] if self.fit == "approximate" else [self.parametrization])
+        parts.append("vertices" if self.vertices else "knots")
+        return "/".join(parts) + ("+smoothing" if self.smoothing_knots else "")
+
+
+@dataclass(frozen=True)
 class TrajectorySpec:
     """How the trajectory is made: ``"fair"`` (the project's optimised, repaired spline) or
-    ``"paper"`` (section 5.2 as written; see ``trajectory.paper``)."""
+    ``"paper"`` (section 5.2; see ``trajectory.paper``), with the paper's reading (the
+    ``paper_*`` keys; ignored by ``"fair"``)."""
 
     method: TrajectoryMethod = "fair"
+    paper: PaperReading = PaperReading()
 
 
 @dataclass(frozen=True)
