@@ -79,7 +79,10 @@ def test_compare_agrees_with_plan_for_each_method_and_reading(
         if row["paper_fit"] == "interpolate":
             # n + 1 fitted points give n + 3 control points: 3 per edge (+3) with the vertices
             n_pts = 3 * t["edges"] + 1 if row["paper_vertices"] else 2 * t["edges"] + 2
-            assert t["control_points"] == n_pts + 2
+            if row["paper_smoothing_knots"]:  # the knots added where the check failed
+                assert t["control_points"] >= n_pts + 2
+            else:
+                assert t["control_points"] == n_pts + 2
     assert flown >= 2  # fair and at least one reading fly this gentle route
 
 
@@ -101,15 +104,17 @@ def test_compare_table_and_csv(base_scenario: str, write_scenario, run_cli) -> N
     lines = out.splitlines()
     assert lines[0].split()[:3] == ["reading", "flyable", "failures"]
     assert lines[1].split()[0] == "fair"
-    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices"]
+    # the scenario's paper_smoothing_knots (default on) in every paper reading
+    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices+smoothing"]
     assert len({ln.split()[1] for ln in lines[2:10]}) == 8
 
 
 def test_plan_with_an_unflyable_paper_curve_exits_3_and_writes_nothing(
         write_scenario, run_cli, tmp_path: Path) -> None:
     text = (MISSIONS / "table1.toml").read_text() + (
-        '\n[trajectory]\nmethod = "paper"\npaper_parametrization = "uniform"\n'
-        'paper_vertices = true\n')  # the reading first coded: a too-tight turn here
+        '\n[trajectory]\nmethod = "paper"\npaper_fit = "interpolate"\n'
+        'paper_parametrization = "uniform"\npaper_vertices = true\n'
+        'paper_smoothing_knots = false\n')  # the reading first coded: a too-tight turn here
     out = tmp_path / "out"
     code, _, err = run_cli("plan", write_scenario(text), "--out", out)
     assert code == 3, err

@@ -111,7 +111,8 @@ def test_all_readings_are_distinct_and_cover_the_options() -> None:
     assert {(r.fit, r.vertices) for r in rs} == {(f, v) for f in ("interpolate", "approximate")
                                                  for v in (True, False)}
     assert {r.parametrization for r in rs if r.fit == "interpolate"} == set(PARS)
-    assert AS_CODED in rs and PaperReading() in rs
+    assert AS_CODED in rs
+    assert PaperReading() in all_readings(smoothing_knots=PaperReading().smoothing_knots)
 
 
 def seeded(seed: int) -> tuple | None:

@@ -62,8 +62,8 @@ def summary(name: str, sets: list[list[MethodRow]]) -> list[str]:
     with each), median tightest turn / R_min over the unflyable ones, and means of the
     figures over every scenario (the curve's figures, flyable or not; waypoints over the
     flyable ones)."""
-    lines = []
-    for k in range(len(sets[0])):
+    lines: list[str] = []
+    for k in range(len(sets[0]) if sets else 0):
         rows = [s[k] for s in sets]
         fly = sum(r.flyable for r in rows)
         kinds: dict[str, int] = {}
@@ -133,7 +133,8 @@ def main() -> None:
             seeds.append(seed)
     dump["random"] = {s: [r.as_dict() for r in rows] for s, rows in zip(seeds, sets,
                                                                          strict=True)}
-    print("\n".join(summary(f"random ({len(sets)} scenarios)", sets)))
+    if sets:
+        print("\n".join(summary(f"random ({len(sets)} scenarios)", sets)))
     if a.json:
         a.json.write_text(json.dumps(dump, indent=1))
 

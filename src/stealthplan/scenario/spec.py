@@ -176,10 +176,10 @@ class PaperReading:
     where the check fails. The defaults are the reading that flies most often on the random
     set (docs/paper-readings.md)."""
 
-    fit: PaperFit = "interpolate"
+    fit: PaperFit = "approximate"
     parametrization: PaperParametrization = "chord"
-    vertices: bool = False
-    smoothing_knots: bool = False
+    vertices: bool = True
+    smoothing_knots: bool = True
 
     def as_fields(self) -> dict[str, str | bool | None]:
         """The reading as compare's and report.json's ``paper_*`` fields (the parametrization
@@ -192,9 +192,11 @@ class PaperReading:
 
     @property
     def label(self) -> str:
-        """A short name: ``interpolate/chord/knots`` (``+vertices`` where they are fitted
+        """A short name: ``interpolate/chord/knots`` (``/vertices`` where they are fitted
         too, ``+smoothing`` with the smoothing knots)."""
-        parts = [self.fit] + ([] if self.fit == "approximate" else [self.parametrization])
+        parts: list[str] = [self.fit]
+        if self.fit != "approximate":
+            parts.append(self.parametrization)
         parts.append("vertices" if self.vertices else "knots")
         return "/".join(parts) + ("+smoothing" if self.smoothing_knots else "")
 

@@ -96,8 +96,8 @@ from ..envelope import FlightEnvelope
 from ..errors import NoPathError
 from ..radar import RiskField
 from ..rcs import RcsTable, radar_sigma_ratio
-from ..terrain import Terrain
 from ..scenario.spec import PAPER_PARAMETRIZATIONS, PaperParametrization, PaperReading
+from ..terrain import Terrain
 from .bspline import Trajectory, basis_derivatives, clamped_knots
 from .fair import TrajectoryReport, trajectory_report
 from .flyability import Violation, check_flyable, default_step_m
@@ -371,7 +371,10 @@ def all_readings(*, smoothing_knots: bool = False) -> list[PaperReading]:
     out = [PaperReading(fit="interpolate", parametrization=par, vertices=v,
                         smoothing_knots=smoothing_knots)
            for par in PAPER_PARAMETRIZATIONS for v in (True, False)]
-    out += [PaperReading(fit="approximate", parametrization="uniform", vertices=v,
+    # the parametrization plays no part in approximation: the default's, so that the
+    # default reading is one of these
+    par = PaperReading().parametrization
+    out += [PaperReading(fit="approximate", parametrization=par, vertices=v,
                          smoothing_knots=smoothing_knots) for v in (True, False)]
     return out
 
