@@ -104,8 +104,8 @@ def test_compare_table_and_csv(base_scenario: str, write_scenario, run_cli) -> N
     lines = out.splitlines()
     assert lines[0].split()[:3] == ["reading", "flyable", "failures"]
     assert lines[1].split()[0] == "fair"
-    # the scenario's paper_smoothing_knots (default on) in every paper reading
-    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices+smoothing"]
+    # the scenario's paper_smoothing_knots (default off) in every paper reading
+    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices"]
     assert len({ln.split()[1] for ln in lines[2:10]}) == 8
 
 
@@ -133,3 +133,19 @@ def test_unknown_method_is_exit_2(base_scenario: str, write_scenario, run_cli,
     p = write_scenario(base_scenario + '[trajectory]\nmethd = "paper"\n')
     code, _, err = run_cli("compare", p)
     assert code == 2 and "trajectory.methd: unknown key" in err
+
+
+def test_compare_smoothing_knots_both(base_scenario: str, write_scenario, run_cli) -> None:
+    sc = write_scenario(base_scenario + RADARS)
+    code, out, err = run_cli("compare", sc, "--format", "json", "--smoothing-knots", "both",
+                             "-q")
+    assert code == 0, err
+    rows = json.loads(out)
+    assert [r["paper_smoothing_knots"] for r in rows] == [None] + [False] * 8 + [True] * 8
+    plain, smooth = rows[1:9], rows[9:]
+    for a, b in zip(plain, smooth, strict=True):
+        assert (a["paper_fit"], a["paper_parametrization"], a["paper_vertices"]) == \
+            (b["paper_fit"], b["paper_parametrization"], b["paper_vertices"])
+        if a["flyable"]:  # nothing to smoothen: the same curve
+            assert b["flyable"] and b["control_points"] == a["control_points"]
+            assert b["exposure"] == a["exposure"]

@@ -311,3 +311,26 @@ def test_uniform_reading_is_unchanged_by_the_options(seed: int) -> None:
     b = interpolate_knots(q, np.arange(len(q), dtype=float))
     np.testing.assert_allclose(a.control_points_xy_m, b.control_points_xy_m, atol=1e-6)
     np.testing.assert_array_equal(a.knots, b.knots)
+
+
+def test_run_method_passes_the_reading_and_the_heading() -> None:
+    """The pipeline's run_method (plan, compare, the re-plan) plans the reading it is given,
+    leaving along the heading where one is known; fair ignores both."""
+    from stealthplan.pipeline import run_method
+
+    got = seeded(4)
+    assert got is not None
+    t, risk, passable, lim, xy, _ = got
+    heading = math.atan2(*(xy[1] - xy[0])[::-1]) - 0.3
+    for reading in all_readings():
+        out = run_method(xy, method="paper", terrain=t, risk=risk, passable=passable,
+                         limits=lim, paper=reading, start_heading_rad=heading)
+        assert out.reading == reading and out.trajectory is not None
+        v = out.trajectory.derivative([out.trajectory.u_min])[0]
+        assert math.atan2(v[1], v[0]) == pytest.approx(heading, abs=1e-9)
+        direct = plan_paper_trajectory(xy, terrain=t, risk=risk, passable=passable,
+                                       limits=lim, reading=reading, start_heading_rad=heading,
+                                       track_margin_m=out.track_margin_m)
+        np.testing.assert_array_equal(out.trajectory.control_points_xy_m,
+                                      direct.trajectory.control_points_xy_m)
+        assert (out.problem is None) == direct.flyable

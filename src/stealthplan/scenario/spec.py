@@ -173,13 +173,14 @@ class PaperReading:
     ``fit`` interpolate the located points or take them as control points,
     ``parametrization`` the u_hat_j of eq. 12 (interpolation only), ``vertices`` whether the
     string-pulled vertices are interpolated too, ``smoothing_knots`` whether knots are added
-    where the check fails. The defaults are the reading that flies most often on the random
-    set (docs/paper-readings.md)."""
+    where the check fails (our rule, not the paper's: off by default). The defaults are the
+    reading of the paper's text that flies most often on the random set
+    (docs/paper-readings.md)."""
 
-    fit: PaperFit = "approximate"
+    fit: PaperFit = "interpolate"
     parametrization: PaperParametrization = "chord"
-    vertices: bool = True
-    smoothing_knots: bool = True
+    vertices: bool = False
+    smoothing_knots: bool = False
 
     def as_fields(self) -> dict[str, str | bool | None]:
         """The reading as compare's and report.json's ``paper_*`` fields (the parametrization
