@@ -245,8 +245,10 @@ def _contour_labels(ax: Any, cs: Any, *, fontsize: float, fmt: str, colour: str)
     return out
 
 
-_CURVE_COLOURS = ("k", "darkorange", "green")
-_CURVE_STYLES = ("-", "-", "-.")
+# the first three as before; more for compare's rows (a curve per reading of section 5.2)
+_CURVE_COLOURS = ("k", "darkorange", "green", "purple", "crimson", "teal", "saddlebrown",
+                  "magenta", "olive", "dodgerblue")
+_CURVE_STYLES = ("-", "-", "-.", "--", "-.", ":", "--", "-", "-.", ":")
 
 
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
