@@ -39,7 +39,7 @@ def register(sub: Subcommands) -> None:
     c.add_argument("scenario", type=Path, help="scenario TOML file")
     c.add_argument("--format", choices=("table", "csv", "json"), default="table")
     c.add_argument("--plot", type=Path, metavar="PNG",
-                   help="also write a map with both curves (the paper's Figure 10)")
+                   help="also write a map with every row's curve (the paper's Figure 10)")
     c.add_argument("--max-memory", type=parse_size, metavar="SIZE")
     c.add_argument("--smoothing-knots", choices=("scenario", "off", "on", "both"),
                    default="scenario",

@@ -1,4 +1,5 @@
-"""The paper's own trajectory (section 5.2, eqs. 11-12, Listing 2) as written: method "paper".
+"""The paper's own trajectory (section 5.2, eqs. 11-12, Listing 2), under each of its
+readings: method "paper".
 
 Section 5.2, step by step, and where the text leaves a choice:
 
@@ -79,7 +80,10 @@ Section 5.2, step by step, and where the text leaves a choice:
 
 Where this departs from the paper: eq. 11's ``alpha_j / d^4`` is our normalised rho (SPEC
 section 3: terrain-masked, ``(R_max / R)^4``), plus the length term of the search's edge cost
-so that the knots do not run off sideways for free.
+so that the knots do not run off sideways for free; the smoothing-knot rule is ours. The
+default reading (:class:`PaperReading`: interpolation, chord-length u_hat, start, middle
+knots and goal, no smoothing knots) is the one that flies most often on the random set of
+docs/paper-readings.md, which lists every departure and every reading's figures.
 """
 
 from __future__ import annotations
