@@ -178,3 +178,68 @@ def test_eq7_parameters_give_range(write_scenario) -> None:
     sc = load_scenario(write_scenario(text))
     expect = (1000.0 * 1000.0 * 1.0 * 1.0 * 0.01 / ((4 * math.pi) ** 2 * 1e-18)) ** 0.25
     assert sc.radars[0].detection_range_m == pytest.approx(expect, rel=1e-12)
+
+
+# issue 29: an unknown key is named before a missing one, with the nearest valid key, and the
+# message points at the reference page that documents the table
+MISSPELT: list[tuple[str, str, str, str]] = [
+    ("radar range misspelt", "y_m = 2700.0\n",
+     "y_m = 2700.0\n[[radar]]\nx_m = 1.0\ny_m = 1.0\ndetection_rnage_m = 500\n",
+     "radar[0].detection_rnage_m", "detection_range_m"),
+    ("start table misspelt", "[start]", "[strat]", "strat", "[start]"),
+    ("threshold misspelt", "threshold_altitude_m = 560.0", "threshold_altitud_m = 560.0",
+     "flight.threshold_altitud_m", "threshold_altitude_m"),
+    ("threshold without unit", "threshold_altitude_m = 560.0", "threshold_altitude = 560.0",
+     "flight.threshold_altitude", "threshold_altitude_m"),
+    ("position misspelt", "[goal]\nx_m = 2700.0", "[goal]\nxm = 2700.0", "goal.xm", "x_m"),
+    ("terrain file misspelt", "synthetic = \"hills\"", "synthtic = \"hills\"",
+     "terrain.synthtic", "synthetic"),
+    ("optional key misspelt", "speed_mps = 20.0", "speed_mps = 20.0\nmax_bank = 30.0",
+     "flight.max_bank", "max_bank_deg"),
+    ("search key misspelt", "y_m = 2700.0\n", "y_m = 2700.0\n[search]\nrisk_wieght = 3\n",
+     "search.risk_wieght", "risk_weight"),
+    ("mission key misspelt", "y_m = 2700.0\n", "y_m = 2700.0\n[mission]\ntolerence_m = 3\n",
+     "mission.tolerence_m", "tolerance_m"),
+]
+
+
+@pytest.mark.parametrize(("desc", "old", "new", "key", "guess"), MISSPELT,
+                         ids=[c[0] for c in MISSPELT])
+def test_misspelt_key_is_unknown_with_a_suggestion(desc: str, old: str, new: str, key: str,
+                                                   guess: str, write_scenario) -> None:
+    path = write_scenario(_replace(BASE_SCENARIO, old, new))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key == key
+    assert "unknown" in info.value.detail and "missing" not in info.value.detail
+    assert f"did you mean {guess}?" in info.value.detail
+
+
+def test_docs_named_by_errors_exist(write_scenario) -> None:
+    """Every reference page and anchor an error names is in the repository."""
+    root = Path(__file__).resolve().parents[1]
+    texts = [_replace(BASE_SCENARIO, old, new) for _, old, new, _, _ in MISSPELT]
+    texts.append(_replace(BASE_SCENARIO, "[goal]\nx_m = 2700.0\ny_m = 2700.0\n", ""))
+    texts.append(_replace(BASE_SCENARIO, "x_m = 300.0\ny_m = 300.0", "z = 1"))
+    seen = set()
+    for text in texts:
+        with pytest.raises(ScenarioError) as info:
+            load_scenario(write_scenario(text))
+        for page, anchor in re.findall(r"(docs/[\w/]+\.md)#([\w-]+)", str(info.value)):
+            doc = (root / page).read_text()
+            headings = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+                        for h in re.findall(r"^#+ (.+)$", doc, flags=re.M)}
+            assert anchor in headings, (page, anchor, str(info.value))
+            seen.add(anchor)
+    assert {"radar", "flight", "top-level", "goal"} <= seen
+
+
+def test_threats_file_misspelt_key(tmp_path: Path) -> None:
+    from stealthplan.scenario import load_radar_file
+
+    p = tmp_path / "popup.toml"
+    p.write_text("[[radar]]\nlat = 36.5\nlon = -84.4\ndetection_rang_m = 3000\n")
+    with pytest.raises(ScenarioError) as info:
+        load_radar_file(p)
+    assert info.value.key == "radar[0].detection_rang_m"
+    assert "did you mean detection_range_m?" in info.value.detail

@@ -18,6 +18,7 @@ from typing import Any
 
 from ..errors import ScenarioError
 from ..rcs import read_rcs_csv, reference_rcs_m2
+from .keys import KEYS, doc_anchor, nearest, table_of
 from .spec import (
     ALTITUDE_FRAMES,
     AUTOPILOTS,
@@ -49,11 +50,14 @@ from .spec import (
 class _Reader:
     """Typed access to one TOML table, tracking the dotted key for messages."""
 
-    def __init__(self, data: Mapping[str, Any], prefix: str, file: str) -> None:
+    def __init__(self, data: Mapping[str, Any], prefix: str, file: str,
+                 table: str | None = None) -> None:
         self.data = data
         self.prefix = prefix
         self.file = file
         self.used: set[str] = set()
+        # every key this table may hold: the listed ones and each one the reader asks about
+        self.asked: set[str] = set(KEYS.get(table_of(prefix) if table is None else table, ()))
 
     def key(self, name: str) -> str:
         return f"{self.prefix}{name}"
@@ -62,18 +66,43 @@ class _Reader:
         return ScenarioError(message, file=self.file, key=self.key(name))
 
     def has(self, name: str) -> bool:
+        self.asked.add(name)
         return name in self.data
 
+    def unknown_first(self) -> None:
+        """Raise for the first key of this table that is not a valid one (before a "missing"
+        error: a misspelled key is named as what it is, with the nearest valid key)."""
+        unknown = sorted(set(self.data) - self.used - self.asked)
+        if unknown:
+            raise self.unknown(unknown[0])
+
+    def unknown(self, name: str) -> ScenarioError:
+        what = "table" if isinstance(self.data.get(name), dict) else "key"
+        guess = nearest(name, self.asked | self.used)
+        hint = ""
+        if guess is not None:
+            hint = f"; did you mean [{self.key(guess)}]?" if what == "table" \
+                else f"; did you mean {guess}?"
+        table = table_of(self.prefix)
+        where = f"the [{table}] keys" if table else "the tables and keys"
+        return self.fail(name, f"unknown {what}{hint} ({where}: {doc_anchor(self.prefix)})")
+
+    def missing(self, name: str, message: str) -> ScenarioError:
+        """A required key is absent: unless an unknown key (a misspelling) explains it."""
+        self.unknown_first()
+        return self.fail(name, message)
+
     def raw(self, name: str) -> Any:
+        self.asked.add(name)
         self.used.add(name)
         return self.data[name]
 
     def number(self, name: str, default: float | None = None, *, gt: float | None = None,
                ge: float | None = None, le: float | None = None,
                lt: float | None = None) -> float:
-        if name not in self.data:
+        if not self.has(name):
             if default is None:
-                raise self.fail(name, "missing (a number is required)")
+                raise self.missing(name, "missing (a number is required)")
             return default
         v = self.raw(name)
         if isinstance(v, bool) or not isinstance(v, int | float):
@@ -97,12 +126,12 @@ class _Reader:
 
     def optional_number(self, name: str, *, gt: float | None = None,
                         ge: float | None = None, le: float | None = None) -> float | None:
-        if name not in self.data:
+        if not self.has(name):
             return None
         return self.number(name, gt=gt, ge=ge, le=le)
 
     def integer(self, name: str, default: int, *, ge: int | None = None) -> int:
-        if name not in self.data:
+        if not self.has(name):
             return default
         v = self.raw(name)
         if isinstance(v, bool) or not isinstance(v, int):
@@ -112,7 +141,7 @@ class _Reader:
         return int(v)
 
     def boolean(self, name: str, default: bool) -> bool:
-        if name not in self.data:
+        if not self.has(name):
             return default
         v = self.raw(name)
         if not isinstance(v, bool):
@@ -121,9 +150,9 @@ class _Reader:
 
     def string(self, name: str, default: str | None = None,
                choices: tuple[str, ...] | None = None) -> str:
-        if name not in self.data:
+        if not self.has(name):
             if default is None:
-                raise self.fail(name, "missing (a string is required)")
+                raise self.missing(name, "missing (a string is required)")
             return default
         v = self.raw(name)
         if not isinstance(v, str):
@@ -141,7 +170,7 @@ class _Reader:
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
-            raise self.fail(unknown[0], "unknown key (check the spelling; see SPEC section 2)")
+            raise self.unknown(unknown[0])
 
 
 def _fmt(v: float) -> str:
@@ -173,13 +202,15 @@ def _position(r: _Reader) -> Position:
     if local:
         lim = MAX_DISTANCE_M
         return Position(x_m=r.number("x_m", ge=-lim, le=lim), y_m=r.number("y_m", ge=-lim, le=lim))
-    raise ScenarioError("missing position: give lat and lon, or x_m and y_m",
-                        file=r.file, key=r.prefix.rstrip("."))
+    r.unknown_first()
+    raise ScenarioError("missing position: give lat and lon, or x_m and y_m "
+                        f"({doc_anchor(r.prefix)})", file=r.file, key=r.prefix.rstrip("."))
 
 
 def _terrain(r: _Reader, base: Path) -> TerrainSpec:
     has_file, has_syn = r.has("file"), r.has("synthetic")
     if has_file == has_syn:
+        r.unknown_first()
         raise r.fail("file", "give exactly one of 'file' or 'synthetic'")
     origin = None
     if r.has("origin"):
@@ -259,7 +290,7 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
     elif present:
         missing = [k for k in EQ7_KEYS if not r.has(k)]
         if missing:
-            raise r.fail(missing[0], "missing: the eq. 7 parameters need all of "
+            raise r.missing(missing[0], "missing: the eq. 7 parameters need all of "
                          + ", ".join(EQ7_KEYS))
         vals = {k: r.number(k, gt=0.0) for k in EQ7_KEYS}
         rcs_eq7 = vals["rcs_m2"]
@@ -268,7 +299,7 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
             raise r.fail("power_w", f"eq. 7 gives an unusable detection range {rng:g} m "
                          f"(must be in (0, {MAX_DISTANCE_M:g}])")
     else:
-        raise r.fail("detection_range_m", "missing: give detection_range_m or the eq. 7 "
+        raise r.missing("detection_range_m", "missing: give detection_range_m or the eq. 7 "
                      "parameters (" + ", ".join(EQ7_KEYS) + ")")
     weight = r.number("weight", 1.0, ge=0.0, le=MAX_WEIGHT)
     masking = r.boolean("masking", True)
@@ -350,7 +381,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     name = r.string("name", Path(source).stem)
     for required in ("terrain", "flight", "start", "goal"):
         if not r.has(required):
-            raise r.fail(required, "missing table")
+            raise r.missing(required, f"missing table [{required}] ({doc_anchor(required)})")
     terrain = _terrain(r.table("terrain"), base_dir)
     flight = _flight(r.table("flight"))
     start_r, goal_r = r.table("start"), r.table("goal")
@@ -418,9 +449,10 @@ def load_radar_file(path: str | Path) -> tuple[RadarSpec, ...]:
     """Read a threats file: one or more ``[[radar]]`` tables as in a scenario (SPEC section
     4, ``replan --radar``); ScenarioError names the file and the key."""
     src = str(path)
-    r = _Reader(_read_toml(path), "", src)
+    r = _Reader(_read_toml(path), "", src, table="threats file")
     if not r.has("radar"):
-        raise r.fail("radar", "missing: a threats file holds [[radar]] tables")
+        raise r.missing("radar", "missing: a threats file holds [[radar]] tables "
+                        f"({doc_anchor('radar')})")
     v = r.raw("radar")
     if not isinstance(v, list) or not v:
         raise r.fail("radar", "must be a non-empty array of tables ([[radar]])")

@@ -111,7 +111,10 @@ def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float
             _check_cells(p, shape[0], shape[1], max_cells)
         with np.load(p, allow_pickle=False) as data:
             if "elevation_m" not in data.files:
-                raise TerrainError("missing array 'elevation_m'", file=str(p), key="elevation_m")
+                raise TerrainError("missing array 'elevation_m' (an .npz terrain holds "
+                                   "elevation_m, rows north to south, and cell_size_m: "
+                                   "docs/scenario.md#terrain-files)", file=str(p),
+                                   key="elevation_m")
             arr = data["elevation_m"]
             if arr.ndim != 2:
                 raise TerrainError(f"must be 2-D (rows, cols), got shape {arr.shape}",
