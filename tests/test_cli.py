@@ -329,3 +329,17 @@ def test_console_reports_only_long_stages() -> None:
     con.close()
     lines = buf.getvalue().splitlines()
     assert lines == ["long ...", "long: done in 2.6 s"], lines
+
+
+def test_every_command_and_argument_has_help() -> None:
+    """issue 29 item 16: each subcommand has a description and each argument a help text."""
+    import argparse
+
+    from stealthplan.cli.main import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    bare = [f"{name} {a.option_strings or a.dest}" for name, sp in sub.choices.items()
+            for a in sp._actions if not a.help or a.help == argparse.SUPPRESS]
+    undescribed = [name for name, sp in sub.choices.items() if not sp.description]
+    assert not bare and not undescribed, (bare, undescribed)

@@ -122,6 +122,9 @@ def test_fly_cli_checks_the_track_and_refuses_bad_input(tmp_path: Path, run_cli)
     assert code == 0, err
     summary = json.loads((tmp_path / "flown.json").read_text())
     assert summary["check"]["ok"] and summary["finished"]
+    # the summary line says the pass radius the goal is judged by, not only the miss
+    radius = summary["check"]["goal_radius_m"]
+    assert f"within the pass radius {radius:.0f} m" in err, err
     assert summary["check"]["cross_track_m"]["max"] >= summary["check"]["cross_track_m"]["p95"]
     track = (tmp_path / "flown.csv").read_text().splitlines()
     assert track[0].startswith("t_s,lat_deg,lon_deg,alt_m") and len(track) > 100

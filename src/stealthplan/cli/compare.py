@@ -28,10 +28,12 @@ def register(sub: Subcommands) -> None:
                     "length, path cost (length + lambda * exposure), control points, "
                     "waypoints (when flyable) and time per method.")
     c.add_argument("scenario", type=Path, help="scenario TOML file")
-    c.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    c.add_argument("--format", choices=("table", "csv", "json"), default="table",
+                   help="output format on stdout (default table)")
     c.add_argument("--plot", type=Path, metavar="PNG",
                    help="also write a map with both curves (the paper's Figure 10)")
-    c.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    c.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                   help="refuse grids needing more than this (default: 60%% of free RAM)")
 
 
 def _fmt(v: Any) -> str:

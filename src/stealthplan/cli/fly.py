@@ -23,7 +23,8 @@ def register(sub: Subcommands) -> None:
                     "airframe, in the scenario's wind or the one given, then check the flown "
                     "track as the planner checks a route: over flyable terrain, out of radar "
                     "coverage, within the bank limit, at the goal. Exit 3 if it fails.")
-    p.add_argument("mission", type=Path, metavar="MISSION")
+    p.add_argument("mission", type=Path, metavar="MISSION",
+                   help="mission file (.plan or .waypoints), e.g. out/demo/mission.plan")
     p.add_argument("--scenario", type=Path, required=True, metavar="TOML",
                    help="the scenario the mission was planned for (terrain, radars, limits)")
     p.add_argument("--fdm", choices=FDMS, default="pointmass",
@@ -98,7 +99,9 @@ def cmd_fly(args: argparse.Namespace, con: Console) -> int:
              f"{check.cross_track_mean_m:.1f} m, 95 % {check.cross_track_p95_m:.1f} m, max "
              f"{check.cross_track_max_m:.1f} m; {len(check.corridor_exits)} exits from the "
              f"{check.corridor_half_width_m:g} m corridor; bank max {check.max_bank_deg:.1f} deg "
-             f"(limit {f.max_bank_deg:g} deg); goal missed by {check.goal_miss_m:.0f} m")
+             f"(limit {f.max_bank_deg:g} deg); goal missed by {check.goal_miss_m:.0f} m "
+             f"({'within' if check.goal_miss_m <= check.goal_radius_m else 'OUTSIDE'} the "
+             f"pass radius {check.goal_radius_m:.0f} m, 1.5 x the ground turn radius)")
     for e in check.corridor_exits[:5]:
         con.debug(f"left the corridor at t {e.t_start_s:.0f}-{e.t_end_s:.0f} s, up to "
                   f"{e.max_cross_track_m:.0f} m off near x {e.x_m:.0f} m, y {e.y_m:.0f} m")

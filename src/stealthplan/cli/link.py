@@ -56,8 +56,13 @@ def register(sub: Subcommands) -> None:
     add_signing_key(up)
 
     down = add_command(sub, "download", cmd_download,
-                       help="read the vehicle's mission into a file")
-    down.add_argument("--connect", required=True, metavar="URL")
+                       help="read the vehicle's mission into a file",
+                       description="Read the mission (and any fence and rally points) stored "
+                       "on the vehicle over the MAVLink mission protocol and write it as a "
+                       ".waypoints or .plan file.")
+    down.add_argument("--connect", required=True, metavar="URL",
+                      help="pymavlink connection string (udpout:HOST:PORT, udpin:, tcp:, "
+                      "/dev/tty..)")
     down.add_argument("--out", type=Path, required=True, metavar="FILE",
                       help=".waypoints or .plan (a fence goes beside a .waypoints file)")
     _target_ids(down)

@@ -38,14 +38,20 @@ def register(sub: Subcommands) -> None:
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
     _scheduler_args(pl)
 
-    sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario")
-    sw.add_argument("scenario", type=Path)
+    sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario",
+                     description="Search the scenario's grid once per w (eq. 10) and once with "
+                     "plain A* (the row 'w is not used'), and print explored nodes, path cost, "
+                     "exposure (eq. 9), length and P_detect of each grid path: the paper's "
+                     "Table 1 for this scenario. Writes no files.")
+    sw.add_argument("scenario", type=Path, help="scenario TOML file")
     sw.add_argument("--w", type=parse_ws, default=[i / 10 for i in range(11)],
                     help="comma-separated w values (default 0,0.1,...,1)")
     sw.add_argument("--beta", type=float, metavar="B",
                     help="override search.node_risk_weight (0: w = 0.5 explores as plain A*)")
-    sw.add_argument("--format", choices=("table", "csv", "json"), default="table")
-    sw.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    sw.add_argument("--format", choices=("table", "csv", "json"), default="table",
+                    help="output format on stdout (default table; json: an array of rows)")
+    sw.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                    help="refuse grids needing more than this (default: 60%% of free RAM)")
     _scheduler_args(sw)
 
 

@@ -49,8 +49,8 @@ def register(sub: Subcommands) -> None:
         description="Watch --threats for new *.toml threats files; on each, re-plan in flight "
         "against every threat seen so far (as replan does) and write DIR/NNN-NAME/. A bad file "
         "is reported and skipped; the vehicle is not touched for it.")
-    gd.add_argument("scenario", type=Path)
-    gd.add_argument("--connect", required=True, metavar="URL")
+    gd.add_argument("scenario", type=Path, help="scenario TOML file")
+    gd.add_argument("--connect", required=True, metavar="URL", help="pymavlink connection")
     gd.add_argument("--threats", type=Path, required=True, metavar="DIR",
                     help="directory watched for threats files")
     gd.add_argument("--out", type=Path, required=True, metavar="DIR",

@@ -22,13 +22,17 @@ def register(sub: Subcommands) -> None:
                     help="where to listen, e.g. udpin:127.0.0.1:14550 (pairs with an uploader's "
                     "udpout:127.0.0.1:14550) or tcpin:127.0.0.1:5760")
     fv.add_argument("--script", type=Path, metavar="TOML", help="fault script (sitl_fixtures/)")
-    fv.add_argument("--fly", action="store_true", help="fly the mission on MISSION_START")
+    fv.add_argument("--fly", action="store_true",
+                    help="fly the mission when a ground station sends MISSION_START (as a "
+                    "real vehicle in AUTO; upload does not send it: see --autostart)")
     fv.add_argument("--autostart", action="store_true",
-                    help="start flying as soon as a mission is accepted")
+                    help="start flying as soon as a mission is accepted (implies --fly)")
     fv.add_argument("--time-scale", type=positive_float, default=1.0, metavar="X",
                     help="simulated seconds per real second (default 1)")
-    fv.add_argument("--speed", type=positive_float, default=25.0, metavar="MPS")
-    fv.add_argument("--max-bank", type=positive_float, default=30.0, metavar="DEG")
+    fv.add_argument("--speed", type=positive_float, default=25.0, metavar="MPS",
+                    help="airspeed, m/s (default 25)")
+    fv.add_argument("--max-bank", type=positive_float, default=30.0, metavar="DEG",
+                    help="bank limit, degrees (default 30)")
     fv.add_argument("--fdm", choices=("pointmass", "jsbsim"), default="pointmass",
                     help="flight model: the paper's point mass (eq. 1) or JSBSim's 6-DOF")
     fv.add_argument("--aircraft", default="J3Cub", metavar="NAME",
@@ -37,12 +41,15 @@ def register(sub: Subcommands) -> None:
                     help="steady wind the vehicle flies in (default 0)")
     fv.add_argument("--wind-from-deg", type=float, default=0.0, metavar="DEG",
                     help="where the wind blows from, compass degrees")
-    fv.add_argument("--gust-mps", type=non_negative_float, default=0.0, metavar="MPS")
+    fv.add_argument("--gust-mps", type=non_negative_float, default=0.0, metavar="MPS",
+                    help="gusts on top of the wind, m/s (default 0)")
     fv.add_argument("--track-out", type=Path, metavar="STEM",
                     help="write the flown track to STEM.geojson and STEM.csv")
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
-    fv.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
-    fv.add_argument("--exit-after-flight", action="store_true")
+    fv.add_argument("--duration", type=positive_float, metavar="S",
+                    help="stop after S real seconds")
+    fv.add_argument("--exit-after-flight", action="store_true",
+                    help="stop when the flight ends (the track is written then)")
     add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
                     "it has a key: unsigned or wrongly signed mission messages and commands, "
                     "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
@@ -82,4 +89,7 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
                     on_ready=lambda _: con.info(listening))  # once its socket is bound
     if v.signing is not None:
         con.debug(v.signing.stats.summary())
+    from ..vehicle.summary import flight_summary
+
+    con.info(flight_summary(v, args.track_out))
     return 0
