@@ -266,11 +266,19 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
     table = world.scenario.aircraft.table
     aspect = aspect_field(world.risk, table) if table is not None and world.risk.radars \
         else None
-    return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
-                  world.start_cell, world.goal_cell, w=s.w if w is None else w,
-                  risk_weight=s.risk_weight,
-                  node_risk_weight=s.node_risk_weight if beta is None else beta,
-                  plain_astar=plain_astar, aspect=aspect)
+    try:
+        return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
+                      world.start_cell, world.goal_cell, w=s.w if w is None else w,
+                      risk_weight=s.risk_weight,
+                      node_risk_weight=s.node_risk_weight if beta is None else beta,
+                      plain_astar=plain_astar, aspect=aspect)
+    except NoPathError:
+        from .blockage import find_blockage, unreachable_message
+
+        blockage = find_blockage(world)  # in the user's terms: where, what blocks, what to try
+        if blockage is None:
+            raise
+        raise NoPathError(unreachable_message(world, blockage)) from None
 
 
 def grid_path_exposure(world: World, path: GridPath) -> float:

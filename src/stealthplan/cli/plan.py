@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, NoPathError
 from . import events
 from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
 from .compiling import announce_compiles
@@ -28,6 +28,9 @@ def register(sub: Subcommands) -> None:
                     help="also write fields.npz and fields.tif (GeoTIFF)")
     pl.add_argument("--kml", action="store_true", help="also write mission.kml (Google Earth)")
     pl.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    pl.add_argument("--explain", type=Path, metavar="PNG",
+                    help="also draw the passable regions, start, goal and what separates them "
+                    "to PNG, written also when no path is found (not part of --out)")
     pl.add_argument("--upload", metavar="URL",
                     help="then upload the mission to this vehicle and verify it (exit 4 if not)")
     pl.add_argument("--timeout", type=positive_float, metavar="S",
@@ -91,9 +94,18 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     from ..kernels import compile_ahead
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead():
-        result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage,
-                              runner=runner)
+    try:
+        with _runner(args) as runner, announce_compiles(con.info), compile_ahead():
+            result = plan_mission(scenario, max_memory_bytes=args.max_memory,
+                                  on_stage=con.stage, runner=runner)
+    except NoPathError:
+        if args.explain is not None:  # the picture of why, before the one-line error
+            from ..pipeline import prepare
+
+            _explain(args.explain, prepare(scenario, max_memory_bytes=args.max_memory), con)
+        raise
+    if args.explain is not None:
+        _explain(args.explain, result.world, con)
     con.stage("writing files")
     with atomic_dir(args.out, on_commit=con.committed) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
@@ -122,6 +134,14 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
         return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key)
     return 0
+
+
+def _explain(png: Path, world: Any, con: Console) -> None:
+    from ..explain import plot_explain
+
+    plot_explain(png, world)
+    con.close()
+    con.info(f"wrote {png}")
 
 
 def _p_detect_text(det: dict[str, Any] | None) -> str:

@@ -57,7 +57,8 @@ def register(sub: Subcommands) -> None:
                      "signs with the key. The key crosses the link in clear: use a trusted, "
                      "wired link (USB), never the radio.")
     ss.add_argument("--connect", required=True, metavar="URL",
-                    help="a trusted, wired link to the vehicle (USB serial device, or tcp: to SITL)")
+                    help="a trusted, wired link to the vehicle (a USB serial device, or tcp: "
+                    "to SITL)")
     add_signing_key(ss, "the key file to put on the vehicle (32 raw bytes or 64 hex digits, "
                     "mode 600; default: $STEALTHPLAN_SIGNING_KEY_FILE)")
     ss.add_argument("--current-key", type=Path, metavar="FILE",

@@ -23,11 +23,11 @@ def flight_summary(v: FakeVehicle, track_out: Path | None) -> str:
                "or --fly")
         return f"fake vehicle stopped: nothing flown ({why}); no track written"
     pts = f.track
-    dist = sum(math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) for a, b in zip(pts, pts[1:]))
+    dist = sum(math.hypot(b.x_m - a.x_m, b.y_m - a.y_m) for a, b in zip(pts, pts[1:], strict=False))
     last = len(f.items) - 1
     state = "done" if f.done else f"still flying, mode {pts[-1].mode if pts else 'AUTO'}"
     text = (f"fake vehicle stopped: flew {f.t_s:.0f} s simulated, {dist / 1000:.1f} km, "
-            f"at item {f.seq} of {last} ({state})")
+            f"at item {min(f.seq, last)} of {last} ({state})")
     if track_out is not None:
         text += (f"; track written to {track_out.with_suffix('.csv')} and "
                  f"{track_out.with_suffix('.geojson')}")
