@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -30,7 +31,8 @@ def _target_ids(p: argparse.ArgumentParser) -> None:
     p.add_argument("--component", type=int, metavar="N",
                    help="target component id (default: from the autopilot's heartbeat)")
     p.add_argument("--timeout", type=positive_float, metavar="S",
-                   help="overall timeout in seconds (default: 20 s + 0.5 s per item)")
+                   help="overall timeout in seconds, the wait for the vehicle's heartbeat "
+                   "included (default: 10 s for the heartbeat, then 20 s + 0.5 s per item)")
 
 
 def register(sub: Subcommands) -> None:
@@ -69,6 +71,22 @@ def register(sub: Subcommands) -> None:
     add_signing_key(down)
 
 
+#: How long to wait for the vehicle's heartbeat when no --timeout is given (s).
+HEARTBEAT_WAIT_S = 10.0
+
+
+def _heartbeat_wait_s(timeout_s: float | None) -> float:
+    """--timeout is the overall timeout: the wait for the heartbeat is part of it."""
+    return HEARTBEAT_WAIT_S if timeout_s is None else timeout_s
+
+
+def _left_s(timeout_s: float | None, t0: float) -> float | None:
+    """What --timeout leaves for the transfer after the heartbeat came."""
+    if timeout_s is None:
+        return None
+    return max(0.1, timeout_s - (time.monotonic() - t0))
+
+
 def _bar(con: Console, label: str) -> Callable[[int, int], None]:
     def progress(done: int, total: int) -> None:
         con.bar(done, total, label)
@@ -95,10 +113,11 @@ def upload_result(mission: Mission, url: str, con: Console, *, timeout_s: float 
     from ..link import connect, upload_mission
 
     con.info(f"connecting to {url} ...{describe(key)}")
+    t0 = time.monotonic()
     link = connect(url, target_system=target_system, target_component=target_component,
-                   signing_key=key)
+                   signing_key=key, timeout_s=_heartbeat_wait_s(timeout_s))
     try:
-        report = upload_mission(link, mission, timeout_s=timeout_s, verify=verify,
+        report = upload_mission(link, mission, timeout_s=_left_s(timeout_s, t0), verify=verify,
                                 clear_on_failure=clear_on_failure, check_home=check_home,
                                 progress=_bar(con, "upload"))
     finally:
@@ -135,10 +154,12 @@ def cmd_download(args: argparse.Namespace, con: Console) -> int:
                          file=str(out))
     key = signing_key(args)
     con.info(f"connecting to {args.connect} ...{describe(key)}")
+    t0 = time.monotonic()
     link = connect(args.connect, target_system=args.system, target_component=args.component,
-                   signing_key=key)
+                   signing_key=key, timeout_s=_heartbeat_wait_s(args.timeout))
     try:
-        mission = download_mission(link, timeout_s=args.timeout, progress=_bar(con, "download"))
+        mission = download_mission(link, timeout_s=_left_s(args.timeout, t0),
+                                   progress=_bar(con, "download"))
     finally:
         report_drops(link, con)
         link.close()

@@ -10,6 +10,8 @@ transfer failed.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import threading
 import time
 from dataclasses import dataclass
@@ -222,16 +224,24 @@ def connect(
     :class:`stealthplan.signing.SigningKey`) the link is signed before anything is sent,
     and a link on which every vehicle message fails the check fails naming signing.
     """
+    # pymavlink prints "[Errno 111] Connection refused sleeping" on stdout before each retry
+    # of a tcp: connection; the retries stay (a SITL may be starting), the noise goes
+    # into the one error line
+    chatter = io.StringIO()
     try:
-        conn = mavutil.mavlink_connection(
-            url,
-            source_system=source_system,
-            source_component=source_component,
-            baud=baud,
-            autoreconnect=True,
-        )
+        with contextlib.redirect_stdout(chatter):
+            conn = mavutil.mavlink_connection(
+                url,
+                source_system=source_system,
+                source_component=source_component,
+                baud=baud,
+                autoreconnect=True,
+            )
     except (OSError, ValueError) as exc:
-        raise LinkError(f"cannot open {url}: {exc}", result="connect", stage="connect") from exc
+        tries = chatter.getvalue().count("sleeping")
+        again = f" (tried {tries + 1} times, 1 s apart)" if tries else ""
+        raise LinkError(f"cannot open {url}: {exc}{again}", result="connect",
+                        stage="connect") from exc
     signing = None
     if signing_key is not None:
         from ..mavlink.signing import apply_to
