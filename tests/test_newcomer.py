@@ -11,6 +11,7 @@ from pathlib import Path
 
 from conftest import free_port
 
+
 def _a_mission(tmp_path: Path) -> Path:
     p = tmp_path / "m.waypoints"
     p.write_text("QGC WPL 110\n"
