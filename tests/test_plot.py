@@ -225,3 +225,33 @@ def test_without_radars_or_spline(tmp_path: Path) -> None:
     blue = [np.abs(img[max(r - 2, 0): r + 3, max(k - 2, 0): k + 3] - (65, 105, 225))
             .max(axis=2).min() < 40 for r, k in px]
     assert np.mean(blue) >= 0.5  # dashes: about 3/4 of the length is drawn
+
+
+def test_pdetect_tick_labels_sit_outside_the_profile_and_rho_labels() -> None:
+    """issue 29 item 13: the P_detect labels are not drawn inside the panel on rho's spine."""
+    import matplotlib.pyplot as plt
+
+    from stealthplan.plot import pdetect_axis
+
+    fig_in = (9.5, 4.0)
+    fig = plt.figure(figsize=fig_in, dpi=110)
+    prof = fig.add_axes((0.08, 0.15, 0.84, 0.75))
+    tw = prof.twinx()
+    tw.plot([0, 1], [0, 123.0])
+    tw.set_ylabel("risk rho")
+    tp = pdetect_axis(fig, prof, fig_in)
+    tp.plot([0, 1], [0, 0.9])
+    tp.set_ylim(0, 1)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    panel = prof.get_window_extent(r)
+    assert tw.get_window_extent(r).bounds == pytest.approx(panel.bounds)  # moved together
+    rho_right = max(t.get_window_extent(r).x1 for t in
+                    [*tw.get_yticklabels(), tw.yaxis.label] if t.get_text())
+    labels = [t for t in tp.get_yticklabels() if t.get_text()]
+    assert labels
+    for t in labels:
+        box = t.get_window_extent(r)
+        assert box.x0 >= panel.x1 and box.x0 >= rho_right - 1, (t.get_text(), box, rho_right)
+        assert box.x1 <= fig.bbox.x1  # and on the figure
+    plt.close(fig)

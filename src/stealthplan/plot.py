@@ -399,18 +399,35 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
         wp = np.asarray(waypoints_xy_m, dtype=np.float64)
         d = np.linspace(0.0, float(_cumlen(wp)[-1]), 400)
         lead = float(np.hypot(*(wp[0] - np.asarray(route[0], dtype=np.float64))))
-        tp = prof.twinx()  # its ticks inside the panel: the right margin holds rho's
+        tp = pdetect_axis(fig, prof, fig_in)
         tp.plot((d + lead) * km, detection.profile(d), color=_UNCERTAIN_RGB, lw=1.3)
         tp.set_ylim(0.0, max(1.05 * float(detection.p_detect), 1e-6))
-        tp.tick_params(axis="y", direction="in", pad=-4, labelsize=7,
-                       labelcolor=_UNCERTAIN_RGB, colors=_UNCERTAIN_RGB)
-        for lab in tp.get_yticklabels():
-            lab.set_horizontalalignment("right")
         tp.text(0.995, 0.97, f"P_detect so far (total {detection.p_detect:.3g})",
                 transform=tp.transAxes, ha="right", va="top", fontsize=7,
                 color=_UNCERTAIN_RGB, bbox={"fc": "white", "ec": "none", "alpha": 0.7})
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     plt.close(fig)
+
+
+#: The P_detect axis's spine, outside rho's tick labels and axis label (inches), and the
+#: width the profile gives up for it.
+_PDETECT_OUT_IN, _PDETECT_W_IN = 0.72, 0.5
+
+
+def pdetect_axis(fig: Any, prof: Any, fig_in: tuple[float, float]) -> Any:
+    """A third y axis for the profile's P_detect, its spine and tick labels right of the rho
+    axis's labels (not inside the panel): the profile narrows by ``_PDETECT_W_IN``."""
+    before = prof.get_position().bounds
+    x0, y0, w, h = before
+    narrower = (x0, y0, w - _PDETECT_W_IN / fig_in[0], h)
+    for ax in fig.axes:  # the profile and its rho twin
+        if np.allclose(ax.get_position().bounds, before):
+            ax.set_position(narrower)
+    tp = prof.twinx()
+    tp.spines["right"].set_position(("outward", _PDETECT_OUT_IN * 72.0))
+    tp.spines["right"].set_color(_UNCERTAIN_RGB)
+    tp.tick_params(axis="y", labelsize=7, labelcolor=_UNCERTAIN_RGB, colors=_UNCERTAIN_RGB)
+    return tp
 
 
 def plot_flown(path: str | Path, *, world: Any, planned: list[tuple[str, FloatArray]],
