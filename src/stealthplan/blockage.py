@@ -149,12 +149,21 @@ def describe_position(position: Position | None, xy_m: tuple[float, float]) -> s
     return f"(x {x:.0f}, y {y:.0f} m)"
 
 
-def unreachable_message(world: World, blockage: Blockage) -> str:
-    """The one-line exit-3 message: where, what blocks, what to try."""
+def unreachable_message(world: World, blockage: Blockage, *, geographic_start: bool = False,
+                        explain_hint: bool = True) -> str:
+    """The one-line exit-3 message: where, what blocks, what to try. ``geographic_start``:
+    the start is not the scenario's (a re-plan's lead-in end): shown in lat/lon from the
+    frame."""
     sc = world.scenario
     f = sc.flight
     goal = describe_position(sc.goal, world.goal_xy_m)
-    start = describe_position(sc.start, world.start_xy_m)
+    given: Position | None = sc.start
+    if geographic_start:
+        from .scenario.spec import Position
+
+        lat, lon = world.terrain.frame.to_wgs84(*world.start_xy_m)
+        given = Position(lat_deg=float(lat), lon_deg=float(lon))
+    start = describe_position(given, world.start_xy_m)
     regions = (f"the start's region has {blockage.start_cells} passable cells, the goal's "
                f"{blockage.goal_cells}")
     limit = f.threshold_altitude_m - f.clearance_m
@@ -183,5 +192,6 @@ def unreachable_message(world: World, blockage: Blockage) -> str:
                  "or goal")
     edge = ("; both regions reach the grid's edge, so a way round may lie outside the "
             "terrain (extend the DEM)" if blockage.both_reach_edge else "")
+    hint = "; plan --explain PNG draws the regions" if explain_hint else ""
     return (f"goal {goal} unreachable from start {start}: {what} ({regions}){edge}; try: "
-            f"{tries}; plan --explain PNG draws the regions")
+            f"{tries}{hint}")

@@ -312,7 +312,13 @@ class Planner:
                            w=s.w, risk_weight=s.risk_weight, node_risk_weight=s.node_risk_weight)
             except NoPathError:
                 if k == len(tries) - 1:
-                    raise
+                    from ..blockage import find_blockage, unreachable_message
+
+                    blockage = find_blockage(world)  # in lat/lon, what blocks, what to try
+                    if blockage is None:
+                        raise
+                    raise NoPathError(unreachable_message(
+                        world, blockage, geographic_start=True, explain_hint=False)) from None
                 continue
             cells = p.cells + np.array([r0, c0])
             xy = np.stack([(cells[:, 1] + 0.5) * cell, (rows - cells[:, 0] - 0.5) * cell],
