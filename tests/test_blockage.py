@@ -122,3 +122,17 @@ def test_explain_png_is_written_when_planning_fails(tmp_path: Path, run_cli) -> 
     img = mpimg.imread(png)
     assert img.shape[0] > 200 and img.shape[1] > 200
     assert f"wrote {png}" in err
+
+
+def test_start_on_unflyable_terrain_is_named_as_given(tmp_path: Path) -> None:
+    from stealthplan.errors import ScenarioError
+
+    _terrain(tmp_path, wall_m=900.0, gap_m=400.0, gap_rows=slice(18, 22))
+    p = _scenario(tmp_path, threshold_m=300.0)
+    p.write_text(p.read_text().replace("lon = -84.3980", "lon = -84.38324"))  # on the wall
+    with pytest.raises(ScenarioError) as info:
+        prepare(load_scenario(p))
+    assert info.value.key == "start"
+    assert info.value.detail.startswith("(36.50200, -84.38324; local x 1"), info.value.detail
+    assert "is on unflyable terrain (terrain 900 m > threshold 300 - clearance 20 m)" in str(
+        info.value)

@@ -210,9 +210,13 @@ def local_radars(specs: Sequence[RadarSpec], terrain: Terrain, *, source: str,
 def _endpoint(scenario: Scenario, key: str, xy: tuple[float, float], terrain: Terrain,
               flyable: BoolArray, risk: RiskField) -> tuple[int, int]:
     x, y = xy
+    from .blockage import describe_position
+
+    # the position as the user gave it (lat/lon, with local metres)
+    given = describe_position(scenario.start if key == "start" else scenario.goal, xy)
     if not bool(terrain.contains(x, y)):
         raise ScenarioError(
-            f"({x:.1f}, {y:.1f}) m is outside the terrain grid (0..{terrain.width_m:.0f} x "
+            f"{given} is outside the terrain grid (0..{terrain.width_m:.0f} x "
             f"0..{terrain.height_m:.0f} m)", file=scenario.source, key=key)
     r, c = terrain.cell_of(x, y)
     rows, cols = terrain.shape
@@ -224,12 +228,13 @@ def _endpoint(scenario: Scenario, key: str, xy: tuple[float, float], terrain: Te
         why = ("NODATA" if not math.isfinite(elev) else
                f"terrain {elev:.0f} m > threshold {f.threshold_altitude_m:g} - clearance "
                f"{f.clearance_m:g} m")
-        raise ScenarioError(f"on unflyable terrain ({why})", file=scenario.source, key=key)
+        raise ScenarioError(f"{given} is on unflyable terrain ({why})", file=scenario.source,
+                            key=key)
     if risk.high_risk[row, col]:
         ratios = risk.per_radar_at(*terrain.cell_centre(row, col))[:, 0]
         i = int(np.argmax(ratios))
         raise ScenarioError(
-            f"inside the coverage of {risk.radars[i].name!r} (rho = {ratios[i]:.3g} >= "
+            f"{given} is inside the coverage of {risk.radars[i].name!r} (rho = {ratios[i]:.3g} >= "
             f"high_risk_ratio {risk.high_risk_ratio:g})", file=scenario.source, key=key)
     return row, col
 
