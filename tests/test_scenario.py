@@ -243,3 +243,22 @@ def test_threats_file_misspelt_key(tmp_path: Path) -> None:
         load_radar_file(p)
     assert info.value.key == "radar[0].detection_rang_m"
     assert "did you mean detection_range_m?" in info.value.detail
+
+
+def test_npz_without_elevation_points_at_the_format(tmp_path: Path) -> None:
+    """matplotlib's own DEM npz names its array 'elevation': the error says what is expected
+    and where it is documented (an anchor that exists)."""
+    import numpy as np
+
+    from stealthplan.errors import TerrainError
+    from stealthplan.terrain.io import load_terrain_file
+
+    p = tmp_path / "dem.npz"
+    np.savez(p, elevation=np.ones((10, 10)), dx=np.float64(0.001))
+    with pytest.raises(TerrainError) as info:
+        load_terrain_file(p, origin=(36.5, -84.4))
+    msg = str(info.value)
+    assert "elevation_m" in msg and "cell_size_m" in msg
+    assert "docs/scenario.md#terrain-files" in msg
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
+    assert "### Terrain files" in doc

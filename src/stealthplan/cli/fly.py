@@ -116,7 +116,8 @@ def cmd_fly(args: argparse.Namespace, con: Console) -> int:
         if check.max_bank_deg > check.bank_limit_deg + 1e-9:
             what.append(f"bank {check.max_bank_deg:.1f} deg over the limit")
         if check.goal_miss_m > check.goal_radius_m:
-            what.append(f"the goal missed by {check.goal_miss_m:.0f} m")
+            what.append(f"the goal missed by {check.goal_miss_m:.0f} m (pass radius "
+                        f"{check.goal_radius_m:.0f} m)")
         where = ("" if check.first_fault_xy_m is None else
                  f" (first at x {check.first_fault_xy_m[0]:.0f} m, "
                  f"y {check.first_fault_xy_m[1]:.0f} m)")
