@@ -6,6 +6,8 @@ import re
 from pathlib import Path
 
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 from conftest import BASE_SCENARIO
 from stealthplan.errors import ScenarioError
@@ -262,3 +264,29 @@ def test_npz_without_elevation_points_at_the_format(tmp_path: Path) -> None:
     assert "docs/scenario.md#terrain-files" in msg
     doc = (Path(__file__).resolve().parents[1] / "docs" / "scenario.md").read_text()
     assert "### Terrain files" in doc
+
+
+@given(data=st.data())
+def test_one_typo_of_a_key_suggests_that_key(data: st.DataObject) -> None:
+    """The nearest valid key (difflib, a unit suffix optional) is the one a single deleted,
+    doubled or swapped character came from, where no other key is as close."""
+    import difflib
+
+    from stealthplan.scenario.keys import _UNIT, KEYS, nearest
+
+    table = data.draw(st.sampled_from(sorted(
+        t for t, ks in KEYS.items() if len(ks) > 1 and any(len(k) >= 4 for k in ks))))
+    keys = KEYS[table]
+    key = data.draw(st.sampled_from([k for k in keys if len(k) >= 4]))
+    i = data.draw(st.integers(0, len(key) - 2))
+    kind = data.draw(st.sampled_from(["delete", "double", "swap"]))
+    typo = {"delete": key[:i] + key[i + 1:], "double": key[:i] + key[i] + key[i:],
+            "swap": key[:i] + key[i + 1] + key[i] + key[i + 2:]}[kind]
+    assume(typo not in keys and typo != key)
+
+    def score(k: str) -> float:
+        return max(difflib.SequenceMatcher(None, typo, k).ratio(),
+                   difflib.SequenceMatcher(None, typo, _UNIT.sub("", k)).ratio())
+
+    assume(all(score(key) > score(k) for k in keys if k != key))
+    assert nearest(typo, keys) == key

@@ -34,7 +34,8 @@ def register(sub: Subcommands) -> None:
     pl.add_argument("--upload", metavar="URL",
                     help="then upload the mission to this vehicle and verify it (exit 4 if not)")
     pl.add_argument("--timeout", type=positive_float, metavar="S",
-                    help="with --upload: overall timeout")
+                    help="with --upload: overall timeout of the upload, the wait for the "
+                    "vehicle's heartbeat included")
     pl.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="with --upload: MAVLink 2 signing key file (see upload --help)")
     pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
