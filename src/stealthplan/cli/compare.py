@@ -37,10 +37,12 @@ def register(sub: Subcommands) -> None:
                     "* exposure), control points, waypoints (when flyable), the tightest "
                     "turn radius and time per row.")
     c.add_argument("scenario", type=Path, help="scenario TOML file")
-    c.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    c.add_argument("--format", choices=("table", "csv", "json"), default="table",
+                   help="output format on stdout (default table)")
     c.add_argument("--plot", type=Path, metavar="PNG",
                    help="also write a map with every row's curve (the paper's Figure 10)")
-    c.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    c.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                   help="refuse grids needing more than this (default: 60%% of free RAM)")
     c.add_argument("--smoothing-knots", choices=("scenario", "off", "on", "both"),
                    default="scenario",
                    help="the paper readings with the smoothing knots off, on, or both (default: "

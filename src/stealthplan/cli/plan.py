@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, NoPathError
 from . import events
 from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
 from .compiling import announce_compiles
@@ -28,24 +28,34 @@ def register(sub: Subcommands) -> None:
                     help="also write fields.npz and fields.tif (GeoTIFF)")
     pl.add_argument("--kml", action="store_true", help="also write mission.kml (Google Earth)")
     pl.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    pl.add_argument("--explain", type=Path, metavar="PNG",
+                    help="also draw the passable regions, start, goal and what separates them "
+                    "to PNG, written also when no path is found (not part of --out)")
     pl.add_argument("--upload", metavar="URL",
                     help="then upload the mission to this vehicle and verify it (exit 4 if not)")
     pl.add_argument("--timeout", type=positive_float, metavar="S",
-                    help="with --upload: overall timeout")
+                    help="with --upload: overall timeout of the upload, the wait for the "
+                    "vehicle's heartbeat included")
     pl.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="with --upload: MAVLink 2 signing key file (see upload --help)")
     pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
     _scheduler_args(pl)
 
-    sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario")
-    sw.add_argument("scenario", type=Path)
+    sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario",
+                     description="Search the scenario's grid once per w (eq. 10) and once with "
+                     "plain A* (the row 'w is not used'), and print explored nodes, path cost, "
+                     "exposure (eq. 9), length and P_detect of each grid path: the paper's "
+                     "Table 1 for this scenario. Writes no files.")
+    sw.add_argument("scenario", type=Path, help="scenario TOML file")
     sw.add_argument("--w", type=parse_ws, default=[i / 10 for i in range(11)],
                     help="comma-separated w values (default 0,0.1,...,1)")
     sw.add_argument("--beta", type=float, metavar="B",
                     help="override search.node_risk_weight (0: w = 0.5 explores as plain A*)")
-    sw.add_argument("--format", choices=("table", "csv", "json"), default="table")
-    sw.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    sw.add_argument("--format", choices=("table", "csv", "json"), default="table",
+                    help="output format on stdout (default table; json: an array of rows)")
+    sw.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                    help="refuse grids needing more than this (default: 60%% of free RAM)")
     _scheduler_args(sw)
 
 
@@ -87,9 +97,18 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     from .compile_ahead import compile_ahead
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead:
-        result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage,
-                              runner=runner, on_grid=ahead.expect_grid)
+    try:
+        with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead:
+            result = plan_mission(scenario, max_memory_bytes=args.max_memory,
+                                  on_stage=con.stage, runner=runner, on_grid=ahead.expect_grid)
+    except NoPathError:
+        if args.explain is not None:  # the picture of why, before the one-line error
+            from ..pipeline import prepare
+
+            _explain(args.explain, prepare(scenario, max_memory_bytes=args.max_memory), con)
+        raise
+    if args.explain is not None:
+        _explain(args.explain, result.world, con)
     con.stage("writing files")
     with atomic_dir(args.out, on_commit=con.committed) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
@@ -118,6 +137,14 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
         return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key)
     return 0
+
+
+def _explain(png: Path, world: Any, con: Console) -> None:
+    from ..explain import plot_explain
+
+    plot_explain(png, world)
+    con.close()
+    con.info(f"wrote {png}")
 
 
 def _p_detect_text(det: dict[str, Any] | None) -> str:
