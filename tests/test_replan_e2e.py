@@ -30,7 +30,12 @@ ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = ROOT / "missions"
 FIXTURES = ROOT / "sitl_fixtures"
 TIME_SCALE = 30.0
-REPLAN_TIME_SCALE = 1.0
+#: the vehicle's clock while a re-plan runs, as SITL's SIM_SPEEDUP may be changed in flight:
+#: half of real time, so that a loaded machine (planning and a faulty upload several times
+#: slower than on a quiet one) does not fly the vehicle onto the items being replaced. The
+#: re-plan measures the vehicle's clock rate and predicts in its seconds, so what is checked
+#: (never a mixed mission, the pop-up avoided, the switch at once) does not change.
+REPLAN_TIME_SCALE = 0.5
 
 
 def _along(poly: np.ndarray) -> np.ndarray:
