@@ -223,21 +223,18 @@ def test_explicit_target_ids_are_used(udp_vehicle) -> None:
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])
-def test_lossy_link_gives_exact_mission_or_clear_error(udp_vehicle, seed: int) -> None:
+def test_lossy_link_gives_exact_mission(udp_vehicle, seed: int) -> None:
+    """20 % loss each way, with retries to spare: the upload succeeds, the vehicle holds
+    exactly the file, and the link did have to recover (it resent items), which shows the
+    faults were there. A failing upload on a lossy link is the next test's case."""
     script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=seed)
     vehicle, url = udp_vehicle(script)
     items = make_items(25)
     with link.connect(url, timeout_s=10) as conn:
-        try:
-            result = link.upload(conn, items, **FAST)
-        except LinkError as exc:  # allowed, but it must say what happened ...
-            assert exc.stage and exc.result and str(exc)
-            # ... and leave the vehicle with nothing (it had nothing) or exactly the file
-            assert_failure_left(vehicle, exc, previous=[], new=items)
-            return
-    assert result.verified
+        result = link.upload(conn, items, **FAST)
+    assert result.verified and result.count == 25
     assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
-    assert vehicle._in.dropped + vehicle._out.dropped > 0  # the faults were really there
+    assert result.resends > 0  # losses were there, and recovered from
 
 
 @pytest.mark.parametrize("clear_on_failure", [False, True])
