@@ -163,40 +163,25 @@ def test_through_lossy_relay(seed: int) -> None:
     vport, rport = free_udp_port(), free_udp_port()
     with MavsdkVehicle(vport) as v, link.connect(v.url, timeout_s=5.0) as direct:
         upload_and_check(v, direct, old)
-        err: LinkError | None = None
-        with LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
-            try:
-                report = link.upload_mission(f"udpout:127.0.0.1:{rport}", new, verify=True,
-                                             connect_timeout_s=10.0)
-            except LinkError as exc:
-                err = exc
-        assert relay.up.dropped + relay.down.dropped > 0
         # adaptive timeouts, offered items, the silence rule after the last item and the
-        # read-back's walk back (issue 16): every seed lands
-        assert err is None, f"lossy upload to MAVSDK failed: {err}"
-        if err is None:
-            assert all(r.verified for r in report.results)
-            for mtype, items in ((MAV_MISSION_TYPE_MISSION, new.items),
-                                 (MAV_MISSION_TYPE_FENCE, new.fence)):
-                result, got = holds(v, mtype)
-                assert result == "SUCCESS"
-                assert_exact(items, got, mtype)
-        else:
-            assert err.stage in ("connect", "count", "item", "ack", "verify", "download")
-            assert err.result and str(err)
-        # Read back over the lossless link once MAVSDK's side of the transfer has ended.
-        # After a failure it holds its previous list, exactly the file, or (MAVSDK 4.1.0
-        # stores what it had when its own transfer timed out) a prefix of the file's list;
-        # never other content.
+        # read-back's walk back (issue 16): every seed lands (a LinkError fails the test)
+        with LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
+            report = link.upload_mission(f"udpout:127.0.0.1:{rport}", new, verify=True,
+                                         connect_timeout_s=10.0)
+        assert relay.up.dropped + relay.down.dropped > 0
+        assert [r.mission_type for r in report.results] == [MAV_MISSION_TYPE_MISSION,
+                                                            MAV_MISSION_TYPE_FENCE]
+        assert all(r.verified for r in report.results)
+        for mtype, items in ((MAV_MISSION_TYPE_MISSION, new.items),
+                             (MAV_MISSION_TYPE_FENCE, new.fence)):
+            result, got = holds(v, mtype)
+            assert result == "SUCCESS"
+            assert_exact(items, got, mtype)
+        # read back over the lossless link too, once MAVSDK's side of the transfer has ended
         settle(direct)
-        for mtype, before, after in ((MAV_MISSION_TYPE_MISSION, old.items, new.items),
-                                     (MAV_MISSION_TYPE_FENCE, (), new.fence)):
-            got = link.download(direct, mission_type=mtype)
-            if err is None:
-                assert_exact(after, got, mtype)
-            elif link.compare_items(list(before), got) is not None:
-                assert 0 < len(got) <= len(after)
-                assert_exact(after[: len(got)], got, mtype)
+        for mtype, after in ((MAV_MISSION_TYPE_MISSION, new.items),
+                             (MAV_MISSION_TYPE_FENCE, new.fence)):
+            assert_exact(after, link.download(direct, mission_type=mtype), mtype)
 
 
 # --------------------------------------------------------------------- the MAVSDK recording

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from harness.worlds import corners, grid_path, independent_check, scenario
 from stealthplan.radar import Radar
 from stealthplan.replan.inflight import PLAN_SAFETY, LatencyModel
 from stealthplan.replan.session import Departure, Planner
@@ -17,7 +18,6 @@ from stealthplan.scenario import load_scenario
 from stealthplan.trajectory import check_flyable, plan_trajectory
 from stealthplan.trajectory import fair as traj_planner
 from stealthplan.trajectory.fair import UnflyableCurve
-from test_trajectory import corners, grid_path, scenario
 
 DEMO = Path(__file__).resolve().parents[1] / "missions" / "demo.toml"
 
@@ -88,11 +88,14 @@ def test_as_faired_keeps_only_a_curve_flyable_with_the_smaller_margin() -> None:
         plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
                         track_margin_m=2000.0, deadline=time.monotonic())
     assert err.value.as_faired(2000.0) is None  # what failed fails
+    # on this input the curve faired before the margin is flyable without it (the
+    # independent check says so), so it is kept
     got = err.value.as_faired(0.0)
-    if got is not None:  # taken only if flyable without the margin, by the independent check
-        traj, trep = got
-        assert not check_flyable(traj, terrain=t, risk=risk, passable=passable, limits=lim)
-        assert trep.control_points == traj.n_ctrl
+    assert got is not None
+    traj, trep = got
+    assert not check_flyable(traj, terrain=t, risk=risk, passable=passable, limits=lim)
+    assert independent_check(traj, passable, 90.0, lim.min_turn_radius_m, 4.5) == []
+    assert trep.control_points == traj.n_ctrl
 
 
 def test_latency_model_floor() -> None:

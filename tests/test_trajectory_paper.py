@@ -14,6 +14,7 @@ from scipy.interpolate import BSpline, make_interp_spline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from harness.worlds import corners, flat, grid_path, independent_check, scenario
 from stealthplan.envelope import FlightEnvelope
 from stealthplan.radar import Radar, risk_field
 from stealthplan.trajectory import BLENDING, edge_risk_cost
@@ -25,7 +26,6 @@ from stealthplan.trajectory.paper import (
     plan_paper_trajectory,
     search_knots,
 )
-from test_trajectory import corners, flat, grid_path, independent_check, scenario
 
 points = st.lists(st.tuples(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4)), min_size=2,
                   max_size=40)

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from harness.flights import mission_from_local
 from stealthplan.vehicle import Flight, FlightParams
 from stealthplan.wind import G_MPS2, Wind, ground_turn_radius_m
-from test_vehicle_flight import mission_from_local
 
 
 def test_ground_turn_radius_by_hand() -> None:
@@ -59,7 +59,7 @@ def test_holding_a_heading_drifts_exactly_with_the_wind(wind: Wind) -> None:
     for f in (calm, windy):
         f.phi_rad = 0.7  # some heading; no lateral command: wings level
         for _ in range(200):
-            f._integrate(0.0, f.alt_m, 0.1)  # 20 s
+            f.integrate(0.0, f.alt_m, 0.1)  # 20 s
     we, wn = wind.east_north_mps
     assert windy.x_m - calm.x_m == pytest.approx(we * 20.0, abs=1e-6)
     assert windy.y_m - calm.y_m == pytest.approx(wn * 20.0, abs=1e-6)
@@ -79,7 +79,7 @@ def test_turn_in_a_tailwind_is_wider_over_the_ground() -> None:
         xs = []
         n = 1000
         for _ in range(n):
-            f._integrate(u, f.alt_m, period / n)
+            f.integrate(u, f.alt_m, period / n)
             xs.append(f.x_m)
         out[w.speed_mps] = (max(xs) - min(xs), f.x_m)
     r = 25.0**2 / (G_MPS2 * math.tan(math.radians(30.0)))

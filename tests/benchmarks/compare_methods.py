@@ -3,7 +3,7 @@ README's "The paper's trajectory, rerun": the two shipped missions and seeded ra
 
 Usage: ``PYTHONPATH=src:tests python3 tests/benchmarks/compare_methods.py [--seeds 30]``
 
-The random scenarios are tests/test_trajectory.py's ``scenario(seed, n, cell, n_radars,
+The random scenarios are tests/harness/worlds.py's ``scenario(seed, n, cell, n_radars,
 masking)`` (Gaussian hills, threshold at the 70 % quantile + 20 m, radars of 0.1-0.25 x the
 grid's width) with its grid path (scipy's Dijkstra on the SPEC graph, lambda 50) between the
 passable cells nearest two opposite corners; seed k takes cell (30, 60, 90)[k % 3] m, 1 +
@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from harness.worlds import corners, grid_path, scenario
 from stealthplan.comparison import MethodRow, compare_methods, method_row, route_exporter
 from stealthplan.pipeline import run_method
 from stealthplan.scenario import load_scenario
-from test_trajectory import corners, grid_path, scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -372,6 +372,11 @@ class Flight:
         if not self.track or self.t_s - self.track[-1].t_s >= 1.0 - 1e-9 or self.done:
             self._sample()
 
+    def integrate(self, lateral_accel_mps2: float, alt_m: float, dt_s: float) -> None:
+        """Paper eq. 1 alone over ``dt_s`` under a fixed lateral command (no guidance, no
+        mission): the model as tests and studies drive it."""
+        self._integrate(lateral_accel_mps2, alt_m, dt_s)
+
     def _integrate(self, u: float, want_alt: float, dt: float) -> None:
         """Paper eq. 1 over one step in the moving air mass: bank ``atan(u / g)`` (eq. 3),
         the heading turning at ``u / v`` relative to the air, the air mass drifting with the
