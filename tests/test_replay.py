@@ -55,11 +55,12 @@ def test_uploader_matches_recording(name: str) -> None:
 
 
 def test_recordings_hold_the_session_missions() -> None:
-    for name, (_, make, _) in SESSIONS.items():
+    for name, (_, make, fails) in SESSIONS.items():
         mission = make()
         got = recorded_uploads(FIXTURES / f"{name}.tlog")
-        assert link.compare_items(list(mission.items), got[0][: len(mission.items)]) is None \
-            or SESSIONS[name][2]
+        # the whole list; the NACK session sent items 0-7 and the vehicle refused item 7
+        want = list(mission.items[:8] if fails else mission.items)
+        assert link.compare_items(want, got[0]) is None, name
         if mission.fence:
             assert link.compare_items(list(mission.fence), got[1]) is None
     events = read_tlog(FIXTURES / "duplicated_requests.tlog")
