@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import BASE_SCENARIO, RADARS, free_port
+from harness.stats import linear_percentile, mean
 from stealthplan.detection import route_detection
 from stealthplan.pipeline import plan_mission, sensors_of
 from stealthplan.scenario import load_scenario
@@ -79,8 +80,12 @@ def test_report_detection_block_with_uncertain_radars(write_scenario) -> None:
                                           rel=1e-12)
     u = d["uncertain"]
     assert u["samples"] == 10 == len(r.p_detect_draws)
-    assert u["p_detect_mean"] == float(np.mean(r.p_detect_draws))
-    assert u["p_detect_p95"] == float(np.percentile(r.p_detect_draws, 95))
+    # SPEC section 3's figures, by hand from the draws: the mean, and the linear order
+    # statistic at h = (10 - 1) * 0.95 = 8.55 (the 9th value plus 0.55 of the step to the 10th)
+    assert u["p_detect_mean"] == pytest.approx(mean(r.p_detect_draws), rel=1e-12)
+    x = sorted(r.p_detect_draws)
+    assert u["p_detect_p95"] == pytest.approx(x[8] + 0.55 * (x[9] - x[8]), rel=1e-12)
+    assert u["p_detect_p95"] == pytest.approx(linear_percentile(x, 95), rel=1e-12)
     assert min(r.p_detect_draws) <= u["p_detect_p95"] <= max(r.p_detect_draws)
     assert np.ptp(r.p_detect_draws) > 0.0  # the draws moved the radars
     assert r.world is r.nominal_world  # robust = "nominal" plans on the radars as given

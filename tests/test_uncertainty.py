@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import BASE_SCENARIO, RADARS
+from harness.stats import linear_percentile
 from stealthplan import distributed
 from stealthplan.detection import Sensor, route_detection
 from stealthplan.pipeline import build_radars, flight_altitude, load_grid, load_terrain
@@ -153,7 +154,23 @@ def test_route_p_detect_over_draws_matches_each_draw(scenario_path: str) -> None
                                speed_mps=20.0, sensors=sens).p_detect
         assert got[d] == pytest.approx(want, rel=1e-12, abs=1e-15)
     assert np.ptp(got) > 0.0
-    assert p95(got) == float(np.percentile(got, 95))
+    assert p95(got) == pytest.approx(linear_percentile(got, 95), rel=1e-12, abs=1e-15)
+
+
+def test_p95_is_the_linear_order_statistic() -> None:
+    # 0, 1, ..., 100: h = 100 * 0.95 = 95 exactly, the value 95
+    assert p95(np.arange(101.0)) == pytest.approx(95.0, rel=1e-12)
+    # 8 draws of 10 k (k = 0..7), shuffled: h = 7 * 0.95 = 6.65, so 60 + 0.65 * (70 - 60)
+    assert p95([30.0, 70.0, 0.0, 50.0, 10.0, 60.0, 20.0, 40.0]) == pytest.approx(66.5, rel=1e-12)
+    # one draw is its own p95; equal draws too
+    assert p95([0.25]) == 0.25 and p95([0.5] * 7) == pytest.approx(0.5, rel=1e-12)
+    # uniform on [0, 1]: 20001 evenly spaced draws have h = 19000, the value 0.95 exactly
+    assert p95(np.linspace(0.0, 1.0, 20001)) == pytest.approx(0.95, rel=1e-12)
+
+
+@given(st.lists(st.floats(0.0, 1.0), min_size=1, max_size=60))
+def test_p95_matches_the_order_statistic_by_hand(values: list[float]) -> None:
+    assert p95(values) == pytest.approx(linear_percentile(values, 95), rel=1e-12, abs=1e-15)
 
 
 @pytest.mark.parametrize("window", [None, 1.0, 2.0])
