@@ -1,7 +1,7 @@
 """Golden files: a fixed Mission written by every writer must match tests/data/golden/ byte
 for byte. After an intended format change, regenerate with
 ``STEALTHPLAN_REGEN_GOLDEN=1 PYTHONPATH=src python3 -m pytest tests/test_formats_golden.py``
-and review the diff.
+(it fails, naming the files it rewrote) and review the diff.
 
 These are regression locks: the bytes are our own writers' output, so by themselves they say
 only that nothing changed, not that it was right. Beside each lock is an independent oracle
@@ -59,11 +59,18 @@ def write_all(out: Path) -> list[str]:
 
 
 def test_golden_files_byte_for_byte(tmp_path):
-    names = write_all(GOLDEN if REGEN else tmp_path)
-    for name in names:
-        want = (GOLDEN / name).read_bytes()
-        got = (tmp_path / name).read_bytes() if not REGEN else want
-        assert got == want, f"{name} differs from tests/data/golden/{name}"
+    """The writers' output now against the golden files as committed. With
+    STEALTHPLAN_REGEN_GOLDEN=1 the files that differ are rewritten and the test still fails,
+    naming them, so a regeneration is never a green run: review the diff, rerun without it."""
+    names = write_all(tmp_path)
+    differ = [name for name in names
+              if not (GOLDEN / name).exists()
+              or (tmp_path / name).read_bytes() != (GOLDEN / name).read_bytes()]
+    if REGEN:
+        for name in differ:
+            (GOLDEN / name).write_bytes((tmp_path / name).read_bytes())
+    assert not differ, (f"{', '.join(differ)} differ from tests/data/golden/"
+                        + (" (rewritten: review the diff)" if REGEN else ""))
 
 
 @pytest.mark.parametrize("name, autopilot", [("ardupilot.waypoints", "ardupilot"),
