@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import free_port
+from harness.los import sightings
 from stealthplan import link
 from stealthplan.geodesy import LocalFrame
 from stealthplan.pipeline import plan_mission
@@ -98,6 +99,12 @@ def test_plan_upload_fly_stays_stealthy(name: str, wind: str | None, tmp_path: P
              for k, (a, b, e) in enumerate(zip(x, y, xte, strict=True)) if bad[k]]
     assert w.flyable[r, c].all(), f"flown over unflyable terrain at {where[:5]}"
     assert not w.risk.high_risk[r, c].any(), f"flown into radar coverage at {where[:5]}"
+    # and by an independent line of sight on the DEM (not the planner's viewshed or rho):
+    # no track point is in a radar's coverage, a grazing ray (2 m) given the benefit of the doubt
+    xyz = np.column_stack([xy, [p.alt_m for p in pts]])
+    seen = sightings(w.terrain.elevation_m, cell, w.risk.radars, xyz,
+                     high_risk_ratio=w.risk.high_risk_ratio, clear_margin_m=2.0)
+    assert not seen, f"{len(seen)} track points seen by a radar, first {seen[:3]}"
     # reached the goal: the last waypoint is the goal, within the acceptance radius + a step
     goal = np.array(w.goal_xy_m)
     r_ground = ground_turn_radius_m(sc.flight.speed_mps, sc.flight.max_bank_deg, air)

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import free_port
+from harness.los import sightings
 from stealthplan import link
 from stealthplan.pipeline import plan_mission
 from stealthplan.radar import Radar, extend_risk_field
@@ -146,6 +147,12 @@ def _check_flown_after(fl: Flown, report: dict[str, Any]) -> dict[str, float]:
     rho_pop = fl.risk.per_radar_at(xy[:, 0], xy[:, 1])[-1]
     assert float(rho_pop.max()) < 1.0, f"flown into the pop-up's coverage (rho {rho_pop.max()})"
     assert not fl.risk.high_risk[r, c].any(), "flown into a radar's coverage"
+    # and by an independent line of sight on the DEM (not the planner's viewshed or rho), the
+    # pop-up among the radars; a grazing ray (2 m) given the benefit of the doubt
+    xyz = np.column_stack([xy, [p.alt_m for p in after]])
+    seen = sightings(terrain.elevation_m, terrain.cell_size_m, fl.risk.radars, xyz,
+                     high_risk_ratio=fl.risk.high_risk_ratio, clear_margin_m=2.0)
+    assert not seen, f"{len(seen)} track points seen by a radar, first {seen[:3]}"
     assert max(abs(p.bank_deg) for p in track) <= fl.sc.flight.max_bank_deg + 1e-9
     goal = np.array(fl.world.goal_xy_m)
     r_min = fl.params.turn_radius_m(fl.sc.flight.speed_mps)
@@ -204,7 +211,6 @@ def test_faulty_upload_in_flight_never_flies_a_mixed_mission(
     with fl.vehicle:
         fl.fly_to_trigger()
         fl.vehicle.script = parse_script(faults)
-        fl.vehicle._rebooted_once = False
         out = tmp_path / "out"
         proc = fl.replan(out)
         # a NACK every time and a silent vehicle: exit 4, loitering; a reboot: the retry works

@@ -8,7 +8,7 @@ from collections import Counter
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
@@ -466,8 +466,7 @@ def test_aspect_costs_match_an_independent_directed_graph(seed: int, tmp_path_fa
     t, risk, table = _aspect_world(seed, n, ASPECT_ELEV, tmp_path_factory.mktemp("a"))
     passable = ~risk.high_risk & (t.elevation_m < 280.0)
     cells = np.argwhere(passable)
-    if len(cells) < 2:
-        return
+    assume(len(cells) >= 2)
     start, goal = tuple(cells[0]), tuple(cells[-1])
     # rho at heading h at every cell centre, straight from eqs. 2-4 and radar.py's rho_i
     r_idx, c_idx = np.mgrid[0:n, 0:n]
@@ -504,23 +503,23 @@ def test_aspect_costs_match_an_independent_directed_graph(seed: int, tmp_path_fa
     g = sp.coo_matrix((cost, (src, dst)), shape=(n * n, n * n)).tocsr()
     want = dijkstra(g, directed=True, indices=start[0] * n + start[1])[goal[0] * n + goal[1]]
     af = aspect_field(risk, table)
-    if not np.isfinite(want):
+    if not np.isfinite(want):  # no path by the independent graph: none by the search either
         with pytest.raises(NoPathError):
             search(passable, risk.rho, 30.0, start, goal, w=1.0, risk_weight=lam_w,
                    node_risk_weight=0.0, aspect=af)
-        return
-    got = search(passable, risk.rho, 30.0, start, goal, w=1.0, risk_weight=lam_w,
-                 node_risk_weight=0.0, aspect=af)
-    # the node values are float32 (as the plain search's rho): relative 1e-6
-    assert got.path_cost == pytest.approx(want, rel=2e-6)
-    cells = got.cells
-    assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
-    assert passable[cells[:, 0], cells[:, 1]].all()
-    assert np.abs(np.diff(cells, axis=0)).max() == 1
-    # the cost of the path found, by the independent graph, is what it reports
-    flat = cells[:, 0] * n + cells[:, 1]
-    assert sum(g[a, b] for a, b in zip(flat[:-1], flat[1:], strict=True)) == pytest.approx(
-        got.path_cost, rel=2e-6)
+    else:
+        got = search(passable, risk.rho, 30.0, start, goal, w=1.0, risk_weight=lam_w,
+                     node_risk_weight=0.0, aspect=af)
+        # the node values are float32 (as the plain search's rho): relative 1e-6
+        assert got.path_cost == pytest.approx(want, rel=2e-6)
+        cells = got.cells
+        assert tuple(cells[0]) == start and tuple(cells[-1]) == goal
+        assert passable[cells[:, 0], cells[:, 1]].all()
+        assert np.abs(np.diff(cells, axis=0)).max() == 1
+        # the cost of the path found, by the independent graph, is what it reports
+        flat = cells[:, 0] * n + cells[:, 1]
+        assert sum(g[a, b] for a, b in zip(flat[:-1], flat[1:], strict=True)) == pytest.approx(
+            got.path_cost, rel=2e-6)
 
 
 NOSE_SMALL = ("aspect_deg,rcs_m2\n0,0.01\n30,0.05\n60,0.6\n90,1.0\n120,0.6\n150,0.05\n"

@@ -599,8 +599,12 @@ def test_key_changed_mid_session_fails_naming_signing(tmp_path: Path, vehicles: 
     _, key = new_key(tmp_path)
     _, other = new_key(tmp_path, "other")
     vehicle, port = vehicles(signing_key=key)
-    with link.connect(f"udpout:127.0.0.1:{port}", signing_key=key) as conn:
-        vehicle._enable_signing(other, signing.mavlink_timestamp())
+    url = f"udpout:127.0.0.1:{port}"
+    with link.connect(url, signing_key=key) as conn:
+        # another ground station rotates the vehicle's key (SETUP_SIGNING signed with the
+        # current one) while this session still holds the old key
+        put_key_on_vehicle(url, other, current_key=key)
+        assert vehicle.signing is not None and vehicle.signing.key == other
         with pytest.raises(LinkError) as ei:
             link.upload_mission(conn, mission(), timeout_s=3.0, **FAST)
         with pytest.raises(LinkError) as ei2:  # a command (replan's set-current) too

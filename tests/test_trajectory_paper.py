@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import BSpline, make_interp_spline
 from scipy.sparse import coo_matrix
@@ -165,11 +165,11 @@ def test_seeded_scenarios_are_checked_honestly(seed: int, n_radars: int,
     cell = 60.0
     t, risk, passable, lim = scenario(seed, int(3600 / cell), cell, n_radars, masking)
     se = corners(passable)
-    if se is None:
-        return
+    assume(se is not None)
+    assert se is not None
     xy = grid_path(passable, risk.rho.astype(float), cell, *se)
-    if xy is None or len(xy) < 3:
-        return
+    assume(xy is not None and len(xy) >= 3)
+    assert xy is not None
     res = plan_paper_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim)
     traj = res.trajectory
     np.testing.assert_allclose(traj.evaluate(np.arange(len(res.knots_xy_m), dtype=float)),
