@@ -183,7 +183,7 @@ def test_a_worker_dying_mid_run_still_gives_the_same_draws(tmp_path: Path,
 def test_plan_and_sweep_with_scheduler_equal_the_local_run(cluster, tmp_path: Path,  # type: ignore[no-untyped-def]
                                                            run_cli) -> None:
     address, _ = cluster
-    from test_robust import UNCERTAIN
+    from harness.scenarios import UNCERTAIN
 
     sc = tmp_path / "unc.toml"
     sc.write_text(BASE_SCENARIO + UNCERTAIN + '\n[search]\nrobust = "mean"\nsamples = 12\n')

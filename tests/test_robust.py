@@ -11,16 +11,12 @@ import numpy as np
 import pytest
 
 from conftest import BASE_SCENARIO, RADARS, free_port
+from harness.scenarios import UNCERTAIN
 from harness.stats import linear_percentile, mean
 from stealthplan.detection import route_detection
 from stealthplan.pipeline import plan_mission, sensors_of
 from stealthplan.scenario import load_scenario
 from stealthplan.uncertainty import ExpectedRiskField
-
-UNCERTAIN = RADARS.replace(
-    "detection_range_m = 500.0",
-    "detection_range_m = 500.0\nposition_sigma_m = 150.0\ndetection_range_sigma_m = 60.0\n"
-    "scan_period_s = 4.0\npfa = 1e-5")
 
 
 def _search(robust: str = "nominal", samples: int = 8, seed: int = 4) -> str:
