@@ -9,12 +9,13 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.interpolate import BSpline, make_interp_spline
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from harness.worlds import corners, flat, grid_path, independent_check, scenario
 from stealthplan.envelope import FlightEnvelope
 from stealthplan.radar import Radar, risk_field
 from stealthplan.trajectory import BLENDING, edge_risk_cost
@@ -27,7 +28,6 @@ from stealthplan.trajectory.paper import (
     plan_paper_trajectory,
     search_knots,
 )
-from test_trajectory import corners, flat, grid_path, independent_check, scenario
 
 points = st.lists(st.tuples(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4)), min_size=2,
                   max_size=40)
@@ -167,11 +167,11 @@ def test_seeded_scenarios_are_checked_honestly(seed: int, n_radars: int,
     cell = 60.0
     t, risk, passable, lim = scenario(seed, int(3600 / cell), cell, n_radars, masking)
     se = corners(passable)
-    if se is None:
-        return
+    assume(se is not None)
+    assert se is not None
     xy = grid_path(passable, risk.rho.astype(float), cell, *se)
-    if xy is None or len(xy) < 3:
-        return
+    assume(xy is not None and len(xy) >= 3)
+    assert xy is not None
     res = plan_paper_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
                                 reading=AS_CODED)
     traj = res.trajectory
