@@ -223,10 +223,11 @@ class Upload(Transfer):
             self.silent = 0
             self.last_heard = time.monotonic()
             return Step.CONTINUE
-        if code == mavlink.MAV_MISSION_ERROR and self._final_out() \
-                and self.wanted is not None and self.wanted >= self.n - 2:
-            # ArduPilot answers a repeated final item with MAV_MISSION_ERROR once the upload
-            # is complete, so a lost ACCEPTED looks like this.
+        if code == mavlink.MAV_MISSION_ERROR and self._final_out():
+            # ArduPilot answers any item once the upload is complete with MAV_MISSION_ERROR
+            # (it is no longer receiving), so a lost ACCEPTED looks like this: after the last
+            # item, also to a late duplicate request for an earlier one answered again (a
+            # loaded machine under 20 % loss with reordering: item 37 of 40)
             return self._unconfirmed("answered with MAV_MISSION_ERROR", "MAV_MISSION_ERROR")
         return self._rejected(code)
 
