@@ -8,6 +8,7 @@ within 0.1 % over a few hundred kilometres).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -93,3 +94,23 @@ class LocalFrame:
         """Scalar form of :meth:`from_wgs84`: (x_m, y_m)."""
         x, y = self.from_wgs84(lat_deg, lon_deg)
         return float(x), float(y)
+
+
+def wgs84_transform(crs: str) -> Callable[[FloatArray], FloatArray] | None:
+    """A function mapping (N, 2) coordinates of ``crs`` (any pyproj input: WKT, "EPSG:n")
+    to (N, 2) WGS84 lon/lat degrees, or None when ``crs`` already is WGS84 lon/lat
+    (threat files, SPEC section 2). ValueError if pyproj cannot use it."""
+    try:
+        src = CRS.from_user_input(crs)
+    except Exception as exc:  # pyproj.exceptions.CRSError, a ValueError subclass or not
+        raise ValueError(str(exc)) from None
+    wgs84 = CRS.from_epsg(4326)
+    if src.equals(wgs84, ignore_axis_order=True):
+        return None
+    tf = Transformer.from_crs(src, wgs84, always_xy=True)
+
+    def apply(xy: FloatArray) -> FloatArray:
+        lon, lat = tf.transform(xy[:, 0], xy[:, 1])
+        return np.column_stack([lon, lat])
+
+    return apply

@@ -44,6 +44,7 @@ from .uncertainty import (
     RadarUncertainty,
     run_draws,
 )
+from .zones import Zone, apply_zones
 
 if TYPE_CHECKING:
     from .distributed import Runner
@@ -73,6 +74,8 @@ class World:
     start_cell: tuple[int, int]
     goal_cell: tuple[int, int]
     timings_s: dict[str, float] = field(default_factory=dict)
+    #: the no-fly zones in the local frame; their cells (with the margin) are not flyable
+    zones: tuple[Zone, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,6 +249,10 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
         start_xy = _local(terrain.frame, scenario.start)
         goal_xy = _local(terrain.frame, scenario.goal)
         radars = build_radars(scenario, terrain)
+        zones, flyable = apply_zones(
+            scenario.zones, terrain, altitude_m=altitude, flyable=flyable,
+            margin_m=scenario.mission.track_margin_m,
+            endpoints={"start": start_xy, "goal": goal_xy}, source=scenario.source)
     with _stage("risk", timings, on_stage):
         risk = risk_field(terrain, radars, altitude,
                           high_risk_ratio=scenario.search.high_risk_ratio)
@@ -254,7 +261,7 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
     goal_cell = _endpoint(scenario, "goal", goal_xy, terrain, flyable, risk)
     return World(scenario=scenario, terrain=terrain, altitude_m=altitude, flyable=flyable,
                  risk=risk, passable=passable, start_xy_m=start_xy, goal_xy_m=goal_xy,
-                 start_cell=start_cell, goal_cell=goal_cell, timings_s=timings)
+                 start_cell=start_cell, goal_cell=goal_cell, timings_s=timings, zones=zones)
 
 
 def run_search(world: World, *, w: float | None = None, beta: float | None = None,
@@ -545,6 +552,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             traj, flight=f, spec=scenario.mission, terrain=world.terrain, risk=world.risk,
             passable=world.passable, limits=limits, start_xy_m=world.start_xy_m,
             goal_xy_m=world.goal_xy_m, margin_m=margin)
+        export = check_zones(world, export)
     with _stage("detection", timings, on_stage):
         # the waypoint polyline from the first NAV_WAYPOINT (the first sample is home)
         wps = export.waypoints_xy_m
@@ -565,6 +573,30 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                       fence_polygons_xy_m=export.fence_polygons_xy_m, report=report,
                       detection=det, ensemble=ensemble, p_detect_draws=p_draws,
                       nominal_world=nominal)
+
+
+def check_zones(world: World, export: MissionExport) -> MissionExport:
+    """The exported legs checked against the exact zones (SPEC section 2): none may come
+    closer than the track margin (NoPathError if one does, which the mask should prevent);
+    with ``[mission] fence``, the zones' exclusion fences added beside the coverage ones."""
+    from .mission.zone_fence import with_zone_fences
+    from .zones import route_violations
+
+    if not world.zones:
+        return export
+    wps = export.waypoints_xy_m
+    rows, cols = world.terrain.shape
+    r, c = world.terrain.cell_of(wps[:, 0], wps[:, 1])
+    alt = world.altitude_m[np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)]
+    bad = route_violations(wps, world.zones, margin_m=world.scenario.mission.track_margin_m,
+                           altitude_at=alt)
+    if bad:
+        v = bad[0]
+        raise NoPathError(f"waypoint leg {v.leg + 1} passes {v.distance_m:.1f} m from no-fly "
+                          f"zone {v.zone!r}, inside the track margin "
+                          f"({world.scenario.mission.track_margin_m:g} m); nothing exported")
+    return with_zone_fences(export, world.zones, spec=world.scenario.mission,
+                            frame=world.terrain.frame, altitude_m=alt)
 
 
 def aircraft_rcs(scenario: Scenario) -> RcsTable | None:

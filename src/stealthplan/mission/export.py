@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +24,9 @@ from .builder import MissionSettings, build_mission
 from .fence import fence_polygons
 from .items import Mission
 from .sampling import acceptance_radii, sample_waypoints
+
+if TYPE_CHECKING:
+    from .zone_fence import ZoneFence
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -53,6 +57,8 @@ class MissionExport:
     fence_polygons_xy_m: list[FloatArray]
     fence_skipped_regions: int
     rtl_leg: RtlLeg | None
+    #: the no-fly zones' fences (``zone_fence.ZoneFence``), one per zone, when there are zones
+    zone_fences: tuple[ZoneFence, ...] = ()
 
 
 def sample_step_m(*, tolerance_m: float, max_spacing_m: float,

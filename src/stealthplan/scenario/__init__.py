@@ -31,6 +31,7 @@ from .spec import SearchSpec as SearchSpec
 from .spec import TerrainSpec as TerrainSpec
 from .spec import TrajectoryMethod as TrajectoryMethod
 from .spec import TrajectorySpec as TrajectorySpec
+from .spec import ZoneSpec as ZoneSpec
 from .spec import unsupported_altitude_frame as unsupported_altitude_frame
 
 if TYPE_CHECKING:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ from .spec import (
     SearchSpec,
     TerrainSpec,
     TrajectorySpec,
+    ZoneSpec,
     unsupported_altitude_frame,
 )
 
@@ -366,6 +368,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
             if not isinstance(item, dict):
                 raise ScenarioError("must be a table", file=source, key=f"radar[{i}]")
             radars.append(_radar(_Reader(item, f"radar[{i}].", source), i))
+    radars, zones = _zones_and_threats(r, base_dir, radars)
     search = _search(r.table("search")) if r.has("search") else SearchSpec()
     mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
     aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
@@ -382,13 +385,177 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
         raise ScenarioError(why, file=source, key="flight.altitude_frame")
     if (terrain.file is None and terrain.origin is None
             and (start.is_geographic or goal.is_geographic
-                 or any(rd.position.is_geographic for rd in radars))):
+                 or any(rd.position.is_geographic for rd in radars)
+                 or any(_zone_geographic(z) for z in zones))):
         raise ScenarioError("required: positions are given as lat/lon but synthetic terrain has "
                             "no geographic origin", file=source, key="terrain.origin")
     r.finish()
     return Scenario(name=name, source=source, terrain=terrain, flight=flight, start=start,
                     goal=goal, radars=tuple(radars), search=search, mission=mission,
-                    aircraft=aircraft, trajectory=trajectory)
+                    aircraft=aircraft, trajectory=trajectory, zones=tuple(zones))
+
+
+def _geo(lat: float, lon: float) -> Position:
+    """A WGS84 position, longitude wrapped to [-180, 180) as :func:`_position` does."""
+    return Position(lat_deg=lat, lon_deg=((lon + 180.0) % 360.0) - 180.0)
+
+
+def _zone_geographic(z: ZoneSpec) -> bool:
+    return (z.centre.is_geographic if z.centre is not None
+            else any(v.is_geographic for v in z.vertices))
+
+
+def _pair(r: _Reader, name: str, k: int, v: Any, local: bool) -> Position:
+    key = f"{name}[{k}]"
+    if isinstance(v, dict):
+        pr = _Reader(v, f"{r.key(key)}.", r.file)
+        pos = _position(pr)
+        pr.finish()
+        return pos
+    if (not isinstance(v, list) or len(v) != 2
+            or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)):
+        raise r.fail(key, "must be a [lat, lon] pair of numbers (or [x_m, y_m] with frame = "
+                     f"\"local\"), got {_show(v)}")
+    a, b = float(v[0]), float(v[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise r.fail(key, f"must be finite, got {v}")
+    if local:
+        if max(abs(a), abs(b)) > MAX_DISTANCE_M:
+            raise r.fail(key, f"must be within +-{MAX_DISTANCE_M:g} m, got {v}")
+        return Position(x_m=a, y_m=b)
+    if not (-90.0 <= a <= 90.0 and -180.0 <= b <= 360.0):
+        raise r.fail(key, f"latitude must be in [-90, 90] and longitude in [-180, 360], got {v}"
+                     " (pairs are [lat, lon]; give frame = \"local\" for [x_m, y_m])")
+    return _geo(a, b)
+
+
+def _band(r: _Reader) -> tuple[float | None, float | None]:
+    floor = r.optional_number("floor_m", ge=-MAX_HEIGHT_M, le=MAX_HEIGHT_M)
+    ceiling = r.optional_number("ceiling_m", ge=-MAX_HEIGHT_M, le=MAX_HEIGHT_M)
+    if floor is not None and ceiling is not None and not ceiling > floor:
+        raise r.fail("ceiling_m", f"must be > floor_m ({_fmt(floor)}), got {_fmt(ceiling)}")
+    return floor, ceiling
+
+
+def _no_fly(r: _Reader, index: int, base: Path) -> list[ZoneSpec]:
+    from .threats import VECTOR_SUFFIXES, read_threat_file
+
+    kinds = [k for k in ("polygon", "circle", "file") if r.has(k)]
+    if len(kinds) != 1:
+        raise r.fail(kinds[1] if len(kinds) > 1 else "polygon",
+                     "give exactly one of polygon, circle or file")
+    default_name = f"no_fly {index + 1}"
+    name = r.string("name", default_name)
+    frame = r.string("frame", "wgs84", ("wgs84", "local"))
+    floor, ceiling = _band(r)
+    key = r.prefix.rstrip(".")
+    zones: list[ZoneSpec] = []
+    if kinds[0] == "polygon":
+        v = r.raw("polygon")
+        if not isinstance(v, list) or len(v) < 3:
+            raise r.fail("polygon", f"must be an array of >= 3 [lat, lon] pairs, got {_show(v)}")
+        verts = [_pair(r, "polygon", k, p, frame == "local") for k, p in enumerate(v)]
+        if len(verts) > 3 and verts[0] == verts[-1]:
+            verts = verts[:-1]  # a closed ring, as GIS tools write it
+        if len(set(verts)) < 3:
+            raise r.fail("polygon", "needs >= 3 distinct vertices")
+        zones.append(ZoneSpec(name=name, vertices=tuple(verts), floor_m=floor,
+                              ceiling_m=ceiling, key=key))
+    elif kinds[0] == "circle":
+        c = r.table("circle")
+        centre = _position(c)
+        radius = c.number("radius_m", gt=0.0, le=MAX_DISTANCE_M)
+        c.finish()
+        zones.append(ZoneSpec(name=name, centre=centre, radius_m=radius, floor_m=floor,
+                              ceiling_m=ceiling, key=key))
+    else:
+        path = _existing(r, "file", base, VECTOR_SUFFIXES)
+        got = read_threat_file(path, label=r.string("file"), defaults={}, rename={},
+                               zones_only=True)
+        if not got.zones:
+            raise r.fail("file", "holds no polygon")
+        for z in got.zones:
+            zones.append(replace(
+                z, name=z.name if name == default_name else f"{name}: {z.name}",
+                floor_m=z.floor_m if z.floor_m is not None else floor,
+                ceiling_m=z.ceiling_m if z.ceiling_m is not None else ceiling))
+    if kinds[0] != "file" and frame == "local" and kinds[0] == "circle":
+        raise r.fail("frame", "only for polygon pairs (a circle names x_m/y_m itself)")
+    r.finish()
+    return zones
+
+
+def _existing(r: _Reader, name: str, base: Path, suffixes: tuple[str, ...],
+              value: Any = None) -> Path:
+    rel = r.string(name) if value is None else value
+    if not isinstance(rel, str) or not rel:
+        raise r.fail(name, f"must be a file name, got {_show(rel)}")
+    path = (base / rel).resolve()
+    if path.suffix.lower() not in suffixes:
+        raise r.fail(name, f"{rel}: not a supported file (one of {', '.join(suffixes)})")
+    if not path.is_file():
+        raise r.fail(name, f"no such file: {rel}")
+    return path
+
+
+def _threats(r: _Reader, base: Path, first_radar: int
+             ) -> tuple[list[RadarSpec], list[ZoneSpec]]:
+    from .threats import NUMBER_KEYS, SUFFIXES, Rename, parse_rename_target, read_threat_file
+
+    files = r.raw("files") if r.has("files") else []
+    if isinstance(files, str):
+        files = [files]
+    if not isinstance(files, list):
+        raise r.fail("files", f"must be an array of file names, got {_show(files)}")
+    defaults: dict[str, Any] = {}
+    if r.has("defaults"):
+        d = r.table("defaults")
+        for k in sorted(d.data):
+            if k in NUMBER_KEYS:
+                defaults[k] = d.number(k)
+            elif k == "masking":
+                defaults[k] = d.boolean(k, True)
+        d.finish()
+    rename: dict[str, Rename] = {}
+    if r.has("rename"):
+        rn = r.table("rename")
+        for col in sorted(rn.data):
+            target = rn.string(col)
+            got = parse_rename_target(target)
+            if got is None:
+                raise rn.fail(col, f"{target!r} is not a [[radar]] or zone key (e.g. "
+                              "detection_range_m, or detection_range_km for kilometres)")
+            rename[col] = got
+    radars: list[RadarSpec] = []
+    zones: list[ZoneSpec] = []
+    for k, rel in enumerate(files):
+        path = _existing(r, f"files[{k}]", base, SUFFIXES, rel)
+        got = read_threat_file(path, label=rel, defaults=defaults, rename=rename,
+                               first_radar=first_radar + len(radars))
+        radars.extend(got.radars)
+        zones.extend(got.zones)
+    r.finish()
+    return radars, zones
+
+
+def _zones_and_threats(r: _Reader, base: Path, radars: list[RadarSpec]
+                       ) -> tuple[list[RadarSpec], list[ZoneSpec]]:
+    """``[[no_fly]]`` zones and ``[threats] files`` (SPEC section 2): the files' radars
+    follow the [[radar]] tables, their zones the [[no_fly]] ones."""
+    zones: list[ZoneSpec] = []
+    if r.has("no_fly"):
+        v = r.raw("no_fly")
+        if not isinstance(v, list):
+            raise r.fail("no_fly", "must be an array of tables ([[no_fly]])")
+        for i, item in enumerate(v):
+            if not isinstance(item, dict):
+                raise ScenarioError("must be a table", file=r.file, key=f"no_fly[{i}]")
+            zones.extend(_no_fly(_Reader(item, f"no_fly[{i}].", r.file), i, base))
+    if r.has("threats"):
+        more, zs = _threats(r.table("threats"), base, len(radars))
+        radars = [*radars, *more]
+        zones.extend(zs)
+    return radars, zones
 
 
 def _read_toml(path: str | Path) -> dict[str, Any]:

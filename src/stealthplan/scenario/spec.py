@@ -113,6 +113,9 @@ class RadarSpec:
     #: the detection model's scan period and false-alarm probability per look (section 3)
     scan_period_s: float = 10.0
     pfa: float = 1e-6
+    #: where it was read: "" for a [[radar]] table, "file#feature" from [threats] files;
+    #: not compared, so the same radar inline or from a file is the same spec
+    source: str = field(default="", compare=False)
 
     @property
     def uncertain(self) -> bool:
@@ -171,6 +174,33 @@ class TrajectorySpec:
 
 
 @dataclass(frozen=True)
+class ZoneSpec:
+    """One no-fly zone (SPEC section 2, ``[[no_fly]]``): a polygon's outer ring (``vertices``,
+    not closed, >= 3) or a circle (``centre`` and ``radius_m``); it binds where the flight
+    altitude lies in [``floor_m``, ``ceiling_m``] (AMSL; None: unbounded). ``source`` is
+    "" inline, "file#feature" from a file (not compared)."""
+
+    name: str
+    vertices: tuple[Position, ...] = ()
+    centre: Position | None = None
+    radius_m: float = 0.0
+    floor_m: float | None = None
+    ceiling_m: float | None = None
+    source: str = field(default="", compare=False)
+    #: the scenario key it came from, for messages: "no_fly[0]", "threats.files[1]"
+    key: str = field(default="", compare=False)
+
+    @property
+    def is_circle(self) -> bool:
+        return self.centre is not None
+
+    def binds_at(self, altitude_m: float) -> bool:
+        """Whether the zone applies to flight at ``altitude_m`` (AMSL)."""
+        return ((self.floor_m is None or altitude_m >= self.floor_m)
+                and (self.ceiling_m is None or altitude_m <= self.ceiling_m))
+
+
+@dataclass(frozen=True)
 class Scenario:
     """One mission, as described by one scenario file."""
 
@@ -185,5 +215,7 @@ class Scenario:
     mission: MissionSpec = MissionSpec()
     aircraft: AircraftSpec = AircraftSpec()
     trajectory: TrajectorySpec = TrajectorySpec()
+    #: ``[[no_fly]]`` zones, then the polygons of ``[threats] files`` (SPEC section 2)
+    zones: tuple[ZoneSpec, ...] = ()
 
 

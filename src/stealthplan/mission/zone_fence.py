@@ -1,0 +1,189 @@
+"""Exclusion fences for the no-fly zones (``[mission] fence = true``), beside the coverage ones.
+
+Each zone binding at the flight altitude becomes a MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+polygon or a MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION circle, grown outward by ``SLACK_M`` so that
+the degE7 rounding of its vertices never cuts into the zone. The autopilot's fence storage is
+a budget of items (ArduPilot ``AC_PolyFence_loader::max_items()``: "84 items on PixHawk";
+PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64): a polygon with more vertices than its share is
+simplified OUTWARD (:func:`outward_simplify`: the fence always contains the zone), and a zone
+whose fence would touch the route, or that finds no room, is left out; the report says which.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+import shapely
+
+from ..geodesy import LocalFrame
+from ..scenario.spec import MissionSpec
+from .builder import fence_items
+from .items import (
+    MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+    MAV_FRAME_GLOBAL,
+    MAV_MISSION_TYPE_FENCE,
+    MissionItem,
+    deg_to_e7,
+)
+
+if TYPE_CHECKING:  # no import cycle: zones imports the terrain and scenario types
+    from ..zones import Zone
+    from .export import MissionExport
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Fence items each autopilot stores (see the module docstring for the sources).
+FENCE_BUDGET = {"ardupilot": 84, "px4": 64}
+#: Outward growth of every zone fence (m): clear of the zone after degE7 rounding (1.1 cm).
+SLACK_M = 1.0
+#: Clearance (m) a zone fence keeps from the route (ArduPilot's FENCE_MARGIN default is 2 m).
+ROUTE_CLEARANCE_M = 2.0
+
+
+@dataclass(frozen=True)
+class ZoneFence:
+    """What the fence holds for one zone: ``kind`` "polygon" | "circle" | None (left out),
+    its vertex count, how far (m) it reaches beyond the zone at most (the outward
+    simplification plus the slack), and why it was left out or simplified."""
+
+    zone: str
+    kind: str | None
+    vertices: int
+    simplified: bool
+    grown_m: float
+    note: str = ""
+    ring_xy_m: FloatArray | None = None
+
+
+def outward_simplify(ring_xy_m: npt.ArrayLike, max_vertices: int, *,
+                     slack_m: float = SLACK_M) -> tuple[FloatArray, float]:
+    """A simple polygon of at most ``max_vertices`` (>= 4) vertices that contains the polygon
+    ``ring_xy_m`` grown by ``slack_m``, and how far (m) it reaches beyond the polygon at most.
+
+    Douglas-Peucker at tolerance t keeps every vertex within t of the simplified ring, so the
+    simplified ring grown by t (mitred corners: no extra vertices but at hairpins) contains the
+    original; t grows geometrically until the vertex count fits, and the containment is
+    checked exactly. The last resort is the minimum rotated rectangle (4 vertices).
+    """
+    if max_vertices < 4:
+        raise ValueError(f"max_vertices must be >= 4, got {max_vertices}")
+    base = shapely.Polygon(np.asarray(ring_xy_m, dtype=np.float64))
+    if not base.is_valid:
+        base = shapely.make_valid(base).convex_hull
+    target = base.buffer(slack_m * 0.5, quad_segs=8)
+    x0, y0, x1, y1 = base.bounds
+    size = max(x1 - x0, y1 - y0, 1e-9)
+    candidates = [0.0] + [size * 1e-4 * 2.0 ** (k / 2) for k in range(0, 40)]
+    for t in candidates:
+        s = base.simplify(t, preserve_topology=True) if t > 0 else base
+        grown = s.buffer(t + slack_m, join_style="mitre", mitre_limit=4.0)
+        ring = _ring(grown)
+        if ring is None or len(ring) > max_vertices:
+            continue
+        poly = shapely.Polygon(ring)
+        if poly.is_valid and poly.covers(target):
+            return ring, float(shapely.hausdorff_distance(poly.exterior, base.exterior))
+    rect = base.minimum_rotated_rectangle.buffer(slack_m, join_style="mitre",
+                                                 mitre_limit=4.0)
+    ring = _ring(rect)
+    assert ring is not None and len(ring) <= max_vertices
+    return ring, float(shapely.hausdorff_distance(rect.exterior, base.exterior))
+
+
+def _ring(geom: shapely.Geometry) -> FloatArray | None:
+    """The exterior of a polygon (counter-clockwise, not closed, collinear points dropped)."""
+    if geom.geom_type != "Polygon" or geom.is_empty:
+        return None
+    g = shapely.Polygon(geom.exterior).simplify(0.0)
+    if not g.exterior.is_ccw:
+        g = shapely.Polygon(list(g.exterior.coords)[::-1])
+    ring = np.asarray(g.exterior.coords, dtype=np.float64)[:-1]
+    return ring if len(ring) >= 3 else None
+
+
+def zone_fences(zones: tuple[Zone, ...], *, budget: int, route_xy_m: FloatArray,
+                altitude_m: FloatArray) -> list[ZoneFence]:
+    """The fence of each zone under ``budget`` items in all (see the module docstring)."""
+    route = shapely.LineString(route_xy_m) if len(route_xy_m) > 1 else shapely.Point(
+        route_xy_m[0])
+    binding = [z for z in zones if any(z.spec.binds_at(float(a)) for a in altitude_m)]
+    out: dict[int, ZoneFence] = {}
+    for z in zones:
+        if z not in binding:
+            out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0,
+                                   "its floor/ceiling band is not flown: a 2-D fence would "
+                                   "forbid flying over or under it")
+    circles = [z for z in binding if z.centre_xy_m is not None]
+    polys = [z for z in binding if z.centre_xy_m is None]
+    left = budget
+    for z in circles:
+        if left < 1:
+            out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0, "no room in the fence budget")
+            continue
+        assert z.centre_xy_m is not None
+        d = float(shapely.distance(route, shapely.Point(*z.centre_xy_m))) - z.radius_m
+        if d - SLACK_M - 0.1 < ROUTE_CLEARANCE_M:
+            out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0, "the fence would touch the "
+                                   "route")
+            continue
+        out[id(z)] = ZoneFence(z.name, "circle", 1, False, SLACK_M)
+        left -= 1
+    total = sum(len(z.ring_xy_m) for z in polys if z.ring_xy_m is not None)
+    for i, z in enumerate(polys):
+        assert z.ring_xy_m is not None
+        n = len(z.ring_xy_m)
+        rest = len(polys) - i - 1
+        share = n if total <= left else max(4, int(math.floor(left * n / max(total, 1))))
+        share = min(share, left - 4 * rest)
+        if share < 4:
+            out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0, "no room in the fence budget")
+            continue
+        ring, grown = outward_simplify(z.ring_xy_m, min(share, 255))
+        if float(shapely.distance(route, shapely.Polygon(ring))) < ROUTE_CLEARANCE_M:
+            out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0,
+                                   f"its fence ({len(ring)} vertices, up to {grown:.0f} m "
+                                   "beyond the zone) would touch the route")
+            total -= n
+            continue
+        simplified = len(ring) < n
+        out[id(z)] = ZoneFence(
+            z.name, "polygon", len(ring), simplified, grown,
+            f"simplified outward from {n} to {len(ring)} vertices (fence budget {budget})"
+            if simplified else "", ring)
+        left -= len(ring)
+        total -= n
+    return [out[id(z)] for z in zones]
+
+
+def with_zone_fences(export: MissionExport, zones: tuple[Zone, ...], *, spec: MissionSpec,
+                     frame: LocalFrame, altitude_m: FloatArray) -> MissionExport:
+    """``export`` with its zones' fences recorded and, with ``spec.fence``, on the mission's
+    fence list after the coverage polygons (polygons, then circles: the .plan order)."""
+    mission = export.mission
+    budget = FENCE_BUDGET[spec.autopilot] - len(mission.fence)
+    fences = zone_fences(zones, budget=budget, route_xy_m=export.waypoints_xy_m,
+                         altitude_m=altitude_m)
+    if not spec.fence:
+        return replace(export, zone_fences=tuple(fences))
+    polys: list[FloatArray] = []
+    circles: list[MissionItem] = []
+    for z, f in zip(zones, fences, strict=True):
+        if f.kind == "polygon" and f.ring_xy_m is not None:
+            lat, lon = frame.to_wgs84(f.ring_xy_m[:, 0], f.ring_xy_m[:, 1])
+            polys.append(np.column_stack([lat, lon]))
+        elif f.kind == "circle" and z.centre_xy_m is not None:
+            lat_c, lon_c = frame.point_to_wgs84(*z.centre_xy_m)
+            # decimetres, up: float32 carries them exactly enough, and never inside the zone
+            radius = math.ceil((z.radius_m + SLACK_M) * 10.0) / 10.0
+            circles.append(MissionItem(
+                seq=0, command=MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, frame=MAV_FRAME_GLOBAL,
+                param1=radius, lat_e7=deg_to_e7(lat_c), lon_e7=deg_to_e7(lon_c),
+                autocontinue=0, mission_type=MAV_MISSION_TYPE_FENCE))
+    items = [*mission.fence, *fence_items(polys), *circles]
+    items = [replace(it, seq=k) for k, it in enumerate(items)]
+    return replace(export, mission=replace(mission, fence=tuple(items)),
+                   zone_fences=tuple(fences))
