@@ -44,7 +44,7 @@ from .uncertainty import (
     RadarUncertainty,
     run_draws,
 )
-from .zones import Zone, apply_zones
+from .zones import Zone, apply_zones, threats_section
 
 if TYPE_CHECKING:
     from .distributed import Runner
@@ -567,7 +567,8 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                               sensors=sensors, rcs=rcs, wind=f.wind)
     report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(det, p_draws,
-                                                          robust=scenario.search.robust))
+                                                          robust=scenario.search.robust),
+                     threats=threats_section(scenario, world.zones, export.zone_fences))
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
                       fence_polygons_xy_m=export.fence_polygons_xy_m, report=report,

@@ -167,6 +167,9 @@ class Report:
     timings_s: Mapping[str, float] = field(default_factory=dict)
     detection: ReportSection | None = None
     replan: ReportSection | None = None
+    #: each radar and no-fly zone with its source (issue 26): written when there are zones
+    #: or radars from files
+    threats: ReportSection | None = None
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -177,6 +180,8 @@ class Report:
             out["detection"] = self.detection.as_dict()
         if self.replan is not None:
             out["replan"] = self.replan.as_dict()
+        if self.threats is not None:
+            out["threats"] = self.threats.as_dict()
         out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
         return out
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -20,8 +21,11 @@ import shapely
 
 from .errors import ScenarioError
 from .geodesy import LocalFrame
-from .scenario.spec import Position, ZoneSpec
+from .scenario.spec import Position, Scenario, ZoneSpec
 from .terrain import Terrain
+
+if TYPE_CHECKING:
+    from .mission.zone_fence import ZoneFence
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -250,3 +254,43 @@ def apply_zones(specs: tuple[ZoneSpec, ...], terrain: Terrain, *, altitude_m: Fl
         if err is not None:
             raise err
     return zones, flyable & ~blocked
+
+
+@dataclass(frozen=True)
+class ThreatsSection:
+    """report.json ``threats``: each radar and zone with its source ("" inline, else
+    ``file#feature``), and each zone's fence (issue 26)."""
+
+    radars: tuple[dict[str, object], ...]
+    zones: tuple[dict[str, object], ...]
+
+    def as_dict(self) -> dict[str, object]:
+        return {"radars": [dict(r) for r in self.radars], "zones": [dict(z) for z in self.zones]}
+
+
+def threats_section(scenario: Scenario, zones: tuple[Zone, ...],
+                    fences: tuple[ZoneFence, ...]) -> ThreatsSection | None:
+    """The ``threats`` section, or None when every radar is inline and there is no zone."""
+    if not zones and not any(r.source for r in scenario.radars):
+        return None
+    radars = tuple(dict[str, object](name=r.name, source=r.source or "inline")
+                   for r in scenario.radars)
+    by_name = {id(z): f for z, f in zip(zones, fences, strict=False)} if fences else {}
+    out = []
+    for z in zones:
+        s = z.spec
+        entry: dict[str, object] = {
+            "name": s.name, "source": s.source or "inline",
+            "kind": "circle" if z.centre_xy_m is not None else "polygon",
+            "vertices": 0 if z.ring_xy_m is None else len(z.ring_xy_m),
+            "radius_m": z.radius_m if z.centre_xy_m is not None else None,
+            "floor_m": s.floor_m, "ceiling_m": s.ceiling_m,
+            "area_m2": round(math.pi * z.radius_m ** 2 if z.centre_xy_m is not None
+                             else float(z.geometry.area), 1)}
+        f = by_name.get(id(z))
+        entry["fence"] = None if f is None else {
+            "kind": f.kind, "vertices": f.vertices, "simplified_outward": f.simplified,
+            "grown_m": round(f.grown_m, 2), "note": f.note,
+            "uploaded": scenario.mission.fence and f.kind is not None}
+        out.append(entry)
+    return ThreatsSection(radars=radars, zones=tuple(out))

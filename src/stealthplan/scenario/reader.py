@@ -521,19 +521,19 @@ def _threats(r: _Reader, base: Path, first_radar: int
         rn = r.table("rename")
         for col in sorted(rn.data):
             target = rn.string(col)
-            got = parse_rename_target(target)
-            if got is None:
+            mapped = parse_rename_target(target)
+            if mapped is None:
                 raise rn.fail(col, f"{target!r} is not a [[radar]] or zone key (e.g. "
                               "detection_range_m, or detection_range_km for kilometres)")
-            rename[col] = got
+            rename[col] = mapped
     radars: list[RadarSpec] = []
     zones: list[ZoneSpec] = []
-    for k, rel in enumerate(files):
-        path = _existing(r, f"files[{k}]", base, SUFFIXES, rel)
-        got = read_threat_file(path, label=rel, defaults=defaults, rename=rename,
-                               first_radar=first_radar + len(radars))
-        radars.extend(got.radars)
-        zones.extend(got.zones)
+    for i, rel in enumerate(files):
+        path = _existing(r, f"files[{i}]", base, SUFFIXES, rel)
+        tf = read_threat_file(path, label=rel, defaults=defaults, rename=rename,
+                              first_radar=first_radar + len(radars))
+        radars.extend(tf.radars)
+        zones.extend(tf.zones)
     r.finish()
     return radars, zones
 

@@ -155,7 +155,7 @@ def _layers(path: Path, label: str) -> Iterator[tuple[str, dict[str, Any], bytes
     """(layer, attributes, WKB, CRS) of every feature of every layer, in order."""
     import pyogrio
     import pyogrio.raw
-    from pyogrio.errors import DataSourceError, DataLayerError
+    from pyogrio.errors import DataLayerError, DataSourceError
 
     try:
         layers = [str(n) for n, _ in pyogrio.list_layers(path)]
@@ -230,8 +230,8 @@ def _csv_features(path: Path, label: str) -> Iterator[_Feature]:
             except ValueError:
                 raise ScenarioError(f"not a number: {v.strip()!r}", file=label,
                                     key=f"{who}: {col.strip()}") from None
-        yield _Feature(attrs=attrs, geometry=None, xy=("geo" if geo else "local", *vals),
-                       number=k)
+        yield _Feature(attrs=attrs, geometry=None,
+                       xy=("geo" if geo else "local", vals[0], vals[1]), number=k)
 
 
 def _who(label: str, kind: str, name: str | None, number: int) -> str:

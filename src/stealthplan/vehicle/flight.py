@@ -396,19 +396,23 @@ class Flight:
         self.phi_rad = (self.phi_rad + dphi) % (2 * math.pi)
 
 
-def write_track_csv(track: Sequence[TrackPoint], path: str | Path) -> None:
+def write_track_csv(track: Sequence[TrackPoint], path: str | Path, *,
+                    fence_breach: Sequence[bool] | None = None) -> None:
     """Flown track as CSV, one row per sample (SI units, degrees): ``seq`` is the mission item
     flown, ``mode`` the flight mode (AUTO, LOITER, RTL); one file for the whole flight, across
-    re-uploads and set-current."""
+    re-uploads and set-current. With ``fence_breach`` (per sample), a last column
+    ``fence_breach`` (0/1): inside the stored fence's forbidden area."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["t_s", "lat_deg", "lon_deg", "alt_m", "x_m", "y_m", "heading_deg",
-                    "bank_deg", "speed_mps", "seq", "mode"])
-        for p in track:
+                    "bank_deg", "speed_mps", "seq", "mode"]
+                   + (["fence_breach"] if fence_breach is not None else []))
+        for k, p in enumerate(track):
             w.writerow([f"{p.t_s:.2f}", f"{p.lat_deg:.8f}", f"{p.lon_deg:.8f}",
                         f"{p.alt_m:.2f}", f"{p.x_m:.2f}", f"{p.y_m:.2f}",
                         f"{p.heading_deg:.2f}", f"{p.bank_deg:.3f}", f"{p.speed_mps:.2f}",
-                        p.seq, p.mode])
+                        p.seq, p.mode]
+                       + ([int(bool(fence_breach[k]))] if fence_breach is not None else []))
 
 
 def write_track_geojson(track: Sequence[TrackPoint], path: str | Path, *,

@@ -79,10 +79,11 @@ from ..mavlink.signing import (
     apply_to,
     vehicle_timestamp,
 )
-from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from ..mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
 from .fdm import FlightModel
 from .flight import PLANE_MODES, Flight, FlightParams, write_track_csv, write_track_geojson
+from .geofence import FenceShape, breaches, fence_shapes
 
 
 @dataclass
@@ -165,6 +166,11 @@ class FakeVehicle:
         self._last_complete: list[MissionItem] = []
         self.mixed_loads = 0
         self.mixed_seqs: list[int] = []
+        #: fence breaches flown: (flight time s, lat, lon) where the track entered the stored
+        #: fence's forbidden area (vehicle.geofence)
+        self.fence_breaches: list[tuple[float, float, float]] = []
+        self._fence_shapes: list[FenceShape] = []
+        self._in_breach = False
         self.set_currents: list[tuple[float, int]] = []  # (flight time s, seq) accepted
         self.current_seq = 0
         self.flight: Flight | None = None
@@ -376,6 +382,7 @@ class FakeVehicle:
             hdg = f.heading_deg
             vx = f.v_mps * math.cos(f.phi_rad)  # east
             vy = f.v_mps * math.sin(f.phi_rad)  # north
+            self._check_fence(f.t_s, lat, lon)
             self._send("global_position_int", self._boot_ms(now),
                        int(round(lat * 1e7)), int(round(lon * 1e7)),
                        int(round(f.alt_m * 1000)), int(round((f.alt_m - f.home_alt_m) * 1000)),
@@ -393,13 +400,29 @@ class FakeVehicle:
         stem = Path(stem)
         gj, cs = stem.with_suffix(".geojson"), stem.with_suffix(".csv")
         write_track_geojson(self.flight.track, gj, max_bank_deg=self.flight_params.max_bank_deg)
-        write_track_csv(self.flight.track, cs)
+        track = self.flight.track
+        flags = [bool(b) for b in breaches(self._fence_shapes, [p.lat_deg for p in track],
+                                           [p.lon_deg for p in track])
+                 ] if self._fence_shapes else None
+        write_track_csv(track, cs, fence_breach=flags)
         return gj, cs
+
+    def _check_fence(self, t_s: float, lat: float, lon: float) -> None:
+        """Record where the flight enters the stored fence's forbidden area."""
+        if not self._fence_shapes:
+            return
+        now_in = bool(breaches(self._fence_shapes, [lat], [lon])[0])
+        if now_in and not self._in_breach:
+            self.fence_breaches.append((t_s, lat, lon))
+            self._event(f"fence breach at {lat:.6f}, {lon:.6f} after {t_s:.1f} s")
+        self._in_breach = now_in
 
     def _store(self, mt: int, items: list[MissionItem]) -> None:
         """Replace the stored list of ``mt`` (the flight reads the mission list as it flies)."""
         with self._lock:
             self.missions[mt] = items
+        if mt == MAV_MISSION_TYPE_FENCE:
+            self._fence_shapes = fence_shapes(items)
         if mt == MAV_MISSION_TYPE_MISSION and self.flight is not None:
             self.flight.items = items
 
