@@ -87,9 +87,13 @@ def _blank(v: Any) -> bool:
     return False
 
 
-def _name_of(attrs: Mapping[str, Any]) -> str | None:
+def _name_of(attrs: Mapping[str, Any], rename: Mapping[str, Rename]) -> str | None:
+    """The feature's name: a column renamed to ``name``, else one called name (any case)."""
     for k, v in attrs.items():
-        if k.lower() == "name" and not _blank(v):
+        if k in rename and rename[k].key == "name" and not _blank(v):
+            return str(v).strip()
+    for k, v in attrs.items():
+        if k.lower() == "name" and k not in rename and not _blank(v):
             return str(v).strip()
     return None
 
@@ -132,7 +136,8 @@ def _typed(attrs: Mapping[str, Any], keys: Sequence[str], rename: Mapping[str, R
             target = rename[col]
         elif col in keys:
             target = Rename(col)
-        elif col.lower() == "name" and "name" in keys:
+        elif col.lower() == "name" and "name" in keys and not any(
+                r.key == "name" for r in rename.values()):
             target = Rename("name")
         else:
             continue
@@ -204,7 +209,8 @@ def _vector_features(path: Path, label: str) -> Iterator[_Feature]:
         yield _Feature(attrs=attrs, geometry=geom, xy=None, number=k)
 
 
-def _csv_features(path: Path, label: str) -> Iterator[_Feature]:
+def _csv_features(path: Path, label: str, rename: Mapping[str, Rename]
+                  ) -> Iterator[_Feature]:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
@@ -219,7 +225,7 @@ def _csv_features(path: Path, label: str) -> Iterator[_Feature]:
     a, b = (cols["lat"], cols["lon"]) if geo else (cols["x_m"], cols["y_m"])
     for k, row in enumerate(rows, start=1):
         attrs = {c.strip(): v for c, v in row.items() if c is not None and c not in (a, b)}
-        who = _who(label, "row", _name_of(attrs), k)
+        who = _who(label, "row", _name_of(attrs, rename), k)
         vals = []
         for col in (a, b):
             v = row.get(col)
@@ -257,6 +263,8 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
     messages and sources (as the scenario gave it); ``defaults`` fills missing radar keys;
     ``first_radar`` is how many radars come before (for default names); with
     ``zones_only`` (``[[no_fly]] file``) a point is an error."""
+    import shapely
+
     from .reader import _radar, _Reader
 
     suffix = path.suffix.lower()
@@ -266,14 +274,14 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
         if zones_only:
             raise ScenarioError("a CSV holds points (radars), not no-fly polygons; list it "
                                 "under [threats] files", file=label)
-        feats: Iterator[_Feature] = _csv_features(path, label)
+        feats: Iterator[_Feature] = _csv_features(path, label, rename)
         kind = "row"
     else:
         feats = _vector_features(path, label)
     radars: list[RadarSpec] = []
     zones: list[ZoneSpec] = []
     for f in feats:
-        fname = _name_of(f.attrs)
+        fname = _name_of(f.attrs, rename)
         who = _who(label, kind, fname, f.number)
         tag = fname if fname is not None else str(f.number)
 
@@ -314,6 +322,9 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
             ring = np.asarray(poly.exterior.coords, dtype=np.float64)[:, :2]
             if len(ring) > 1 and np.array_equal(ring[0], ring[-1]):
                 ring = ring[:-1]
+            if len(np.unique(ring, axis=0)) >= 3 and not poly.is_valid:
+                raise ScenarioError(f"no-fly zone {name!r} is not a simple polygon "
+                                    f"({shapely.is_valid_reason(poly)})", file=label, key=who)
             if len(np.unique(ring, axis=0)) < 3 or poly.area <= 0.0:
                 raise ScenarioError("degenerate polygon (fewer than 3 distinct vertices or "
                                     "no area)", file=label, key=who)
