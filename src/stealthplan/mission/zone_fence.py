@@ -132,22 +132,24 @@ def zone_fences(zones: tuple[Zone, ...], *, budget: int, route_xy_m: FloatArray,
             continue
         out[id(z)] = ZoneFence(z.name, "circle", 1, False, SLACK_M)
         left -= 1
-    total = sum(len(z.ring_xy_m) for z in polys if z.ring_xy_m is not None)
+    sizes = [len(z.ring_xy_m) if z.ring_xy_m is not None else 0 for z in polys]
+    least = [min(n, 4) for n in sizes]  # the fewest vertices each could be fenced with
+    total = sum(sizes)
     for i, z in enumerate(polys):
         assert z.ring_xy_m is not None
-        n = len(z.ring_xy_m)
-        rest = len(polys) - i - 1
-        share = n if total <= left else max(4, int(math.floor(left * n / max(total, 1))))
-        share = min(share, left - 4 * rest)
-        if share < 4:
+        n = sizes[i]
+        rest = sum(least[i + 1:])
+        share = n if total <= left else max(least[i], int(math.floor(left * n / max(total, 1))))
+        share = min(share, left - rest)
+        total -= n
+        ring, grown = outward_simplify(z.ring_xy_m, min(max(share, 4), 255))
+        if share < least[i] or len(ring) > share:
             out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0, "no room in the fence budget")
             continue
-        ring, grown = outward_simplify(z.ring_xy_m, min(share, 255))
         if float(shapely.distance(route, shapely.Polygon(ring))) < ROUTE_CLEARANCE_M:
             out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0,
                                    f"its fence ({len(ring)} vertices, up to {grown:.0f} m "
                                    "beyond the zone) would touch the route")
-            total -= n
             continue
         simplified = len(ring) < n
         out[id(z)] = ZoneFence(
@@ -155,7 +157,6 @@ def zone_fences(zones: tuple[Zone, ...], *, budget: int, route_xy_m: FloatArray,
             f"simplified outward from {n} to {len(ring)} vertices (fence budget {budget})"
             if simplified else "", ring)
         left -= len(ring)
-        total -= n
     return [out[id(z)] for z in zones]
 
 
