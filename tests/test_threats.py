@@ -428,3 +428,43 @@ def test_shapefile_without_prj_names_the_file(tmp_path: Path,
     assert "sites_utm.shp: layer 'sites_utm' has no coordinate reference system" in err
 
 
+
+
+# ------------------------------------------------------------------------ outputs
+
+@pytest.mark.slow
+def test_outputs_carry_the_zones(plans: tuple[PlanResult, PlanResult], tmp_path: Path) -> None:
+    import pyogrio
+    import pyogrio.raw
+    import shapely
+
+    from stealthplan.formats import geojson, gpkg
+    from stealthplan.outputs import write_plan_outputs
+
+    result = plans[1]
+    out = tmp_path / "out"
+    out.mkdir()
+    names = {p.name for p in write_plan_outputs(result, out, kml=True)}
+    assert {"layers.gpkg", "mission.kml", "plot.png", "path.geojson"} <= names
+    # the GeoPackage as GDAL reads it: each layer, the zones with their sources
+    layers = {str(n) for n, _ in pyogrio.list_layers(out / "layers.gpkg")}
+    assert {"route", "waypoints", "radars", "no_fly"} <= layers
+    meta, _, geoms, cols = pyogrio.raw.read(out / "layers.gpkg", layer="no_fly")
+    f = dict(zip(meta["fields"], cols, strict=True))
+    assert list(f["source"]) == ["intel.kml#Airbase", "intel.kml#Range part 1",
+                                 "intel.kml#Range part 2"]
+    assert list(f["ceiling_m"])[1:] == [2000.0, 2000.0] and np.isnan(f["ceiling_m"][0])
+    airbase = shapely.from_wkb(geoms[0])
+    for lat, lon in AIRBASE:
+        assert airbase.exterior.distance(shapely.Point(lon, lat)) < 1e-7
+    back = gpkg.read(out / "layers.gpkg")
+    assert len(back.waypoints_latlon) == len(result.mission.nav_waypoints)
+    # mission.kml read by GDAL's LIBKML driver: a folder of the zones
+    kml_layers = [str(n) for n, _ in pyogrio.list_layers(out / "mission.kml")]
+    assert "no-fly zones" in kml_layers
+    meta, _, geoms, cols = pyogrio.raw.read(out / "mission.kml", layer="no-fly zones")
+    kf = dict(zip(meta["fields"], cols, strict=True))
+    assert list(kf["Name"]) == ["Airbase", "Range part 1", "Range part 2"]
+    assert shapely.from_wkb(geoms[0]).buffer(1e-7).covers(airbase)
+    # path.geojson round trip
+    assert [z.name for z in geojson.read(out / "path.geojson").zones] == list(kf["Name"])

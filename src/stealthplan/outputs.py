@@ -192,6 +192,12 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
         p = out / "fields.tif"
         write_fields_geotiff(p, result)
         done(p)
+    if layers_gpkg_available():
+        from .formats import gpkg
+
+        p = out / "layers.gpkg"
+        gpkg.write(p, path_layers(result, spline_xy))
+        done(p)
     if kml:
         from .formats import kml as kml_format
 
@@ -199,6 +205,15 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
         kml_format.write(p, path_layers(result, spline_xy))
         done(p)
     return written
+
+
+def layers_gpkg_available() -> bool:
+    """Whether DIR/layers.gpkg can be written (pyogrio, with GDAL's GPKG driver)."""
+    try:
+        import pyogrio
+    except ImportError:
+        return False
+    return "GPKG" in pyogrio.list_drivers(write=True)
 
 
 def _latlon(frame: Any, xy: np.ndarray) -> np.ndarray:
@@ -225,4 +240,24 @@ def path_layers(result: PlanResult, spline_xy_m: np.ndarray) -> Any:
         radars=tuple(RadarMark(*frame.point_to_wgs84(r.x_m, r.y_m), range_m=r.range_m,
                                name=r.name) for r in w.risk.radars),
         high_risk_polygons_latlon=tuple(_latlon(frame, q) for q in result.fence_polygons_xy_m),
+        zones=zone_marks(result),
     )
+
+
+def zone_marks(result: PlanResult) -> tuple[Any, ...]:
+    """The plan's no-fly zones as map marks (WGS84; a circle as a 72-gon on it)."""
+    from .formats.geojson import ZoneMark
+
+    frame = result.world.terrain.frame
+    out = []
+    for z in result.world.zones:
+        if z.ring_xy_m is not None:
+            ring = z.ring_xy_m
+        else:
+            assert z.centre_xy_m is not None
+            a = np.linspace(0.0, 2.0 * np.pi, 72, endpoint=False)
+            ring = np.column_stack([z.centre_xy_m[0] + z.radius_m * np.cos(a),
+                                    z.centre_xy_m[1] + z.radius_m * np.sin(a)])
+        out.append(ZoneMark(z.name, _latlon(frame, ring), z.spec.floor_m, z.spec.ceiling_m,
+                            z.spec.source))
+    return tuple(out)

@@ -249,6 +249,30 @@ _CURVE_COLOURS = ("k", "darkorange", "green")
 _CURVE_STYLES = ("-", "-", "-.")
 
 
+def _draw_zones(ax: Any, zones: Any, km: float) -> list[FloatArray]:
+    """The no-fly zones, hatched purple outlines named at their centroid (issue 26); their
+    outlines (km) for the legend to keep clear of."""
+    from matplotlib.patches import Circle, Polygon
+
+    out: list[FloatArray] = []
+    for k, z in enumerate(zones):
+        label = "no-fly zone" if k == 0 else None
+        style = dict(fill=False, hatch="///", edgecolor="purple", lw=1.4, label=label)
+        if z.ring_xy_m is not None:
+            ring = np.asarray(z.ring_xy_m, dtype=float) * km
+            ax.add_patch(Polygon(ring, closed=True, **style))
+            cx, cy = ring.mean(axis=0)
+        else:
+            cx, cy = z.centre_xy_m[0] * km, z.centre_xy_m[1] * km
+            ax.add_patch(Circle((cx, cy), z.radius_m * km, **style))
+            a = np.linspace(0.0, 2.0 * np.pi, 24)
+            ring = np.column_stack([cx + z.radius_m * km * np.cos(a),
+                                    cy + z.radius_m * km * np.sin(a)])
+        ax.annotate(z.name, (cx, cy), fontsize=7, color="purple", ha="center")
+        out.append(ring)
+    return out
+
+
 def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
               title: str = "", detection: Any = None,
@@ -334,6 +358,7 @@ def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
                     xytext=(6, 6), fontsize=7)
     if risk.radars:
         marks.append(np.array([(r.x_m * km, r.y_m * km) for r in risk.radars]))
+    marks.extend(_draw_zones(ax, getattr(world, "zones", ()), km))
     # vertices ~ a third of a pixel apart at the figure's ~1000 px map width
     px_m = max(terrain.width_m, terrain.height_m) / 3000.0
     grid_xy_m = _thin(np.asarray(grid_xy_m, dtype=float), px_m)

@@ -2,7 +2,9 @@
 
 Features carry a ``name`` property: "grid_path" and "spline" (LineStrings), "waypoint"
 (Points with ``seq``, ``alt_m``, ``frame``), "start" and "goal" (Points), "radar" (Points
-with ``range_m``), "high_risk" (Polygons, exterior rings counter-clockwise, closed).
+with ``range_m``), "high_risk" (Polygons, exterior rings counter-clockwise, closed), and
+"no_fly" (Polygons with ``label``, ``floor_m``, ``ceiling_m``, ``source``) where there are
+zones.
 """
 
 from __future__ import annotations
@@ -33,6 +35,18 @@ class RadarMark:
 
 
 @dataclass(frozen=True, eq=False)
+class ZoneMark:
+    """A no-fly zone on the map: its ring ((K, 2) lat/lon deg, not closed; a circle as a
+    72-gon on it), its AMSL band (None: unbounded) and where it came from."""
+
+    name: str
+    ring_latlon: FloatArray
+    floor_m: float | None = None
+    ceiling_m: float | None = None
+    source: str = ""
+
+
+@dataclass(frozen=True, eq=False)
 class PathLayers:
     """Everything path.geojson shows; (K, 2) arrays are lat, lon in degrees."""
 
@@ -47,6 +61,7 @@ class PathLayers:
     goal_latlon: tuple[float, float] | None = None
     radars: tuple[RadarMark, ...] = ()
     high_risk_polygons_latlon: tuple[FloatArray, ...] = field(default=())
+    zones: tuple[ZoneMark, ...] = ()
 
 
 def _lonlat(latlon: npt.ArrayLike) -> list[list[float]]:
@@ -93,6 +108,11 @@ def to_json(layers: PathLayers) -> dict[str, Any]:
     for poly in layers.high_risk_polygons_latlon:
         feats.append(_feature("high_risk", {"type": "Polygon",
                                             "coordinates": [_ring_ccw(_lonlat(poly))]}))
+    for z in layers.zones:
+        feats.append(_feature("no_fly", {"type": "Polygon",
+                                         "coordinates": [_ring_ccw(_lonlat(z.ring_latlon))]},
+                              label=z.name, floor_m=z.floor_m, ceiling_m=z.ceiling_m,
+                              source=z.source))
     return {"type": "FeatureCollection", "name": layers.name, "features": feats}
 
 
@@ -132,7 +152,8 @@ def read(path: str | os.PathLike[str]) -> PathLayers:
     feats = root.get("features")
     if not isinstance(feats, list):
         raise InputError("expected an array", file=name, key="features")
-    got: dict[str, Any] = {"waypoints": [], "seq": [], "alt": [], "radars": [], "polys": []}
+    got: dict[str, Any] = {"waypoints": [], "seq": [], "alt": [], "radars": [], "polys": [],
+                           "zones": []}
     frame = 0
     for k, f in enumerate(feats):
         key = f"features[{k}]"
@@ -162,14 +183,21 @@ def read(path: str | os.PathLike[str]) -> PathLayers:
                                                str(props.get("label", "radar"))))
             else:
                 got[what] = pt
-        elif kind == "Polygon" and what == "high_risk":
+        elif kind == "Polygon" and what in ("high_risk", "no_fly"):
             if not isinstance(c, list) or not c:
                 raise InputError("expected rings", file=name, key=ckey)
             ring = _coords(c[0], file=name, key=f"{ckey}[0]")
             if len(ring) < 4 or ring[0] != ring[-1]:
                 raise InputError("a ring needs >= 4 positions, first == last", file=name,
                                  key=f"{ckey}[0]")
-            got["polys"].append(np.array(ring[:-1]))
+            if what == "no_fly":
+                band = [props.get(b) for b in ("floor_m", "ceiling_m")]
+                got["zones"].append(ZoneMark(
+                    str(props.get("label", "")), np.array(ring[:-1]),
+                    *(float(b) if isinstance(b, int | float) and not isinstance(b, bool)
+                      else None for b in band), source=str(props.get("source", ""))))
+            else:
+                got["polys"].append(np.array(ring[:-1]))
         else:
             raise InputError(f"unexpected feature {what!r} of type {kind!r}", file=name, key=key)
     wps = np.array(got["waypoints"]).reshape(-1, 2) if got["waypoints"] else None
@@ -178,4 +206,5 @@ def read(path: str | os.PathLike[str]) -> PathLayers:
         spline_latlon=got.get("spline"), waypoints_latlon=wps,
         waypoint_seq=tuple(got["seq"]), waypoint_alt_m=tuple(got["alt"]),
         waypoint_frame=frame, start_latlon=got.get("start"), goal_latlon=got.get("goal"),
-        radars=tuple(got["radars"]), high_risk_polygons_latlon=tuple(got["polys"]))
+        radars=tuple(got["radars"]), high_risk_polygons_latlon=tuple(got["polys"]),
+        zones=tuple(got["zones"]))

@@ -1,4 +1,5 @@
-"""``mission.kml`` for Google Earth: the planned route, waypoints, radars and high-risk areas.
+"""``mission.kml`` for Google Earth: the planned route, waypoints, radars, high-risk areas and
+the no-fly zones (a folder, each with its source and band).
 
 Written with the standard library's ElementTree (KML 2.2 is a few elements; a dependency would
 not earn its place). Altitudes are absolute (AMSL) for the waypoint line when the mission flies
@@ -90,6 +91,22 @@ def to_element(layers: PathLayers) -> ET.Element:
         ET.SubElement(pg, "tessellate").text = "1"
         lr = ET.SubElement(ET.SubElement(pg, "outerBoundaryIs"), "LinearRing")
         ET.SubElement(lr, "coordinates").text = _coords(ring)
+    if layers.zones:
+        _style(doc, "no_fly", line="ff0000ff", poly="600000ff", width=2.5)
+        zf = ET.SubElement(doc, "Folder")
+        ET.SubElement(zf, "name").text = "no-fly zones"
+        for z in layers.zones:
+            ring = np.asarray(z.ring_latlon, dtype=np.float64).reshape(-1, 2)
+            ring = np.vstack([ring, ring[:1]])
+            pm = _placemark(zf, z.name, "no_fly")
+            band = [f"{k} {v:g} m AMSL" for k, v in (("floor", z.floor_m),
+                                                     ("ceiling", z.ceiling_m)) if v is not None]
+            ET.SubElement(pm, "description").text = "; ".join(
+                [f"source {z.source}" if z.source else "inline", *band])
+            pg = ET.SubElement(pm, "Polygon")
+            ET.SubElement(pg, "tessellate").text = "1"
+            lr = ET.SubElement(ET.SubElement(pg, "outerBoundaryIs"), "LinearRing")
+            ET.SubElement(lr, "coordinates").text = _coords(ring)
     return root
 
 
