@@ -61,13 +61,22 @@ class ZoneFence:
 
 def outward_simplify(ring_xy_m: npt.ArrayLike, max_vertices: int, *,
                      slack_m: float = SLACK_M) -> tuple[FloatArray, float]:
-    """A simple polygon of at most ``max_vertices`` (>= 4) vertices that contains the polygon
-    ``ring_xy_m`` grown by ``slack_m``, and how far (m) it reaches beyond the polygon at most.
+    """The smallest of :func:`outward_candidates`: (ring, how far it reaches beyond)."""
+    return outward_candidates(ring_xy_m, max_vertices, slack_m=slack_m)[0]
 
-    Douglas-Peucker at tolerance t keeps every vertex within t of the simplified ring, so the
-    simplified ring grown by t (mitred corners: no extra vertices but at hairpins) contains the
-    original; t grows geometrically until the vertex count fits, and the containment is
-    checked exactly. The last resort is the minimum rotated rectangle (4 vertices).
+
+def outward_candidates(ring_xy_m: npt.ArrayLike, max_vertices: int, *,
+                       slack_m: float = SLACK_M) -> list[tuple[FloatArray, float]]:
+    """Simple polygons of at most ``max_vertices`` (>= 4) vertices that each contain the polygon
+    ``ring_xy_m`` grown by ``slack_m``, with how far (m) each reaches beyond the polygon at
+    most, smallest area first.
+
+    Two candidates: (1) Douglas-Peucker at tolerance t keeps every
+    vertex within t of the simplified ring, so the simplified ring grown by t (mitred corners)
+    contains the original; t grows geometrically until the vertex count fits. (2) The convex
+    hull, its shortest-cost edges removed one at a time by extending the neighbouring edges
+    to meet (the result still contains the hull), then offset by the slack. Containment is
+    checked exactly; the minimum rotated rectangle (4 vertices) is the last resort.
     """
     if max_vertices < 4:
         raise ValueError(f"max_vertices must be >= 4, got {max_vertices}")
@@ -77,21 +86,88 @@ def outward_simplify(ring_xy_m: npt.ArrayLike, max_vertices: int, *,
     target = base.buffer(slack_m * 0.5, quad_segs=8)
     x0, y0, x1, y1 = base.bounds
     size = max(x1 - x0, y1 - y0, 1e-9)
-    candidates = [0.0] + [size * 1e-4 * 2.0 ** (k / 2) for k in range(0, 40)]
-    for t in candidates:
+    found: list[FloatArray] = []
+    for t in [0.0] + [size * 1e-4 * 2.0 ** (k / 2) for k in range(0, 40)]:
         s = base.simplify(t, preserve_topology=True) if t > 0 else base
-        grown = s.buffer(t + slack_m, join_style="mitre", mitre_limit=4.0)
-        ring = _ring(grown)
-        if ring is None or len(ring) > max_vertices:
+        ring = _ring(s.buffer(t + slack_m, join_style="mitre", mitre_limit=4.0))
+        if ring is not None and len(ring) <= max_vertices and _covers(ring, target):
+            found.append(ring)
+            break
+    hull = _ring(base.convex_hull)  # cheap, and it wins for jagged zones
+    if hull is not None:
+        ring = _offset_convex(_reduce_convex(hull, max_vertices), slack_m)
+        if ring is not None and len(ring) <= max_vertices and _covers(ring, target):
+            found.append(ring)
+    if not found:
+        rect = _ring(base.minimum_rotated_rectangle)
+        assert rect is not None
+        ring = _offset_convex(rect, slack_m)
+        assert ring is not None
+        found.append(ring)
+    found.sort(key=lambda r: shapely.Polygon(r).area)
+    return [(r, reach_m(r, base)) for r in found]
+
+
+def reach_m(ring: FloatArray, zone: shapely.Geometry) -> float:
+    """How far (m) the fence ``ring`` reaches beyond ``zone`` at most (its boundary sampled
+    at 1/200 of its size, and every vertex)."""
+    line = shapely.LinearRing(ring)
+    pts = shapely.get_coordinates(shapely.segmentize(line, max(line.length / 400.0, 1e-6)))
+    return float(np.max(shapely.distance(shapely.points(pts), zone)))
+
+
+def _covers(ring: FloatArray, target: shapely.Geometry) -> bool:
+    poly = shapely.Polygon(ring)
+    return bool(poly.is_valid and poly.covers(target))
+
+
+def _reduce_convex(ring: FloatArray, max_vertices: int) -> FloatArray:
+    """A convex CCW ``ring`` with edges removed (neighbours extended to meet) until it has
+    ``max_vertices``: each removal adds the least area among those possible."""
+    p = [np.asarray(v, dtype=np.float64) for v in ring]
+    while len(p) > max_vertices:
+        k = len(p)
+        best: tuple[float, int, FloatArray] | None = None
+        for i in range(k):
+            a, b, c, d = p[i - 1], p[i], p[(i + 1) % k], p[(i + 2) % k]
+            u, w = b - a, c - d  # edge a->b extended past b, edge d->c extended past c
+            den = u[0] * w[1] - u[1] * w[0]
+            if abs(den) < 1e-12:
+                continue
+            r = c - b
+            s = (r[0] * w[1] - r[1] * w[0]) / den
+            t = (u[0] * r[1] - u[1] * r[0]) / den
+            if s <= 0 or t >= 0:
+                continue  # the extensions meet behind: the turn is >= 180 degrees
+            q = b + s * u
+            area = 0.5 * abs((q[0] - b[0]) * (c[1] - b[1]) - (q[1] - b[1]) * (c[0] - b[0]))
+            if best is None or area < best[0]:
+                best = (area, i, q)
+        if best is None:
+            break
+        _, i, q = best
+        j = (i + 1) % k
+        p[i] = q
+        del p[j]
+    return np.asarray(p)
+
+
+def _offset_convex(ring: FloatArray, d: float) -> FloatArray | None:
+    """A convex CCW ring with every edge moved ``d`` outward (the same vertex count)."""
+    k = len(ring)
+    e = np.roll(ring, -1, axis=0) - ring
+    n = np.column_stack([e[:, 1], -e[:, 0]]) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    c = np.einsum("ij,ij->i", n, ring) + d
+    out = []
+    for i in range(k):
+        j = (i - 1) % k  # the edge before vertex i
+        a = np.array([n[j], n[i]])
+        if abs(np.linalg.det(a)) < 1e-12:
+            out.append(ring[i] + d * n[i])
             continue
-        poly = shapely.Polygon(ring)
-        if poly.is_valid and poly.covers(target):
-            return ring, float(shapely.hausdorff_distance(poly.exterior, base.exterior))
-    rect = base.minimum_rotated_rectangle.buffer(slack_m, join_style="mitre",
-                                                 mitre_limit=4.0)
-    ring = _ring(rect)
-    assert ring is not None and len(ring) <= max_vertices
-    return ring, float(shapely.hausdorff_distance(rect.exterior, base.exterior))
+        out.append(np.linalg.solve(a, np.array([c[j], c[i]])))
+    got = np.asarray(out)
+    return got if shapely.Polygon(got).is_valid else None
 
 
 def _ring(geom: shapely.Geometry) -> FloatArray | None:
@@ -142,11 +218,15 @@ def zone_fences(zones: tuple[Zone, ...], *, budget: int, route_xy_m: FloatArray,
         share = n if total <= left else max(least[i], int(math.floor(left * n / max(total, 1))))
         share = min(share, left - rest)
         total -= n
-        ring, grown = outward_simplify(z.ring_xy_m, min(max(share, 4), 255))
-        if share < least[i] or len(ring) > share:
+        fits = [(r, g) for r, g in outward_candidates(z.ring_xy_m, min(max(share, 4), 255))
+                if len(r) <= share] if share >= least[i] else []
+        if not fits:
             out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0, "no room in the fence budget")
             continue
-        if float(shapely.distance(route, shapely.Polygon(ring))) < ROUTE_CLEARANCE_M:
+        clear = [(r, g) for r, g in fits
+                 if float(shapely.distance(route, shapely.Polygon(r))) >= ROUTE_CLEARANCE_M]
+        ring, grown = (clear or fits)[0]
+        if not clear:
             out[id(z)] = ZoneFence(z.name, None, 0, False, 0.0,
                                    f"its fence ({len(ring)} vertices, up to {grown:.0f} m "
                                    "beyond the zone) would touch the route")
