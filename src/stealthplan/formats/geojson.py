@@ -140,6 +140,10 @@ def _coords(v: Any, *, file: str, key: str) -> list[tuple[float, float]]:
     return out
 
 
+def _optional_number(v: Any) -> float | None:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
 def read(path: str | os.PathLike[str]) -> PathLayers:
     """Read a file written by :func:`write` back into :class:`PathLayers`."""
     name = str(path)
@@ -191,11 +195,10 @@ def read(path: str | os.PathLike[str]) -> PathLayers:
                 raise InputError("a ring needs >= 4 positions, first == last", file=name,
                                  key=f"{ckey}[0]")
             if what == "no_fly":
-                band = [props.get(b) for b in ("floor_m", "ceiling_m")]
+                lo, hi = (_optional_number(props.get(b)) for b in ("floor_m", "ceiling_m"))
                 got["zones"].append(ZoneMark(
-                    str(props.get("label", "")), np.array(ring[:-1]),
-                    *(float(b) if isinstance(b, int | float) and not isinstance(b, bool)
-                      else None for b in band), source=str(props.get("source", ""))))
+                    str(props.get("label", "")), np.array(ring[:-1]), floor_m=lo,
+                    ceiling_m=hi, source=str(props.get("source", ""))))
             else:
                 got["polys"].append(np.array(ring[:-1]))
         else:
