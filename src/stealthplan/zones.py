@@ -161,8 +161,7 @@ def zone_cells(zone: Zone, *, shape: tuple[int, int], cell_size_m: float,
         grown = zone.geometry.buffer(reach * (1.0 + _CHORD) + 1e-6 * cs,
                                      quad_segs=_QUAD_SEGS)
         shapely.prepare(grown)
-        near = shapely.contains_xy(grown, gx, gy) | shapely.touches(
-            grown, shapely.points(gx, gy))
+        near = shapely.intersects_xy(grown, gx, gy)  # the boundary included
     window = np.s_[r_s:r_n + 1, c0:c1 + 1]
     out[window] = near & _band_mask(zone, altitude_m[window])
     return out
