@@ -274,6 +274,25 @@ detection_range_m = 300.0
     assert [r.source for r in sc.radars][:2] == ["", "radars.csv#SR-1"]
 
 
+def test_lines_and_label_pins_are_left_out_and_said(tmp_path: Path) -> None:
+    (tmp_path / "mixed.geojson").write_text(
+        '{"type": "FeatureCollection", "features": ['
+        '{"type": "Feature", "properties": {"name": "road"}, "geometry": {"type": '
+        '"LineString", "coordinates": [[-84.38, 36.52], [-84.37, 36.53]]}},'
+        '{"type": "Feature", "properties": {"name": "zone"}, "geometry": {"type": '
+        '"GeometryCollection", "geometries": [{"type": "Point", "coordinates": [-84.375, '
+        '36.525]}, {"type": "Polygon", "coordinates": [[[-84.38, 36.52], [-84.37, 36.52], '
+        '[-84.37, 36.53], [-84.38, 36.52]]]}]}}]}')
+    sc = load_scenario(scenario_in(tmp_path, files_block("mixed.geojson")
+                                   + "\n[[no_fly]]\nfile = \"intel.kml\"\n"))
+    assert sc.radars == ()  # the pin is no radar, and neither are intel.kml's points here
+    assert [z.name for z in sc.zones] == ["Airbase", "Range part 1", "Range part 2", "zone"]
+    notes = "\n".join(sc.threat_notes)
+    assert 'mixed.geojson: feature "road": LineString ignored' in notes
+    assert 'mixed.geojson: feature "zone": its point ignored' in notes
+    assert 'intel.kml: placemark "SR-1": a point in a no-fly file ignored' in notes
+
+
 def test_no_fly_file_and_circle(tmp_path: Path) -> None:
     sc = load_scenario(scenario_in(tmp_path, """
 [[no_fly]]
@@ -357,10 +376,6 @@ BAD_CASES: list[tuple[str, str, dict[str, str], str]] = [
      {"p.geojson": '{"type": "FeatureCollection", "features": [{"type": "Feature", '
       '"properties": {"masking": "maybe", "detection_range_m": 5}, "geometry": {"type": '
       '"Point", "coordinates": [-84.38, 36.52]}}]}'}, "geojson-bad-bool"),
-    (files_block("l.geojson"), "l.geojson: feature \"road\": a LineString is neither a radar",
-     {"l.geojson": '{"type": "FeatureCollection", "features": [{"type": "Feature", '
-      '"properties": {"name": "road"}, "geometry": {"type": "LineString", "coordinates": '
-      '[[-84.38, 36.52], [-84.37, 36.53]]}}]}'}, "geojson-line"),
     (files_block("z.geojson"), "z.geojson: feature \"Z\": ceiling_m: must be > floor_m",
      {"z.geojson": '{"type": "FeatureCollection", "features": [{"type": "Feature", '
       '"properties": {"name": "Z", "floor_m": 500, "ceiling_m": 100}, "geometry": {"type": '
@@ -383,8 +398,6 @@ BAD_CASES: list[tuple[str, str, dict[str, str], str]] = [
      "unknown-key"),
     ("\n[[no_fly]]\nfile = \"radars.csv\"\n", "no_fly[0].file: radars.csv: not a supported "
      "file", {}, "no-fly-csv"),
-    ("\n[[no_fly]]\nfile = \"intel.kml\"\n", "intel.kml: placemark \"SR-1\": a point in a "
-     "no-fly file", {}, "no-fly-point"),
     ("\n[[no_fly]]\npolygon = [[36.52, -84.38], [36.53, -84.37]]\n",
      "no_fly[0].polygon: must be an array of >= 3", {}, "two-vertices"),
     ("\n[[no_fly]]\npolygon = [[36.52, -84.38], [36.53, -84.37], [136.5, 1.0]]\n",

@@ -198,6 +198,8 @@ def test_plan_fence_uploaded_from_the_plan_file_and_read_back(
     rep = result.report.as_dict()["threats"]["zones"]
     assert [z["fence"]["kind"] for z in rep] == ["polygon", "polygon", "polygon", "circle"]
     assert all(z["fence"]["uploaded"] for z in rep)
+    # within ArduPilot's fence storage, the zones first
+    assert len(result.mission.fence) <= FENCE_BUDGET["ardupilot"]
     port = free_udp_port()
     with FakeVehicle(f"udpin:127.0.0.1:{port}") as vehicle:
         assert main(["upload", str(plan), "--connect", f"udpout:127.0.0.1:{port}", "-q"]) == 0

@@ -568,7 +568,9 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(det, p_draws,
                                                           robust=scenario.search.robust),
-                     threats=threats_section(scenario, world.zones, export.zone_fences))
+                     threats=threats_section(
+                         scenario, world.zones, export.zone_fences,
+                         coverage_fences_dropped=export.coverage_fences_dropped))
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
                       fence_polygons_xy_m=export.fence_polygons_xy_m, report=report,

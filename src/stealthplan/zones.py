@@ -262,15 +262,22 @@ class ThreatsSection:
 
     radars: tuple[dict[str, object], ...]
     zones: tuple[dict[str, object], ...]
+    #: what the files held that is neither a radar nor a zone, left out
+    ignored: tuple[str, ...] = ()
+    #: coverage polygons left off the fence to make room for the zones' fences
+    coverage_fences_dropped: int = 0
 
     def as_dict(self) -> dict[str, object]:
-        return {"radars": [dict(r) for r in self.radars], "zones": [dict(z) for z in self.zones]}
+        return {"radars": [dict(r) for r in self.radars], "zones": [dict(z) for z in self.zones],
+                "ignored": list(self.ignored),
+                "coverage_fences_dropped": self.coverage_fences_dropped}
 
 
 def threats_section(scenario: Scenario, zones: tuple[Zone, ...],
-                    fences: tuple[ZoneFence, ...]) -> ThreatsSection | None:
+                    fences: tuple[ZoneFence, ...], *,
+                    coverage_fences_dropped: int = 0) -> ThreatsSection | None:
     """The ``threats`` section, or None when every radar is inline and there is no zone."""
-    if not zones and not any(r.source for r in scenario.radars):
+    if not zones and not scenario.threat_notes and not any(r.source for r in scenario.radars):
         return None
     radars = tuple(dict[str, object](name=r.name, source=r.source or "inline")
                    for r in scenario.radars)
@@ -292,4 +299,5 @@ def threats_section(scenario: Scenario, zones: tuple[Zone, ...],
             "grown_m": round(f.grown_m, 2), "note": f.note,
             "uploaded": scenario.mission.fence and f.kind is not None}
         out.append(entry)
-    return ThreatsSection(radars=radars, zones=tuple(out))
+    return ThreatsSection(radars=radars, zones=tuple(out), ignored=scenario.threat_notes,
+                          coverage_fences_dropped=coverage_fences_dropped)

@@ -59,6 +59,8 @@ class MissionExport:
     rtl_leg: RtlLeg | None
     #: the no-fly zones' fences (``zone_fence.ZoneFence``), one per zone, when there are zones
     zone_fences: tuple[ZoneFence, ...] = ()
+    #: coverage polygons left off the fence list to make room for the zones' fences
+    coverage_fences_dropped: int = 0
 
 
 def sample_step_m(*, tolerance_m: float, max_spacing_m: float,

@@ -7,6 +7,8 @@ a budget of items (ArduPilot ``AC_PolyFence_loader::max_items()``: "84 items on 
 PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64): a polygon with more vertices than its share is
 simplified OUTWARD (:func:`outward_simplify`: the fence always contains the zone), and a zone
 whose fence would touch the route, or that finds no room, is left out; the report says which.
+The zones come first in the budget; the coverage polygons keep what is left (in order), and
+the report counts those dropped.
 """
 
 from __future__ import annotations
@@ -245,11 +247,25 @@ def with_zone_fences(export: MissionExport, zones: tuple[Zone, ...], *, spec: Mi
     """``export`` with its zones' fences recorded and, with ``spec.fence``, on the mission's
     fence list after the coverage polygons (polygons, then circles: the .plan order)."""
     mission = export.mission
-    budget = FENCE_BUDGET[spec.autopilot] - len(mission.fence)
+    # the zones first: they are the law, the coverage fences advice; the coverage polygons
+    # then fill what is left, in order
+    budget = FENCE_BUDGET[spec.autopilot]
     fences = zone_fences(zones, budget=budget, route_xy_m=export.waypoints_xy_m,
                          altitude_m=altitude_m)
     if not spec.fence:
         return replace(export, zone_fences=tuple(fences))
+    left = budget - sum(f.vertices for f in fences)
+    coverage: list[MissionItem] = []
+    dropped = 0
+    k = 0
+    while k < len(mission.fence):
+        n = max(int(mission.fence[k].param1), 1)
+        group = mission.fence[k:k + n]
+        if len(coverage) + n <= left:
+            coverage.extend(group)
+        else:
+            dropped += 1
+        k += n
     polys: list[FloatArray] = []
     circles: list[MissionItem] = []
     for z, f in zip(zones, fences, strict=True):
@@ -264,7 +280,7 @@ def with_zone_fences(export: MissionExport, zones: tuple[Zone, ...], *, spec: Mi
                 seq=0, command=MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, frame=MAV_FRAME_GLOBAL,
                 param1=radius, lat_e7=deg_to_e7(lat_c), lon_e7=deg_to_e7(lon_c),
                 autocontinue=0, mission_type=MAV_MISSION_TYPE_FENCE))
-    items = [*mission.fence, *fence_items(polys), *circles]
+    items = [*coverage, *fence_items(polys), *circles]
     items = [replace(it, seq=k) for k, it in enumerate(items)]
     return replace(export, mission=replace(mission, fence=tuple(items)),
-                   zone_fences=tuple(fences))
+                   zone_fences=tuple(fences), coverage_fences_dropped=dropped)

@@ -368,7 +368,7 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
             if not isinstance(item, dict):
                 raise ScenarioError("must be a table", file=source, key=f"radar[{i}]")
             radars.append(_radar(_Reader(item, f"radar[{i}].", source), i))
-    radars, zones = _zones_and_threats(r, base_dir, radars)
+    radars, zones, notes = _zones_and_threats(r, base_dir, radars)
     search = _search(r.table("search")) if r.has("search") else SearchSpec()
     mission = _mission(r.table("mission")) if r.has("mission") else MissionSpec()
     aircraft = _aircraft(r.table("aircraft"), base_dir) if r.has("aircraft") else AircraftSpec()
@@ -392,7 +392,8 @@ def parse_scenario(data: Mapping[str, Any], *, source: str, base_dir: Path) -> S
     r.finish()
     return Scenario(name=name, source=source, terrain=terrain, flight=flight, start=start,
                     goal=goal, radars=tuple(radars), search=search, mission=mission,
-                    aircraft=aircraft, trajectory=trajectory, zones=tuple(zones))
+                    aircraft=aircraft, trajectory=trajectory, zones=tuple(zones),
+                    threat_notes=tuple(notes))
 
 
 def _geo(lat: float, lon: float) -> Position:
@@ -437,7 +438,7 @@ def _band(r: _Reader) -> tuple[float | None, float | None]:
     return floor, ceiling
 
 
-def _no_fly(r: _Reader, index: int, base: Path) -> list[ZoneSpec]:
+def _no_fly(r: _Reader, index: int, base: Path, notes: list[str]) -> list[ZoneSpec]:
     from .threats import VECTOR_SUFFIXES, read_threat_file
 
     kinds = [k for k in ("polygon", "circle", "file") if r.has(k)]
@@ -472,6 +473,7 @@ def _no_fly(r: _Reader, index: int, base: Path) -> list[ZoneSpec]:
         path = _existing(r, "file", base, VECTOR_SUFFIXES)
         got = read_threat_file(path, label=r.string("file"), defaults={}, rename={},
                                zones_only=True)
+        notes.extend(got.notes)
         if not got.zones:
             raise r.fail("file", "holds no polygon")
         for z in got.zones:
@@ -498,7 +500,7 @@ def _existing(r: _Reader, name: str, base: Path, suffixes: tuple[str, ...],
     return path
 
 
-def _threats(r: _Reader, base: Path, first_radar: int
+def _threats(r: _Reader, base: Path, first_radar: int, notes: list[str]
              ) -> tuple[list[RadarSpec], list[ZoneSpec]]:
     from .threats import NUMBER_KEYS, SUFFIXES, Rename, parse_rename_target, read_threat_file
 
@@ -534,15 +536,17 @@ def _threats(r: _Reader, base: Path, first_radar: int
                               first_radar=first_radar + len(radars))
         radars.extend(tf.radars)
         zones.extend(tf.zones)
+        notes.extend(tf.notes)
     r.finish()
     return radars, zones
 
 
 def _zones_and_threats(r: _Reader, base: Path, radars: list[RadarSpec]
-                       ) -> tuple[list[RadarSpec], list[ZoneSpec]]:
+                       ) -> tuple[list[RadarSpec], list[ZoneSpec], list[str]]:
     """``[[no_fly]]`` zones and ``[threats] files`` (SPEC section 2): the files' radars
     follow the [[radar]] tables, their zones the [[no_fly]] ones."""
     zones: list[ZoneSpec] = []
+    notes: list[str] = []
     if r.has("no_fly"):
         v = r.raw("no_fly")
         if not isinstance(v, list):
@@ -550,12 +554,12 @@ def _zones_and_threats(r: _Reader, base: Path, radars: list[RadarSpec]
         for i, item in enumerate(v):
             if not isinstance(item, dict):
                 raise ScenarioError("must be a table", file=r.file, key=f"no_fly[{i}]")
-            zones.extend(_no_fly(_Reader(item, f"no_fly[{i}].", r.file), i, base))
+            zones.extend(_no_fly(_Reader(item, f"no_fly[{i}].", r.file), i, base, notes))
     if r.has("threats"):
-        more, zs = _threats(r.table("threats"), base, len(radars))
+        more, zs = _threats(r.table("threats"), base, len(radars), notes)
         radars = [*radars, *more]
         zones.extend(zs)
-    return radars, zones
+    return radars, zones, notes
 
 
 def _read_toml(path: str | Path) -> dict[str, Any]:

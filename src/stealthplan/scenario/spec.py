@@ -217,5 +217,7 @@ class Scenario:
     trajectory: TrajectorySpec = TrajectorySpec()
     #: ``[[no_fly]]`` zones, then the polygons of ``[threats] files`` (SPEC section 2)
     zones: tuple[ZoneSpec, ...] = ()
+    #: what the threat files held that is neither a radar nor a zone, left out (report.json)
+    threat_notes: tuple[str, ...] = ()
 
 

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ScenarioError
-from .spec import EQ7_KEYS, Position, RadarSpec, ZoneSpec
+from .spec import EQ7_KEYS, RadarSpec, ZoneSpec
 
 if TYPE_CHECKING:
     import shapely
@@ -65,6 +65,8 @@ class ThreatFile:
 
     radars: tuple[RadarSpec, ...]
     zones: tuple[ZoneSpec, ...]
+    #: what was left out, and why ("file: feature: ..."), for report.json
+    notes: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -262,10 +264,11 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
     """The radars and zones of one file (see the module docstring). ``label`` names it in
     messages and sources (as the scenario gave it); ``defaults`` fills missing radar keys;
     ``first_radar`` is how many radars come before (for default names); with
-    ``zones_only`` (``[[no_fly]] file``) a point is an error."""
+    ``zones_only`` (``[[no_fly]] file``) points are left out. Lines are left out, and so
+    is a point beside polygons in one feature (a label pin); ``notes`` says so."""
     import shapely
 
-    from .reader import _radar, _Reader
+    from .reader import _geo, _radar, _Reader
 
     suffix = path.suffix.lower()
     kind = "placemark" if suffix in (".kml", ".kmz") else "feature"
@@ -280,6 +283,7 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
         feats = _vector_features(path, label)
     radars: list[RadarSpec] = []
     zones: list[ZoneSpec] = []
+    notes: list[str] = []
     for f in feats:
         fname = _name_of(f.attrs, rename)
         who = _who(label, kind, fname, f.number)
@@ -296,15 +300,20 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
                 raise ScenarioError("no geometry (a radar is a point, a zone a polygon)",
                                     file=label, key=who)
             parts = _parts(f.geometry)
-            bad = [p.geom_type for p in parts if p.geom_type not in ("Point", "Polygon")]
-            if bad:
-                raise ScenarioError(f"a {bad[0]} is neither a radar (a point) nor a no-fly "
-                                    "zone (a polygon)", file=label, key=who)
+            other = sorted({p.geom_type for p in parts if p.geom_type not in ("Point",
+                                                                               "Polygon")})
+            if other:
+                notes.append(f"{label}: {who}: {' and '.join(other)} ignored (neither a "
+                             "radar, a point, nor a no-fly zone, a polygon)")
             points = [("geo", p.y, p.x) for p in parts if p.geom_type == "Point"]
             polys = [p for p in parts if p.geom_type == "Polygon"]
+            if points and polys:  # a zone's label pin (Google Earth MultiGeometry)
+                notes.append(f"{label}: {who}: its point ignored beside its polygon(s)")
+                points = []
         if points and zones_only:
-            raise ScenarioError("a point in a no-fly file: list the file under [threats] "
-                                "files to make it a radar", file=label, key=who)
+            notes.append(f"{label}: {who}: a point in a no-fly file ignored (list the file "
+                         "under [threats] files to make it a radar)")
+            points = []
         for j, (frame, a, b) in enumerate(points):
             data: dict[str, Any] = dict(defaults)
             data.update(_typed(f.attrs, RADAR_KEYS, rename, fail_for))
@@ -332,8 +341,7 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
             if floor is not None and ceiling is not None and not floor < ceiling:
                 raise fail_for("ceiling_m")(f"must be > floor_m ({floor:g}), got {ceiling:g}")
             zones.append(ZoneSpec(
-                name=name, vertices=tuple(Position(lat_deg=float(la), lon_deg=float(lo))
-                                          for lo, la in ring),
+                name=name, vertices=tuple(_geo(float(la), float(lo)) for lo, la in ring),
                 floor_m=floor, ceiling_m=ceiling, source=f"{stem}#{tag}{suffix_j}",
                 key=f"{label}: {who}"))
-    return ThreatFile(radars=tuple(radars), zones=tuple(zones))
+    return ThreatFile(radars=tuple(radars), zones=tuple(zones), notes=tuple(notes))
