@@ -481,3 +481,10 @@ def test_outputs_carry_the_zones(plans: tuple[PlanResult, PlanResult], tmp_path:
     assert shapely.from_wkb(geoms[0]).buffer(1e-7).covers(airbase)
     # path.geojson round trip
     assert [z.name for z in geojson.read(out / "path.geojson").zones] == list(kf["Name"])
+
+
+def test_radar_file_for_replan_reads_gis_files(inline: Scenario) -> None:
+    from stealthplan.scenario import load_radar_file
+
+    assert load_radar_file(DATA / "intel.kml") == inline.radars
+    assert load_radar_file(DATA / "radars.csv") == inline.radars

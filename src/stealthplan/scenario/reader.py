@@ -587,8 +587,18 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def load_radar_file(path: str | Path) -> tuple[RadarSpec, ...]:
     """Read a threats file: one or more ``[[radar]]`` tables as in a scenario (SPEC section
-    4, ``replan --radar``); ScenarioError names the file and the key."""
+    4, ``replan --radar``), or a KML/KMZ/GeoJSON/GeoPackage/Shapefile/CSV whose points are
+    radars (issue 26, :mod:`.threats`); ScenarioError names the file and the key."""
+    from .threats import SUFFIXES, read_threat_file
+
     src = str(path)
+    if Path(path).suffix.lower() in SUFFIXES:
+        if not Path(path).is_file():
+            raise ScenarioError("no such file", file=src)
+        got = read_threat_file(Path(path), label=src, defaults={}, rename={})
+        if not got.radars:
+            raise ScenarioError("holds no point (a radar)", file=src)
+        return got.radars
     r = _Reader(_read_toml(path), "", src)
     if not r.has("radar"):
         raise r.fail("radar", "missing: a threats file holds [[radar]] tables")
