@@ -34,6 +34,7 @@ from ..pipeline import (
     PlanResult,
     World,
     build_report,
+    check_zones,
     flight_limits,
     grid_route,
     local_radars,
@@ -251,6 +252,7 @@ class Planner:
             risk=world.risk, passable=world.passable, limits=self.limits,
             start_xy_m=from_p0.start_xy_m, goal_xy_m=world.goal_xy_m, margin_m=margin,
             home_xy_m=self.home_xy_m)
+        export = check_zones(from_p0, export)  # no-fly zones: exact legs, zone fences
         mission = _airborne(export.mission)
         export = replace(export, mission=mission)
         timings["export"] = time.perf_counter() - t
