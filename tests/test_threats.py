@@ -350,6 +350,8 @@ def test_route_forced_round_the_zone_by_the_margin(plans: tuple[PlanResult, Plan
     # the grid path and the spline too
     dense = result.trajectory.sample(5.0)
     assert polyline_zone_distance(dense, airbase) >= margin
+    # the straight RTL leg home, which nobody plans, crosses the Airbase: said
+    assert result.report.as_dict()["threats"]["rtl_leg_zones"] == ["Airbase"]
 
 
 # ------------------------------------------------------------------------ bad input

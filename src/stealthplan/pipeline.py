@@ -570,7 +570,8 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                                           robust=scenario.search.robust),
                      threats=threats_section(
                          scenario, world.zones, export.zone_fences,
-                         coverage_fences_dropped=export.coverage_fences_dropped))
+                         coverage_fences_dropped=export.coverage_fences_dropped,
+                         rtl_leg_m=np.array([world.goal_xy_m, world.start_xy_m])))
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
                       fence_polygons_xy_m=export.fence_polygons_xy_m, report=report,

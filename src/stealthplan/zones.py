@@ -266,16 +266,20 @@ class ThreatsSection:
     ignored: tuple[str, ...] = ()
     #: coverage polygons left off the fence to make room for the zones' fences
     coverage_fences_dropped: int = 0
+    #: zones the straight RTL leg from the goal home comes within the margin of (end = "rtl":
+    #: the autopilot flies it unplanned)
+    rtl_leg_zones: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, object]:
         return {"radars": [dict(r) for r in self.radars], "zones": [dict(z) for z in self.zones],
                 "ignored": list(self.ignored),
-                "coverage_fences_dropped": self.coverage_fences_dropped}
+                "coverage_fences_dropped": self.coverage_fences_dropped,
+                "rtl_leg_zones": list(self.rtl_leg_zones)}
 
 
 def threats_section(scenario: Scenario, zones: tuple[Zone, ...],
-                    fences: tuple[ZoneFence, ...], *,
-                    coverage_fences_dropped: int = 0) -> ThreatsSection | None:
+                    fences: tuple[ZoneFence, ...], *, coverage_fences_dropped: int = 0,
+                    rtl_leg_m: FloatArray | None = None) -> ThreatsSection | None:
     """The ``threats`` section, or None when every radar is inline and there is no zone."""
     if not zones and not scenario.threat_notes and not any(r.source for r in scenario.radars):
         return None
@@ -299,5 +303,9 @@ def threats_section(scenario: Scenario, zones: tuple[Zone, ...],
             "grown_m": round(f.grown_m, 2), "note": f.note,
             "uploaded": scenario.mission.fence and f.kind is not None}
         out.append(entry)
+    rtl: tuple[str, ...] = ()
+    if rtl_leg_m is not None and scenario.mission.end == "rtl":
+        rtl = tuple(dict.fromkeys(v.zone for v in route_violations(
+            rtl_leg_m, zones, margin_m=scenario.mission.track_margin_m)))
     return ThreatsSection(radars=radars, zones=tuple(out), ignored=scenario.threat_notes,
-                          coverage_fences_dropped=coverage_fences_dropped)
+                          coverage_fences_dropped=coverage_fences_dropped, rtl_leg_zones=rtl)

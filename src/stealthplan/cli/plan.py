@@ -110,12 +110,32 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
         con.info(f"warning: end = \"rtl\" flies straight home from the goal, across "
                  f"{' and '.join(crossed)} (report.json mission.rtl_leg_*); consider end = "
                  "\"loiter\" and plan the way back as its own mission")
+    for note in _zone_notes(r.get("threats"), fence=scenario.mission.fence):
+        con.info(f"warning: {note}")
     con.info(f"wrote {args.out}/")
     if args.upload:
         from .link import upload_result
 
         return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key)
     return 0
+
+
+def _zone_notes(threats: dict[str, Any] | None, *, fence: bool) -> list[str]:
+    """What the threat files held that was left out, and zones left off the fence (issue 26)."""
+    if not threats:
+        return []
+    out = list(threats.get("ignored", []))
+    rtl = threats.get("rtl_leg_zones") or []
+    if rtl:
+        out.append("end = \"rtl\" flies straight home from the goal, into no-fly zone(s) "
+                   f"{', '.join(map(repr, rtl))} (report.json threats.rtl_leg_zones); use "
+                   "end = \"loiter\" or \"land\"")
+    for z in threats.get("zones", []) if fence else []:
+        f = z.get("fence")
+        if f and f.get("note") and (f.get("kind") is None or f.get("simplified_outward")):
+            what = "not fenced" if f.get("kind") is None else "fence"
+            out.append(f"no-fly zone {z['name']!r} {what}: {f['note']}")
+    return out
 
 
 def _p_detect_text(det: dict[str, Any] | None) -> str:

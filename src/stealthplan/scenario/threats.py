@@ -297,8 +297,8 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
             polys: list[shapely.Geometry] = []
         else:
             if f.geometry is None or f.geometry.is_empty:
-                raise ScenarioError("no geometry (a radar is a point, a zone a polygon)",
-                                    file=label, key=who)
+                notes.append(f"{label}: {who}: no geometry, ignored")
+                continue
             parts = _parts(f.geometry)
             other = sorted({p.geom_type for p in parts if p.geom_type not in ("Point",
                                                                                "Polygon")})
