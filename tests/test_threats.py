@@ -490,3 +490,16 @@ def test_radar_file_for_replan_reads_gis_files(inline: Scenario) -> None:
 
     assert load_radar_file(DATA / "intel.kml") == inline.radars
     assert load_radar_file(DATA / "radars.csv") == inline.radars
+
+
+def test_zones_cutting_every_way_are_named_exit_3(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    sc = scenario_in(tmp_path, """
+[[no_fly]]
+name = "wall"
+frame = "local"
+polygon = [[-100.0, 3000.0], [6100.0, 3000.0], [6100.0, 3100.0], [-100.0, 3100.0]]
+""")
+    assert main(["plan", str(sc), "--out", str(tmp_path / "o"), "-q"]) == 3
+    err = capsys.readouterr().err
+    assert "without the no-fly zones the goal is reachable: 'wall'" in err

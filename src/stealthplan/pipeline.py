@@ -44,7 +44,7 @@ from .uncertainty import (
     RadarUncertainty,
     run_draws,
 )
-from .zones import Zone, apply_zones, threats_section
+from .zones import Zone, apply_zones, explain_blocked, threats_section
 
 if TYPE_CHECKING:
     from .distributed import Runner
@@ -543,7 +543,16 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
             if scenario.search.robust == "mean":
                 world = robust_world(world, ensemble)
     with _stage("search", timings, on_stage):
-        path = run_search(world)
+        try:
+            path = run_search(world)
+        except NoPathError as exc:
+            why = explain_blocked(world.zones, world.terrain, passable=world.passable,
+                                  altitude_m=world.altitude_m,
+                                  margin_m=scenario.mission.track_margin_m,
+                                  start_cell=world.start_cell, goal_cell=world.goal_cell)
+            if why is None:
+                raise
+            raise NoPathError(f"{exc}; {why}") from None
     limits = flight_limits(scenario)
     with _stage("trajectory", timings, on_stage):
         traj, trep, margin = trajectory_stage(world, path)

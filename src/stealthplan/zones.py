@@ -309,3 +309,30 @@ def threats_section(scenario: Scenario, zones: tuple[Zone, ...],
             rtl_leg_m, zones, margin_m=scenario.mission.track_margin_m)))
     return ThreatsSection(radars=radars, zones=tuple(out), ignored=scenario.threat_notes,
                           coverage_fences_dropped=coverage_fences_dropped, rtl_leg_zones=rtl)
+
+
+def explain_blocked(zones: tuple[Zone, ...], terrain: Terrain, *, passable: BoolArray,
+                    altitude_m: FloatArray, margin_m: float, start_cell: tuple[int, int],
+                    goal_cell: tuple[int, int]) -> str | None:
+    """When no path exists: which zones (their cells with the margin) cut the start from the
+    goal, if the goal were reachable without them; else None."""
+    from scipy import ndimage
+
+    if not zones:
+        return None
+    cells = [zone_cells(z, shape=terrain.shape, cell_size_m=terrain.cell_size_m,
+                        altitude_m=altitude_m, margin_m=margin_m) for z in zones]
+    freed = passable.copy()
+    for c in cells:
+        freed |= c
+    # 4-connected, as the search's graph (no corner cutting) is
+    labels, _ = ndimage.label(freed)
+    if labels[start_cell] == 0 or labels[start_cell] != labels[goal_cell]:
+        return None
+    own, _ = ndimage.label(passable)
+    region = own == own[start_cell]
+    edge = ndimage.binary_dilation(region) & ~region
+    names = [z.name for z, c in zip(zones, cells, strict=True) if (c & edge).any()]
+    return ("without the no-fly zones the goal is reachable: "
+            + ", ".join(map(repr, names or [z.name for z in zones]))
+            + f" (with the {margin_m:g} m track margin) cut every way")
