@@ -205,7 +205,13 @@ def test_plan_fence_uploaded_from_the_plan_file_and_read_back(
         assert main(["upload", str(plan), "--connect", f"udpout:127.0.0.1:{port}", "-q"]) == 0
         stored = vehicle.mission(MAV_MISSION_TYPE_FENCE)
         got = link.download_mission(f"udpout:127.0.0.1:{port}")
+        back = tmp_path / "back.plan"
+        assert main(["download", "--connect", f"udpout:127.0.0.1:{port}", "--out", str(back),
+                     "-q"]) == 0
     assert list(got.fence) == stored
+    from stealthplan.formats import plan as plan_format
+
+    assert link.compare_items(list(plan_format.read(back).fence), stored) is None
     assert link.compare_items(list(result.mission.fence), list(got.fence)) is None
     assert_fence_covers_zones(result, list(got.fence))
 
