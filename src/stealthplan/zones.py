@@ -225,7 +225,7 @@ def route_violations(xy_m: npt.ArrayLike, zones: tuple[Zone, ...], *, margin_m: 
                                         or z.spec.binds_at(float(alt[k + 1]))):
                 continue
             d = z.segment_distance_m(p[k], p[k + 1])
-            if d < margin_m - 1e-6:
+            if d < margin_m - 1e-6 or d <= 0.0:  # entering it, whatever the margin
                 out.append(ZoneViolation(zone=z.name, leg=k, distance_m=d))
     return out
 
