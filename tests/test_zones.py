@@ -31,7 +31,7 @@ def ring_dist(p: np.ndarray, ring: np.ndarray) -> np.ndarray:
         a, b = ring[i], ring[(i + 1) % len(ring)]
         d = np.minimum(d, seg_dist(p, a, b))
         crosses = (a[1] > p[:, 1]) != (b[1] > p[:, 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             x = a[0] + (p[:, 1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
         inside ^= crosses & (p[:, 0] < x)
     return np.where(inside, 0.0, d)

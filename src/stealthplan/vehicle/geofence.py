@@ -79,7 +79,7 @@ def _inside_polygon(p: FloatArray, poly: FloatArray) -> BoolArray:
     for i in range(k):
         a, b = poly[i], poly[(i + 1) % k]
         crosses = (a[1] > p[:, 1]) != (b[1] > p[:, 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             x = a[0] + (p[:, 1] - a[1]) * (b[0] - a[0]) / (b[1] - a[1])
         inside ^= crosses & (p[:, 0] < x)
     return inside
