@@ -503,3 +503,11 @@ polygon = [[-100.0, 3000.0], [6100.0, 3000.0], [6100.0, 3100.0], [-100.0, 3100.0
     assert main(["plan", str(sc), "--out", str(tmp_path / "o"), "-q"]) == 3
     err = capsys.readouterr().err
     assert "without the no-fly zones the goal is reachable: 'wall'" in err
+
+
+def test_csv_with_semicolons_and_local_positions(tmp_path: Path) -> None:
+    (tmp_path / "local.csv").write_text("Name;X_m;Y_m;detection_range_m\nA;1000;2000;300\n")
+    sc = load_scenario(scenario_in(tmp_path, files_block("local.csv")))
+    (r,) = sc.radars
+    assert (r.name, r.position.x_m, r.position.y_m, r.detection_range_m) == \
+        ("A", 1000.0, 2000.0, 300.0)

@@ -217,7 +217,13 @@ def _csv_features(path: Path, label: str, rename: Mapping[str, Rename]
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"cannot read: {_first_line(exc)}", file=label) from None
-    rows = csv.DictReader(text.splitlines())
+    lines = text.splitlines()
+    try:  # a spreadsheet in a comma-decimal locale writes ';' (or tabs)
+        dialect: type[csv.Dialect] | csv.Dialect = csv.Sniffer().sniff(
+            lines[0] if lines else "", delimiters=",;\t")
+    except csv.Error:
+        dialect = csv.excel
+    rows = csv.DictReader(lines, dialect=dialect)
     cols = {c.strip().lower(): c for c in rows.fieldnames or ()}
     geo = "lat" in cols and "lon" in cols
     local = "x_m" in cols and "y_m" in cols
