@@ -87,3 +87,17 @@ def test_exact_leg_check_against_polygon_and_circle() -> None:
     assert route_violations(leg, (square, circle), margin_m=20.0) == []
     through = np.array([[50.0, -50.0], [50.0, 150.0]])
     assert route_violations(through, (square,), margin_m=0.0)[0].distance_m == 0.0
+
+
+def test_row_blocks_give_the_same_cells(monkeypatch) -> None:
+    import stealthplan.zones as zones_mod
+
+    ring = np.array([[130.0, 170.0], [1700.0, 420.0], [1250.0, 1900.0], [300.0, 1400.0]])
+    zone = Zone(spec=ZoneSpec(name="z"), ring_xy_m=ring)
+    circle = Zone(spec=ZoneSpec(name="c"), centre_xy_m=(900.0, 900.0), radius_m=333.0)
+    kw = dict(shape=SHAPE, cell_size_m=CELL, altitude_m=np.zeros(SHAPE), margin_m=30.0)
+    whole = [zone_cells(z, **kw) for z in (zone, circle)]
+    monkeypatch.setattr(zones_mod, "_BLOCK_CELLS", 7)  # a row or so per block
+    assert all(np.array_equal(a, zone_cells(z, **kw)) for a, z in zip(whole, (zone, circle),
+                                                                        strict=True))
+    assert all(a.any() for a in whole)

@@ -34,6 +34,7 @@ BoolArray = npt.NDArray[np.bool_]
 #: r (1 - cos(pi / (4 quad_segs))), which is added back.
 _QUAD_SEGS = 16
 _CHORD = 1.0 - math.cos(math.pi / (4 * _QUAD_SEGS))
+_BLOCK_CELLS = 1 << 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,18 +153,24 @@ def zone_cells(zone: Zone, *, shape: tuple[int, int], cell_size_m: float,
     if c0 > c1 or r_s > r_n or x1 + reach < 0 or y1 + reach < 0:
         return out
     cc = (np.arange(c0, c1 + 1) + 0.5) * cs
-    rr = (rows - np.arange(r_s, r_n + 1) - 0.5) * cs
-    gx, gy = np.meshgrid(cc, rr)
-    if zone.centre_xy_m is not None:
-        near = (np.hypot(gx - zone.centre_xy_m[0], gy - zone.centre_xy_m[1])
-                <= zone.radius_m + reach)
-    else:
+    grown = None
+    if zone.centre_xy_m is None:
         grown = zone.geometry.buffer(reach * (1.0 + _CHORD) + 1e-6 * cs,
                                      quad_segs=_QUAD_SEGS)
         shapely.prepare(grown)
-        near = shapely.intersects_xy(grown, gx, gy)  # the boundary included
-    window = np.s_[r_s:r_n + 1, c0:c1 + 1]
-    out[window] = near & _band_mask(zone, altitude_m[window])
+    # row blocks of about a million cells: the point grids stay small on a mosaic
+    step = max(1, _BLOCK_CELLS // max(len(cc), 1))
+    for b0 in range(r_s, r_n + 1, step):
+        b1 = min(b0 + step, r_n + 1)
+        rr = (rows - np.arange(b0, b1) - 0.5) * cs
+        gx, gy = np.meshgrid(cc, rr)
+        if zone.centre_xy_m is not None:
+            near = (np.hypot(gx - zone.centre_xy_m[0], gy - zone.centre_xy_m[1])
+                    <= zone.radius_m + reach)
+        else:
+            near = shapely.intersects_xy(grown, gx, gy)  # the boundary included
+        window = np.s_[b0:b1, c0:c1 + 1]
+        out[window] = near & _band_mask(zone, altitude_m[window])
     return out
 
 
