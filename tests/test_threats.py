@@ -511,3 +511,21 @@ def test_csv_with_semicolons_and_local_positions(tmp_path: Path) -> None:
     (r,) = sc.radars
     assert (r.name, r.position.x_m, r.position.y_m, r.detection_range_m) == \
         ("A", 1000.0, 2000.0, 300.0)
+
+
+def test_geopackage_holds_layer(tmp_path: Path) -> None:
+    import pyogrio.raw
+
+    from stealthplan.formats import gpkg
+    from stealthplan.formats.geojson import PathLayers
+    from stealthplan.mission import MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MissionItem
+
+    items = [MissionItem(seq=1, command=MAV_CMD_NAV_WAYPOINT, lat_e7=365200000,
+                         lon_e7=-843800000),
+             MissionItem(seq=2, command=MAV_CMD_NAV_LOITER_UNLIM, lat_e7=365300000,
+                         lon_e7=-843700000, param3=80.0)]
+    holds = gpkg.holds_of(items)
+    assert [(h.seq, h.command, h.radius_m) for h in holds] == [(2, "LOITER_UNLIM", 80.0)]
+    gpkg.write(tmp_path / "l.gpkg", PathLayers(name="x"), holds=holds)
+    meta, _, geoms, cols = pyogrio.raw.read(tmp_path / "l.gpkg", layer="holds")
+    assert list(cols[0]) == [2] and list(cols[2]) == [80.0]

@@ -196,7 +196,8 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
         from .formats import gpkg
 
         p = out / "layers.gpkg"
-        gpkg.write(p, path_layers(result, spline_xy))
+        gpkg.write(p, path_layers(result, spline_xy),
+                   holds=gpkg.holds_of(result.mission.items))
         done(p)
     if kml:
         from .formats import kml as kml_format

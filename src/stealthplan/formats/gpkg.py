@@ -3,13 +3,16 @@
 Layers (EPSG:4326, written by GDAL's GPKG driver through pyogrio): ``route`` (the waypoint
 line), ``waypoints`` (``seq``, ``alt_m``, ``frame``), ``radars`` (``name``, ``range_m``),
 ``coverage`` (the high-risk polygons), ``no_fly`` (``name``, ``floor_m``, ``ceiling_m``,
-``source``); a layer with nothing in it is not written. Small on purpose: no spatial index
+``source``), ``holds`` (the mission's loiter items: ``seq``, ``command``, ``radius_m``); a
+layer with nothing in it is not written. Small on purpose: no spatial index
 (a few features per layer), and the dense spline stays in path.geojson.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +20,13 @@ import numpy as np
 import numpy.typing as npt
 
 from ..errors import InputError
+from ..mission.items import (
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_LOITER_TO_ALT,
+    MAV_CMD_NAV_LOITER_TURNS,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MissionItem,
+)
 from .geojson import PathLayers, RadarMark, ZoneMark
 
 FloatArray = npt.NDArray[np.float64]
@@ -62,15 +72,46 @@ def _layers(layers: PathLayers) -> list[tuple[str, str, list[Any], dict[str, Any
     return out
 
 
-def write(path: str | os.PathLike[str], layers: PathLayers) -> None:
-    """Write ``layers`` as a GeoPackage (one GPKG layer per kind; see the module docstring).
-    ``path`` is replaced if it exists (the caller writes inside an atomic directory)."""
+@dataclass(frozen=True)
+class Hold:
+    """A hold of the mission (a NAV_LOITER_* item): where, its seq, its command and radius."""
+
+    lat_deg: float
+    lon_deg: float
+    seq: int
+    command: str
+    radius_m: float
+
+
+def holds_of(items: Sequence[MissionItem]) -> tuple[Hold, ...]:
+    """The loiter items of a mission list (the end hold, a rolling window's hold)."""
+    names = {MAV_CMD_NAV_LOITER_UNLIM: "LOITER_UNLIM", MAV_CMD_NAV_LOITER_TURNS: "LOITER_TURNS",
+             MAV_CMD_NAV_LOITER_TIME: "LOITER_TIME", MAV_CMD_NAV_LOITER_TO_ALT: "LOITER_TO_ALT"}
+    out = []
+    for it in items:
+        if it.command in names:
+            radius = it.param2 if it.command == MAV_CMD_NAV_LOITER_TO_ALT else it.param3
+            out.append(Hold(it.lat_deg, it.lon_deg, it.seq, names[it.command], abs(radius)))
+    return tuple(out)
+
+
+def write(path: str | os.PathLike[str], layers: PathLayers, *,
+          holds: Sequence[Hold] = ()) -> None:
+    """Write ``layers`` (and ``holds``) as a GeoPackage (one GPKG layer per kind; see the
+    module docstring). ``path`` is replaced if it exists (the caller writes inside an atomic
+    directory)."""
     import pyogrio.raw
     import shapely
 
     p = Path(path)
     p.unlink(missing_ok=True)
-    for k, (name, gtype, geoms, fields) in enumerate(_layers(layers)):
+    todo = _layers(layers)
+    if holds:
+        todo.append(("holds", "Point", [shapely.Point(h.lon_deg, h.lat_deg) for h in holds], {
+            "seq": np.array([h.seq for h in holds], dtype=np.int32),
+            "command": np.array([h.command for h in holds], dtype=object),
+            "radius_m": np.array([h.radius_m for h in holds])}))
+    for k, (name, gtype, geoms, fields) in enumerate(todo):
         pyogrio.raw.write(p, np.array(shapely.to_wkb(geoms), dtype=object),
                           list(fields.values()), fields=list(fields), layer=name,
                           geometry_type=gtype, crs=CRS, driver="GPKG", append=k > 0,
