@@ -284,3 +284,17 @@ def test_fake_vehicle_records_a_breach_in_its_track(tmp_path: Path, through: boo
         assert 36.5130 < la < 36.5195
     else:
         assert not vehicle.fence_breaches and not any(flags)
+
+
+def test_ardupilot_budget_counts_storage_bytes() -> None:
+    from stealthplan.mission.zone_fence import ARDUPILOT_FENCE_BYTES, fence_budget
+
+    # one polygon: 4 + 2 + 8 K <= 672 bytes -> K <= 83, under max_items() = 84
+    assert fence_budget("ardupilot", polygons=1, circles=0) == 83
+    # every polygon costs 2 bytes of header, every circle 13 bytes for its one item
+    for p, c in ((5, 0), (3, 4), (0, 10)):
+        items = fence_budget("ardupilot", polygons=p, circles=c)
+        vertices = items - c
+        assert 4 + 2 * p + 8 * vertices + 13 * c <= ARDUPILOT_FENCE_BYTES
+        assert 4 + 2 * p + 8 * (vertices + 1) + 13 * c > ARDUPILOT_FENCE_BYTES or items == 84
+    assert fence_budget("px4", polygons=9, circles=9) == 64

@@ -3,9 +3,9 @@
 Each zone binding at the flight altitude becomes a MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
 polygon or a MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION circle, grown outward by ``SLACK_M`` so that
 the degE7 rounding of its vertices never cuts into the zone. The autopilot's fence storage is
-a budget of items (ArduPilot ``AC_PolyFence_loader::max_items()``: "84 items on PixHawk";
-PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64): a polygon with more vertices than its share is
-simplified OUTWARD (:func:`outward_simplify`: the fence always contains the zone), and a zone
+a budget of items (ArduPilot ``AC_PolyFence_loader::max_items()``: "84 items on PixHawk", and
+its bytes, :func:`fence_budget`; PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64): a polygon with more
+vertices than its share is simplified OUTWARD (:func:`outward_simplify`: the fence always contains the zone), and a zone
 whose fence would touch the route, or that finds no room, is left out; the report says which.
 The zones come first in the budget; the coverage polygons keep what is left (in order), and
 the report counts those dropped.
@@ -40,6 +40,22 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Fence items each autopilot stores (see the module docstring for the sources).
 FENCE_BUDGET = {"ardupilot": 84, "px4": 64}
+#: ArduPilot's fence storage (bytes): max_items() = size / 8 = 84 on a Pixhawk.
+ARDUPILOT_FENCE_BYTES = 84 * 8
+
+
+def fence_budget(autopilot: str, *, polygons: int, circles: int) -> int:
+    """Fence items ``autopilot`` can store for ``polygons`` polygons and ``circles`` circles.
+
+    ArduPilot (``AC_PolyFence_loader::fence_storage_space_required``) needs 4 header bytes,
+    1 type + 1 count + 8 per vertex for each polygon and 1 + 12 for each circle, within the
+    storage, and at most ``max_items()`` items; PX4 stores ``DM_KEY_FENCE_POINTS_MAX`` items.
+    """
+    items = FENCE_BUDGET[autopilot]
+    if autopilot != "ardupilot":
+        return items
+    free = ARDUPILOT_FENCE_BYTES - 4 - 2 * polygons - 13 * circles
+    return max(0, min(items, circles + free // 8))
 #: Outward growth of every zone fence (m): clear of the zone after degE7 rounding (1.1 cm).
 SLACK_M = 1.0
 #: Clearance (m) a zone fence keeps from the route (ArduPilot's FENCE_MARGIN default is 2 m).
@@ -242,6 +258,17 @@ def zone_fences(zones: tuple[Zone, ...], *, budget: int, route_xy_m: FloatArray,
     return [out[id(z)] for z in zones]
 
 
+def _groups(fence: tuple[MissionItem, ...]) -> list[tuple[MissionItem, ...]]:
+    """The coverage fence list as its polygons (param1 = each one's vertex count)."""
+    out = []
+    k = 0
+    while k < len(fence):
+        n = max(int(fence[k].param1), 1)
+        out.append(fence[k:k + n])
+        k += n
+    return out
+
+
 def with_zone_fences(export: MissionExport, zones: tuple[Zone, ...], *, spec: MissionSpec,
                      frame: LocalFrame, altitude_m: FloatArray) -> MissionExport:
     """``export`` with its zones' fences recorded and, with ``spec.fence``, on the mission's
@@ -249,7 +276,11 @@ def with_zone_fences(export: MissionExport, zones: tuple[Zone, ...], *, spec: Mi
     mission = export.mission
     # the zones first: they are the law, the coverage fences advice; the coverage polygons
     # then fill what is left, in order
-    budget = FENCE_BUDGET[spec.autopilot]
+    groups = _groups(mission.fence)
+    n_cov = len(groups)
+    n_poly = sum(1 for z in zones if z.centre_xy_m is None)
+    budget = fence_budget(spec.autopilot, polygons=n_cov + n_poly,
+                          circles=len(zones) - n_poly)
     fences = zone_fences(zones, budget=budget, route_xy_m=export.waypoints_xy_m,
                          altitude_m=altitude_m)
     if not spec.fence:
@@ -257,15 +288,11 @@ def with_zone_fences(export: MissionExport, zones: tuple[Zone, ...], *, spec: Mi
     left = budget - sum(f.vertices for f in fences)
     coverage: list[MissionItem] = []
     dropped = 0
-    k = 0
-    while k < len(mission.fence):
-        n = max(int(mission.fence[k].param1), 1)
-        group = mission.fence[k:k + n]
-        if len(coverage) + n <= left:
+    for group in groups:
+        if len(coverage) + len(group) <= left:
             coverage.extend(group)
         else:
             dropped += 1
-        k += n
     polys: list[FloatArray] = []
     circles: list[MissionItem] = []
     for z, f in zip(zones, fences, strict=True):
