@@ -6,8 +6,8 @@ the degE7 rounding of its vertices never cuts into the zone. The autopilot's fen
 a budget of items (ArduPilot ``AC_PolyFence_loader::max_items()``: "84 items on PixHawk", and
 its bytes, :func:`fence_budget`; PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64): a polygon with more
 vertices than its share is simplified OUTWARD (:func:`outward_simplify`: the fence always
-contains the zone), and a zone whose fence would touch the route, or that finds no room, is left out; the report says which.
-The zones come first in the budget; the coverage polygons keep what is left (in order), and
+contains the zone), and a zone whose fence would touch the route, or that finds no room, is
+left out; the report says which. The zones come first in the budget; the coverage polygons keep what is left (in order), and
 the report counts those dropped.
 """
 
