@@ -4,11 +4,11 @@ Each zone binding at the flight altitude becomes a MAV_CMD_NAV_FENCE_POLYGON_VER
 polygon or a MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION circle, grown outward by ``SLACK_M`` so that
 the degE7 rounding of its vertices never cuts into the zone. The autopilot's fence storage is
 a budget of items (ArduPilot ``AC_PolyFence_loader::max_items()``: "84 items on PixHawk", and
-its bytes, :func:`fence_budget`; PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64): a polygon with more
+its bytes, :func:`fence_budget`; PX4 ``DM_KEY_FENCE_POINTS_MAX`` = 64). A polygon with more
 vertices than its share is simplified OUTWARD (:func:`outward_simplify`: the fence always
-contains the zone), and a zone whose fence would touch the route, or that finds no room, is
-left out; the report says which. The zones come first in the budget; the coverage polygons keep what is left (in order), and
-the report counts those dropped.
+contains the zone). A zone whose fence would touch the route, or that finds no room, is left
+out, and the report says which. The zones come first in the budget; the coverage polygons
+keep what is left (in order), and the report counts those dropped.
 """
 
 from __future__ import annotations
