@@ -535,6 +535,10 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                        max_memory_bytes=max_memory_bytes)
             if scenario.search.robust == "mean":
                 world = robust_world(world, ensemble)
+    if scenario.search.objective == "detection":  # P_detect priced (detection_plan.py)
+        from .detection_plan import plan_detection
+
+        return plan_detection(world, nominal, ensemble, timings, on_stage)
     with _stage("search", timings, on_stage):
         path = run_search(world)
     limits = flight_limits(scenario)
@@ -559,12 +563,18 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                               sensors=sensors, rcs=rcs, wind=f.wind)
     report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(det, p_draws,
-                                                          robust=scenario.search.robust))
+                                                          robust=scenario.search.robust,
+                                                          names=radar_names(nominal)))
     return PlanResult(world=world, grid_path=path, trajectory=traj, trajectory_report=trep,
                       mission=export.mission, waypoints_xy_m=export.waypoints_xy_m,
                       fence_polygons_xy_m=export.fence_polygons_xy_m, report=report,
                       detection=det, ensemble=ensemble, p_detect_draws=p_draws,
                       nominal_world=nominal)
+
+
+def radar_names(world: World) -> tuple[str, ...]:
+    """The radars' names, in order (report.json ``detection.per_radar``)."""
+    return tuple(r.name for r in world.risk.radars)
 
 
 def aircraft_rcs(scenario: Scenario) -> RcsTable | None:

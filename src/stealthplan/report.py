@@ -126,7 +126,9 @@ class MissionReport:
 @dataclass(frozen=True)
 class DetectionReport:
     """The route's detection probability (SPEC sections 3 and 5): against the radars as given,
-    and where any radar is uncertain, its mean and 95th percentile over the draws."""
+    per radar by name, how it was planned (``objective``, the budget ``p_detect_max`` and the
+    ``mu`` used; None with the exposure objective), and where any radar is uncertain, its
+    mean and 95th percentile over the draws."""
 
     p_detect: float
     per_radar: tuple[float, ...]
@@ -134,19 +136,31 @@ class DetectionReport:
     p_detect_mean: float | None = None
     p_detect_p95: float | None = None
     robust: str = "nominal"
+    names: tuple[str, ...] = ()
+    objective: str = "exposure"
+    p_detect_max: float | None = None
+    mu: float | None = None
 
     @classmethod
     def of(cls, detection: RouteDetection, draws: npt.NDArray[np.float64] | None, *,
-           robust: str = "nominal") -> DetectionReport:
+           robust: str = "nominal", names: tuple[str, ...] = (), objective: str = "exposure",
+           p_detect_max: float | None = None, mu: float | None = None) -> DetectionReport:
+        how: dict[str, Any] = dict(robust=robust, names=names, objective=objective,
+                                   p_detect_max=p_detect_max, mu=mu)
         if draws is None:
-            return cls(p_detect=detection.p_detect, per_radar=detection.per_radar,
-                       robust=robust)
+            return cls(p_detect=detection.p_detect, per_radar=detection.per_radar, **how)
         return cls(p_detect=detection.p_detect, per_radar=detection.per_radar,
                    samples=len(draws), p_detect_mean=float(np.mean(draws)),
-                   p_detect_p95=float(np.percentile(draws, 95)), robust=robust)
+                   p_detect_p95=float(np.percentile(draws, 95)), **how)
 
     def as_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"p_detect": self.p_detect, "per_radar": list(self.per_radar)}
+        # + 0.0: a route no radar sees has -expm1(0) = -0.0, which JSON would keep
+        names = self.names or tuple(f"radar {i}" for i in range(len(self.per_radar)))
+        out: dict[str, Any] = {
+            "p_detect": self.p_detect + 0.0,
+            "per_radar": [{"name": n, "p_detect": p + 0.0}
+                          for n, p in zip(names, self.per_radar, strict=True)],
+            "objective": self.objective, "p_detect_max": self.p_detect_max, "mu": self.mu}
         if self.samples is not None:
             out["uncertain"] = {"samples": self.samples, "p_detect_mean": self.p_detect_mean,
                                 "p_detect_p95": self.p_detect_p95, "robust": self.robust}

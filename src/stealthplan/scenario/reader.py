@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,7 @@ from .spec import (
     MAX_SCAN_PERIOD_S,
     MAX_WEIGHT,
     MIN_TOLERANCE_M,
+    OBJECTIVES,
     ROBUST_MODES,
     SYNTHETIC_KINDS,
     TRAJECTORY_METHODS,
@@ -284,6 +286,21 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
                      rcs_m2=rcs_eq7)
 
 
+def _objective(r: _Reader, spec: SearchSpec) -> SearchSpec:
+    # a budget implies the detection objective; the exposure objective cannot keep one
+    budget = None
+    if r.has("p_detect_max"):
+        budget = r.number("p_detect_max", gt=0.0, lt=1.0)
+    objective = r.string("objective", "detection" if budget is not None else "exposure",
+                         OBJECTIVES)
+    if budget is not None and objective != "detection":
+        raise r.fail("p_detect_max", 'needs objective = "detection" (the exposure objective '
+                     "does not price P_detect)")
+    mu = r.number("mu", 1.0e6, gt=0.0, le=1e15)
+    return replace(spec, objective=objective, mu=mu,  # type: ignore[arg-type]
+                   p_detect_max=budget)
+
+
 def _search(r: _Reader) -> SearchSpec:
     spec = SearchSpec(
         w=r.number("w", 0.2, ge=0.0, le=1.0),
@@ -294,6 +311,7 @@ def _search(r: _Reader) -> SearchSpec:
         samples=r.integer("samples", 32, ge=1),
         seed=r.integer("seed", 0, ge=0),
     )
+    spec = _objective(r, spec)
     if spec.samples > MAX_SAMPLES:
         raise r.fail("samples", f"must be <= {MAX_SAMPLES} (draws are counted in 16 bits), "
                      f"got {spec.samples}")

@@ -32,6 +32,7 @@ MAX_CELL_M = 1.0e5
 MAX_WEIGHT = 1.0e6  # alpha_i, lambda, beta
 MIN_TOLERANCE_M = 0.01  # about one degE7 step (1.1 cm): finer cannot be written
 ROBUST_MODES = ("nominal", "mean")
+OBJECTIVES = ("exposure", "detection")
 MAX_SAMPLES = 65535  # uncertainty.MAX_SAMPLES: draws are counted in uint16
 MAX_SCAN_PERIOD_S = 86400.0
 
@@ -133,6 +134,11 @@ class SearchSpec:
     robust: Literal["nominal", "mean"] = "nominal"
     samples: int = 32
     seed: int = 0
+    #: "exposure" (eqs. 10-11) or "detection" (edge cost L (1 + mu mean h), hazard.py);
+    #: ``mu`` in m per unit of -ln(1 - P); ``p_detect_max`` the budget (None: off)
+    objective: Literal["exposure", "detection"] = "exposure"
+    mu: float = 1.0e6
+    p_detect_max: float | None = None
 
 
 @dataclass(frozen=True)

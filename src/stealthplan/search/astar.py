@@ -40,7 +40,7 @@ through a callback would cost the uniform search its speed, and they are one con
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -51,6 +51,7 @@ from scipy import ndimage
 from ..errors import NoPathError
 
 if TYPE_CHECKING:
+    from ..hazard import HazardModel
     from ..radar import RiskField
     from ..rcs import RcsTable
 
@@ -308,10 +309,12 @@ _HEADING_45 = (2, 0, -2, 4, 3, 1, -3, -1)
 
 @njit(cache=True, nogil=True)
 def _node_dirs(  # type: ignore[no-untyped-def]
-    q, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, dirs, done
+    q, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
     """Fill dirs[q, k] = sum_i rho_i(q) sigma(lambda_i, phi_i, 0) / sigma_ref for the eight
-    step headings k, once per padded node q (rho_i as radar._accumulate computes it)."""
+    step headings k, once per padded node q (rho_i as radar._accumulate computes it); with
+    ``det`` rows (ln pfa, S0, 1 / (v T)) per radar, the detection hazard per metre instead,
+    ``sum_i -ln(1 - pfa^(1 / (1 + S0 (R_max / R)^4 sigma / sigma_ref))) / (v T)``."""
     if done[q]:
         return
     done[q] = 1
@@ -325,6 +328,7 @@ def _node_dirs(  # type: ignore[no-untyped-def]
     z = alt_scalar if alt.shape[0] == 1 and alt.shape[1] == 1 else alt[r, c]
     acc = np.zeros(8)
     ne = elev_ax.shape[0]
+    hazard = det.shape[0] > 0
     for i in range(par.shape[0]):
         if par[i, 5] != 0.0 and ((bits[i, byte] >> bit) & 1) == 0:
             continue
@@ -364,7 +368,11 @@ def _node_dirs(  # type: ignore[no-untyped-def]
             v = lut[ie, j] * (1.0 - t) + lut[ie, j + 1] * t
             if we != 0.0:
                 v = v * (1.0 - we) + (lut[ie + 1, j] * (1.0 - t) + lut[ie + 1, j + 1] * t) * we
-            acc[k] += rho_i * v
+            if hazard:
+                snr = det[i, 1] * qq * qq * v
+                acc[k] += -math.log1p(-math.exp(det[i, 0] / (1.0 + snr))) * det[i, 2]
+            else:
+                acc[k] += rho_i * v
     for k in range(8):
         dirs[q, k] = acc[k]
 
@@ -372,7 +380,7 @@ def _node_dirs(  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def _expand_aspect(  # type: ignore[no-untyped-def]
     g, rp, parent, hk, ht, size, pc, goal, gr, gc, cell, wg, wh, node_c, lam,
-    cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, dirs, done
+    cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
     """_expand with each edge's rho taken at its own heading (dirs, filled lazily)."""
     cap = hk.shape[0]
@@ -401,14 +409,14 @@ def _expand_aspect(  # type: ignore[no-untyped-def]
             ur = u // pc
             uc = u - ur * pc
         _node_dirs(u, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv,
-                   dirs, done)
+                   det, dirs, done)
         for k in range(8):
             v = u + off[k]
             gv = g[v]
             if not gv > gu:
                 continue
             _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax,
-                       curv, dirs, done)
+                       curv, det, dirs, done)
             if k >= 4:
                 s1 = u + dc_[k]
                 s2 = u + dr_[k] * pc
@@ -417,9 +425,9 @@ def _expand_aspect(  # type: ignore[no-untyped-def]
                 if g1 != g1 or g2 != g2:
                     continue
                 _node_dirs(s1, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
-                           elev_ax, curv, dirs, done)
+                           elev_ax, curv, det, dirs, done)
                 _node_dirs(s2, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
-                           elev_ax, curv, dirs, done)
+                           elev_ax, curv, det, dirs, done)
                 mean = 35.0 * (np.float64(dirs[u, k]) + np.float64(dirs[v, k])) + 19.0 * (
                     np.float64(dirs[s1, k]) + np.float64(dirs[s2, k])
                 )
@@ -446,7 +454,7 @@ def _expand_aspect(  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
     passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
-    par, bits, alt, alt_scalar, lut, elev_ax, curv
+    par, bits, alt, alt_scalar, lut, elev_ax, curv, det
 ):
     """_astar_kernel with aspect-aware edge costs; also returns the nodes whose direction
     rho was computed."""
@@ -484,7 +492,7 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
     while True:
         status, size, done_n, g_goal = _expand_aspect(
             g, rp, parent, hk, ht, size, pc, g0, gr, gc, cell, wg, wh, node_c, lam,
-            cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, dirs, done
+            cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
         )
         explored += done_n
         if status != 2:
@@ -537,6 +545,8 @@ class AspectField:
     a quarter-degree grid (linear between, exact for tables on quarter degrees), the table's
     own elevation rows (linear between, as the table interpolates). Bank is 0: every edge
     is straight. ``curvature_m`` is 2 k R of the 4/3-earth elevation (0: flat).
+    ``detection_par`` (radars x 3: ln pfa, S0, 1 / (v T); empty for the exposure objective)
+    prices the edge by the detection hazard per metre at its heading instead (hazard.py).
     """
 
     radar_par: FloatArray
@@ -546,10 +556,13 @@ class AspectField:
     lut: FloatArray
     elevation_deg: FloatArray
     curvature_m: float
+    detection_par: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
-def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True) -> AspectField:
-    """The :class:`AspectField` of a risk field's radars for an RCS table."""
+def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True,
+                 hazard: HazardModel | None = None) -> AspectField:
+    """The :class:`AspectField` of a risk field's radars for an RCS table (with ``hazard``:
+    edges priced by the detection hazard, the detection objective)."""
     from ..rcs import EARTH_RADIUS_M, K_FACTOR
 
     par = np.array([[r.x_m, r.y_m, risk.antenna_alt_m[i], r.range_m, r.weight,
@@ -565,7 +578,8 @@ def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True) -> A
         altitude_m=np.zeros((1, 1)) if constant else alt,
         altitude_scalar_m=float(alt.flat[0]) if constant else 0.0,
         lut=np.ascontiguousarray(lut), elevation_deg=np.ascontiguousarray(elev, dtype=float),
-        curvature_m=2.0 * K_FACTOR * EARTH_RADIUS_M if curvature else 0.0)
+        curvature_m=2.0 * K_FACTOR * EARTH_RADIUS_M if curvature else 0.0,
+        detection_par=hazard.columns() if hazard is not None else np.zeros((0, 3)))
 
 
 def _check_cell(name: str, cell: tuple[int, int], passable: BoolArray) -> tuple[int, int]:
@@ -657,6 +671,7 @@ def search(
             wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
             aspect.radar_par, aspect.visible_bits, aspect.altitude_m,
             aspect.altitude_scalar_m, aspect.lut, aspect.elevation_deg, aspect.curvature_m,
+            aspect.detection_par,
         )
     if not found:
         # The search exhausted the start's component, so `explored` is its exact size. Without
