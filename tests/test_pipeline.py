@@ -118,9 +118,14 @@ def test_report_serialises_typed_sections_in_spec_order(base_scenario: str, writ
     d = json.loads(r.report.to_json())
     assert d == r.report.as_dict()
     assert list(d) == ["scenario", "search", "trajectory", "mission", "detection", "timings_s"]
-    assert list(d["detection"]) == ["p_detect", "per_radar"]  # no uncertain radar here
+    # no uncertain radar here; SPEC section 5's keys, per_radar by name
+    assert list(d["detection"]) == ["p_detect", "per_radar", "objective", "p_detect_max", "mu"]
     assert d["detection"]["p_detect"] == r.detection.p_detect
-    assert len(d["detection"]["per_radar"]) == 2
+    assert [e["name"] for e in d["detection"]["per_radar"]] == [
+        x.name for x in r.world.risk.radars]
+    assert [e["p_detect"] for e in d["detection"]["per_radar"]] == list(r.detection.per_radar)
+    assert (d["detection"]["objective"], d["detection"]["p_detect_max"],
+            d["detection"]["mu"]) == ("exposure", None, None)
     assert list(d["search"]) == SPEC5_KEYS["search"]
     assert list(d["mission"]) == (SPEC5_KEYS["mission"] + (RTL_KEYS if end == "rtl" else [])
                                   + ["fence_polygons", "fence_skipped_regions"])

@@ -69,14 +69,14 @@ def test_report_detection_block_with_uncertain_radars(write_scenario) -> None:
     d = json.loads(r.report.to_json())["detection"]
     assert r.detection is not None and r.p_detect_draws is not None
     assert r.nominal_world is not None and r.ensemble is not None
-    assert list(d) == ["p_detect", "per_radar", "uncertain"]
+    assert list(d) == ["p_detect", "per_radar", "objective", "p_detect_max", "mu", "uncertain"]
     # the report's figures are the route's: its NAV_WAYPOINT polyline at speed_mps
     poly = r.waypoints_xy_m[1:]
     again = route_detection(poly, r.nominal_world.risk, speed_mps=sc.flight.speed_mps,
                             sensors=sensors_of(sc))
-    assert d["p_detect"] == again.p_detect and d["per_radar"] == list(again.per_radar)
-    assert d["p_detect"] == pytest.approx(1 - np.prod([1 - p for p in d["per_radar"]]),
-                                          rel=1e-12)
+    per = [e["p_detect"] for e in d["per_radar"]]
+    assert d["p_detect"] == again.p_detect and per == list(again.per_radar)
+    assert d["p_detect"] == pytest.approx(1 - np.prod([1 - p for p in per]), rel=1e-12)
     u = d["uncertain"]
     assert u["samples"] == 10 == len(r.p_detect_draws)
     assert u["p_detect_mean"] == float(np.mean(r.p_detect_draws))
@@ -110,7 +110,7 @@ def test_certain_radars_report_no_uncertain_block(write_scenario, run_cli,
     code, _, err = run_cli("plan", sc, "--out", tmp_path / "out")
     assert code == 0
     d = json.loads((tmp_path / "out" / "report.json").read_text())["detection"]
-    assert list(d) == ["p_detect", "per_radar"] and 0.0 < d["p_detect"] < 1.0
+    assert list(d)[:2] == ["p_detect", "per_radar"] and 0.0 < d["p_detect"] < 1.0
     assert f"P_detect {d['p_detect']:.3g}" in err  # the summary line
     assert "draws" not in err
 

@@ -15,13 +15,13 @@ from types import ModuleType
 
 from .. import __version__
 from ..errors import StealthplanError
-from . import compare, events, fly, link, plan, replan, signing, vehicle
+from . import compare, events, fly, link, plan, replan, signing, tradeoff, vehicle
 from .console import PROG, Console
 from .interrupts import Interrupts, caused_by_interrupt
 
 #: The command modules, in the order ``--help`` lists their commands.
 COMMAND_MODULES: tuple[ModuleType, ...] = (plan, compare, link, vehicle, signing, replan,
-                                            fly)
+                                            fly, tradeoff)
 
 
 def build_parser() -> argparse.ArgumentParser:
