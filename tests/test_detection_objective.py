@@ -213,7 +213,8 @@ def test_objective_keys_are_checked(tmp_path: Path, run_cli) -> None:
 
 # --- the detection objective is never worse than the exposure objective ---------------------
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=6, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.floats(4_000.0, 11_000.0), st.floats(500.0, 3_500.0), st.floats(600.0, 1_400.0))
 def test_detection_objective_no_worse_than_exposure(tmp_path: Path, x: float, y: float,
                                                     r_max: float) -> None:
@@ -324,3 +325,21 @@ def test_demo_budget_mission_is_refused_with_its_radar(tmp_path: Path, run_cli) 
     code, _, err = run_cli("plan", str(MISSIONS / "demo_budget.toml"), "--out",
                            str(tmp_path / "o"), "-q")
     assert code == 3 and 'radar "east valley"' in err and "no route keeps" in err
+
+
+def test_tradeoff_json_rows_and_the_exposure_route(tmp_path: Path, run_cli) -> None:
+    path = flat_scenario(tmp_path, radar_xy=(7_500.0, 2_000.0), range_m=1_000.0,
+                         high_risk_ratio=1e9)
+    code, out, err = run_cli("tradeoff", str(path), "--mu", "0,1e4,1e7", "--format", "json",
+                             "-q")
+    assert code == 0, err
+    rows = json.loads(out)
+    assert [r["mu"] for r in rows] == [0.0, 1e4, 1e7, None]
+    assert [r["objective"] for r in rows] == ["detection"] * 3 + ["exposure"]
+    for r in rows:
+        assert {"mu", "length_m", "p_detect", "exposure_m"} <= set(r)
+    det = rows[:3]
+    # the straight line first (through the radar), then safer and longer routes
+    assert det[0]["length_m"] == pytest.approx(13_000.0, rel=0.01) and det[0]["p_detect"] > 0.99
+    assert det[-1]["p_detect"] < det[0]["p_detect"] and det[-1]["length_m"] > det[0]["length_m"]
+    assert det[-1]["marginal_m_per_pp"] is not None and det[-1]["marginal_m_per_pp"] > 0
