@@ -31,10 +31,15 @@ the search touches, eight float32 values (32 bytes) in an array whose untouched 
 become resident; a node costs one atan2 (two with an elevation column) and eight table
 look-ups per visible radar.
 
-Why one long module: the uniform and the aspect-aware kernels are two compiled copies of one
-queue loop (the aspect-aware one reads eight direction costs per node); sharing the loop
-through a callback would cost the uniform search its speed, and they are one concept, the eq.
-10 search.
+One kernel for every edge-cost model (issue 28, issue 23 item 2): rho at the nodes (eq. 11),
+the detection hazard at the nodes (the same loop on the hazard grid, mu for lambda), or either
+at each edge's heading (an RCS table: ``_node_dirs``). The per-heading arrays are passed as
+None for the uniform models and numba prunes those branches before typing, so the uniform
+search compiles to the plain loop: bench_one_kernel.py measures it against the two copies it
+replaced at a CPU-time ratio of 0.98-1.03 (noise) on 10^6 and 4 x 10^6 cells.
+
+Why one long module: the queue, the kernel and the per-heading pricing are one concept, the
+eq. 10 search.
 """
 
 from __future__ import annotations
@@ -156,146 +161,6 @@ def _grow(hk, ht, size):  # type: ignore[no-untyped-def]
     return nk, nt
 
 
-@njit(cache=True, nogil=True)
-def _expand(  # type: ignore[no-untyped-def]
-    g, rp, parent, hk, ht, size, pc, goal, gr, gc, cell, wg, wh, node_c, lam
-):
-    """The Listing 1 loop over prepared state, until the goal is closed, the queue runs dry, or
-    the heap has no room for another node's eight pushes (the caller then grows it and calls
-    again: the heap arrays are never reassigned in here, which keeps the loop lean).
-
-    Returns (status, size, explored here, g_goal): status 1 found, 0 exhausted, 2 full.
-    """
-    cap = hk.shape[0]
-    diag = cell * 1.4142135623730951
-    # Neighbour order: the four axis steps, then the diagonals (fixed: reproducible searches).
-    dr_ = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64)
-    dc_ = np.array([0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64)
-    off = dr_ * pc + dc_
-    explored = 0
-    ur = 0
-    uc = 0
-    while size > 0:
-        if size + 8 > cap:
-            return 2, size, explored, np.inf
-        u = np.int64(ht[0])
-        size -= 1
-        if size > 0:
-            _pop_root(hk, ht, size)
-        gu = g[u]
-        if gu == -np.inf:
-            continue  # a stale entry: u was closed through a better one
-        g[u] = -np.inf
-        explored += 1
-        if u == goal:
-            return 1, size, explored, gu
-        if wh != 0.0:
-            ur = u // pc
-            uc = u - ur * pc
-        ru = np.float64(rp[u])
-        for k in range(8):
-            v = u + off[k]
-            gv = g[v]
-            if not gv > gu:
-                continue  # impassable (NaN), closed (-inf), or no cheaper via u (costs > 0)
-            if k >= 4:
-                s1 = u + dc_[k]
-                s2 = u + dr_[k] * pc
-                g1 = g[s1]
-                g2 = g[s2]
-                if g1 != g1 or g2 != g2:
-                    continue  # a side cell is impassable: no corner cutting
-                mean = 35.0 * (ru + np.float64(rp[v])) + 19.0 * (
-                    np.float64(rp[s1]) + np.float64(rp[s2])
-                )
-                cost = diag * (1.0 + lam * (mean / 108.0))
-            else:
-                cost = cell * (1.0 + lam * (0.5 * (ru + np.float64(rp[v]))))
-            t = gu + cost
-            if t < gv:
-                g[v] = t
-                parent[v] = k  # the step taken; the parent is v - off[k]
-                f = wg * t
-                if wh != 0.0:
-                    dr = ur + dr_[k] - gr
-                    dc = uc + dc_[k] - gc
-                    f += wh * (cell * math.sqrt(float(dr * dr + dc * dc)))
-                if node_c != 0.0:
-                    f += node_c * np.float64(rp[v])
-                _sift_up(hk, ht, size, f, np.int32(v))
-                size += 1
-    return 0, size, explored, np.inf
-
-
-@njit(cache=True, nogil=True)
-def _astar_kernel(  # type: ignore[no-untyped-def]
-    passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap
-):
-    """Listing 1 on the flat grid. Returns (found, explored, g_goal, path as flat indices).
-
-    ``cap`` is the heap's initial capacity; it doubles whenever it runs short.
-    """
-    # Work on a grid padded by one impassable cell all round: no bounds checks per neighbour.
-    pc = cols + 2
-    n = (rows + 2) * pc
-    # One array holds g and the node state, so the inner loop needs a single load per
-    # neighbour: NaN = impassable (every comparison fails), +inf = not reached yet,
-    # -inf = closed (never improvable), else the tentative g of an open node.
-    g = np.full(n, np.nan)
-    rp = np.zeros(n, dtype=rho.dtype)
-    for r in range(rows):
-        for c in range(cols):
-            if passable[r * cols + c]:
-                q = (r + 1) * pc + c + 1
-                g[q] = np.inf
-                rp[q] = rho[r * cols + c]
-    parent = np.empty(n, dtype=np.uint8)
-    gr = goal // cols + 1
-    gc = goal % cols + 1
-    s0 = (start // cols + 1) * pc + start % cols + 1
-    g0 = gr * pc + gc
-
-    hk = np.empty(cap, dtype=np.float64)
-    ht = np.empty(cap, dtype=np.int32)
-    g[s0] = 0.0
-    f0 = 0.0
-    if wh != 0.0:
-        sr = s0 // pc
-        f0 += wh * (cell * math.sqrt(float((sr - gr) ** 2 + (s0 - sr * pc - gc) ** 2)))
-    if node_c != 0.0:
-        f0 += node_c * np.float64(rp[s0])
-    hk[0] = f0
-    ht[0] = s0
-    size = np.int64(1)  # not a literal 1: _expand compiles once, not once more for it
-    explored = 0
-    while True:
-        status, size, done, g_goal = _expand(
-            g, rp, parent, hk, ht, size, pc, g0, gr, gc, cell, wg, wh, node_c, lam
-        )
-        explored += done
-        if status != 2:
-            break
-        hk, ht = _grow(hk, ht, size)
-    if status == 0:
-        return False, explored, np.inf, np.empty(0, dtype=np.int64)
-    off = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64) * pc + np.array(
-        [0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64
-    )
-    m = 1
-    p = g0
-    while p != s0:
-        p -= off[parent[p]]
-        m += 1
-    path = np.empty(m, dtype=np.int64)
-    p = g0
-    for i in range(m - 1, -1, -1):
-        # back to the caller's unpadded flat index
-        path[i] = (p // pc - 1) * cols + (p % pc - 1)
-        if i > 0:
-            p -= off[parent[p]]
-    return True, explored, g_goal, path
-
-
 # ---------------------------------------------------------------------------------------------
 # aspect-aware edge costs (an RCS table given): the same loop, rho per edge direction
 
@@ -378,13 +243,23 @@ def _node_dirs(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def _expand_aspect(  # type: ignore[no-untyped-def]
+def _expand(  # type: ignore[no-untyped-def]
     g, rp, parent, hk, ht, size, pc, goal, gr, gc, cell, wg, wh, node_c, lam,
     cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
-    """_expand with each edge's rho taken at its own heading (dirs, filled lazily)."""
+    """The Listing 1 loop over prepared state, until the goal is closed, the queue runs dry, or
+    the heap has no room for another node's eight pushes (the caller then grows it and calls
+    again: the heap arrays are never reassigned in here, which keeps the loop lean). An edge
+    reads rp at its nodes, or where ``dirs`` is an array, its own heading's value of each
+    node (filled lazily by _node_dirs: rho or the detection hazard at that heading). With
+    ``dirs`` None, numba prunes the ``dirs is not None`` branches before typing: the uniform
+    search compiles to the loop without them (a runtime flag cost it 8-11 %).
+
+    Returns (status, size, explored here, g_goal): status 1 found, 0 exhausted, 2 full.
+    """
     cap = hk.shape[0]
     diag = cell * 1.4142135623730951
+    # Neighbour order: the four axis steps, then the diagonals (fixed: reproducible searches).
     dr_ = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64)
     dc_ = np.array([0, 1, 0, -1, -1, 1, -1, 1], dtype=np.int64)
     off = dr_ * pc + dc_
@@ -400,7 +275,7 @@ def _expand_aspect(  # type: ignore[no-untyped-def]
             _pop_root(hk, ht, size)
         gu = g[u]
         if gu == -np.inf:
-            continue
+            continue  # a stale entry: u was closed through a better one
         g[u] = -np.inf
         explored += 1
         if u == goal:
@@ -408,37 +283,47 @@ def _expand_aspect(  # type: ignore[no-untyped-def]
         if wh != 0.0:
             ur = u // pc
             uc = u - ur * pc
-        _node_dirs(u, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv,
-                   det, dirs, done)
+        ru = np.float64(rp[u])
+        if dirs is not None:
+            _node_dirs(u, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax,
+                       curv, det, dirs, done)
         for k in range(8):
             v = u + off[k]
             gv = g[v]
             if not gv > gu:
-                continue
-            _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax,
-                       curv, det, dirs, done)
+                continue  # impassable (NaN), closed (-inf), or no cheaper via u (costs > 0)
             if k >= 4:
                 s1 = u + dc_[k]
                 s2 = u + dr_[k] * pc
                 g1 = g[s1]
                 g2 = g[s2]
                 if g1 != g1 or g2 != g2:
-                    continue
-                _node_dirs(s1, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
-                           elev_ax, curv, det, dirs, done)
-                _node_dirs(s2, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
-                           elev_ax, curv, det, dirs, done)
-                mean = 35.0 * (np.float64(dirs[u, k]) + np.float64(dirs[v, k])) + 19.0 * (
-                    np.float64(dirs[s1, k]) + np.float64(dirs[s2, k])
-                )
+                    continue  # a side cell is impassable: no corner cutting
+                if dirs is not None:
+                    _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
+                               elev_ax, curv, det, dirs, done)
+                    _node_dirs(s1, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
+                               elev_ax, curv, det, dirs, done)
+                    _node_dirs(s2, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
+                               elev_ax, curv, det, dirs, done)
+                    mean = 35.0 * (np.float64(dirs[u, k]) + np.float64(dirs[v, k])) + 19.0 * (
+                        np.float64(dirs[s1, k]) + np.float64(dirs[s2, k]))
+                else:
+                    mean = 35.0 * (ru + np.float64(rp[v])) + 19.0 * (
+                        np.float64(rp[s1]) + np.float64(rp[s2]))
                 cost = diag * (1.0 + lam * (mean / 108.0))
             else:
-                cost = cell * (1.0 + lam * (0.5 * (np.float64(dirs[u, k])
-                                                   + np.float64(dirs[v, k]))))
+                if dirs is not None:
+                    _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
+                               elev_ax, curv, det, dirs, done)
+                    cost = cell * (1.0 + lam * (0.5 * (np.float64(dirs[u, k])
+                                                       + np.float64(dirs[v, k]))))
+                else:
+                    cost = cell * (1.0 + lam * (0.5 * (ru + np.float64(rp[v]))))
             t = gu + cost
             if t < gv:
                 g[v] = t
-                parent[v] = k
+                parent[v] = k  # the step taken; the parent is v - off[k]
                 f = wg * t
                 if wh != 0.0:
                     dr = ur + dr_[k] - gr
@@ -452,14 +337,24 @@ def _expand_aspect(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
+def _astar_kernel(  # type: ignore[no-untyped-def]
     passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
-    par, bits, alt, alt_scalar, lut, elev_ax, curv, det
+    par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
-    """_astar_kernel with aspect-aware edge costs; also returns the nodes whose direction
-    rho was computed."""
+    """Listing 1 on the flat grid, one kernel for every edge-cost model: rho (or the hazard)
+    at the nodes (``dirs``, ``done`` None), or each edge at its heading (par ... det: an
+    AspectField; ``dirs`` (padded nodes x 8, float32) and ``done`` (uint8) its per-node
+    cache, allocated by the caller and touched lazily).
+    Returns (found, explored, g_goal, path as flat indices, nodes whose headings were priced).
+
+    ``cap`` is the heap's initial capacity; it doubles whenever it runs short.
+    """
+    # Work on a grid padded by one impassable cell all round: no bounds checks per neighbour.
     pc = cols + 2
     n = (rows + 2) * pc
+    # One array holds g and the node state, so the inner loop needs a single load per
+    # neighbour: NaN = impassable (every comparison fails), +inf = not reached yet,
+    # -inf = closed (never improvable), else the tentative g of an open node.
     g = np.full(n, np.nan)
     rp = np.zeros(n, dtype=rho.dtype)
     for r in range(rows):
@@ -469,13 +364,11 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
                 g[q] = np.inf
                 rp[q] = rho[r * cols + c]
     parent = np.empty(n, dtype=np.uint8)
-    # touched lazily: only the pages of nodes the search reaches become resident
-    dirs = np.empty((n, 8), dtype=np.float32)
-    done = np.zeros(n, dtype=np.uint8)
     gr = goal // cols + 1
     gc = goal % cols + 1
     s0 = (start // cols + 1) * pc + start % cols + 1
     g0 = gr * pc + gc
+
     hk = np.empty(cap, dtype=np.float64)
     ht = np.empty(cap, dtype=np.int32)
     g[s0] = 0.0
@@ -487,10 +380,10 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
         f0 += node_c * np.float64(rp[s0])
     hk[0] = f0
     ht[0] = s0
-    size = 1
+    size = np.int64(1)  # not a literal 1: _expand compiles once, not once more for it
     explored = 0
     while True:
-        status, size, done_n, g_goal = _expand_aspect(
+        status, size, done_n, g_goal = _expand(
             g, rp, parent, hk, ht, size, pc, g0, gr, gc, cell, wg, wh, node_c, lam,
             cols, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
         )
@@ -499,8 +392,9 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
             break
         hk, ht = _grow(hk, ht, size)
     evaluated = 0
-    for q in range(n):
-        evaluated += done[q]
+    if done is not None:
+        for q in range(n):
+            evaluated += done[q]
     if status == 0:
         return False, explored, np.inf, np.empty(0, dtype=np.int64), evaluated
     off = np.array([-1, 0, 1, 0, -1, -1, 1, 1], dtype=np.int64) * pc + np.array(
@@ -514,6 +408,7 @@ def _astar_aspect_kernel(  # type: ignore[no-untyped-def]
     path = np.empty(m, dtype=np.int64)
     p = g0
     for i in range(m - 1, -1, -1):
+        # back to the caller's unpadded flat index
         path[i] = (p // pc - 1) * cols + (p % pc - 1)
         if i > 0:
             p -= off[parent[p]]
@@ -580,6 +475,14 @@ def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True,
         lut=np.ascontiguousarray(lut), elevation_deg=np.ascontiguousarray(elev, dtype=float),
         curvature_m=2.0 * K_FACTOR * EARTH_RADIUS_M if curvature else 0.0,
         detection_par=hazard.columns() if hazard is not None else np.zeros((0, 3)))
+
+
+#: The arrays the one kernel reads for aspect-aware costs, empty: the uniform edge cost (rho,
+#: or the hazard, at the nodes) passes these, so both models share one compiled kernel.
+_UNIFORM = AspectField(
+    radar_par=np.zeros((0, 6)), visible_bits=np.zeros((0, 1), dtype=np.uint8),
+    altitude_m=np.zeros((1, 1)), altitude_scalar_m=0.0, lut=np.zeros((1, 2)),
+    elevation_deg=np.zeros(1), curvature_m=0.0, detection_par=np.zeros((0, 3)))
 
 
 def _check_cell(name: str, cell: tuple[int, int], passable: BoolArray) -> tuple[int, int]:
@@ -658,21 +561,21 @@ def search(
         wg, wh, node_c = float(w), 1.0 - float(w), float(node_risk_weight) * float(cell_size_m)
     s_flat = sr * cols + sc
     g_flat = gr * cols + gc
-    if aspect is None:
-        found, explored, cost, flat_path = _astar_kernel(
-            flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
-            wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
-        )
-    else:
+    model = aspect if aspect is not None else _UNIFORM
+    dirs = done = None
+    if aspect is not None:
         if aspect.visible_bits.shape[1] * 8 < rows * cols:
             raise ValueError("aspect field's visibility bits do not cover the grid")
-        found, explored, cost, flat_path, _ = _astar_aspect_kernel(
-            flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
-            wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
-            aspect.radar_par, aspect.visible_bits, aspect.altitude_m,
-            aspect.altitude_scalar_m, aspect.lut, aspect.elevation_deg, aspect.curvature_m,
-            aspect.detection_par,
-        )
+        # touched lazily: only the pages of nodes the search reaches become resident
+        n_pad = (rows + 2) * (cols + 2)
+        dirs = np.empty((n_pad, 8), dtype=np.float32)
+        done = np.zeros(n_pad, dtype=np.uint8)
+    found, explored, cost, flat_path, _ = _astar_kernel(
+        flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
+        wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
+        model.radar_par, model.visible_bits, model.altitude_m, model.altitude_scalar_m,
+        model.lut, model.elevation_deg, model.curvature_m, model.detection_par, dirs, done,
+    )
     if not found:
         # The search exhausted the start's component, so `explored` is its exact size. Without
         # corner cutting a diagonal step joins cells already joined through its two side cells,
