@@ -31,8 +31,8 @@ from stealthplan.search import search
 
 def reference(rev: str, folder: str):  # type: ignore[no-untyped-def]
     root = Path(__file__).resolve().parents[2]
-    text = subprocess.run(["git", "-C", str(root), "show", f"{rev}:src/stealthplan/search/astar.py"],
-                          check=True, capture_output=True, text=True).stdout
+    show = ["git", "-C", str(root), "show", f"{rev}:src/stealthplan/search/astar.py"]
+    text = subprocess.run(show, check=True, capture_output=True, text=True).stdout
     path = Path(folder) / "astar_ref.py"
     path.write_text(text)
     spec = importlib.util.spec_from_file_location("stealthplan.search._astar_ref", path)
