@@ -343,3 +343,27 @@ def test_tradeoff_json_rows_and_the_exposure_route(tmp_path: Path, run_cli) -> N
     assert det[0]["length_m"] == pytest.approx(13_000.0, rel=0.01) and det[0]["p_detect"] > 0.99
     assert det[-1]["p_detect"] < det[0]["p_detect"] and det[-1]["length_m"] > det[0]["length_m"]
     assert det[-1]["marginal_m_per_pp"] is not None and det[-1]["marginal_m_per_pp"] > 0
+
+
+def test_robust_mean_budget_binds_the_95th_percentile(write_scenario) -> None:
+    """robust = "mean": the budget applies to p_detect_p95 over the draws (SPEC section 2).
+    A radar (unmasked, uncertain) on the start-goal diagonal; the budget route's p95,
+    recomputed from its draws, is within the budget, and is what binds: the nominal P_detect
+    is far below it, so a nominal budget would have allowed a shorter route."""
+    from conftest import BASE_SCENARIO, RADARS
+
+    radars = RADARS.replace("x_m = 900.0\ny_m = 2100.0", "x_m = 1500.0\ny_m = 1500.0").replace(
+        "detection_range_m = 500.0", "detection_range_m = 500.0\nposition_sigma_m = 150.0\n"
+        "detection_range_sigma_m = 60.0").replace("height_agl_m = 15.0",
+                                                  "height_agl_m = 15.0\nmasking = false")
+    text = (BASE_SCENARIO + radars + '\n[search]\nrobust = "mean"\nsamples = 8\nseed = 4\n'
+            "w = 0.5\nnode_risk_weight = 0.0\nhigh_risk_ratio = 1e6\np_detect_max = 0.05\n")
+    res = plan_mission(load_scenario(write_scenario(text)))
+    d = res.report.as_dict()["detection"]
+    assert res.p_detect_draws is not None and d["p_detect_max"] == 0.05
+    p95 = float(np.percentile(res.p_detect_draws, 95))
+    assert d["uncertain"]["p_detect_p95"] == p95 and p95 <= 0.05
+    assert d["p_detect"] < 0.2 * p95  # the nominal figure is not what bound the route
+    nominal = plan_mission(load_scenario(write_scenario(
+        text.replace('robust = "mean"', 'robust = "nominal"'))))
+    assert nominal.trajectory_report.length_m < res.trajectory_report.length_m

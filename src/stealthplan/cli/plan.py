@@ -122,6 +122,8 @@ def _p_detect_text(det: dict[str, Any] | None) -> str:
     if not det:
         return ""
     text = f", P_detect {det['p_detect']:.3g}"
+    if det.get("p_detect_max") is not None:  # the budget route (docs/detection.md)
+        text += f" (budget {det['p_detect_max']:g}, mu {det['mu']:.3g})"
     unc = det.get("uncertain")
     if unc:
         text += (f" (over {unc['samples']} draws of the uncertain radars: mean "
