@@ -80,6 +80,15 @@ def test_hazard_field_is_zero_where_unseen_and_pfa_far_away() -> None:
     model = HazardModel.of([Sensor()], speed_mps=V)
     h = hazard_field(risk, model).astype(float)
     assert np.all(h[:, 25:] == 0.0)
+    # the field is computed in blocks of rows, each reading its own bits: any block size
+    # (rows of 37 cells straddle the bytes) gives the same field
+    odd = Terrain(elevation_m=np.where(np.arange(37)[None, :] == 20, 400.0, np.zeros((40, 37))),
+                  cell_size_m=CELL, frame=LocalFrame.centred(36.5, -84.4))
+    r2 = risk_field(odd, [Radar(x_m=300.0, y_m=1000.0, range_m=500.0, height_agl_m=10.0)],
+                    np.full((40, 37), ALT))
+    whole = hazard_field(r2, model, rows_per_block=1000)
+    assert np.array_equal(hazard_field(r2, model, rows_per_block=3), whole)
+    assert np.all(whole[:, 22:] == 0.0) and np.all(whole[:, :19] > 0.0)
     # far but seen: noise alone crosses the threshold, pfa per look
     far = h[0, 0]
     assert far >= -math.log1p(-PFA) / (V * T) * 0.999
@@ -99,7 +108,7 @@ def test_smallest_mu_finds_the_threshold_of_a_monotone_step(k: float, budget: fl
     res = smallest_mu(p, budget)
     assert res.mu is not None and res.p_detect is not None and res.p_detect <= budget
     assert res.mu >= exact * (1 - 1e-9)
-    assert res.mu <= max(exact * 1.001, 1e3 if exact < 1e3 else 0.0) or res.mu == 0.0
+    assert res.mu <= max(exact * 1.01, 1e3 if exact < 1e3 else 0.0) or res.mu == 0.0
 
 
 def test_smallest_mu_reports_the_best_when_none_meets() -> None:

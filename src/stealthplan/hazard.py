@@ -86,9 +86,10 @@ def hazard_field(risk: RiskField, model: HazardModel, *, rows_per_block: int = 2
             r2 = np.maximum(dx * dx + dy * dy + dz * dz, MIN_RANGE_M * MIN_RANGE_M)
             q = radar.range_m * radar.range_m / r2
             h = look_hazard(model.snr_ref[i] * q * q, model.ln_pfa[i]) * model.looks_per_m[i]
-            if radar.masking:
-                bits = np.unpackbits(risk.visible_bits[i], count=rows * cols)
-                vis = bits[r0 * cols: r1 * cols].reshape(r1 - r0, cols).astype(bool)
+            if radar.masking:  # only this block's bits: the whole row once per block is slow
+                a, b = r0 * cols, r1 * cols
+                bits = np.unpackbits(risk.visible_bits[i][a >> 3: (b + 7) >> 3])
+                vis = bits[a & 7: (a & 7) + (b - a)].reshape(r1 - r0, cols).astype(bool)
                 h = np.where(vis, h, 0.0)
             out[r0:r1] += h
     return out.astype(np.float32)

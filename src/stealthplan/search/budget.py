@@ -22,8 +22,9 @@ MU_GROWTH = 10.0
 #: grids up to 10^4 cells across.
 MU_MAX_M = 1.0e13
 #: Bisection steps in log(mu) between the last weight that misses and the first that meets
-#: (each halves the ratio: 14 steps from a factor of 10 leave 1.0001).
-BISECT_STEPS = 14
+#: (each halves the log of the ratio: 8 steps from a factor of 10 leave 1.009; routes change
+#: in steps far coarser than that).
+BISECT_STEPS = 8
 
 
 @dataclass(frozen=True)
