@@ -11,7 +11,7 @@ P_detect removed.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -47,9 +47,11 @@ class TradeoffRow:
 
 
 def tradeoff(scenario: Scenario, mus: Sequence[float] = DEFAULT_MUS, *,
-             max_memory_bytes: int | None = None) -> list[TradeoffRow]:
+             max_memory_bytes: int | None = None,
+             on_stage: Callable[[str], None] | None = None) -> list[TradeoffRow]:
     """The front: one row per mu (ascending, as given), then the exposure objective's route.
-    A mu whose route cannot be faired gets a row with ``problem`` set and NaN figures."""
+    A mu whose route cannot be faired gets a row with ``problem`` set and NaN figures.
+    ``on_stage`` is told each route as it starts (for progress)."""
     from .detection_plan import candidate, detection_search, hazard_grid
     from .pipeline import plan_mission, prepare
 
@@ -60,6 +62,8 @@ def tradeoff(scenario: Scenario, mus: Sequence[float] = DEFAULT_MUS, *,
     rows: list[TradeoffRow] = []
     timings: dict[str, float] = {}
     for mu in mus:
+        if on_stage is not None:
+            on_stage(f"route for mu = {mu:g}")
         path = detection_search(world, hz, float(mu), w=0.5, beta=0.0)
         try:
             c = candidate(world, world, None, hz, path, float(mu), timings, None)
@@ -71,6 +75,8 @@ def tradeoff(scenario: Scenario, mus: Sequence[float] = DEFAULT_MUS, *,
         rows.append(TradeoffRow("detection", float(mu), c.report.length_m,
                                 c.detection.p_detect, c.report.exposure,
                                 c.report.length_m / v))
+    if on_stage is not None:
+        on_stage("the exposure objective's route")
     exposure = plan_mission(replace(sc, search=replace(sc.search, objective="exposure")),
                             max_memory_bytes=max_memory_bytes)
     assert exposure.detection is not None

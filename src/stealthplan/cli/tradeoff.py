@@ -65,16 +65,21 @@ def _plot(path: Path, rows: list[dict[str, object]], title: str) -> None:
     ax.plot([float(r["length_m"]) / 1e3 for r in det],  # type: ignore[arg-type]
             [float(r["p_detect"]) for r in det], "o-",  # type: ignore[arg-type]
             label="detection objective")
-    for r in det:
+    for j, r in enumerate(det):  # labels alternate above and below: neighbours crowd
         ax.annotate(f"mu={float(r['mu']):.0e}", (float(r["length_m"]) / 1e3,  # type: ignore[arg-type]
                                                float(r["p_detect"])),  # type: ignore[arg-type]
-                    fontsize=7, xytext=(4, 4), textcoords="offset points")
+                    fontsize=7, xytext=(4, 6 if j % 2 == 0 else -12),
+                    textcoords="offset points")
     for r in exp:
         ax.plot(float(r["length_m"]) / 1e3, float(r["p_detect"]),  # type: ignore[arg-type]
                 "r*", markersize=12, label="exposure objective")
     ax.set_xlabel("route length (km)")
     ax.set_ylabel("P_detect (exported waypoints)")
-    ax.set_ylim(-0.02, 1.02)
+    ps = [float(r["p_detect"]) for r in det + exp]  # type: ignore[arg-type]
+    if ps and min(ps) > 0.0:  # a front spans decades of P_detect
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(title)
@@ -96,8 +101,8 @@ def cmd_tradeoff(args: argparse.Namespace, con: Console) -> int:
     from ..tradeoff import DEFAULT_MUS, tradeoff
 
     scenario = load_scenario(args.scenario)
-    con.stage("planning the front")
-    res = tradeoff(scenario, args.mu or DEFAULT_MUS, max_memory_bytes=args.max_memory)
+    res = tradeoff(scenario, args.mu or DEFAULT_MUS, max_memory_bytes=args.max_memory,
+                   on_stage=con.stage)
     rows = [r.as_dict() for r in res]
     if args.plot is not None:
         con.stage("writing plot")
