@@ -6,8 +6,9 @@ The search prices an edge ``L (1 + mu mean h)`` (hazard.py; at the edge's headin
 table applies), and the fairing minimises ``integral (1 + mu h) ds`` (the hazard grid in place
 of rho, mu in place of lambda). With ``p_detect_max`` the weight is searched
 (search/budget.py) on the grid route's P_detect (exact looks, SPEC section 3), the route of
-that weight is faired and exported, and the exported waypoints' P_detect is checked; where it
-misses, the grid target is halved and the search goes on from there (at most
+that weight is faired and exported, and the exported waypoints' P_detect is checked; the grid
+target is the budget less ``BUDGET_MARGIN`` of it; where the exported route misses, the target
+is halved and the search goes on from there (at most
 ``RETIGHTEN`` times). The budget search runs exact A* (w = 0.5, beta = 0): it looks for the
 shortest route, which the greedy eq. 10 weights do not find.
 """
@@ -37,6 +38,10 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Times the grid target is halved when the exported route misses the budget.
 RETIGHTEN = 4
+#: The grid route's target is the budget less this share of it: the exported route is checked
+#: against the budget itself, and the margin keeps it there when an independent line of sight
+#: (another DEM sampling, another horizon model) sees a look or two more than ours does.
+BUDGET_MARGIN = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,7 +202,7 @@ def plan_detection(world: World, nominal: World, ensemble: Ensemble | None,
             grid_det[mu] = (det, poly)
             return p
 
-        target = budget
+        target = budget * (1.0 - BUDGET_MARGIN)
         floor = 0.0
         met: Candidate | None = None
         tried: Candidate | None = None
