@@ -27,11 +27,6 @@ from .radar import MIN_RANGE_M, RiskField
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Default mu (m per unit of -ln(1 - P)): a route pays 1 km of length per 0.001 of
-#: -ln(1 - P_detect), so 0.05 of P_detect weighs about 51 km (SPEC section 2, documented in
-#: docs/detection.md).
-DEFAULT_MU_M = 1.0e6
-
 
 @dataclass(frozen=True)
 class HazardModel:

@@ -22,6 +22,7 @@ from ..rcs import read_rcs_csv, reference_rcs_m2
 from .spec import (
     ALTITUDE_FRAMES,
     AUTOPILOTS,
+    DEFAULT_MU_M,
     END_ACTIONS,
     EQ7_KEYS,
     MAX_CELL_M,
@@ -296,7 +297,7 @@ def _objective(r: _Reader, spec: SearchSpec) -> SearchSpec:
     if budget is not None and objective != "detection":
         raise r.fail("p_detect_max", 'needs objective = "detection" (the exposure objective '
                      "does not price P_detect)")
-    mu = r.number("mu", 1.0e6, gt=0.0, le=1e15)
+    mu = r.number("mu", DEFAULT_MU_M, gt=0.0, le=1e15)
     return replace(spec, objective=objective, mu=mu,  # type: ignore[arg-type]
                    p_detect_max=budget)
 

@@ -33,6 +33,9 @@ MAX_WEIGHT = 1.0e6  # alpha_i, lambda, beta
 MIN_TOLERANCE_M = 0.01  # about one degE7 step (1.1 cm): finer cannot be written
 ROBUST_MODES = ("nominal", "mean")
 OBJECTIVES = ("exposure", "detection")
+#: Default mu (m per unit of -ln(1 - P)): a route pays 1 km of length per 0.001 of
+#: -ln(1 - P_detect), so 0.05 of P_detect weighs about 51 km (docs/detection.md).
+DEFAULT_MU_M = 1.0e6
 MAX_SAMPLES = 65535  # uncertainty.MAX_SAMPLES: draws are counted in uint16
 MAX_SCAN_PERIOD_S = 86400.0
 
@@ -137,7 +140,7 @@ class SearchSpec:
     #: "exposure" (eqs. 10-11) or "detection" (edge cost L (1 + mu mean h), hazard.py);
     #: ``mu`` in m per unit of -ln(1 - P); ``p_detect_max`` the budget (None: off)
     objective: Literal["exposure", "detection"] = "exposure"
-    mu: float = 1.0e6
+    mu: float = DEFAULT_MU_M
     p_detect_max: float | None = None
 
 
