@@ -572,6 +572,10 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                        max_memory_bytes=max_memory_bytes)
             if scenario.search.robust == "mean":
                 world = robust_world(world, ensemble)
+    if scenario.search.objective == "detection":  # P_detect priced (detection_plan.py)
+        from .detection_plan import plan_detection
+
+        return plan_detection(world, nominal, ensemble, timings, on_stage)
     with _stage("search", timings, on_stage):
         try:
             path = run_search(world)
@@ -606,7 +610,8 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                                               sensors=sensors, rcs=rcs, wind=f.wind)
     report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(det, p_draws,
-                                                          robust=scenario.search.robust),
+                                                          robust=scenario.search.robust,
+                                                          names=radar_names(nominal)),
                      threats=threats_section(
                          scenario, world.zones, export.zone_fences,
                          coverage_fences_dropped=export.coverage_fences_dropped,
@@ -640,6 +645,11 @@ def check_zones(world: World, export: MissionExport) -> MissionExport:
                           f"({world.scenario.mission.track_margin_m:g} m); nothing exported")
     return with_zone_fences(export, world.zones, spec=world.scenario.mission,
                             frame=world.terrain.frame, altitude_m=alt)
+
+
+def radar_names(world: World) -> tuple[str, ...]:
+    """The radars' names, in order (report.json ``detection.per_radar``)."""
+    return tuple(r.name for r in world.risk.radars)
 
 
 def aircraft_rcs(scenario: Scenario) -> RcsTable | None:

@@ -23,6 +23,7 @@ from .keys import KEYS, doc_anchor, nearest, table_of
 from .spec import (
     ALTITUDE_FRAMES,
     AUTOPILOTS,
+    DEFAULT_MU_M,
     END_ACTIONS,
     EQ7_KEYS,
     MAX_CELL_M,
@@ -32,6 +33,7 @@ from .spec import (
     MAX_SCAN_PERIOD_S,
     MAX_WEIGHT,
     MIN_TOLERANCE_M,
+    OBJECTIVES,
     PAPER_FITS,
     PAPER_PARAMETRIZATIONS,
     ROBUST_MODES,
@@ -320,6 +322,21 @@ def _radar(r: _Reader, index: int) -> RadarSpec:
                      rcs_m2=rcs_eq7)
 
 
+def _objective(r: _Reader, spec: SearchSpec) -> SearchSpec:
+    # a budget implies the detection objective; the exposure objective cannot keep one
+    budget = None
+    if r.has("p_detect_max"):
+        budget = r.number("p_detect_max", gt=0.0, lt=1.0)
+    objective = r.string("objective", "detection" if budget is not None else "exposure",
+                         OBJECTIVES)
+    if budget is not None and objective != "detection":
+        raise r.fail("p_detect_max", 'needs objective = "detection" (the exposure objective '
+                     "does not price P_detect)")
+    mu = r.number("mu", DEFAULT_MU_M, gt=0.0, le=1e15)
+    return replace(spec, objective=objective, mu=mu,  # type: ignore[arg-type]
+                   p_detect_max=budget)
+
+
 def _search(r: _Reader) -> SearchSpec:
     spec = SearchSpec(
         w=r.number("w", 0.2, ge=0.0, le=1.0),
@@ -330,6 +347,7 @@ def _search(r: _Reader) -> SearchSpec:
         samples=r.integer("samples", 32, ge=1),
         seed=r.integer("seed", 0, ge=0),
     )
+    spec = _objective(r, spec)
     if spec.samples > MAX_SAMPLES:
         raise r.fail("samples", f"must be <= {MAX_SAMPLES} (draws are counted in 16 bits), "
                      f"got {spec.samples}")
