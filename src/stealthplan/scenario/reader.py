@@ -63,8 +63,11 @@ class _Reader:
         self.prefix = prefix
         self.file = file
         self.used: set[str] = set()
+        # the table's name in the key lists and the docs (a threats file's feature is read
+        # as a [radar] table under its own prefix)
+        self.table_name = table_of(prefix) if table is None else table
         # every key this table may hold: the listed ones and each one the reader asks about
-        self.asked: set[str] = set(KEYS.get(table_of(prefix) if table is None else table, ()))
+        self.asked: set[str] = set(KEYS.get(self.table_name, ()))
 
     def key(self, name: str) -> str:
         return f"{self.prefix}{name}"
@@ -90,9 +93,10 @@ class _Reader:
         if guess is not None:
             hint = f"; did you mean [{self.key(guess)}]?" if what == "table" \
                 else f"; did you mean {guess}?"
-        table = table_of(self.prefix)
+        table = self.table_name
         where = f"the [{table}] keys" if table else "the tables and keys"
-        return self.fail(name, f"unknown {what}{hint} ({where}: {doc_anchor(self.prefix)})")
+        anchor = doc_anchor(table if table in KEYS else self.prefix)
+        return self.fail(name, f"unknown {what}{hint} ({where}: {anchor})")
 
     def missing(self, name: str, message: str) -> ScenarioError:
         """A required key is absent: unless an unknown key (a misspelling) explains it."""

@@ -327,7 +327,8 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
             suffix_j = f" part {j + 1}" if len(points) > 1 else ""
             data["name"] = (f"{fname}{suffix_j}" if fname is not None
                             else f"{Path(stem).stem} {f.number}{suffix_j}")
-            spec = _radar(_Reader(data, f"{who}: ", label), first_radar + len(radars))
+            spec = _radar(_Reader(data, f"{who}: ", label, table="radar"),
+                          first_radar + len(radars))
             radars.append(replace(spec, source=f"{stem}#{tag}{suffix_j}"))
         for j, poly in enumerate(polys):
             zattrs = _typed(f.attrs, ZONE_KEYS, rename, fail_for)
