@@ -1,60 +1,25 @@
-"""MAVLink 2 message signing on our links and on the fake vehicle (SPEC section 4).
-
-A signed packet carries link id, a 48-bit timestamp (10 us units since 2015-01-01 00:00 UTC)
-and the first 6 bytes of SHA-256(secret key + header + payload + CRC + link id + timestamp)
-(MAVLink devguide, "Message signing"). A receiver keeps the last timestamp of each stream
-(link id, system, component) and drops a packet whose timestamp is not newer; a stream it has
-not seen yet is accepted only if its timestamp is at most one minute behind the receiver's
-own (``NEW_STREAM_WINDOW``).
-
-What this module adds to pymavlink's implementation (``mavutil.setup_signing``):
-
-- the key file: 32 raw bytes, or 64 hex digits (surrounding whitespace ignored); a file
-  group or others can access is refused, as ssh refuses an unprotected private key;
-- the persistent timestamp: a restarted uploader starts at ``max(now, stored + 1)`` and
-  stores the last one it used (``TimestampStore``), so no timestamp is ever used twice;
-- the signature check done in the MAVLink C library's order (pymavlink's own records the
-  stream timestamp *before* it checks the signature, so one forged packet with a far-future
-  timestamp would make the receiver drop every genuine packet of that stream afterwards),
-  with at most 16 streams as in the C library;
-- counters of what was dropped and why, per sending system, and the diagnosis of a link on
-  which the vehicle's messages all fail the check (``Signing.failure``).
-
-Why one long module: key files, the persistent timestamp, the signature check and its counters
-are the one concept of MAVLink 2 signing on a pymavlink connection; the exchange that puts a
-key on a vehicle is link/setup_signing.py.
-"""
+"""The MAVLink 2 signature check on a pymavlink connection, in the C library's order, with
+its counters per sending system and the diagnosis of a link that fails it."""
 
 from __future__ import annotations
 
 import hashlib
 import hmac
-import os
-import stat
-import tempfile
 import threading
-import time
-from collections.abc import Callable, Collection, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError, LinkError
+from ...errors import LinkError
+from .keys import SigningKey, load_key
+from .timestamps import (
+    NEW_STREAM_WINDOW,
+    TimestampStore,
+    mavlink_timestamp,
+)
 
-#: Environment variable naming the key file when ``--signing-key`` is not given (for CI).
-KEY_FILE_ENV = "STEALTHPLAN_SIGNING_KEY_FILE"
-#: Environment variable naming the directory of the persistent timestamps.
-STATE_DIR_ENV = "STEALTHPLAN_SIGNING_STATE_DIR"
-
-KEY_BYTES = 32
-EPOCH_2015_UNIX_S = 1420070400
-TICKS_PER_S = 100_000  # the timestamp's unit is 10 us
-#: A stream not seen before is accepted if at most this far behind our timestamp (60 s).
-NEW_STREAM_WINDOW = 60 * TICKS_PER_S
 MAX_STREAMS = 16  # MAVLINK_MAX_SIGNING_STREAMS of the C library
-MAX_TIMESTAMP = (1 << 48) - 1
-
 MSG_ID_RADIO_STATUS = 109
 MSG_ID_RADIO = 166
 MSG_ID_STATUSTEXT = 253
@@ -65,189 +30,13 @@ ARDUPILOT_UNSIGNED_OK = frozenset({MSG_ID_RADIO_STATUS, MSG_ID_RADIO})
 #: What we accept unsigned from the vehicle's side (as MAVProxy's signing module: RADIO_STATUS,
 #: which a SiK radio injects unsigned; and its older RADIO).
 GCS_UNSIGNED_OK = ARDUPILOT_UNSIGNED_OK
-
 #: Why a message was dropped.
 UNSIGNED = "unsigned"
 BAD_SIGNATURE = "bad signature"
 REPLAYED = "replayed"  # not newer than the last of its stream
 STALE = "stale"  # a new stream more than a minute behind us
 TOO_MANY_STREAMS = "too many streams"
-
 SIGNING_FAILURE = "the vehicle's messages are unsigned or signed with another key"
-
-
-# --------------------------------------------------------------------------- keys
-
-
-@dataclass(frozen=True)
-class SigningKey:
-    """A 32-byte MAVLink signing secret; ``path`` is where it was read from, if anywhere.
-
-    ``repr`` and ``str`` never show the secret; ``fingerprint`` (a hash of it) names it.
-    """
-
-    secret: bytes = field(repr=False)
-    path: Path | None = field(default=None, compare=False)
-
-    def __post_init__(self) -> None:
-        if len(self.secret) != KEY_BYTES:
-            raise ValueError(f"a signing key is {KEY_BYTES} bytes, not {len(self.secret)}")
-
-    @property
-    def fingerprint(self) -> str:
-        """16 hex digits identifying the key (SHA-256 of a label and the key): safe to show."""
-        return hashlib.sha256(b"stealthplan signing key id\0" + self.secret).hexdigest()[:16]
-
-    @property
-    def disables(self) -> bool:
-        """All zero: SETUP_SIGNING with this key (and timestamp 0) turns signing off."""
-        return not any(self.secret)
-
-
-def _hexdigits(text: bytes) -> bool:
-    return all(c in b"0123456789abcdefABCDEF" for c in text)
-
-
-def load_key(path: str | Path) -> SigningKey:
-    """Read a key file: exactly 32 raw bytes, or 64 hex digits (whitespace around ignored).
-
-    Raises InputError (exit 2) naming the file, never showing its content, when the file is
-    missing, accessible by group or others (mode & 0o077, as ssh checks a private key), of
-    the wrong length, not hex, or all zero (SETUP_SIGNING's "disable signing" value).
-    """
-    p = Path(path)
-    where = str(p)
-    try:
-        fd = os.open(p, os.O_RDONLY)
-    except FileNotFoundError:
-        raise InputError("no such signing key file", file=where) from None
-    except OSError as exc:
-        raise InputError(f"cannot read the signing key: {exc.strerror}", file=where) from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise InputError("the signing key is not a regular file", file=where)
-        mode = stat.S_IMODE(st.st_mode)
-        if os.name == "posix" and mode & 0o077:
-            raise InputError(f"permissions {mode:04o} are too open: group or others can access "
-                             f"the signing key (chmod 600 {where})", file=where)
-        data = os.read(fd, 4096)
-    finally:
-        os.close(fd)
-    if len(data) == KEY_BYTES and not _hexdigits(data.strip()):
-        secret = data
-    else:
-        text = data.strip()
-        if not _hexdigits(text):
-            raise InputError(f"not a signing key: expected {KEY_BYTES} raw bytes or "
-                             f"{2 * KEY_BYTES} hex digits, and it is neither (not hex, "
-                             f"{len(data)} bytes)", file=where)
-        if len(text) != 2 * KEY_BYTES:
-            raise InputError(f"{len(text)} hex digits: a signing key is {2 * KEY_BYTES} hex "
-                             f"digits ({KEY_BYTES} bytes)", file=where)
-        secret = bytes.fromhex(text.decode("ascii"))
-    if not any(secret):
-        raise InputError("the signing key is all zero (that value means 'signing off')",
-                         file=where)
-    return SigningKey(secret, p)
-
-
-def key_path(arg: str | Path | None) -> Path | None:
-    """The key file to use: ``--signing-key`` if given, else $STEALTHPLAN_SIGNING_KEY_FILE
-    if set and not empty, else None (no signing)."""
-    if arg is not None:
-        return Path(arg)
-    env = os.environ.get(KEY_FILE_ENV, "").strip()
-    return Path(env) if env else None
-
-
-def resolve_key(arg: str | Path | None) -> SigningKey | None:
-    """``load_key(key_path(arg))``, or None when neither the option nor the variable is set."""
-    p = key_path(arg)
-    return load_key(p) if p is not None else None
-
-
-# --------------------------------------------------------------------------- timestamps
-
-
-def mavlink_timestamp(unix_s: float | None = None) -> int:
-    """``unix_s`` (default now) as a MAVLink signing timestamp: 10 us since 2015-01-01."""
-    t = time.time() if unix_s is None else unix_s
-    return max(0, int((t - EPOCH_2015_UNIX_S) * TICKS_PER_S))
-
-
-def default_state_dir() -> Path:
-    """$STEALTHPLAN_SIGNING_STATE_DIR, else $XDG_STATE_HOME/stealthplan/signing, else
-    ~/.local/state/stealthplan/signing."""
-    env = os.environ.get(STATE_DIR_ENV, "").strip()
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_STATE_HOME", "").strip()
-    base = Path(xdg) if xdg else Path.home() / ".local" / "state"
-    return base / "stealthplan" / "signing"
-
-
-@dataclass(frozen=True)
-class TimestampStore:
-    """The last signing timestamp used with one key, in ``path`` (one decimal integer).
-
-    ``for_key`` puts it at ``<state dir>/<key fingerprint>.<role>.ts``; written atomically
-    (temporary file, fsync, rename) in a directory only the user can enter.
-    """
-
-    path: Path
-
-    @classmethod
-    def for_key(cls, key: SigningKey, *, role: str = "gcs",
-                state_dir: str | Path | None = None) -> TimestampStore:
-        d = Path(state_dir) if state_dir is not None else default_state_dir()
-        return cls(d / f"{key.fingerprint}.{role}.ts")
-
-    def load(self) -> int | None:
-        """The stored timestamp, or None if there is none yet."""
-        try:
-            text = self.path.read_text(encoding="ascii").strip()
-        except FileNotFoundError:
-            return None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"cannot read the signing timestamp: {exc}",
-                             file=str(self.path)) from None
-        if not text.isdigit() or int(text) > MAX_TIMESTAMP:
-            raise InputError("not a signing timestamp (one decimal integer); if the clock is "
-                             "right, deleting the file is safe", file=str(self.path))
-        return int(text)
-
-    def save(self, timestamp: int) -> None:
-        """Store ``timestamp`` unless a larger one is stored already."""
-        old = self.load()
-        if old is not None and old >= timestamp:
-            return
-        self.path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        fd, tmp = tempfile.mkstemp(prefix=".ts-", dir=self.path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="ascii") as fh:
-                fh.write(f"{int(timestamp)}\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            with _suppress_oserror():
-                os.unlink(tmp)
-            raise
-
-    def next_timestamp(self, unix_s: float | None = None) -> int:
-        """Where to start: ``max(now, stored + 1)``."""
-        stored = self.load()
-        now = mavlink_timestamp(unix_s)
-        return now if stored is None else max(now, stored + 1)
-
-
-@contextmanager
-def _suppress_oserror() -> Iterator[None]:
-    try:
-        yield
-    except OSError:
-        pass
 
 
 # --------------------------------------------------------------------------- counters
@@ -541,13 +330,6 @@ def apply_to(
     return s
 
 
-def vehicle_timestamp(store: TimestampStore | None, unix_s: float | None = None) -> int:
-    """A vehicle's first timestamp: ArduPilot takes its stored one plus a minute (it stores
-    it every 30 s, so nothing it accepted before a reboot is accepted again as a new
-    stream), and the clock once it has GPS time; here the later of the two."""
-    now = mavlink_timestamp(unix_s)
-    stored = store.load() if store is not None else None
-    return now if stored is None else max(now, stored + 1 + NEW_STREAM_WINDOW)
 
 
 def signing_of(conn: Any) -> Signing | None:
