@@ -19,7 +19,7 @@ import pytest
 from conftest import BASE_SCENARIO, RADARS, free_port
 from stealthplan import distributed
 from stealthplan.errors import ClusterError
-from stealthplan.pipeline import build_radars, load_grid
+from stealthplan.pipeline import build_radars
 from stealthplan.radar import risk_field
 from stealthplan.scenario import load_scenario
 from stealthplan.uncertainty import (
@@ -29,6 +29,7 @@ from stealthplan.uncertainty import (
     compute_draws,
     run_draws,
 )
+from stealthplan.uncertainty.stage import load_grid
 
 pytestmark = pytest.mark.slow
 

@@ -15,7 +15,7 @@ from conftest import BASE_SCENARIO, RADARS
 from harness.stats import linear_percentile
 from stealthplan import distributed
 from stealthplan.detection import Sensor, route_detection
-from stealthplan.pipeline import build_radars, flight_altitude, load_grid, load_terrain
+from stealthplan.pipeline import build_radars, flight_altitude, load_terrain
 from stealthplan.radar import Radar, risk_field
 from stealthplan.scenario import load_scenario
 from stealthplan.uncertainty import (
@@ -28,6 +28,7 @@ from stealthplan.uncertainty import (
     p95,
     run_draws,
 )
+from stealthplan.uncertainty.stage import load_grid
 
 ROUTE = np.array([[300.0, 300.0], [1500.0, 1400.0], [2700.0, 2700.0]])
 

@@ -37,11 +37,7 @@ from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_
 from .trajectory.fair import UnflyableCurve
 from .trajectory.paper import plan_paper_trajectory
 from .uncertainty import (
-    DrawPlan,
     Ensemble,
-    GridContext,
-    RadarUncertainty,
-    run_draws,
 )
 from .zones import Zone, apply_zones, explain_blocked, threats_section
 
@@ -299,73 +295,14 @@ def grid_path_exposure(world: World, path: GridPath) -> float:
     return exposure(path.xy_m, world.risk)
 
 
-@dataclass(frozen=True)
-class SweepRow:
-    """One row of the paper's Table 1: ``w`` None is plain A* ("w is not used")."""
-
-    w: float | None
-    explored_nodes: int
-    path_cost: float
-    exposure: float
-    length_m: float
-    #: P_detect of the grid path's polyline flown at speed_mps (SPEC section 3)
-    p_detect: float = 0.0
-
-
 def sensors_of(scenario: Scenario) -> tuple[Sensor, ...]:
     """Each radar's pfa and scan period (SPEC section 2)."""
     return tuple(Sensor(pfa=r.pfa, scan_period_s=r.scan_period_s) for r in scenario.radars)
 
 
-def sweep_row(world: World, piece: tuple[float | None, float | None]) -> SweepRow:
-    """One row of Table 1: ``piece = (w, beta)``, w None for plain A*."""
-    w, beta = piece
-    path = run_search(world, w=w, beta=beta, plain_astar=w is None)
-    det = route_detection(path.xy_m, world.risk, speed_mps=world.scenario.flight.speed_mps,
-                          sensors=sensors_of(world.scenario))
-    return SweepRow(w=w, explored_nodes=path.explored_nodes, path_cost=path.path_cost,
-                    exposure=grid_path_exposure(world, path), length_m=path.length_m,
-                    p_detect=det.p_detect)
-
-
-def load_world(scenario_path: str) -> World:
-    """The world of a scenario file, as a sweep worker builds it for itself."""
-    from .scenario import load_scenario
-
-    return prepare(load_scenario(scenario_path))
-
-
 def scenario_key(scenario: Scenario) -> str:
     """The key pieces load the scenario by where they run: its file's absolute path."""
     return str(Path(scenario.source).resolve())
-
-
-def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
-          max_memory_bytes: int | None = None, on_stage: StageCallback | None = None,
-          runner: Runner | None = None,
-          on_grid: Callable[[int], None] | None = None) -> list[SweepRow]:
-    """Table 1 for ``scenario``: the plain A* row, then one row per w (``beta`` overrides
-    ``search.node_risk_weight``). The rows are independent pieces: on ``runner`` (a Dask
-    cluster, distributed.py) each worker builds the world from the scenario file itself."""
-    from .distributed import DaskRunner, LocalRunner, prime
-
-    pieces: list[tuple[float | None, float | None]] = [(w, beta) for w in [None, *ws]]
-    key = scenario_key(scenario)
-    if runner is None or not isinstance(runner, DaskRunner):
-        world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
-                        on_grid=on_grid)
-        prime(load_world, key, world)
-        runner = runner or LocalRunner()
-    elif not Path(key).is_file():
-        raise ScenarioError("the scenario must be a file the cluster's workers can read",
-                            file=scenario.source)
-    rows: list[SweepRow] = []
-    for (w, _), row in zip(pieces, runner.map(sweep_row, pieces, loader=load_world, key=key),
-                           strict=True):
-        if on_stage is not None:
-            on_stage("search" if w is None else f"search w={w:g}")
-        rows.append(row)
-    return rows
 
 
 def grid_route(world: World, path: GridPath) -> FloatArray:
@@ -382,82 +319,6 @@ def grid_route(world: World, path: GridPath) -> FloatArray:
 def flight_limits(scenario: Scenario) -> FlightSpec:
     """The flight envelope the trajectory keeps to: the scenario's [flight] table."""
     return scenario.flight
-
-
-def load_grid(scenario_path: str) -> GridContext:
-    """The terrain and flight altitude of a scenario file: what a worker loads for itself."""
-    from .scenario import load_scenario
-
-    scenario = load_scenario(scenario_path)
-    terrain = load_terrain(scenario)
-    return GridContext(terrain=terrain, altitude_m=flight_altitude(scenario, terrain))
-
-
-def draw_plan(scenario: Scenario, world: World) -> DrawPlan:
-    """The uncertainty draws of the scenario's radars (SPEC section 2)."""
-    s = scenario.search
-    unc = tuple(RadarUncertainty(position_sigma_m=r.position_sigma_m,
-                                 detection_range_sigma_m=r.detection_range_sigma_m)
-                for r in scenario.radars)
-    return DrawPlan(radars=world.risk.radars, uncertainties=unc, seed=s.seed,
-                    samples=s.samples, high_risk_ratio=s.high_risk_ratio)
-
-
-#: Working memory of the draws besides the kept records: sums, counts and per-thread grids.
-DRAW_BYTES_PER_CELL = 40
-
-
-def check_draw_memory(scenario: Scenario, world: World, plan: DrawPlan, *,
-                      max_memory_bytes: int | None = None) -> None:
-    """Refuse ``search.samples`` whose kept lines of sight (at worst one bit per window cell,
-    uncompressed) and running sums would not fit in memory."""
-    cells = world.terrain.shape[0] * world.terrain.shape[1]
-    per_draw = 0
-    for i in plan.uncertain_indices:
-        r0, r1, c0, c1 = plan.window(i, world.terrain)
-        per_draw += ((r1 - r0 + 1) * (c1 - c0 + 1) + 7) // 8
-    limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
-    need = plan.samples * per_draw + cells * (DRAW_BYTES_PER_CELL + BYTES_PER_CELL)
-    if need > limit:
-        raise ScenarioError(
-            f"{plan.samples} draws of {len(plan.uncertain_indices)} uncertain radars on "
-            f"{cells:,} cells may need {need / 2**30:.1f} GiB, over the limit of "
-            f"{limit / 2**30:.1f} GiB; use fewer samples or raise --max-memory",
-            file=scenario.source, key="search.samples")
-
-
-def run_uncertainty(scenario: Scenario, world: World, *, runner: Runner | None = None,
-                    max_memory_bytes: int | None = None) -> Ensemble:
-    """The scenario's draws, on ``runner`` (default: this process; the world's terrain is
-    reused here, a worker loads it from the scenario file)."""
-    from .distributed import DaskRunner, prime
-
-    plan = draw_plan(scenario, world)
-    check_draw_memory(scenario, world, plan, max_memory_bytes=max_memory_bytes)
-    key = scenario_key(scenario)
-    if isinstance(runner, DaskRunner) and not Path(key).is_file():
-        raise ScenarioError("the scenario must be a file the cluster's workers can read",
-                            file=scenario.source)
-    prime(load_grid, key, GridContext(terrain=world.terrain, altitude_m=world.altitude_m))
-    return run_draws(plan, grid_key=key, loader=load_grid, runner=runner,
-                     shape=world.terrain.shape)
-
-
-def robust_world(world: World, ensemble: Ensemble) -> World:
-    """The world planned on with robust = "mean": the expected risk over the draws."""
-    sc = world.scenario
-    certain = [r for r, spec in zip(world.risk.radars, sc.radars, strict=True)
-               if not spec.uncertain]
-    fixed = risk_field(world.terrain, certain, world.altitude_m,
-                       high_risk_ratio=sc.search.high_risk_ratio)
-    risk = ensemble.expected_risk(fixed, world.risk)
-    for key, (row, col) in (("start", world.start_cell), ("goal", world.goal_cell)):
-        if risk.high_risk[row, col]:
-            raise ScenarioError(
-                "inside the coverage of the uncertain radars in at least half of the draws "
-                f"(search.robust = \"mean\", {ensemble.samples} draws)", file=sc.source,
-                key=key)
-    return replace(world, risk=risk, passable=world.flyable & ~risk.high_risk)
 
 
 @dataclass(frozen=True, eq=False)
@@ -568,6 +429,8 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     ensemble = None
     if any(r.uncertain for r in scenario.radars):
         with _stage("uncertainty", timings, on_stage):
+            from .uncertainty.stage import robust_world, run_uncertainty
+
             ensemble = run_uncertainty(scenario, world, runner=runner,
                                        max_memory_bytes=max_memory_bytes)
             if scenario.search.robust == "mean":

@@ -44,7 +44,7 @@ from stealthplan import distributed
 from stealthplan.pipeline import build_radars, flight_altitude, load_terrain
 from stealthplan.radar import risk_field
 from stealthplan.scenario import load_scenario
-from stealthplan.pipeline import load_grid
+from stealthplan.uncertainty.stage import load_grid
 from stealthplan.uncertainty import DrawPlan, RadarUncertainty, run_draws
 
 path, draws, sigma_p, sigma_r, address = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), \

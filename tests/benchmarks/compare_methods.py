@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 
 from harness.worlds import corners, grid_path, scenario
-from stealthplan.comparison import MethodRow, compare_methods, method_row, route_exporter
 from stealthplan.pipeline import run_method
 from stealthplan.scenario import load_scenario
 from stealthplan.scenario.spec import PaperReading
+from stealthplan.studies import MethodRow, compare_methods, method_row, route_exporter
 from stealthplan.trajectory.paper import all_readings
 
 ROOT = Path(__file__).resolve().parents[2]

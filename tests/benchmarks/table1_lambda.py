@@ -15,8 +15,8 @@ import re
 import tempfile
 from pathlib import Path
 
-from stealthplan.pipeline import sweep
 from stealthplan.scenario import load_scenario
+from stealthplan.studies import sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 WS = [i / 10 for i in range(11)]

@@ -62,8 +62,8 @@ def _fmt(v: Any) -> str:
 
 
 def cmd_compare(args: argparse.Namespace, con: Console) -> int:
-    from ..comparison import compare_methods
     from ..scenario import load_scenario
+    from ..studies import compare_methods
     from ..trajectory.paper import all_readings
 
     scenario = load_scenario(args.scenario)

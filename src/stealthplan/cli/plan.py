@@ -181,8 +181,8 @@ def _p_detect_text(det: dict[str, Any] | None) -> str:
 
 
 def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
-    from ..pipeline import sweep
     from ..scenario import load_scenario
+    from ..studies import sweep
 
     scenario = load_scenario(args.scenario)
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):

@@ -40,9 +40,11 @@ def register(sub: Subcommands) -> None:
     c.add_argument("scenario", type=Path, help="scenario TOML file")
     c.add_argument("--mu", type=_mus, metavar="LIST",
                    help="comma-separated mu values (default 0,1e3,1e4,...,1e9)")
-    c.add_argument("--format", choices=("table", "csv", "json"), default="table")
+    c.add_argument("--format", choices=("table", "csv", "json"), default="table",
+                   help="output format on stdout (default table; json: an array of rows)")
     c.add_argument("--plot", type=Path, metavar="PNG", help="also write the front as a plot")
-    c.add_argument("--max-memory", type=parse_size, metavar="SIZE")
+    c.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                   help="refuse grids needing more than this (default: 60%% of free RAM)")
 
 
 def _fmt(v: object) -> str:

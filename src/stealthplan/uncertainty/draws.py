@@ -539,8 +539,8 @@ def run_draws(plan: DrawPlan, *, grid_key: str, loader: Callable[[str], GridCont
               on_progress: Callable[[int, int], None] | None = None) -> Ensemble:
     """All ``plan.samples`` draws through ``runner`` (default: this process), each piece on a
     GridContext loaded by ``loader`` (a module-level function, e.g.
-    :func:`stealthplan.pipeline.load_grid`) from ``grid_key`` (a scenario path) where it runs,
-    reduced in piece order."""
+    :func:`stealthplan.uncertainty.stage.load_grid`) from ``grid_key`` (a scenario path) where
+    it runs, reduced in piece order."""
     from ..distributed import LocalRunner
 
     run = runner if runner is not None else LocalRunner()

@@ -1,7 +1,8 @@
-"""The trajectory methods side by side on one scenario (``stealthplan compare``, issues 13 and
-27): ``"fair"`` and every reading of ``"paper"`` (section 5.2) on the same grid path, with the
-figures of the paper's comparison (flyable, exposure, length, path cost, control points,
-waypoints, time)."""
+"""Studies over one scenario, built on the pipeline's stages: the paper's Table 1 sweep over w
+(``stealthplan sweep``: independent rows, on a Dask cluster too) and the trajectory methods
+side by side (``stealthplan compare``, issues 13 and 27): ``"fair"`` and every reading of
+``"paper"`` (section 5.2) on the same grid path, with the figures of the paper's comparison
+(flyable, exposure, length, path cost, control points, waypoints, time)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,12 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
+from .detection import route_detection
 from .envelope import FlightEnvelope
+from .errors import ScenarioError
 from .mission import MissionExport, export_mission
 from .pipeline import (
     BoolArray,
@@ -20,9 +24,12 @@ from .pipeline import (
     StageCallback,
     TrajectoryOutcome,
     World,
+    grid_path_exposure,
     grid_route,
     prepare,
     run_search,
+    scenario_key,
+    sensors_of,
     trajectory_outcome,
 )
 from .radar import RiskField
@@ -31,6 +38,9 @@ from .search import GridPath
 from .terrain import Terrain
 from .trajectory import Trajectory
 from .trajectory.paper import all_readings
+
+if TYPE_CHECKING:
+    from .distributed import Runner
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,3 +194,64 @@ def compare_methods(scenario: Scenario, *, methods: Sequence[str] = ("fair", "pa
         rows.append(method_row(out, time_s=dt, risk_weight=scenario.search.risk_weight,
                                export=export))
     return Comparison(world=world, grid_path=path, rows=rows)
+
+
+# --------------------------------------------------------------------------- Table 1
+
+@dataclass(frozen=True)
+class SweepRow:
+    """One row of the paper's Table 1: ``w`` None is plain A* ("w is not used")."""
+
+    w: float | None
+    explored_nodes: int
+    path_cost: float
+    exposure: float
+    length_m: float
+    #: P_detect of the grid path's polyline flown at speed_mps (SPEC section 3)
+    p_detect: float = 0.0
+
+
+def sweep_row(world: World, piece: tuple[float | None, float | None]) -> SweepRow:
+    """One row of Table 1: ``piece = (w, beta)``, w None for plain A*."""
+    w, beta = piece
+    path = run_search(world, w=w, beta=beta, plain_astar=w is None)
+    det = route_detection(path.xy_m, world.risk, speed_mps=world.scenario.flight.speed_mps,
+                          sensors=sensors_of(world.scenario))
+    return SweepRow(w=w, explored_nodes=path.explored_nodes, path_cost=path.path_cost,
+                    exposure=grid_path_exposure(world, path), length_m=path.length_m,
+                    p_detect=det.p_detect)
+
+
+def load_world(scenario_path: str) -> World:
+    """The world of a scenario file, as a sweep worker builds it for itself."""
+    from .scenario import load_scenario
+
+    return prepare(load_scenario(scenario_path))
+
+
+def sweep(scenario: Scenario, ws: Sequence[float], *, beta: float | None = None,
+          max_memory_bytes: int | None = None, on_stage: StageCallback | None = None,
+          runner: Runner | None = None,
+          on_grid: Callable[[int], None] | None = None) -> list[SweepRow]:
+    """Table 1 for ``scenario``: the plain A* row, then one row per w (``beta`` overrides
+    ``search.node_risk_weight``). The rows are independent pieces: on ``runner`` (a Dask
+    cluster, distributed.py) each worker builds the world from the scenario file itself."""
+    from .distributed import DaskRunner, LocalRunner, prime
+
+    pieces: list[tuple[float | None, float | None]] = [(w, beta) for w in [None, *ws]]
+    key = scenario_key(scenario)
+    if runner is None or not isinstance(runner, DaskRunner):
+        world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
+                        on_grid=on_grid)
+        prime(load_world, key, world)
+        runner = runner or LocalRunner()
+    elif not Path(key).is_file():
+        raise ScenarioError("the scenario must be a file the cluster's workers can read",
+                            file=scenario.source)
+    rows: list[SweepRow] = []
+    for (w, _), row in zip(pieces, runner.map(sweep_row, pieces, loader=load_world, key=key),
+                           strict=True):
+        if on_stage is not None:
+            on_stage("search" if w is None else f"search w={w:g}")
+        rows.append(row)
+    return rows
