@@ -139,6 +139,11 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
         assert spec.origin.lat_deg is not None and spec.origin.lon_deg is not None
         origin = (spec.origin.lat_deg, spec.origin.lon_deg)
     max_cells = memory_limit_cells(max_memory_bytes, len(scenario.radars))
+    if spec.files:
+        from .terrain.mosaic import load_mosaic
+
+        return load_mosaic(spec.files, origin=origin, cell_size_m=spec.cell_size_m or None,
+                           max_cells=max_cells)
     if spec.file is not None:
         return load_terrain_file(spec.file, origin=origin,
                                  cell_size_m=spec.cell_size_m or None, max_cells=max_cells)

@@ -177,6 +177,26 @@ def _position(r: _Reader) -> Position:
                         file=r.file, key=r.prefix.rstrip("."))
 
 
+def _terrain_files(r: _Reader, base: Path) -> list[Path]:
+    """``terrain.file``: a string or a list of strings, each a path or a glob pattern
+    (SPEC section 2), as the files it names (at least one)."""
+    from ..terrain.mosaic import expand_terrain_files
+
+    v = r.raw("file")
+    if isinstance(v, str):
+        patterns = [v]
+    elif isinstance(v, list) and v and all(isinstance(x, str) for x in v):
+        patterns = list(v)
+    else:
+        raise r.fail("file", f"must be a string or a non-empty list of strings, got {_show(v)}")
+    if not all(patterns):
+        raise r.fail("file", "must not be empty")
+    files, problem = expand_terrain_files(base, patterns)
+    if problem is not None:
+        raise r.fail("file", problem)
+    return files
+
+
 def _terrain(r: _Reader, base: Path) -> TerrainSpec:
     has_file, has_syn = r.has("file"), r.has("synthetic")
     if has_file == has_syn:
@@ -189,14 +209,10 @@ def _terrain(r: _Reader, base: Path) -> TerrainSpec:
             raise o.fail("lat", "origin must be given as lat/lon")
         o.finish()
     if has_file:
-        rel = r.string("file")
-        if not rel:
-            raise r.fail("file", "must not be empty")
-        path = (base / rel).resolve()
-        if not path.is_file():
-            raise r.fail("file", f"no such file: {rel}")
+        files = _terrain_files(r, base)
         cell = r.optional_number("cell_size_m", gt=0.0, le=MAX_CELL_M)
-        spec = TerrainSpec(file=path, origin=origin, cell_size_m=cell or 0.0)
+        spec = TerrainSpec(file=files[0], origin=origin, cell_size_m=cell or 0.0,
+                           files=tuple(files) if len(files) > 1 else ())
         r.finish()
         return spec
     kind = r.string("synthetic", choices=SYNTHETIC_KINDS)

@@ -71,6 +71,8 @@ class TerrainSpec:
     origin: Position | None = None
     base_m: float = 200.0
     relief_m: float = 500.0
+    #: every file of a mosaic (``file`` is the first), empty for one file
+    files: tuple[Path, ...] = ()
 
 
 @dataclass(frozen=True, kw_only=True)

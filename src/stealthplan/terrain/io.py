@@ -28,7 +28,7 @@ def load_terrain_file(
         return _load_npz(p, origin=origin, cell_size_m=cell_size_m, max_cells=max_cells)
     if suffix == ".asc":
         return _load_asc(p, origin=origin, max_cells=max_cells)
-    return _load_raster(p, origin=origin, max_cells=max_cells)
+    return _load_raster(p, origin=origin, cell_size_m=cell_size_m, max_cells=max_cells)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -36,7 +36,8 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def _check_cells(p: Path, rows: int, cols: int, max_cells: int | None) -> None:
+def check_cells(p: Path, rows: int, cols: int, max_cells: int | None) -> None:
+    """ResourceError when a rows x cols grid exceeds ``max_cells``."""
     if max_cells is not None and rows * cols > max_cells:
         from ..errors import ResourceError
 
@@ -108,7 +109,7 @@ def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float
     try:
         shape = _npz_shape(p, "elevation_m")
         if shape is not None and len(shape) == 2:  # refuse before decompressing the array
-            _check_cells(p, shape[0], shape[1], max_cells)
+            check_cells(p, shape[0], shape[1], max_cells)
         with np.load(p, allow_pickle=False) as data:
             if "elevation_m" not in data.files:
                 raise TerrainError("missing array 'elevation_m'", file=str(p), key="elevation_m")
@@ -116,7 +117,7 @@ def _load_npz(p: Path, *, origin: tuple[float, float] | None, cell_size_m: float
             if arr.ndim != 2:
                 raise TerrainError(f"must be 2-D (rows, cols), got shape {arr.shape}",
                                    file=str(p), key="elevation_m")
-            _check_cells(p, int(arr.shape[0]), int(arr.shape[1]), max_cells)
+            check_cells(p, int(arr.shape[0]), int(arr.shape[1]), max_cells)
             if not _is_real(arr.dtype):
                 raise TerrainError(f"must be real numbers, got {arr.dtype}", file=str(p),
                                    key="elevation_m")
@@ -181,7 +182,7 @@ def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | N
                            key="nrows")
     if not cell > 0:
         raise TerrainError(f"must be > 0, got {cell:g}", file=str(p), key="cellsize")
-    _check_cells(p, nrows, ncols, max_cells)
+    check_cells(p, nrows, ncols, max_cells)
     try:
         values = np.array(" ".join(lines[i:]).split(), dtype=np.float64)
     except ValueError:
@@ -218,8 +219,28 @@ def _load_asc(p: Path, *, origin: tuple[float, float] | None, max_cells: int | N
 
 
 def _load_raster(p: Path, *, origin: tuple[float, float] | None,
-                 max_cells: int | None) -> Terrain:
+                 cell_size_m: float | None = None, max_cells: int | None) -> Terrain:
     import rasterio
+    from rasterio.errors import RasterioError
+
+    from ..errors import TerrainError
+
+    try:
+        ds = rasterio.open(p)
+    except (RasterioError, OSError) as exc:
+        raise TerrainError(f"not a readable raster ({_one_line(exc)})", file=str(p)) from None
+    with ds:
+        return load_raster_dataset(p, ds, origin=origin, cell_size_m=cell_size_m,
+                                   max_cells=max_cells)
+
+
+def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
+                        cell_size_m: float | None = None,
+                        max_cells: int | None) -> Terrain:
+    """The planning grid of an open rasterio dataset ``ds`` (named ``p`` in messages): a
+    square-celled metric raster as it is, any other resampled once to a local AEQD grid at
+    about its native resolution, or at ``cell_size_m`` where that is given and differs
+    from the raster's own metric cell."""
     from rasterio._err import CPLE_BaseError
     from rasterio.errors import RasterioError
     from rasterio.warp import Resampling, reproject, transform_bounds
@@ -227,101 +248,101 @@ def _load_raster(p: Path, *, origin: tuple[float, float] | None,
     from ..errors import TerrainError
     from ..geodesy import aeqd_crs, is_metric_projected
 
+    del origin  # a raster carries its own reference
+    if ds.count < 1:
+        raise TerrainError("raster has no bands", file=str(p))
+    t = ds.transform
+    if t.b != 0 or t.d != 0:
+        raise TerrainError("rotated rasters are not supported; warp it north-up first "
+                           "(gdalwarp)", file=str(p))
+    if ds.crs is None:
+        raise TerrainError("raster has no CRS; assign one (gdal_edit.py -a_srs) or convert "
+                           "it to .asc with terrain.origin", file=str(p))
+    from pyproj import CRS
+
     try:
-        ds = rasterio.open(p)
-    except (RasterioError, OSError) as exc:
-        raise TerrainError(f"not a readable raster ({_one_line(exc)})", file=str(p)) from None
-    with ds:
-        if ds.count < 1:
-            raise TerrainError("raster has no bands", file=str(p))
-        t = ds.transform
-        if t.b != 0 or t.d != 0:
-            raise TerrainError("rotated rasters are not supported; warp it north-up first "
-                               "(gdalwarp)", file=str(p))
-        if ds.crs is None:
-            raise TerrainError("raster has no CRS; assign one (gdal_edit.py -a_srs) or convert "
-                               "it to .asc with terrain.origin", file=str(p))
-        from pyproj import CRS
+        src_crs = CRS.from_user_input(ds.crs.to_wkt())
+    except Exception as exc:  # pyproj CRSError
+        raise TerrainError(f"unusable CRS: {_one_line(exc)}", file=str(p)) from None
+    if src_crs.is_geocentric:
+        raise TerrainError(f"a geocentric CRS ({src_crs.name}) cannot hold a DEM; warp it to "
+                           "a geographic or projected CRS first", file=str(p))
+    _check_crs_to_wgs84(p, src_crs, ds.bounds)
+    if np.dtype(ds.dtypes[0]).kind not in "iuf":
+        raise TerrainError(f"band 1 must hold real numbers, got {ds.dtypes[0]}",
+                           file=str(p))
+    dx, dy = abs(t.a), abs(t.e)
+    square = abs(dx - dy) <= 1e-6 * max(dx, dy)
+    keep_cell = (cell_size_m is None
+                 or abs(cell_size_m - dx) <= 1e-9 * max(dx, cell_size_m))
+    if is_metric_projected(src_crs) and square and keep_cell:
+        check_cells(p, ds.height, ds.width, max_cells)
+        try:
+            band = ds.read(1, masked=True).astype(np.float64)
+        except (RasterioError, OSError) as exc:
+            raise TerrainError(f"cannot read band 1 ({_one_line(exc)})", file=str(p)) from None
+        elev = np.ma.filled(band, np.nan)
+        if t.e > 0:  # south-up raster: make rows run north to south
+            elev = elev[::-1]
+        left, bottom = ds.bounds.left, ds.bounds.bottom
+        elev[~np.isfinite(elev)] = np.nan
+        return _finish(p, elev, dx, LocalFrame(src_crs.to_wkt(), left, bottom))
+    # Geographic (or non-square / non-metre): resample once to a local AEQD grid.
+    try:
+        w, s, e, n = transform_bounds(ds.crs, "EPSG:4326", *ds.bounds, densify_pts=21)
+    except (RasterioError, CPLE_BaseError, ValueError) as exc:
+        raise TerrainError(f"cannot convert its bounds to WGS84 ({_one_line(exc)})",
+                           file=str(p)) from None
+    if not all(map(math.isfinite, (w, s, e, n))):
+        raise TerrainError("its bounds do not convert to finite WGS84 coordinates",
+                           file=str(p))
+    if e < w:  # crosses the antimeridian
+        e += 360.0
+    lat0, lon0 = (s + n) / 2.0, (w + e) / 2.0
+    dst_crs = aeqd_crs(lat0, lon0)
+    if src_crs.is_geographic:
+        lat_c = math.radians(lat0)
+        cell = math.sqrt((dx * 111_320.0 * math.cos(lat_c)) * (dy * 110_574.0))
+    else:
+        unit = src_crs.axis_info[0].unit_conversion_factor or 1.0
+        cell = math.sqrt(dx * dy) * unit
+    from rasterio.crs import CRS as RioCRS
 
-        try:
-            src_crs = CRS.from_user_input(ds.crs.to_wkt())
-        except Exception as exc:  # pyproj CRSError
-            raise TerrainError(f"unusable CRS: {_one_line(exc)}", file=str(p)) from None
-        if src_crs.is_geocentric:
-            raise TerrainError(f"a geocentric CRS ({src_crs.name}) cannot hold a DEM; warp it to "
-                               "a geographic or projected CRS first", file=str(p))
-        _check_crs_to_wgs84(p, src_crs, ds.bounds)
-        if np.dtype(ds.dtypes[0]).kind not in "iuf":
-            raise TerrainError(f"band 1 must hold real numbers, got {ds.dtypes[0]}",
-                               file=str(p))
-        dx, dy = abs(t.a), abs(t.e)
-        square = abs(dx - dy) <= 1e-6 * max(dx, dy)
-        if is_metric_projected(src_crs) and square:
-            _check_cells(p, ds.height, ds.width, max_cells)
-            try:
-                band = ds.read(1, masked=True).astype(np.float64)
-            except (RasterioError, OSError) as exc:
-                raise TerrainError(f"cannot read band 1 ({_one_line(exc)})", file=str(p)) from None
-            elev = np.ma.filled(band, np.nan)
-            if t.e > 0:  # south-up raster: make rows run north to south
-                elev = elev[::-1]
-            left, bottom = ds.bounds.left, ds.bounds.bottom
-            elev[~np.isfinite(elev)] = np.nan
-            return _finish(p, elev, dx, LocalFrame(src_crs.to_wkt(), left, bottom))
-        # Geographic (or non-square / non-metre): resample once to a local AEQD grid.
-        try:
-            w, s, e, n = transform_bounds(ds.crs, "EPSG:4326", *ds.bounds, densify_pts=21)
-        except (RasterioError, CPLE_BaseError, ValueError) as exc:
-            raise TerrainError(f"cannot convert its bounds to WGS84 ({_one_line(exc)})",
-                               file=str(p)) from None
-        if not all(map(math.isfinite, (w, s, e, n))):
-            raise TerrainError("its bounds do not convert to finite WGS84 coordinates",
-                               file=str(p))
-        if e < w:  # crosses the antimeridian
-            e += 360.0
-        lat0, lon0 = (s + n) / 2.0, (w + e) / 2.0
-        dst_crs = aeqd_crs(lat0, lon0)
-        if src_crs.is_geographic:
-            lat_c = math.radians(lat0)
-            cell = math.sqrt((dx * 111_320.0 * math.cos(lat_c)) * (dy * 110_574.0))
-        else:
-            unit = src_crs.axis_info[0].unit_conversion_factor or 1.0
-            cell = math.sqrt(dx * dy) * unit
-        from rasterio.crs import CRS as RioCRS
+    dst_rio = RioCRS.from_wkt(dst_crs.to_wkt())
+    try:
+        xmin, ymin, xmax, ymax = transform_bounds(ds.crs, dst_rio, *ds.bounds,
+                                                  densify_pts=51)
+    except (RasterioError, CPLE_BaseError, ValueError) as exc:
+        raise TerrainError(f"cannot project its bounds ({_one_line(exc)})",
+                           file=str(p)) from None
+    if not (all(map(math.isfinite, (xmin, ymin, xmax, ymax, cell))) and cell > 0
+            and max(xmax - xmin, ymax - ymin) <= MAX_EXTENT_M):
+        raise TerrainError(f"covers too much of the globe to plan on one local metric "
+                           f"grid (WGS84 bounds {w:.4g}, {s:.4g}, {e:.4g}, {n:.4g}); crop it",
+                           file=str(p))
+    if cell_size_m is not None:
+        cell = float(cell_size_m)
+    cols = max(2, int(math.ceil((xmax - xmin) / cell)))
+    rows = max(2, int(math.ceil((ymax - ymin) / cell)))
+    check_cells(p, rows, cols, max_cells)
+    from rasterio.transform import from_origin
 
-        dst_rio = RioCRS.from_wkt(dst_crs.to_wkt())
-        try:
-            xmin, ymin, xmax, ymax = transform_bounds(ds.crs, dst_rio, *ds.bounds,
-                                                      densify_pts=51)
-        except (RasterioError, CPLE_BaseError, ValueError) as exc:
-            raise TerrainError(f"cannot project its bounds ({_one_line(exc)})",
-                               file=str(p)) from None
-        if not (all(map(math.isfinite, (xmin, ymin, xmax, ymax, cell))) and cell > 0
-                and max(xmax - xmin, ymax - ymin) <= MAX_EXTENT_M):
-            raise TerrainError(f"covers too much of the globe to plan on one local metric "
-                               f"grid (WGS84 bounds {w:.4g}, {s:.4g}, {e:.4g}, {n:.4g}); crop it",
-                               file=str(p))
-        cols = max(2, int(math.ceil((xmax - xmin) / cell)))
-        rows = max(2, int(math.ceil((ymax - ymin) / cell)))
-        _check_cells(p, rows, cols, max_cells)
-        from rasterio.transform import from_origin
-
-        dst_t = from_origin(xmin, ymin + rows * cell, cell, cell)
-        dst = np.full((rows, cols), np.nan, dtype=np.float64)
-        try:
-            src = ds.read(1, masked=True).astype(np.float64)
-            reproject(
-                source=np.ma.filled(src, np.nan), destination=dst, src_transform=t,
-                src_crs=ds.crs, src_nodata=np.nan, dst_transform=dst_t, dst_crs=dst_rio,
-                dst_nodata=np.nan, resampling=Resampling.bilinear, num_threads=2,
-                # exact per-pixel transforms: the default approximation (0.125 px)
-                # shifts a 90 m grid by up to ~10 m
-                ERROR_THRESHOLD=0,
-            )
-        except (RasterioError, CPLE_BaseError, OSError, ValueError) as exc:
-            raise TerrainError(f"cannot resample to a metric grid ({_one_line(exc)})",
-                               file=str(p)) from None
-        return _finish(p, dst, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))
+    dst_t = from_origin(xmin, ymin + rows * cell, cell, cell)
+    dst = np.full((rows, cols), np.nan, dtype=np.float64)
+    try:
+        src = ds.read(1, masked=True).astype(np.float64)
+        reproject(
+            source=np.ma.filled(src, np.nan), destination=dst, src_transform=t,
+            src_crs=ds.crs, src_nodata=np.nan, dst_transform=dst_t, dst_crs=dst_rio,
+            dst_nodata=np.nan, resampling=Resampling.bilinear, num_threads=2,
+            # exact per-pixel transforms: the default approximation (0.125 px)
+            # shifts a 90 m grid by up to ~10 m
+            ERROR_THRESHOLD=0,
+        )
+    except (RasterioError, CPLE_BaseError, OSError, ValueError) as exc:
+        raise TerrainError(f"cannot resample to a metric grid ({_one_line(exc)})",
+                           file=str(p)) from None
+    return _finish(p, dst, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))
 
 
 def _check_crs_to_wgs84(p: Path, crs: object, bounds: tuple[float, float, float, float]) -> None:
