@@ -1,0 +1,300 @@
+"""Terrain from many files (SPEC section 2): a real GeoTIFF cut into tiles with rasterio plans
+exactly what the single file plans, as a list, a glob and a .vrt; bad tiles are exit 2."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.windows import Window
+
+from stealthplan.terrain import load_terrain_file
+from stealthplan.terrain.mosaic import load_mosaic
+
+ROOT = Path(__file__).resolve().parents[1]
+DEM = ROOT / "missions" / "terrain" / "jacksboro.tif"
+DEMO = ROOT / "missions" / "demo.toml"
+
+
+def cut_tiles(src: Path, out: Path, n: int = 3, *, overlap: int = 1) -> list[Path]:
+    """``src`` cut into n x n GeoTIFF tiles that share ``overlap`` edge rows and columns
+    (SRTM's shared edges); returned row by row."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    with rasterio.open(src) as ds:
+        h, w = ds.height, ds.width
+        rs = [h * i // n for i in range(n + 1)]
+        cs = [w * j // n for j in range(n + 1)]
+        for i in range(n):
+            for j in range(n):
+                r0, r1 = rs[i], min(rs[i + 1] + overlap, h)
+                c0, c1 = cs[j], min(cs[j + 1] + overlap, w)
+                win = Window(c0, r0, c1 - c0, r1 - r0)
+                prof = ds.profile.copy()
+                prof.update(width=c1 - c0, height=r1 - r0, transform=ds.window_transform(win),
+                            tiled=False)
+                p = out / f"tile_{i}{j}.tif"
+                with rasterio.open(p, "w", **prof) as dst:
+                    dst.write(ds.read(1, window=win), 1)
+                paths.append(p)
+    return paths
+
+
+def write_vrt(paths: list[Path], vrt: Path) -> None:
+    """A GDAL VRT mosaic of same-CRS, same-resolution tiles, written by hand (the format of
+    gdalbuildvrt: one SimpleSource per tile)."""
+    dss = [rasterio.open(p) for p in paths]
+    try:
+        t0 = dss[0].transform
+        west = min(d.bounds.left for d in dss)
+        north = max(d.bounds.top for d in dss)
+        east = max(d.bounds.right for d in dss)
+        south = min(d.bounds.bottom for d in dss)
+        dx, dy = t0.a, -t0.e
+        width, height = round((east - west) / dx), round((north - south) / dy)
+        srcs = []
+        for p, d in zip(paths, dss, strict=True):
+            xo = round((d.bounds.left - west) / dx)
+            yo = round((north - d.bounds.top) / dy)
+            srcs.append(
+                f'<SimpleSource><SourceFilename relativeToVRT="0">{p}</SourceFilename>'
+                f"<SourceBand>1</SourceBand>"
+                f'<SrcRect xOff="0" yOff="0" xSize="{d.width}" ySize="{d.height}"/>'
+                f'<DstRect xOff="{xo}" yOff="{yo}" xSize="{d.width}" ySize="{d.height}"/>'
+                f"<NODATA>{d.nodata:g}</NODATA></SimpleSource>")
+        dtype = {"int16": "Int16", "float32": "Float32"}[dss[0].dtypes[0]]
+        vrt.write_text(
+            f'<VRTDataset rasterXSize="{width}" rasterYSize="{height}">'
+            f"<SRS>{dss[0].crs.to_wkt()}</SRS>"
+            f"<GeoTransform>{west!r}, {dx!r}, 0, {north!r}, 0, {-dy!r}</GeoTransform>"
+            f'<VRTRasterBand dataType="{dtype}" band="1">'
+            f"<NoDataValue>{dss[0].nodata:g}</NoDataValue>{''.join(srcs)}"
+            "</VRTRasterBand></VRTDataset>")
+    finally:
+        for d in dss:
+            d.close()
+
+
+def demo_with(tmp_path: Path, file_value: str, extra: str = "") -> Path:
+    """The shipped demo scenario with ``[terrain] file = <file_value>`` (a TOML value)."""
+    text = DEMO.read_text().replace('file = "terrain/jacksboro.tif"', f"file = {file_value}"
+                                    + extra)
+    assert f"file = {file_value}" in text
+    p = tmp_path / "demo.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.fixture(scope="module")
+def tiles(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    return cut_tiles(DEM, tmp_path_factory.mktemp("tiles"))
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from stealthplan.cli import main
+
+    out = tmp_path_factory.mktemp("ref") / "out"
+    assert main(["plan", str(DEMO), "--out", str(out), "-q", "--save-fields"]) == 0
+    return out
+
+
+def test_tiles_merge_to_the_single_file_bit_for_bit(tiles: list[Path]) -> None:
+    one = load_terrain_file(DEM)
+    many = load_mosaic(tiles[::-1])  # any order
+    assert many.shape == one.shape
+    assert many.cell_size_m == one.cell_size_m
+    assert many.frame == one.frame
+    assert np.array_equal(many.elevation_m, one.elevation_m, equal_nan=True)
+
+
+def _same_plan(out: Path, reference: Path) -> None:
+    for name in ("mission.waypoints", "mission.plan", "path.geojson"):
+        assert (out / name).read_bytes() == (reference / name).read_bytes(), name
+    a, b = np.load(out / "fields.npz"), np.load(reference / "fields.npz")
+    for k in ("elevation_m", "flyable", "rho", "transform"):
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+
+
+@pytest.mark.parametrize("form", ["list", "glob", "vrt", "gdalbuildvrt"])
+def test_a_cut_dem_plans_what_the_single_file_plans(form: str, tiles: list[Path],
+                                                    reference: Path, tmp_path: Path,
+                                                    run_cli) -> None:
+    if form == "list":
+        value = "[" + ", ".join(f'"{p}"' for p in tiles) + "]"
+    elif form == "glob":
+        value = f'"{tiles[0].parent}/tile_*.tif"'
+    else:
+        vrt = tmp_path / "mosaic.vrt"
+        if form == "vrt":
+            write_vrt(tiles, vrt)
+        else:
+            exe = shutil.which("gdalbuildvrt")
+            if exe is None:
+                pytest.skip("gdalbuildvrt (gdal-bin) is not installed")
+            subprocess.run([exe, "-q", str(vrt), *map(str, tiles)], check=True)
+        value = f'"{vrt}"'
+    sc = demo_with(tmp_path, value)
+    out = tmp_path / "out"
+    code, _, err = run_cli("plan", sc, "--out", out, "-q", "--save-fields")
+    assert code == 0, err
+    _same_plan(out, reference)
+    import json
+
+    report = json.loads((out / "report.json").read_text())
+    ref = json.loads((reference / "report.json").read_text())
+    assert report["search"]["grid_shape"] == ref["search"]["grid_shape"] == [385, 364]
+    assert report["search"]["explored_nodes"] == ref["search"]["explored_nodes"]
+
+
+def test_missing_tile_in_a_list_is_exit_2_naming_it(tiles: list[Path], tmp_path: Path,
+                                                    run_cli) -> None:
+    value = f'["{tiles[0]}", "{tmp_path}/nope.tif"]'
+    code, _, err = run_cli("plan", demo_with(tmp_path, value), "--out", tmp_path / "o", "-q")
+    assert code == 2
+    assert "terrain.file" in err and "nope.tif" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_glob_matching_nothing_is_exit_2(tmp_path: Path, run_cli) -> None:
+    code, _, err = run_cli("plan", demo_with(tmp_path, '"none/*.tif"'), "--out",
+                           tmp_path / "o", "-q")
+    assert code == 2 and "terrain.file" in err and "none/*.tif" in err
+
+
+def test_wrong_type_is_exit_2(tmp_path: Path, run_cli) -> None:
+    code, _, err = run_cli("plan", demo_with(tmp_path, "[1, 2]"), "--out", tmp_path / "o", "-q")
+    assert code == 2 and "terrain.file" in err and "list of strings" in err
+
+
+def test_unreadable_tile_is_exit_2_naming_it(tiles: list[Path], tmp_path: Path,
+                                             run_cli) -> None:
+    bad = tmp_path / "broken.tif"
+    bad.write_bytes(b"II*\x00 this is not a GeoTIFF")
+    value = "[" + ", ".join(f'"{p}"' for p in [*tiles[:2], bad]) + "]"
+    code, _, err = run_cli("plan", demo_with(tmp_path, value), "--out", tmp_path / "o", "-q")
+    assert code == 2
+    assert "broken.tif" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def _warp_to_utm(src: Path, dst: Path) -> None:
+    from rasterio.warp import Resampling, calculate_default_transform, reproject
+
+    with rasterio.open(src) as ds:
+        crs = "EPSG:32616"  # UTM 16N covers Tennessee
+        t, w, h = calculate_default_transform(ds.crs, crs, ds.width, ds.height, *ds.bounds)
+        prof = ds.profile.copy()
+        prof.update(crs=crs, transform=t, width=w, height=h, dtype="float32",
+                    nodata=-9999.0)
+        with rasterio.open(dst, "w", **prof) as out:
+            reproject(rasterio.band(ds, 1), rasterio.band(out, 1), dst_nodata=-9999.0,
+                      resampling=Resampling.bilinear)
+
+
+def test_tiles_in_mixed_crss_are_warped_to_the_first(tiles: list[Path], tmp_path: Path) -> None:
+    utm = tmp_path / "tile_11_utm.tif"
+    _warp_to_utm(tiles[4], utm)  # the centre tile in another CRS
+    mixed = [p for p in tiles if p != tiles[4]] + [utm]
+    one = load_terrain_file(DEM)
+    many = load_mosaic(mixed)
+    # the mosaic covers the single file's area (the warped tile's box is a little larger)
+    assert many.width_m >= one.width_m - one.cell_size_m
+    with rasterio.open(tiles[4]) as ds:
+        w, s, e, n = ds.bounds
+    lats, lons = np.meshgrid(np.linspace(s + 0.02, n - 0.02, 12),
+                             np.linspace(w + 0.02, e - 0.02, 12))
+    pts = [(la, lo) for la, lo in zip(lats.ravel(), lons.ravel(), strict=True)]
+    xa = np.array([one.frame.point_from_wgs84(la, lo) for la, lo in pts])
+    xb = np.array([many.frame.point_from_wgs84(la, lo) for la, lo in pts])
+    za, zb = one.sample(xa[:, 0], xa[:, 1]), many.sample(xb[:, 0], xb[:, 1])
+    assert np.isfinite(za).all() and np.isfinite(zb).all()
+    # the UTM tile read at the same points: the error of one warp on this steep terrain
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs(4326, 32616, always_xy=True)
+    with rasterio.open(utm) as u:
+        zu = np.array([v[0] for v in u.sample([tr.transform(lo, la) for la, lo in pts])])
+    one_warp = float(np.median(np.abs(za - zu)))
+    # three bilinear steps (to UTM, back to the first tile's grid, to the planning grid)
+    # smooth more than one, but nothing is shifted: no bias, errors of the same order
+    assert float(np.median(np.abs(za - zb))) < 3.0 * one_warp + 1.0
+    assert abs(float(np.median(za - zb))) < 3.0
+
+
+def test_voids_stay_nodata_and_never_flyable(tiles: list[Path], tmp_path: Path) -> None:
+    holed = tmp_path / "holed.tif"
+    with rasterio.open(tiles[4]) as ds:
+        prof, band = ds.profile.copy(), ds.read(1)
+    band[20:40, 20:40] = prof["nodata"]
+    with rasterio.open(holed, "w", **prof) as out:
+        out.write(band, 1)
+    t = load_mosaic([holed if p == tiles[4] else p for p in tiles])
+    one = load_terrain_file(DEM)
+    void = np.isnan(t.elevation_m) & np.isfinite(one.elevation_m)
+    assert void.sum() > 200  # the 20 x 20 void, resampled
+    flyable = t.flyable(threshold_altitude_m=1e4, clearance_m=0.0)
+    assert not flyable[void].any()
+    assert flyable[np.isfinite(t.elevation_m)].all()
+
+
+def test_a_missing_tile_is_a_hole_the_route_goes_round_or_exit_3(
+        tiles: list[Path], tmp_path: Path, run_cli) -> None:
+    value = "[" + ", ".join(f'"{p}"' for p in tiles if p != tiles[4]) + "]"
+    out = tmp_path / "o"
+    code, _, err = run_cli("plan", demo_with(tmp_path, value), "--out", out, "-q",
+                           "--save-fields")
+    assert code in (0, 3), err
+    if code == 0:
+        f = np.load(out / "fields.npz")
+        elev = f["elevation_m"]
+        assert np.isnan(elev).sum() > 10_000  # the centre tile is a hole
+        import json
+
+        rep = json.loads((out / "report.json").read_text())
+        assert np.isfinite(rep["trajectory"]["max_terrain_under_path_m"])
+    else:
+        assert "unreachable" in err or "not passable" in err or "NODATA" in err
+
+
+def test_finest_resolution_wins(tiles: list[Path], tmp_path: Path) -> None:
+    from rasterio.enums import Resampling
+
+    fine = tmp_path / "fine.tif"
+    with rasterio.open(tiles[4]) as ds:
+        data = ds.read(1, out_shape=(ds.height * 2, ds.width * 2),
+                       resampling=Resampling.nearest)
+        prof = ds.profile.copy()
+        prof.update(height=ds.height * 2, width=ds.width * 2,
+                    transform=ds.transform @ ds.transform.scale(0.5, 0.5))
+    with rasterio.open(fine, "w", **prof) as out:
+        out.write(data, 1)
+    one = load_terrain_file(DEM)
+    many = load_mosaic([fine if p == tiles[4] else p for p in tiles])
+    assert many.cell_size_m == pytest.approx(one.cell_size_m / 2, rel=1e-3)
+    assert many.shape[0] == pytest.approx(2 * one.shape[0], abs=3)
+    with rasterio.open(DEM) as ds:
+        raw = ds.read(1, masked=True)
+    # bilinear never leaves the range of the posts
+    assert float(np.nanmin(many.elevation_m)) >= float(raw.min())
+    assert float(np.nanmax(many.elevation_m)) <= float(raw.max())
+
+
+def test_cell_size_m_sets_the_mosaic_grid(tiles: list[Path]) -> None:
+    t = load_mosaic(tiles, cell_size_m=200.0)
+    one = load_terrain_file(DEM)
+    assert t.cell_size_m == 200.0
+    assert t.width_m == pytest.approx(one.width_m, abs=200.0)
+
+
+def test_a_mosaic_over_the_memory_limit_is_exit_2_before_reading(
+        tiles: list[Path], tmp_path: Path, run_cli) -> None:
+    value = "[" + ", ".join(f'"{p}"' for p in tiles) + "]"
+    code, _, err = run_cli("plan", demo_with(tmp_path, value), "--out", tmp_path / "o", "-q",
+                           "--max-memory", "1M")
+    assert code == 2
+    assert "memory" in err and "tile_00.tif" in err
