@@ -32,7 +32,7 @@ from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
 from .scenario.spec import FlightSpec, Position, RadarSpec, Scenario
-from .search import GridPath, aspect_field, search
+from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
 from .trajectory.fair import UnflyableCurve
@@ -271,11 +271,13 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
     table = world.scenario.aircraft.table
     aspect = aspect_field(world.risk, table) if table is not None and world.risk.radars \
         else None
-    return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
-                  world.start_cell, world.goal_cell, w=s.w if w is None else w,
-                  risk_weight=s.risk_weight,
-                  node_risk_weight=s.node_risk_weight if beta is None else beta,
-                  plain_astar=plain_astar, aspect=aspect)
+    from .search.levels import search_levels
+
+    return search_levels(world.passable, world.risk.rho, world.terrain.cell_size_m,
+                         world.start_cell, world.goal_cell, w=s.w if w is None else w,
+                         risk_weight=s.risk_weight,
+                         node_risk_weight=s.node_risk_weight if beta is None else beta,
+                         plain_astar=plain_astar, aspect=aspect)
 
 
 def grid_path_exposure(world: World, path: GridPath) -> float:
@@ -594,6 +596,15 @@ def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | N
     return outcome.trajectory, outcome.report, outcome.track_margin_m
 
 
+def search_levels_of(path: GridPath) -> tuple[dict[str, float | int], ...]:
+    """report.json ``search.levels`` of a path (one level for a path found in one)."""
+    from .search.levels import LevelledPath
+
+    if isinstance(path, LevelledPath):
+        return tuple(lv.as_dict() for lv in path.levels)
+    return ()
+
+
 def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
                  *, track_margin_m: float, timings_s: dict[str, float]) -> Report:
     """report.json (SPEC section 5) of one plan."""
@@ -607,7 +618,7 @@ def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: M
         path_length_m=path.length_m, cells=int(len(path.cells)),
         grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
         passable_cells=int(world.passable.sum()),
-        high_risk_cells=int(world.risk.high_risk.sum()))
+        high_risk_cells=int(world.risk.high_risk.sum()), levels=search_levels_of(path))
     mission_report = MissionReport(
         items=len(mission.items), waypoints=len(nav),
         frame=int(nav[0].frame) if nav else None,

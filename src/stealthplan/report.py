@@ -47,6 +47,8 @@ class SearchReport:
     cell_size_m: float
     passable_cells: int
     high_risk_cells: int
+    #: each level of the search (search/levels.py): cell_size_m, cells, explored_nodes
+    levels: tuple[dict[str, float | int], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -55,6 +57,7 @@ class SearchReport:
             "path_length_m": _json_float(self.path_length_m), "cells": self.cells,
             "grid_shape": list(self.grid_shape), "cell_size_m": self.cell_size_m,
             "passable_cells": self.passable_cells, "high_risk_cells": self.high_risk_cells,
+            "levels": [dict(lv) for lv in self.levels],
         }
 
 

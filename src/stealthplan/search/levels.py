@@ -1,0 +1,203 @@
+"""Coarse to fine: the eq. 10 search on a large grid in two levels (long range, SPEC section 5
+``search.levels``).
+
+Below :data:`LEVELS_MIN_CELLS` the grid is searched in one level, exactly as
+:func:`.astar.search` does. Above it:
+
+1. a coarse grid of ``k x k`` blocks over the whole area: a block is passable where any of its
+   cells is, its rho the mean of rho over its passable cells; :func:`.astar.search` runs on
+   it at cell size ``k * cell_size_m`` between the blocks holding start and goal;
+2. the full-resolution search runs inside a corridor: the coarse route's blocks dilated by
+   ``corridor_blocks`` blocks, cropped to the corridor's bounding box (without an RCS table);
+   where it finds no path (the corridor pinches off the way) the corridor is doubled, up to
+   the whole grid (which is then the one-level search).
+
+What is kept: the path is a path of the full-resolution graph (same passable cells, same eq.
+11 edge costs), so its cost is an upper bound of the optimum; how close, measured over
+seeded scenarios, is in docs/longrange.md. The search itself lives in astar.py; this module
+only restricts the passable mask it is given.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage
+
+from ..errors import NoPathError
+from .astar import AspectField, GridPath, search
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+#: Grids up to this many cells are searched in one level (every shipped mission; one 3601^2
+#: SRTM tile, 1.3e7 cells, too).
+LEVELS_MIN_CELLS = 16_000_000
+#: The coarse level aims at about this many blocks.
+COARSE_TARGET_CELLS = 1_000_000
+#: Corridor half-width around the coarse route, in coarse blocks (doubled on failure).
+CORRIDOR_BLOCKS = 3
+
+#: progress callback: (what, done, total)
+ProgressCallback = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class SearchLevel:
+    """One level of the search: its cell size, the cells it searched over, the nodes it
+    closed (report.json ``search.levels``)."""
+
+    cell_size_m: float
+    cells: int
+    explored_nodes: int
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"cell_size_m": self.cell_size_m, "cells": self.cells,
+                "explored_nodes": self.explored_nodes}
+
+
+@dataclass(frozen=True, eq=False)
+class LevelledPath(GridPath):
+    """A :class:`GridPath` of the full-resolution grid with the levels that found it;
+    ``explored_nodes`` is their sum."""
+
+    levels: tuple[SearchLevel, ...] = ()
+
+
+def coarse_factor(cells: int, target_cells: int = COARSE_TARGET_CELLS) -> int:
+    """Block side k (>= 2) for a coarse level of about ``target_cells`` blocks."""
+    return max(2, math.ceil(math.sqrt(cells / max(1, target_cells))))
+
+
+def coarsen(passable: BoolArray, rho: npt.NDArray[np.floating], k: int
+            ) -> tuple[BoolArray, npt.NDArray[np.float32]]:
+    """The ``k x k`` block grid: passable where any cell is, rho the mean of rho over the
+    passable cells (0 where none). Computed a strip of k rows at a time (float64 sums)."""
+    rows, cols = passable.shape
+    br, bc = -(-rows // k), -(-cols // k)
+    cp = np.zeros((br, bc), dtype=np.bool_)
+    crho = np.zeros((br, bc), dtype=np.float32)
+    starts = np.arange(0, cols, k)
+    for i in range(br):
+        p = passable[i * k:(i + 1) * k]
+        r = np.where(p, rho[i * k:(i + 1) * k], 0.0).astype(np.float64)
+        cnt = np.add.reduceat(p.sum(axis=0), starts)
+        tot = np.add.reduceat(r.sum(axis=0), starts)
+        cp[i] = cnt > 0
+        crho[i] = np.where(cnt > 0, tot / np.maximum(cnt, 1), 0.0)
+    return cp, crho
+
+
+def search_levels(
+    passable: BoolArray,
+    rho: npt.NDArray[np.floating],
+    cell_size_m: float,
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    *,
+    w: float,
+    risk_weight: float,
+    node_risk_weight: float,
+    plain_astar: bool = False,
+    aspect: AspectField | None = None,
+    min_cells: int = LEVELS_MIN_CELLS,
+    coarse_target_cells: int = COARSE_TARGET_CELLS,
+    corridor_blocks: int = CORRIDOR_BLOCKS,
+    on_progress: ProgressCallback | None = None,
+) -> LevelledPath:
+    """The eq. 10 search of :func:`.astar.search` (same arguments), in one level up to
+    ``min_cells`` cells and coarse to fine above (module docstring)."""
+    kw: dict[str, float | bool] = dict(w=w, risk_weight=risk_weight,
+                                       node_risk_weight=node_risk_weight,
+                                       plain_astar=plain_astar)
+
+    def run(p: BoolArray, r: npt.NDArray[np.floating], cell: float, s: tuple[int, int],
+            g: tuple[int, int], a: AspectField | None) -> GridPath:
+        return search(p, r, cell, s, g, aspect=a, w=w, risk_weight=risk_weight,
+                      node_risk_weight=node_risk_weight, plain_astar=plain_astar)
+
+    rows, cols = passable.shape
+    cells = rows * cols
+    if cells <= min_cells:
+        p = run(passable, rho, cell_size_m, start, goal, aspect)
+        return _levelled(p, (SearchLevel(float(cell_size_m), cells, p.explored_nodes),))
+    k = coarse_factor(cells, coarse_target_cells)
+    cp, crho = coarsen(passable, np.asarray(rho), k)
+    cs = (int(start[0]) // k, int(start[1]) // k)
+    cg = (int(goal[0]) // k, int(goal[1]) // k)
+    if not (0 <= start[0] < rows and 0 <= start[1] < cols and passable[start]
+            and 0 <= goal[0] < rows and 0 <= goal[1] < cols and passable[goal]):
+        run(passable, rho, cell_size_m, start, goal, aspect)  # raises its error
+    levels: list[SearchLevel] = []
+    try:
+        coarse = run(cp, crho, cell_size_m * k, cs, cg, None)
+    except NoPathError:
+        coarse = None
+    if on_progress is not None:
+        on_progress("search levels", 1, 2)
+    if coarse is not None:
+        levels.append(SearchLevel(float(cell_size_m * k), int(cp.size), coarse.explored_nodes))
+        on_route = np.zeros(cp.shape, dtype=np.bool_)
+        on_route[coarse.cells[:, 0], coarse.cells[:, 1]] = True
+        radius = corridor_blocks
+        while radius < max(cp.shape):
+            band = ndimage.binary_dilation(on_route, structure=np.ones((3, 3), bool),
+                                           iterations=radius)
+            try:
+                fine = _corridor_search(passable, rho, cell_size_m, start, goal, band, k,
+                                        aspect=aspect, kw=kw)
+            except NoPathError:
+                radius *= 2
+                continue
+            corridor_cells = int(band.sum()) * k * k
+            levels.append(SearchLevel(float(cell_size_m), min(corridor_cells, cells),
+                                      fine.explored_nodes))
+            if on_progress is not None:
+                on_progress("search levels", 2, 2)
+            return _levelled(fine, tuple(levels))
+    # no coarse route, or every corridor failed: the whole grid decides (its error is exact)
+    p = run(passable, rho, cell_size_m, start, goal, aspect)
+    levels.append(SearchLevel(float(cell_size_m), cells, p.explored_nodes))
+    if on_progress is not None:
+        on_progress("search levels", 2, 2)
+    return _levelled(p, tuple(levels))
+
+
+def _levelled(p: GridPath, levels: tuple[SearchLevel, ...]) -> LevelledPath:
+    return LevelledPath(cells=p.cells, xy_m=p.xy_m,
+                        explored_nodes=sum(lv.explored_nodes for lv in levels),
+                        path_cost=p.path_cost, length_m=p.length_m, levels=levels)
+
+
+def _corridor_search(passable: BoolArray, rho: npt.NDArray[np.floating], cell_size_m: float,
+                     start: tuple[int, int], goal: tuple[int, int], band: BoolArray, k: int,
+                     *, aspect: AspectField | None, kw: dict[str, float | bool]) -> GridPath:
+    """:func:`.astar.search` on the passable cells inside the block mask ``band``: on the
+    band's bounding box (the whole grid with an RCS table, whose fields are not cropped)."""
+    rows, cols = passable.shape
+    br, bc = np.nonzero(band)
+    if aspect is None:
+        r0, r1 = int(br.min()) * k, min(rows, (int(br.max()) + 1) * k)
+        c0, c1 = int(bc.min()) * k, min(cols, (int(bc.max()) + 1) * k)
+    else:
+        r0, r1, c0, c1 = 0, rows, 0, cols
+    sub_band = band[r0 // k:-(-r1 // k), c0 // k:-(-c1 // k)]
+    fine_band = np.repeat(np.repeat(sub_band, k, axis=0), k, axis=1)
+    off_r, off_c = r0 - (r0 // k) * k, c0 - (c0 // k) * k
+    mask = passable[r0:r1, c0:c1] & fine_band[off_r:off_r + r1 - r0, off_c:off_c + c1 - c0]
+    sub_rho = np.asarray(rho)[r0:r1, c0:c1]
+    s = (int(start[0]) - r0, int(start[1]) - c0)
+    g = (int(goal[0]) - r0, int(goal[1]) - c0)
+    p = search(mask, sub_rho, cell_size_m, s, g, aspect=aspect,
+               w=float(kw["w"]), risk_weight=float(kw["risk_weight"]),
+               node_risk_weight=float(kw["node_risk_weight"]),
+               plain_astar=bool(kw["plain_astar"]))
+    cells_ = p.cells + np.array([r0, c0], dtype=np.intp)
+    xy = np.stack([(cells_[:, 1] + 0.5) * cell_size_m,
+                   (rows - cells_[:, 0] - 0.5) * cell_size_m], axis=1).astype(np.float64)
+    return GridPath(cells=cells_, xy_m=xy, explored_nodes=p.explored_nodes,
+                    path_cost=p.path_cost, length_m=p.length_m)
