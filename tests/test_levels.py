@@ -124,20 +124,20 @@ def test_unreachable_goal_is_no_path_on_levels_too() -> None:
 
 @settings(max_examples=30, deadline=None)
 @given(rows=st.integers(3, 40), cols=st.integers(3, 40), k=st.integers(2, 7),
-       seed=st.integers(0, 10_000))
-def test_coarsen_is_any_passable_and_the_mean_rho(rows: int, cols: int, k: int,
-                                                  seed: int) -> None:
+       seed=st.integers(0, 10_000), frac=st.sampled_from([0.0, 0.5, 0.9]))
+def test_coarsen_is_the_passable_share_and_the_mean_rho(rows: int, cols: int, k: int,
+                                                        seed: int, frac: float) -> None:
     rng = np.random.default_rng(seed)
     passable = rng.random((rows, cols)) < 0.6
     assume(passable.any())
     rho = rng.random((rows, cols)).astype(np.float32)
-    cp, crho = coarsen(passable, rho, k)
+    cp, crho = coarsen(passable, rho, k, min_fraction=frac)
     assert cp.shape == (math.ceil(rows / k), math.ceil(cols / k))
     for i in range(cp.shape[0]):
         for j in range(cp.shape[1]):
             bp = passable[i * k:(i + 1) * k, j * k:(j + 1) * k]
             br = rho[i * k:(i + 1) * k, j * k:(j + 1) * k]
-            assert cp[i, j] == bp.any()
+            assert cp[i, j] == (bp.any() and bp.mean() >= frac)
             if bp.any():
                 assert crho[i, j] == pytest.approx(float(br[bp].astype(np.float64).mean()),
                                                    rel=1e-6)

@@ -4,8 +4,9 @@
 Below :data:`LEVELS_MIN_CELLS` the grid is searched in one level, exactly as
 :func:`.astar.search` does. Above it:
 
-1. a coarse grid of ``k x k`` blocks over the whole area: a block is passable where any of its
-   cells is, its rho the mean of rho over its passable cells; :func:`.astar.search` runs on
+1. a coarse grid of ``k x k`` blocks over the whole area: a block is passable where at least
+   half its cells are (where that leaves no coarse route: where any is), its rho the mean
+   of rho over its passable cells; :func:`.astar.search` runs on
    it at cell size ``k * cell_size_m`` between the blocks holding start and goal;
 2. the full-resolution search runs inside a corridor: the coarse route's blocks dilated by
    ``corridor_blocks`` blocks, cropped to the corridor's bounding box (without an RCS table);
@@ -39,6 +40,8 @@ BoolArray = npt.NDArray[np.bool_]
 LEVELS_MIN_CELLS = 16_000_000
 #: The coarse level aims at about this many blocks.
 COARSE_TARGET_CELLS = 1_000_000
+#: A coarse block is passable where at least this share of its cells is: tried in turn.
+COARSE_MIN_FRACTIONS = (0.5, 0.0)
 #: Corridor half-width around the coarse route, in coarse blocks (doubled on failure).
 CORRIDOR_BLOCKS = 3
 
@@ -73,10 +76,11 @@ def coarse_factor(cells: int, target_cells: int = COARSE_TARGET_CELLS) -> int:
     return max(2, math.ceil(math.sqrt(cells / max(1, target_cells))))
 
 
-def coarsen(passable: BoolArray, rho: npt.NDArray[np.floating], k: int
-            ) -> tuple[BoolArray, npt.NDArray[np.float32]]:
-    """The ``k x k`` block grid: passable where any cell is, rho the mean of rho over the
-    passable cells (0 where none). Computed a strip of k rows at a time (float64 sums)."""
+def coarsen(passable: BoolArray, rho: npt.NDArray[np.floating], k: int, *,
+            min_fraction: float = 0.0) -> tuple[BoolArray, npt.NDArray[np.float32]]:
+    """The ``k x k`` block grid: passable where more than ``min_fraction`` of its cells
+    (of those on the grid) are (0: any), rho the mean of rho over the passable cells (0
+    where none). Computed a strip of k rows at a time (float64 sums)."""
     rows, cols = passable.shape
     br, bc = -(-rows // k), -(-cols // k)
     cp = np.zeros((br, bc), dtype=np.bool_)
@@ -87,7 +91,8 @@ def coarsen(passable: BoolArray, rho: npt.NDArray[np.floating], k: int
         r = np.where(p, rho[i * k:(i + 1) * k], 0.0).astype(np.float64)
         cnt = np.add.reduceat(p.sum(axis=0), starts)
         tot = np.add.reduceat(r.sum(axis=0), starts)
-        cp[i] = cnt > 0
+        size = np.add.reduceat(np.full(cols, p.shape[0]), starts)
+        cp[i] = (cnt > 0) & (cnt >= min_fraction * size)
         crho[i] = np.where(cnt > 0, tot / np.maximum(cnt, 1), 0.0)
     return cp, crho
 
@@ -126,17 +131,22 @@ def search_levels(
         p = run(passable, rho, cell_size_m, start, goal, aspect)
         return _levelled(p, (SearchLevel(float(cell_size_m), cells, p.explored_nodes),))
     k = coarse_factor(cells, coarse_target_cells)
-    cp, crho = coarsen(passable, np.asarray(rho), k)
     cs = (int(start[0]) // k, int(start[1]) // k)
     cg = (int(goal[0]) // k, int(goal[1]) // k)
     if not (0 <= start[0] < rows and 0 <= start[1] < cols and passable[start]
             and 0 <= goal[0] < rows and 0 <= goal[1] < cols and passable[goal]):
         run(passable, rho, cell_size_m, start, goal, aspect)  # raises its error
     levels: list[SearchLevel] = []
-    try:
-        coarse = run(cp, crho, cell_size_m * k, cs, cg, None)
-    except NoPathError:
-        coarse = None
+    coarse = None
+    # blocks at least half passable (few false shortcuts), then any passable (no way lost)
+    for frac in COARSE_MIN_FRACTIONS:
+        cp, crho = coarsen(passable, np.asarray(rho), k, min_fraction=frac)
+        cp[cs] = cp[cg] = True  # the end blocks hold passable end cells
+        try:
+            coarse = run(cp, crho, cell_size_m * k, cs, cg, None)
+            break
+        except NoPathError:
+            continue
     if on_progress is not None:
         on_progress("search levels", 1, 2)
     if coarse is not None:
