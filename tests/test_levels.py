@@ -80,9 +80,10 @@ def test_two_levels_give_a_fine_path_near_the_optimum(seed: int) -> None:
     except NoPathError:
         pytest.fail("the seeded scenario must have a path")
     p = search_levels(passable, rho, 30.0, s, g, min_cells=0, coarse_target_cells=900, **KW)
-    assert len(p.levels) == 2
-    assert p.levels[0].cell_size_m > 30.0 and p.levels[1].cell_size_m == 30.0
-    assert p.levels[1].cells < passable.size  # a corridor, not the whole grid
+    assert len(p.levels) in (2, 3)  # one or two coarse routes, then the corridor
+    assert all(lv.cell_size_m > 30.0 for lv in p.levels[:-1])
+    assert p.levels[-1].cell_size_m == 30.0
+    assert p.levels[-1].cells < passable.size  # a corridor, not the whole grid
     assert tuple(p.cells[0]) == s and tuple(p.cells[-1]) == g
     cost = check_path(passable, rho, 30.0, p)
     assert cost == pytest.approx(p.path_cost, rel=1e-9)

@@ -4,11 +4,11 @@
 Below :data:`LEVELS_MIN_CELLS` the grid is searched in one level, exactly as
 :func:`.astar.search` does. Above it:
 
-1. a coarse grid of ``k x k`` blocks over the whole area: a block is passable where at least
-   half its cells are (where that leaves no coarse route: where any is), its rho the mean
-   of rho over its passable cells; :func:`.astar.search` runs on
-   it at cell size ``k * cell_size_m`` between the blocks holding start and goal;
-2. the full-resolution search runs inside a corridor: the coarse route's blocks dilated by
+1. a coarse grid of ``k x k`` blocks over the whole area, its rho the mean of rho over each
+   block's passable cells; :func:`.astar.search` runs on it at cell size ``k *
+   cell_size_m`` between the blocks holding start and goal twice: with a block passable where
+   at least half its cells are (few false shortcuts) and where any is (no way lost);
+2. the full-resolution search runs inside a corridor: both coarse routes' blocks dilated by
    ``corridor_blocks`` blocks, cropped to the corridor's bounding box (without an RCS table);
    where it finds no path (the corridor pinches off the way) the corridor is doubled, up to
    the whole grid (which is then the one-level search).
@@ -137,22 +137,23 @@ def search_levels(
             and 0 <= goal[0] < rows and 0 <= goal[1] < cols and passable[goal]):
         run(passable, rho, cell_size_m, start, goal, aspect)  # raises its error
     levels: list[SearchLevel] = []
-    coarse = None
-    # blocks at least half passable (few false shortcuts), then any passable (no way lost)
+    on_route: BoolArray | None = None
+    # two coarse routes, on blocks at least half passable (few false shortcuts) and on blocks
+    # with any passable cell (no way lost); the corridor holds both, the fine search picks
     for frac in COARSE_MIN_FRACTIONS:
         cp, crho = coarsen(passable, np.asarray(rho), k, min_fraction=frac)
         cp[cs] = cp[cg] = True  # the end blocks hold passable end cells
         try:
             coarse = run(cp, crho, cell_size_m * k, cs, cg, None)
-            break
         except NoPathError:
             continue
+        levels.append(SearchLevel(float(cell_size_m * k), int(cp.size), coarse.explored_nodes))
+        if on_route is None:
+            on_route = np.zeros(cp.shape, dtype=np.bool_)
+        on_route[coarse.cells[:, 0], coarse.cells[:, 1]] = True
     if on_progress is not None:
         on_progress("search levels", 1, 2)
-    if coarse is not None:
-        levels.append(SearchLevel(float(cell_size_m * k), int(cp.size), coarse.explored_nodes))
-        on_route = np.zeros(cp.shape, dtype=np.bool_)
-        on_route[coarse.cells[:, 0], coarse.cells[:, 1]] = True
+    if on_route is not None:
         radius = corridor_blocks
         while radius < max(cp.shape):
             band = ndimage.binary_dilation(on_route, structure=np.ones((3, 3), bool),
