@@ -142,3 +142,40 @@ def test_coarsen_is_the_passable_share_and_the_mean_rho(rows: int, cols: int, k:
             if bp.any():
                 assert crho[i, j] == pytest.approx(float(br[bp].astype(np.float64).mean()),
                                                    rel=1e-6)
+
+
+def test_risk_within_reach_is_the_whole_grid_field_inside_and_zero_beyond(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from stealthplan import radar as radar_mod
+    from stealthplan.radar import Radar, reach_window, risk_field
+
+    t = synthetic_terrain("hills", seed=5, size=(300, 260), cell_size_m=30.0,
+                          frame=LocalFrame.centred(36.5, -84.4))
+    alt = np.full(t.shape, float(np.nanmax(t.elevation_m)) + 50.0)  # wide views
+    radars = (Radar(x_m=2000.0, y_m=3000.0, range_m=300.0, height_agl_m=15.0, name="a"),
+              Radar(x_m=6000.0, y_m=6500.0, range_m=250.0, height_agl_m=15.0, name="b",
+                    masking=False))
+    whole = risk_field(t, radars, alt)
+    alone = [risk_field(t, (r,), alt) for r in radars]
+    monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
+    seen: list[tuple[int, int]] = []
+    part = risk_field(t, radars, alt, on_radar=lambda k, n: seen.append((k, n)))
+    assert sorted(seen) == [(1, 2), (2, 2)]
+    inside = np.zeros(t.shape, dtype=bool)
+    for i, r in enumerate(radars):
+        win = reach_window(t, r)
+        assert win is not None
+        r0, r1, c0, c1 = win
+        assert (r1 - r0 + 1) * 30.0 >= 2 * 5 * r.range_m
+        box = (slice(r0, r1 + 1), slice(c0, c1 + 1))
+        mine = np.zeros(t.shape, dtype=bool)
+        mine[box] = True
+        inside |= mine
+        # each radar's V_i within its reach is the whole grid's, nothing beyond
+        assert np.array_equal(part.visible(i)[box], whole.visible(i)[box])
+        assert not part.visible(i)[~mine].any()
+        assert alone[i].rho[~mine].max() > 0  # the whole-grid field does reach beyond
+        # the windows do not overlap here: inside each, rho is that radar's whole-grid rho_i
+        assert np.array_equal(part.rho[box], alone[i].rho[box])
+    assert not part.rho[~inside].any()
+    assert np.array_equal(part.high_risk, whole.high_risk)  # rho_i >= 1 lies within R_max

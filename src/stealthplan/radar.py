@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -28,6 +29,11 @@ BoolArray = npt.NDArray[np.bool_]
 
 #: Ranges below this (m) are clamped: a radar exactly on a node must not divide by zero.
 MIN_RANGE_M = 1.0
+#: On grids above this many cells (long range: a mosaic of tiles) each radar's viewshed and
+#: rho_i are computed only within REACH_RANGES * R_max of its site (beyond, rho_i < 1/5^4 =
+#: 0.16 % of its level at R_max and is left 0); smaller grids are computed whole, as before.
+WINDOW_MIN_CELLS = 16_000_000
+REACH_RANGES = 5.0
 
 
 def detection_range_m(
@@ -196,6 +202,7 @@ def risk_field(
     high_risk_ratio: float = 1.0,
     curvature: bool = True,
     workers: int | None = None,
+    on_radar: Callable[[int, int], None] | None = None,
 ) -> RiskField:
     """Masked risk field of ``radars`` over ``terrain`` for a UAV at ``altitude_m`` (eqs. 5-9).
 
@@ -206,7 +213,8 @@ def risk_field(
     radars = tuple(radars)
     alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
     rho, high, bits, ant = _radar_layers(terrain, radars, alt, high_risk_ratio=high_risk_ratio,
-                                         curvature=curvature, workers=workers)
+                                         curvature=curvature, workers=workers,
+                                         on_radar=on_radar)
     return RiskField(
         terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
         visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
@@ -235,12 +243,62 @@ def extend_risk_field(
     )
 
 
+def reach_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None:
+    """The cells (row0, row1, col0, col1, inclusive) within REACH_RANGES * R_max of ``r``'s
+    site, or None where that is the whole grid."""
+    rows, cols = terrain.shape
+    half = math.ceil(REACH_RANGES * r.range_m / terrain.cell_size_m)
+    fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+    own_r = min(max(int(math.floor(float(fr) + 0.5)), 0), rows - 1)
+    own_c = min(max(int(math.floor(float(fc) + 0.5)), 0), cols - 1)
+    win = (max(own_r - half, 0), min(own_r + half, rows - 1),
+           max(own_c - half, 0), min(own_c + half, cols - 1))
+    return None if win == (0, rows - 1, 0, cols - 1) else win
+
+
+@njit(cache=True, nogil=True)
+def _accumulate_in(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
+                   weight, ratio_threshold, masking, win):
+    """:func:`_accumulate` (the same arithmetic per cell) on the cells of ``win`` only."""
+    rows, cols = rho.shape
+    rmax2 = range_m * range_m
+    min2 = MIN_RANGE_M * MIN_RANGE_M
+    per_cell = alt.shape[0] == rows and alt.shape[1] == cols
+    dz = alt_scalar - rz
+    dz2 = dz * dz
+    for r in range(win[0], win[1] + 1):
+        y = (rows - r - 0.5) * cell
+        dy2 = (y - ry) * (y - ry)
+        base = r * cols
+        for c in range(win[2], win[3] + 1):
+            if masking and not vis[r, c]:
+                continue
+            x = (c + 0.5) * cell
+            if per_cell:
+                dz = alt[r, c] - rz
+                dz2 = dz * dz
+            d2 = (x - rx) * (x - rx) + dy2 + dz2
+            if d2 < min2:
+                d2 = min2
+            q = rmax2 / d2
+            ratio = weight * q * q
+            idx = base + c
+            bits[idx >> 3] |= np.uint8(1 << (7 - (idx & 7)))
+            rho[r, c] += ratio
+            if ratio >= ratio_threshold:
+                high[r, c] = True
+
+
 def _radar_layers(
     terrain: Terrain, radars: tuple[Radar, ...], alt: FloatArray, *, high_risk_ratio: float,
-    curvature: bool, workers: int | None,
+    curvature: bool, workers: int | None, on_radar: Callable[[int, int], None] | None = None,
 ) -> tuple[npt.NDArray[np.float32], BoolArray, npt.NDArray[np.uint8], list[float]]:
     """sum_i rho_i, the high-risk mask, the packed V_i bits and the antenna altitudes of
-    ``radars`` (z per cell ``alt``)."""
+    ``radars`` (z per cell ``alt``); ``on_radar(k, n)`` after each radar's layer."""
+    import threading
+
+    done = [0]
+    done_lock = threading.Lock()
     rows, cols = terrain.shape
     c = terrain.cell_size_m
     bits = np.zeros((len(radars), (rows * cols + 7) // 8), dtype=np.uint8)
@@ -260,20 +318,31 @@ def _radar_layers(
     alt_grid = np.zeros((1, 1)) if constant else alt
     alt_scalar = float(alt.flat[0]) if constant else 0.0
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(radars), 2))
+    windowed = rows * cols > WINDOW_MIN_CELLS
 
     def run(indices: list[int]) -> tuple[npt.NDArray[np.float32], BoolArray]:
         rho = np.zeros((rows, cols), dtype=np.float32)
         high = np.zeros((rows, cols), dtype=bool)
         for i in indices:
             r = radars[i]
+            win = reach_window(terrain, r) if windowed else None
             if r.masking:
                 fr, fc = terrain.fractional_index(r.x_m, r.y_m)
                 vis = viewshed(elev32, c, float(fr), float(fc), ant[i], target,
-                               curvature=curvature, elevation_t_m=elev32_t)
+                               curvature=curvature, elevation_t_m=elev32_t, window=win)
             else:
                 vis = no_vis
-            _accumulate(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m, ant[i],
-                        r.range_m, r.weight, high_risk_ratio, r.masking)
+            if win is None:
+                _accumulate(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m,
+                            ant[i], r.range_m, r.weight, high_risk_ratio, r.masking)
+            else:
+                _accumulate_in(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m,
+                               ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
+                               np.array(win, dtype=np.int64))
+            if on_radar is not None:
+                with done_lock:
+                    done[0] += 1
+                    on_radar(done[0], len(radars))
         return rho, high
 
     chunks = [list(range(k, len(radars), n_workers)) for k in range(n_workers)]
