@@ -140,10 +140,11 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
         origin = (spec.origin.lat_deg, spec.origin.lon_deg)
     max_cells = memory_limit_cells(max_memory_bytes, len(scenario.radars))
     if spec.files:
+        from .progress import report
         from .terrain.mosaic import load_mosaic
 
         return load_mosaic(spec.files, origin=origin, cell_size_m=spec.cell_size_m or None,
-                           max_cells=max_cells)
+                           max_cells=max_cells, on_progress=report)
     if spec.file is not None:
         return load_terrain_file(spec.file, origin=origin,
                                  cell_size_m=spec.cell_size_m or None, max_cells=max_cells)
@@ -252,8 +253,11 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
         goal_xy = _local(terrain.frame, scenario.goal)
         radars = build_radars(scenario, terrain)
     with _stage("risk", timings, on_stage):
+        from .progress import callback
+
         risk = risk_field(terrain, radars, altitude,
-                          high_risk_ratio=scenario.search.high_risk_ratio)
+                          high_risk_ratio=scenario.search.high_risk_ratio,
+                          on_radar=callback("viewsheds"))
         passable = flyable & ~risk.high_risk
     start_cell = _endpoint(scenario, "start", start_xy, terrain, flyable, risk)
     goal_cell = _endpoint(scenario, "goal", goal_xy, terrain, flyable, risk)
@@ -271,13 +275,14 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
     table = world.scenario.aircraft.table
     aspect = aspect_field(world.risk, table) if table is not None and world.risk.radars \
         else None
+    from .progress import report
     from .search.levels import search_levels
 
     return search_levels(world.passable, world.risk.rho, world.terrain.cell_size_m,
                          world.start_cell, world.goal_cell, w=s.w if w is None else w,
                          risk_weight=s.risk_weight,
                          node_risk_weight=s.node_risk_weight if beta is None else beta,
-                         plain_astar=plain_astar, aspect=aspect)
+                         plain_astar=plain_astar, aspect=aspect, on_progress=report)
 
 
 def grid_path_exposure(world: World, path: GridPath) -> float:

@@ -4,8 +4,8 @@ optimum (w = 1), over seeded scenarios on one SRTM-sized tile.
 Usage: ``PYTHONPATH=src nice python3 tests/benchmarks/bench_levels.py [--size 1201]
 [--scenarios 20] [--radars 20] [--workdir DIR]``
 
-Builds bench_plan.py's fractal terrain as an EPSG:4326 tile (``--size`` posts over 1 degree: 3601 = SRTM1,
-1201 = SRTM3), and per seed a scenario with ``--radars`` masked radars (R_max 3-8 km) and a
+Builds bench_plan.py's fractal terrain as an EPSG:4326 tile (``--size`` posts over 1 degree:
+3601 = SRTM1, 1201 = SRTM3), and per seed a scenario with ``--radars`` masked radars (R_max 3-8 km) and a
 start and goal on opposite edges; prepares the world through the real pipeline (loader,
 masked risk field), then runs the eq. 10 search with w = 1 on the whole grid and through
 search/levels.py forced to two levels (min_cells = 0), and prints per seed: both costs, the
@@ -17,7 +17,6 @@ Seeds whose start or goal is unflyable are skipped (and said so) until ``--scena
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -81,8 +80,8 @@ def main() -> None:
     tif = args.workdir / f"tile_{args.size}.tif"
     if not tif.exists():
         make_tile(tif, args.size, seed=7)
-    print(f"| seed | grid | full cost (m) | corridor cost (m) | ratio | full explored | "
-          f"levels explored (coarse + fine) | full CPU s | levels CPU s |")
+    print("| seed | grid | full cost (m) | corridor cost (m) | ratio | full explored | "
+          "levels explored (coarse + fine) | full CPU s | levels CPU s |")
     print("|---|---|---|---|---|---|---|---|---|")
     ratios = []
     for seed in range(3 * args.scenarios):

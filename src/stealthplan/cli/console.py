@@ -36,6 +36,7 @@ class Console:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._shown = False
+        self._progress = ""
         #: output directories already in place (an interrupt after this says so)
         self.written: list[Path] = []
 
@@ -71,6 +72,7 @@ class Console:
         with self._lock:
             self._stage = name
             self._t0 = self._clock()
+            self._progress = ""
         self.debug(f"{name} ...")
         if not self.quiet and self._live and self._thread is None:
             self._thread = threading.Thread(target=self._ticker, daemon=True)
@@ -104,7 +106,9 @@ class Console:
             if dt < 2.0:
                 return
             if self.tty:
-                self.stream.write(f"\r\033[K{spin[self._k % 4]} {self._stage} ... {dt:.0f} s")
+                more = f"  {self._progress}" if self._progress else ""
+                self.stream.write(f"\r\033[K{spin[self._k % 4]} {self._stage} ... {dt:.0f} s"
+                                  f"{more}")
                 self.stream.flush()
                 self._shown = True
             elif not self._shown and not self.verbose:
@@ -123,6 +127,19 @@ class Console:
         self._shown = True
         if done >= total:
             self._clear()
+
+    def progress(self, what: str, done: int, total: int) -> None:
+        """Progress of long work inside a stage (tiles read, viewsheds k/N, search levels):
+        shown on the stage's live line (a terminal), and without one as a line when ``what``
+        is done in a stage that has run for 2 s or more (for work of more than one unit);
+        nothing with --quiet."""
+        if self.quiet:
+            return
+        with self._lock:
+            self._progress = f"{what} {done}/{total}"
+            long = self._stage is not None and self._clock() - self._t0 >= 2.0
+        if not self.tty and long and done >= total > 1:
+            self.info(f"{what}: {done}/{total}")
 
     def close(self) -> None:
         self._end_stage()

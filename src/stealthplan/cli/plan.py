@@ -84,8 +84,10 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
         key = signing_key(args)
     scenario = load_scenario(args.scenario)
     from ..kernels import compile_ahead
+    from ..progress import reporting
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead():
+    with _runner(args) as runner, announce_compiles(con.info), compile_ahead(), \
+            reporting(con.progress):
         result = plan_mission(scenario, max_memory_bytes=args.max_memory, on_stage=con.stage,
                               runner=runner)
     con.stage("writing files")
@@ -137,8 +139,10 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
         raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
     from ..kernels import compile_ahead
+    from ..progress import reporting
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead():
+    with _runner(args) as runner, announce_compiles(con.info), compile_ahead(), \
+            reporting(con.progress):
         rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
                      on_stage=con.stage, runner=runner)
     con.close()
