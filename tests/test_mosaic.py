@@ -298,3 +298,28 @@ def test_a_mosaic_over_the_memory_limit_is_exit_2_before_reading(
                            "--max-memory", "1M")
     assert code == 2
     assert "memory" in err and "tile_00.tif" in err
+    # the estimate of what this plan would hold, against the limit
+    assert "would hold about" in err and "(3 radars)" in err and "limit of 0.00 GiB" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_the_estimate_is_per_cell_by_level() -> None:
+    from stealthplan.pipeline import (
+        BYTES_PER_CELL,
+        BYTES_PER_CELL_LEVELLED,
+        estimate_memory_bytes,
+        memory_limit_cells,
+    )
+    from stealthplan.search.levels import LEVELS_MIN_CELLS
+
+    small, big = (3000, 3000), (6000, 6000)
+    assert small[0] * small[1] <= LEVELS_MIN_CELLS < big[0] * big[1]
+    assert estimate_memory_bytes(*small, 8) == 9_000_000 * (BYTES_PER_CELL + 1)
+    assert estimate_memory_bytes(*big, 8) == 36_000_000 * (BYTES_PER_CELL_LEVELLED + 1)
+    # every grid up to the limit's cells fits under it, on both sides of the threshold
+    for limit in (2**30, 2**31, 2**33):
+        cells = memory_limit_cells(limit, 100)
+        side = int(cells**0.5)
+        assert estimate_memory_bytes(side, side, 100) <= limit
+        one_level = min(cells, LEVELS_MIN_CELLS)
+        assert one_level * (BYTES_PER_CELL + 100 / 8) <= limit * 1.0001

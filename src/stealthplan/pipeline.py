@@ -31,7 +31,7 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
-from .scenario.spec import FlightSpec, Position, RadarSpec, Scenario
+from .scenario.spec import FlightSpec, Position, RadarSpec, Scenario, TerrainSpec
 from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
@@ -108,16 +108,37 @@ def available_memory_bytes() -> int:
     return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
 
 
+#: Bytes per cell at peak of a plan searched coarse to fine (search/levels.py, above
+#: LEVELS_MIN_CELLS): the full-resolution search only in a corridor, each viewshed only within
+#: its radar's reach; measured 62 B/cell besides the line-of-sight bits (1.26 GiB on a
+#: 4671 x 3878 mosaic with 100 radars, bench_longrange.py --tile 1401), rounded up.
+BYTES_PER_CELL_LEVELLED = 64
+
+
+def _bytes_per_cell(cells: int) -> int:
+    from .search.levels import LEVELS_MIN_CELLS
+
+    return BYTES_PER_CELL_LEVELLED if cells > LEVELS_MIN_CELLS else BYTES_PER_CELL
+
+
 def estimate_memory_bytes(rows: int, cols: int, n_radars: int) -> int:
-    """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``."""
+    """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``: one
+    level (BYTES_PER_CELL) or coarse to fine (BYTES_PER_CELL_LEVELLED), plus one bit per
+    radar and cell."""
     cells = rows * cols
-    return cells * BYTES_PER_CELL + cells * n_radars // 8
+    return cells * _bytes_per_cell(cells) + cells * n_radars // 8
 
 
 def memory_limit_cells(max_memory_bytes: int | None, n_radars: int) -> int:
     """Largest grid (cells) allowed under ``max_memory_bytes`` (default: a safe share of RAM)."""
+    from .search.levels import LEVELS_MIN_CELLS
+
     limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
-    return max(4, int(limit / (BYTES_PER_CELL + n_radars / 8)))
+    one_level = max(4, int(limit / (BYTES_PER_CELL + n_radars / 8)))
+    levelled = int(limit / (BYTES_PER_CELL_LEVELLED + n_radars / 8))
+    # grids past LEVELS_MIN_CELLS hold less a cell: the allowed sizes run on to `levelled`
+    # where every one-level grid fits (else the one-level bound, conservatively)
+    return levelled if one_level >= LEVELS_MIN_CELLS else one_level
 
 
 @contextmanager
@@ -139,15 +160,19 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
         assert spec.origin.lat_deg is not None and spec.origin.lon_deg is not None
         origin = (spec.origin.lat_deg, spec.origin.lon_deg)
     max_cells = memory_limit_cells(max_memory_bytes, len(scenario.radars))
-    if spec.files:
-        from .progress import report
-        from .terrain.mosaic import load_mosaic
-
-        return load_mosaic(spec.files, origin=origin, cell_size_m=spec.cell_size_m or None,
-                           max_cells=max_cells, on_progress=report)
     if spec.file is not None:
-        return load_terrain_file(spec.file, origin=origin,
-                                 cell_size_m=spec.cell_size_m or None, max_cells=max_cells)
+        try:
+            return _load_terrain_files(spec, origin, max_cells)
+        except ResourceError as exc:
+            shape = getattr(exc, "grid_shape", None)
+            if shape is None:
+                raise
+            need = estimate_memory_bytes(int(shape[0]), int(shape[1]), len(scenario.radars))
+            limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
+            raise ResourceError(
+                f"{exc}: this plan would hold about {need / 2**30:.2f} GiB "
+                f"({len(scenario.radars)} radars), over the limit of {limit / 2**30:.2f} GiB"
+            ) from None
     assert spec.synthetic is not None
     rows, cols = spec.size
     if rows * cols > max_cells:
@@ -160,6 +185,20 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
     return synthetic_terrain(spec.synthetic, seed=spec.seed, size=spec.size,
                              cell_size_m=spec.cell_size_m, frame=frame, base_m=spec.base_m,
                              relief_m=spec.relief_m)
+
+
+def _load_terrain_files(spec: TerrainSpec, origin: tuple[float, float] | None,
+                        max_cells: int) -> Terrain:
+    """The terrain of ``[terrain] file``: one file, or the mosaic of several."""
+    if spec.files:
+        from .progress import report
+        from .terrain.mosaic import load_mosaic
+
+        return load_mosaic(spec.files, origin=origin, cell_size_m=spec.cell_size_m or None,
+                           max_cells=max_cells, on_progress=report)
+    assert spec.file is not None
+    return load_terrain_file(spec.file, origin=origin, cell_size_m=spec.cell_size_m or None,
+                             max_cells=max_cells)
 
 
 def _local(frame: LocalFrame, pos: Position) -> tuple[float, float]:

@@ -4,14 +4,15 @@ optimum (w = 1), over seeded scenarios on one SRTM-sized tile.
 Usage: ``PYTHONPATH=src nice python3 tests/benchmarks/bench_levels.py [--size 1201]
 [--scenarios 20] [--radars 20] [--workdir DIR]``
 
-Builds bench_plan.py's fractal terrain as an EPSG:4326 tile (``--size`` posts over 1 degree:
-3601 = SRTM1, 1201 = SRTM3), and per seed a scenario with ``--radars`` masked radars (R_max 3-8 km) and a
-start and goal on opposite edges; prepares the world through the real pipeline (loader,
-masked risk field), then runs the eq. 10 search with w = 1 on the whole grid and through
-search/levels.py forced to two levels (min_cells = 0), and prints per seed: both costs, the
-ratio, explored nodes and CPU times, then the worst and mean ratio (a Markdown table).
-Seeds whose start or goal is unflyable are skipped (and said so) until ``--scenarios`` ran.
-``--coarse-factor 11`` uses the block side the 3x3 mosaic of 3601^2 tiles gets.
+Builds bench_plan.py's fractal terrain as an EPSG:4326 tile (``--size`` posts over one
+degree: 3601 = SRTM1, 1201 = SRTM3), and per seed a scenario with ``--radars`` masked radars
+(R_max 3-8 km) and a start and goal on opposite edges; prepares the world through the real
+pipeline (loader, masked risk field), then runs the eq. 10 search with w = 1 on the whole
+grid and through search/levels.py forced to two levels (min_cells = 0), and prints per seed:
+both costs, the ratio, explored nodes and CPU times, then the worst and mean ratio (a
+Markdown table). Seeds whose start or goal is unflyable are skipped (and said so) until
+``--scenarios`` ran. ``--coarse-factor 11`` uses the block side the 3x3 mosaic of 3601^2
+tiles gets.
 """
 
 from __future__ import annotations

@@ -41,11 +41,13 @@ def check_cells(p: Path, rows: int, cols: int, max_cells: int | None) -> None:
     if max_cells is not None and rows * cols > max_cells:
         from ..errors import ResourceError
 
-        raise ResourceError(
+        err = ResourceError(
             f"{p}: grid of {rows} x {cols} = {rows * cols:,} cells exceeds the memory limit "
             f"({max_cells:,} cells); coarsen the DEM (e.g. gdalwarp -tr with a larger cell "
             "size) or raise --max-memory"
         )
+        err.grid_shape = (rows, cols)  # type: ignore[attr-defined]  # the caller's estimate
+        raise err
 
 
 def _finish(p: Path, elev: FloatArray, cell: float, frame: LocalFrame) -> Terrain:
