@@ -97,7 +97,7 @@ def test_rcs_table_gives_second_exposure(base_scenario: str, write_scenario,
 
 SPEC5_KEYS = {
     "search": ["w", "explored_nodes", "path_cost", "path_length_m", "cells", "grid_shape",
-               "cell_size_m", "passable_cells", "high_risk_cells"],
+               "cell_size_m", "passable_cells", "high_risk_cells", "levels"],
     "mission": ["items", "waypoints", "frame", "altitude_m", "autopilot", "fence_items",
                 "max_leg_m", "tolerance_m"],
 }
