@@ -323,3 +323,16 @@ def test_the_estimate_is_per_cell_by_level() -> None:
         assert estimate_memory_bytes(side, side, 100) <= limit
         one_level = min(cells, LEVELS_MIN_CELLS)
         assert one_level * (BYTES_PER_CELL + 100 / 8) <= limit * 1.0001
+
+
+def test_sweep_on_a_mosaic_gives_the_single_files_rows(tiles: list[Path], tmp_path: Path,
+                                                      run_cli) -> None:
+    import json
+
+    code, ref_out, err = run_cli("sweep", DEMO, "--w", "0,0.2,1", "--format", "json", "-q")
+    assert code == 0, err
+    sc = demo_with(tmp_path, f'"{tiles[0].parent}/tile_*.tif"')
+    code, out, err = run_cli("sweep", sc, "--w", "0,0.2,1", "--format", "json", "-q")
+    assert code == 0, err
+    rows, ref = json.loads(out), json.loads(ref_out)
+    assert len(rows) == 4 and rows == ref
