@@ -69,12 +69,36 @@ def make_mosaic(work: Path, tile: int) -> list[Path]:
     return paths
 
 
-def make_scenario(path: Path, glob_pat: str, radars: int, seed: int) -> list[dict[str, float]]:
+def low_point(tiles: list[Path], lat: float, lon: float, span_deg: float = 0.05
+              ) -> tuple[float, float]:
+    """The lowest post of the mosaic within ``span_deg`` of (lat, lon), on a 21 x 21 lattice:
+    a flyable start or goal near a corner whatever the mirrored terrain puts there."""
+    import rasterio
+
+    best = (np.inf, lat, lon)
+    for p in tiles:
+        with rasterio.open(p) as ds:
+            w, s, e, n = ds.bounds
+            if not (w <= lon <= e and s <= lat <= n):
+                continue
+            pts = [(lo, la) for la in np.linspace(lat - span_deg, lat + span_deg, 21)
+                   for lo in np.linspace(lon - span_deg, lon + span_deg, 21)
+                   if w < lo < e and s < la < n]
+            for (lo, la), v in zip(pts, ds.sample(pts), strict=True):
+                if v[0] != ds.nodata and v[0] < best[0]:
+                    best = (float(v[0]), la, lo)
+    return best[1], best[2]
+
+
+def make_scenario(path: Path, glob_pat: str, radars: int, seed: int,
+                  tiles: list[Path]) -> list[dict[str, float]]:
     rng = np.random.default_rng(seed)
+    s_lat, s_lon = low_point(tiles, 34.08, -84.92)
+    g_lat, g_lon = low_point(tiles, 36.92, -82.08)
     lines = ['name = "longrange"', "[terrain]", f'file = "{glob_pat}"', "[flight]",
              "threshold_altitude_m = 900.0", "clearance_m = 30.0", "speed_mps = 30.0",
-             "max_bank_deg = 30.0", "[start]", "lat = 34.08", "lon = -84.92", "[goal]",
-             "lat = 36.92", "lon = -82.08",
+             "max_bank_deg = 30.0", "[start]", f"lat = {s_lat:.5f}", f"lon = {s_lon:.5f}",
+             "[goal]", f"lat = {g_lat:.5f}", f"lon = {g_lon:.5f}",
              # plain A* (w = 0.5, no node term): the optimum, comparable with MCP's
              "[search]", "w = 0.5", "node_risk_weight = 0.0"]
     sites = []
@@ -159,7 +183,7 @@ def main() -> None:
             tiles = make_mosaic(work, a.tile)
             print(f"built 9 tiles in {time.perf_counter() - t0:.1f} s")
         sc = work / "longrange.toml"
-        sites = make_scenario(sc, f"{work}/N*_{a.tile}.tif", a.radars, a.seed)
+        sites = make_scenario(sc, f"{work}/N*_{a.tile}.tif", a.radars, a.seed, tiles)
         n = 3 * (a.tile - 1) + 1
         print(f"mosaic 3 x 3 tiles of {a.tile}^2 posts ({n}^2 = {n * n:.3g} posts, EPSG:4326),"
               f" {a.radars} masked radars (R_max 3-15 km), {os.cpu_count()} cores")
