@@ -336,3 +336,9 @@ def test_sweep_on_a_mosaic_gives_the_single_files_rows(tiles: list[Path], tmp_pa
     assert code == 0, err
     rows, ref = json.loads(out), json.loads(ref_out)
     assert len(rows) == 4 and rows == ref
+
+
+def test_loading_reports_tiles(tiles: list[Path]) -> None:
+    got: list[tuple[str, int, int]] = []
+    load_mosaic(tiles, on_progress=lambda what, k, n: got.append((what, k, n)))
+    assert got == [("tiles opened", k, 9) for k in range(1, 10)] + [("tiles read", 9, 9)]

@@ -112,6 +112,8 @@ def load_mosaic(paths: Sequence[Path], *, origin: tuple[float, float] | None = N
                 raise TerrainError("rotated rasters are not supported; warp it north-up "
                                    "first (gdalwarp)", file=str(p))
             opened.append(ds)
+            if on_progress is not None:
+                on_progress("tiles opened", len(opened), len(paths))
         crs0 = opened[0].crs
         sources: list[Any] = []
         for p, ds in zip(paths, opened, strict=True):
