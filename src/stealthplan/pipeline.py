@@ -30,8 +30,8 @@ from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
-from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario
-from .search import GridPath, aspect_field, search
+from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario, TerrainSpec
+from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
 from .trajectory.fair import UnflyableCurve
@@ -106,16 +106,37 @@ def available_memory_bytes() -> int:
     return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
 
 
+#: Bytes per cell at peak of a plan searched coarse to fine (search/levels.py, above
+#: LEVELS_MIN_CELLS): the full-resolution search only in a corridor, each viewshed only within
+#: its radar's reach; measured 62 B/cell besides the line-of-sight bits (1.26 GiB on a
+#: 4671 x 3878 mosaic with 100 radars, bench_longrange.py --tile 1401), rounded up.
+BYTES_PER_CELL_LEVELLED = 64
+
+
+def _bytes_per_cell(cells: int) -> int:
+    from .search.levels import LEVELS_MIN_CELLS
+
+    return BYTES_PER_CELL_LEVELLED if cells > LEVELS_MIN_CELLS else BYTES_PER_CELL
+
+
 def estimate_memory_bytes(rows: int, cols: int, n_radars: int) -> int:
-    """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``."""
+    """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``: one
+    level (BYTES_PER_CELL) or coarse to fine (BYTES_PER_CELL_LEVELLED), plus one bit per
+    radar and cell."""
     cells = rows * cols
-    return cells * BYTES_PER_CELL + cells * n_radars // 8
+    return cells * _bytes_per_cell(cells) + cells * n_radars // 8
 
 
 def memory_limit_cells(max_memory_bytes: int | None, n_radars: int) -> int:
     """Largest grid (cells) allowed under ``max_memory_bytes`` (default: a safe share of RAM)."""
+    from .search.levels import LEVELS_MIN_CELLS
+
     limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
-    return max(4, int(limit / (BYTES_PER_CELL + n_radars / 8)))
+    one_level = max(4, int(limit / (BYTES_PER_CELL + n_radars / 8)))
+    levelled = int(limit / (BYTES_PER_CELL_LEVELLED + n_radars / 8))
+    # grids past LEVELS_MIN_CELLS hold less a cell: the allowed sizes run on to `levelled`
+    # where every one-level grid fits (else the one-level bound, conservatively)
+    return levelled if one_level >= LEVELS_MIN_CELLS else one_level
 
 
 @contextmanager
@@ -138,8 +159,18 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
         origin = (spec.origin.lat_deg, spec.origin.lon_deg)
     max_cells = memory_limit_cells(max_memory_bytes, len(scenario.radars))
     if spec.file is not None:
-        return load_terrain_file(spec.file, origin=origin,
-                                 cell_size_m=spec.cell_size_m or None, max_cells=max_cells)
+        try:
+            return _load_terrain_files(spec, origin, max_cells)
+        except ResourceError as exc:
+            shape = getattr(exc, "grid_shape", None)
+            if shape is None:
+                raise
+            need = estimate_memory_bytes(int(shape[0]), int(shape[1]), len(scenario.radars))
+            limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
+            raise ResourceError(
+                f"{exc}: this plan would hold about {need / 2**30:.2f} GiB "
+                f"({len(scenario.radars)} radars), over the limit of {limit / 2**30:.2f} GiB"
+            ) from None
     assert spec.synthetic is not None
     rows, cols = spec.size
     if rows * cols > max_cells:
@@ -152,6 +183,20 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
     return synthetic_terrain(spec.synthetic, seed=spec.seed, size=spec.size,
                              cell_size_m=spec.cell_size_m, frame=frame, base_m=spec.base_m,
                              relief_m=spec.relief_m)
+
+
+def _load_terrain_files(spec: TerrainSpec, origin: tuple[float, float] | None,
+                        max_cells: int) -> Terrain:
+    """The terrain of ``[terrain] file``: one file, or the mosaic of several."""
+    if spec.files:
+        from .progress import report
+        from .terrain.mosaic import load_mosaic
+
+        return load_mosaic(spec.files, origin=origin, cell_size_m=spec.cell_size_m or None,
+                           max_cells=max_cells, on_progress=report)
+    assert spec.file is not None
+    return load_terrain_file(spec.file, origin=origin, cell_size_m=spec.cell_size_m or None,
+                             max_cells=max_cells)
 
 
 def _local(frame: LocalFrame, pos: Position) -> tuple[float, float]:
@@ -256,8 +301,11 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             margin_m=scenario.mission.track_margin_m,
             endpoints={"start": start_xy, "goal": goal_xy}, source=scenario.source)
     with _stage("risk", timings, on_stage):
+        from .progress import callback
+
         risk = risk_field(terrain, radars, altitude,
-                          high_risk_ratio=scenario.search.high_risk_ratio)
+                          high_risk_ratio=scenario.search.high_risk_ratio,
+                          on_radar=callback("viewsheds"))
         passable = flyable & ~risk.high_risk
     start_cell = _endpoint(scenario, "start", start_xy, terrain, flyable, risk)
     goal_cell = _endpoint(scenario, "goal", goal_xy, terrain, flyable, risk)
@@ -275,12 +323,15 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
     table = world.scenario.aircraft.table
     aspect = aspect_field(world.risk, table) if table is not None and world.risk.radars \
         else None
+    from .progress import report
+    from .search.levels import search_levels
+
     try:
-        return search(world.passable, world.risk.rho, world.terrain.cell_size_m,
-                      world.start_cell, world.goal_cell, w=s.w if w is None else w,
-                      risk_weight=s.risk_weight,
-                      node_risk_weight=s.node_risk_weight if beta is None else beta,
-                      plain_astar=plain_astar, aspect=aspect)
+        return search_levels(world.passable, world.risk.rho, world.terrain.cell_size_m,
+                             world.start_cell, world.goal_cell, w=s.w if w is None else w,
+                             risk_weight=s.risk_weight,
+                             node_risk_weight=s.node_risk_weight if beta is None else beta,
+                             plain_astar=plain_astar, aspect=aspect, on_progress=report)
     except NoPathError:
         from .blockage import find_blockage, unreachable_message
 
@@ -539,6 +590,15 @@ def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | N
     return outcome.trajectory, outcome.report, outcome.track_margin_m
 
 
+def search_levels_of(path: GridPath) -> tuple[dict[str, float | int], ...]:
+    """report.json ``search.levels`` of a path (one level for a path found in one)."""
+    from .search.levels import LevelledPath
+
+    if isinstance(path, LevelledPath):
+        return tuple(lv.as_dict() for lv in path.levels)
+    return ()
+
+
 def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
                  *, track_margin_m: float, timings_s: dict[str, float]) -> Report:
     """report.json (SPEC section 5) of one plan."""
@@ -552,7 +612,7 @@ def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: M
         path_length_m=path.length_m, cells=int(len(path.cells)),
         grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
         passable_cells=int(world.passable.sum()),
-        high_risk_cells=int(world.risk.high_risk.sum()))
+        high_risk_cells=int(world.risk.high_risk.sum()), levels=search_levels_of(path))
     mission_report = MissionReport(
         items=len(mission.items), waypoints=len(nav),
         frame=int(nav[0].frame) if nav else None,

@@ -95,10 +95,12 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
 
         key = signing_key(args)
     scenario = load_scenario(args.scenario)
+    from ..progress import reporting
     from .compile_ahead import compile_ahead
 
     try:
-        with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead:
+        with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead, \
+                reporting(con.progress):
             result = plan_mission(scenario, max_memory_bytes=args.max_memory,
                                   on_stage=con.stage, runner=runner, on_grid=ahead.expect_grid)
     except NoPathError:
@@ -187,9 +189,11 @@ def cmd_sweep(args: argparse.Namespace, con: Console) -> int:
     scenario = load_scenario(args.scenario)
     if args.beta is not None and not (args.beta >= 0 and args.beta < float("inf")):
         raise InputError(f"must be a finite number >= 0, got {args.beta}", key="--beta")
+    from ..progress import reporting
     from .compile_ahead import compile_ahead
 
-    with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead:
+    with _runner(args) as runner, announce_compiles(con.info), compile_ahead() as ahead, \
+            reporting(con.progress):
         rows = sweep(scenario, args.w, beta=args.beta, max_memory_bytes=args.max_memory,
                      on_stage=con.stage, runner=runner, on_grid=ahead.expect_grid)
     con.close()
