@@ -159,9 +159,13 @@ def _rho_points(x, y, z, flat, par, bits, summed, out):  # type: ignore[no-untyp
 
 
 @njit(cache=True, nogil=True)
-def _accumulate(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
-                weight, ratio_threshold, masking):
-    """Add one radar's rho_i to ``rho`` (in place), mark high-risk cells, set V_i bits.
+def accumulate_rho(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
+                weight, ratio_threshold, masking, win):
+    """Add one radar's rho_i = alpha_i V_i (R_max_i / R_i)^4 (eq. 8) to ``rho`` (in place) on
+    the cells of ``win`` (row0, row1, col0, col1, inclusive: the whole grid, or the radar's
+    reach), mark high-risk cells, and set the V_i bits where ``bits`` has any (an uncertain
+    radar's draw keeps its line of sight apart). The one grid kernel of eq. 8: the risk field,
+    its reach windows and the uncertainty draws all add through it.
 
     ``alt`` is z per cell, or (1, 1) with ``alt_scalar`` the altitude everywhere.
     """
@@ -169,13 +173,14 @@ def _accumulate(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m
     rmax2 = range_m * range_m
     min2 = MIN_RANGE_M * MIN_RANGE_M
     per_cell = alt.shape[0] == rows and alt.shape[1] == cols
+    set_bits = bits.shape[0] > 0
     dz = alt_scalar - rz
     dz2 = dz * dz
-    for r in range(rows):
+    for r in range(win[0], win[1] + 1):
         y = (rows - r - 0.5) * cell
         dy2 = (y - ry) * (y - ry)
         base = r * cols
-        for c in range(cols):
+        for c in range(win[2], win[3] + 1):
             if masking and not vis[r, c]:
                 continue
             x = (c + 0.5) * cell
@@ -187,11 +192,17 @@ def _accumulate(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m
                 d2 = min2
             q = rmax2 / d2
             ratio = weight * q * q
-            idx = base + c
-            bits[idx >> 3] |= np.uint8(1 << (7 - (idx & 7)))
+            if set_bits:
+                idx = base + c
+                bits[idx >> 3] |= np.uint8(1 << (7 - (idx & 7)))
             rho[r, c] += ratio
             if ratio >= ratio_threshold:
                 high[r, c] = True
+
+
+def whole_grid(shape: tuple[int, int]) -> npt.NDArray[np.int64]:
+    """The window of every cell, for :func:`accumulate_rho`."""
+    return np.array((0, shape[0] - 1, 0, shape[1] - 1), dtype=np.int64)
 
 
 def risk_field(
@@ -256,39 +267,6 @@ def reach_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None
     return None if win == (0, rows - 1, 0, cols - 1) else win
 
 
-@njit(cache=True, nogil=True)
-def _accumulate_in(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
-                   weight, ratio_threshold, masking, win):
-    """:func:`_accumulate` (the same arithmetic per cell) on the cells of ``win`` only."""
-    rows, cols = rho.shape
-    rmax2 = range_m * range_m
-    min2 = MIN_RANGE_M * MIN_RANGE_M
-    per_cell = alt.shape[0] == rows and alt.shape[1] == cols
-    dz = alt_scalar - rz
-    dz2 = dz * dz
-    for r in range(win[0], win[1] + 1):
-        y = (rows - r - 0.5) * cell
-        dy2 = (y - ry) * (y - ry)
-        base = r * cols
-        for c in range(win[2], win[3] + 1):
-            if masking and not vis[r, c]:
-                continue
-            x = (c + 0.5) * cell
-            if per_cell:
-                dz = alt[r, c] - rz
-                dz2 = dz * dz
-            d2 = (x - rx) * (x - rx) + dy2 + dz2
-            if d2 < min2:
-                d2 = min2
-            q = rmax2 / d2
-            ratio = weight * q * q
-            idx = base + c
-            bits[idx >> 3] |= np.uint8(1 << (7 - (idx & 7)))
-            rho[r, c] += ratio
-            if ratio >= ratio_threshold:
-                high[r, c] = True
-
-
 def _radar_layers(
     terrain: Terrain, radars: tuple[Radar, ...], alt: FloatArray, *, high_risk_ratio: float,
     curvature: bool, workers: int | None, on_radar: Callable[[int, int], None] | None = None,
@@ -332,13 +310,10 @@ def _radar_layers(
                                curvature=curvature, elevation_t_m=elev32_t, window=win)
             else:
                 vis = no_vis
-            if win is None:
-                _accumulate(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m,
-                            ant[i], r.range_m, r.weight, high_risk_ratio, r.masking)
-            else:
-                _accumulate_in(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m,
-                               ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
-                               np.array(win, dtype=np.int64))
+            accumulate_rho(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m,
+                        ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
+                        whole_grid((rows, cols)) if win is None
+                        else np.array(win, dtype=np.int64))
             if on_radar is not None:
                 with done_lock:
                     done[0] += 1

@@ -58,8 +58,8 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     ("stealthplan.terrain.grid", "_bilinear_all", (_F4_2, _F8_1, _F8_1, _F8_1)),
     ("stealthplan.viewshed", "_sweep",
      (_F4_2, _F4_2, _F8, _F8, _F8, _F8, _F8_2, _F8, _B, _F8, _B_2, _F8, _F8, _I8_1)),
-    ("stealthplan.radar", "_accumulate",
-     (_F4_2, _B_2, _U1_1, _B_2, _F8_2, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _B)),
+    ("stealthplan.radar", "accumulate_rho",
+     (_F4_2, _B_2, _U1_1, _B_2, _F8_2, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _B, _I8_1)),
     # search (eq. 10)
     ("stealthplan.search.astar", "_first_bad_rho", (_U1_1, _F4_1)),
     ("stealthplan.search.astar", "_astar_kernel",

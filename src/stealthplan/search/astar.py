@@ -177,7 +177,7 @@ def _node_dirs(  # type: ignore[no-untyped-def]
     q, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
     """Fill dirs[q, k] = sum_i rho_i(q) sigma(lambda_i, phi_i, 0) / sigma_ref for the eight
-    step headings k, once per padded node q (rho_i as radar._accumulate computes it); with
+    step headings k, once per padded node q (rho_i as radar.accumulate_rho computes it); with
     ``det`` rows (ln pfa, S0, 1 / (v T)) per radar, the detection hazard per metre instead,
     ``sum_i -ln(1 - pfa^(1 / (1 + S0 (R_max / R)^4 sigma / sigma_ref))) / (v T)``."""
     if done[q]:

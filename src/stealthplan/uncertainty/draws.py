@@ -42,7 +42,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
 from ..detection import (
     Looks,
@@ -54,7 +53,7 @@ from ..detection import (
     packed_bits_at,
     route_detection,
 )
-from ..radar import MIN_RANGE_M, Radar, RiskField, risk_field
+from ..radar import Radar, RiskField, accumulate_rho, risk_field
 from ..terrain import Terrain
 from ..viewshed import viewshed
 from ..wind import Wind
@@ -78,6 +77,10 @@ HIGH_RISK_SHARE = 0.5
 #: Draw windows reach this many R_max (plus 3 sigma) from the nominal site: beyond, a radar's
 #: risk is below 1/5^4 = 0.16 % of its level at R_max and its nominal field stands in.
 DEFAULT_WINDOW_RANGES = 5.0
+
+
+#: no V_i bits kept by a draw's accumulation (its line of sight is kept compressed apart)
+NO_BITS = np.zeros(0, dtype=np.uint8)
 
 
 @dataclass(frozen=True)
@@ -329,10 +332,10 @@ def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) ->
                 else:
                     vis = np.ones((1, 1), dtype=np.bool_)
                     part = np.ones((r1 - r0 + 1, c1 - c0 + 1), dtype=bool)
-                _accumulate_window(rho_t, high_t, vis, alt_grid, alt_scalar,
-                                   terrain.cell_size_m, r.x_m, r.y_m, ant[k], r.range_m,
-                                   r.weight, plan.high_risk_ratio, r.masking,
-                                   np.array(win, dtype=np.int64))
+                accumulate_rho(rho_t, high_t, NO_BITS, vis, alt_grid, alt_scalar,
+                            terrain.cell_size_m, r.x_m, r.y_m, ant[k], r.range_m,
+                            r.weight, plan.high_risk_ratio, r.masking,
+                            np.array(win, dtype=np.int64))
                 seen_t[r0:r1 + 1, c0:c1 + 1] |= part
             return rho_t, high_t, seen_t
 
@@ -376,36 +379,6 @@ def _antenna_alt(terrain: Terrain, r: Radar) -> float:
     radar.risk_field puts it."""
     ground = float(terrain.sample(r.x_m, r.y_m))
     return (ground if math.isfinite(ground) else 0.0) + r.height_agl_m
-
-
-@njit(cache=True, nogil=True)
-def _accumulate_window(rho, high, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
-                       weight, ratio_threshold, masking, win):
-    """radar._accumulate's rho_i (eq. 8, the same arithmetic) on the cells of ``win`` only."""
-    rows, cols = rho.shape
-    rmax2 = range_m * range_m
-    min2 = MIN_RANGE_M * MIN_RANGE_M
-    per_cell = alt.shape[0] == rows and alt.shape[1] == cols
-    dz = alt_scalar - rz
-    dz2 = dz * dz
-    for r in range(win[0], win[1] + 1):
-        y = (rows - r - 0.5) * cell
-        dy2 = (y - ry) * (y - ry)
-        for c in range(win[2], win[3] + 1):
-            if masking and not vis[r, c]:
-                continue
-            x = (c + 0.5) * cell
-            if per_cell:
-                dz = alt[r, c] - rz
-                dz2 = dz * dz
-            d2 = (x - rx) * (x - rx) + dy2 + dz2
-            if d2 < min2:
-                d2 = min2
-            q = rmax2 / d2
-            ratio = weight * q * q
-            rho[r, c] += ratio
-            if ratio >= ratio_threshold:
-                high[r, c] = True
 
 
 @dataclass(frozen=True, eq=False)
