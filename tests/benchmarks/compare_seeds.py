@@ -30,8 +30,13 @@ from stealthplan.terrain import Terrain
 
 
 def _helpers() -> tuple[object, object, object]:
-    """hills, grid_path and corners of the test module, taken from its source."""
-    src = (Path(__file__).resolve().parents[1] / "test_trajectory.py").read_text()
+    """hills, grid_path and corners of the tests' builders (tests/harness/worlds.py; before
+    the harness, tests/test_trajectory.py), taken from their source so that both trees of a
+    comparison run the same builders."""
+    tests = Path(__file__).resolve().parents[1]
+    src = (tests / "harness" / "worlds.py").read_text()
+    if "def hills(" not in src:
+        src = (tests / "test_trajectory.py").read_text()
     # only the pure helpers (no imports of private names that may have moved)
     ns: dict[str, object] = {}
     start = src.index("def hills(")
