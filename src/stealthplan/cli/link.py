@@ -24,11 +24,19 @@ if TYPE_CHECKING:
     from ..mission import Mission
 
 
-def _target_ids(p: argparse.ArgumentParser) -> None:
+def add_target_ids(p: argparse.ArgumentParser, *, prefix: str = "") -> None:
+    """``--system`` and ``--component``: which autopilot is the target where several share
+    the link (without them: the only one heard, else exit 4 naming each)."""
     p.add_argument("--system", type=int, metavar="N",
-                   help="target system id (default: from the autopilot's heartbeat)")
+                   help=f"{prefix}target system id (default: the only autopilot heard; "
+                   "with several on the link, exit 4 naming each)")
     p.add_argument("--component", type=int, metavar="N",
-                   help="target component id (default: from the autopilot's heartbeat)")
+                   help=f"{prefix}target component id (default: the only autopilot component "
+                   "of the system)")
+
+
+def _target_ids(p: argparse.ArgumentParser) -> None:
+    add_target_ids(p)
     p.add_argument("--timeout", type=positive_float, metavar="S",
                    help="overall timeout in seconds (default: 20 s + 0.5 s per item)")
 

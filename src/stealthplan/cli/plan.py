@@ -34,6 +34,9 @@ def register(sub: Subcommands) -> None:
                     help="with --upload: overall timeout")
     pl.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="with --upload: MAVLink 2 signing key file (see upload --help)")
+    from .link import add_target_ids
+
+    add_target_ids(pl, prefix="with --upload: ")
     pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
     _scheduler_args(pl)
@@ -114,7 +117,8 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     if args.upload:
         from .link import upload_result
 
-        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key)
+        return upload_result(result.mission, args.upload, con, timeout_s=args.timeout, key=key,
+                             target_system=args.system, target_component=args.component)
     return 0
 
 

@@ -70,6 +70,9 @@ def _shared(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect-timeout", type=positive_float, default=5.0, metavar="S",
                    help="wait this long for the vehicle's heartbeat (default 5 s)")
     p.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    from .link import add_target_ids
+
+    add_target_ids(p)
     from .signing import add_signing_key
 
     add_signing_key(p)
@@ -182,7 +185,8 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
     radars = _radars(planner, args.radar)
     con.close()
     con.info(f"connecting to {args.connect}{describe(key)} ...")
-    with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key) as link:
+    with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key,
+                 target_system=args.system, target_component=args.component) as link:
         model = _probe(link, planner, con)
         code, _ = _run_once(link, planner, radars, model, args, con, args.out,
                             t_event=t_event)
@@ -213,7 +217,8 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
     done = 0
     worst = 0
     old: Any = None  # the items last put on board (None: read them from the vehicle)
-    with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key) as link:
+    with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key,
+                 target_system=args.system, target_component=args.component) as link:
         tracker = StateTracker(link)
         model = _probe(link, planner, con)
         con.info(f"guarding: watching {args.threats}/ for threats files (Ctrl-C to stop)")

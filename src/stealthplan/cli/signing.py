@@ -63,9 +63,11 @@ def register(sub: Subcommands) -> None:
                     help="the key the vehicle has now, to sign the SETUP_SIGNING with (a "
                     "vehicle with a key ignores an unsigned one, except over ArduPilot's USB)")
     ss.add_argument("--system", type=int, metavar="N",
-                    help="target system id (default: from the autopilot's heartbeat)")
+                    help="target system id (default: the only autopilot heard; with several "
+                    "on the link, exit 4 naming each)")
     ss.add_argument("--component", type=int, metavar="N",
-                    help="target component id (default: from the autopilot's heartbeat)")
+                    help="target component id (default: the only autopilot component of the "
+                    "system)")
     ss.add_argument("--timeout", type=positive_float, default=10.0, metavar="S",
                     help="wait this long for the vehicle's heartbeat (default 10 s)")
 

@@ -10,7 +10,9 @@ after MISSION_ACK ACCEPTED and, with ``verify``, a read-back that matches.
 Modules, in the order a message meets them:
 
 - ``connection``: ``connect`` (the one place a link is opened), ``Link`` (sends under one
-  lock, the one receive path ``recv_any`` with its ``_accept`` hook, GCS heartbeats);
+  lock, the one receive path ``recv_any`` with its ``_accept`` hook, ``recv`` that passes
+  only the target's messages, GCS heartbeats);
+- ``target``: which autopilot is the target on a shared link (never a guess);
 - ``rtt``: round-trip estimates and retransmission timeouts (RFC 6298);
 - ``pacing``: what the vehicle does (its re-request timer, how it serves downloads);
 - ``transfer``: the state-machine frame (``Transfer``, ``Step``, ``run``), timeouts, names;
@@ -28,6 +30,7 @@ from .download import Download, DownloadPhase, download
 from .missions import UploadReport, download_mission, mission_lists, upload_mission
 from .pacing import VehicleTimer
 from .rtt import RttEstimator
+from .target import AmbiguousTargetError, Autopilot
 from .transfer import (
     DEFAULT_ITEM_TIMEOUT_S,
     DEFAULT_RETRIES,
@@ -52,6 +55,8 @@ from .verify import (
 
 __all__ = [
     "ALT_TOLERANCE_M",
+    "AmbiguousTargetError",
+    "Autopilot",
     "DEFAULT_ITEM_TIMEOUT_S",
     "DEFAULT_RETRIES",
     "DEFAULT_TIMEOUT_S",

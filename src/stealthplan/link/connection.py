@@ -10,6 +10,7 @@ transfer failed.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -19,9 +20,28 @@ from ..errors import LinkError
 from ..mavlink import mavlink, mavutil
 from .pacing import VehicleTimer
 from .rtt import RttEstimator
+from .target import (
+    DEFAULT_SURVEY_S,
+    Autopilot,
+    autopilot_of,
+    choose,
+    describe_all,
+    not_found,
+    wanted,
+)
 
 #: MAVLink system id a ground station uses by convention.
 GCS_SYSTEM_ID = 255
+
+#: Messages that count only from the target's own component: the mission protocol and
+#: command answers (a companion computer on the vehicle's system id may run its own).
+TARGET_COMPONENT_ONLY = frozenset({
+    "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM",
+    "MISSION_ITEM_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "COMMAND_ACK",
+})
+#: Bound on the autopilots remembered (a spoofer may cycle through every id).
+MAX_AUTOPILOTS_KEPT = 64
+MAX_SURVEYED = 1024
 
 
 @dataclass
@@ -62,6 +82,11 @@ class Link:
         self.signing: Any = None
         #: Whether the vehicle's heartbeat came signed (a vehicle that ignores unsigned input).
         self.vehicle_signs = False
+        #: Every autopilot heard on this link by (system, component), the target among them.
+        self.autopilots: dict[tuple[int, int], Autopilot] = {}
+        #: Messages from other systems (or other components, for the mission protocol) that
+        #: ``recv`` set aside.
+        self.foreign = 0
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._boot_ms: int | None = None
@@ -134,17 +159,41 @@ class Link:
                 return msg
 
     def recv(self, timeout_s: float) -> Any:
-        """Next message from the target system within ``timeout_s``, or None."""
+        """Next message from the target within ``timeout_s``, or None (:meth:`from_target`)."""
         deadline = time.monotonic() + max(0.0, timeout_s)
         while True:
             msg = self.recv_any(deadline - time.monotonic())
             if msg is None:
                 return None
-            if msg.get_srcSystem() != self.target_system:
+            if not self.from_target(msg):
+                self.foreign += 1
+                self._note_other(msg)
                 continue
             self.stats.received += 1
             self._note_boot_time(msg)
             return msg
+
+    def from_target(self, msg: Any) -> bool:
+        """Whether ``msg`` comes from the target: its system, and for the mission protocol and
+        command answers its component too. Whatever ids a message names as its own target,
+        another system's MISSION_REQUEST, MISSION_ACK or MISSION_CURRENT never reaches a
+        transfer. (Without signing anyone can still send as the target's ids.)"""
+        if msg.get_srcSystem() != self.target_system:
+            return False
+        return (msg.get_type() not in TARGET_COMPONENT_ONLY
+                or msg.get_srcComponent() == self.target_component)
+
+    def _note_other(self, msg: Any) -> None:
+        if msg.get_type() != "HEARTBEAT" or len(self.autopilots) >= MAX_AUTOPILOTS_KEPT:
+            return
+        ap = autopilot_of(msg, own_system=self.source_system)
+        if ap is not None:
+            self.autopilots.setdefault(ap.ids, ap)
+
+    def others(self) -> list[Autopilot]:
+        """The autopilots heard on this link that are not the target."""
+        return [a for ids, a in sorted(self.autopilots.items())
+                if ids != (self.target_system, self.target_component)]
 
     def is_for_us(self, msg: Any) -> bool:
         """Whether ``msg`` is addressed to this ground station (or broadcast)."""
@@ -167,7 +216,24 @@ class Link:
         (:func:`stealthplan.signing.explain`), else ``exc`` itself."""
         from ..mavlink.signing import explain
 
-        return explain(self, exc)
+        err = explain(self, exc)
+        others = self.others()
+        if not others or err.result != "timeout" or getattr(err, "others_named", False):
+            return err
+        # a silent target on a link where others talk: say who else is there
+        note = (f" (also on this link: {describe_all(others)}; the target was system "
+                f"{self.target_system} component {self.target_component}: choose with "
+                "--system N)")
+        holds = getattr(err, "holds", None)
+        named: LinkError
+        if holds is not None:  # a TransferError: keep "failure; what it holds" apart
+            rebuild: Any = type(err)
+            named = rebuild(f"{getattr(err, 'failure', err)}{note}", holds, result=err.result,
+                            stage=err.stage, seq=err.seq)
+        else:
+            named = LinkError(f"{err}{note}", result=err.result, stage=err.stage, seq=err.seq)
+        named.others_named = True  # type: ignore[attr-defined]
+        return named
 
     def close(self) -> None:
         self._stop.set()
@@ -214,11 +280,15 @@ def connect(
     baud: int = 57600,
     heartbeat_interval_s: float = 1.0,
     signing_key: Any = None,
+    survey_s: float = DEFAULT_SURVEY_S,
 ) -> Link:
-    """Open ``url`` (any pymavlink connection string) and wait for an autopilot heartbeat.
+    """Open ``url`` (any pymavlink connection string) and choose the target autopilot.
 
-    GCS heartbeats start at once (so a udpin vehicle learns our address); the target ids
-    come from the first non-GCS heartbeat unless given. With ``signing_key`` (a
+    GCS heartbeats start at once (so a udpin vehicle learns our address). Every autopilot
+    heard until ``survey_s`` after the first one (that matches the ids given) is a
+    candidate (:mod:`.target`): exactly one is the target; several, with none named by
+    ``target_system`` / ``target_component``, raise AmbiguousTargetError (exit 4) before
+    anything but heartbeats was sent. With ``signing_key`` (a
     :class:`stealthplan.signing.SigningKey`) the link is signed before anything is sent,
     and a link on which every vehicle message fails the check fails naming signing.
     """
@@ -244,27 +314,52 @@ def connect(
     link = Link(conn, target_system=target_system or 0, target_component=target_component or 0,
                 heartbeat_interval_s=heartbeat_interval_s)
     link.signing = signing
-    deadline = time.monotonic() + timeout_s
+    try:
+        _survey(link, url, timeout_s=timeout_s, survey_s=survey_s,
+                system=target_system, component=target_component)
+    except BaseException:
+        link.close()
+        raise
+    return link
+
+
+def _survey(link: Link, url: str, *, timeout_s: float, survey_s: float,
+            system: int | None, component: int | None) -> None:
+    """Listen for the autopilots on the link and make the chosen one ``link``'s target
+    (:mod:`.target`): ``survey_s`` after the first matching heartbeat, at most ``timeout_s``."""
+    start = time.monotonic()
+    deadline = start + timeout_s
+    heard: dict[tuple[int, int], Autopilot] = {}
+    beats: dict[tuple[int, int], Any] = {}
+    survey_end = math.inf
+    if system is not None and component is not None:
+        survey_s = 0.0  # nothing left to choose
     while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            link.close()
-            raise link.explain(LinkError(
-                f"no autopilot heartbeat on {url} within {timeout_s:g} s",
-                result="timeout", stage="connect",
-            ))
-        msg = link.recv_any(left)
-        if msg is None or msg.get_type() != "HEARTBEAT":
+        now = time.monotonic()
+        if now >= min(deadline, survey_end):
+            break
+        msg = link.recv_any(min(deadline, survey_end) - now)
+        if msg is None:
             continue
-        if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
-            continue  # another ground station or a peripheral
-        if target_system is not None and msg.get_srcSystem() != target_system:
+        ap = autopilot_of(msg, own_system=link.source_system)
+        if ap is None:
             continue
-        if target_component is not None and msg.get_srcComponent() != target_component:
-            continue
-        link.target_system = msg.get_srcSystem()
-        link.target_component = msg.get_srcComponent()
-        link.vehicle_heartbeat = msg
-        link.vehicle_signs = bool(msg.get_header().incompat_flags
-                                  & mavlink.MAVLINK_IFLAG_SIGNED)
-        return link
+        if ap.ids not in heard and len(heard) >= MAX_SURVEYED \
+                and not wanted(ap, system, component):
+            continue  # a spoofer cycling through ids: enough are named already
+        heard[ap.ids] = ap
+        beats[ap.ids] = msg
+        if wanted(ap, system, component) and survey_end == math.inf:
+            survey_end = time.monotonic() + survey_s
+    link.autopilots = dict(heard)
+    chosen = choose(list(heard.values()), system=system, component=component, url=url)
+    if chosen is None:
+        raise link.explain(LinkError(
+            not_found(list(heard.values()), system=system, component=component, url=url,
+                      timeout_s=timeout_s),
+            result="timeout", stage="connect",
+        ))
+    msg = beats[chosen.ids]
+    link.target_system, link.target_component = chosen.ids
+    link.vehicle_heartbeat = msg
+    link.vehicle_signs = bool(msg.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED)
