@@ -14,7 +14,8 @@ What it can do, each seeded, per direction where that makes sense (:class:`Noise
 - :class:`Spoofer`: answers the ground station's mission messages first, addressed to the
   ground station's own ids, from another system id (MISSION_ACK with a NACK, MISSION_REQUEST
   for items that do not exist, early ACCEPTED, MISSION_COUNT and MISSION_ITEM_INT for
-  read-backs, MISSION_CURRENT, COMMAND_ACK);
+  read-backs, a MISSION_CURRENT confirming any set-current, COMMAND_ACK DENIED, and
+  MISSION_CURRENT at ``current_hz``);
 - ``extra_vehicles``: forward the ground station's traffic to more vehicles too (a link that
   really is shared) and their answers back.
 
@@ -376,11 +377,13 @@ class HostileRelay(UdpForwarder):
         elif kind == "MISSION_CLEAR_ALL":
             self._spoof_send(mav.mission_ack_encode(gs, gc, mavlink.MAV_MISSION_ERROR, mt))
         elif kind == "MISSION_SET_CURRENT":
-            self._spoof_send(mav.mission_current_encode(int(m.seq) + 3, 0))
+            # a false confirmation: what the ground station waits for, whatever the vehicle does
+            self._spoof_send(mav.mission_current_encode(int(m.seq), 0))
         elif kind == "COMMAND_LONG":
             self._spoof_send(mav.command_ack_encode(int(m.command), mavlink.MAV_RESULT_DENIED,
                                                     0, 0, gs, gc))
-            self._spoof_send(mav.mission_current_encode(5, 0))
+            if int(m.command) == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+                self._spoof_send(mav.mission_current_encode(int(m.param1), 0))
 
     def _tick_spoofer(self, now: float) -> None:
         s = self.script.spoofer
