@@ -335,3 +335,29 @@ def test_relay_refuses_addresses_off_loopback() -> None:
         HostileRelay(free_port(), ("10.0.0.1", 14550))
     with pytest.raises(ValueError, match="rate_hz"):
         Flood(rate_hz=6000.0)
+
+
+def test_two_vehicles_sending_to_one_udpin_ground_station(run_cli, tmp_path: Path) -> None:
+    # No relay: two vehicles (udpout) on one ground-station port (udpin), as two SITLs
+    # pointed at the same 14550. pymavlink's udpin sends to every peer it heard; each
+    # vehicle takes only what names its own system id.
+    from stealthplan.formats import read_mission
+
+    port = free_port()
+    with FakeVehicle(f"udpout:127.0.0.1:{port}", script=fast_vehicle(FaultScript())) as v1, \
+            FakeVehicle(f"udpout:127.0.0.1:{port}", script=fast_vehicle(FaultScript()),
+                        system_id=77) as v77:
+        url = f"udpin:127.0.0.1:{port}"
+        code, _, err = run_cli("upload", GOLDEN / "ardupilot.plan", "--connect", url)
+        assert code == 4 and "system 77 component 1" in err and "--system N" in err, err
+        code, _, err = run_cli("upload", GOLDEN / "ardupilot.plan", "--connect", url,
+                               "--system", "77")
+        assert code == 0, err
+        sent = read_mission(GOLDEN / "ardupilot.plan")
+        assert_holds_exactly(v77, list(sent.items), MAV_MISSION_TYPE_MISSION)
+        assert v1.mission() == [] and v1.uploads_completed == 0
+
+
+def test_fake_vehicle_system_id_is_checked(run_cli) -> None:
+    code, _, err = run_cli("fake-vehicle", "--connect", "udpin:127.0.0.1:0", "--system-id", "0")
+    assert code == 2 and "--system-id" in err

@@ -43,6 +43,9 @@ def register(sub: Subcommands) -> None:
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
     fv.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
     fv.add_argument("--exit-after-flight", action="store_true")
+    fv.add_argument("--system-id", type=int, default=1, metavar="N",
+                    help="its MAVLink system id, 1-254 (default 1; run two with different ids "
+                    "on one link to share it)")
     add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
                     "it has a key: unsigned or wrongly signed mission messages and commands, "
                     "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
@@ -67,6 +70,8 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         if args.aircraft not in (names := available_aircraft()):
             raise InputError(f"no JSBSim aircraft {args.aircraft!r}; available: "
                              f"{', '.join(names)}", key="--aircraft")
+    if not 1 <= args.system_id <= 254:
+        raise InputError(f"must be in [1, 254], got {args.system_id}", key="--system-id")
     key = signing_key(args)
     store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
     listening = (f"fake vehicle listening on {args.connect}"
@@ -79,7 +84,8 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
                     track_out=args.track_out, record=args.record, duration_s=args.duration,
                     exit_after_flight=args.exit_after_flight, on_event=con.debug,
                     signing_key=key, signing_store=store,
-                    on_ready=lambda _: con.info(listening))  # once its socket is bound
+                    on_ready=lambda _: con.info(listening),  # once its socket is bound
+                    system_id=args.system_id)
     if v.signing is not None:
         con.debug(v.signing.stats.summary())
     return 0

@@ -694,6 +694,7 @@ def run_vehicle(
     signing_key: SigningKey | None = None,
     signing_store: TimestampStore | None = None,
     on_ready: Callable[[FakeVehicle], None] | None = None,
+    system_id: int = 1,
 ) -> FakeVehicle:
     """Run the fake vehicle in this thread until interrupted (or ``duration_s``, or, with
     ``exit_after_flight``, the end of a flight). ``on_ready(vehicle)`` is called once its
@@ -702,7 +703,7 @@ def run_vehicle(
                     flight_params=flight_params, flight_model=flight_model,
                     track_out=track_out, record=record,
                     on_event=on_event, signing_key=signing_key,
-                    signing_store=signing_store)
+                    signing_store=signing_store, system_id=system_id)
     if on_ready is not None:
         on_ready(v)
     end = None if duration_s is None else time.monotonic() + duration_s
