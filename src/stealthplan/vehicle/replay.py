@@ -102,7 +102,8 @@ class ReplayVehicle:
 
     def __init__(self, url: str, recording: Sequence[Recorded] | str | Path, *,
                  step_timeout_s: float = 3.0, vehicle_system: int = 1,
-                 vehicle_component: int = 1, signing_key: SigningKey | None = None) -> None:
+                 vehicle_component: int = 1, signing_key: SigningKey | None = None,
+                 first_timeout_s: float = 10.0) -> None:
         self.events = (read_tlog(recording, vehicle_system=vehicle_system)
                        if isinstance(recording, str | Path) else list(recording))
         self.conn = mavutil.mavlink_connection(url, source_system=vehicle_system,
@@ -110,6 +111,9 @@ class ReplayVehicle:
         self.signing = (apply_to(self.conn, signing_key, allow_unsigned=ARDUPILOT_UNSIGNED_OK,
                                  store=None) if signing_key is not None else None)
         self.step_timeout_s = step_timeout_s
+        # the ground station's first message comes after its connect: our heartbeat, then
+        # its listening for other autopilots (stealthplan.link.target, 1.2 s)
+        self.first_timeout_s = max(first_timeout_s, step_timeout_s)
         self.result = ReplayResult(expected=sum(not e.from_vehicle for e in self.events))
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -171,7 +175,8 @@ class ReplayVehicle:
             if ev.from_vehicle:
                 self._send(ev.msg)
                 continue
-            got = self._next_from_gcs(self.step_timeout_s)
+            got = self._next_from_gcs(self.first_timeout_s if res.compared == 0
+                                      else self.step_timeout_s)
             if got is None:
                 res.missing = res.expected - res.compared
                 return
