@@ -15,11 +15,14 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 from conftest import RADARS, free_port
 from harness.hostile_relay import Flood, HostileRelay, HostileScript, Noise, Spoofer
 from stealthplan import link
 from stealthplan.errors import LinkError
+from stealthplan.link.datagrams import frame_source
 from stealthplan.link.target import Autopilot, choose
 from stealthplan.mavlink import mavlink
 from stealthplan.mavlink.signing import load_key
@@ -69,7 +72,7 @@ def test_two_autopilots_without_system_is_exit_4_naming_each() -> None:
     text = str(e)
     assert "system 1 component 1 (FIXED_WING, ARDUPILOTMEGA)" in text
     assert "system 77 component 1 (FIXED_WING, ARDUPILOTMEGA)" in text
-    assert "--system N" in text
+    assert "--system N" in text and "each vehicle keeps what it holds" in text
     assert relay.stats.flood > 0
 
 
@@ -361,3 +364,18 @@ def test_two_vehicles_sending_to_one_udpin_ground_station(run_cli, tmp_path: Pat
 def test_fake_vehicle_system_id_is_checked(run_cli) -> None:
     code, _, err = run_cli("fake-vehicle", "--connect", "udpin:127.0.0.1:0", "--system-id", "0")
     assert code == 2 and "--system-id" in err
+
+
+@given(sysid=st.integers(1, 255), compid=st.integers(0, 255), which=st.integers(0, 2),
+       v1=st.booleans(), cut=st.integers(1, 5), extra=st.binary(min_size=1, max_size=8))
+def test_frame_source_reads_exactly_one_frame(sysid: int, compid: int, which: int, v1: bool,
+                                              cut: int, extra: bytes) -> None:
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    msg = [mav.heartbeat_encode(1, 3, 0, 0, 4),
+           mav.global_position_int_encode(1, 2, 3, 4, 5, 6, 7, 8, 9),
+           mav.mission_ack_encode(255, 190, 0, 0)][which]
+    frame = bytes(msg.pack(mav, force_mavlink1=v1))
+    assert frame_source(frame) == (sysid, msg.get_msgId())
+    assume(cut < len(frame))
+    assert frame_source(frame[:-cut]) is None  # truncated: the parser decides
+    assert frame_source(frame + extra) is None  # more than one frame, or junk after it

@@ -4,7 +4,9 @@
 (tests/harness/hostile_relay.py) while system 77 floods HEARTBEAT and GLOBAL_POSITION_INT at
 each rate; the reference is the same upload through the same relay without a flood, in the
 same process. Prints, per rate, the median wall time, the CPU time of the ground station's
-thread (time.thread_time: the relay and the vehicle run in other threads) and the ratios.
+thread (time.thread_time: the relay and the vehicle run in other threads) and the ratios;
+the last row is the highest rate again with every datagram parsed (no
+stealthplan.link.datagrams prefilter).
 
     PYTHONPATH=src:tests python3 tests/benchmarks/bench_shared_link.py [--rates 0,200,1000,5000]
 """
@@ -22,6 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from conftest import free_port
 from harness.hostile_relay import Flood, HostileRelay, HostileScript
 from stealthplan import link
+from stealthplan.link.datagrams import ForeignFilter
+from stealthplan.mavlink import mavutil
 from stealthplan.mission import Mission
 from stealthplan.vehicle import FakeVehicle
 from test_link import make_items
@@ -49,20 +53,24 @@ def main() -> None:
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
     rows = []
-    for rate in rates:
+    cases = [(rate, True) for rate in rates] + [(max(rates), False)]
+    for rate, prefilter in cases:
+        # the last row parses every datagram (stealthplan.link.datagrams switched off)
+        ForeignFilter.applies = staticmethod(  # type: ignore[method-assign]
+            (lambda conn: isinstance(conn, mavutil.mavudp)) if prefilter
+            else (lambda conn: False))
         runs = [one(rate, args.items, seed) for seed in range(args.repeat)]
         wall = statistics.median(r[0] for r in runs)
         cpu = statistics.median(r[1] for r in runs)
         sent = sum(r[2] for r in runs) / sum(r[0] for r in runs)
-        rows.append((rate, wall, cpu, sent, all(r[3] for r in runs)))
-    ref_wall, ref_cpu = rows[0][1], rows[0][2]
+        rows.append((rate, prefilter, wall, cpu, sent, all(r[3] for r in runs)))
+    ref_wall, ref_cpu = rows[0][2], rows[0][3]
     print(f"{args.items} items, upload + read-back, median of {args.repeat}; reference: "
           f"flood {rows[0][0]:g}/s")
-    print("flood/s  sent/s  wall_s  cpu_s  wall_ratio  cpu_ratio  exact")
-    for rate, wall, cpu, sent, exact in rows:
-        print(f"{rate:7g} {sent:7.0f} {wall:7.2f} {cpu:6.2f} {wall / ref_wall:10.2f} "
-              f"{cpu / max(ref_cpu, 1e-6):10.2f}  {exact}")
-
+    print("flood/s  prefilter  sent/s  wall_s  cpu_s  wall_ratio  cpu_ratio  exact")
+    for rate, prefilter, wall, cpu, sent, exact in rows:
+        print(f"{rate:7g}  {'on' if prefilter else 'off':>9} {sent:7.0f} {wall:7.2f} "
+              f"{cpu:6.2f} {wall / ref_wall:10.2f} {cpu / max(ref_cpu, 1e-6):10.2f}  {exact}")
 
 if __name__ == "__main__":
     main()

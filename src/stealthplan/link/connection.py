@@ -18,6 +18,7 @@ from typing import Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink, mavutil
+from .datagrams import ForeignFilter
 from .pacing import VehicleTimer
 from .rtt import RttEstimator
 from .target import (
@@ -84,9 +85,10 @@ class Link:
         self.vehicle_signs = False
         #: Every autopilot heard on this link by (system, component), the target among them.
         self.autopilots: dict[tuple[int, int], Autopilot] = {}
-        #: Messages from other systems (or other components, for the mission protocol) that
-        #: ``recv`` set aside.
-        self.foreign = 0
+        self._foreign_parsed = 0
+        # another system's single-frame UDP datagrams are dropped before parsing
+        self._datagrams = (ForeignFilter(conn, lambda: self.target_system)
+                           if ForeignFilter.applies(conn) else None)
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._boot_ms: int | None = None
@@ -97,6 +99,13 @@ class Link:
                 target=self._heartbeat_loop, name="gcs-heartbeat", daemon=True
             )
             self._hb_thread.start()
+
+    @property
+    def foreign(self) -> int:
+        """Messages from other systems (or other components, for the mission protocol) set
+        aside: by ``recv`` after parsing, or as datagrams before it."""
+        dropped = self._datagrams.dropped if self._datagrams is not None else 0
+        return self._foreign_parsed + dropped
 
     @property
     def source_system(self) -> int:
@@ -166,7 +175,7 @@ class Link:
             if msg is None:
                 return None
             if not self.from_target(msg):
-                self.foreign += 1
+                self._foreign_parsed += 1
                 self._note_other(msg)
                 continue
             self.stats.received += 1

@@ -134,7 +134,7 @@ def choose(heard: Sequence[Autopilot], *, system: int | None, component: int | N
         how = f"choose the component of system {systems[0]} with --component N"
     raise AmbiguousTargetError(
         f"{len(candidates)} autopilots on {url}: {describe_all(candidates)}; {how} "
-        "(nothing was sent to any of them)",
+        "(only ground-station heartbeats were sent: each vehicle keeps what it holds)",
         candidates=candidates, heard=heard,
     )
 
