@@ -28,6 +28,7 @@ from stealthplan.mavlink import mavlink
 from stealthplan.mavlink.signing import load_key
 from stealthplan.mission import MAV_MISSION_TYPE_MISSION, Mission
 from stealthplan.vehicle import FakeVehicle, FaultScript
+from stealthplan.vehicle.faults import VehicleFaults
 from test_link import FAST, assert_failure_left, assert_holds_exactly, fast_vehicle, make_items
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
@@ -36,12 +37,13 @@ Relayed = tuple[FakeVehicle, HostileRelay, str]
 
 
 @contextmanager
-def relayed(script: HostileScript, *, extra: int = 0, **vehicle_kw: object
-            ) -> Iterator[tuple[list[FakeVehicle], HostileRelay, str]]:
-    """The fake vehicle (system 1, plus ``extra`` more as systems 2, 3, ...) behind a
-    HostileRelay; yields the vehicles, the relay and the ground station's URL."""
+def relayed(script: HostileScript, *, extra: int = 0, faults: FaultScript | None = None,
+            **vehicle_kw: object) -> Iterator[tuple[list[FakeVehicle], HostileRelay, str]]:
+    """The fake vehicle (system 1, plus ``extra`` more as systems 2, 3, ...; with the fault
+    script ``faults``) behind a HostileRelay; yields the vehicles, the relay and the ground
+    station's URL."""
     ports = [free_port() for _ in range(extra + 1)]
-    vehicles = [FakeVehicle(f"udpin:127.0.0.1:{p}", script=fast_vehicle(FaultScript()),
+    vehicles = [FakeVehicle(f"udpin:127.0.0.1:{p}", script=fast_vehicle(faults or FaultScript()),
                             system_id=i + 1, **vehicle_kw).start()  # type: ignore[arg-type]
                 for i, p in enumerate(ports)]
     rport = free_port()
@@ -142,6 +144,20 @@ def test_system_not_on_the_link_names_those_that_are() -> None:
     text = str(err.value)
     assert err.value.result == "timeout" and "system 5" in text
     assert "system 1 component 1" in text and "system 77 component 1" in text
+    assert text.count("system 77") == 1
+
+
+def test_a_silent_target_names_the_other_autopilots() -> None:
+    silent = FaultScript(vehicle=VehicleFaults(silent=True))
+    with relayed(SECOND_AUTOPILOT, faults=silent) as ([vehicle], relay, url):
+        with pytest.raises(LinkError) as err:
+            link.upload_mission(url, Mission(items=tuple(make_items(5))), target_system=1,
+                                **{**FAST, "retries": 2})
+    text = str(err.value)
+    assert err.value.result == "timeout" and err.value.exit_code == 4
+    assert "also on this link: system 77 component 1 (FIXED_WING, ARDUPILOTMEGA)" in text
+    assert text.count("also on this link") == 1
+    assert vehicle.mission() == []
 
 
 def test_choose_rules() -> None:

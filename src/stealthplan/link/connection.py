@@ -225,24 +225,25 @@ class Link:
         (:func:`stealthplan.signing.explain`), else ``exc`` itself."""
         from ..mavlink.signing import explain
 
-        err = explain(self, exc)
+        return explain(self, exc)
+
+    def name_others(self, err: LinkError) -> LinkError:
+        """``err`` (a timeout of the whole operation) with the other autopilots heard on this
+        link named: a silent target on a link where others talk may be the wrong one.
+        Called once, where an operation ends (``upload_mission``, ``download_mission``)."""
         others = self.others()
-        if not others or err.result != "timeout" or getattr(err, "others_named", False):
+        if not others or err.result != "timeout":
             return err
-        # a silent target on a link where others talk: say who else is there
         note = (f" (also on this link: {describe_all(others)}; the target was system "
                 f"{self.target_system} component {self.target_component}: choose with "
                 "--system N)")
         holds = getattr(err, "holds", None)
-        named: LinkError
         if holds is not None:  # a TransferError: keep "failure; what it holds" apart
             rebuild: Any = type(err)
-            named = rebuild(f"{getattr(err, 'failure', err)}{note}", holds, result=err.result,
-                            stage=err.stage, seq=err.seq)
-        else:
-            named = LinkError(f"{err}{note}", result=err.result, stage=err.stage, seq=err.seq)
-        named.others_named = True  # type: ignore[attr-defined]
-        return named
+            named: LinkError = rebuild(f"{getattr(err, 'failure', err)}{note}", holds,
+                                       result=err.result, stage=err.stage, seq=err.seq)
+            return named
+        return LinkError(f"{err}{note}", result=err.result, stage=err.stage, seq=err.seq)
 
     def close(self) -> None:
         self._stop.set()
@@ -360,14 +361,14 @@ def _survey(link: Link, url: str, *, timeout_s: float, survey_s: float,
         beats[ap.ids] = msg
         if wanted(ap, system, component) and survey_end == math.inf:
             survey_end = time.monotonic() + survey_s
-    link.autopilots = dict(heard)
     chosen = choose(list(heard.values()), system=system, component=component, url=url)
-    if chosen is None:
+    if chosen is None:  # (the message names what was heard: ``explain`` need not)
         raise link.explain(LinkError(
             not_found(list(heard.values()), system=system, component=component, url=url,
                       timeout_s=timeout_s),
             result="timeout", stage="connect",
         ))
+    link.autopilots = dict(heard)
     msg = beats[chosen.ids]
     link.target_system, link.target_component = chosen.ids
     link.vehicle_heartbeat = msg

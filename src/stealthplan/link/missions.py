@@ -114,7 +114,7 @@ def upload_mission(
             target_system=link.target_system, target_component=link.target_component,
         )
     except LinkError as exc:
-        err = link.explain(exc)
+        err = link.name_others(link.explain(exc))
         if err is exc:
             raise
         raise err from exc
@@ -208,7 +208,7 @@ def download_mission(
             except LinkError:
                 extra[mtype] = []
     except LinkError as exc:
-        err = link.explain(exc)
+        err = link.name_others(link.explain(exc))
         if err is exc:
             raise
         raise err from exc
