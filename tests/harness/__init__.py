@@ -1,2 +1,3 @@
 """Test harness that is not shipped in the wheel: the MAVSDK vehicle (needs the test extra's
-``mavsdk``), the sitl_fixtures recorder and the event-driven CLI runner."""
+``mavsdk``), the sitl_fixtures recorder, the event-driven CLI runner and the hostile-link
+relay (``hostile_relay``: loss, junk, floods, spoofers)."""
