@@ -50,6 +50,9 @@ def register(sub: Subcommands) -> None:
                     help="stop after S real seconds")
     fv.add_argument("--exit-after-flight", action="store_true",
                     help="stop when the flight ends (the track is written then)")
+    fv.add_argument("--system-id", type=int, default=1, metavar="N",
+                    help="its MAVLink system id, 1-254 (default 1; run two with different ids "
+                    "on one link to share it)")
     add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
                     "it has a key: unsigned or wrongly signed mission messages and commands, "
                     "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
@@ -77,6 +80,8 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         if args.aircraft not in (names := available_aircraft()):
             raise InputError(f"no JSBSim aircraft {args.aircraft!r}; available: "
                              f"{', '.join(names)}", key="--aircraft")
+    if not 1 <= args.system_id <= 254:
+        raise InputError(f"must be in [1, 254], got {args.system_id}", key="--system-id")
     key = signing_key(args)
     store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
     listening = (f"fake vehicle listening on {args.connect}"
@@ -89,7 +94,8 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
                     track_out=args.track_out, record=args.record, duration_s=args.duration,
                     exit_after_flight=args.exit_after_flight, on_event=con.debug,
                     signing_key=key, signing_store=store,
-                    on_ready=lambda _: con.info(listening))  # once its socket is bound
+                    on_ready=lambda _: con.info(listening),  # once its socket is bound
+                    system_id=args.system_id)
     if v.signing is not None:
         con.debug(v.signing.stats.summary())
     from ..vehicle.summary import flight_summary
