@@ -10,6 +10,11 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# A ground station listens 1.2 s after the first autopilot heartbeat for others on the link
+# (link/target.py). Tests whose link carries one vehicle listen 0.3 s (a few hundred connects
+# otherwise cost minutes); tests/test_link_shared.py, where links are shared, restores the
+# default, so what users get is what those tests check.
+os.environ.setdefault("STEALTHPLAN_SURVEY_S", "0.3")
 
 BASE_SCENARIO = """\
 name = "t"

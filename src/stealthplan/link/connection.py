@@ -24,12 +24,12 @@ from .datagrams import ForeignFilter
 from .pacing import VehicleTimer
 from .rtt import RttEstimator
 from .target import (
-    DEFAULT_SURVEY_S,
     Autopilot,
     autopilot_of,
     choose,
     describe_all,
     not_found,
+    survey_s_default,
     wanted,
 )
 
@@ -292,7 +292,7 @@ def connect(
     baud: int = 57600,
     heartbeat_interval_s: float = 1.0,
     signing_key: Any = None,
-    survey_s: float = DEFAULT_SURVEY_S,
+    survey_s: float | None = None,
 ) -> Link:
     """Open ``url`` (any pymavlink connection string) and choose the target autopilot.
 
@@ -335,7 +335,8 @@ def connect(
                 heartbeat_interval_s=heartbeat_interval_s)
     link.signing = signing
     try:
-        _survey(link, url, timeout_s=timeout_s, survey_s=survey_s,
+        _survey(link, url, timeout_s=timeout_s,
+                survey_s=survey_s_default() if survey_s is None else survey_s,
                 system=target_system, component=target_component)
     except BaseException:
         link.close()

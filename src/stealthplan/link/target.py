@@ -26,6 +26,22 @@ from ..mavlink import mavlink
 #: Time listened after the first autopilot heartbeat for others (s): one 1 Hz heartbeat
 #: period with room for jitter.
 DEFAULT_SURVEY_S = 1.2
+#: Environment variable overriding it (s), e.g. 0 on a link known to carry one vehicle; the
+#: test suite shortens it where a test does not share the link (tests/conftest.py).
+SURVEY_ENV = "STEALTHPLAN_SURVEY_S"
+
+
+def survey_s_default() -> float:
+    """``$STEALTHPLAN_SURVEY_S`` if set to a number >= 0, else :data:`DEFAULT_SURVEY_S`."""
+    import math
+    import os
+
+    raw = os.environ.get(SURVEY_ENV, "").strip()
+    try:
+        v = float(raw)
+    except ValueError:
+        return DEFAULT_SURVEY_S
+    return v if math.isfinite(v) and v >= 0 else DEFAULT_SURVEY_S
 
 #: MAV_TYPE values of components that are not vehicles (names missing from an older
 #: dialect are skipped).
