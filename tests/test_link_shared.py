@@ -36,7 +36,6 @@ GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
 Relayed = tuple[FakeVehicle, HostileRelay, str]
 
 
-@contextmanager
 @pytest.fixture(autouse=True)
 def _default_survey(monkeypatch: pytest.MonkeyPatch) -> None:
     """Shared links: the ground station listens as long as it does for users (1.2 s), not
@@ -44,6 +43,7 @@ def _default_survey(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("STEALTHPLAN_SURVEY_S", raising=False)
 
 
+@contextmanager
 def relayed(script: HostileScript, *, extra: int = 0, faults: FaultScript | None = None,
             **vehicle_kw: object) -> Iterator[tuple[list[FakeVehicle], HostileRelay, str]]:
     """The fake vehicle (system 1, plus ``extra`` more as systems 2, 3, ...; with the fault
