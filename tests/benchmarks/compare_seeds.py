@@ -52,7 +52,8 @@ def _helpers() -> tuple[object, object, object]:
     exec(compile("from __future__ import annotations\n" + src[start:stop], "helpers", "exec"),
          ns)
     c0 = src.index("def corners(")
-    c1 = src.index("\n\n\n", c0)
+    c1 = src.find("\n\n\n", c0)
+    c1 = len(src) if c1 < 0 else c1
     exec(compile("from __future__ import annotations\n" + src[c0:c1], "corners", "exec"), ns)
     return ns["hills"], ns["grid_path"], ns["corners"]
 
