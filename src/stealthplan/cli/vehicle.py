@@ -43,6 +43,14 @@ def register(sub: Subcommands) -> None:
     fv.add_argument("--record", type=Path, metavar="TLOG", help="record the exchange as a tlog")
     fv.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
     fv.add_argument("--exit-after-flight", action="store_true")
+    fv.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None,
+                    help="store the mission by this autopilot's rules: ardupilot (in place, "
+                    "partial writes, DO_JUMP, mission end -> RTL) or px4 (double buffer "
+                    "switched by a complete upload, mission end -> loiter); default: the "
+                    "fault script's legacy storage")
+    fv.add_argument("--capacity", type=int, default=None, metavar="N",
+                    help="mission items the vehicle stores (with --autopilot; default the "
+                    "script's max_items, 1000)")
     add_signing_key(fv, "enforce MAVLink 2 signing with this key file as ArduPilot does once "
                     "it has a key: unsigned or wrongly signed mission messages and commands, "
                     "and replayed ones, are ignored (default: $STEALTHPLAN_SIGNING_KEY_FILE)")
@@ -50,7 +58,7 @@ def register(sub: Subcommands) -> None:
 
 def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
     from ..mavlink.signing import TimestampStore
-    from ..vehicle import FlightParams, load_script, run_vehicle
+    from ..vehicle import FlightParams, VehicleOptions, load_script, run_vehicle
     from ..vehicle.fdm import FlightModel
     from ..wind import Wind
 
@@ -67,18 +75,25 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         if args.aircraft not in (names := available_aircraft()):
             raise InputError(f"no JSBSim aircraft {args.aircraft!r}; available: "
                              f"{', '.join(names)}", key="--aircraft")
+    if args.capacity is not None and args.capacity < 2:
+        raise InputError(f"must be >= 2, got {args.capacity}", key="--capacity")
+    if args.capacity is not None and args.autopilot is None:
+        raise InputError("needs --autopilot ardupilot|px4", key="--capacity")
     key = signing_key(args)
     store = TimestampStore.for_key(key, role="vehicle") if key is not None else None
     listening = (f"fake vehicle listening on {args.connect}"
                  + (f", enforcing signing with key {key.fingerprint}" if key is not None else "")
                  + " (Ctrl-C to stop)")
-    v = run_vehicle(args.connect, script=script, fly=args.fly or args.autostart,
-                    autostart=args.autostart, time_scale=args.time_scale,
-                    flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
-                    flight_model=FlightModel(fdm=args.fdm, aircraft=args.aircraft, wind=wind),
-                    track_out=args.track_out, record=args.record, duration_s=args.duration,
-                    exit_after_flight=args.exit_after_flight, on_event=con.debug,
-                    signing_key=key, signing_store=store,
+    options = VehicleOptions(
+        script=script, fly=args.fly or args.autostart, autostart=args.autostart,
+        time_scale=args.time_scale,
+        flight_params=FlightParams(speed_mps=args.speed, max_bank_deg=args.max_bank),
+        flight_model=FlightModel(fdm=args.fdm, aircraft=args.aircraft, wind=wind),
+        track_out=args.track_out, record=args.record, on_event=con.debug,
+        signing_key=key, signing_store=store, autopilot=args.autopilot,
+        capacity_items=args.capacity)
+    v = run_vehicle(args.connect, options, duration_s=args.duration,
+                    exit_after_flight=args.exit_after_flight,
                     on_ready=lambda _: con.info(listening))  # once its socket is bound
     if v.signing is not None:
         con.debug(v.signing.stats.summary())

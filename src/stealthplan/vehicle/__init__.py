@@ -4,7 +4,7 @@ replay stub. Tests and ``stealthplan fake-vehicle`` use the same code."""
 from .faults import FaultScript, LinkFaults, VehicleFaults, load_script, parse_script
 from .flight import Flight, FlightParams, TrackPoint, write_track_csv, write_track_geojson
 from .relay import LossyRelay
-from .server import FakeVehicle, TlogWriter, run_vehicle
+from .server import FakeVehicle, TlogWriter, VehicleOptions, run_vehicle
 
 __all__ = [
     "FakeVehicle",
@@ -15,6 +15,7 @@ __all__ = [
     "LossyRelay",
     "TlogWriter",
     "TrackPoint",
+    "VehicleOptions",
     "VehicleFaults",
     "load_script",
     "parse_script",

@@ -41,6 +41,10 @@ from ..wind import Wind
 
 _NAV_TO_POINT = {MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND}
 _ENDS_MISSION = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
+#: MAV_CMD_DO_JUMP: param1 the item to jump to, param2 the repeat count (-1 forever)
+MAV_CMD_DO_JUMP = 177
+#: AP_Mission gives up after this many jumps without a NAV command between them
+_MAX_JUMPS_IN_A_ROW = 64
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -107,6 +111,17 @@ class Flight:
         self.done = False
         self.mode = "AUTO"
         self.reached: list[int] = []
+        #: (t_s, seq, item) of each NAV command completed, the item as it was flown
+        self.reached_items: list[tuple[float, int, MissionItem]] = []
+        #: (t_s, mode) at each mode change
+        self.mode_changes: list[tuple[float, str]] = []
+        #: past the last item: "done" (stop the flight), "rtl" (ArduPlane), "loiter" (PX4)
+        self.mission_end = "done"
+        #: whether a LOITER_UNLIM is flown as a hold (circle forever, in AUTO) rather than
+        #: ending the flight; the seq of the hold being circled
+        self.hold_loiter = False
+        self.holding: int | None = None
+        self._jump_runs: dict[int, int] = {}  # DO_JUMP seq -> times run (RAM, as AP_Mission)
         self.max_bank_deg_seen = 0.0
         # the active navigation command, held in RAM as AP_Mission's _nav_cmd is
         self._active: tuple[int, MissionItem, tuple[float, float] | None] | None = None
@@ -136,11 +151,28 @@ class Flight:
             return
         self.seq = seq
         self._active = None
+        self.holding = None
         self.leg_start = (self.x_m, self.y_m)
 
     def reload(self) -> None:
         """Forget the in-RAM command (a reboot): the current item is read again from storage."""
         self._active = None
+        self.holding = None
+
+    def _set_mode(self, mode: str) -> None:
+        if mode != self.mode:
+            self.mode_changes.append((self.t_s, mode))
+        self.mode = mode
+
+    def _mission_ended(self) -> None:
+        """Past the last stored item: ArduPlane's exit_mission_callback flies RTL, PX4 loiters
+        where it is; the legacy fake ends the flight."""
+        if self.mission_end == "rtl":
+            self._set_mode("RTL")
+        elif self.mission_end == "loiter":
+            self._start_loiter(self.x_m, self.y_m, self.alt_m)
+        else:
+            self.done = True
 
     def set_mode(self, mode: str) -> None:
         """Switch to ``mode`` ("AUTO", "LOITER", "RTL"); LOITER circles the current point."""
@@ -150,11 +182,12 @@ class Flight:
             self._start_loiter(self.x_m, self.y_m, self.alt_m)
         elif mode == "AUTO" and self.mode != "AUTO":
             self._active = None
+            self.holding = None
             self.leg_start = (self.x_m, self.y_m)
-        self.mode = mode
+        self._set_mode(mode)
 
     def _start_loiter(self, x: float, y: float, alt: float) -> None:
-        self.mode = "LOITER"
+        self._set_mode("LOITER")
         self._loiter_centre = (x, y)
         self._loiter_alt_m = alt
 
@@ -189,26 +222,42 @@ class Flight:
 
     def _advance_seq(self) -> None:
         self.reached.append(self.seq)
+        if self._active is not None and self._active[0] == self.seq:
+            self.reached_items.append((self.t_s, self.seq, self._active[1]))
         self.seq += 1
         self._active = None
         if self.seq >= len(self.items):
-            self.done = True
+            self._mission_ended()
 
     def _target(self) -> tuple[float, float] | None:
         """The active leg's end point. A new one is read from storage (DO items on the way
         executed) only when the previous one completed or set_current dropped it."""
-        while not self.done:
+        jumps = 0
+        while not self.done and self.mode == "AUTO":
             if self._active is not None and self._active[0] == self.seq:
                 item, xy = self._active[1], self._active[2]
                 if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
                     return (0.0, 0.0)
                 return xy  # None only for a takeoff: climb straight ahead
             if self.seq >= len(self.items):
-                self.done = True
+                self._mission_ended()
                 break
             item = self.items[self.seq]
             if self.on_load is not None:
                 self.on_load(self.seq)
+            if item.command == MAV_CMD_DO_JUMP:
+                runs = self._jump_runs.get(self.seq, 0)
+                target = int(item.param1)
+                jumps += 1
+                if jumps > _MAX_JUMPS_IN_A_ROW or not 0 <= target < len(self.items):
+                    self._mission_ended()
+                    break
+                if item.param2 < 0 or runs < int(item.param2):
+                    self._jump_runs[self.seq] = runs + 1
+                    self.seq = target
+                else:
+                    self.seq += 1
+                continue
             if item.command == MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     self.v_mps = float(item.param2)
@@ -264,7 +313,12 @@ class Flight:
         """Turn at ``target`` onto the leg after it (deg, 0..180); 90 where none follows."""
         ax, ay = self.leg_start
         bx, by = target
-        for k in range(self.seq + 1, len(self.items)):
+        order = list(range(self.seq + 1, len(self.items)))
+        for i, k in enumerate(order):
+            if self.items[k].command == MAV_CMD_DO_JUMP and 0 < int(self.items[k].param1) <= k:
+                order = order[:i] + list(range(int(self.items[k].param1), k))
+                break
+        for k in order:
             item = self.items[k]
             nxt: tuple[float, float] | None
             if item.command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -283,6 +337,9 @@ class Flight:
     def _step_once(self, dt: float) -> None:
         if self.mode != "AUTO":
             self._step_mode(dt)
+            return
+        if self.holding is not None:
+            self._step_hold(dt)
             return
         cmd = self._guidance()
         if cmd is None:
@@ -328,6 +385,13 @@ class Flight:
         else:
             tx, ty, along, xtrack, passed = 0.0, 0.0, 0.0, 0.0, False
         accept = min(wp_radius, l1) * min(self._next_turn_deg(target), 90.0) / 90.0
+        if (dist <= accept or passed) and self.hold_loiter \
+                and item.command == MAV_CMD_NAV_LOITER_UNLIM:
+            # a hold: circle it in AUTO until told otherwise (it never completes)
+            self.holding = self.seq
+            self._loiter_centre = target
+            self._loiter_alt_m = want_alt
+            return 0.0, want_alt
         if dist <= accept or passed:
             self.leg_start = target
             self._advance_seq()
@@ -341,6 +405,20 @@ class Flight:
             s_along = min(max(along, 0.0) + ahead, leg)
             sx, sy = ax + tx * s_along, ay + ty * s_along
         return self._toward(sx, sy, vg, course), want_alt
+
+    def _step_hold(self, dt: float) -> None:
+        """LOITER_UNLIM in AUTO: the circle of its param3 radius (1.5 R_min if 0)."""
+        assert self._active is not None
+        item = self._active[1]
+        vg, course = self._ground()
+        r_min = self.params.turn_radius_m(vg)
+        l1, _ = self._l1(vg)
+        radius = max(abs(item.param3), r_min) if item.param3 else 1.5 * r_min
+        cx, cy = self._loiter_centre
+        ang = math.atan2(self.y_m - cy, self.x_m - cx)
+        ahead = ang + min(l1 / radius, math.pi / 2)
+        tx, ty = cx + radius * math.cos(ahead), cy + radius * math.sin(ahead)
+        self._fly(self._toward(tx, ty, vg, course), self._loiter_alt_m, dt)
 
     def _step_mode(self, dt: float) -> None:
         """LOITER: L1 on a circle around the loiter point; RTL: to home, then LOITER."""
@@ -409,6 +487,19 @@ def write_track_csv(track: Sequence[TrackPoint], path: str | Path) -> None:
                         f"{p.alt_m:.2f}", f"{p.x_m:.2f}", f"{p.y_m:.2f}",
                         f"{p.heading_deg:.2f}", f"{p.bank_deg:.3f}", f"{p.speed_mps:.2f}",
                         p.seq, p.mode])
+
+
+def write_reached_csv(flight: Flight, path: str | Path) -> None:
+    """Each NAV command completed, in order (``t_s, seq, command, lat_deg, lon_deg, alt_m``:
+    the item as it was flown from that slot), then each mode change (``mode`` rows)."""
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["t_s", "event", "seq", "command", "lat_deg", "lon_deg", "alt_m"])
+        for t_s, seq, it in flight.reached_items:
+            w.writerow([f"{t_s:.2f}", "reached", seq, it.command, f"{it.lat_deg:.8f}",
+                        f"{it.lon_deg:.8f}", f"{it.alt_m:.2f}"])
+        for t_s, mode in flight.mode_changes:
+            w.writerow([f"{t_s:.2f}", f"mode {mode}", "", "", "", "", ""])
 
 
 def write_track_geojson(track: Sequence[TrackPoint], path: str | Path, *,

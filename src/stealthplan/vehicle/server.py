@@ -82,7 +82,19 @@ from ..mavlink.signing import (
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
 from .fdm import FlightModel
-from .flight import PLANE_MODES, Flight, FlightParams, write_track_csv, write_track_geojson
+from .flight import (
+    PLANE_MODES,
+    Flight,
+    FlightParams,
+    write_reached_csv,
+    write_track_csv,
+    write_track_geojson,
+)
+from .storage import MissionStorage, make_storage, new_current_index
+
+#: PX4 custom modes (main mode << 16 | sub mode << 24) of the modes the fake flies
+PX4_MODES = {"MANUAL": 1 << 16, "AUTO": (4 << 16) | (4 << 24), "LOITER": (4 << 16) | (3 << 24),
+             "RTL": (4 << 16) | (5 << 24)}
 
 
 @dataclass
@@ -94,10 +106,13 @@ class _Upload:
     items: list[MissionItem] = field(default_factory=list)
     last_item_t: float = 0.0
     last_request_t: float = 0.0
+    start: int = 0  # MISSION_WRITE_PARTIAL_LIST's start index (0 for a whole upload)
+    flagged_current: int | None = None  # the item sent with current = 1 (PX4 takes it)
+    is_partial: bool = False
 
     @property
     def next_seq(self) -> int:
-        return len(self.items)
+        return self.start + len(self.items)
 
 
 class TlogWriter:
@@ -118,30 +133,50 @@ class TlogWriter:
             self._fh.close()
 
 
+@dataclass(frozen=True, kw_only=True)
+class VehicleOptions:
+    """Everything a fake vehicle is started with (one value, shared by ``FakeVehicle`` and
+    ``run_vehicle``). ``autopilot`` ("ardupilot" or "px4") with ``capacity_items`` selects
+    that autopilot's storage rules (:mod:`.storage`); without it the legacy rules of the fault
+    script (``vehicle.storage``, ``vehicle.max_items``) apply."""
+
+    script: FaultScript | None = None
+    fly: bool = False
+    autostart: bool = False
+    time_scale: float = 1.0
+    flight_params: FlightParams | None = None
+    flight_model: FlightModel | None = None
+    system_id: int = 1
+    component_id: int = 1
+    track_out: str | Path | None = None
+    record: str | Path | None = None
+    on_event: Callable[[str], None] | None = None
+    signing_key: SigningKey | None = None
+    signing_store: TimestampStore | None = None
+    autopilot: str | None = None
+    capacity_items: int | None = None
+
+
 class FakeVehicle:
     """The scripted fake vehicle. ``start()`` runs it in a thread; ``run()`` in the caller's.
 
     ``missions`` holds the stored lists by mission type; ``flight`` the current flight.
     """
 
-    def __init__(
-        self,
-        url: str,
-        *,
-        script: FaultScript | None = None,
-        fly: bool = False,
-        autostart: bool = False,
-        time_scale: float = 1.0,
-        flight_params: FlightParams | None = None,
-        flight_model: FlightModel | None = None,
-        system_id: int = 1,
-        component_id: int = 1,
-        track_out: str | Path | None = None,
-        record: str | Path | None = None,
-        on_event: Callable[[str], None] | None = None,
-        signing_key: SigningKey | None = None,
-        signing_store: TimestampStore | None = None,
-    ) -> None:
+    def __init__(self, url: str, options: VehicleOptions | None = None,
+                 **keywords: Any) -> None:
+        """``options``, or the same fields as keywords (``VehicleOptions``)."""
+        if options is None:
+            options = VehicleOptions(**keywords)
+        elif keywords:
+            options = replace(options, **keywords)
+        self.options = options
+        script = options.script
+        fly, autostart, time_scale = options.fly, options.autostart, options.time_scale
+        flight_params, flight_model = options.flight_params, options.flight_model
+        system_id, component_id = options.system_id, options.component_id
+        track_out, record, on_event = options.track_out, options.record, options.on_event
+        signing_key, signing_store = options.signing_key, options.signing_store
         self.url = url
         self.script = script or FaultScript()
         self.fly = fly
@@ -162,6 +197,14 @@ class FakeVehicle:
         self._thread: threading.Thread | None = None
         self._recorder = TlogWriter(record) if record is not None else None
         self.missions: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self.storage: MissionStorage | None = None
+        if options.autopilot is not None:
+            self.storage = make_storage(
+                options.autopilot,
+                options.capacity_items if options.capacity_items is not None
+                else self.script.vehicle.max_items)
+            self.missions[MAV_MISSION_TYPE_MISSION] = self.storage.items
+        self.partial_writes = 0
         self._last_complete: list[MissionItem] = []
         self.mixed_loads = 0
         self.mixed_seqs: list[int] = []
@@ -341,8 +384,10 @@ class FakeVehicle:
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if self._flying:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            px4 = self.storage is not None and self.storage.kind == "px4"
             self._send("heartbeat", mavlink.MAV_TYPE_FIXED_WING,
-                       mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, PLANE_MODES[self.mode],
+                       mavlink.MAV_AUTOPILOT_PX4 if px4 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                       base, (PX4_MODES if px4 else PLANE_MODES)[self.mode],
                        mavlink.MAV_STATE_ACTIVE if self._flying else mavlink.MAV_STATE_STANDBY)
             self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
             if self._flying or self.flight is not None:
@@ -365,8 +410,11 @@ class FakeVehicle:
         if not self._flying or self.flight is None:
             return
         f = self.flight
+        modes = len(f.mode_changes)
         for seq in f.step(real_dt * self.time_scale):
             self._send("mission_item_reached", seq)
+        for t_s, mode in f.mode_changes[modes:]:
+            self._event(f"mode {mode} at {t_s:.1f} s (seq {f.seq})")
         if f.seq != self.current_seq and not f.done:
             self.current_seq = f.seq
             self._send_mission_current()
@@ -394,6 +442,7 @@ class FakeVehicle:
         gj, cs = stem.with_suffix(".geojson"), stem.with_suffix(".csv")
         write_track_geojson(self.flight.track, gj, max_bank_deg=self.flight_params.max_bank_deg)
         write_track_csv(self.flight.track, cs)
+        write_reached_csv(self.flight, stem.with_suffix(".reached.csv"))
         return gj, cs
 
     def _store(self, mt: int, items: list[MissionItem]) -> None:
@@ -420,6 +469,9 @@ class FakeVehicle:
         if not self.fly or len(items) < 2:
             return False
         self.flight = self.flight_model.fly(items, self.flight_params, on_load=self._on_load)
+        if self.storage is not None:
+            self.flight.mission_end = self.storage.mission_end
+            self.flight.hold_loiter = True
         self.current_seq = self.flight.seq
         self._flying = True
         self.flight_done.clear()
@@ -454,6 +506,7 @@ class FakeVehicle:
         self._event("rebooting")
 
     def _handle(self, m: Any, now: float) -> None:
+        """Dispatch one message through the handler table (``_handlers``)."""
         t = m.get_type()
         if t == "HEARTBEAT":
             if int(m.type) == mavlink.MAV_TYPE_GCS:
@@ -461,66 +514,88 @@ class FakeVehicle:
             return
         if getattr(m, "target_system", None) not in (None, 0, self.conn.mav.srcSystem):
             return
-        v = self.script.vehicle
+        handler = self._handlers.get(t)
+        if handler is not None:
+            handler(self, m, now)
+            return
+        mission = self._mission_handlers.get(t)
         mt = int(getattr(m, "mission_type", 0))
-        if t == "COMMAND_LONG":
-            self._command(m, now)
+        if mission is None or self.script.vehicle.silent or mt not in self.missions:
             return
-        if t == "MISSION_SET_CURRENT":
-            self._set_current(int(m.seq))
-            return
-        if t == "SET_MODE":
-            self._set_mode(int(m.custom_mode))
-            return
-        if t == "SETUP_SIGNING":
-            self._setup_signing(m)
-            return
-        if v.silent or not t.startswith("MISSION_") or mt not in self.missions:
-            return
-        if t == "MISSION_COUNT":
-            self._on_count(m, mt, now)
-        elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            self._on_item(m, mt, now)
-        elif t == "MISSION_REQUEST_LIST":
-            if self._rx is not None:
-                self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-                return
-            self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
-                       len(self.missions[mt]), mt)
-        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if self._rx is not None:
-                self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-                return
-            seq = int(m.seq)
-            items = self.missions[mt]
-            if not 0 <= seq < len(items):
-                self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
-                return
-            it = items[seq]
-            current = 1 if (mt == MAV_MISSION_TYPE_MISSION and seq == self.current_seq) else 0
-            if t == "MISSION_REQUEST":
-                self._send("mission_item", m.get_srcSystem(), m.get_srcComponent(), seq,
-                           it.frame, it.command, current, it.autocontinue, it.param1,
-                           it.param2, it.param3, it.param4, it.lat_e7 / 1e7, it.lon_e7 / 1e7,
-                           it.alt_m, mt)
-            else:
-                self._send("mission_item_int", m.get_srcSystem(), m.get_srcComponent(), seq,
-                           it.frame, it.command, current, it.autocontinue, it.param1,
-                           it.param2, it.param3, it.param4, it.lat_e7, it.lon_e7, it.alt_m,
-                           mt)
-        elif t == "MISSION_CLEAR_ALL":
-            if self._rx is not None:
-                self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
-                return
-            if mt == MAV_MISSION_TYPE_MISSION and self._flying:
-                # AP_Mission::clear refuses while the mission runs
-                self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
-                return
-            self._store(mt, [])
-            if mt == MAV_MISSION_TYPE_MISSION:
-                self._last_complete = []
-            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
+        mission(self, m, mt, now)
         # MISSION_ACK from the GCS ends a download: nothing to do.
+
+    def _on_request_list(self, m: Any, mt: int, now: float) -> None:
+        if self._rx is not None:
+            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
+            return
+        self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
+                   len(self.missions[mt]), mt)
+
+    def _on_request_item(self, m: Any, mt: int, now: float) -> None:
+        if self._rx is not None:
+            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
+            return
+        seq = int(m.seq)
+        items = self.missions[mt]
+        if not 0 <= seq < len(items):
+            self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
+            return
+        it = items[seq]
+        current = 1 if (mt == MAV_MISSION_TYPE_MISSION and seq == self.current_seq) else 0
+        if m.get_type() == "MISSION_REQUEST":
+            self._send("mission_item", m.get_srcSystem(), m.get_srcComponent(), seq,
+                       it.frame, it.command, current, it.autocontinue, it.param1,
+                       it.param2, it.param3, it.param4, it.lat_e7 / 1e7, it.lon_e7 / 1e7,
+                       it.alt_m, mt)
+        else:
+            self._send("mission_item_int", m.get_srcSystem(), m.get_srcComponent(), seq,
+                       it.frame, it.command, current, it.autocontinue, it.param1,
+                       it.param2, it.param3, it.param4, it.lat_e7, it.lon_e7, it.alt_m,
+                       mt)
+
+    def _on_clear_all(self, m: Any, mt: int, now: float) -> None:
+        if self._rx is not None:
+            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
+            return
+        if mt == MAV_MISSION_TYPE_MISSION and self._flying:
+            # AP_Mission::clear refuses while the mission runs
+            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
+            return
+        self._store(mt, [])
+        if mt == MAV_MISSION_TYPE_MISSION:
+            self._last_complete = []
+        self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
+
+    def _on_gcs_ack(self, m: Any, mt: int, now: float) -> None:
+        """A ground station's MISSION_ACK: OPERATION_CANCELLED during its upload ends it (PX4's
+        handle_mission_ack in GETLIST); anything else ends a download (nothing to do)."""
+        rx = self._rx
+        if self.storage is None or self.storage.kind != "px4":
+            return
+        if (rx is not None and int(m.type) == mavlink.MAV_MISSION_OPERATION_CANCELLED
+                and (m.get_srcSystem(), m.get_srcComponent()) == (rx.sysid, rx.compid)):
+            self._rx = None
+            self._event(f"upload of {rx.count} items cancelled by the ground station")
+
+    def _on_write_partial(self, m: Any, mt: int, now: float) -> None:
+        """MISSION_WRITE_PARTIAL_LIST: ArduPilot's handle_mission_write_partial_list (range
+        within the item count, else MAV_MISSION_ERROR); PX4 does not handle it."""
+        st = self.storage
+        if st is None or not st.partial_writes or mt != MAV_MISSION_TYPE_MISSION:
+            return
+        if self._rx is not None and (m.get_srcSystem(), m.get_srcComponent()) != (
+                self._rx.sysid, self._rx.compid):
+            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
+            return
+        start, end = int(m.start_index), int(m.end_index)
+        if not st.partial_ok(start, end):
+            self._send("statustext", mavlink.MAV_SEVERITY_WARNING, b"Flight plan update rejected")
+            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
+            return
+        self._rx = _Upload(mt, end - start + 1, m.get_srcSystem(), m.get_srcComponent(),
+                           last_item_t=now, last_request_t=now, start=start, is_partial=True)
+        self._request(self._rx, now)
 
     def _on_count(self, m: Any, mt: int, now: float) -> None:
         v = self.script.vehicle
@@ -529,11 +604,23 @@ class FakeVehicle:
             self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
             return
         count = int(m.count)
-        if count > v.max_items:
+        st = self.storage if mt == MAV_MISSION_TYPE_MISSION else None
+        if st is not None:
+            refusal = st.refuse_count(count)
+            if refusal is not None:
+                self._rx = None
+                self._ack(m, refusal.result, mt)
+                if refusal.statustext is not None:
+                    self._send("statustext", mavlink.MAV_SEVERITY_WARNING,
+                               refusal.statustext.encode())
+                return
+            if count > 0:
+                st.begin(count)
+        elif count > v.max_items:
             self._rx = None
             self._ack(m, mavlink.MAV_MISSION_NO_SPACE, mt)
             return
-        if v.storage == "in_place":
+        elif v.storage == "in_place":
             del self.missions[mt][count:]  # AP_Mission::truncate, in the list flown
         if count == 0:
             self._rx = None
@@ -579,8 +666,19 @@ class FakeVehicle:
         )
         if v.corrupt_at is not None and seq == v.corrupt_at:
             item = replace(item, lat_e7=item.lat_e7 + 100)
+        if int(getattr(m, "current", 0)):
+            rx.flagged_current = seq
         rx.items.append(item)
         rx.last_item_t = now
+        st = self.storage if mt == MAV_MISSION_TYPE_MISSION else None
+        if st is not None:
+            with self._lock:
+                st.write(seq, item)
+            if rx.next_seq >= rx.start + rx.count:
+                self._storage_complete(m, rx, st)
+            else:
+                self._request(rx, now)
+            return
         if v.storage == "in_place":
             with self._lock:
                 stored = self.missions[mt]
@@ -600,6 +698,38 @@ class FakeVehicle:
                 self.start_flight()
         else:
             self._request(rx, now)
+
+    def _storage_complete(self, m: Any, rx: _Upload, st: MissionStorage) -> None:
+        """The last item of an upload (or partial write) arrived: PX4 switches its buffer and
+        sets the current index; ArduPilot holds what was written as it arrived."""
+        mt = MAV_MISSION_TYPE_MISSION
+        with self._lock:
+            switched = st.complete(rx.items) if not rx.is_partial else False
+            self.missions[mt] = st.items
+        if switched:
+            new = new_current_index(st.kind, flagged=rx.flagged_current,
+                                    current=self.current_seq, count=len(st.items))
+            if self.flight is not None:
+                self.flight.items = st.items
+                if self._flying:
+                    # reset_triplets + set_mission_items: the current item restarts from here
+                    self.flight.set_current(new)
+            self.current_seq = new
+        elif self.flight is not None:
+            self.flight.items = st.items
+        self._last_complete = list(st.items)
+        self._rx = None
+        if rx.is_partial:
+            self.partial_writes += 1
+            self._event(f"wrote items {rx.start}..{rx.start + rx.count - 1} in place")
+        else:
+            self.uploads_completed += 1
+            self._event(f"accepted {rx.count} items of mission_type {mt}")
+        self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
+        if self.autostart and self.fly and not self._flying:
+            self.start_flight()
+        elif self._flying:
+            self._send_mission_current()
 
     def _setup_signing(self, m: Any) -> None:
         """GCS_MAVLINK::handle_setup_signing: refused while armed; the key is used at once
@@ -676,33 +806,39 @@ class FakeVehicle:
             return int(mavlink.MAV_RESULT_DENIED)
         return int(mavlink.MAV_RESULT_ACCEPTED)
 
+    _handlers: dict[str, Callable[[FakeVehicle, Any, float], None]] = {
+        "COMMAND_LONG": lambda v, m, now: v._command(m, now),
+        "MISSION_SET_CURRENT": lambda v, m, now: None if v._set_current(int(m.seq)) else None,
+        "SET_MODE": lambda v, m, now: None if v._set_mode(int(m.custom_mode)) else None,
+        "SETUP_SIGNING": lambda v, m, now: v._setup_signing(m),
+    }
+    _mission_handlers: dict[str, Callable[[FakeVehicle, Any, int, float], None]] = {
+        "MISSION_COUNT": lambda v, m, mt, now: v._on_count(m, mt, now),
+        "MISSION_ITEM_INT": lambda v, m, mt, now: v._on_item(m, mt, now),
+        "MISSION_ITEM": lambda v, m, mt, now: v._on_item(m, mt, now),
+        "MISSION_REQUEST_LIST": lambda v, m, mt, now: v._on_request_list(m, mt, now),
+        "MISSION_REQUEST_INT": lambda v, m, mt, now: v._on_request_item(m, mt, now),
+        "MISSION_REQUEST": lambda v, m, mt, now: v._on_request_item(m, mt, now),
+        "MISSION_CLEAR_ALL": lambda v, m, mt, now: v._on_clear_all(m, mt, now),
+        "MISSION_WRITE_PARTIAL_LIST": lambda v, m, mt, now: v._on_write_partial(m, mt, now),
+        "MISSION_ACK": lambda v, m, mt, now: v._on_gcs_ack(m, mt, now),
+    }
+
 
 def run_vehicle(
     url: str,
+    options: VehicleOptions | None = None,
     *,
-    script: FaultScript | None = None,
-    fly: bool = False,
-    autostart: bool = False,
-    time_scale: float = 1.0,
-    flight_params: FlightParams | None = None,
-    flight_model: FlightModel | None = None,
-    track_out: str | Path | None = None,
-    record: str | Path | None = None,
     duration_s: float | None = None,
     exit_after_flight: bool = False,
-    on_event: Callable[[str], None] | None = None,
-    signing_key: SigningKey | None = None,
-    signing_store: TimestampStore | None = None,
     on_ready: Callable[[FakeVehicle], None] | None = None,
+    **keywords: Any,
 ) -> FakeVehicle:
-    """Run the fake vehicle in this thread until interrupted (or ``duration_s``, or, with
-    ``exit_after_flight``, the end of a flight). ``on_ready(vehicle)`` is called once its
-    connection is open (a udpin/tcpin socket bound). Returns the vehicle for inspection."""
-    v = FakeVehicle(url, script=script, fly=fly, autostart=autostart, time_scale=time_scale,
-                    flight_params=flight_params, flight_model=flight_model,
-                    track_out=track_out, record=record,
-                    on_event=on_event, signing_key=signing_key,
-                    signing_store=signing_store)
+    """Run the fake vehicle (``options``, or its fields as keywords) in this thread until
+    interrupted (or ``duration_s``, or, with ``exit_after_flight``, the end of a flight).
+    ``on_ready(vehicle)`` is called once its connection is open (a udpin/tcpin socket bound).
+    Returns the vehicle for inspection."""
+    v = FakeVehicle(url, options, **keywords)
     if on_ready is not None:
         on_ready(v)
     end = None if duration_s is None else time.monotonic() + duration_s
