@@ -52,6 +52,11 @@ def register(sub: Subcommands) -> None:
                     help="do not compare item 0 (a real ArduPilot replaces it with its home)")
     up.add_argument("--autopilot", choices=AUTOPILOTS, default="ardupilot",
                     help="convention of a .waypoints file (a .plan records its own)")
+    _rolling_args(up)
+    up.add_argument("--scenario", type=Path, metavar="TOML",
+                    help="with --rolling: check each window's hold circle against this "
+                    "scenario's terrain and radars (without it the hold is at a route "
+                    "waypoint, unchecked)")
     _target_ids(up)
     add_signing_key(up)
 
@@ -62,6 +67,74 @@ def register(sub: Subcommands) -> None:
                       help=".waypoints or .plan (a fence goes beside a .waypoints file)")
     _target_ids(down)
     add_signing_key(down)
+
+
+def _rolling_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rolling", action="store_true",
+                   help="for a mission longer than the vehicle stores: keep the stored mission "
+                   "ahead of the aircraft, window by window, each ending in a hold, until the "
+                   "last item is on board and verified (docs/rolling.md)")
+    p.add_argument("--max-items", type=int, metavar="N",
+                   help="with --rolling: the vehicle's capacity (default: learnt from its "
+                   "NO_SPACE answer)")
+    p.add_argument("--replace", action="store_true",
+                   help="with --rolling: overwrite another mission found on board")
+
+
+def check_rolling_args(args: argparse.Namespace) -> None:
+    """--max-items/--replace/--scenario need --rolling; --max-items >= 5."""
+    from ..link.rolling import MIN_CAPACITY
+
+    for name in ("max_items", "replace", "scenario"):
+        if getattr(args, name, None) not in (None, False) and not args.rolling:
+            raise InputError("needs --rolling", key="--" + name.replace("_", "-"))
+    if args.max_items is not None and args.max_items < MIN_CAPACITY:
+        raise InputError(f"must be >= {MIN_CAPACITY} (home, two route items, the hold and "
+                         f"the jump), got {args.max_items}", key="--max-items")
+
+
+def rolling_result(mission: Mission, url: str, con: Console, *, max_items: int | None,
+                   replace_other: bool, hold_for: Any = None,
+                   target_system: int | None = None, target_component: int | None = None,
+                   key: SigningKey | None = None) -> int:
+    """Feed ``mission`` to the vehicle window by window and report; LinkError propagates
+    (exit 4, saying where the vehicle holds)."""
+    from ..link import connect
+    from ..link.rolling import rolling_upload
+
+    con.info(f"connecting to {url} ...{describe(key)}")
+    link = connect(url, target_system=target_system, target_component=target_component,
+                   signing_key=key)
+    try:
+        rep = rolling_upload(link, mission.items, max_items=max_items, hold_for=hold_for,
+                             replace_other=replace_other, log=con.info)
+    finally:
+        report_drops(link, con)
+        link.close()
+    lead = ("" if rep.min_lead_s is None
+            else f"; closest to the end of storage: {rep.min_lead_s:.0f} s of flight")
+    con.info(f"rolling upload done ({rep.start}): {rep.items} items on a {rep.capacity}-item "
+             f"{rep.autopilot} vehicle in {rep.windows} windows, the last verified by "
+             f"read-back{lead}")
+    return 0
+
+
+def scenario_holds(scenario_path: Path) -> Any:
+    """The hold chooser of a scenario: circles checked against its terrain and radars."""
+    from ..pipeline import prepare
+    from ..scenario import load_scenario
+
+    scenario = load_scenario(scenario_path)
+    world = prepare(scenario)
+    return hold_chooser_for(world)
+
+
+def hold_chooser_for(world: Any) -> Any:
+    from ..replan.holds import scenario_hold
+
+    sc = world.scenario
+    radius = max(float(sc.mission.loiter_radius_m), 1.5 * sc.flight.min_turn_radius_m)
+    return scenario_hold(world, radius)
 
 
 def _bar(con: Console, label: str) -> Callable[[int, int], None]:
@@ -113,6 +186,13 @@ def cmd_upload(args: argparse.Namespace, con: Console) -> int:
         mission = dataclasses.replace(mission, fence=tuple(read_fence(args.fence)))
     if not mission.items:
         raise InputError("no mission items to upload", file=str(args.file))
+    check_rolling_args(args)
+    if args.rolling:
+        hold_for = scenario_holds(args.scenario) if args.scenario is not None else None
+        return rolling_result(mission, args.connect, con, max_items=args.max_items,
+                              replace_other=args.replace, hold_for=hold_for,
+                              target_system=args.system, target_component=args.component,
+                              key=key)
     return upload_result(mission, args.connect, con, timeout_s=args.timeout,
                          verify=not args.no_verify, clear_on_failure=args.clear_on_failure,
                          check_home=not args.ignore_home, target_system=args.system,

@@ -34,6 +34,11 @@ def register(sub: Subcommands) -> None:
                     help="with --upload: overall timeout")
     pl.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="with --upload: MAVLink 2 signing key file (see upload --help)")
+    pl.add_argument("--rolling", action="store_true",
+                    help="with --upload: a rolling upload for a mission longer than the "
+                    "vehicle stores, each window's hold checked against this scenario")
+    pl.add_argument("--max-items", type=int, metavar="N",
+                    help="with --upload --rolling: the vehicle's capacity")
     pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
                     help="refuse grids needing more than this (default: 60%% of free RAM)")
     _scheduler_args(pl)
@@ -77,6 +82,11 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     from ..pipeline import plan_mission
     from ..scenario import load_scenario
 
+    if (args.rolling or args.max_items is not None) and not args.upload:
+        from ..errors import InputError
+
+        raise InputError("needs --upload URL", key="--rolling" if args.rolling
+                         else "--max-items")
     key = None
     if args.upload:  # a bad key file fails before any planning or writing
         from .signing import signing_key
@@ -111,6 +121,12 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
                  f"{' and '.join(crossed)} (report.json mission.rtl_leg_*); consider end = "
                  "\"loiter\" and plan the way back as its own mission")
     con.info(f"wrote {args.out}/")
+    if args.upload and args.rolling:
+        from .link import hold_chooser_for, rolling_result
+
+        return rolling_result(result.mission, args.upload, con, max_items=args.max_items,
+                              replace_other=False, hold_for=hold_chooser_for(result.world),
+                              key=key)
     if args.upload:
         from .link import upload_result
 
