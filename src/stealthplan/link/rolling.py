@@ -379,6 +379,8 @@ class RollingUpload:
             msg = recv(timeout_s)
             if msg is not None:
                 self.tracker.update(msg)
+                if msg.get_type() == "MISSION_CURRENT":
+                    self._refresh()  # each report in turn, during transfers too
             return msg
 
         def tapped_send(msg: Any) -> None:
@@ -598,7 +600,7 @@ class RollingUpload:
             self._lead()
             return
         self._max_speed_mps = max(self._max_speed_mps, tr.speed_mps)
-        since = tr.current_at - (tr.previous_current_at or self.c_at)
+        since = tr.current_at - max(tr.previous_current_at, self.c_at)
         elapsed_s = max(since, 0.0) * tr.clock_rate()
         reach = 5 + int(elapsed_s * 3.0 * self._max_speed_mps / self._min_leg_m)
         if j - self.c > reach:

@@ -12,6 +12,7 @@ A script looks like::
     [vehicle]
     max_items = 700        # MISSION_COUNT above this -> MAV_MISSION_NO_SPACE
     nack_at = 7            # answer item 7 with MISSION_ACK nack_code
+    nack_times = 1         # ... only this many times (default: every time)
     nack_code = "MAV_MISSION_INVALID_PARAM1"
     reboot_at = 40         # reboot on receiving item 40 (once)
     reboot_s = 1.0         # silent this long while "booting"
@@ -62,6 +63,7 @@ class VehicleFaults:
 
     max_items: int = 1000
     nack_at: int | None = None
+    nack_times: int | None = None
     nack_code: int = 1
     nack_mission_type: int = 0
     reboot_at: int | None = None
@@ -134,7 +136,7 @@ def _vehicle(path: str, table: Any) -> VehicleFaults:
         k = f"vehicle.{key}"
         if key == "max_items":
             out[key] = _int(path, k, value, lo=0)
-        elif key in ("nack_at", "reboot_at", "corrupt_at"):
+        elif key in ("nack_at", "reboot_at", "corrupt_at", "nack_times"):
             out[key] = _int(path, k, value, lo=0)
         elif key == "nack_code":
             if isinstance(value, str):

@@ -205,6 +205,7 @@ class FakeVehicle:
                 else self.script.vehicle.max_items)
             self.missions[MAV_MISSION_TYPE_MISSION] = self.storage.items
         self.partial_writes = 0
+        self.nacks = 0
         self._last_complete: list[MissionItem] = []
         self.mixed_loads = 0
         self.mixed_seqs: list[int] = []
@@ -650,7 +651,9 @@ class FakeVehicle:
             self._rebooted_once = True
             self._reboot(now)
             return
-        if v.nack_at is not None and seq == v.nack_at and mt == v.nack_mission_type:
+        if v.nack_at is not None and seq == v.nack_at and mt == v.nack_mission_type \
+                and (v.nack_times is None or self.nacks < v.nack_times):
+            self.nacks += 1
             self._rx = None
             self._ack(m, v.nack_code, mt)
             return

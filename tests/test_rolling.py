@@ -1,0 +1,402 @@
+"""Rolling upload (issue 25): the ring layout as properties, then end to end over loopback
+against the fake vehicle's ArduPilot and PX4 storage (time scaled up), with loss, a SIGKILLed
+and restarted ground station, a feed that stops, faults, signing, another mission on board.
+
+Every flight is checked item by item: the NAV commands the vehicle completed, read from the
+vehicle's own record of what each slot held when it was flown, are the route's, in order, with
+no mode change, no hold and no mixed-mission load before the route's end."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from stealthplan.errors import LinkError
+from stealthplan.formats import waypoints
+from stealthplan.link import connect, upload
+from stealthplan.link.rolling import (
+    MAV_CMD_DO_JUMP,
+    Ring,
+    hold_item,
+    recognise,
+    ring_list,
+    rolling_upload,
+    waypoint_hold,
+)
+from stealthplan.link.verify import item_difference
+from stealthplan.mission import MAV_CMD_NAV_LOITER_UNLIM, Mission, MissionItem
+from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_script
+
+from conftest import free_port
+from harness.routes import long_route
+
+ROOT = Path(__file__).resolve().parents[1]
+NAV = (16, 20, 22)  # WAYPOINT, RTL, TAKEOFF: the commands a flight completes
+_ROUTE = long_route(260)  # sliced by the property tests (building one costs pyproj calls)
+
+
+def _same(a: MissionItem, b: MissionItem) -> bool:
+    return item_difference(replace(a, current=0), b) is None
+
+
+# --------------------------------------------------------------------------- the ring
+
+
+def _walk(stored: list[MissionItem], slot: int, steps: int) -> list[MissionItem]:
+    """What the vehicle reads from ``slot`` on, following DO_JUMPs (forever ones)."""
+    out: list[MissionItem] = []
+    q = slot
+    while len(out) < steps:
+        it = stored[q]
+        if it.command == MAV_CMD_DO_JUMP:
+            q = int(it.param1)
+            continue
+        out.append(it)
+        if it.command == MAV_CMD_NAV_LOITER_UNLIM:
+            break
+        q += 1
+    return out
+
+
+@settings(max_examples=80, deadline=None)
+@given(cap=st.integers(5, 40), extra=st.integers(1, 200), data=st.data())
+def test_ring_reads_the_route_then_the_hold(cap: int, extra: int, data: st.DataObject) -> None:
+    route = _ROUTE[:cap + extra]
+    ring = Ring(cap)
+    hi = data.draw(st.integers(ring.slots - 1, len(route) - 1), label="hi")
+    c = data.draw(st.integers(max(1, hi + 2 - ring.slots), hi), label="c")
+    hold = hold_item(waypoint_hold(60.0)(route, hi), route[3].frame)
+    stored = ring_list(route, ring, hi, hold, -1)
+    assert len(stored) == cap
+    assert ring.index_of(ring.slot(c), hi) == c
+    seen = _walk(stored, ring.slot(c), hi - c + 2)
+    # from the item being flown: exactly the route up to hi, then the hold, nothing else
+    assert all(_same(a, b) for a, b in zip(route[c:hi + 1], seen, strict=False))
+    assert seen[-1].command == MAV_CMD_NAV_LOITER_UNLIM and len(seen) == hi - c + 2
+    assert recognise(stored, route) == hi
+
+
+@settings(max_examples=80, deadline=None)
+@given(cap=st.integers(5, 30), extra=st.integers(2, 100), data=st.data())
+def test_each_ardupilot_write_keeps_the_route_ahead(cap: int, extra: int,
+                                                    data: st.DataObject) -> None:
+    """After each partial write of the two-step order (beyond the hold, then the hold's slot),
+    what the aircraft can read from where it is stays the route, then a hold."""
+    route = _ROUTE[:cap + extra]
+    ring = Ring(cap)
+    hi = data.draw(st.integers(ring.slots - 1, len(route) - 2), label="hi")
+    c = data.draw(st.integers(max(1, hi + 2 - ring.slots), hi), label="c")
+    assume(min(len(route) - 1, c + ring.slots - 2) > hi)
+    new_hi = data.draw(st.integers(hi + 1, min(len(route) - 1, c + ring.slots - 2)),
+                       label="new_hi")
+    hold = hold_item(waypoint_hold(60.0)(route, hi), 6)
+    new_hold = hold_item(waypoint_hold(60.0)(route, new_hi), 6)
+    stored = ring_list(route, ring, hi, hold, -1)
+    for j in range(hi + 2, new_hi + 1):  # step 1
+        assert ring.slot(j) != ring.slot(c)
+        stored[ring.slot(j)] = route[j]
+    stored[ring.slot(new_hi + 1)] = new_hold
+    seen = _walk(stored, ring.slot(c), hi - c + 2)
+    assert _same(hold, seen[-1]) and len(seen) == hi - c + 2  # the old hold still ends it
+    stored[ring.slot(hi + 1)] = route[hi + 1]  # step 2
+    seen = _walk(stored, ring.slot(c), new_hi - c + 2)
+    assert all(_same(a, b) for a, b in zip(route[c:new_hi + 1], seen, strict=False))
+    assert _same(new_hold, seen[-1]) and len(seen) == new_hi - c + 2
+
+
+def test_recognise_refuses_another_route() -> None:
+    route = long_route(120)
+    other = long_route(120, lat0=36.6)
+    ring = Ring(30)
+    stored = ring_list(route, ring, 60, hold_item(waypoint_hold(60.0)(route, 60), 6), -1)
+    assert recognise(stored, route) == 60
+    assert recognise(stored, other) is None
+    assert recognise(route[:30], route) is None
+
+
+# --------------------------------------------------------------------------- end to end
+
+
+class Sim:
+    """A fake vehicle (storage of ``autopilot``, ``capacity`` items) flying at ``time_scale``,
+    optionally behind a lossy relay; ``url`` is where a ground station connects."""
+
+    def __init__(self, autopilot: str, capacity: int, *, time_scale: float,
+                 loss: float = 0.0, script: dict | None = None,
+                 signing_key: object = None) -> None:
+        port = free_port()
+        fs = parse_script(script or {})
+        fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
+        self.vehicle = FakeVehicle(
+            f"udpin:127.0.0.1:{port}", script=fs, fly=True, autostart=True,
+            time_scale=time_scale, autopilot=autopilot, capacity_items=capacity,
+            flight_params=FlightParams(speed_mps=20.0, max_bank_deg=35.0),
+            signing_key=signing_key).start()
+        self.relay: LossyRelay | None = None
+        if loss:
+            lport = free_port()
+            faults = parse_script({"seed": 7, "link": {"drop": loss, "duplicate": 0.05,
+                                                       "reorder": 0.05}})
+            self.relay = LossyRelay(lport, ("127.0.0.1", port), faults).start()
+            port = lport
+        self.url = f"udpout:127.0.0.1:{port}"
+
+    def wait_end(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            f = self.vehicle.flight
+            if f is not None and (f.done or f.holding is not None or f.mode != "AUTO"):
+                return
+            time.sleep(0.1)
+        raise AssertionError("the flight did not end in time")
+
+    def close(self) -> None:
+        if self.relay is not None:
+            self.relay.stop()
+        self.vehicle.stop()
+
+
+def flown_as_route(sim: Sim, route: list[MissionItem]) -> int:
+    """Assert the vehicle flew the route's NAV items in order with no mode change, no hold
+    and no mixed load; return how many it flew."""
+    f = sim.vehicle.flight
+    assert f is not None
+    flown = [it for _, _, it in f.reached_items]
+    want = [it for it in route[1:] if it.command in NAV]
+    assert len(flown) <= len(want)
+    for k, (a, b) in enumerate(zip(want, flown, strict=False)):
+        assert item_difference(replace(a, current=0), b) is None, f"flown item {k} differs"
+    assert f.mode_changes == []
+    assert sim.vehicle.mixed_loads == 0
+    return len(flown)
+
+
+@pytest.fixture
+def sims():
+    made: list[Sim] = []
+
+    def make(*a: object, **kw: object) -> Sim:
+        s = Sim(*a, **kw)  # type: ignore[arg-type]
+        made.append(s)
+        return s
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def _roll(sim: Sim, route: list[MissionItem], **kw: object):
+    link = connect(sim.url, signing_key=kw.pop("signing_key", None))
+    try:
+        return rolling_upload(link, route, **kw)  # type: ignore[arg-type]
+    finally:
+        link.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
+    route = long_route(1500)
+    sim = sims(autopilot, 200, time_scale=150.0)
+    rep = _roll(sim, route)
+    assert rep.start == "fresh" and rep.capacity == 200 and rep.autopilot == autopilot
+    assert rep.windows > 1 and rep.min_lead_s is not None and rep.min_lead_s > 120.0
+    sim.wait_end(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+    # the vehicle never held more than it stores
+    assert len(sim.vehicle.mission()) == 200
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_1500_items_at_20_percent_loss(sims, autopilot: str) -> None:
+    route = long_route(1500)
+    sim = sims(autopilot, 200, time_scale=60.0, loss=0.2)
+    rep = _roll(sim, route, max_items=200)
+    assert rep.windows > 1
+    sim.wait_end(360.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+def test_capacity_from_ardupilot_statustext_and_route_that_fits(sims) -> None:
+    route = long_route(300)
+    sim = sims("ardupilot", 320, time_scale=1.0)
+    rep = _roll(sim, route)
+    assert rep.start == "fits" and rep.windows == 0
+    assert [item_difference(replace(a, current=0), b) is None
+            for a, b in zip(route, sim.vehicle.mission(), strict=True)] == [True] * 300
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "stealthplan.cli", *args]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+
+
+@pytest.mark.slow
+def test_ground_station_sigkilled_and_restarted(sims, tmp_path: Path) -> None:
+    route = long_route(900)
+    path = tmp_path / "route.waypoints"
+    waypoints.write(path, Mission(items=tuple(route)))
+    sim = sims("ardupilot", 120, time_scale=60.0)
+    gcs = subprocess.Popen(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
+                           env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           text=True)
+    # kill it once the aircraft is past 150 waypoints and a few windows were written
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        f = sim.vehicle.flight
+        if f is not None and len(f.reached_items) > 150:
+            break
+        time.sleep(0.1)
+    os.kill(gcs.pid, signal.SIGKILL)
+    gcs.wait(10)
+    writes_before = sim.vehicle.partial_writes
+    assert writes_before > 0
+    again = subprocess.run(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
+                           env=_env(), capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert "resumed" in again.stdout + again.stderr
+    assert sim.vehicle.uploads_completed == 1  # no whole upload on the restart
+    sim.wait_end(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+@pytest.mark.slow
+def test_feed_stops_and_the_vehicle_holds(sims, tmp_path: Path) -> None:
+    route = long_route(600)
+    path = tmp_path / "route.waypoints"
+    waypoints.write(path, Mission(items=tuple(route)))
+    sim = sims("ardupilot", 100, time_scale=60.0)
+    gcs = subprocess.Popen(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
+                           env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and sim.vehicle.partial_writes < 3:
+        time.sleep(0.05)
+    os.kill(gcs.pid, signal.SIGKILL)
+    gcs.wait(10)
+    sim.wait_end(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.holding is not None and not f.done
+    stored = sim.vehicle.mission()
+    hold = stored[f.holding]
+    assert hold.command == MAV_CMD_NAV_LOITER_UNLIM
+    n = flown_as_route(sim, route)
+    last = [it for it in route[1:] if it.command in NAV][n - 1]
+    # the hold circles the last route waypoint flown, in AUTO (no mode change, no RTL)
+    assert (hold.lat_e7, hold.lon_e7) == (last.lat_e7, last.lon_e7)
+    time.sleep(1.0)
+    assert f.mode == "AUTO" and f.holding is not None
+
+
+def test_another_mission_on_board_is_exit_4_unless_replace(sims, tmp_path: Path) -> None:
+    sim = sims("ardupilot", 60, time_scale=100.0)
+    other = long_route(40, lat0=36.7)
+    link = connect(sim.url)
+    try:
+        upload(link, other)
+    finally:
+        link.close()
+    path = tmp_path / "route.waypoints"
+    waypoints.write(path, Mission(items=tuple(long_route(200))))
+    res = subprocess.run(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
+                         env=_env(), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 4
+    assert "another mission" in res.stderr and "Traceback" not in res.stderr
+    res = subprocess.run(_cli("upload", str(path), "--connect", sim.url, "--rolling",
+                              "--replace", "--max-items", "60"),
+                         env=_env(), capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert recognise(sim.vehicle.mission(), long_route(200)) is not None
+
+
+def _set_vehicle_faults(sim: Sim, **kw: object) -> None:
+    v = sim.vehicle
+    v.script = replace(v.script, vehicle=replace(v.script.vehicle, **kw))
+
+
+def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
+    """A NACK of the first slot a window writes (after the hold), then a reboot in a later
+    window's write: each write is retried and read back; the aircraft never leaves the
+    route."""
+    import threading
+
+    route = long_route(200)
+    sim = sims("ardupilot", 60, time_scale=20.0)
+    v = sim.vehicle
+
+    def hold_slot() -> int:
+        stored = v.mission()
+        return next(q for q in range(1, 59) if stored[q].command == MAV_CMD_NAV_LOITER_UNLIM)
+
+    def inject() -> None:
+        while v.partial_writes < 2:
+            time.sleep(0.01)
+        h = hold_slot()
+        _set_vehicle_faults(sim, nack_at=1 if h == 58 else h + 1, nack_code=1, nack_times=1)
+        while v.nacks < 1:
+            time.sleep(0.01)
+        seen = v.partial_writes
+        while v.partial_writes < seen + 2:
+            time.sleep(0.01)
+        h = hold_slot()
+        _set_vehicle_faults(sim, reboot_at=h + 2 if h + 2 < 59 else 2, reboot_s=0.5)
+
+    threading.Thread(target=inject, daemon=True).start()
+    rep = _roll(sim, route, max_items=60)
+    assert rep.windows > 3
+    assert v.nacks == 1 and v.reboots == 1
+    sim.wait_end(200.0)
+    f = v.flight
+    assert f is not None and f.done
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+def test_silent_vehicle_is_exit_4_saying_where_it_holds(sims, tmp_path: Path) -> None:
+    route = long_route(300)
+    sim = sims("ardupilot", 60, time_scale=20.0)
+    link = connect(sim.url)
+    try:
+        import threading
+
+        def go_silent() -> None:
+            while sim.vehicle.partial_writes < 1:
+                time.sleep(0.02)
+            _set_vehicle_faults(sim, silent=True)
+
+        threading.Thread(target=go_silent, daemon=True).start()
+        with pytest.raises(LinkError) as err:
+            rolling_upload(link, route, max_items=60, attempts=2)
+    finally:
+        link.close()
+    text = str(err.value)
+    assert "holds route items up to" in text and "loiter at" in text
+
+
+def test_signed_rolling_upload(sims) -> None:
+    from stealthplan.mavlink.signing import SigningKey
+
+    key = SigningKey(bytes(range(32)))
+    route = long_route(260)
+    sim = sims("ardupilot", 60, time_scale=60.0, signing_key=key)
+    rep = _roll(sim, route, max_items=60, signing_key=key)
+    assert rep.windows > 2
+    sim.wait_end(200.0)
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
