@@ -20,6 +20,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from conftest import free_port
+from harness.routes import long_route
 from stealthplan.errors import LinkError
 from stealthplan.formats import waypoints
 from stealthplan.link import connect, upload
@@ -35,9 +37,6 @@ from stealthplan.link.rolling import (
 from stealthplan.link.verify import item_difference
 from stealthplan.mission import MAV_CMD_NAV_LOITER_UNLIM, Mission, MissionItem
 from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_script
-
-from conftest import free_port
-from harness.routes import long_route
 
 ROOT = Path(__file__).resolve().parents[1]
 NAV = (16, 20, 22)  # WAYPOINT, RTL, TAKEOFF: the commands a flight completes
