@@ -313,6 +313,7 @@ def test_another_mission_on_board_is_exit_4_unless_replace(sims, tmp_path: Path)
         upload(link, other)
     finally:
         link.close()
+    assert sim.vehicle.flight_done.wait(60.0)  # the other mission flown: on the ground again
     path = tmp_path / "route.waypoints"
     waypoints.write(path, Mission(items=tuple(long_route(200))))
     res = subprocess.run(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
@@ -399,3 +400,19 @@ def test_signed_rolling_upload(sims) -> None:
     assert rep.windows > 2
     sim.wait_end(200.0)
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+@pytest.mark.parametrize("args, key", [
+    (["upload", "F", "--connect", "udpout:127.0.0.1:9", "--max-items", "50"], "--max-items"),
+    (["upload", "F", "--connect", "udpout:127.0.0.1:9", "--rolling", "--max-items", "3"],
+     "--max-items"),
+    (["upload", "F", "--connect", "udpout:127.0.0.1:9", "--replace"], "--replace"),
+])
+def test_rolling_flags_are_checked_before_connecting(tmp_path: Path, args: list[str],
+                                                     key: str) -> None:
+    path = tmp_path / "route.waypoints"
+    waypoints.write(path, Mission(items=tuple(long_route(20))))
+    args = [str(path) if a == "F" else a for a in args]
+    res = subprocess.run(_cli(*args), env=_env(), capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2, res.stderr
+    assert key in res.stderr and "Traceback" not in res.stderr

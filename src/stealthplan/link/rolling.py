@@ -45,6 +45,7 @@ from ..mission import (
     MAV_MISSION_TYPE_MISSION,
     MissionItem,
 )
+from .commands import set_current
 from .connection import Link
 from .download import download
 from .transfer import DEFAULT_ITEM_TIMEOUT_S, DEFAULT_TIMEOUT_S, Budget, Outcome, Step, run
@@ -259,6 +260,7 @@ class _Tracker:
     reports: int = 0
     heard_at: float = field(default_factory=time.monotonic)
     mode: str = ""
+    armed: bool = False
     statustexts: list[str] = field(default_factory=list)
     lat_deg: float | None = None
     lon_deg: float | None = None
@@ -285,6 +287,7 @@ class _Tracker:
             from ..mavlink import mavutil
 
             self.mode = str(mavutil.mode_string_v10(msg))
+            self.armed = bool(int(msg.base_mode) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         elif t == "GLOBAL_POSITION_INT":
             self.lat_deg, self.lon_deg = msg.lat / 1e7, msg.lon / 1e7
             self.speed_mps = math.hypot(msg.vx, msg.vy) / 100.0
@@ -616,7 +619,8 @@ class RollingUpload:
     def _lead(self) -> None:
         """The aircraft's flight time (s) to the end of what is stored (the hold)."""
         tr = self.tracker
-        if tr.speed_mps < 1.0 or tr.lat_deg is None or tr.lon_deg is None:
+        if tr.speed_mps < 1.0 or tr.lat_deg is None or tr.lon_deg is None \
+                or not 1 <= self.c <= self.hi:
             return
         target = self.route[min(self.c, len(self.route) - 1)]
         to_target = _dist_m(tr.lat_deg, tr.lon_deg, target.lat_deg, target.lon_deg) \
@@ -701,6 +705,11 @@ class RollingUpload:
         self.log(f"the vehicle ({self.autopilot}) stores {cap} items; the route has "
                  f"{len(self.route)}: rolling windows of {self.ring.slots - 1} route items")
         self._first_window(self.ring)
+        if not self.tracker.armed:
+            # a vehicle on the ground may keep a current index from an earlier mission
+            # (ArduPilot resumes there with MIS_RESTART = 0): start the ring at its first item
+            set_current(self.link, 1)
+            self.c, self.c_at = 1, time.monotonic()
         return "fresh"
 
     def _feed(self, ring: Ring) -> None:
