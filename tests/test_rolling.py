@@ -416,3 +416,36 @@ def test_rolling_flags_are_checked_before_connecting(tmp_path: Path, args: list[
     res = subprocess.run(_cli(*args), env=_env(), capture_output=True, text=True, timeout=60)
     assert res.returncode == 2, res.stderr
     assert key in res.stderr and "Traceback" not in res.stderr
+
+
+def test_scenario_hold_is_checked_against_radars_and_terrain(write_scenario) -> None:
+    """A window ending at a radar: its circle is in view (named); the hold moves back to the
+    last waypoint whose circle is clear, which lies beyond every radar's range (an
+    independent, sufficient condition)."""
+    import math
+
+    from conftest import BASE_SCENARIO, RADARS
+
+    from stealthplan.mission import MAV_CMD_NAV_WAYPOINT, deg_to_e7
+    from stealthplan.pipeline import prepare
+    from stealthplan.replan.holds import circle_clear, scenario_hold
+    from stealthplan.scenario import load_scenario
+
+    world = prepare(load_scenario(write_scenario(BASE_SCENARIO + RADARS)))
+    frame = world.terrain.frame
+
+    def wp(seq: int, x: float, y: float) -> MissionItem:
+        lat, lon = frame.to_wgs84(x, y)
+        return MissionItem(seq=seq, command=MAV_CMD_NAV_WAYPOINT, frame=6,
+                           lat_e7=deg_to_e7(float(lat)), lon_e7=deg_to_e7(float(lon)),
+                           alt_m=100.0)
+
+    route = [wp(0, 300.0, 300.0), wp(1, 300.0, 300.0), wp(2, 900.0, 2100.0)]
+    assert "in view of radar west" in (circle_clear(world, 900.0, 2100.0, 60.0) or "")
+    hold = scenario_hold(world, 60.0)(route, 2)
+    assert hold.checked and "route item 1" in hold.note
+    x, y = frame.from_wgs84(hold.lat_deg, hold.lon_deg)
+    for r in world.risk.radars:
+        assert math.hypot(float(x) - r.x_m, float(y) - r.y_m) > r.range_m + 60.0
+    alone = waypoint_hold(60.0)(route, 2)
+    assert not alone.checked and "unchecked" in alone.describe()

@@ -22,8 +22,8 @@ CIRCLE_POINTS = 36
 
 def circle_clear(world: World, x_m: float, y_m: float, radius_m: float) -> str | None:
     """Why the circle (local m, radius m) is not a safe hold, or None: every point of it on
-    the grid, over flyable terrain, with rho_i = 0 for every radar (eq. 8: out of range or
-    masked by the terrain)."""
+    the grid, over flyable terrain, and outside every radar's coverage: rho_i < alpha_i
+    (eq. 8: beyond R_max) or rho_i = 0 (masked by the terrain)."""
     ang = np.linspace(0.0, 2.0 * np.pi, CIRCLE_POINTS, endpoint=False)
     xs: FloatArray = x_m + radius_m * np.cos(ang)
     ys: FloatArray = y_m + radius_m * np.sin(ang)
@@ -35,8 +35,9 @@ def circle_clear(world: World, x_m: float, y_m: float, radius_m: float) -> str |
     if not world.flyable[row, col].all():
         return "over terrain above the flight threshold"
     rho = world.risk.per_radar_at(xs, ys)
-    if rho.size and float(rho.max()) > 0.0:
-        seen = [world.risk.radars[i].name for i in range(rho.shape[0]) if rho[i].max() > 0]
+    radars = world.risk.radars
+    seen = [radars[i].name for i in range(rho.shape[0]) if rho[i].max() >= radars[i].weight]
+    if seen:
         return f"in view of radar {', '.join(seen)}"
     return None
 
