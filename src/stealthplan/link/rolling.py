@@ -705,7 +705,8 @@ class RollingUpload:
         self.log(f"the vehicle ({self.autopilot}) stores {cap} items; the route has "
                  f"{len(self.route)}: rolling windows of {self.ring.slots - 1} route items")
         self._first_window(self.ring)
-        if not self.tracker.armed:
+        self._pump(0.3)
+        if not self.tracker.armed and self.tracker.current_slot not in (None, 0, 1):
             # a vehicle on the ground may keep a current index from an earlier mission
             # (ArduPilot resumes there with MIS_RESTART = 0): start the ring at its first item
             set_current(self.link, 1)
