@@ -261,6 +261,7 @@ class _Tracker:
     heard_at: float = field(default_factory=time.monotonic)
     mode: str = ""
     armed: bool = False
+    heartbeat_at: float = 0.0
     statustexts: list[str] = field(default_factory=list)
     lat_deg: float | None = None
     lon_deg: float | None = None
@@ -288,6 +289,7 @@ class _Tracker:
 
             self.mode = str(mavutil.mode_string_v10(msg))
             self.armed = bool(int(msg.base_mode) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.heartbeat_at = now
         elif t == "GLOBAL_POSITION_INT":
             self.lat_deg, self.lon_deg = msg.lat / 1e7, msg.lon / 1e7
             self.speed_mps = math.hypot(msg.vx, msg.vy) / 100.0
@@ -705,8 +707,12 @@ class RollingUpload:
         self.log(f"the vehicle ({self.autopilot}) stores {cap} items; the route has "
                  f"{len(self.route)}: rolling windows of {self.ring.slots - 1} route items")
         self._first_window(self.ring)
-        self._pump(0.3)
-        if not self.tracker.armed and self.tracker.current_slot not in (None, 0, 1):
+        uploaded = time.monotonic()
+        deadline = uploaded + 2.5
+        while self.tracker.heartbeat_at < uploaded and time.monotonic() < deadline:
+            self._pump(0.05)  # a heartbeat from after the upload says whether it flies
+        fresh = self.tracker.heartbeat_at >= uploaded
+        if fresh and not self.tracker.armed and self.tracker.current_slot not in (None, 0, 1):
             # a vehicle on the ground may keep a current index from an earlier mission
             # (ArduPilot resumes there with MIS_RESTART = 0): start the ring at its first item
             set_current(self.link, 1)
