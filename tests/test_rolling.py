@@ -425,7 +425,6 @@ def test_scenario_hold_is_checked_against_radars_and_terrain(write_scenario) -> 
     import math
 
     from conftest import BASE_SCENARIO, RADARS
-
     from stealthplan.mission import MAV_CMD_NAV_WAYPOINT, deg_to_e7
     from stealthplan.pipeline import prepare
     from stealthplan.replan.holds import circle_clear, scenario_hold
