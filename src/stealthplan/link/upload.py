@@ -253,6 +253,15 @@ class Upload(Transfer):
     def on_timeout(self) -> Outcome:
         self.silent += 1
         self.link.rtt.expired()
+        if self.link.stats.reboots_seen > self.reboots_before and not self._final_out():
+            # A vehicle that rebooted has dropped the transfer (ArduPilot keeps no upload
+            # state across a boot): no re-request will come, so waiting out the retries only
+            # lets an aircraft in flight fly on (a re-plan retries at once instead)
+            return TransferError(
+                f"{self.kind} upload failed: {self._where()}",
+                "what the vehicle holds is unknown",
+                result="timeout", stage=self._stage(), seq=self.wanted,
+            )
         if self._final_out() and (self.silent > self.retries
                                   or time.monotonic() >= self._silence_deadline()):
             # Silence after the last item: its ACCEPTED may have been lost, and a vehicle

@@ -52,6 +52,7 @@ from ..mission import (
 from ..radar import Radar
 from .prediction import (
     Prediction,
+    distance_to_item,
     first_waypoint_ahead,
     positions,
     predict,
@@ -298,12 +299,13 @@ def _report(planner: Planner, planned: _Planned, items: Sequence[MissionItem],
 
 
 def _upload(link: Link, items: Sequence[MissionItem], old: tuple[MissionItem, ...],
-            report: ReplanReport, rp: Replanned, *, keep: int, on_fail: OnFail,
-            ls: LinkSettings, tracker: StateTracker | None,
+            report: ReplanReport, rp: Replanned, *, planner: Planner, model: LatencyModel,
+            keep: int, on_fail: OnFail, ls: LinkSettings, tracker: StateTracker | None,
             attempt_hook: Callable[[int], None] | None) -> list[str]:
     """Upload with read-back, ``ls.upload_attempts`` times at most; returns the errors of
-    the attempts that failed. No retry starts once the vehicle flies toward an item past the
-    kept ones (``keep``): a failed attempt may have left new items there, and the vehicle
+    the attempts that failed. A retry starts only if the vehicle, flying on, will not reach
+    the last kept item (``keep - 1``) before the retry is done by the latency model (with
+    ``PLAN_SAFETY``): a failed attempt may have left new items after it, and the vehicle
     would read them from a mixed list. If all fail and the vehicle does not hold the new
     mission: the on-fail action, and ReplanFailed."""
     errors: list[str] = []
@@ -312,9 +314,13 @@ def _upload(link: Link, items: Sequence[MissionItem], old: tuple[MissionItem, ..
         if attempt > 0:
             now = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
                                      span_s=0.0)
-            if now.mission_seq >= keep - 1:
+            v = max(now.ground_speed_mps * now.clock_rate, 1.0)
+            left_s = distance_to_item(planner, now, old, keep - 1) / v
+            need_s = PLAN_SAFETY * (model.fixed_s + model.per_item_s * len(items))
+            if now.mission_seq >= keep or left_s < need_s:
                 errors.append(f"no retry: the vehicle flies toward item {now.mission_seq}, "
-                              f"the last kept one is {keep - 1}")
+                              f"{left_s:.1f} s from the last kept one ({keep - 1}), and a "
+                              f"retry takes {need_s:.1f} s")
                 break
         if attempt_hook is not None:
             attempt_hook(attempt)
@@ -405,8 +411,9 @@ def replan_in_flight(
     report = _report(planner, planned, items, radars, on_fail)
     say("uploading")
     t_up = time.monotonic()
-    errors = _upload(link, items, old, report, rp, keep=pred.keep_items, on_fail=on_fail,
-                     ls=ls, tracker=tracker, attempt_hook=attempt_hook)
+    errors = _upload(link, items, old, report, rp, planner=planner, model=model,
+                     keep=pred.keep_items, on_fail=on_fail, ls=ls, tracker=tracker,
+                     attempt_hook=attempt_hook)
     upload_s = time.monotonic() - t_up
     # the switch: the kept items are the old ones, so the vehicle flies its old route until
     # it is on the leg holding the departure; then a waypoint of the new route is made current

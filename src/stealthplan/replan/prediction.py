@@ -158,3 +158,17 @@ def first_waypoint_ahead(planner: Planner, items: Sequence[MissionItem], keep: i
         if s_wp > need:
             return seq
     return new[-1][0]
+
+
+def distance_to_item(planner: Planner, state: VehicleState, old: Sequence[MissionItem],
+                     seq: int) -> float:
+    """Distance (m) along the route the vehicle flies (its position, then its mission's
+    waypoints from the current item) to item ``seq``'s position; 0 if it is past it or the
+    item has none (home, DO items)."""
+    frame = planner.world.terrain.frame
+    x, y = frame.point_from_wgs84(state.lat_deg, state.lon_deg)
+    pts = [np.array([x, y], dtype=np.float64)] + [p for s, p in positions(planner, old)
+                                                   if state.mission_seq <= s <= seq]
+    if state.mission_seq > seq or len(pts) < 2:
+        return 0.0
+    return float(sum(np.hypot(*(b - a)) for a, b in zip(pts[:-1], pts[1:], strict=False)))
