@@ -18,11 +18,12 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from .arrays import BoolArray
+
 if TYPE_CHECKING:
     from .pipeline import World
     from .scenario.spec import Position
 
-BoolArray = npt.NDArray[np.bool_]
 IntArray = npt.NDArray[np.int32]
 
 #: Grids larger than this skip the saddle search (a label per bisection step).

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from .arrays import BoolArray, FloatArray
 from .radar import MIN_RANGE_M, RiskField
 from .rcs import aspect_deg, elevation_deg
 from .wind import Wind
@@ -31,8 +32,6 @@ from .wind import Wind
 if TYPE_CHECKING:
     from .rcs import RcsTable
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 DEFAULT_PFA = 1e-6
 DEFAULT_SCAN_PERIOD_S = 10.0

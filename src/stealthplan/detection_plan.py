@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from .arrays import FloatArray
 from .detection import RouteDetection, route_detection
 from .errors import NoPathError
 from .geodesy import LocalFrame
@@ -34,7 +35,6 @@ if TYPE_CHECKING:
     from .trajectory import Trajectory, TrajectoryReport
     from .uncertainty import Ensemble
 
-FloatArray = npt.NDArray[np.float64]
 
 #: Times the grid target is halved when the exported route misses the budget.
 RETIGHTEN = 4

@@ -23,7 +23,6 @@ from .blockage import Blockage, find_blockage, unreachable_message
 if TYPE_CHECKING:
     from .pipeline import World
 
-FloatArray = npt.NDArray[np.float64]
 
 #: Region colours: unflyable, high-risk, other passable, the start's region, the goal's, the
 #: pass that a higher threshold would open.

@@ -13,12 +13,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
+from .arrays import FloatArray
 from .pipeline import World
 from .vehicle.flight import TrackPoint
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,8 @@ import numpy as np
 import numpy.typing as npt
 from pyproj import CRS, Transformer
 
+from .arrays import FloatArray
 from .errors import TerrainError
-
-FloatArray = npt.NDArray[np.float64]
 
 WGS84_WKT = CRS.from_epsg(4326).to_wkt()
 

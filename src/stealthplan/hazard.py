@@ -22,10 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from .arrays import FloatArray
 from .detection import Sensor, reference_snr
 from .radar import MIN_RANGE_M, RiskField
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import numpy.typing as npt
 
+from .arrays import BoolArray, FloatArray
 from .detection import RouteDetection, Sensor, route_detection
 from .envelope import FlightEnvelope
 from .errors import NoPathError, ResourceError, ScenarioError
@@ -44,8 +44,6 @@ from .zones import Zone, apply_zones, explain_blocked, threats_section
 if TYPE_CHECKING:
     from .distributed import Runner
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 StageCallback = Callable[[str], None]
 
 #: Bytes of working memory per grid cell at peak (elevation, altitude, risk, masks, viewshed

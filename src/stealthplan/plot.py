@@ -21,7 +21,7 @@ from matplotlib.path import Path as MplPath
 from matplotlib.textpath import TextPath
 from matplotlib.ticker import FuncFormatter
 
-FloatArray = npt.NDArray[np.float64]
+from .arrays import FloatArray
 
 DPI = 110
 #: PNG deflate level: 1 writes a ~30 % larger file than the default 6 in a fifth of the time

@@ -21,11 +21,9 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from .arrays import BoolArray, FloatArray
 from .terrain import Terrain, bilinear
 from .viewshed import viewshed
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Ranges below this (m) are clamped: a radar exactly on a node must not divide by zero.
 MIN_RANGE_M = 1.0

@@ -47,12 +47,12 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from .arrays import FloatArray
 from .errors import InputError
 
 if TYPE_CHECKING:
     from .radar import RiskField
 
-FloatArray = npt.NDArray[np.float64]
 
 #: The angle columns a table may have, in the order of :attr:`RcsTable.rcs_m2`'s axes.
 ANGLE_COLUMNS = ("aspect_deg", "elevation_deg", "bank_deg")

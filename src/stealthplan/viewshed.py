@@ -20,8 +20,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
+from .arrays import BoolArray, FloatArray
 
 #: Mean earth radius (m) of the effective-earth-radius model.
 EARTH_RADIUS_M = 6371000.0

@@ -19,6 +19,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from .arrays import BoolArray, FloatArray
 from .errors import ScenarioError
 from .geodesy import LocalFrame
 from .scenario.spec import Position, Scenario, ZoneSpec
@@ -27,8 +28,6 @@ from .terrain import Terrain
 if TYPE_CHECKING:
     from .mission.zone_fence import ZoneFence
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: quad_segs of the buffer used for the mask; its chords fall inside the true offset by at most
 #: r (1 - cos(pi / (4 quad_segs))), which is added back.

@@ -18,10 +18,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..errors import InputError
 from .text import atomic_write_bytes, read_text
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

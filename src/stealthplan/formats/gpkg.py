@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..errors import InputError
 from ..mission.items import (
     MAV_CMD_NAV_LOITER_TIME,
@@ -29,7 +30,6 @@ from ..mission.items import (
 )
 from .geojson import PathLayers, RadarMark, ZoneMark
 
-FloatArray = npt.NDArray[np.float64]
 CRS = "EPSG:4326"
 
 

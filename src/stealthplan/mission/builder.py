@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..errors import ScenarioError
 from ..scenario.spec import (
     ALTITUDE_FRAMES,
@@ -38,8 +39,6 @@ from .items import (
     MissionItem,
     deg_to_e7,
 )
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)

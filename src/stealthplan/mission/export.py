@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import numpy.typing as npt
 
+from ..arrays import BoolArray, FloatArray
 from ..envelope import FlightEnvelope
 from ..radar import RiskField
 from ..scenario.spec import FlightSpec, MissionSpec
@@ -28,8 +28,6 @@ from .sampling import acceptance_radii, sample_waypoints
 if TYPE_CHECKING:
     from .zone_fence import ZoneFence
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Fence vertices PX4 stores by default; ArduPilot's FENCE_TOTAL is larger (no budget).
 PX4_FENCE_VERTICES = 64

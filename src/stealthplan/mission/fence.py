@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import BoolArray, FloatArray, IntArray
 from .polygon import (
     angular_order,
     area2,
@@ -38,10 +39,6 @@ from .polygon import (
 )
 from .polygon_vec import verify_polygon as verify_polygon_vec
 from .regions import SCIPY_CELLS, outer_ring, region_masks
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.intp]
 
 
 @dataclass(frozen=True, eq=False)

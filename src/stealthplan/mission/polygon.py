@@ -14,11 +14,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from ..arrays import BoolArray, FloatArray, IntArray
 from .polygon_vec import outside_parts, simplify_idx
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.intp]
 
 
 def area2(p: FloatArray) -> float:

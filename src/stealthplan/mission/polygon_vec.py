@@ -13,9 +13,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.intp]
+from ..arrays import BoolArray, FloatArray, IntArray
 
 _CHUNK = 2048  # cells per Liang-Barsky block: memory bounded by edges x _CHUNK
 

@@ -13,15 +13,11 @@ from __future__ import annotations
 
 import contourpy
 import numpy as np
-import numpy.typing as npt
 from numba import njit
 from scipy import ndimage
 
+from ..arrays import BoolArray, FloatArray, IntArray
 from .polygon import area2
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-IntArray = npt.NDArray[np.intp]
 
 
 @njit(cache=True, nogil=True)

@@ -14,10 +14,10 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from ..arrays import FloatArray
 from ..errors import NoPathError
 from ..trajectory.raster import clear_blocks, segment_clear_fast
 
-FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 SegmentCheck = Callable[[FloatArray, FloatArray], bool]
 #: True iff every leg of a polyline (k, 2) would pass the SegmentCheck.

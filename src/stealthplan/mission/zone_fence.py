@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 import shapely
 
+from ..arrays import FloatArray
 from ..geodesy import LocalFrame
 from ..scenario.spec import MissionSpec
 from .builder import fence_items
@@ -36,7 +37,6 @@ if TYPE_CHECKING:  # no import cycle: zones imports the terrain and scenario typ
     from ..zones import Zone
     from .export import MissionExport
 
-FloatArray = npt.NDArray[np.float64]
 
 #: Fence items each autopilot stores (see the module docstring for the sources).
 FENCE_BUDGET = {"ardupilot": 84, "px4": 64}

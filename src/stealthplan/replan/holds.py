@@ -9,13 +9,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..link.rolling import Hold, HoldChooser, route_alt
 from ..mission import MAV_CMD_NAV_WAYPOINT, MissionItem
 from ..pipeline import World
 
-FloatArray = npt.NDArray[np.float64]
 #: points on each circle checked (every 10 degrees)
 CIRCLE_POINTS = 36
 

@@ -38,8 +38,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..errors import LinkError
 from ..link import Link, download, set_current, upload
 from ..link.telemetry import RoundTrip, StateTracker, VehicleState, read_vehicle_state, set_mode
@@ -70,7 +70,6 @@ SLACK_R_MIN = 0.75
 PLAN_SAFETY = 1.5
 _END_COMMANDS = {MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH}
 
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass

@@ -9,14 +9,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..errors import LinkError, NoPathError
 from ..link.telemetry import VehicleState
 from ..mission import MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_WAYPOINT, MissionItem
 from .session import Departure, Planner
-
-FloatArray = npt.NDArray[np.float64]
 
 
 def positions(planner: Planner, items: Sequence[MissionItem]) -> list[tuple[int, FloatArray]]:

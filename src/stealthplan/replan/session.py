@@ -27,8 +27,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..errors import NoPathError, ScenarioError
 from ..pipeline import (
     PlanResult,
@@ -45,7 +45,6 @@ from ..radar import Radar, RiskField, extend_risk_field
 from ..scenario.spec import RadarSpec, Scenario
 from ..search import GridPath, search
 
-FloatArray = npt.NDArray[np.float64]
 StageCallback = Callable[[str], None]
 
 #: Lead-in lengths tried, in minimum turn radii (the first flyable one is kept).

@@ -53,6 +53,7 @@ import numpy.typing as npt
 from numba import njit
 from scipy import ndimage
 
+from ..arrays import BoolArray, FloatArray
 from ..errors import NoPathError
 
 if TYPE_CHECKING:
@@ -60,8 +61,6 @@ if TYPE_CHECKING:
     from ..radar import RiskField
     from ..rcs import RcsTable
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 IndexArray = npt.NDArray[np.intp]
 
 #: Forward edge directions of :func:`edge_costs`: east, south, south-east, south-west.

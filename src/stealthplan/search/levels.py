@@ -29,11 +29,9 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
+from ..arrays import BoolArray
 from ..errors import NoPathError
 from .astar import AspectField, GridPath, search
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Grids up to this many cells are searched in one level (every shipped mission; one 3601^2
 #: SRTM tile, 1.3e7 cells, too).

@@ -15,10 +15,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from ..arrays import BoolArray, FloatArray
 from ..geodesy import LocalFrame
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Largest grid side (m): a local metric frame stops making sense beyond half the Earth.
 MAX_EXTENT_M = 2.0e7

@@ -12,9 +12,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-
+from ..arrays import BoolArray, FloatArray
 
 #: The uniform cubic B-spline blending matrix of Listing 2 (rows: t^3, t^2, t, 1).
 BLENDING = np.array(

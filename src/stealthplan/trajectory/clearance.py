@@ -12,10 +12,8 @@ import numpy.typing as npt
 from numba import njit
 from scipy.ndimage import distance_transform_edt
 
+from ..arrays import BoolArray, FloatArray
 from .fields import Grid
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 @njit(cache=True, nogil=True)

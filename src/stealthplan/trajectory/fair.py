@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import BoolArray, FloatArray
 from ..envelope import FlightEnvelope
 from ..errors import NoPathError
 from ..radar import RiskField
@@ -34,8 +35,6 @@ from .shortcut import middle_knots, resample_polyline, shortcut_path
 if TYPE_CHECKING:
     from ..rcs import RcsTable
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 #: The fairing lowers the path cost where radar risk adds more than this share to it per

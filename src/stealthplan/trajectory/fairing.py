@@ -12,13 +12,11 @@ import numpy as np
 import numpy.typing as npt
 from scipy import sparse
 
+from ..arrays import FloatArray
 from .bspline import DEGREE, basis_derivatives, clamped_knots, find_span
 from .fields import Grid, Grids
 from .lbfgs import minimize_lbfgs
 from .objective import FairingObjective
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 def _design_matrices(

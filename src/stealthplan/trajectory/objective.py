@@ -16,10 +16,8 @@ import numpy.typing as npt
 from numba import njit, prange
 from scipy import sparse
 
+from ..arrays import FloatArray
 from .fields import Grid, Grids, bilinear_grad
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 @dataclass

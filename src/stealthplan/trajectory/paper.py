@@ -96,6 +96,7 @@ import numpy.typing as npt
 from numba import njit
 from scipy.linalg import solve_banded
 
+from ..arrays import BoolArray, FloatArray
 from ..envelope import FlightEnvelope
 from ..errors import NoPathError
 from ..radar import RiskField
@@ -106,9 +107,6 @@ from .bspline import Trajectory, basis_derivatives, clamped_knots
 from .fair import TrajectoryReport, trajectory_report
 from .flyability import Violation, check_flyable, default_step_m
 from .shortcut import shortcut_path
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Candidates either side of a third point, in whole cells (never beyond L/6).
 MAX_OFFSET_CELLS = 4

@@ -9,14 +9,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import FloatArray
 from ..radar import RiskField
 from .bspline import DEGREE, Trajectory
 
 if TYPE_CHECKING:
     from ..rcs import RcsTable
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 
 def exposure(

@@ -12,13 +12,10 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit, prange
 
+from ..arrays import BoolArray, FloatArray
 from ..radar import RiskField
 from .objective import PARALLEL_CELLS
 from .raster import clear_blocks, segment_clear, segment_clear_fast, segment_cost
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
-
 
 #: Candidate edges whose costs the string pulling computes at once.
 _SHORTCUT_BATCH = 8

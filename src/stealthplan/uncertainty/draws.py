@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import BoolArray, FloatArray
 from ..detection import (
     Looks,
     Sensor,
@@ -62,8 +63,6 @@ if TYPE_CHECKING:
     from ..distributed import Runner
     from ..rcs import RcsTable
 
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 #: Draws per piece of work: fixed, so that the sums do not depend on the cluster's size.
 DRAWS_PER_PIECE = 4

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ..arrays import BoolArray, FloatArray
 from ..mission.items import (
     MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
     MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
@@ -23,9 +24,6 @@ from ..mission.items import (
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
     MissionItem,
 )
-
-FloatArray = npt.NDArray[np.float64]
-BoolArray = npt.NDArray[np.bool_]
 
 EARTH_RADIUS_M = 6378137.0
 
