@@ -396,7 +396,7 @@ def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str |
 
 
 def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
-               passable: BoolArray, limits: FlightEnvelope, rcs: Any = None,
+               passable: BoolArray, limits: FlightEnvelope, rcs: RcsTable | None = None,
                risk_weight: float = 50.0, track_margin_m: float = 0.0,
                margin_budget_s: float | None = None, paper: PaperReading | None = None,
                start_heading_rad: float | None = None) -> TrajectoryOutcome:

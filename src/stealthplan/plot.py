@@ -5,7 +5,7 @@ from __future__ import annotations
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -22,6 +22,10 @@ from matplotlib.textpath import TextPath
 from matplotlib.ticker import FuncFormatter
 
 from .arrays import FloatArray
+
+if TYPE_CHECKING:
+    from .detection import RouteDetection
+    from .pipeline import World
 
 DPI = 110
 #: PNG deflate level: 1 writes a ~30 % larger file than the default 6 in a fifth of the time
@@ -131,7 +135,7 @@ def _over(rgb: npt.NDArray[np.float32], colour: npt.ArrayLike,
     rgb += alpha[..., None] * (np.asarray(colour, dtype=np.float32) - rgb)
 
 
-def _map_image(world: Any, shape_px: tuple[int, int]
+def _map_image(world: World, shape_px: tuple[int, int]
                ) -> tuple[npt.NDArray[np.uint8], LogNorm | None]:
     """The map's raster layers at ``shape_px`` (rows, cols; nearest cell per pixel) blended
     over white as three translucent images would be: terrain ("terrain" colours, alpha 0.55),
@@ -275,9 +279,9 @@ def _draw_zones(ax: Any, zones: Any, km: float) -> list[FloatArray]:
     return out
 
 
-def plot_plan(path: str | Path, *, world: Any, grid_xy_m: FloatArray,
+def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
-              title: str = "", detection: Any = None,
+              title: str = "", detection: RouteDetection | None = None,
               seen_share: npt.NDArray[np.floating] | None = None,
               curves: list[tuple[FloatArray, str]] | None = None) -> None:
     """Map (contours, radars, masked coverage, start, goal, grid path, spline, waypoints) and
@@ -457,7 +461,7 @@ def pdetect_axis(fig: Any, prof: Any, fig_in: tuple[float, float]) -> Any:
     return tp
 
 
-def plot_flown(path: str | Path, *, world: Any, planned: list[tuple[str, FloatArray]],
+def plot_flown(path: str | Path, *, world: World, planned: list[tuple[str, FloatArray]],
                flown: list[tuple[str, FloatArray, FloatArray]], title: str = "") -> None:
     """Planned polylines against flown tracks on the risk map, and each track's cross-track
     error over time. ``planned`` holds (label, waypoint polyline x/y in m); ``flown`` holds

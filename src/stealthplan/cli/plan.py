@@ -8,13 +8,16 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError, NoPathError
 from . import events
 from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
 from .compiling import announce_compiles
 from .console import Console
+
+if TYPE_CHECKING:
+    from ..pipeline import World
 
 
 def register(sub: Subcommands) -> None:
@@ -163,7 +166,7 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     return 0
 
 
-def _explain(png: Path, world: Any, con: Console) -> None:
+def _explain(png: Path, world: World, con: Console) -> None:
     from ..explain import plot_explain
 
     plot_explain(png, world)

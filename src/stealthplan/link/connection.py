@@ -16,7 +16,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink, mavutil
@@ -32,6 +32,9 @@ from .target import (
     survey_s_default,
     wanted,
 )
+
+if TYPE_CHECKING:
+    from ..mavlink.signing import SigningKey
 
 #: MAVLink system id a ground station uses by convention.
 GCS_SYSTEM_ID = 255
@@ -271,7 +274,7 @@ def open_link(
     connect_timeout_s: float,
     target_system: int | None,
     target_component: int | None,
-    signing_key: Any = None,
+    signing_key: SigningKey | None = None,
 ) -> tuple[Link, bool]:
     """``target`` as a Link: opened by ``connect`` from a connection string (then the
     second value is True: the caller closes it) or given already open."""
@@ -291,7 +294,7 @@ def connect(
     timeout_s: float = 10.0,
     baud: int = 57600,
     heartbeat_interval_s: float = 1.0,
-    signing_key: Any = None,
+    signing_key: SigningKey | None = None,
     survey_s: float | None = None,
 ) -> Link:
     """Open ``url`` (any pymavlink connection string) and choose the target autopilot.

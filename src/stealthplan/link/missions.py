@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink
@@ -31,6 +31,9 @@ from .transfer import (
 )
 from .upload import UploadResult, upload
 from .verify import read_back
+
+if TYPE_CHECKING:
+    from ..mavlink.signing import SigningKey
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,7 @@ def upload_mission(
     retries: int = DEFAULT_RETRIES,
     target_system: int | None = None,
     target_component: int | None = None,
-    signing_key: Any = None,
+    signing_key: SigningKey | None = None,
 ) -> UploadReport:
     """Upload a Mission's items, then its fence and rally lists (when present), each verified.
 
@@ -187,7 +190,7 @@ def download_mission(
     target_system: int | None = None,
     target_component: int | None = None,
     progress: Progress | None = None,
-    signing_key: Any = None,
+    signing_key: SigningKey | None = None,
 ) -> Mission:
     """Read mission, fence and rally lists into a Mission (home from mission item 0).
 
