@@ -104,8 +104,9 @@ def test_compare_table_and_csv(base_scenario: str, write_scenario, run_cli) -> N
     lines = out.splitlines()
     assert lines[0].split()[:3] == ["reading", "flyable", "failures"]
     assert lines[1].split()[0] == "fair"
-    # the scenario's paper_smoothing_knots (default off) in every paper reading
-    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices"]
+    # the scenario's paper_smoothing_knots (default on) in every paper reading
+    assert lines[2].split()[:2] == ["paper", "interpolate/uniform/vertices+smoothing"]
+    assert all(ln.split()[1].endswith("+smoothing") for ln in lines[2:10])
     assert len({ln.split()[1] for ln in lines[2:10]}) == 8
 
 

@@ -186,15 +186,17 @@ class PaperReading:
     sentences each option reads are in ``trajectory.paper`` and docs/paper-readings.md):
     ``fit`` interpolate the located points or take them as control points,
     ``parametrization`` the u_hat_j of eq. 12 (interpolation only), ``vertices`` whether the
-    string-pulled vertices are interpolated too, ``smoothing_knots`` whether knots are added
-    where the check fails (our rule, not the paper's: off by default). The defaults are the
-    reading of the paper's text that flies most often on the random set
-    (docs/paper-readings.md)."""
+    string-pulled vertices are interpolated too, ``smoothing_knots`` whether the paper's
+    "experimentally defined knots" are added where the check fails (by our rule: the paper
+    gives none). The defaults are the reading that flies most often on the random set
+    (docs/paper-readings.md: the located points as control points, every vertex, with the
+    smoothing knots: 13 of 21; without smoothing knots the best is chord-length
+    interpolation of start, middle knots and goal, 8 of 21)."""
 
-    fit: PaperFit = "interpolate"
+    fit: PaperFit = "approximate"
     parametrization: PaperParametrization = "chord"
-    vertices: bool = False
-    smoothing_knots: bool = False
+    vertices: bool = True
+    smoothing_knots: bool = True
 
     def as_fields(self) -> dict[str, str | bool | None]:
         """The reading as compare's and report.json's ``paper_*`` fields (the parametrization
