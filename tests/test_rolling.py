@@ -218,12 +218,14 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("autopilot, items, time_scale", [("ardupilot", 1500, 60.0),
-                                                          ("px4", 700, 30.0)])
+@pytest.mark.parametrize("autopilot, items, time_scale", [("ardupilot", 800, 60.0),
+                                                          ("px4", 400, 30.0)])
 def test_long_route_at_20_percent_loss(sims, autopilot: str, items: int,
                                        time_scale: float) -> None:
     """PX4 re-sends and reads back the whole 200-item ring per window: at 20 % loss that
-    takes longer than the lead at x60, so its case flies slower (and shorter, to stay short)."""
+    takes longer than the lead at x60, so its case flies slower. Both routes still take 4 and
+    2 windows past the first (800 and 400 items on 200), lighter than the clean 1500-item
+    cases so that the suite stays short (the 2500-item run is bench_rolling.py's)."""
     route = long_route(items)
     sim = sims(autopilot, 200, time_scale=time_scale, loss=0.2)
     rep = _roll(sim, route, max_items=200)
