@@ -353,14 +353,25 @@ def _switch_seq(link: Link, planner: Planner, pred: Prediction, items: Sequence[
     frame = planner.world.terrain.frame
     wait_end = time.monotonic() + ls.switch_wait_s
     verified_at: FloatArray | None = None
+    now_state: VehicleState | None = None
     while True:
-        now_state = read_vehicle_state(link, timeout_s=ls.state_timeout_s, tracker=tracker,
-                                       span_s=0.0)
+        try:
+            now_state = read_vehicle_state(link, timeout_s=ls.state_timeout_s,
+                                           tracker=tracker, span_s=0.0)
+        except LinkError:
+            # a state missed on a lossy link: the vehicle answered before the upload, so
+            # ask again until the wait is over rather than fail a verified mission
+            if time.monotonic() > wait_end:
+                if now_state is None:
+                    raise
+                break
+            continue
         if verified_at is None:
             vx, vy = frame.point_from_wgs84(now_state.lat_deg, now_state.lon_deg)
             verified_at = np.array([vx, vy], dtype=np.float64)
         if now_state.mission_seq >= pred.leg_seq or time.monotonic() > wait_end:
             break
+    assert verified_at is not None
     wx, wy = frame.point_from_wgs84(now_state.lat_deg, now_state.lon_deg)
     where = np.array([wx, wy], dtype=np.float64)
     t_switch = time.monotonic()
@@ -417,8 +428,17 @@ def replan_in_flight(
     # the switch: the kept items are the old ones, so the vehicle flies its old route until
     # it is on the leg holding the departure; then a waypoint of the new route is made current
     say("set current")
-    seq, now_state, verified_at, t_switch = _switch_seq(link, planner, pred, items, ls=ls,
-                                                        tracker=tracker)
+    try:
+        seq, now_state, verified_at, t_switch = _switch_seq(link, planner, pred, items, ls=ls,
+                                                            tracker=tracker)
+    except LinkError as exc:
+        done = _fall_back(link, on_fail, old, "new", ls)
+        raise ReplanFailed(f"the new mission is on board but the vehicle sent no state within "
+                           f"{ls.switch_wait_s:g} s to choose the item to make current "
+                           f"({exc}); {done}",
+                           report=report.with_outcome(Outcome(uploaded=True, set_current=False,
+                                                              action=done)),
+                           replanned=rp, result="timeout", stage="set_current") from exc
     try:
         set_current(link, seq, timeout_s=max(0.3, 4 * ls.item_timeout_s), retries=ls.retries)
     except LinkError as exc:
