@@ -507,3 +507,32 @@ def test_through_lossy_relay(seed: int) -> None:
         assert all(r.verified for r in report.results)
         assert_holds_exactly(vehicle, items, MAV_MISSION_TYPE_MISSION)
         assert relay.up.dropped + relay.down.dropped > 0
+
+
+@pytest.mark.parametrize("resync", [True, False])
+def test_a_stray_start_byte_does_not_swallow_the_download(resync: bool,
+                                                          monkeypatch) -> None:
+    """A lone 0xFD reaching the vehicle (a frame cut to one byte) makes its parser read the
+    next 265 bytes as one frame: sixteen 16-byte requests. The zero bytes of
+    ``Link.resync`` after two unanswered requests end that phantom frame; without them the
+    download runs out of retries."""
+    from stealthplan.link import transfer
+
+    if not resync:
+        monkeypatch.setattr(transfer, "RESYNC_AFTER", 10**6)
+    port = free_port()
+    items = make_items(30)
+    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=fast_vehicle(FaultScript())) as v:
+        lk = link.connect(f"udpout:127.0.0.1:{port}")
+        try:
+            link.upload(lk, items, verify=False, **FAST)
+            lk.conn.write(b"\xfd")  # the stray start marker, alone in its datagram
+            if resync:
+                got = link.download(lk, **{**FAST, "retries": 5})
+                assert same(items, got) and lk.stats.resyncs >= 1
+            else:
+                with pytest.raises(LinkError, match="after 5 retries"):
+                    link.download(lk, **{**FAST, "retries": 5})
+        finally:
+            lk.close()
+        assert same(items, v.mission())

@@ -21,6 +21,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import free_port
+from harness.hostile_relay import Flood, HostileRelay, HostileScript, Noise
 from harness.routes import long_route
 from stealthplan.errors import LinkError
 from stealthplan.formats import waypoints
@@ -131,7 +132,7 @@ class Sim:
 
     def __init__(self, autopilot: str, capacity: int, *, time_scale: float,
                  loss: float = 0.0, script: dict | None = None,
-                 signing_key: object = None) -> None:
+                 signing_key: object = None, hostile: HostileScript | None = None) -> None:
         port = free_port()
         fs = parse_script(script or {})
         fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
@@ -140,8 +141,12 @@ class Sim:
             time_scale=time_scale, autopilot=autopilot, capacity_items=capacity,
             flight_params=FlightParams(speed_mps=20.0, max_bank_deg=35.0),
             signing_key=signing_key).start()
-        self.relay: LossyRelay | None = None
-        if loss:
+        self.relay: LossyRelay | HostileRelay | None = None
+        if hostile is not None:
+            hport = free_port()
+            self.relay = HostileRelay(hport, ("127.0.0.1", port), hostile).start()
+            port = hport
+        elif loss:
             lport = free_port()
             faults = parse_script({"seed": 7, "link": {"drop": loss, "duplicate": 0.05,
                                                        "reorder": 0.05}})
@@ -194,7 +199,8 @@ def sims():
 
 
 def _roll(sim: Sim, route: list[MissionItem], **kw: object):
-    link = connect(sim.url, signing_key=kw.pop("signing_key", None))
+    link = connect(sim.url, signing_key=kw.pop("signing_key", None),
+                   target_system=kw.pop("target_system", None))  # type: ignore[arg-type]
     try:
         return rolling_upload(link, route, **kw)  # type: ignore[arg-type]
     finally:
@@ -234,6 +240,36 @@ def test_long_route_at_20_percent_loss(sims, autopilot: str, items: int,
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+#: Loss, bad CRCs, truncated frames, random bytes, MAVLink 1 frames and unknown message ids
+#: both ways, and another autopilot flooding the ground station with 2000 messages a second.
+HOSTILE = HostileScript(
+    seed=11, up=Noise(loss=0.1, bad_crc=0.03, truncated=0.03, junk=0.1, mavlink1=0.05,
+                      unknown_id=0.05),
+    down=Noise(loss=0.1, bad_crc=0.03, truncated=0.03, junk=0.1, mavlink1=0.05,
+               unknown_id=0.05),
+    flood=Flood(rate_hz=2000.0, system_id=77), max_duration_s=600.0)
+
+
+@pytest.mark.slow
+def test_rolling_through_a_hostile_link(sims) -> None:
+    """Issue 25 item 7: a rolling flight through everything the hostile relay does ends
+    exactly as on a clean link (every route item flown, in order, no hold). ArduPilot's
+    windows are partial writes; PX4's re-send the whole ring, which through this link takes
+    longer than a time-scaled ring lasts (bench_rolling.py measures it)."""
+    route = long_route(400)
+    sim = sims("ardupilot", 100, time_scale=40.0, hostile=HOSTILE)
+    # the flood is another autopilot: on a shared link the user names the target (issue 30)
+    rep = _roll(sim, route, max_items=100, target_system=1)
+    assert rep.windows > 2
+    sim.wait_end(360.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+    stats = sim.relay.stats  # type: ignore[union-attr]
+    assert stats.flood > 1000 and stats.bad_crc > 0 and stats.truncated > 0
+    assert stats.junk > 0 and stats.mavlink1 > 0 and stats.unknown_id > 0 and stats.lost > 0
 
 
 def test_capacity_from_ardupilot_statustext_and_route_that_fits(sims) -> None:

@@ -50,6 +50,10 @@ MAX_AUTOPILOTS_KEPT = 64
 MAX_SURVEYED = 1024
 
 
+#: The longest MAVLink 2 frame: 10 header, 255 payload, 2 CRC and 13 signature bytes.
+RESYNC_BYTES = 280
+
+
 @dataclass
 class LinkStats:
     """Counters of one connection (mutable: updated as messages flow)."""
@@ -58,6 +62,7 @@ class LinkStats:
     received: int = 0
     heartbeats_sent: int = 0
     reboots_seen: int = 0
+    resyncs: int = 0
 
 
 class Link:
@@ -154,6 +159,21 @@ class Link:
         with self._send_lock:
             self.conn.mav.send(msg)
             self.stats.sent += 1
+
+    def resync(self) -> None:
+        """Send :data:`RESYNC_BYTES` zero bytes: they complete whatever frame the vehicle's
+        parser believes it is in, and are skipped by one that is not.
+
+        A MAVLink parser knows a frame's end only from the length byte after its start
+        marker, across datagram boundaries (pymavlink's ``parse_char``, the C library's
+        ``mavlink_frame_char_buffer`` alike). A stray 0xFD (a frame cut short on the way
+        up, line noise) makes it read the next bytes as a frame of up to 280 bytes, and a
+        ground station's 16-byte requests then vanish one after another until that many
+        have arrived: 16 requests, longer than any retry budget. Called by ``transfer.run``
+        when a request went unanswered twice in a row."""
+        with self._send_lock:
+            self.conn.write(bytes(RESYNC_BYTES))
+            self.stats.resyncs += 1
 
     # ------------------------------------------------------------------ receiving
 

@@ -120,11 +120,16 @@ class Transfer:
         return mission_type_of(msg) == mission_type and self.link.is_for_us(msg)
 
 
+#: Timeouts in a row after which each resend is preceded by ``Link.resync``.
+RESYNC_AFTER = 2
+
+
 def run(transfer: Transfer, budget: Budget) -> None:
     """Drive ``transfer`` until a handler says DONE; raise the LinkError one returns (named
     a signing failure where signing explains it: ``Link.explain``)."""
     outcome = transfer.start()
     link = transfer.link
+    missed = 0  # timeouts since a message the transfer handles
     while outcome is Step.CONTINUE:
         if budget.expired():
             raise link.explain(transfer.on_expired())
@@ -132,10 +137,14 @@ def run(transfer: Transfer, budget: Budget) -> None:
         if msg is None:
             if time.monotonic() < transfer.timer_at:
                 continue
+            missed += 1
+            if missed >= RESYNC_AFTER:
+                link.resync()  # the vehicle's parser may be inside a phantom frame
             outcome = transfer.on_timeout()
             continue
         handler = transfer.handlers.get(msg.get_type())
         if handler is not None:
+            missed = 0
             outcome = handler(msg)
     if isinstance(outcome, LinkError):
         raise link.explain(outcome)
