@@ -105,3 +105,12 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests marked slow run first (in pytest-randomly's order within each group): with
+    pytest-xdist the long end-to-end flights then overlap each other instead of one of them
+    running alone at the end."""
+    items.sort(key=lambda it: 0 if it.get_closest_marker("slow") is not None else 1)
+

@@ -347,6 +347,7 @@ def test_feed_stops_and_the_vehicle_holds(sims, tmp_path: Path) -> None:
     assert f.mode == "AUTO" and f.holding is not None
 
 
+@pytest.mark.slow
 def test_another_mission_on_board_is_exit_4_unless_replace(sims, tmp_path: Path) -> None:
     sim = sims("ardupilot", 60, time_scale=100.0)
     other = long_route(40, lat0=36.7)
@@ -374,6 +375,7 @@ def _set_vehicle_faults(sim: Sim, **kw: object) -> None:
     v.script = replace(v.script, vehicle=replace(v.script.vehicle, **kw))
 
 
+@pytest.mark.slow
 def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
     """A NACK of the first slot a window writes (after the hold), then a reboot in a later
     window's write: each write is retried and read back; the aircraft never leaves the
@@ -411,6 +413,7 @@ def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
 
 
+@pytest.mark.slow
 def test_silent_vehicle_is_exit_4_saying_where_it_holds(sims, tmp_path: Path) -> None:
     route = long_route(300)
     sim = sims("ardupilot", 60, time_scale=20.0)
@@ -432,6 +435,7 @@ def test_silent_vehicle_is_exit_4_saying_where_it_holds(sims, tmp_path: Path) ->
     assert "holds route items up to" in text and "loiter at" in text
 
 
+@pytest.mark.slow
 def test_signed_rolling_upload(sims) -> None:
     from stealthplan.mavlink.signing import SigningKey
 

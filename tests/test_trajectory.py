@@ -587,6 +587,8 @@ def test_planned_trajectories_are_flyable_or_no_path() -> None:
     @example(seed=1374, cell=90.0, n_radars=1, masking=True)
     # the curve is 1.25 x the grid path's exposure there, and 5 % cheaper in length + lambda J
     @example(seed=8736, cell=60.0, n_radars=1, masking=True)
+    # the coarse levels' curve cost 1.023 x the grid path, under the 1.05 detour rule then
+    @example(seed=145, cell=90.0, n_radars=2, masking=False)
     def case(seed: int, cell: float, n_radars: int, masking: bool) -> None:
         outcome = planned_trajectory_case(seed, cell, n_radars, masking)
         outcomes[outcome] += 1

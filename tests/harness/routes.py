@@ -21,8 +21,11 @@ from stealthplan.mission import (
 
 def long_route(n: int, *, spacing_m: float = 150.0, speed_mps: float = 20.0,
                lat0: float = 36.5, lon0: float = -84.4) -> list[MissionItem]:
-    """``n`` items: home, takeoff, speed, ``n - 4`` waypoints ``spacing_m`` apart heading
-    east on a serpentine of 2 km amplitude (turns of at most ~10 deg), RTL."""
+    """``n`` items: home, takeoff, speed, ``n - 4`` waypoints ``spacing_m`` apart on a
+    serpentine (2 km amplitude) that turns once round to the left, so that it ends near home
+    (turns of at most ~10 deg + 360 deg / (n - 4) per waypoint), RTL. Ending near home keeps
+    the time-scaled flights short: the final RTL leg of a route flown straight east was as
+    long as the route itself."""
     frame = LocalFrame.centred(lat0, lon0)
     out = [
         MissionItem(seq=0, command=MAV_CMD_NAV_WAYPOINT, frame=MAV_FRAME_GLOBAL,
@@ -35,7 +38,7 @@ def long_route(n: int, *, spacing_m: float = 150.0, speed_mps: float = 20.0,
     x = y = 0.0
     heading = 0.0
     for i in range(3, n - 1):
-        heading = 0.6 * math.sin(i / 40.0)  # rad from east
+        heading = 0.6 * math.sin(i / 40.0) + 2.0 * math.pi * (i - 3) / (n - 4)  # from east
         x += spacing_m * math.cos(heading)
         y += spacing_m * math.sin(heading)
         lat, lon = frame.to_wgs84(x, y)

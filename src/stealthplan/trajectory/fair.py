@@ -42,8 +42,10 @@ if TYPE_CHECKING:
 EXPOSED_SHARE = 0.01
 
 #: A faired curve from the coarse levels costing more than this times the safe polyline is
-#: a detour round obstacles the finer path threads; the fairing from the safe path is tried.
-DETOUR = 1.05
+#: a detour round obstacles the finer path threads. The fairing from the safe path is tried
+#: from 1.0 (any curve costlier than the polyline it smooths; the cheaper one is kept): at
+#: 1.05 a curve 2.3 % costlier was kept (tests/test_trajectory.py, seed 145).
+DETOUR = 1.0
 
 
 @dataclass(frozen=True)
