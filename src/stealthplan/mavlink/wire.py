@@ -1,4 +1,5 @@
-"""Mission items on the wire: MISSION_ITEM_INT fields from a MissionItem and back."""
+"""Mission items on the wire: MISSION_ITEM_INT (or legacy MISSION_ITEM) fields from a MissionItem
+and back, for both sides of the link."""
 
 from __future__ import annotations
 
@@ -7,12 +8,15 @@ from typing import Any
 from ..mission import MissionItem
 
 
-def item_args(item: MissionItem, seq: int, mission_type: int) -> tuple[Any, ...]:
-    """MISSION_ITEM_INT fields after the target ids, for ``item`` sent as ``seq``."""
+def item_args(item: MissionItem, seq: int, mission_type: int, *,
+              legacy: bool = False) -> tuple[Any, ...]:
+    """MISSION_ITEM_INT fields after the target ids, for ``item`` sent as ``seq``; with
+    ``legacy``, those of the float MISSION_ITEM (latitude and longitude in degrees)."""
+    x, y = (item.lat_e7 / 1e7, item.lon_e7 / 1e7) if legacy else (item.lat_e7, item.lon_e7)
     return (
         seq, item.frame, item.command, item.current, item.autocontinue,
         item.param1, item.param2, item.param3, item.param4,
-        item.lat_e7, item.lon_e7, item.alt_m, mission_type,
+        x, y, item.alt_m, mission_type,
     )
 
 

@@ -1,38 +1,9 @@
 """The fake vehicle: an ArduPilot-like fixed wing speaking the vehicle side of the MAVLink
 mission protocol over a real pymavlink connection, with scripted faults and optional flight.
 
-Mission server behaviour follows ArduPilot's MissionItemProtocol: items are pulled one by
-one, the awaited item is re-requested every ``rerequest_s`` and the upload cancelled
-(MAV_MISSION_OPERATION_CANCELLED) after ``give_up_s`` without one; an out-of-order item gets
-MAV_MISSION_INVALID_SEQUENCE; an item while no upload runs gets MAV_MISSION_ERROR.
-
-What ArduPilot holds and flies when a mission is uploaded while it flies in AUTO (read in
-ArduPilot's source, libraries/GCS_MAVLink/MissionItemProtocol.cpp,
-MissionItemProtocol_Waypoints.cpp, libraries/AP_Mission/AP_Mission.cpp,
-libraries/GCS_MAVLink/GCS_Common.cpp), and what ``storage = "in_place"`` and the flight mimic:
-
-- MISSION_COUNT: ``handle_mission_count`` calls ``truncate(packet)``, i.e.
-  ``AP_Mission::truncate(count)``: the stored list only shrinks, to ``count`` items, at once
-  (``_cmd_total.set_and_save``). Nothing is copied aside: there is no staging buffer.
-- Each MISSION_ITEM_INT is written to storage as it arrives: ``handle_mission_item`` calls
-  ``replace_item`` (``AP_Mission::replace_cmd``, a ``write_cmd_to_storage``) for
-  ``seq < item_count()`` and ``append_item`` (``add_cmd``, which grows ``_cmd_total``) for
-  ``seq == item_count()``. A NACK (a rejected item) or the upload timeout
-  (``MissionItemProtocol::update``: MAV_MISSION_OPERATION_CANCELLED) only ends the transfer;
-  nothing is rolled back. So after a failure at item k the vehicle holds new items 0..k-1, then
-  the old items k..min(old count, new count)-1: a mixed mission.
-- The vehicle keeps flying: nothing in the protocol stops the mission, changes the mode or
-  touches the current index. The active navigation command is a copy in RAM
-  (``AP_Mission::_nav_cmd``); ``replace_cmd`` says "replacing the current active command will
-  have no effect until the command is restarted". When it completes, ``advance_current_nav_cmd``
-  reads the next index from storage, whatever that now holds (ArduPilot issue #2445). Copter,
-  Rover and Blimp restart the current command when they see the mission change
-  (``mis_change_detector``); ArduPlane has no such check, and the fake is a plane.
-- MISSION_SET_CURRENT (``handle_mission_set_current`` -> ``AP_Mission::set_current_cmd``) and
-  MAV_CMD_DO_SET_MISSION_CURRENT: refused for an index >= the item count or a mission of only
-  home; while the mission runs, ``advance_current_nav_cmd(index)`` starts that item at once
-  (DO items on the way are run), in AUTO, with no mode change; the answer is a MISSION_CURRENT
-  carrying the requested seq.
+The mission protocol (upload, download, partial write, clear, set current), what ArduPilot
+holds and flies while a mission is uploaded in flight and the count of mixed missions flown:
+:mod:`.protocol`; the flown track and the tlog: :mod:`.track`.
 
 The fake's clock is simulated time (``time_scale`` simulated seconds per real second, as
 SITL's ``--speedup``; it may be changed in flight, as SITL's SIM_SPEEDUP may): ``time_boot_ms``
@@ -40,8 +11,6 @@ in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
 A reboot while flying (issue 14's fault) does not stop the aircraft: it flies on unheard while
 booting and then resumes the stored mission at the current index, read again from storage
 (ArduPilot's watchdog restore of ``persistent_data.waypoint_num``).
-``mixed_loads`` counts every time the flight read an item from storage that came from neither
-the last complete upload nor matched it: flying a mixed mission.
 
 With a signing key (``signing_key``, or one set by SETUP_SIGNING) it enforces MAVLink 2
 signing as ArduPilot's GCS_Signing.cpp does once a key is stored: everything it sends is
@@ -51,23 +20,18 @@ mission messages and commands, a wrong signature, a replayed or stale timestamp)
 before it is handled and counted in ``signing.stats``. SETUP_SIGNING is taken, as ArduPilot
 takes it, from any link that passes that check (any at all while it has no key), never while
 armed (flying); an all-zero key with timestamp 0 turns signing off.
-
-Why one long module: it is one concept, the vehicle side of the mission protocol (upload,
-download, commands, set-current in flight, storage modes, signing enforcement); the flight, the
-faults and the relay live in their own modules.
 """
 
 from __future__ import annotations
 
 import math
 import random
-import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 from ..mavlink import mavlink, mavutil
 from ..mavlink.signing import (
@@ -79,59 +43,18 @@ from ..mavlink.signing import (
     apply_to,
     vehicle_timestamp,
 )
-from ..mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MissionItem
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
 from .fdm import FlightModel
-from .flight import (
-    PLANE_MODES,
-    Flight,
-    FlightParams,
-    write_reached_csv,
-    write_track_csv,
-    write_track_geojson,
-)
-from .geofence import FenceShape, breaches, fence_shapes
-from .storage import MissionStorage, make_storage, new_current_index
+from .flight import PLANE_MODES, Flight, FlightParams
+from .geofence import FenceShape, breaches
+from .protocol import MissionServer
+from .storage import MissionStorage, make_storage
+from .track import TlogWriter, write_flight_track
 
 #: PX4 custom modes (main mode << 16 | sub mode << 24) of the modes the fake flies
 PX4_MODES = {"MANUAL": 1 << 16, "AUTO": (4 << 16) | (4 << 24), "LOITER": (4 << 16) | (3 << 24),
              "RTL": (4 << 16) | (5 << 24)}
-
-
-@dataclass
-class _Upload:
-    mission_type: int
-    count: int
-    sysid: int
-    compid: int
-    items: list[MissionItem] = field(default_factory=list)
-    last_item_t: float = 0.0
-    last_request_t: float = 0.0
-    start: int = 0  # MISSION_WRITE_PARTIAL_LIST's start index (0 for a whole upload)
-    flagged_current: int | None = None  # the item sent with current = 1 (PX4 takes it)
-    is_partial: bool = False
-
-    @property
-    def next_seq(self) -> int:
-        return self.start + len(self.items)
-
-
-class TlogWriter:
-    """pymavlink tlog: each message as an 8-byte big-endian usec timestamp + raw bytes."""
-
-    def __init__(self, path: str | Path) -> None:
-        self._fh: BinaryIO = open(path, "wb")
-        self._lock = threading.Lock()
-
-    def write(self, msg: Any) -> None:
-        buf = msg.get_msgbuf()
-        with self._lock:
-            self._fh.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
-            self._fh.flush()  # readable while recording (a replay attack test reads it live)
-
-    def close(self) -> None:
-        with self._lock:
-            self._fh.close()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -158,10 +81,11 @@ class VehicleOptions:
     capacity_items: int | None = None
 
 
-class FakeVehicle:
+class FakeVehicle(MissionServer):
     """The scripted fake vehicle. ``start()`` runs it in a thread; ``run()`` in the caller's.
 
-    ``missions`` holds the stored lists by mission type; ``flight`` the current flight.
+    ``missions`` holds the stored lists by mission type; ``flight`` the current flight; the
+    mission protocol's handlers and counters come from ``MissionServer`` (:mod:`.protocol`).
     """
 
     def __init__(self, url: str, options: VehicleOptions | None = None,
@@ -171,24 +95,20 @@ class FakeVehicle:
             options = VehicleOptions(**keywords)
         elif keywords:
             options = replace(options, **keywords)
+        super().__init__()  # the mission server's state (.protocol)
         self.options = options
-        script = options.script
-        fly, autostart, time_scale = options.fly, options.autostart, options.time_scale
-        flight_params, flight_model = options.flight_params, options.flight_model
-        system_id, component_id = options.system_id, options.component_id
-        track_out, record, on_event = options.track_out, options.record, options.on_event
-        signing_key, signing_store = options.signing_key, options.signing_store
         self.url = url
-        self.script = script or FaultScript()
-        self.fly = fly
-        self.autostart = autostart
-        self.time_scale = time_scale
-        self.flight_params = flight_params or FlightParams()
-        self.flight_model = flight_model or FlightModel()
+        self.script = options.script or FaultScript()
+        self.fly = options.fly
+        self.autostart = options.autostart
+        self.time_scale = options.time_scale
+        self.flight_params = options.flight_params or FlightParams()
+        self.flight_model = options.flight_model or FlightModel()
+        track_out, record = options.track_out, options.record
         self.track_out = Path(track_out) if track_out is not None else None
-        self.on_event = on_event
+        self.on_event = options.on_event
         self.conn = mavutil.mavlink_connection(
-            url, source_system=system_id, source_component=component_id
+            url, source_system=options.system_id, source_component=options.component_id
         )
         self._rng = random.Random(self.script.seed)
         self._in = FaultyPipe(self.script.to_vehicle, self._rng)
@@ -205,11 +125,6 @@ class FakeVehicle:
                 options.capacity_items if options.capacity_items is not None
                 else self.script.vehicle.max_items)
             self.missions[MAV_MISSION_TYPE_MISSION] = self.storage.items
-        self.partial_writes = 0
-        self.nacks = 0
-        self._last_complete: list[MissionItem] = []
-        self.mixed_loads = 0
-        self.mixed_seqs: list[int] = []
         #: fence breaches flown: (flight time s, lat, lon) where the track entered the stored
         #: fence's forbidden area (vehicle.geofence)
         self.fence_breaches: list[tuple[float, float, float]] = []
@@ -219,13 +134,9 @@ class FakeVehicle:
         self.current_seq = 0
         self.flight: Flight | None = None
         self.flight_done = threading.Event()
-        self.uploads_completed = 0
         self.reboots = 0
         self.gcs_heartbeats = 0
         self.events: list[str] = []
-        self._upload: _Upload | None = None
-        self._idle = threading.Condition()
-        self._rebooted_once = False
         self._booting_until = 0.0
         self._boot_t0 = time.monotonic()
         # the simulated clock: advanced by real time x time_scale (which may change in
@@ -238,10 +149,10 @@ class FakeVehicle:
         self._last_real = time.monotonic()
         self._flying = False
         self.signing: Signing | None = None
-        self._signing_store = signing_store
+        self._signing_store = options.signing_store
         self._last_signing_save = time.monotonic()
-        if signing_key is not None:
-            self._enable_signing(signing_key, vehicle_timestamp(signing_store))
+        if options.signing_key is not None:
+            self._enable_signing(options.signing_key, vehicle_timestamp(options.signing_store))
 
     def _enable_signing(self, key: SigningKey, timestamp: int) -> None:
         store = self._signing_store
@@ -288,22 +199,6 @@ class FakeVehicle:
         with self._lock:
             return list(self.missions[mission_type])
 
-    @property
-    def _rx(self) -> _Upload | None:
-        """The upload in progress (None: the mission server is idle)."""
-        return self._upload
-
-    @_rx.setter
-    def _rx(self, rx: _Upload | None) -> None:
-        with self._idle:
-            self._upload = rx
-            self._idle.notify_all()
-
-    def wait_idle(self, timeout_s: float) -> bool:
-        """Wait until no upload is in progress (its end: stored, refused, cancelled or given
-        up); False if ``timeout_s`` passed first."""
-        with self._idle:
-            return self._idle.wait_for(lambda: self._upload is None, timeout_s)
 
     def _event(self, text: str) -> None:
         self.events.append(text)
@@ -399,16 +294,7 @@ class FakeVehicle:
             self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
             if self._flying or self.flight is not None:
                 self._send_mission_current()
-        rx = self._rx
-        if rx is not None and not self.script.vehicle.silent:
-            v = self.script.vehicle
-            if now - rx.last_item_t > v.give_up_s:
-                self._rx = None
-                self._event(f"upload of {rx.count} items cancelled after {v.give_up_s} s")
-                self._send("mission_ack", rx.sysid, rx.compid,
-                           mavlink.MAV_MISSION_OPERATION_CANCELLED, rx.mission_type)
-            elif now - rx.last_request_t > v.rerequest_s:
-                self._request(rx, now)
+        self._check_upload(now)
         self._fly(now)
 
     def _fly(self, now: float) -> None:
@@ -444,18 +330,10 @@ class FakeVehicle:
             self.flight_done.set()
 
     def write_track(self, stem: str | Path) -> tuple[Path, Path]:
-        """Write the flown track as ``stem.geojson`` and ``stem.csv``."""
+        """Write the flown track as ``stem.geojson`` and ``stem.csv`` (:mod:`.track`)."""
         assert self.flight is not None
-        stem = Path(stem)
-        gj, cs = stem.with_suffix(".geojson"), stem.with_suffix(".csv")
-        write_track_geojson(self.flight.track, gj, max_bank_deg=self.flight_params.max_bank_deg)
-        track = self.flight.track
-        flags = [bool(b) for b in breaches(self._fence_shapes, [p.lat_deg for p in track],
-                                           [p.lon_deg for p in track])
-                 ] if self._fence_shapes else None
-        write_track_csv(track, cs, fence_breach=flags)
-        write_reached_csv(self.flight, stem.with_suffix(".reached.csv"))
-        return gj, cs
+        return write_flight_track(self.flight, stem, fence_shapes=self._fence_shapes,
+                                  max_bank_deg=self.flight_params.max_bank_deg)
 
     def _check_fence(self, t_s: float, lat: float, lon: float) -> None:
         """Record where the flight enters the stored fence's forbidden area."""
@@ -466,27 +344,6 @@ class FakeVehicle:
             self.fence_breaches.append((t_s, lat, lon))
             self._event(f"fence breach at {lat:.6f}, {lon:.6f} after {t_s:.1f} s")
         self._in_breach = now_in
-
-    def _store(self, mt: int, items: list[MissionItem]) -> None:
-        """Replace the stored list of ``mt`` (the flight reads the mission list as it flies)."""
-        with self._lock:
-            self.missions[mt] = items
-        if mt == MAV_MISSION_TYPE_FENCE:
-            self._fence_shapes = fence_shapes(items)
-        if mt == MAV_MISSION_TYPE_MISSION and self.flight is not None:
-            self.flight.items = items
-
-    def _on_load(self, seq: int) -> None:
-        """The flight read item ``seq`` from storage: count it if it is neither the last
-        complete upload's item nor equal to it (a mixed mission flown)."""
-        stored = self.missions[MAV_MISSION_TYPE_MISSION]
-        last = self._last_complete
-        if stored == last:
-            return
-        if seq >= len(last) or seq >= len(stored) or stored[seq] != last[seq]:
-            self.mixed_loads += 1
-            self.mixed_seqs.append(seq)
-            self._event(f"flying item {seq} of a mixed mission")
 
     def start_flight(self) -> bool:
         items = self.missions[MAV_MISSION_TYPE_MISSION]
@@ -501,16 +358,6 @@ class FakeVehicle:
         self.flight_done.clear()
         self._event("flight started")
         return True
-
-    # ------------------------------------------------------------------ mission server
-
-    def _request(self, rx: _Upload, now: float) -> None:
-        rx.last_request_t = now
-        name = "mission_request" if self.script.vehicle.legacy_requests else "mission_request_int"
-        self._send(name, rx.sysid, rx.compid, rx.next_seq, rx.mission_type)
-
-    def _ack(self, m: Any, code: int, mission_type: int) -> None:
-        self._send("mission_ack", m.get_srcSystem(), m.get_srcComponent(), code, mission_type)
 
     def _reboot(self, now: float) -> None:
         v = self.script.vehicle
@@ -530,7 +377,8 @@ class FakeVehicle:
         self._event("rebooting")
 
     def _handle(self, m: Any, now: float) -> None:
-        """Dispatch one message through the handler table (``_handlers``)."""
+        """Dispatch one message through the handler tables (``_handlers``, then the mission
+        server's ``_mission_handlers``, :mod:`.protocol`)."""
         t = m.get_type()
         if t == "HEARTBEAT":
             if int(m.type) == mavlink.MAV_TYPE_GCS:
@@ -548,214 +396,6 @@ class FakeVehicle:
             return
         mission(self, m, mt, now)
         # MISSION_ACK from the GCS ends a download: nothing to do.
-
-    def _on_request_list(self, m: Any, mt: int, now: float) -> None:
-        if self._rx is not None:
-            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-            return
-        self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
-                   len(self.missions[mt]), mt)
-
-    def _on_request_item(self, m: Any, mt: int, now: float) -> None:
-        if self._rx is not None:
-            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-            return
-        seq = int(m.seq)
-        items = self.missions[mt]
-        if not 0 <= seq < len(items):
-            self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
-            return
-        it = items[seq]
-        current = 1 if (mt == MAV_MISSION_TYPE_MISSION and seq == self.current_seq) else 0
-        if m.get_type() == "MISSION_REQUEST":
-            self._send("mission_item", m.get_srcSystem(), m.get_srcComponent(), seq,
-                       it.frame, it.command, current, it.autocontinue, it.param1,
-                       it.param2, it.param3, it.param4, it.lat_e7 / 1e7, it.lon_e7 / 1e7,
-                       it.alt_m, mt)
-        else:
-            self._send("mission_item_int", m.get_srcSystem(), m.get_srcComponent(), seq,
-                       it.frame, it.command, current, it.autocontinue, it.param1,
-                       it.param2, it.param3, it.param4, it.lat_e7, it.lon_e7, it.alt_m,
-                       mt)
-
-    def _on_clear_all(self, m: Any, mt: int, now: float) -> None:
-        if self._rx is not None:
-            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
-            return
-        if mt == MAV_MISSION_TYPE_MISSION and self._flying:
-            # AP_Mission::clear refuses while the mission runs
-            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
-            return
-        self._store(mt, [])
-        if mt == MAV_MISSION_TYPE_MISSION:
-            self._last_complete = []
-        self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
-
-    def _on_gcs_ack(self, m: Any, mt: int, now: float) -> None:
-        """A ground station's MISSION_ACK: OPERATION_CANCELLED during its upload ends it (PX4's
-        handle_mission_ack in GETLIST); anything else ends a download (nothing to do)."""
-        rx = self._rx
-        if self.storage is None or self.storage.kind != "px4":
-            return
-        if (rx is not None and int(m.type) == mavlink.MAV_MISSION_OPERATION_CANCELLED
-                and (m.get_srcSystem(), m.get_srcComponent()) == (rx.sysid, rx.compid)):
-            self._rx = None
-            self._event(f"upload of {rx.count} items cancelled by the ground station")
-
-    def _on_write_partial(self, m: Any, mt: int, now: float) -> None:
-        """MISSION_WRITE_PARTIAL_LIST: ArduPilot's handle_mission_write_partial_list (range
-        within the item count, else MAV_MISSION_ERROR); PX4 does not handle it."""
-        st = self.storage
-        if st is None or not st.partial_writes or mt != MAV_MISSION_TYPE_MISSION:
-            return
-        if self._rx is not None and (m.get_srcSystem(), m.get_srcComponent()) != (
-                self._rx.sysid, self._rx.compid):
-            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-            return
-        start, end = int(m.start_index), int(m.end_index)
-        if not st.partial_ok(start, end):
-            self._send("statustext", mavlink.MAV_SEVERITY_WARNING, b"Flight plan update rejected")
-            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
-            return
-        self._rx = _Upload(mt, end - start + 1, m.get_srcSystem(), m.get_srcComponent(),
-                           last_item_t=now, last_request_t=now, start=start, is_partial=True)
-        self._request(self._rx, now)
-
-    def _on_count(self, m: Any, mt: int, now: float) -> None:
-        v = self.script.vehicle
-        rx = self._rx
-        if rx is not None and (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
-            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-            return
-        count = int(m.count)
-        st = self.storage if mt == MAV_MISSION_TYPE_MISSION else None
-        if st is not None:
-            refusal = st.refuse_count(count)
-            if refusal is not None:
-                self._rx = None
-                self._ack(m, refusal.result, mt)
-                if refusal.statustext is not None:
-                    self._send("statustext", mavlink.MAV_SEVERITY_WARNING,
-                               refusal.statustext.encode())
-                return
-            if count > 0:
-                st.begin(count)
-        elif count > v.max_items:
-            self._rx = None
-            self._ack(m, mavlink.MAV_MISSION_NO_SPACE, mt)
-            return
-        elif v.storage == "in_place":
-            del self.missions[mt][count:]  # AP_Mission::truncate, in the list flown
-        if count == 0:
-            self._rx = None
-            self._store(mt, [])
-            if mt == MAV_MISSION_TYPE_MISSION:
-                self._last_complete = []
-            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
-            return
-        self._rx = _Upload(mt, count, m.get_srcSystem(), m.get_srcComponent(),
-                           last_item_t=now, last_request_t=now)
-        self._request(self._rx, now)
-
-    def _on_item(self, m: Any, mt: int, now: float) -> None:
-        v = self.script.vehicle
-        rx = self._rx
-        if rx is None or rx.mission_type != mt:
-            self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
-            return
-        seq = int(m.seq)
-        if seq != rx.next_seq:
-            self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
-            return
-        if (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
-            self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
-            return
-        if v.reboot_at is not None and seq == v.reboot_at and not self._rebooted_once:
-            self._rebooted_once = True
-            self._reboot(now)
-            return
-        if v.nack_at is not None and seq == v.nack_at and mt == v.nack_mission_type \
-                and (v.nack_times is None or self.nacks < v.nack_times):
-            self.nacks += 1
-            self._rx = None
-            self._ack(m, v.nack_code, mt)
-            return
-        if m.get_type() == "MISSION_ITEM":
-            lat_e7, lon_e7 = int(round(m.x * 1e7)), int(round(m.y * 1e7))
-        else:
-            lat_e7, lon_e7 = int(m.x), int(m.y)
-        item = MissionItem(
-            seq=seq, command=int(m.command), frame=int(m.frame), param1=float(m.param1),
-            param2=float(m.param2), param3=float(m.param3), param4=float(m.param4),
-            lat_e7=lat_e7, lon_e7=lon_e7, alt_m=float(m.z), current=0,
-            autocontinue=int(m.autocontinue), mission_type=mt,
-        )
-        if v.corrupt_at is not None and seq == v.corrupt_at:
-            item = replace(item, lat_e7=item.lat_e7 + 100)
-        if int(getattr(m, "current", 0)):
-            rx.flagged_current = seq
-        rx.items.append(item)
-        rx.last_item_t = now
-        st = self.storage if mt == MAV_MISSION_TYPE_MISSION else None
-        if st is not None:
-            with self._lock:
-                st.write(seq, item)
-            if rx.next_seq >= rx.start + rx.count:
-                self._storage_complete(m, rx, st)
-            else:
-                self._request(rx, now)
-            return
-        if v.storage == "in_place":
-            with self._lock:
-                stored = self.missions[mt]
-                if seq < len(stored):
-                    stored[seq] = item
-                else:
-                    stored.append(item)
-        if rx.next_seq >= rx.count:
-            self._store(mt, [replace(it) for it in rx.items])
-            if mt == MAV_MISSION_TYPE_MISSION:
-                self._last_complete = list(self.missions[mt])
-            self._rx = None
-            self.uploads_completed += 1
-            self._event(f"accepted {rx.count} items of mission_type {mt}")
-            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
-            if mt == MAV_MISSION_TYPE_MISSION and self.autostart and self.fly and not self._flying:
-                self.start_flight()
-        else:
-            self._request(rx, now)
-
-    def _storage_complete(self, m: Any, rx: _Upload, st: MissionStorage) -> None:
-        """The last item of an upload (or partial write) arrived: PX4 switches its buffer and
-        sets the current index; ArduPilot holds what was written as it arrived."""
-        mt = MAV_MISSION_TYPE_MISSION
-        with self._lock:
-            switched = st.complete(rx.items) if not rx.is_partial else False
-            self.missions[mt] = st.items
-        if switched:
-            new = new_current_index(st.kind, flagged=rx.flagged_current,
-                                    current=self.current_seq, count=len(st.items))
-            if self.flight is not None:
-                self.flight.items = st.items
-                if self._flying:
-                    # reset_triplets + set_mission_items: the current item restarts from here
-                    self.flight.set_current(new)
-            self.current_seq = new
-        elif self.flight is not None:
-            self.flight.items = st.items
-        self._last_complete = list(st.items)
-        self._rx = None
-        if rx.is_partial:
-            self.partial_writes += 1
-            self._event(f"wrote items {rx.start}..{rx.start + rx.count - 1} in place")
-        else:
-            self.uploads_completed += 1
-            self._event(f"accepted {rx.count} items of mission_type {mt}")
-        self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
-        if self.autostart and self.fly and not self._flying:
-            self.start_flight()
-        elif self._flying:
-            self._send_mission_current()
 
     def _setup_signing(self, m: Any) -> None:
         """GCS_MAVLINK::handle_setup_signing: refused while armed; the key is used at once
@@ -777,22 +417,6 @@ class FakeVehicle:
         key = SigningKey(secret)
         self._enable_signing(key, timestamp + NEW_STREAM_WINDOW)
         self._event(f"signing key {key.fingerprint} set by SETUP_SIGNING")
-
-    def _set_current(self, seq: int) -> bool:
-        """AP_Mission::set_current_cmd: refused past the end or on a mission of only home."""
-        items = self.missions[MAV_MISSION_TYPE_MISSION]
-        if not 0 <= seq < len(items) or len(items) == 1:
-            self._send("statustext", mavlink.MAV_SEVERITY_WARNING,
-                       f"mission item {seq} does not exist".encode())
-            return False
-        seq = max(seq, 1)  # index 0 restarts the mission at its first command
-        self.current_seq = seq
-        if self.flight is not None and self._flying:
-            self.flight.set_current(seq)
-            self.set_currents.append((self.flight.t_s, seq))
-            self._event(f"set current {seq} in {self.flight.mode}")
-        self._send_mission_current()
-        return True
 
     def _command(self, m: Any, now: float) -> None:
         cmd = int(m.command)
@@ -838,18 +462,6 @@ class FakeVehicle:
         "SET_MODE": lambda v, m, now: None if v._set_mode(int(m.custom_mode)) else None,
         "SETUP_SIGNING": lambda v, m, now: v._setup_signing(m),
     }
-    _mission_handlers: dict[str, Callable[[FakeVehicle, Any, int, float], None]] = {
-        "MISSION_COUNT": lambda v, m, mt, now: v._on_count(m, mt, now),
-        "MISSION_ITEM_INT": lambda v, m, mt, now: v._on_item(m, mt, now),
-        "MISSION_ITEM": lambda v, m, mt, now: v._on_item(m, mt, now),
-        "MISSION_REQUEST_LIST": lambda v, m, mt, now: v._on_request_list(m, mt, now),
-        "MISSION_REQUEST_INT": lambda v, m, mt, now: v._on_request_item(m, mt, now),
-        "MISSION_REQUEST": lambda v, m, mt, now: v._on_request_item(m, mt, now),
-        "MISSION_CLEAR_ALL": lambda v, m, mt, now: v._on_clear_all(m, mt, now),
-        "MISSION_WRITE_PARTIAL_LIST": lambda v, m, mt, now: v._on_write_partial(m, mt, now),
-        "MISSION_ACK": lambda v, m, mt, now: v._on_gcs_ack(m, mt, now),
-    }
-
 
 def run_vehicle(
     url: str,
