@@ -114,7 +114,7 @@ def _rolling_args(p: argparse.ArgumentParser) -> None:
 
 def check_rolling_args(args: argparse.Namespace) -> None:
     """--max-items/--replace/--scenario need --rolling; --max-items >= 5."""
-    from ..link.rolling import MIN_CAPACITY
+    from ..link.ring import MIN_CAPACITY
 
     for name in ("max_items", "replace", "scenario"):
         if getattr(args, name, None) not in (None, False) and not args.rolling:

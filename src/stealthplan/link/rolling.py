@@ -2,28 +2,24 @@
 vehicle stores is fed to it window by window, the stored mission kept ahead of the aircraft
 until the route's last item is on board and verified.
 
-The stored mission is a ring (``Ring``): slot 0 home, slots 1..R (R = capacity - 2) hold route
-items in turn (route item j >= 1 in slot ``1 + (j - 1) % R``), and the last slot is a
-DO_JUMP to slot 1, repeated forever (ArduPilot: -1) or more often than the route needs (PX4).
-Right after the last route item on board comes the window's hold, a LOITER_UNLIM: if the next
-window never comes, the aircraft circles there instead of running out of mission (ArduPlane
-flies RTL at a mission end, straight across whatever coverage lies on the way home).
-
-A new window writes only slots already flown and the hold's slot, in an order that never lets
-the aircraft read an item that is not the route's (``docs/rolling.md`` has the proof and the
-autopilot source lines it rests on):
-
-- ArduPilot: MISSION_WRITE_PARTIAL_LIST, in place. First the items after the old hold and the
-  new hold (all beyond the old hold: unreachable), read back; then the old hold's slot is
-  overwritten with the next route item, read back. Its active NAV command is a RAM copy, so a
-  write never changes what is being flown.
-- PX4: a complete upload of the whole ring (a double buffer switched when the upload
-  completes), every unflown slot unchanged and no item flagged current, so the current index
-  (kept by ``MissionBase::updateMavlinkMission``) still names the same route item; read back.
+The stored mission is a ring (``link.ring``: the slot layout, the hold that ends each window,
+the items and the order of the writes, all pure). This module is the feed, the part that
+talks to the link: it learns the vehicle's capacity (MISSION_COUNT probes), writes each window
+(ArduPilot: MISSION_WRITE_PARTIAL_LIST in place, in the order ``link.ring`` gives; PX4: the
+whole ring uploaded), reads every write back, and follows the aircraft along the ring
+(MISSION_CURRENT, its position and speed) to write the next window before it reaches the
+hold. ``docs/rolling.md`` has the proof that the order is safe and the autopilot source lines
+it rests on.
 
 A restarted ground station reads the stored mission, recognises the ring of this route and
 its window (``recognise``) and continues; any other mission on board is refused unless
 ``replace``.
+
+It stays one module (some 600 lines, most of them ``RollingUpload``): the feed is one object
+whose state (the ring, the route index flown, the tracker fed by the tapped receive path, the
+holds written) the capacity probe, the window writes and the following of the aircraft all
+read and change; split across modules, that state would be passed back and forth. What is
+pure went to ``link.ring``.
 """
 
 from __future__ import annotations
@@ -31,185 +27,69 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..errors import LinkError
 from ..mavlink import mavlink
 from ..mavlink.wire import item_args, item_from_msg
-from ..mission import (
-    MAV_CMD_NAV_LOITER_UNLIM,
-    MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    MAV_FRAME_MISSION,
-    MAV_MISSION_TYPE_MISSION,
-    MissionItem,
-)
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .commands import set_current
 from .connection import Link
 from .download import download
+from .ring import (
+    MAV_CMD_DO_JUMP,
+    MIN_CAPACITY,
+    Hold,
+    HoldChooser,
+    Ring,
+    beyond_old_hold,
+    clean_item,
+    cumulative_m,
+    dist_m,
+    has_position,
+    hold_item,
+    jump_item,
+    jump_repeat,
+    over_old_hold,
+    recognise,
+    ring_list,
+    route_alt,
+    route_frame,
+    slot_runs,
+    waypoint_hold,
+)
 from .transfer import DEFAULT_ITEM_TIMEOUT_S, DEFAULT_TIMEOUT_S, Budget, Outcome, Step, run
 from .upload import Upload, upload
 from .verify import item_difference, read_back
 
-MAV_CMD_DO_JUMP = 177
 #: ArduPilot's STATUSTEXT with a NO_SPACE answer (MissionItemProtocol::handle_mission_count)
 _ONLY_N = re.compile(r"Only (\d+) items are supported")
-#: fewest items a ring needs: home, two route slots, the hold, the jump
-MIN_CAPACITY = 5
+
+
+#: the feed, and the ring's names as importers knew them here before ``link.ring``
+__all__ = [
+    "MAV_CMD_DO_JUMP",
+    "MIN_CAPACITY",
+    "Hold",
+    "HoldChooser",
+    "Ring",
+    "RollingError",
+    "RollingReport",
+    "RollingUpload",
+    "hold_item",
+    "jump_item",
+    "recognise",
+    "ring_list",
+    "rolling_upload",
+    "route_alt",
+    "waypoint_hold",
+]
 
 
 class RollingError(LinkError):
     """A rolling upload that cannot go on (exit 4); the message says where the vehicle holds."""
-
-
-@dataclass(frozen=True)
-class Hold:
-    """Where a window ends: a LOITER_UNLIM circle (deg, m in the route's frame, radius m);
-    ``checked`` whether its circle was checked against terrain and radars."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
-    radius_m: float
-    checked: bool
-    note: str = ""
-
-    def describe(self) -> str:
-        how = "checked clear of terrain and radar coverage" if self.checked else "unchecked"
-        return (f"a {self.radius_m:.0f} m loiter at {self.lat_deg:.6f}, {self.lon_deg:.6f}, "
-                f"{self.alt_m:.0f} m ({how}{'; ' + self.note if self.note else ''})")
-
-
-#: (route, index of the last route item on board) -> the hold after it
-HoldChooser = Callable[[Sequence[MissionItem], int], Hold]
-
-
-def _has_position(item: MissionItem) -> bool:
-    return not (item.lat_e7 == 0 and item.lon_e7 == 0)
-
-
-def waypoint_hold(radius_m: float) -> HoldChooser:
-    """Hold at the last route item with a position (home for a route ending in RTL): the
-    circle is unchecked (the mission file alone says nothing of terrain or radars)."""
-
-    def choose(route: Sequence[MissionItem], last: int) -> Hold:
-        if route[last].command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            home = route[0]
-            return Hold(home.lat_deg, home.lon_deg, route_alt(route, last), radius_m, False,
-                        "home, after the route's RTL")
-        k = last
-        while k > 0 and not _has_position(route[k]):
-            k -= 1
-        it = route[k]
-        return Hold(it.lat_deg, it.lon_deg, route_alt(route, k), radius_m, False,
-                    f"at route item {k}")
-
-    return choose
-
-
-def route_alt(route: Sequence[MissionItem], k: int) -> float:
-    """The altitude of the last positioned item at or before ``k`` (m, its frame)."""
-    while k > 0 and not _has_position(route[k]):
-        k -= 1
-    return float(route[k].alt_m)
-
-
-def _route_frame(route: Sequence[MissionItem]) -> int:
-    for it in route[1:]:
-        if _has_position(it):
-            return it.frame
-    return route[0].frame
-
-
-@dataclass(frozen=True)
-class Ring:
-    """The slot layout of a ``capacity``-item vehicle (``capacity`` >= MIN_CAPACITY)."""
-
-    capacity: int
-
-    @property
-    def slots(self) -> int:
-        """R: the route slots (the hold takes one of them)."""
-        return self.capacity - 2
-
-    @property
-    def jump_slot(self) -> int:
-        return self.capacity - 1
-
-    def slot(self, j: int) -> int:
-        """Slot of route index ``j`` >= 1."""
-        return 1 + (j - 1) % self.slots
-
-    def on_board(self, hi: int) -> range:
-        """Route indices held while ``hi`` is the last on board (the hold follows it)."""
-        return range(max(1, hi + 2 - self.slots), hi + 2)
-
-    def index_of(self, slot: int, hi: int) -> int | None:
-        """The route index (``hi`` + 1: the hold) the vehicle flies at ``slot``."""
-        if not 1 <= slot <= self.slots:
-            return None
-        j = hi + 1 - (hi + 1 - slot) % self.slots
-        return j if j in self.on_board(hi) else None
-
-
-def hold_item(hold: Hold, frame: int) -> MissionItem:
-    """The LOITER_UNLIM of ``hold`` (param3 the radius, counter-clockwise: negative)."""
-    return MissionItem(seq=0, command=MAV_CMD_NAV_LOITER_UNLIM, frame=frame,
-                       param3=-abs(hold.radius_m), lat_e7=int(round(hold.lat_deg * 1e7)),
-                       lon_e7=int(round(hold.lon_deg * 1e7)), alt_m=hold.alt_m)
-
-
-def jump_item(repeat: int) -> MissionItem:
-    """DO_JUMP to slot 1, ``repeat`` times (-1 forever)."""
-    return MissionItem(seq=0, command=MAV_CMD_DO_JUMP, frame=MAV_FRAME_MISSION, param1=1.0,
-                       param2=float(repeat))
-
-
-def _clean(item: MissionItem) -> MissionItem:
-    return replace(item, current=0, mission_type=MAV_MISSION_TYPE_MISSION)
-
-
-def ring_list(route: Sequence[MissionItem], ring: Ring, hi: int, hold: MissionItem,
-              repeat: int) -> list[MissionItem]:
-    """The whole stored list while route items up to ``hi`` are on board (then ``hold``)."""
-    out: list[MissionItem] = [_clean(route[0])] * ring.capacity
-    for j in ring.on_board(hi):
-        out[ring.slot(j)] = hold if j == hi + 1 else _clean(route[j])
-    for q in range(1, ring.slots + 1):  # slots not yet reached by the first window
-        if out[q] is out[0] and q != 0:
-            out[q] = hold
-    out[ring.jump_slot] = jump_item(repeat)
-    return [replace(it, seq=i) for i, it in enumerate(out)]
-
-
-def recognise(stored: Sequence[MissionItem], route: Sequence[MissionItem]) -> int | None:
-    """``hi`` (the last route index on board) if ``stored`` is a ring of ``route``, else
-    None: home first, DO_JUMP to 1 last, one LOITER_UNLIM hold, and before it (going back
-    around the ring) the route's items in order."""
-    c = len(stored)
-    if c < MIN_CAPACITY or c >= len(route) + 2:
-        return None
-    ring = Ring(c)
-    last = stored[-1]
-    if last.command != MAV_CMD_DO_JUMP or int(last.param1) != 1:
-        return None
-    if item_difference(_clean(route[0]), replace(stored[0], lat_e7=route[0].lat_e7,
-                                                 lon_e7=route[0].lon_e7,
-                                                 alt_m=route[0].alt_m)) is not None:
-        return None
-    holds = [q for q in range(1, ring.slots + 1)
-             if stored[q].command == MAV_CMD_NAV_LOITER_UNLIM]
-    for h in holds:
-        before = ring.slots if h == 1 else h - 1
-        for hi in range(before, len(route), ring.slots):
-            if all(item_difference(_clean(route[j]), stored[ring.slot(j)]) is None
-                   for j in ring.on_board(hi) if j <= hi):
-                return hi
-    return None
-
-
-# --------------------------------------------------------------------------- the link side
 
 
 class _PartialWrite(Upload):
@@ -233,21 +113,6 @@ class _PartialWrite(Upload):
         if int(msg.seq) < self.start_index and self.mine(msg, MAV_MISSION_TYPE_MISSION):
             return Step.CONTINUE  # a stale request of an earlier transfer
         return super().on_request(msg)
-
-
-def _runs(slots: dict[int, MissionItem]) -> Iterator[tuple[int, list[MissionItem]]]:
-    """Contiguous runs (start, items) of ``slots``, in slot order."""
-    run_start: int | None = None
-    items: list[MissionItem] = []
-    for q in sorted(slots):
-        if run_start is not None and q == run_start + len(items):
-            items.append(slots[q])
-            continue
-        if run_start is not None:
-            yield run_start, items
-        run_start, items = q, [slots[q]]
-    if run_start is not None:
-        yield run_start, items
 
 
 @dataclass
@@ -345,7 +210,7 @@ class RollingUpload:
         if len(route) < 2:
             raise ValueError("a rolling upload needs a route of at least 2 items")
         self.link = link
-        self.route = [_clean(replace(it, seq=i)) for i, it in enumerate(route)]
+        self.route = [clean_item(replace(it, seq=i)) for i, it in enumerate(route)]
         self.max_items = max_items
         self.hold_for = hold_for or waypoint_hold(60.0)
         self.replace_other = replace_other
@@ -353,7 +218,7 @@ class RollingUpload:
         self.silence_s = silence_s
         self.attempts = attempts
         self.log = log or (lambda _: None)
-        self.frame = _route_frame(self.route)
+        self.frame = route_frame(self.route)
         hb = link.vehicle_heartbeat
         self.autopilot = ("px4" if hb is not None and int(hb.autopilot)
                           == mavlink.MAV_AUTOPILOT_PX4 else "ardupilot")
@@ -367,7 +232,7 @@ class RollingUpload:
         self.verify_s: list[float] = []
         self.windows = 0
         self.min_lead_s: float | None = None
-        self._cum_m = _cumulative_m(self.route)
+        self._cum_m = cumulative_m(self.route)
         gaps = [b - a for a, b in zip(self._cum_m, self._cum_m[1:], strict=False) if b > a]
         self._min_leg_m = max(min(gaps, default=1.0), 1.0)
         self._max_speed_mps = 1.0
@@ -470,12 +335,10 @@ class RollingUpload:
         return self.hold_for(self.route, hi)
 
     def _repeat(self, ring: Ring) -> int:
-        if self.autopilot == "px4":
-            return math.ceil(len(self.route) / ring.slots) + 1
-        return -1
+        return jump_repeat(ring, len(self.route), self.autopilot)
 
     def _write_slots(self, slots: dict[int, MissionItem]) -> None:
-        for start, items in _runs(slots):
+        for start, items in slot_runs(slots):
             budget = Budget(20.0 + 0.5 * len(items))
             run(_PartialWrite(self.link, start, items, count_timeout_s=DEFAULT_TIMEOUT_S,
                               item_timeout_s=DEFAULT_ITEM_TIMEOUT_S, retries=10,
@@ -569,16 +432,12 @@ class RollingUpload:
             self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)))
         else:
             # 1. beyond the old hold (unreachable): the next items and the new hold
-            beyond = {ring.slot(j): replace(self.route[j], seq=ring.slot(j))
-                      for j in range(old + 2, new_hi + 1)}
-            beyond[ring.slot(new_hi + 1)] = replace(hitem, seq=ring.slot(new_hi + 1))
-            self._write_verified(beyond)
+            self._write_verified(beyond_old_hold(self.route, ring, old, new_hi, hitem))
             # 2. the old hold's slot becomes the next route item, unless it is being flown
             self._refresh()
             if self.c > old:
                 raise self._hold_reached(ring)
-            q = ring.slot(old + 1)
-            self._write_verified({q: replace(self.route[old + 1], seq=q)})
+            self._write_verified(over_old_hold(self.route, ring, old))
         self.hi = new_hi
         self.holds.append(hold)
         self.windows += 1
@@ -625,8 +484,8 @@ class RollingUpload:
                 or not 1 <= self.c <= self.hi:
             return
         target = self.route[min(self.c, len(self.route) - 1)]
-        to_target = _dist_m(tr.lat_deg, tr.lon_deg, target.lat_deg, target.lon_deg) \
-            if _has_position(target) else 0.0
+        to_target = dist_m(tr.lat_deg, tr.lon_deg, target.lat_deg, target.lon_deg) \
+            if has_position(target) else 0.0
         ahead = self._cum_m[self.hi] - self._cum_m[min(self.c, self.hi)]
         lead = (to_target + ahead) / tr.speed_mps
         if self.hi < len(self.route) - 1:
@@ -749,26 +608,6 @@ class RollingUpload:
             verify_s=tuple(self.verify_s), min_lead_s=self.min_lead_s,
             mission_bytes=mission_bytes, item_bytes=item_bytes, holds=tuple(self.holds),
             duration_s=duration_s)
-
-
-def _dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
-    """Equirectangular distance (m): legs of a route are short."""
-    k = math.pi / 180.0 * 6371000.0
-    dx = (lon2 - lon1) * k * math.cos(math.radians(0.5 * (lat1 + lat2)))
-    return math.hypot(dx, (lat2 - lat1) * k)
-
-
-def _cumulative_m(route: Sequence[MissionItem]) -> list[float]:
-    """Distance (m) along the route's positioned items up to each item."""
-    out = [0.0]
-    prev = route[0]
-    for it in route[1:]:
-        if _has_position(it):
-            out.append(out[-1] + _dist_m(prev.lat_deg, prev.lon_deg, it.lat_deg, it.lon_deg))
-            prev = it
-        else:
-            out.append(out[-1])
-    return out
 
 
 def rolling_upload(link: Link, route: Sequence[MissionItem], **kw: Any) -> RollingReport:

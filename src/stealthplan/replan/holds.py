@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..arrays import FloatArray
-from ..link.rolling import Hold, HoldChooser, route_alt
+from ..link.ring import Hold, HoldChooser, route_alt
 from ..mission import MAV_CMD_NAV_WAYPOINT, MissionItem
 from ..pipeline import World
 
