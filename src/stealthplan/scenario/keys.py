@@ -2,9 +2,9 @@
 unknown key named before a missing one, the nearest valid key ("did you mean"), and the page
 of the reference that documents the table (``docs/scenario.md#radar``).
 
-The reader still learns every key it asks for (:class:`.reader._Reader`); these lists add the
-keys of the tables it has not reached yet when a required key is missing, so that a
-misspelling is never reported as an absence.
+The reader still learns every key it asks for (:class:`.table_reader.TableReader`); these
+lists add the keys of the tables it has not reached yet when a required key is missing, so
+that a misspelling is never reported as an absence.
 """
 
 from __future__ import annotations

@@ -274,7 +274,8 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
     is a point beside polygons in one feature (a label pin); ``notes`` says so."""
     import shapely
 
-    from .reader import _geo, _radar, _Reader
+    from . import tables
+    from .table_reader import TableReader
 
     suffix = path.suffix.lower()
     kind = "placemark" if suffix in (".kml", ".kmz") else "feature"
@@ -327,8 +328,8 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
             suffix_j = f" part {j + 1}" if len(points) > 1 else ""
             data["name"] = (f"{fname}{suffix_j}" if fname is not None
                             else f"{Path(stem).stem} {f.number}{suffix_j}")
-            spec = _radar(_Reader(data, f"{who}: ", label, table="radar"),
-                          first_radar + len(radars))
+            spec = tables.radar(TableReader(data, f"{who}: ", label, table="radar"),
+                                first_radar + len(radars))
             radars.append(replace(spec, source=f"{stem}#{tag}{suffix_j}"))
         for j, poly in enumerate(polys):
             zattrs = _typed(f.attrs, ZONE_KEYS, rename, fail_for)
@@ -348,7 +349,8 @@ def read_threat_file(path: Path, *, label: str, defaults: Mapping[str, Any],
             if floor is not None and ceiling is not None and not floor < ceiling:
                 raise fail_for("ceiling_m")(f"must be > floor_m ({floor:g}), got {ceiling:g}")
             zones.append(ZoneSpec(
-                name=name, vertices=tuple(_geo(float(la), float(lo)) for lo, la in ring),
+                name=name, vertices=tuple(tables.wgs84_position(float(la), float(lo))
+                                for lo, la in ring),
                 floor_m=floor, ceiling_m=ceiling, source=f"{stem}#{tag}{suffix_j}",
                 key=f"{label}: {who}"))
     return ThreatFile(radars=tuple(radars), zones=tuple(zones), notes=tuple(notes))
