@@ -164,7 +164,7 @@ def candidate(world: World, nominal: World, ensemble: Ensemble | None, hz: Hazar
 
 def _infeasible(budget: float, p: float, det: RouteDetection, poly: FloatArray,
                 nominal: World, robust: bool) -> NoPathError:
-    from .pipeline import radar_names
+    from .plan_report import radar_names
 
     what = "P_detect (95th percentile over the draws)" if robust else "P_detect"
     return NoPathError(
@@ -177,7 +177,8 @@ def plan_detection(world: World, nominal: World, ensemble: Ensemble | None,
     """``plan_mission``'s stages from the search on, with the detection objective (and the
     budget where ``p_detect_max`` is set). Raises NoPathError (exit 3) where no route meets
     the budget, naming the best P_detect, its radar and where."""
-    from .pipeline import PlanResult, _stage, build_report, grid_route, radar_names
+    from .pipeline import PlanResult, _stage, grid_route
+    from .plan_report import build_report, radar_names
     from .report import DetectionReport
     from .zones import threats_section
 

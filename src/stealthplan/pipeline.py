@@ -3,15 +3,21 @@
 ``plan_mission`` chains the arrows of DESIGN.md and returns every intermediate value plus the
 report; the CLI, the sweep and library users all call it. Stage timings are measured here.
 The module holds the stages themselves (terrain, risk, the uncertainty draws' stage, search,
-the trajectory by method, the report) so that ``plan_mission``, ``sweep``, the method
-comparison (``comparison.py``) and the warm re-planner (``planner.py``) chain the same ones;
-the concepts each stage runs live in their own modules.
+the trajectory by method) so that ``plan_mission``, ``studies.sweep``, the method comparison
+(``studies.compare_methods``) and the warm re-planner (``replan.session.Planner``) chain the
+same ones; the concepts each stage runs live in their own modules. The memory budget
+(``memory``) and report.json's assembly (``plan_report``) are their own modules; their
+names are still importable from here.
+
+Why it stays one module past 500 lines: the stages are one sequence over one ``World``, and
+each is written once here so that every caller runs the same ones; split by stage, each
+caller would gather them from several places, the single place the stages are defined would
+be gone, and ``World`` would sit apart from the functions that build and read it.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -26,10 +32,19 @@ from .detection import RouteDetection, Sensor, route_detection
 from .envelope import FlightEnvelope
 from .errors import NoPathError, ResourceError, ScenarioError
 from .geodesy import LocalFrame
+from .memory import BYTES_PER_CELL as BYTES_PER_CELL
+from .memory import BYTES_PER_CELL_LEVELLED as BYTES_PER_CELL_LEVELLED
+from .memory import DEFAULT_MEMORY_SHARE as DEFAULT_MEMORY_SHARE
+from .memory import available_memory_bytes as available_memory_bytes
+from .memory import estimate_memory_bytes as estimate_memory_bytes
+from .memory import memory_limit_cells as memory_limit_cells
 from .mission import Mission, MissionExport, export_mission
+from .plan_report import build_report as build_report
+from .plan_report import radar_names as radar_names
+from .plan_report import search_levels_of as search_levels_of
 from .radar import Radar, RiskField, risk_field
 from .rcs import RcsTable
-from .report import DetectionReport, MissionReport, Report, SearchReport, TrajectorySection
+from .report import DetectionReport, Report
 from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario, TerrainSpec
 from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
@@ -45,11 +60,6 @@ if TYPE_CHECKING:
     from .distributed import Runner
 
 StageCallback = Callable[[str], None]
-
-#: Bytes of working memory per grid cell at peak (elevation, altitude, risk, masks, viewshed
-#: and search state), measured on the risk and search stages; plus one bit per radar per cell.
-BYTES_PER_CELL = 120
-DEFAULT_MEMORY_SHARE = 0.6
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,51 +100,6 @@ class PlanResult:
     ensemble: Ensemble | None = None
     p_detect_draws: FloatArray | None = None
     nominal_world: World | None = None
-
-
-def available_memory_bytes() -> int:
-    """MemAvailable from /proc/meminfo (Linux), else total physical memory."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-
-
-#: Bytes per cell at peak of a plan searched coarse to fine (search/levels.py, above
-#: LEVELS_MIN_CELLS): the full-resolution search only in a corridor, each viewshed only within
-#: its radar's reach; measured 62 B/cell besides the line-of-sight bits (1.26 GiB on a
-#: 4671 x 3878 mosaic with 100 radars, bench_longrange.py --tile 1401), rounded up.
-BYTES_PER_CELL_LEVELLED = 64
-
-
-def _bytes_per_cell(cells: int) -> int:
-    from .search.levels import LEVELS_MIN_CELLS
-
-    return BYTES_PER_CELL_LEVELLED if cells > LEVELS_MIN_CELLS else BYTES_PER_CELL
-
-
-def estimate_memory_bytes(rows: int, cols: int, n_radars: int) -> int:
-    """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``: one
-    level (BYTES_PER_CELL) or coarse to fine (BYTES_PER_CELL_LEVELLED), plus one bit per
-    radar and cell."""
-    cells = rows * cols
-    return cells * _bytes_per_cell(cells) + cells * n_radars // 8
-
-
-def memory_limit_cells(max_memory_bytes: int | None, n_radars: int) -> int:
-    """Largest grid (cells) allowed under ``max_memory_bytes`` (default: a safe share of RAM)."""
-    from .search.levels import LEVELS_MIN_CELLS
-
-    limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
-    one_level = max(4, int(limit / (BYTES_PER_CELL + n_radars / 8)))
-    levelled = int(limit / (BYTES_PER_CELL_LEVELLED + n_radars / 8))
-    # grids past LEVELS_MIN_CELLS hold less a cell: the allowed sizes run on to `levelled`
-    # where every one-level grid fits (else the one-level bound, conservatively)
-    return levelled if one_level >= LEVELS_MIN_CELLS else one_level
 
 
 @contextmanager
@@ -559,11 +524,6 @@ def check_zones(world: World, export: MissionExport) -> MissionExport:
                             frame=world.terrain.frame, altitude_m=alt)
 
 
-def radar_names(world: World) -> tuple[str, ...]:
-    """The radars' names, in order (report.json ``detection.per_radar``)."""
-    return tuple(r.name for r in world.risk.radars)
-
-
 def aircraft_rcs(scenario: Scenario) -> RcsTable | None:
     """The aircraft's RCS table (eqs. 2-4), where the scenario gives one."""
     return scenario.aircraft.table
@@ -588,42 +548,3 @@ def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | N
     return outcome.trajectory, outcome.report, outcome.track_margin_m
 
 
-def search_levels_of(path: GridPath) -> tuple[dict[str, float | int], ...]:
-    """report.json ``search.levels`` of a path (one level for a path found in one)."""
-    from .search.levels import LevelledPath
-
-    if isinstance(path, LevelledPath):
-        return tuple(lv.as_dict() for lv in path.levels)
-    return ()
-
-
-def build_report(world: World, path: GridPath, trep: TrajectoryReport, export: MissionExport,
-                 *, track_margin_m: float, timings_s: dict[str, float]) -> Report:
-    """report.json (SPEC section 5) of one plan."""
-    sc = world.scenario
-    mission = export.mission
-    nav = mission.nav_waypoints
-    wps = export.waypoints_xy_m
-    legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
-    search_report = SearchReport(
-        w=sc.search.w, explored_nodes=int(path.explored_nodes), path_cost=path.path_cost,
-        path_length_m=path.length_m, cells=int(len(path.cells)),
-        grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
-        passable_cells=int(world.passable.sum()),
-        high_risk_cells=int(world.risk.high_risk.sum()), levels=search_levels_of(path))
-    mission_report = MissionReport(
-        items=len(mission.items), waypoints=len(nav),
-        frame=int(nav[0].frame) if nav else None,
-        altitude_m=float(nav[0].alt_m) if nav else None, autopilot=mission.autopilot,
-        fence_items=len(mission.fence), max_leg_m=float(legs.max()),
-        tolerance_m=sc.mission.tolerance_m, rtl_leg=export.rtl_leg,
-        fence_polygons=len(export.fence_polygons_xy_m) if sc.mission.fence else 0,
-        fence_skipped_regions=export.fence_skipped_regions)
-    return Report(scenario=sc.name, search=search_report,
-                  trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m,
-                                               wind=world.scenario.flight.wind,
-                                               method=sc.trajectory.method,
-                                               paper_reading=(sc.trajectory.paper
-                                                              if sc.trajectory.method
-                                                              == "paper" else None)),
-                  mission=mission_report, timings_s=dict(timings_s))

@@ -6,7 +6,7 @@ viewsheds and rho_i to the kept field (``radar.extend_risk_field``, eqs. 5-9, ca
 searches (eq. 10) from the end of a lead-in to the goal inside a window around the start and
 the goal (the whole grid if the window has no path), and runs the same trajectory and export
 stages as ``plan`` (``pipeline.trajectory_stage``, ``mission.export_mission``,
-``pipeline.build_report``).
+``plan_report.build_report``).
 
 Leaving along the velocity (a departure from the paper, which plans from rest): the route
 starts with a straight lead-in of ``lead_in_m`` (>= the minimum turn radius R_min) along the
@@ -33,7 +33,6 @@ from ..errors import NoPathError, ScenarioError
 from ..pipeline import (
     PlanResult,
     World,
-    build_report,
     check_zones,
     flight_limits,
     grid_route,
@@ -41,6 +40,7 @@ from ..pipeline import (
     prepare,
     trajectory_stage,
 )
+from ..plan_report import build_report
 from ..radar import Radar, RiskField, extend_risk_field
 from ..scenario.spec import RadarSpec, Scenario
 from ..search import GridPath, search

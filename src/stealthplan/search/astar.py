@@ -39,7 +39,13 @@ search compiles to the plain loop: bench_one_kernel.py measures it against the t
 replaced at a CPU-time ratio of 0.98-1.03 (noise) on 10^6 and 4 x 10^6 cells.
 
 Why one long module: the queue, the kernel and the per-heading pricing are one concept, the
-eq. 10 search.
+eq. 10 search. The compiled parts are one loop (the heap's sift helpers are inlined into it, and
+``_node_dirs`` is the branch numba prunes for the uniform costs); ``search`` and
+``aspect_field`` build exactly that loop's argument list; ``edge_costs`` is the vectorised
+twin of its eq. 11 costs, kept beside it so that the two are read and changed together; and
+``cli/compile_ahead.py`` and numba's on-disk cache name the kernels by this module. The
+result type ``GridPath`` is the kernel's path and counts, made typed. A split would put one
+argument list or one formula on two sides of a module boundary.
 """
 
 from __future__ import annotations

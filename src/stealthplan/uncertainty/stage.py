@@ -10,15 +10,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ..errors import ScenarioError
-from ..pipeline import (
-    BYTES_PER_CELL,
-    DEFAULT_MEMORY_SHARE,
-    World,
-    available_memory_bytes,
-    flight_altitude,
-    load_terrain,
-    scenario_key,
-)
+from ..memory import BYTES_PER_CELL, DEFAULT_MEMORY_SHARE, available_memory_bytes
+from ..pipeline import World, flight_altitude, load_terrain, scenario_key
 from ..radar import risk_field
 from ..scenario.spec import Scenario
 from .draws import DrawPlan, Ensemble, GridContext, RadarUncertainty, run_draws
