@@ -4,8 +4,9 @@ way a command is registered (its handler rides on the parsed arguments)."""
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TypeAlias
+import json
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, TextIO, TypeAlias
 
 if TYPE_CHECKING:
     from .console import Console
@@ -26,6 +27,50 @@ def add_command(sub: Subcommands, name: str, handler: Handler, **kwargs: Any
     g.add_argument("-v", "--verbose", action="store_true", help="print stage timings and details")
     p.set_defaults(handler=handler)
     return p
+
+
+#: The help of ``--format`` where json is an array of rows (``sweep``, ``tradeoff``).
+FORMAT_HELP = "output format on stdout (default table; json: an array of rows)"
+#: The help of ``--connect`` for a ground-station command (``upload``, ``download``).
+CONNECT_HELP = "pymavlink connection string (udpout:HOST:PORT, udpin:, tcp:, /dev/tty..)"
+
+
+def add_format(p: argparse.ArgumentParser, help_text: str = FORMAT_HELP) -> None:
+    """``--format table|csv|json``: how a command that prints rows prints them."""
+    p.add_argument("--format", choices=("table", "csv", "json"), default="table",
+                   help=help_text)
+
+
+def _csv_cell(key: str, value: Any) -> str:
+    return "" if value is None else str(value)
+
+
+def write_rows(out: TextIO, fmt: str, rows: list[dict[str, Any]], columns: Sequence[str], *,
+               cell: Callable[[str, Any], str] = _csv_cell) -> bool:
+    """Write ``rows`` as ``--format`` json (an array of them) or csv (a header of ``columns``,
+    then each row's values through ``cell(column, value)``); False for table, which each
+    command lays out itself."""
+    if fmt == "json":
+        json.dump(rows, out, indent=1, allow_nan=False)
+        out.write("\n")
+    elif fmt == "csv":
+        out.write(",".join(columns) + "\n")
+        for r in rows:
+            out.write(",".join(cell(k, r[k]) for k in columns) + "\n")
+    else:
+        return False
+    return True
+
+
+def add_max_memory(p: argparse.ArgumentParser) -> None:
+    """``--max-memory SIZE``: the ceiling on the grids' memory (:func:`parse_size`)."""
+    p.add_argument("--max-memory", type=parse_size, metavar="SIZE",
+                   help="refuse grids needing more than this (default: 60%% of free RAM)")
+
+
+def add_connect(p: argparse.ArgumentParser, help_text: str = CONNECT_HELP) -> None:
+    """``--connect URL`` (required): the pymavlink connection string of the link."""
+    p.add_argument("--connect", required=True, metavar="URL", help=help_text)
 
 
 def parse_size(text: str) -> int:

@@ -5,14 +5,13 @@ Figure-10-style plot."""
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from .args import Subcommands, add_command, parse_size
+from .args import Subcommands, add_command, add_format, add_max_memory, write_rows
 from .console import Console
 
 COLUMNS = ("method", "paper_fit", "paper_parametrization", "paper_vertices",
@@ -37,12 +36,10 @@ def register(sub: Subcommands) -> None:
                     "* exposure), control points, waypoints (when flyable), the tightest "
                     "turn radius and time per row.")
     c.add_argument("scenario", type=Path, help="scenario TOML file")
-    c.add_argument("--format", choices=("table", "csv", "json"), default="table",
-                   help="output format on stdout (default table)")
+    add_format(c, "output format on stdout (default table)")
     c.add_argument("--plot", type=Path, metavar="PNG",
                    help="also write a map with every row's curve (the paper's Figure 10)")
-    c.add_argument("--max-memory", type=parse_size, metavar="SIZE",
-                   help="refuse grids needing more than this (default: 60%% of free RAM)")
+    add_max_memory(c)
     c.add_argument("--smoothing-knots", choices=("scenario", "off", "on", "both"),
                    default="scenario",
                    help="the paper readings with the smoothing knots off, on, or both (default: "
@@ -59,6 +56,14 @@ def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
     return str(v)
+
+
+def _csv_cell(key: str, value: Any) -> str:
+    """A CSV cell: lists joined by ``;``, the problem text quoted (it holds commas)."""
+    if value is None:
+        return ""
+    text = ";".join(value) if isinstance(value, list) else str(value)
+    return '"' + text.replace('"', '""') + '"' if key == "problem" and text else text
 
 
 def cmd_compare(args: argparse.Namespace, con: Console) -> int:
@@ -95,17 +100,7 @@ def cmd_compare(args: argparse.Namespace, con: Console) -> int:
     rows = [r.as_dict() for r in res.rows]
     labels = [r.label for r in res.rows]
     out = sys.stdout
-    if args.format == "json":
-        json.dump(rows, out, indent=1, allow_nan=False)
-        out.write("\n")
-    elif args.format == "csv":
-        out.write(",".join(COLUMNS) + "\n")
-        for r in rows:
-            cells = ["" if r[k] is None else
-                     ";".join(r[k]) if isinstance(r[k], list) else str(r[k]) for k in COLUMNS]
-            cells[-1] = '"' + cells[-1].replace('"', '""') + '"' if cells[-1] else ""
-            out.write(",".join(cells) + "\n")
-    else:
+    if not write_rows(out, args.format, rows, COLUMNS, cell=_csv_cell):
         for r, label in zip(rows, labels, strict=True):
             r["reading"] = label
         width = {k: max(len(k), *(len(_fmt(r[k])) for r in rows)) for k in TABLE}

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
 from ..scenario.spec import AUTOPILOTS
-from .args import Subcommands, add_command, positive_float
+from .args import Subcommands, add_command, add_connect, positive_float
 from .console import Console
 from .signing import add_signing_key, describe, report_drops, signing_key
 
@@ -51,8 +51,7 @@ def register(sub: Subcommands) -> None:
                      "Success only after MISSION_ACK ACCEPTED and, unless --no-verify, a "
                      "read-back that matches the file.")
     up.add_argument("file", type=Path, help="mission file (.waypoints or .plan)")
-    up.add_argument("--connect", required=True, metavar="URL",
-                    help="pymavlink connection string (udpout:HOST:PORT, udpin:, tcp:, /dev/tty..)")
+    add_connect(up)
     up.add_argument("--fence", type=Path, metavar="FILE",
                     help="also upload this fence file (.waypoints, MAV_MISSION_TYPE_FENCE)")
     up.add_argument("--no-verify", action="store_true", help="skip the read-back check")
@@ -75,9 +74,7 @@ def register(sub: Subcommands) -> None:
                        description="Read the mission (and any fence and rally points) stored "
                        "on the vehicle over the MAVLink mission protocol and write it as a "
                        ".waypoints or .plan file.")
-    down.add_argument("--connect", required=True, metavar="URL",
-                      help="pymavlink connection string (udpout:HOST:PORT, udpin:, tcp:, "
-                      "/dev/tty..)")
+    add_connect(down)
     down.add_argument("--out", type=Path, required=True, metavar="FILE",
                       help=".waypoints or .plan (a fence goes beside a .waypoints file)")
     _target_ids(down)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError, NoPathError
 from . import events
-from .args import Subcommands, add_command, parse_size, parse_ws, positive_float
+from .args import Subcommands, add_command, add_format, add_max_memory, parse_ws, positive_float
 from .compiling import announce_compiles
 from .console import Console
 
@@ -49,8 +49,7 @@ def register(sub: Subcommands) -> None:
                     "vehicle stores, each window's hold checked against this scenario")
     pl.add_argument("--max-items", type=int, metavar="N",
                     help="with --upload --rolling: the vehicle's capacity")
-    pl.add_argument("--max-memory", type=parse_size, metavar="SIZE",
-                    help="refuse grids needing more than this (default: 60%% of free RAM)")
+    add_max_memory(pl)
     _scheduler_args(pl)
 
     sw = add_command(sub, "sweep", cmd_sweep, help="the paper's Table 1 over w for a scenario",
@@ -63,10 +62,8 @@ def register(sub: Subcommands) -> None:
                     help="comma-separated w values (default 0,0.1,...,1)")
     sw.add_argument("--beta", type=float, metavar="B",
                     help="override search.node_risk_weight (0: w = 0.5 explores as plain A*)")
-    sw.add_argument("--format", choices=("table", "csv", "json"), default="table",
-                    help="output format on stdout (default table; json: an array of rows)")
-    sw.add_argument("--max-memory", type=parse_size, metavar="SIZE",
-                    help="refuse grids needing more than this (default: 60%% of free RAM)")
+    add_format(sw)
+    add_max_memory(sw)
     _scheduler_args(sw)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import NoPathError
-from .args import Subcommands, add_command, positive_float
+from .args import Subcommands, add_command, add_connect, positive_float
 from .console import Console
 
 if TYPE_CHECKING:
@@ -39,7 +39,7 @@ def register(sub: Subcommands) -> None:
         "a replan block), upload with read-back and make the first new waypoint current, "
         "without a stop, a loiter or a mode change.")
     rp.add_argument("scenario", type=Path, help="scenario TOML file")
-    rp.add_argument("--connect", required=True, metavar="URL", help="pymavlink connection")
+    add_connect(rp, "pymavlink connection")
     rp.add_argument("--radar", type=Path, action="append", default=[], metavar="FILE",
                     help="a threats file of [[radar]] tables (repeatable)")
     rp.add_argument("--out", type=Path, required=True, help="output directory")
@@ -51,7 +51,7 @@ def register(sub: Subcommands) -> None:
         "against every threat seen so far (as replan does) and write DIR/NNN-NAME/. A bad file "
         "is reported and skipped; the vehicle is not touched for it.")
     gd.add_argument("scenario", type=Path, help="scenario TOML file")
-    gd.add_argument("--connect", required=True, metavar="URL", help="pymavlink connection")
+    add_connect(gd, "pymavlink connection")
     gd.add_argument("--threats", type=Path, required=True, metavar="DIR",
                     help="directory watched for threats files")
     gd.add_argument("--out", type=Path, required=True, metavar="DIR",

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InputError
-from .args import Subcommands, add_command, positive_float
+from .args import Subcommands, add_command, add_connect, positive_float
 from .console import Console
 
 if TYPE_CHECKING:
@@ -56,8 +56,7 @@ def register(sub: Subcommands) -> None:
                      "vehicle, as MAVProxy's 'signing setup' does, and check that it then "
                      "signs with the key. The key crosses the link in clear: use a trusted, "
                      "wired link (USB), never the radio.")
-    ss.add_argument("--connect", required=True, metavar="URL",
-                    help="a trusted, wired link to the vehicle (a USB serial device, or tcp: "
+    add_connect(ss, "a trusted, wired link to the vehicle (a USB serial device, or tcp: "
                     "to SITL)")
     add_signing_key(ss, "the key file to put on the vehicle (32 raw bytes or 64 hex digits, "
                     "mode 600; default: $STEALTHPLAN_SIGNING_KEY_FILE)")

@@ -4,14 +4,13 @@ front), the exposure objective's route marked, as a table, CSV or JSON, and a pl
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
 from pathlib import Path
 
 from ..errors import InputError
-from .args import Subcommands, add_command, parse_size
+from .args import Subcommands, add_command, add_format, add_max_memory, write_rows
 from .console import Console
 
 COLUMNS = ("objective", "mu", "length_m", "p_detect", "exposure_m", "flight_time_s",
@@ -40,11 +39,9 @@ def register(sub: Subcommands) -> None:
     c.add_argument("scenario", type=Path, help="scenario TOML file")
     c.add_argument("--mu", type=_mus, metavar="LIST",
                    help="comma-separated mu values (default 0,1e3,1e4,...,1e9)")
-    c.add_argument("--format", choices=("table", "csv", "json"), default="table",
-                   help="output format on stdout (default table; json: an array of rows)")
+    add_format(c)
     c.add_argument("--plot", type=Path, metavar="PNG", help="also write the front as a plot")
-    c.add_argument("--max-memory", type=parse_size, metavar="SIZE",
-                   help="refuse grids needing more than this (default: 60%% of free RAM)")
+    add_max_memory(c)
 
 
 def _fmt(v: object) -> str:
@@ -111,14 +108,7 @@ def cmd_tradeoff(args: argparse.Namespace, con: Console) -> int:
         _plot(args.plot, rows, f"{scenario.name}: length against P_detect")
     con.close()
     out = sys.stdout
-    if args.format == "json":
-        json.dump(rows, out, indent=1, allow_nan=False)
-        out.write("\n")
-    elif args.format == "csv":
-        out.write(",".join(COLUMNS) + "\n")
-        for r in rows:
-            out.write(",".join("" if r[k] is None else str(r[k]) for k in COLUMNS) + "\n")
-    else:
+    if not write_rows(out, args.format, rows, COLUMNS):
         width = {k: max(len(k), *(len(_fmt(r[k])) for r in rows)) for k in COLUMNS}
         out.write("  ".join(k.rjust(width[k]) for k in COLUMNS) + "\n")
         for r in rows:

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import InputError
-from .args import Subcommands, add_command, non_negative_float, positive_float
+from .args import Subcommands, add_command, add_connect, non_negative_float, positive_float
 from .console import Console
 from .signing import add_signing_key, signing_key
 
@@ -18,8 +18,7 @@ def register(sub: Subcommands) -> None:
                      description="The vehicle side of the mission protocol over a real "
                      "pymavlink connection, with scripted faults; --fly flies the accepted "
                      "mission with the paper's bank-to-turn model (eq. 1).")
-    fv.add_argument("--connect", required=True, metavar="URL",
-                    help="where to listen, e.g. udpin:127.0.0.1:14550 (pairs with an uploader's "
+    add_connect(fv, "where to listen, e.g. udpin:127.0.0.1:14550 (pairs with an uploader's "
                     "udpout:127.0.0.1:14550) or tcpin:127.0.0.1:5760")
     fv.add_argument("--script", type=Path, metavar="TOML", help="fault script (sitl_fixtures/)")
     fv.add_argument("--fly", action="store_true",
