@@ -496,6 +496,13 @@ def _check_cell(name: str, cell: tuple[int, int], passable: BoolArray) -> tuple[
     return r, c
 
 
+def cell_centres_m(cells: npt.NDArray[np.integer], rows: int, cell_size_m: float) -> FloatArray:
+    """Local x (east) and y (north) of the centres of ``cells`` (row, col) of a grid of
+    ``rows`` rows, row 0 the north edge (m), float64."""
+    return np.stack([(cells[:, 1] + 0.5) * cell_size_m,
+                     (rows - cells[:, 0] - 0.5) * cell_size_m], axis=1).astype(np.float64)
+
+
 def search(
     passable: BoolArray,
     rho: npt.NDArray[np.floating],
@@ -588,9 +595,7 @@ def search(
         )
     r_idx, c_idx = np.divmod(flat_path, cols)
     cells = np.stack([r_idx, c_idx], axis=1).astype(np.intp)
-    xy = np.stack(
-        [(c_idx + 0.5) * cell_size_m, (rows - r_idx - 0.5) * cell_size_m], axis=1
-    ).astype(np.float64)
+    xy = cell_centres_m(cells, rows, cell_size_m)
     length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0
     return GridPath(
         cells=cells, xy_m=xy, explored_nodes=int(explored), path_cost=float(cost),

@@ -31,7 +31,7 @@ from scipy import ndimage
 
 from ..arrays import BoolArray
 from ..errors import NoPathError
-from .astar import AspectField, GridPath, search
+from .astar import AspectField, GridPath, cell_centres_m, search
 
 #: Grids up to this many cells are searched in one level (every shipped mission; one 3601^2
 #: SRTM tile, 1.3e7 cells, too).
@@ -206,7 +206,5 @@ def _corridor_search(passable: BoolArray, rho: npt.NDArray[np.floating], cell_si
                node_risk_weight=float(kw["node_risk_weight"]),
                plain_astar=bool(kw["plain_astar"]))
     cells_ = p.cells + np.array([r0, c0], dtype=np.intp)
-    xy = np.stack([(cells_[:, 1] + 0.5) * cell_size_m,
-                   (rows - cells_[:, 0] - 0.5) * cell_size_m], axis=1).astype(np.float64)
-    return GridPath(cells=cells_, xy_m=xy, explored_nodes=p.explored_nodes,
-                    path_cost=p.path_cost, length_m=p.length_m)
+    return GridPath(cells=cells_, xy_m=cell_centres_m(cells_, rows, cell_size_m),
+                    explored_nodes=p.explored_nodes, path_cost=p.path_cost, length_m=p.length_m)
