@@ -20,11 +20,10 @@ from .transfer import (
     DEFAULT_RETRIES,
     DEFAULT_TIMEOUT_S,
     Budget,
+    ListTransfer,
     Outcome,
     Progress,
     Step,
-    Transfer,
-    mission_type_name,
     result_name,
     run,
 )
@@ -57,19 +56,13 @@ class DownloadPhase(enum.Enum):
     ITEMS = "requesting items"
 
 
-class Download(Transfer):
+class Download(ListTransfer):
     """The ground station's side of one list download."""
 
     def __init__(self, link: Link, *, mission_type: int, count_timeout_s: float,
                  item_timeout_s: float, retries: int, progress: Progress | None) -> None:
-        super().__init__(link)
-        self.mission_type = mission_type
-        self.kind = mission_type_name(mission_type)
-        self.count_timeout_s = count_timeout_s
-        self.item_timeout_s = item_timeout_s
-        self.retries = retries
-        self.progress = progress
-        self.vehicle = link.vehicle_timer(count_timeout_s)
+        super().__init__(link, mission_type=mission_type, count_timeout_s=count_timeout_s,
+                         item_timeout_s=item_timeout_s, retries=retries, progress=progress)
         self.phase = DownloadPhase.LIST
         self.count = 0
         self.items: list[MissionItem] = []

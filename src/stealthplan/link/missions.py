@@ -4,7 +4,8 @@ verified; on failure, what the vehicle then holds, read back (and optionally cle
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -61,6 +62,26 @@ def mission_lists(mission: Mission) -> list[tuple[int, tuple[MissionItem, ...]]]
     return out
 
 
+@contextmanager
+def _opened(target: str | Link, *, connect_timeout_s: float, target_system: int | None,
+            target_component: int | None, signing_key: SigningKey | None) -> Iterator[Link]:
+    """The link to ``target``, closed after if opened here; a LinkError leaving the block is
+    explained by the link and names the other autopilots heard."""
+    link, owned = open_link(target, connect_timeout_s=connect_timeout_s,
+                            target_system=target_system, target_component=target_component,
+                            signing_key=signing_key)
+    try:
+        yield link
+    except LinkError as exc:
+        err = link.name_others(link.explain(exc))
+        if err is exc:
+            raise
+        raise err from exc
+    finally:
+        if owned:
+            link.close()
+
+
 def upload_mission(
     target: str | Link,
     mission: Mission,
@@ -85,17 +106,15 @@ def upload_mission(
     ``clear_on_failure`` the failed list is cleared (and that is read back too).
     ``signing_key`` signs a link opened here (``connect``); an open Link is as it was opened.
     """
-    link, owned = open_link(target, connect_timeout_s=connect_timeout_s,
-                            target_system=target_system, target_component=target_component,
-                            signing_key=signing_key)
-    t0 = time.monotonic()
-    lists = mission_lists(mission)
-    total = sum(len(items) for _, items in lists)
-    done = 0
-    results: list[UploadResult] = []
-    timeouts: dict[str, Any] = dict(item_timeout_s=item_timeout_s,
-                                    count_timeout_s=count_timeout_s, retries=retries)
-    try:
+    with _opened(target, connect_timeout_s=connect_timeout_s, target_system=target_system,
+                 target_component=target_component, signing_key=signing_key) as link:
+        t0 = time.monotonic()
+        lists = mission_lists(mission)
+        total = sum(len(items) for _, items in lists)
+        done = 0
+        results: list[UploadResult] = []
+        timeouts: dict[str, Any] = dict(item_timeout_s=item_timeout_s,
+                                        count_timeout_s=count_timeout_s, retries=retries)
         for mtype, items in lists:
             offset = done
 
@@ -116,14 +135,6 @@ def upload_mission(
             results=tuple(results), duration_s=time.monotonic() - t0,
             target_system=link.target_system, target_component=link.target_component,
         )
-    except LinkError as exc:
-        err = link.name_others(link.explain(exc))
-        if err is exc:
-            raise
-        raise err from exc
-    finally:
-        if owned:
-            link.close()
 
 
 def cancel_and_settle(link: Link, mission_type: int, *, quiet_s: float = 1.2,
@@ -197,12 +208,10 @@ def download_mission(
     A vehicle that refuses fence or rally transfers (MAV_MISSION_UNSUPPORTED, or no answer)
     gives empty lists for them; the mission list itself must download.
     """
-    link, owned = open_link(target, connect_timeout_s=connect_timeout_s,
-                            target_system=target_system, target_component=target_component,
-                            signing_key=signing_key)
     kw: dict[str, Any] = dict(timeout_s=timeout_s, item_timeout_s=item_timeout_s,
                               count_timeout_s=count_timeout_s, retries=retries)
-    try:
+    with _opened(target, connect_timeout_s=connect_timeout_s, target_system=target_system,
+                 target_component=target_component, signing_key=signing_key) as link:
         items = download(link, mission_type=MAV_MISSION_TYPE_MISSION, progress=progress, **kw)
         extra: dict[int, list[MissionItem]] = {}
         for mtype in (MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY):
@@ -210,14 +219,6 @@ def download_mission(
                 extra[mtype] = download(link, mission_type=mtype, **kw)
             except LinkError:
                 extra[mtype] = []
-    except LinkError as exc:
-        err = link.name_others(link.explain(exc))
-        if err is exc:
-            raise
-        raise err from exc
-    finally:
-        if owned:
-            link.close()
     home = items[0] if items else None
     return Mission(
         items=tuple(items),

@@ -120,6 +120,23 @@ class Transfer:
         return mission_type_of(msg) == mission_type and self.link.is_for_us(msg)
 
 
+class ListTransfer(Transfer):
+    """Base of the two list transfers, upload and download, of one ``mission_type``: its
+    name, the count and item timeouts (the ceilings of the RTO), the retries, the progress
+    callback and the vehicle's re-request timer."""
+
+    def __init__(self, link: Link, *, mission_type: int, count_timeout_s: float,
+                 item_timeout_s: float, retries: int, progress: Progress | None) -> None:
+        super().__init__(link)
+        self.mission_type = mission_type
+        self.kind = mission_type_name(mission_type)
+        self.count_timeout_s = count_timeout_s
+        self.item_timeout_s = item_timeout_s
+        self.retries = retries
+        self.progress = progress
+        self.vehicle = link.vehicle_timer(count_timeout_s)
+
+
 #: Timeouts in a row after which each resend is preceded by ``Link.resync``.
 RESYNC_AFTER = 2
 

@@ -24,12 +24,11 @@ from .transfer import (
     DEFAULT_RETRIES,
     DEFAULT_TIMEOUT_S,
     Budget,
+    ListTransfer,
     Outcome,
     Progress,
     Step,
-    Transfer,
     TransferError,
-    mission_type_name,
     result_name,
     run,
 )
@@ -70,7 +69,7 @@ def default_timeout(count: int) -> float:
     return 20.0 + 0.5 * count
 
 
-class Upload(Transfer):
+class Upload(ListTransfer):
     """The ground station's side of one list upload.
 
     Timeouts adapt to the link: after an item (or the count) the vehicle's next request is
@@ -86,17 +85,11 @@ class Upload(Transfer):
     def __init__(self, link: Link, items: Sequence[MissionItem], *, mission_type: int,
                  count_timeout_s: float, item_timeout_s: float, retries: int,
                  progress: Progress | None, budget: Budget) -> None:
-        super().__init__(link)
+        super().__init__(link, mission_type=mission_type, count_timeout_s=count_timeout_s,
+                         item_timeout_s=item_timeout_s, retries=retries, progress=progress)
         self.items = items
         self.n = len(items)
-        self.mission_type = mission_type
-        self.kind = mission_type_name(mission_type)
-        self.count_timeout_s = count_timeout_s
-        self.item_timeout_s = item_timeout_s
-        self.retries = retries
-        self.progress = progress
         self.budget = budget
-        self.vehicle = link.vehicle_timer(count_timeout_s)
         self.vehicle.new_transfer()
         self.phase = UploadPhase.COUNT
         self.requested: set[int] = set()
