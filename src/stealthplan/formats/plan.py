@@ -251,15 +251,19 @@ def _read_item(doc: _Doc, raw: Any, key: str, seq: int) -> MissionItem:
                        autocontinue=int(auto))
 
 
+def _inclusion(doc: _Doc, shape: Any, key: str) -> bool:
+    """The ``inclusion`` flag of the geoFence polygon or circle object ``shape`` at ``key``."""
+    if not isinstance(shape, dict):
+        raise doc.fail(key, f"expected an object, got {type(shape).__name__}")
+    return doc.boolean(doc.get(shape, "inclusion", f"{key}.inclusion"), f"{key}.inclusion")
+
+
 def _read_fence(doc: _Doc, root: dict[str, Any]) -> tuple[MissionItem, ...]:
     fence = doc.obj(root, "geoFence", "geoFence")
     items: list[MissionItem] = []
     for k, poly in enumerate(doc.arr(fence, "polygons", "geoFence.polygons")):
         key = f"geoFence.polygons[{k}]"
-        if not isinstance(poly, dict):
-            raise doc.fail(key, f"expected an object, got {type(poly).__name__}")
-        inclusion = doc.boolean(doc.get(poly, "inclusion", f"{key}.inclusion"),
-                                f"{key}.inclusion")
+        inclusion = _inclusion(doc, poly, key)
         verts = doc.arr(poly, "polygon", f"{key}.polygon")
         if len(verts) < 3:
             raise doc.fail(f"{key}.polygon", f"a polygon needs >= 3 vertices, got {len(verts)}")
@@ -275,10 +279,7 @@ def _read_fence(doc: _Doc, root: dict[str, Any]) -> tuple[MissionItem, ...]:
             items.append(replace(it, seq=len(items)))
     for k, circ in enumerate(doc.arr(fence, "circles", "geoFence.circles")):
         key = f"geoFence.circles[{k}]"
-        if not isinstance(circ, dict):
-            raise doc.fail(key, f"expected an object, got {type(circ).__name__}")
-        inclusion = doc.boolean(doc.get(circ, "inclusion", f"{key}.inclusion"),
-                                f"{key}.inclusion")
+        inclusion = _inclusion(doc, circ, key)
         c = doc.obj(circ, "circle", f"{key}.circle")
         centre = doc.arr(c, "center", f"{key}.circle.center")
         if len(centre) != 2:
