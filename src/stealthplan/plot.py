@@ -24,6 +24,9 @@ from matplotlib.ticker import FuncFormatter
 from .arrays import FloatArray
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from .detection import RouteDetection
     from .pipeline import World
 
@@ -279,6 +282,47 @@ def _draw_zones(ax: Any, zones: Any, km: float) -> list[FloatArray]:
     return out
 
 
+def _map_figure(world: World, lay: Layout
+                ) -> tuple[Figure, Axes, tuple[int, int], LogNorm | None]:
+    """The figure of ``lay`` with the map's axes (km, equal aspect) and its background image;
+    the image's shape (rows, cols of pixels) and the risk's colour scale (None: no risk)
+    for what is drawn over it."""
+    terrain = world.terrain
+    km = 1e-3
+    rows, cols = terrain.shape
+    extent = (0.0, terrain.width_m * km, 0.0, terrain.height_m * km)
+    fig_in = (lay.width_in, lay.height_in)
+    fig = plt.figure(figsize=fig_in, dpi=DPI)
+    ax = fig.add_axes(_rect(fig_in, lay.map_in))
+    # limits and aspect first: the contour labels are placed in screen space (the axes box
+    # already has the map's aspect, so "equal" moves nothing)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    # One RGB image at about the axes' pixel size, the three layers (terrain, unflyable,
+    # masked risk) blended over white as matplotlib would: three full-grid images cost
+    # 0.2-0.3 s to colour-map and resample on an SRTM tile, this one ~30 ms.
+    shape_px = (min(rows, int(np.ceil(lay.map_in[3] * DPI))),
+                min(cols, int(np.ceil(lay.map_in[2] * DPI))))
+    rgb, rho_norm = _map_image(world, shape_px)
+    ax.imshow(rgb, extent=extent, origin="upper", interpolation="nearest")
+    return fig, ax, shape_px, rho_norm
+
+
+def _high_risk_outline(ax: Any, world: World) -> None:
+    """The outline of the high-risk cells, from at most ~1200 cells across, like the images
+    used to be."""
+    terrain = world.terrain
+    km = 1e-3
+    rows, cols = terrain.shape
+    k = max(1, int(np.ceil(max(rows, cols) / 1200)))
+    hr = world.risk.high_risk[::k, ::k]
+    if hr.any():
+        x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
+        y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
+        ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
+
+
 def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
               spline_xy_m: FloatArray | None = None, waypoints_xy_m: FloatArray | None = None,
               title: str = "", detection: RouteDetection | None = None,
@@ -301,20 +345,7 @@ def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
         f"{world.scenario.name}: threshold {f.threshold_altitude_m:g} m AMSL "
         f"(grey: unflyable, red: radar risk, dark red: high-risk outline)"))
     fig_in = (lay.width_in, lay.height_in)
-    fig = plt.figure(figsize=fig_in, dpi=DPI)
-    ax = fig.add_axes(_rect(fig_in, lay.map_in))
-    # limits and aspect first: the contour labels are placed in screen space (the axes box
-    # already has the map's aspect, so "equal" moves nothing)
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_aspect("equal")
-    # One RGB image at about the axes' pixel size, the three layers (terrain, unflyable,
-    # masked risk) blended over white as matplotlib would: three full-grid images cost
-    # 0.2-0.3 s to colour-map and resample on an SRTM tile, this one ~30 ms.
-    shape_px = (min(rows, int(np.ceil(lay.map_in[3] * DPI))),
-                min(cols, int(np.ceil(lay.map_in[2] * DPI))))
-    rgb, rho_norm = _map_image(world, shape_px)
-    ax.imshow(rgb, extent=extent, origin="upper", interpolation="nearest")
+    fig, ax, shape_px, rho_norm = _map_figure(world, lay)
     if seen_share is not None:
         ri = ((np.arange(shape_px[0]) + 0.5) * (rows / shape_px[0])).astype(np.intp)
         ci = ((np.arange(shape_px[1]) + 0.5) * (cols / shape_px[1])).astype(np.intp)
@@ -349,13 +380,7 @@ def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
         # decades as 10 and Unicode superscripts: the same look as the default mathtext
         # labels, which parse each label anew on every figure (30 ms)
         cb.ax.yaxis.set_major_formatter(FuncFormatter(_decade))
-        # the outline from at most ~1200 cells across, like the images used to be
-        k = max(1, int(np.ceil(max(rows, cols) / 1200)))
-        hr = risk.high_risk[::k, ::k]
-        if hr.any():
-            x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
-            y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
-            ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
+        _high_risk_outline(ax, world)
     else:
         cax.set_axis_off()
     for r in risk.radars:
@@ -468,26 +493,11 @@ def plot_flown(path: str | Path, *, world: World, planned: list[tuple[str, Float
     (label, track x/y in m (n x 2), cross-track error (m)), in the same order."""
     terrain = world.terrain
     km = 1e-3
-    extent = (0.0, terrain.width_m * km, 0.0, terrain.height_m * km)
     lay = layout(terrain.width_m, terrain.height_m, title=title or
                  f"{world.scenario.name}: planned route and flown tracks")
     fig_in = (lay.width_in, lay.height_in)
-    fig = plt.figure(figsize=fig_in, dpi=DPI)
-    ax = fig.add_axes(_rect(fig_in, lay.map_in))
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_aspect("equal")
-    rows, cols = terrain.shape
-    shape_px = (min(rows, int(np.ceil(lay.map_in[3] * DPI))),
-                min(cols, int(np.ceil(lay.map_in[2] * DPI))))
-    rgb, _ = _map_image(world, shape_px)
-    ax.imshow(rgb, extent=extent, origin="upper", interpolation="nearest")
-    if world.risk.high_risk.any():
-        k = max(1, int(np.ceil(max(rows, cols) / 1200)))
-        hr = world.risk.high_risk[::k, ::k]
-        x = (np.arange(cols)[::k] + 0.5) * terrain.cell_size_m * km
-        y = (rows - np.arange(rows)[::k] - 0.5) * terrain.cell_size_m * km
-        ax.contour(x, y, hr.astype(float), levels=[0.5], colors="darkred", linewidths=1.0)
+    fig, ax, _, _ = _map_figure(world, lay)
+    _high_risk_outline(ax, world)
     colours = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:cyan"]
     for i, (label, xy) in enumerate(planned):
         p = np.asarray(xy, dtype=float)
