@@ -82,7 +82,10 @@ def test_outward_simplification_contains_the_zone(n: int, radii: list[float],
     assert shapely.Polygon(fence).is_valid
     assert ring_contains_ring(fence, ring)
     if n <= budget:
-        assert len(fence) <= n + 2  # no needless vertices: the mitred offset only
+        # no needless vertices: the mitred offset only, where a corner sharper than the
+        # mitre limit (4) is bevelled into two (a star of 0.5/1.0 radii, n = 29, gave 32:
+        # "n + 2" held on gentler shapes only)
+        assert len(fence) <= 2 * n
     # the bound it reports holds: no fence vertex farther than that from the zone
     zone = shapely.Polygon(ring)
     assert max(zone.exterior.distance(shapely.Point(p)) for p in fence) <= grown + 1e-6
