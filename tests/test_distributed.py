@@ -1,5 +1,6 @@
-"""Uncertainty draws on a real Dask cluster: `dask scheduler` and two `dask worker` processes
-on loopback, against the same draws run in this process (bitwise), plus the failure paths."""
+"""Uncertainty draws and radar viewsheds on a real Dask cluster: `dask scheduler` and two
+`dask worker` processes on loopback, against the same run in this process (bitwise), plus the
+failure paths."""
 
 from __future__ import annotations
 
@@ -19,8 +20,8 @@ import pytest
 from conftest import BASE_SCENARIO, RADARS, free_port
 from stealthplan import distributed
 from stealthplan.errors import ClusterError
-from stealthplan.pipeline import build_radars
-from stealthplan.radar import risk_field
+from stealthplan.pipeline import build_radars, cluster_viewsheds, plan_mission
+from stealthplan.radar import compute_viewshed, risk_field, viewshed_pieces
 from stealthplan.scenario import load_scenario
 from stealthplan.uncertainty import (
     DrawPlan,
@@ -206,3 +207,99 @@ def test_plan_and_sweep_with_scheduler_equal_the_local_run(cluster, tmp_path: Pa
         assert code == 0, err
         rows.append(json.loads(out))
     assert rows[0] == rows[1] and [r["w"] for r in rows[0]] == [None, 0.0, 0.5, 1.0]
+
+
+#: Four radars on BASE_SCENARIO's grid, three of them masked by its hills (one unmasked).
+MASKED_RADARS = RADARS + """
+[[radar]]
+name = "centre"
+x_m = 1500.0
+y_m = 1600.0
+height_agl_m = 5.0
+detection_range_m = 350.0
+
+[[radar]]
+name = "north"
+x_m = 2400.0
+y_m = 2500.0
+height_agl_m = 10.0
+detection_range_m = 300.0
+masking = false
+"""
+
+
+def _same_risk(a, b) -> None:  # type: ignore[no-untyped-def]
+    assert a.rho.tobytes() == b.rho.tobytes()  # bitwise, not merely equal
+    assert a.high_risk.tobytes() == b.high_risk.tobytes()
+    assert a.visible_bits.tobytes() == b.visible_bits.tobytes()
+    assert a.antenna_alt_m == b.antenna_alt_m
+
+
+def test_plan_viewsheds_on_the_cluster_equal_the_local_run(cluster, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                                           run_cli) -> None:
+    address, _ = cluster
+    sc = tmp_path / "masked.toml"
+    sc.write_text(BASE_SCENARIO + MASKED_RADARS)
+    scenario = load_scenario(str(sc))
+    distributed.clear_cache()
+    local = plan_mission(scenario)
+    assert not local.world.risk.visible(2).all()  # the hills mask the radars
+    distributed.clear_cache()  # nothing loaded here: the workers load the terrain themselves
+    with distributed.DaskRunner(address) as runner:
+        remote = plan_mission(scenario, runner=runner)
+        got = cluster_viewsheds(scenario, remote.world.terrain, remote.world.risk.radars,
+                                runner=runner)
+        workers = set(runner.workers())
+        held = runner.client.run(distributed.cached_keys)
+    assert distributed.cached_keys() == []
+    _same_risk(local.world.risk, remote.world.risk)
+    a, b = local.report.as_dict(), remote.report.as_dict()
+    a.pop("timings_s")
+    b.pop("timings_s")
+    assert a == b
+    assert sorted(got) == [0, 1, 2]  # one piece per masked radar, none for "north"
+    assert {g.worker for g in got.values()} <= workers  # every one ran on a worker
+    for w in {g.worker for g in got.values()}:
+        assert str(sc.resolve()) in held[w]  # it loaded the scenario's terrain from the path
+    reports = []  # and through the CLI: report.json and the mission files
+    for name, extra in (("local", []), ("cluster", ["--scheduler", address])):
+        distributed.clear_cache()
+        code, _, err = run_cli("plan", sc, "--out", tmp_path / name, "--no-plot", *extra)
+        assert code == 0, err
+        r = json.loads((tmp_path / name / "report.json").read_text())
+        r.pop("timings_s")
+        reports.append(r)
+    assert reports[0] == reports[1]
+    assert ((tmp_path / "local" / "mission.waypoints").read_bytes()
+            == (tmp_path / "cluster" / "mission.waypoints").read_bytes())
+
+
+def test_a_worker_dying_mid_run_still_gives_the_same_viewsheds(tmp_path: Path) -> None:
+    sc = tmp_path / "masked.toml"
+    sc.write_text(BASE_SCENARIO + MASKED_RADARS)
+    key = str(sc.resolve())
+    grid = load_grid(key)
+    radars = build_radars(load_scenario(key), grid.terrain)
+    local = risk_field(grid.terrain, radars, grid.altitude_m)
+    pieces = viewshed_pieces(grid.terrain, radars) * 4  # enough pieces to outlive the kill
+    distributed.clear_cache()
+    with _cluster(tmp_path) as (address, procs), distributed.DaskRunner(address) as runner:
+        names = {a: info["name"] for a, info in
+                 runner.client.scheduler_info()["workers"].items()}
+        got = []
+        killed = ""
+        for res in runner.map(compute_viewshed, pieces, loader=load_grid, key=key):
+            got.append(res)
+            if not killed:  # the worker that ran the first piece dies with results on it
+                killed = res.worker
+                procs[names[killed]].kill()
+                procs[names[killed]].wait(timeout=30)
+        alive = runner.workers()
+    assert killed in names and alive == sorted(set(names) - {killed})
+    assert [g.index for g in got] == [p.index for p in pieces]
+    n = len(pieces) // 4
+    for k in range(1, 4):  # each repeat came back the same, whichever worker ran it
+        assert [g.visible_z for g in got[k * n:(k + 1) * n]] == [g.visible_z for g in got[:n]]
+    by_index = {g.index: g for g in got[-n:]}
+    _same_risk(local, risk_field(grid.terrain, radars, grid.altitude_m,
+                                 visibility=lambda i: by_index[i].visible()))

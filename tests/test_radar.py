@@ -128,3 +128,39 @@ def test_point_risk_is_the_range_equation_with_each_mask(seed: int, n_radars: in
             want = want * rf.visible(i)[row, col]
         assert np.allclose(per[i], want, rtol=1e-12, atol=0)
     assert np.array_equal(rf.rho_at(x, y), per.sum(axis=0))
+
+
+@pytest.mark.parametrize("windowed", [False, True])
+@pytest.mark.parametrize("per_cell_z", [False, True])
+def test_viewsheds_computed_as_pieces_give_the_same_field_bitwise(
+        monkeypatch: pytest.MonkeyPatch, windowed: bool, per_cell_z: bool) -> None:
+    """The cluster's path (radar.compute_viewshed per masked radar, rho summed by risk_field
+    with ``visibility``) against the field computed whole, bit for bit: windows too."""
+    from stealthplan import radar as radar_mod
+    from stealthplan.radar import compute_viewshed, viewshed_pieces
+    from stealthplan.uncertainty.draws import GridContext
+
+    if windowed:  # every grid counts as large: each radar's layer on its reach window
+        monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
+    rng = np.random.default_rng(7)
+    elev = 100.0 + rng.uniform(0.0, 250.0, (70, 90))
+    t = Terrain(elevation_m=elev, cell_size_m=50.0, frame=FRAME)
+    alt = elev + 120.0 if per_cell_z else np.full(t.shape, 380.0)
+    radars = (Radar(x_m=900.0, y_m=2100.0, range_m=400.0, height_agl_m=15.0, name="a"),
+              Radar(x_m=3000.0, y_m=1000.0, range_m=450.0, name="b", masking=False),
+              Radar(x_m=2000.0, y_m=1500.0, range_m=300.0, weight=2.0, name="c"),
+              Radar(x_m=4000.0, y_m=3000.0, range_m=350.0, name="d"))
+    whole = risk_field(t, radars, alt, high_risk_ratio=1.0)
+    grid = GridContext(terrain=t, altitude_m=alt)
+    pieces = viewshed_pieces(t, radars)
+    assert [p.index for p in pieces] == [0, 2, 3]
+    assert all((p.window is not None) == windowed for p in pieces)
+    got = {p.index: compute_viewshed(grid, p) for p in pieces}
+    assert {g.worker for g in got.values()} == {"local"}
+    split = risk_field(t, radars, alt, high_risk_ratio=1.0,
+                       visibility=lambda i: got[i].visible())
+    assert split.rho.tobytes() == whole.rho.tobytes()
+    assert split.high_risk.tobytes() == whole.high_risk.tobytes()
+    assert split.visible_bits.tobytes() == whole.visible_bits.tobytes()
+    assert split.antenna_alt_m == whole.antenna_alt_m
+    assert not whole.visible(0).all()  # the terrain masks something

@@ -42,7 +42,7 @@ from .mission import Mission, MissionExport, export_mission
 from .plan_report import build_report as build_report
 from .plan_report import radar_names as radar_names
 from .plan_report import search_levels_of as search_levels_of
-from .radar import Radar, RiskField, risk_field
+from .radar import Radar, RiskField, ViewshedResult, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, Report
 from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario, TerrainSpec
@@ -245,10 +245,46 @@ def _endpoint(scenario: Scenario, key: str, xy: tuple[float, float], terrain: Te
     return row, col
 
 
+def cluster_viewsheds(scenario: Scenario, terrain: Terrain, radars: tuple[Radar, ...], *,
+                      runner: Runner, on_radar: Callable[[int, int], None] | None = None
+                      ) -> dict[int, ViewshedResult]:
+    """The masked radars' viewsheds (V_i of eq. 9) through ``runner``, one piece per radar;
+    each worker loads the terrain from the scenario file itself (the draws' ``load_grid``).
+    Keyed by radar index; ``on_radar(k, n)`` as each comes back (in radar order)."""
+    from .radar import compute_viewshed, viewshed_pieces
+    from .uncertainty.stage import load_grid
+
+    key = scenario_key(scenario)
+    if not Path(key).is_file():
+        raise ScenarioError("the scenario must be a file the cluster's workers can read",
+                            file=scenario.source)
+    pieces = viewshed_pieces(terrain, radars)
+    out: dict[int, ViewshedResult] = {}
+    for res in runner.map(compute_viewshed, pieces, loader=load_grid, key=key):
+        if res.shape != terrain.shape:
+            raise ValueError(f"a viewshed ran on a {res.shape} grid, expected {terrain.shape} "
+                             f"(is {key} the same file where it ran?)")
+        out[res.index] = res
+        if on_radar is not None:
+            on_radar(len(out), len(pieces))
+    return out
+
+
+def _on_cluster(runner: Runner | None) -> bool:
+    if runner is None:
+        return False
+    from .distributed import DaskRunner
+
+    return isinstance(runner, DaskRunner)
+
+
 def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             on_stage: StageCallback | None = None,
-            on_grid: Callable[[int], None] | None = None) -> World:
-    """Terrain, flight altitude, flyable nodes and the masked risk field (eqs. 5-9)."""
+            on_grid: Callable[[int], None] | None = None,
+            runner: Runner | None = None) -> World:
+    """Terrain, flight altitude, flyable nodes and the masked risk field (eqs. 5-9). With
+    ``runner`` a Dask cluster the masked radars' viewsheds run there
+    (:func:`cluster_viewsheds`) and rho is summed here as without it: bitwise the same field."""
     timings: dict[str, float] = {}
     with _stage("terrain", timings, on_stage):
         terrain = load_terrain(scenario, max_memory_bytes=max_memory_bytes)
@@ -266,9 +302,17 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
     with _stage("risk", timings, on_stage):
         from .progress import callback
 
-        risk = risk_field(terrain, radars, altitude,
-                          high_risk_ratio=scenario.search.high_risk_ratio,
-                          on_radar=callback("viewsheds"))
+        if _on_cluster(runner) and any(r.masking for r in radars):
+            assert runner is not None
+            remote = cluster_viewsheds(scenario, terrain, radars, runner=runner,
+                                       on_radar=callback("viewsheds"))
+            risk = risk_field(terrain, radars, altitude,
+                              high_risk_ratio=scenario.search.high_risk_ratio,
+                              visibility=lambda i: remote[i].visible())
+        else:
+            risk = risk_field(terrain, radars, altitude,
+                              high_risk_ratio=scenario.search.high_risk_ratio,
+                              on_radar=callback("viewsheds"))
         passable = flyable & ~risk.high_risk
     start_cell = _endpoint(scenario, "start", start_xy, terrain, flyable, risk)
     goal_cell = _endpoint(scenario, "goal", goal_xy, terrain, flyable, risk)
@@ -432,11 +476,11 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     the trajectory (``[trajectory] method``: eqs. 11-12), waypoint sampling and MAVLink items
     (SPEC section 6), and the route's detection probability, over the draws of uncertain
-    radars too (``runner`` runs the draws: this process by default, or a Dask cluster). An
-    unflyable curve raises :class:`NoPathError` (nothing exported). ``on_grid`` hears the
-    grid's cell count as soon as the terrain is loaded."""
+    radars too (``runner`` runs the draws and the masked radars' viewsheds: this process by
+    default, or a Dask cluster). An unflyable curve raises :class:`NoPathError` (nothing
+    exported). ``on_grid`` hears the grid's cell count as soon as the terrain is loaded."""
     world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
-                    on_grid=on_grid)
+                    on_grid=on_grid, runner=runner)
     nominal = world
     timings = dict(world.timings_s)
     f = scenario.flight

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import math
 import os
+import zlib
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +26,9 @@ from numba import njit
 from .arrays import BoolArray, FloatArray
 from .terrain import Terrain, bilinear
 from .viewshed import viewshed
+
+if TYPE_CHECKING:
+    from .uncertainty.draws import GridContext
 
 #: Ranges below this (m) are clamped: a radar exactly on a node must not divide by zero.
 MIN_RANGE_M = 1.0
@@ -212,18 +217,22 @@ def risk_field(
     curvature: bool = True,
     workers: int | None = None,
     on_radar: Callable[[int, int], None] | None = None,
+    visibility: Callable[[int], BoolArray] | None = None,
 ) -> RiskField:
     """Masked risk field of ``radars`` over ``terrain`` for a UAV at ``altitude_m`` (eqs. 5-9).
 
     ``altitude_m`` is z(p) per cell (m AMSL). Radars are processed in parallel threads (the
     compiled kernels release the GIL), each adding into its own float32 running sum: memory
     stays at a few grids plus one bit per radar and cell, never a radars x cells stack.
+    ``visibility(i)``, where given, is masked radar i's V_i computed elsewhere (a cluster's
+    :func:`compute_viewshed`, bitwise the viewshed this function would compute); rho_i is
+    still added here, in the same order, so the field is bitwise the same either way.
     """
     radars = tuple(radars)
     alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
     rho, high, bits, ant = _radar_layers(terrain, radars, alt, high_risk_ratio=high_risk_ratio,
                                          curvature=curvature, workers=workers,
-                                         on_radar=on_radar)
+                                         on_radar=on_radar, visibility=visibility)
     return RiskField(
         terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
         visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
@@ -265,12 +274,115 @@ def reach_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None
     return None if win == (0, rows - 1, 0, cols - 1) else win
 
 
+def antenna_altitudes(terrain: Terrain, radars: tuple[Radar, ...]) -> list[float]:
+    """Each radar's antenna altitude (m AMSL): the DEM at its site (0 off it or on NODATA)
+    plus its height above ground."""
+    ant: list[float] = []
+    for r in radars:
+        ground = float(terrain.sample(r.x_m, r.y_m))
+        ant.append((ground if math.isfinite(ground) else 0.0) + r.height_agl_m)
+    return ant
+
+
+def layer_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None:
+    """The cells radar ``r``'s layer is computed on: its reach on grids over
+    WINDOW_MIN_CELLS, else None (the whole grid)."""
+    rows, cols = terrain.shape
+    return reach_window(terrain, r) if rows * cols > WINDOW_MIN_CELLS else None
+
+
+def _flight_target(alt: FloatArray) -> tuple[FloatArray | float, FloatArray, float]:
+    """The viewshed's target altitude (a scalar where z is constant, the usual case) and
+    the kernel's (z grid, z scalar) pair for it."""
+    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    target: FloatArray | float = float(alt.flat[0]) if constant else alt
+    alt_grid = np.zeros((1, 1)) if constant else alt
+    alt_scalar = float(alt.flat[0]) if constant else 0.0
+    return target, alt_grid, alt_scalar
+
+
+@dataclass(frozen=True)
+class ViewshedPiece:
+    """One masked radar's viewshed to compute where it runs (a Dask worker): the radar,
+    its antenna altitude (m AMSL) and window as the risk field computes them."""
+
+    index: int
+    radar: Radar
+    antenna_alt_m: float
+    window: tuple[int, int, int, int] | None
+    curvature: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class ViewshedResult:
+    """A piece's V_i: zlib-compressed packbits of its window (the whole grid without one),
+    the grid shape it ran on and the worker that ran it (``distributed.where()``)."""
+
+    index: int
+    shape: tuple[int, int]
+    window: tuple[int, int, int, int] | None
+    visible_z: bytes
+    worker: str
+
+    def visible(self) -> BoolArray:
+        """V_i on the whole grid (False outside the window), as ``viewshed`` returns it."""
+        rows, cols = self.shape
+        r0, r1, c0, c1 = self.window or (0, rows - 1, 0, cols - 1)
+        h, w = r1 - r0 + 1, c1 - c0 + 1
+        bits = np.frombuffer(zlib.decompress(self.visible_z), dtype=np.uint8)
+        part = np.unpackbits(bits, count=h * w).reshape(h, w).astype(bool)
+        if self.window is None:
+            return part
+        out = np.zeros((rows, cols), dtype=bool)
+        out[r0:r1 + 1, c0:c1 + 1] = part
+        return out
+
+
+def viewshed_pieces(terrain: Terrain, radars: tuple[Radar, ...], *, curvature: bool = True
+                    ) -> list[ViewshedPiece]:
+    """One piece per masked radar, in radar order, as :func:`risk_field` would compute it."""
+    ant = antenna_altitudes(terrain, radars)
+    return [ViewshedPiece(index=i, radar=r, antenna_alt_m=ant[i],
+                          window=layer_window(terrain, r), curvature=curvature)
+            for i, r in enumerate(radars) if r.masking]
+
+
+def compute_viewshed(grid: GridContext, piece: ViewshedPiece) -> ViewshedResult:
+    """A masked radar's viewshed on ``grid`` (terrain and z loaded where it runs), bitwise
+    the one :func:`risk_field` computes in this process (the same float32 terrain copies)."""
+    from .distributed import where
+
+    terrain = grid.terrain
+    key = "radar.elev32"
+    if key not in grid.memo:
+        e32 = np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
+        grid.memo[key] = (e32, np.ascontiguousarray(e32.T),
+                          _flight_target(np.ascontiguousarray(grid.altitude_m,
+                                                              dtype=np.float64))[0])
+    elev32, elev32_t, target = cast(
+        tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], FloatArray | float],
+        grid.memo[key])
+    r = piece.radar
+    fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+    vis = viewshed(elev32, terrain.cell_size_m, float(fr), float(fc), piece.antenna_alt_m,
+                   target, curvature=piece.curvature, elevation_t_m=elev32_t,
+                   window=piece.window)
+    if piece.window is not None:
+        r0, r1, c0, c1 = piece.window
+        vis = vis[r0:r1 + 1, c0:c1 + 1]
+    packed = zlib.compress(np.packbits(np.ascontiguousarray(vis)).tobytes(), 1)
+    return ViewshedResult(index=piece.index, shape=terrain.shape, window=piece.window,
+                          visible_z=packed, worker=where())
+
+
 def _radar_layers(
     terrain: Terrain, radars: tuple[Radar, ...], alt: FloatArray, *, high_risk_ratio: float,
     curvature: bool, workers: int | None, on_radar: Callable[[int, int], None] | None = None,
+    visibility: Callable[[int], BoolArray] | None = None,
 ) -> tuple[npt.NDArray[np.float32], BoolArray, npt.NDArray[np.uint8], list[float]]:
     """sum_i rho_i, the high-risk mask, the packed V_i bits and the antenna altitudes of
-    ``radars`` (z per cell ``alt``); ``on_radar(k, n)`` after each radar's layer."""
+    ``radars`` (z per cell ``alt``); ``on_radar(k, n)`` after each radar's layer;
+    ``visibility(i)`` a masked radar's V_i where computed elsewhere."""
     import threading
 
     done = [0]
@@ -278,31 +390,29 @@ def _radar_layers(
     rows, cols = terrain.shape
     c = terrain.cell_size_m
     bits = np.zeros((len(radars), (rows * cols + 7) // 8), dtype=np.uint8)
-    ant: list[float] = []
-    for r in radars:
-        ground = float(terrain.sample(r.x_m, r.y_m))
-        ant.append((ground if math.isfinite(ground) else 0.0) + r.height_agl_m)
+    ant = antenna_altitudes(terrain, radars)
     no_vis = np.ones((1, 1), dtype=np.bool_)
     # One float32 copy of the terrain shared by all radars halves the sweeps' memory traffic
     # (1 mm steps at 10 km: far below any DEM's accuracy), and its transpose for the sweeps'
     # east/west cones (~20 % faster per viewshed); a constant flight altitude (the
     # threshold, the usual case) is passed as a scalar rather than read from a grid per cell.
-    elev32 = np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
-    elev32_t = np.ascontiguousarray(elev32.T) if any(r.masking for r in radars) else elev32
-    constant = alt.size > 0 and bool(alt.min() == alt.max())
-    target: FloatArray | float = float(alt.flat[0]) if constant else alt
-    alt_grid = np.zeros((1, 1)) if constant else alt
-    alt_scalar = float(alt.flat[0]) if constant else 0.0
+    # (viewsheds computed elsewhere need neither copy)
+    elev32 = (np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
+              if visibility is None else np.zeros((1, 1), dtype=np.float32))
+    elev32_t = (np.ascontiguousarray(elev32.T)
+                if visibility is None and any(r.masking for r in radars) else elev32)
+    target, alt_grid, alt_scalar = _flight_target(alt)
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(radars), 2))
-    windowed = rows * cols > WINDOW_MIN_CELLS
 
     def run(indices: list[int]) -> tuple[npt.NDArray[np.float32], BoolArray]:
         rho = np.zeros((rows, cols), dtype=np.float32)
         high = np.zeros((rows, cols), dtype=bool)
         for i in indices:
             r = radars[i]
-            win = reach_window(terrain, r) if windowed else None
-            if r.masking:
+            win = layer_window(terrain, r)
+            if r.masking and visibility is not None:
+                vis = visibility(i)
+            elif r.masking:
                 fr, fc = terrain.fractional_index(r.x_m, r.y_m)
                 vis = viewshed(elev32, c, float(fr), float(fc), ant[i], target,
                                curvature=curvature, elevation_t_m=elev32_t, window=win)
