@@ -109,8 +109,15 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 @pytest.hookimpl(trylast=True)
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Tests marked slow run first (in pytest-randomly's order within each group): with
-    pytest-xdist the long end-to-end flights then overlap each other instead of one of them
-    running alone at the end."""
-    items.sort(key=lambda it: 0 if it.get_closest_marker("slow") is not None else 1)
-
+    """Tests marked slow first (in pytest-randomly's order within each group). Under
+    pytest-xdist's worksteal, which gives each of N workers a contiguous 1/N of the list, the
+    slow ones are dealt round first, so that each worker starts on its share of the long
+    end-to-end flights and they overlap instead of queueing on one worker."""
+    slow = [it for it in items if it.get_closest_marker("slow") is not None]
+    quick = [it for it in items if it.get_closest_marker("slow") is None]
+    n = config.getoption("numprocesses", default=None)
+    n = n if isinstance(n, int) and n > 1 else 1
+    order: list[pytest.Item] = []
+    for k in range(n):
+        order += slow[k::n] + quick[k * len(quick) // n:(k + 1) * len(quick) // n]
+    items[:] = order
