@@ -580,7 +580,10 @@ class RollingUpload:
 
     def _feed(self, ring: Ring) -> None:
         last = len(self.route) - 1
-        batch = self.batch or max(1, ring.slots // 4)
+        # ArduPilot writes only the new items: a window every R/4 keeps 3R/4 ahead. PX4
+        # re-sends the whole ring whatever the window, so every R/2: half the windows, and
+        # twice the flight time for each (R/2 ahead when one starts)
+        batch = self.batch or max(1, ring.slots // (2 if self.autopilot == "px4" else 4))
         while self.hi < last:
             self._pump(0.05)
             self._refresh()
