@@ -97,6 +97,11 @@ def test_the_manifest_is_what_the_demo_compiles() -> None:
     from stealthplan.cli.compile_ahead import MANIFEST
 
     env = {**os.environ, "STEALTHPLAN_COMPILE_AHEAD": "0"}
+    # Warm the cache first: a kernel the plan compiles itself (a cold cache, e.g. this test
+    # drawn first on a fresh clone, or before another worker's plan has cached it) also gives
+    # its callees a signature (bspline._spline_eval -> _bisect_right, _basis_point), one
+    # loaded from the cache does not. The manifest lists the kernels a plan calls.
+    _compiled_by_demo(env)
     got = _compiled_by_demo(env)
     want = {(m, n, str(tuple(map(str, args)))) for m, n, args in MANIFEST}
     assert {(m, n, s) for m, n, s in got} == want
