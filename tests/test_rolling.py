@@ -211,7 +211,9 @@ def _roll(sim: Sim, route: list[MissionItem], **kw: object):
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
     route = long_route(1500)
-    sim = sims(autopilot, 200, time_scale=150.0)
+    # PX4 re-sends the whole ring per window: at x150 with both cores loaded the lead fell to
+    # 95 s (the goal is 120 s); x100 gives each window 1.5 times the wall time
+    sim = sims(autopilot, 200, time_scale=150.0 if autopilot == "ardupilot" else 100.0)
     rep = _roll(sim, route)
     assert rep.start == "fresh" and rep.capacity == 200 and rep.autopilot == autopilot
     assert rep.windows > 1 and rep.min_lead_s is not None and rep.min_lead_s > 120.0
