@@ -182,13 +182,9 @@ def test_a_worker_dying_mid_run_still_gives_the_same_draws(tmp_path: Path,
     assert killed in names and alive == sorted(set(names) - {killed})
 
 
-def test_plan_and_sweep_with_scheduler_equal_the_local_run(cluster, tmp_path: Path,  # type: ignore[no-untyped-def]
-                                                           run_cli) -> None:
-    address, _ = cluster
-    from harness.scenarios import UNCERTAIN
-
-    sc = tmp_path / "unc.toml"
-    sc.write_text(BASE_SCENARIO + UNCERTAIN + '\n[search]\nrobust = "mean"\nsamples = 12\n')
+def _plan_locally_and_on(address: str, sc: Path, tmp_path: Path, run_cli) -> dict:  # type: ignore[no-untyped-def]
+    """``plan`` of ``sc`` here and with ``--scheduler address``: assert report.json (but its
+    timings) and mission.waypoints are the same; return the report."""
     reports = []
     for name, extra in (("local", []), ("cluster", ["--scheduler", address])):
         distributed.clear_cache()
@@ -198,9 +194,20 @@ def test_plan_and_sweep_with_scheduler_equal_the_local_run(cluster, tmp_path: Pa
         r.pop("timings_s")
         reports.append(r)
     assert reports[0] == reports[1]
-    assert reports[0]["detection"]["uncertain"]["samples"] == 12
     assert ((tmp_path / "local" / "mission.waypoints").read_bytes()
             == (tmp_path / "cluster" / "mission.waypoints").read_bytes())
+    return reports[0]
+
+
+def test_plan_and_sweep_with_scheduler_equal_the_local_run(cluster, tmp_path: Path,  # type: ignore[no-untyped-def]
+                                                           run_cli) -> None:
+    address, _ = cluster
+    from harness.scenarios import UNCERTAIN
+
+    sc = tmp_path / "unc.toml"
+    sc.write_text(BASE_SCENARIO + UNCERTAIN + '\n[search]\nrobust = "mean"\nsamples = 12\n')
+    report = _plan_locally_and_on(address, sc, tmp_path, run_cli)
+    assert report["detection"]["uncertain"]["samples"] == 12
     rows = []
     for extra in ([], ["--scheduler", address]):
         code, out, err = run_cli("sweep", sc, "--w", "0,0.5,1", "--format", "json", *extra)
@@ -261,17 +268,7 @@ def test_plan_viewsheds_on_the_cluster_equal_the_local_run(cluster, tmp_path: Pa
     assert {g.worker for g in got.values()} <= workers  # every one ran on a worker
     for w in {g.worker for g in got.values()}:
         assert str(sc.resolve()) in held[w]  # it loaded the scenario's terrain from the path
-    reports = []  # and through the CLI: report.json and the mission files
-    for name, extra in (("local", []), ("cluster", ["--scheduler", address])):
-        distributed.clear_cache()
-        code, _, err = run_cli("plan", sc, "--out", tmp_path / name, "--no-plot", *extra)
-        assert code == 0, err
-        r = json.loads((tmp_path / name / "report.json").read_text())
-        r.pop("timings_s")
-        reports.append(r)
-    assert reports[0] == reports[1]
-    assert ((tmp_path / "local" / "mission.waypoints").read_bytes()
-            == (tmp_path / "cluster" / "mission.waypoints").read_bytes())
+    _plan_locally_and_on(address, sc, tmp_path, run_cli)  # and through the CLI
 
 
 def test_a_worker_dying_mid_run_still_gives_the_same_viewsheds(tmp_path: Path) -> None:
