@@ -536,3 +536,26 @@ def test_a_stray_start_byte_does_not_swallow_the_download(resync: bool,
         finally:
             lk.close()
         assert same(items, v.mission())
+
+
+def test_slot_read_back_resyncs_after_silent_rounds() -> None:
+    """The rolling feed's read-back (MISSION_REQUEST_INT per slot, not ``transfer.run``)
+    resyncs the same way: after a stray 0xFD, two rounds of requests vanish into the
+    phantom frame, the third is preceded by the zero bytes; on a clean link none is sent."""
+    from stealthplan.link.slots import read_slots
+
+    port = free_port()
+    items = make_items(30)
+    with FakeVehicle(f"udpin:127.0.0.1:{port}", script=fast_vehicle(FaultScript())):
+        lk = link.connect(f"udpout:127.0.0.1:{port}")
+        try:
+            link.upload(lk, items, verify=False, **FAST)
+            got = read_slots(lk, range(1, 30), timeout_s=10.0)
+            assert lk.stats.resyncs == 0
+            assert same(items[1:], [got[q] for q in range(1, 30)])
+            lk.conn.write(b"\xfd")
+            got = read_slots(lk, range(1, 30), timeout_s=10.0)
+            assert lk.stats.resyncs >= 1
+            assert same(items[1:], [got[q] for q in range(1, 30)])
+        finally:
+            lk.close()

@@ -36,6 +36,7 @@ from stealthplan.link.rolling import (
     waypoint_hold,
 )
 from stealthplan.link.verify import item_difference
+from stealthplan.mavlink import mavlink
 from stealthplan.mission import MAV_CMD_NAV_LOITER_UNLIM, Mission, MissionItem
 from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_script
 
@@ -435,6 +436,61 @@ def test_silent_vehicle_is_exit_4_saying_where_it_holds(sims, tmp_path: Path) ->
         link.close()
     text = str(err.value)
     assert "holds route items up to" in text and "loiter at" in text
+
+
+def _after_first_window(sim: Sim, act) -> None:
+    """Run ``act`` in a thread once the vehicle has taken its first partial write."""
+    import threading
+
+    def wait_then_act() -> None:
+        while sim.vehicle.partial_writes < 1:
+            time.sleep(0.02)
+        act()
+
+    threading.Thread(target=wait_then_act, daemon=True).start()
+
+
+def test_feed_stops_when_the_vehicle_is_disarmed_in_flight(sims) -> None:
+    """A vehicle force-disarmed mid-route will fly no further window: the feed says so
+    (exit 4, where it holds) instead of following an aircraft that no longer flies."""
+    from stealthplan.vehicle.server import FORCE_DISARM
+
+    route = long_route(300)
+    sim = sims("ardupilot", 60, time_scale=20.0)
+    link = connect(sim.url)
+    try:
+        _after_first_window(sim, lambda: link.send(
+            "command_long", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, FORCE_DISARM,
+            0, 0, 0, 0, 0))
+        t0 = time.monotonic()
+        with pytest.raises(LinkError) as err:
+            rolling_upload(link, route, max_items=60)
+        waited_s = time.monotonic() - t0
+    finally:
+        link.close()
+    text = str(err.value)
+    assert "disarmed" in text and "holds route items up to" in text, text
+    assert waited_s < 60.0  # not the whole route's flight
+    assert sim.vehicle.flight is not None and not sim.vehicle.flight.done
+
+
+def test_feed_stops_when_the_vehicle_stops_saying_its_item(sims) -> None:
+    """Once the aircraft flies, a vehicle that keeps talking but sends no MISSION_CURRENT
+    (not even when asked) cannot be followed: exit 4 after ``silence_s``."""
+    route = long_route(300)
+    sim = sims("ardupilot", 60, time_scale=10.0, hostile=HostileScript())
+    relay = sim.relay
+    assert isinstance(relay, HostileRelay)
+
+    def stop_current() -> None:
+        relay.script = replace(relay.script, down=Noise(drop_ids=frozenset({
+            mavlink.MAVLINK_MSG_ID_MISSION_CURRENT})))
+
+    _after_first_window(sim, stop_current)
+    with pytest.raises(LinkError, match="no MISSION_CURRENT .* for 4 s") as err:
+        _roll(sim, route, max_items=60, silence_s=4.0)
+    assert "holds route items up to" in str(err.value)
+    assert relay.stats.dropped_by_id >= 2  # streamed ones and the answers to our requests
 
 
 @pytest.mark.slow

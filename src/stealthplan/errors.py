@@ -61,6 +61,10 @@ class LinkError(StealthplanError):
         super().__init__(message)
 
 
+class RollingError(LinkError):
+    """A rolling upload that cannot go on (exit 4); the message says where the vehicle holds."""
+
+
 class ClusterError(StealthplanError):
     """The Dask cluster cannot be reached, lost its workers or its scheduler. Exit 4, as a
     link failure: the address is in the message."""

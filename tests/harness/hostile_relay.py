@@ -69,6 +69,8 @@ class Noise:
     junk: float = 0.0
     mavlink1: float = 0.0
     unknown_id: float = 0.0
+    #: MAVLink 2 message ids never delivered (a vehicle that does not send them)
+    drop_ids: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
         for name in ("loss", "bad_crc", "truncated", "junk", "mavlink1", "unknown_id"):
@@ -139,6 +141,7 @@ class HostileStats:
     forwarded_up: int = 0
     forwarded_down: int = 0
     lost: int = 0
+    dropped_by_id: int = 0
     bad_crc: int = 0
     truncated: int = 0
     junk: int = 0
@@ -220,6 +223,10 @@ class HostileRelay(UdpForwarder):
 
     def _damaged(self, data: bytes, noise: Noise) -> bytes | None:
         """``data`` as the link delivers it: None when lost."""
+        if noise.drop_ids and len(data) > 9 and data[0] == 0xFD \
+                and data[7] | data[8] << 8 | data[9] << 16 in noise.drop_ids:
+            self.stats.dropped_by_id += 1
+            return None
         r = self._rng.random()
         if r < noise.loss:
             self.stats.lost += 1

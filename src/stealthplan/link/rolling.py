@@ -4,37 +4,31 @@ until the route's last item is on board and verified.
 
 The stored mission is a ring (``link.ring``: the slot layout, the hold that ends each window,
 the items and the order of the writes, all pure). This module is the feed, the part that
-talks to the link: it learns the vehicle's capacity (MISSION_COUNT probes), writes each window
-(ArduPilot: MISSION_WRITE_PARTIAL_LIST in place, in the order ``link.ring`` gives; PX4: the
-whole ring uploaded), reads every write back, and follows the aircraft along the ring
-(MISSION_CURRENT, its position and speed) to write the next window before it reaches the
-hold. ``docs/rolling.md`` has the proof that the order is safe and the autopilot source lines
-it rests on.
+talks to the link: it learns the vehicle's capacity (``link.capacity``: MISSION_COUNT probes),
+writes each window (ArduPilot: MISSION_WRITE_PARTIAL_LIST in place, in the order ``link.ring``
+gives, through ``link.slots``; PX4: the whole ring uploaded), reads every write back, and
+follows the aircraft along the ring (``link.watch``: MISSION_CURRENT, its position and speed)
+to write the next window before it reaches the hold. ``docs/rolling.md`` has the proof that
+the order is safe and the autopilot source lines it rests on.
 
 A restarted ground station reads the stored mission, recognises the ring of this route and
 its window (``recognise``) and continues; any other mission on board is refused unless
-``replace``.
-
-It stays one module (some 600 lines, most of them ``RollingUpload``): the feed is one object
-whose state (the ring, the route index flown, the tracker fed by the tapped receive path, the
-holds written) the capacity probe, the window writes and the following of the aircraft all
-read and change; split across modules, that state would be passed back and forth. What is
-pure went to ``link.ring``.
+``replace``. The feed stops with exit 4, saying where the vehicle holds, when it can no longer
+follow the aircraft (``RollingUpload._check_following``).
 """
 
 from __future__ import annotations
 
-import math
-import re
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
-from ..errors import LinkError
+from ..errors import LinkError, RollingError
 from ..mavlink import mavlink
-from ..mavlink.wire import item_args, item_from_msg
+from ..mavlink.wire import item_args
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from .capacity import capacity
 from .commands import set_current
 from .connection import Link
 from .download import download
@@ -57,16 +51,13 @@ from .ring import (
     ring_list,
     route_alt,
     route_frame,
-    slot_runs,
     waypoint_hold,
 )
-from .transfer import DEFAULT_ITEM_TIMEOUT_S, DEFAULT_TIMEOUT_S, Budget, Outcome, Step, run
-from .upload import Upload, upload
+from .slots import read_slots, write_slots
+from .telemetry import MAV_CMD_REQUEST_MESSAGE, MSG_ID_MISSION_CURRENT
+from .upload import upload
 from .verify import item_difference, read_back
-
-#: ArduPilot's STATUSTEXT with a NO_SPACE answer (MissionItemProtocol::handle_mission_count)
-_ONLY_N = re.compile(r"Only (\d+) items are supported")
-
+from .watch import Watch
 
 #: the feed, and the ring's names as importers knew them here before ``link.ring``
 __all__ = [
@@ -86,91 +77,6 @@ __all__ = [
     "route_alt",
     "waypoint_hold",
 ]
-
-
-class RollingError(LinkError):
-    """A rolling upload that cannot go on (exit 4); the message says where the vehicle holds."""
-
-
-class _PartialWrite(Upload):
-    """MISSION_WRITE_PARTIAL_LIST (start, end) and the items the vehicle pulls for it; the
-    rest of the state machine is the upload's."""
-
-    def __init__(self, link: Link, start: int, items: Sequence[MissionItem], **kw: Any) -> None:
-        self.start_index = start
-        view: list[MissionItem] = [items[0]] * start + list(items)
-        super().__init__(link, view, mission_type=MAV_MISSION_TYPE_MISSION, **kw)
-        self.kind = f"partial write of slots {start}..{start + len(items) - 1}"
-
-    def _send_count(self) -> None:
-        self.count_sends += 1
-        self.count_sent_at = time.monotonic()
-        self.link.send("mission_write_partial_list", self.start_index, self.n - 1,
-                       MAV_MISSION_TYPE_MISSION)
-        self.arm(self.link.rtt.rto(self.count_timeout_s))
-
-    def on_request(self, msg: Any) -> Outcome:
-        if int(msg.seq) < self.start_index and self.mine(msg, MAV_MISSION_TYPE_MISSION):
-            return Step.CONTINUE  # a stale request of an earlier transfer
-        return super().on_request(msg)
-
-
-@dataclass
-class _Tracker:
-    """What the vehicle says while the feed runs (fed by every message received)."""
-
-    current_slot: int | None = None
-    current_at: float = 0.0
-    previous_current_at: float = 0.0
-    reports: int = 0
-    heard_at: float = field(default_factory=time.monotonic)
-    mode: str = ""
-    armed: bool = False
-    heartbeat_at: float = 0.0
-    statustexts: list[str] = field(default_factory=list)
-    lat_deg: float | None = None
-    lon_deg: float | None = None
-    speed_mps: float = 0.0
-    clock: list[tuple[float, int]] = field(default_factory=list)
-    bytes_in: dict[str, int] = field(default_factory=dict)
-
-    def update(self, msg: Any) -> None:
-        now = time.monotonic()
-        t = msg.get_type()
-        self.heard_at = now
-        try:
-            n = len(msg.get_msgbuf())
-        except (AttributeError, TypeError):
-            n = 0
-        self.bytes_in[t] = self.bytes_in.get(t, 0) + n
-        if t == "MISSION_CURRENT":
-            self.current_slot = int(msg.seq)
-            self.previous_current_at, self.current_at = self.current_at, now
-            self.reports += 1
-        elif t == "STATUSTEXT":
-            self.statustexts.append(str(msg.text))
-        elif t == "HEARTBEAT" and int(msg.type) != mavlink.MAV_TYPE_GCS:
-            from ..mavlink import mavutil
-
-            self.mode = str(mavutil.mode_string_v10(msg))
-            self.armed = bool(int(msg.base_mode) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.heartbeat_at = now
-        elif t == "GLOBAL_POSITION_INT":
-            self.lat_deg, self.lon_deg = msg.lat / 1e7, msg.lon / 1e7
-            self.speed_mps = math.hypot(msg.vx, msg.vy) / 100.0
-            boot_ms = int(msg.time_boot_ms)
-            if self.clock and boot_ms < self.clock[-1][1]:
-                self.clock = []  # a reboot
-            self.clock = [*self.clock[-19:], (now, boot_ms)]
-
-    def clock_rate(self) -> float:
-        """Vehicle seconds per our second (1 until two positions tell)."""
-        if len(self.clock) < 2:
-            return 1.0
-        (t0, b0), (t1, b1) = self.clock[0], self.clock[-1]
-        if t1 - t0 < 0.05 or b1 <= b0:
-            return 1.0
-        return (b1 - b0) / 1000.0 / (t1 - t0)
 
 
 @dataclass(frozen=True)
@@ -222,7 +128,7 @@ class RollingUpload:
         hb = link.vehicle_heartbeat
         self.autopilot = ("px4" if hb is not None and int(hb.autopilot)
                           == mavlink.MAV_AUTOPILOT_PX4 else "ardupilot")
-        self.tracker = _Tracker()
+        self.tracker = Watch()
         self.bytes_out: dict[str, int] = {}
         self.c = 1  # the route index being flown (never decreases)
         self.c_at = time.monotonic()
@@ -238,6 +144,7 @@ class RollingUpload:
         self._max_speed_mps = 1.0
         self._seen_reports = 0
         self._rejected: list[int] = []
+        self._asked_current_at = 0.0
 
     # ---------------------------------------------------------------- message tap
 
@@ -272,63 +179,6 @@ class RollingUpload:
         while (left := end - time.monotonic()) > 0:
             self.link.recv(left)
 
-    # ---------------------------------------------------------------- capacity
-
-    def _probe(self, count: int) -> tuple[str, int | None]:
-        """MISSION_COUNT ``count``: ("fits", None) if the vehicle asked for an item (the
-        transfer is then cancelled), ("no_space", N or None) on NO_SPACE, with ArduPilot's
-        "Only N items are supported"."""
-        link = self.link
-        for _ in range(10):
-            seen = len(self.tracker.statustexts)
-            link.send("mission_count", count, MAV_MISSION_TYPE_MISSION)
-            deadline = time.monotonic() + max(0.3, link.rtt.rto(DEFAULT_TIMEOUT_S))
-            refused = False
-            while (left := deadline - time.monotonic()) > 0:
-                msg = link.recv(left)
-                if msg is None:
-                    continue
-                t = msg.get_type()
-                if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and link.is_for_us(msg):
-                    link.send("mission_ack", mavlink.MAV_MISSION_OPERATION_CANCELLED,
-                              MAV_MISSION_TYPE_MISSION)
-                    return "fits", None
-                if t == "MISSION_ACK" and link.is_for_us(msg) \
-                        and int(msg.type) == mavlink.MAV_MISSION_NO_SPACE:
-                    refused = True
-                    deadline = min(deadline, time.monotonic() + 0.3)  # its STATUSTEXT follows
-                for text in self.tracker.statustexts[seen:]:
-                    m = _ONLY_N.search(text)
-                    if m:
-                        return "no_space", int(m.group(1))
-            if refused and self.autopilot == "px4":
-                return "no_space", None  # PX4 says no more (mavlink_mission.cpp)
-        raise RollingError(f"no answer to MISSION_COUNT {count} while learning the vehicle's "
-                           "capacity", result="timeout", stage="count")
-
-    def _capacity(self) -> int | None:
-        """The vehicle's capacity (None: the whole route fits)."""
-        n = len(self.route)
-        if self.max_items is not None:
-            return None if self.max_items >= n else self.max_items
-        verdict, cap = self._probe(n)
-        if verdict == "fits":
-            return None
-        if cap is not None:
-            return cap
-        if self.autopilot != "px4":
-            raise RollingError("the vehicle refused the route (MAV_MISSION_NO_SPACE) without "
-                               "saying its capacity; give --max-items N", result="NO_SPACE",
-                               stage="count")
-        lo, hi = 1, n  # PX4: a count it accepts only starts a transfer to the inactive buffer
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if self._probe(mid)[0] == "fits":
-                lo = mid
-            else:
-                hi = mid
-        return lo
-
     # ---------------------------------------------------------------- windows
 
     def _hold(self, hi: int) -> Hold:
@@ -337,40 +187,6 @@ class RollingUpload:
     def _repeat(self, ring: Ring) -> int:
         return jump_repeat(ring, len(self.route), self.autopilot)
 
-    def _write_slots(self, slots: dict[int, MissionItem]) -> None:
-        for start, items in slot_runs(slots):
-            budget = Budget(20.0 + 0.5 * len(items))
-            run(_PartialWrite(self.link, start, items, count_timeout_s=DEFAULT_TIMEOUT_S,
-                              item_timeout_s=DEFAULT_ITEM_TIMEOUT_S, retries=10,
-                              progress=None, budget=budget), budget)
-
-    def _read_slots(self, seqs: Sequence[int], timeout_s: float = 30.0
-                    ) -> dict[int, MissionItem]:
-        """The stored items at ``seqs`` (MISSION_REQUEST_INT each, resent until answered)."""
-        link = self.link
-        missing = set(seqs)
-        got: dict[int, MissionItem] = {}
-        deadline = time.monotonic() + timeout_s
-        while missing:
-            if time.monotonic() > deadline:
-                raise RollingError(f"read-back of slots {sorted(missing)[:5]}... timed out",
-                                   result="timeout", stage="verify")
-            batch = sorted(missing)[:8]
-            for seq in batch:
-                link.send("mission_request_int", seq, MAV_MISSION_TYPE_MISSION)
-            wait_until = time.monotonic() + max(0.05, link.rtt.rto(DEFAULT_ITEM_TIMEOUT_S))
-            while (left := wait_until - time.monotonic()) > 0 and missing & set(batch):
-                msg = link.recv(left)
-                if msg is None or msg.get_type() not in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-                    continue
-                if not link.is_for_us(msg) or int(getattr(msg, "mission_type", 0)) != 0:
-                    continue
-                seq = int(msg.seq)
-                if seq in missing:
-                    got[seq] = item_from_msg(msg)
-                    missing.discard(seq)
-        return got
-
     def _write_verified(self, slots: dict[int, MissionItem]) -> None:
         """Write ``slots`` in place and read them back until they hold exactly that."""
         t0 = time.monotonic()
@@ -378,11 +194,11 @@ class RollingUpload:
         error: LinkError | None = None
         for _ in range(self.attempts):
             try:
-                self._write_slots(todo)
+                write_slots(self.link, todo)
             except LinkError as exc:
                 error = exc  # the read-back says what was written
             try:
-                got = self._read_slots(sorted(todo))
+                got = read_slots(self.link, sorted(todo))
             except LinkError as exc:
                 error = exc
                 continue
@@ -516,7 +332,7 @@ class RollingUpload:
             if ring is not None:
                 self._feed(ring)
         except RollingError as exc:
-            if exc.result in ("hold", "write", "silence"):
+            if exc.result in ("hold", "write", "silence", "landed"):
                 raise RollingError(f"{exc}; {self._where()}", result=exc.result,
                                    stage=exc.stage) from exc
             raise
@@ -554,7 +370,8 @@ class RollingUpload:
             raise RollingError(f"the vehicle holds another mission ({len(stored)} items) that is "
                                "not this route; --replace to overwrite it", result="other",
                                stage="start")
-        cap = self._capacity()
+        cap = capacity(self.link, self.tracker, len(self.route), self.autopilot,
+                       self.max_items)
         if cap is None:
             upload(self.link, self.route, verify=True, check_home=False)
             self.log(f"the route's {len(self.route)} items fit: uploaded whole and verified")
@@ -587,15 +404,38 @@ class RollingUpload:
         while self.hi < last:
             self._pump(0.05)
             self._refresh()
-            now = time.monotonic()
-            if now - self.tracker.heard_at > self.silence_s:
-                raise RollingError(f"nothing heard from the vehicle for {self.silence_s:g} s",
-                                   result="silence", stage="window")
+            self._check_following(time.monotonic())
             if self.c > self.hi:
                 raise self._hold_reached(ring)
             new_hi = min(last, self.c + ring.slots - 2)
             if new_hi - self.hi >= batch or (new_hi == last and new_hi > self.hi):
                 self._next_window(ring, new_hi)
+
+    def _check_following(self, now: float) -> None:
+        """Stop (exit 4, saying where the vehicle is) rather than wait for ever when the
+        feed can no longer follow the aircraft: nothing heard for ``silence_s``; disarmed
+        after flying the route (it has landed: no window will be flown); or, once it has
+        flown, no MISSION_CURRENT for ``silence_s`` although the vehicle talks (asked for
+        again with REQUEST_MESSAGE after a third of that). A vehicle taken out of AUTO by
+        its pilot is waited for: the feed keeps its store ahead and goes on when it does."""
+        tr = self.tracker
+        if now - tr.heard_at > self.silence_s:
+            raise RollingError(f"nothing heard from the vehicle for {self.silence_s:g} s",
+                               result="silence", stage="window")
+        if tr.landed():
+            raise RollingError(f"the vehicle disarmed (in {tr.mode or 'an unknown mode'}) "
+                               "before the route's end", result="landed", stage="window")
+        if not tr.flew:
+            return
+        quiet_s = now - max(tr.current_at, tr.flew_at)
+        if quiet_s > self.silence_s:
+            raise RollingError(f"no MISSION_CURRENT from the vehicle for {self.silence_s:g} s: "
+                               "the feed cannot follow the aircraft", result="silence",
+                               stage="window")
+        if quiet_s > self.silence_s / 3 and now - self._asked_current_at > 1.0:
+            self._asked_current_at = now
+            self.link.send("command_long", MAV_CMD_REQUEST_MESSAGE, 0, MSG_ID_MISSION_CURRENT,
+                           0, 0, 0, 0, 0, 0)
 
     def _report(self, start: str, duration_s: float) -> RollingReport:
         mission_bytes = sum(n for t, n in self.bytes_out.items() if t in _MISSION_TYPES)

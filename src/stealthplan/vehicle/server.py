@@ -7,7 +7,8 @@ holds and flies while a mission is uploaded in flight and the count of mixed mis
 
 The fake's clock is simulated time (``time_scale`` simulated seconds per real second, as
 SITL's ``--speedup``; it may be changed in flight, as SITL's SIM_SPEEDUP may): ``time_boot_ms``
-in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock.
+in SYSTEM_TIME and GLOBAL_POSITION_INT is that clock, and the flight is stepped by it. Like
+SITL's, it slows down when the machine is too busy to keep up (``MAX_TICK_REAL_S``).
 A reboot while flying (issue 14's fault) does not stop the aircraft: it flies on unheard while
 booting and then resumes the stored mission at the current index, read again from storage
 (ArduPilot's watchdog restore of ``persistent_data.waypoint_num``).
@@ -52,6 +53,12 @@ from .protocol import MissionServer
 from .storage import MissionStorage, make_storage
 from .track import TlogWriter, write_flight_track
 
+#: The most real time (s) one tick of the simulated clock covers: a vehicle thread starved of
+#: the CPU for longer slows the simulation down instead of jumping ahead (SITL's clock is
+#: simulated too: on a busy machine it runs slower than --speedup, it never skips).
+MAX_TICK_REAL_S = 0.2
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight (MAVLink common.xml)
+FORCE_DISARM = 21196
 #: PX4 custom modes (main mode << 16 | sub mode << 24) of the modes the fake flies
 PX4_MODES = {"MANUAL": 1 << 16, "AUTO": (4 << 16) | (4 << 24), "LOITER": (4 << 16) | (3 << 24),
              "RTL": (4 << 16) | (5 << 24)}
@@ -146,7 +153,7 @@ class FakeVehicle(MissionServer):
         self._boot_sim_s = 0.0
         self._last_hb = -1e9
         self._last_pos = -1e9
-        self._last_real = time.monotonic()
+        self._flown_sim_s = 0.0  # the simulated time the flight has been stepped to
         self._flying = False
         self.signing: Signing | None = None
         self._signing_store = options.signing_store
@@ -254,11 +261,16 @@ class FakeVehicle(MissionServer):
 
     # ------------------------------------------------------------------ periodic
 
+    def _advance_clock(self, now: float) -> None:
+        """Advance the simulated clock to ``now`` (real): ``time_scale`` simulated seconds
+        per real second, but never more than ``MAX_TICK_REAL_S`` of real time at once."""
+        if now > self._sim_real:
+            self._sim_s += min(now - self._sim_real, MAX_TICK_REAL_S) * self.time_scale
+            self._sim_real = now
+
     def _boot_ms(self, now: float) -> int:
         # simulated time since boot (SITL's --speedup scales it the same way)
-        if now > self._sim_real:
-            self._sim_s += (now - self._sim_real) * self.time_scale
-            self._sim_real = now
+        self._advance_clock(now)
         return int(max(0.0, self._sim_s - self._boot_sim_s) * 1000)
 
     @property
@@ -298,13 +310,14 @@ class FakeVehicle(MissionServer):
         self._fly(now)
 
     def _fly(self, now: float) -> None:
-        real_dt = now - self._last_real
-        self._last_real = now
+        self._advance_clock(now)
+        sim_dt = self._sim_s - self._flown_sim_s
+        self._flown_sim_s = self._sim_s
         if not self._flying or self.flight is None:
             return
         f = self.flight
         modes = len(f.mode_changes)
-        for seq in f.step(real_dt * self.time_scale):
+        for seq in f.step(sim_dt):
             self._send("mission_item_reached", seq)
         for t_s, mode in f.mode_changes[modes:]:
             self._event(f"mode {mode} at {t_s:.1f} s (seq {f.seq})")
@@ -432,9 +445,23 @@ class FakeVehicle(MissionServer):
             result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             result = self._request_message(int(m.param1), now)
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 0:
+            ok = self._disarm(forced=int(m.param2) == FORCE_DISARM)
+            result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self._send("command_ack", cmd, result, 0, 0, src[0], src[1])
+
+    def _disarm(self, *, forced: bool) -> bool:
+        """MAV_CMD_COMPONENT_ARM_DISARM 0: refused in flight unless forced (common.xml's
+        param2 21196, "disarming in flight"); a forced disarm ends the flight where it is."""
+        if not self._flying:
+            return True
+        if not forced:
+            return False
+        self._flying = False
+        self._event("disarmed in flight (forced)")
+        return True
 
     def _set_mode(self, custom_mode: int) -> bool:
         names = {v: k for k, v in PLANE_MODES.items()}

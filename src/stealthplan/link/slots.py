@@ -1,0 +1,103 @@
+"""Writing and reading stored mission slots in place (ArduPilot's partial list), for the
+rolling feed (``link.rolling``).
+
+``write_slots`` sends MISSION_WRITE_PARTIAL_LIST (start, end) for each run of consecutive
+slots and serves the items the vehicle pulls (``GCS_MAVLink/MissionItemProtocol.cpp``
+``handle_mission_write_partial_list``: the items overwrite their slots as they arrive, the
+count is unchanged). ``read_slots`` asks for the stored items at given slots with
+MISSION_REQUEST_INT, a few at a time, resent until answered: unlike a download it needs no
+MISSION_COUNT first, so a window's read-back costs its own items only.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from ..errors import LinkError
+from ..mavlink.wire import item_from_msg
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from .connection import Link
+from .ring import slot_runs
+from .transfer import (
+    DEFAULT_ITEM_TIMEOUT_S,
+    DEFAULT_TIMEOUT_S,
+    RESYNC_AFTER,
+    Budget,
+    Outcome,
+    Step,
+    run,
+)
+from .upload import Upload
+
+#: requests in flight at once during a read-back
+READ_BATCH = 8
+
+
+class PartialWrite(Upload):
+    """MISSION_WRITE_PARTIAL_LIST (start, end) and the items the vehicle pulls for it; the
+    rest of the state machine is the upload's."""
+
+    def __init__(self, link: Link, start: int, items: Sequence[MissionItem], **kw: Any) -> None:
+        self.start_index = start
+        view: list[MissionItem] = [items[0]] * start + list(items)
+        super().__init__(link, view, mission_type=MAV_MISSION_TYPE_MISSION, **kw)
+        self.kind = f"partial write of slots {start}..{start + len(items) - 1}"
+
+    def _send_count(self) -> None:
+        self.count_sends += 1
+        self.count_sent_at = time.monotonic()
+        self.link.send("mission_write_partial_list", self.start_index, self.n - 1,
+                       MAV_MISSION_TYPE_MISSION)
+        self.arm(self.link.rtt.rto(self.count_timeout_s))
+
+    def on_request(self, msg: Any) -> Outcome:
+        if int(msg.seq) < self.start_index and self.mine(msg, MAV_MISSION_TYPE_MISSION):
+            return Step.CONTINUE  # a stale request of an earlier transfer
+        return super().on_request(msg)
+
+
+def write_slots(link: Link, slots: dict[int, MissionItem]) -> None:
+    """Write ``slots`` (slot -> item) in place, one partial write per run of slots."""
+    for start, items in slot_runs(slots):
+        budget = Budget(20.0 + 0.5 * len(items))
+        run(PartialWrite(link, start, items, count_timeout_s=DEFAULT_TIMEOUT_S,
+                         item_timeout_s=DEFAULT_ITEM_TIMEOUT_S, retries=10,
+                         progress=None, budget=budget), budget)
+
+
+def read_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0
+               ) -> dict[int, MissionItem]:
+    """The stored items at ``seqs`` (MISSION_REQUEST_INT each, resent until answered).
+
+    After ``RESYNC_AFTER`` rounds in a row with no item back, each round is preceded by
+    ``Link.resync``, as in ``transfer.run``: a stray start byte on the way up would
+    otherwise swallow the requests (LinkError "timeout" once ``timeout_s`` is spent)."""
+    missing = set(seqs)
+    got: dict[int, MissionItem] = {}
+    deadline = time.monotonic() + timeout_s
+    silent_rounds = 0
+    while missing:
+        if time.monotonic() > deadline:
+            raise LinkError(f"read-back of slots {sorted(missing)[:5]}... timed out",
+                            result="timeout", stage="verify")
+        if silent_rounds >= RESYNC_AFTER:
+            link.resync()
+        batch = sorted(missing)[:READ_BATCH]
+        for seq in batch:
+            link.send("mission_request_int", seq, MAV_MISSION_TYPE_MISSION)
+        before = len(missing)
+        wait_until = time.monotonic() + max(0.05, link.rtt.rto(DEFAULT_ITEM_TIMEOUT_S))
+        while (left := wait_until - time.monotonic()) > 0 and missing & set(batch):
+            msg = link.recv(left)
+            if msg is None or msg.get_type() not in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+                continue
+            if not link.is_for_us(msg) or int(getattr(msg, "mission_type", 0)) != 0:
+                continue
+            seq = int(msg.seq)
+            if seq in missing:
+                got[seq] = item_from_msg(msg)
+                missing.discard(seq)
+        silent_rounds = silent_rounds + 1 if len(missing) == before else 0
+    return got
