@@ -85,9 +85,16 @@ def upload_and_check(vehicle: MavsdkVehicle, conn: link.Link, mission: Mission) 
     lists = [(MAV_MISSION_TYPE_MISSION, mission.items)]
     if mission.fence:
         lists.append((MAV_MISSION_TYPE_FENCE, mission.fence))
-    assert vehicle.wait_incoming(before + len(lists), 2.0)
-    new = vehicle.incoming[before:]
+    # MAVSDK answers a MISSION_COUNT repeated while its transfer runs with BUSY (a count
+    # resent because its answer came late, on a busy machine): only after one of our resends
+    def settled() -> list:
+        return [inc for inc in vehicle.incoming[before:] if inc.result != "BUSY"]
+
+    assert vehicle.wait_for(lambda: len(settled()) >= len(lists), 5.0)
+    new = settled()
     assert [inc.result for inc in new] == ["SUCCESS"] * len(lists)
+    busy = len(vehicle.incoming) - before - len(new)
+    assert busy == 0 or sum(r.resends for r in report.results) > 0
     for (mtype, items), inc in zip(lists, new, strict=True):
         assert_exact(items, inc.items, mtype)
 

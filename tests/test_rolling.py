@@ -21,6 +21,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import free_port
+from harness.cpu import fitted_time_scale
 from harness.hostile_relay import Flood, HostileRelay, HostileScript, Noise
 from harness.routes import long_route
 from stealthplan.errors import LinkError
@@ -29,6 +30,7 @@ from stealthplan.link import connect, upload
 from stealthplan.link.rolling import (
     MAV_CMD_DO_JUMP,
     Ring,
+    RollingUpload,
     hold_item,
     recognise,
     ring_list,
@@ -134,12 +136,14 @@ class Sim:
     def __init__(self, autopilot: str, capacity: int, *, time_scale: float,
                  loss: float = 0.0, script: dict | None = None,
                  signing_key: object = None, hostile: HostileScript | None = None) -> None:
+        # the speed-up this machine can serve now: margins are asserted in flight seconds
+        self.time_scale = fitted_time_scale(time_scale)
         port = free_port()
         fs = parse_script(script or {})
         fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
         self.vehicle = FakeVehicle(
             f"udpin:127.0.0.1:{port}", script=fs, fly=True, autostart=True,
-            time_scale=time_scale, autopilot=autopilot, capacity_items=capacity,
+            time_scale=self.time_scale, autopilot=autopilot, capacity_items=capacity,
             flight_params=FlightParams(speed_mps=20.0, max_bank_deg=35.0),
             signing_key=signing_key).start()
         self.relay: LossyRelay | HostileRelay | None = None
@@ -436,6 +440,57 @@ def test_silent_vehicle_is_exit_4_saying_where_it_holds(sims, tmp_path: Path) ->
         link.close()
     text = str(err.value)
     assert "holds route items up to" in text and "loiter at" in text
+
+
+def _detour(route: list[MissionItem], k: int, north_e7: int = 20_000) -> list[MissionItem]:
+    """``route`` with its waypoints from ``k`` on moved north (about 220 m): a re-plan."""
+    return [*route[:k], *(replace(it, lat_e7=it.lat_e7 + north_e7)
+                          if it.command == 16 else it for it in route[k:])]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_a_replan_during_a_rolling_flight(sims, autopilot: str) -> None:
+    """A re-plan mid-flight (``replace_ahead``): refused when it departs where the aircraft
+    already is; taken when it departs 15 items ahead, inside the stored window (ArduPilot:
+    that slot becomes the hold first; PX4: one upload of the new ring); the aircraft flies
+    the old route up to the departure and the new one after it, item by item, to its end."""
+    import threading
+
+    route = long_route(400)
+    sim = sims(autopilot, 100, time_scale=30.0)
+    link = connect(sim.url)
+    feed = RollingUpload(link, route)
+    got: dict[str, object] = {}
+
+    def replan() -> None:
+        while feed.windows < 2:
+            time.sleep(0.02)
+        try:
+            feed.replace_ahead(_detour(route, feed.c))
+        except LinkError as exc:
+            got["refused"] = str(exc)
+        k = feed.c + 15
+        got["new"] = new = _detour(route, k)
+        got["k"] = feed.replace_ahead(new)
+        got["hi"] = feed.hi
+
+    t = threading.Thread(target=replan, daemon=True)
+    t.start()
+    try:
+        rep = feed.run()
+    finally:
+        link.close()
+    t.join(5.0)
+    assert "two items ahead" in str(got.get("refused")), got
+    new = got["new"]
+    assert isinstance(new, list) and feed.route_changes == [got["k"]]
+    assert got["k"] <= got["hi"] + 1 or autopilot == "px4"  # it replaced stored items
+    assert rep.min_lead_s is not None and rep.min_lead_s > 120.0
+    sim.wait_end(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, new) == len([it for it in new[1:] if it.command in NAV])
 
 
 def _after_first_window(sim: Sim, act) -> None:

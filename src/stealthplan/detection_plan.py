@@ -164,7 +164,7 @@ def candidate(world: World, nominal: World, ensemble: Ensemble | None, hz: Hazar
 
 def _infeasible(budget: float, p: float, det: RouteDetection, poly: FloatArray,
                 nominal: World, robust: bool) -> NoPathError:
-    from .plan_report import radar_names
+    from .report import radar_names
 
     what = "P_detect (95th percentile over the draws)" if robust else "P_detect"
     return NoPathError(
@@ -178,8 +178,7 @@ def plan_detection(world: World, nominal: World, ensemble: Ensemble | None,
     budget where ``p_detect_max`` is set). Raises NoPathError (exit 3) where no route meets
     the budget, naming the best P_detect, its radar and where."""
     from .pipeline import PlanResult, _stage, grid_route
-    from .plan_report import build_report, radar_names
-    from .report import DetectionReport
+    from .report import DetectionReport, Report, radar_names
     from .zones import threats_section
 
     sc = world.scenario
@@ -232,7 +231,7 @@ def plan_detection(world: World, nominal: World, ensemble: Ensemble | None,
                               robust)
         best = met
         mu_used = best.mu
-    report = build_report(world, best.path, best.report, best.export,
+    report = Report.of(world, best.path, best.report, best.export,
                           track_margin_m=best.margin_m, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(
         best.detection, best.draws, robust=s.robust, names=radar_names(nominal),

@@ -6,7 +6,7 @@ The module holds the stages themselves (terrain, risk, the uncertainty draws' st
 the trajectory by method) so that ``plan_mission``, ``studies.sweep``, the method comparison
 (``studies.compare_methods``) and the warm re-planner (``replan.session.Planner``) chain the
 same ones; the concepts each stage runs live in their own modules. The memory budget
-(``memory``) and report.json's assembly (``plan_report``) are their own modules; their
+(``memory``) is its own module and report.json's assembly is ``report.Report.of``; their
 names are still importable from here.
 
 Why it stays one module past 500 lines: the stages are one sequence over one ``World``, and
@@ -39,12 +39,11 @@ from .memory import available_memory_bytes as available_memory_bytes
 from .memory import estimate_memory_bytes as estimate_memory_bytes
 from .memory import memory_limit_cells as memory_limit_cells
 from .mission import Mission, MissionExport, export_mission
-from .plan_report import build_report as build_report
-from .plan_report import radar_names as radar_names
-from .plan_report import search_levels_of as search_levels_of
 from .radar import Radar, RiskField, ViewshedResult, risk_field
 from .rcs import RcsTable
 from .report import DetectionReport, Report
+from .report import radar_names as radar_names
+from .report import search_levels_of as search_levels_of
 from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario, TerrainSpec
 from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
@@ -529,7 +528,7 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
         if ensemble is not None:
             p_draws = ensemble.route_p_detect(poly, nominal.risk, speed_mps=f.speed_mps,
                                               sensors=sensors, rcs=rcs, wind=f.wind)
-    report = build_report(world, path, trep, export, track_margin_m=margin, timings_s=timings)
+    report = Report.of(world, path, trep, export, track_margin_m=margin, timings_s=timings)
     report = replace(report, detection=DetectionReport.of(det, p_draws,
                                                           robust=scenario.search.robust,
                                                           names=radar_names(nominal)),

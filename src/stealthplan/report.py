@@ -13,7 +13,7 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +23,11 @@ from .mission import RtlLeg
 from .scenario.spec import PaperReading
 from .trajectory import TrajectoryReport
 from .wind import Wind
+
+if TYPE_CHECKING:
+    from .mission import MissionExport
+    from .pipeline import World
+    from .search import GridPath
 
 
 class ReportSection(Protocol):
@@ -176,7 +181,8 @@ class DetectionReport:
 
 @dataclass(frozen=True)
 class Report:
-    """report.json. ``timings_s`` maps stage name to wall seconds (written rounded to 0.1 ms).
+    """report.json (``Report.of`` assembles it from one plan's stages). ``timings_s`` maps
+    stage name to wall seconds (written rounded to 0.1 ms).
     ``detection`` is reserved for the route's detection probability (SPEC section 5,
     issue 11): written, between ``mission`` and ``timings_s``, only when set; so is
     ``replan``, the re-plan in flight (:class:`ReplanSection`)."""
@@ -206,6 +212,38 @@ class Report:
         out["timings_s"] = {k: round(v, 4) for k, v in self.timings_s.items()}
         return out
 
+    @classmethod
+    def of(cls, world: World, path: GridPath, trep: TrajectoryReport,
+           export: MissionExport, *, track_margin_m: float,
+           timings_s: Mapping[str, float]) -> Report:
+        """report.json (SPEC section 5) of one plan."""
+        sc = world.scenario
+        mission = export.mission
+        nav = mission.nav_waypoints
+        wps = export.waypoints_xy_m
+        legs = np.hypot(*np.diff(wps, axis=0).T) if len(wps) > 1 else np.zeros(1)
+        search_report = SearchReport(
+            w=sc.search.w, explored_nodes=int(path.explored_nodes), path_cost=path.path_cost,
+            path_length_m=path.length_m, cells=int(len(path.cells)),
+            grid_shape=world.terrain.shape, cell_size_m=world.terrain.cell_size_m,
+            passable_cells=int(world.passable.sum()),
+            high_risk_cells=int(world.risk.high_risk.sum()), levels=search_levels_of(path))
+        mission_report = MissionReport(
+            items=len(mission.items), waypoints=len(nav),
+            frame=int(nav[0].frame) if nav else None,
+            altitude_m=float(nav[0].alt_m) if nav else None, autopilot=mission.autopilot,
+            fence_items=len(mission.fence), max_leg_m=float(legs.max()),
+            tolerance_m=sc.mission.tolerance_m, rtl_leg=export.rtl_leg,
+            fence_polygons=len(export.fence_polygons_xy_m) if sc.mission.fence else 0,
+            fence_skipped_regions=export.fence_skipped_regions)
+        paper = sc.trajectory.paper if sc.trajectory.method == "paper" else None
+        return cls(scenario=sc.name, search=search_report,
+                   trajectory=TrajectorySection(figures=trep, track_margin_m=track_margin_m,
+                                                wind=world.scenario.flight.wind,
+                                                method=sc.trajectory.method,
+                                                paper_reading=paper),
+                   mission=mission_report, timings_s=dict(timings_s))
+
     def to_json(self) -> str:
         """The text of report.json (2-space indent, a final newline; NaN is refused)."""
         return json.dumps(self.as_dict(), indent=2, allow_nan=False) + "\n"
@@ -221,3 +259,17 @@ class ReplanSection:
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.data)
+
+
+def radar_names(world: World) -> tuple[str, ...]:
+    """The radars' names, in order (report.json ``detection.per_radar``)."""
+    return tuple(r.name for r in world.risk.radars)
+
+
+def search_levels_of(path: GridPath) -> tuple[dict[str, float | int], ...]:
+    """report.json ``search.levels`` of a path (one level for a path found in one)."""
+    from .search.levels import LevelledPath
+
+    if isinstance(path, LevelledPath):
+        return tuple(lv.as_dict() for lv in path.levels)
+    return ()

@@ -19,6 +19,7 @@ follow the aircraft (``RollingUpload._check_following``).
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -104,6 +105,25 @@ _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_
                   "MISSION_REQUEST_LIST"}
 
 
+class _RouteChange:
+    """A new route handed to the feed by ``replace_ahead``, and what became of it."""
+
+    def __init__(self, route: list[MissionItem]) -> None:
+        self.route = route
+        self.done = threading.Event()
+        self.first: int | None = None
+        self.error: RollingError | None = None
+
+    def accept(self, first: int) -> None:
+        self.first = first
+        self.done.set()
+
+    def refuse(self, why: str) -> None:
+        self.error = RollingError(f"the new route was not taken: {why}", result="refused",
+                                  stage="replace")
+        self.done.set()
+
+
 class RollingUpload:
     """One rolling feed over ``link`` (see the module docstring); ``run()`` returns its
     report once the route's last item is on board and verified."""
@@ -138,11 +158,13 @@ class RollingUpload:
         self.verify_s: list[float] = []
         self.windows = 0
         self.min_lead_s: float | None = None
-        self._cum_m = cumulative_m(self.route)
-        gaps = [b - a for a, b in zip(self._cum_m, self._cum_m[1:], strict=False) if b > a]
-        self._min_leg_m = max(min(gaps, default=1.0), 1.0)
+        self._set_route(self.route)
         self._max_speed_mps = 1.0
         self._seen_reports = 0
+        self._change: _RouteChange | None = None
+        self._done = False
+        self._change_lock = threading.Lock()
+        self.route_changes: list[int] = []  # the first route index each change replaced
         self._rejected: list[int] = []
         self._asked_current_at = 0.0
 
@@ -340,6 +362,7 @@ class RollingUpload:
             raise RollingError(f"{exc}; {self._where()}", result=exc.result,
                                stage=exc.stage) from exc
         finally:
+            self._end_changes()
             undo()
         return self._report(start, time.monotonic() - t0)
 
@@ -396,20 +419,96 @@ class RollingUpload:
         return "fresh"
 
     def _feed(self, ring: Ring) -> None:
-        last = len(self.route) - 1
         # ArduPilot writes only the new items: a window every R/4 keeps 3R/4 ahead. PX4
         # re-sends the whole ring whatever the window, so every R/2: half the windows, and
         # twice the flight time for each (R/2 ahead when one starts)
         batch = self.batch or max(1, ring.slots // (2 if self.autopilot == "px4" else 4))
-        while self.hi < last:
+        while self.hi < (last := len(self.route) - 1):
             self._pump(0.05)
             self._refresh()
             self._check_following(time.monotonic())
             if self.c > self.hi:
                 raise self._hold_reached(ring)
+            self._take_change(ring)
             new_hi = min(last, self.c + ring.slots - 2)
             if new_hi - self.hi >= batch or (new_hi == last and new_hi > self.hi):
                 self._next_window(ring, new_hi)
+
+    def _end_changes(self) -> None:
+        with self._change_lock:
+            change, self._change, self._done = self._change, None, True
+        if change is not None:
+            change.refuse("the feed ended before the new route was taken")
+
+    # ---------------------------------------------------------------- a new route ahead
+
+    def replace_ahead(self, route: Sequence[MissionItem], timeout_s: float = 60.0) -> int:
+        """Continue the feed with ``route`` (a re-plan: the same items as the current
+        route up to some index k, new ones from k), called from another thread while
+        ``run()`` feeds. Returns k once the vehicle's store holds the new route up to k - 1
+        and then a hold (verified), from where the feed goes on with the new route; raises
+        RollingError if the aircraft is too close to k (it must be at least two items short
+        of it, so it cannot read slot k while that is written) or the feed has ended."""
+        if len(route) < 2:
+            raise ValueError("a route needs at least 2 items")
+        change = _RouteChange([clean_item(replace(it, seq=i)) for i, it in enumerate(route)])
+        with self._change_lock:
+            if self._done:
+                raise RollingError("the rolling feed has ended: no route to replace",
+                                   result="ended", stage="replace")
+            self._change = change
+        if not change.done.wait(timeout_s):
+            raise RollingError(f"the feed did not take the new route within {timeout_s:g} s",
+                               result="timeout", stage="replace")
+        if change.error is not None:
+            raise change.error
+        assert change.first is not None
+        return change.first
+
+    def _take_change(self, ring: Ring) -> None:
+        with self._change_lock:
+            change, self._change = self._change, None
+        if change is None:
+            return
+        new = change.route
+        k = next((j for j, (a, b) in enumerate(zip(self.route, new, strict=False))
+                  if item_difference(a, b) is not None), min(len(self.route), len(new)))
+        if k < len(self.route) and k < self.c + 2:
+            change.refuse(f"the new route departs at item {k}, but the aircraft flies item "
+                          f"{self.c}: a route can be replaced from two items ahead on")
+            return
+        if k <= self.hi:
+            # PX4: the whole ring of the new route at once (its buffer switch is atomic);
+            # ArduPilot: the slot of k becomes the hold, which makes what lies beyond it
+            # unreachable, and the next windows write the new route there
+            hi = min(len(new) - 1, self.c + ring.slots - 2) if self.autopilot == "px4" \
+                else k - 1
+            hold = self.hold_for(new, hi)
+            if self.autopilot == "px4":
+                self._upload_ring(ring_list(new, ring, hi, hold_item(hold, self.frame),
+                                            jump_repeat(ring, len(new), "px4")))
+            else:
+                q = ring.slot(k)
+                self._write_verified({q: replace(hold_item(hold, self.frame), seq=q)})
+            self._refresh()
+            if self.c >= k:
+                change.refuse(f"the aircraft reached item {k} while the new route was written")
+                raise RollingError(f"the aircraft reached route item {k} of the old route while "
+                                   "the new one was written", result="hold", stage="replace")
+            self.hi = hi
+            self.holds.append(hold)
+            self.windows += 1
+        self._set_route(new)
+        self.route_changes.append(k)
+        self.log(f"new route from item {k} on (aircraft at {self.c}); on board up to "
+                 f"{self.hi}, then {self.holds[-1].describe() if self.holds else 'nothing'}")
+        change.accept(k)
+
+    def _set_route(self, route: list[MissionItem]) -> None:
+        self.route = route
+        self._cum_m = cumulative_m(route)
+        gaps = [b - a for a, b in zip(self._cum_m, self._cum_m[1:], strict=False) if b > a]
+        self._min_leg_m = max(min(gaps, default=1.0), 1.0)
 
     def _check_following(self, now: float) -> None:
         """Stop (exit 4, saying where the vehicle is) rather than wait for ever when the

@@ -6,7 +6,7 @@ viewsheds and rho_i to the kept field (``radar.extend_risk_field``, eqs. 5-9, ca
 searches (eq. 10) from the end of a lead-in to the goal inside a window around the start and
 the goal (the whole grid if the window has no path), and runs the same trajectory and export
 stages as ``plan`` (``pipeline.trajectory_stage``, ``mission.export_mission``,
-``plan_report.build_report``).
+``Report.of``).
 
 Leaving along the velocity (a departure from the paper, which plans from rest): the route
 starts with a straight lead-in of ``lead_in_m`` (>= the minimum turn radius R_min) along the
@@ -40,8 +40,8 @@ from ..pipeline import (
     prepare,
     trajectory_stage,
 )
-from ..plan_report import build_report
 from ..radar import Radar, RiskField, extend_risk_field
+from ..report import Report
 from ..scenario.spec import RadarSpec, Scenario
 from ..search import GridPath, search
 
@@ -258,7 +258,7 @@ class Planner:
         mission = _airborne(export.mission)
         export = replace(export, mission=mission)
         timings["export"] = time.perf_counter() - t
-        report = build_report(from_p0, path, trep, export, track_margin_m=margin,
+        report = Report.of(from_p0, path, trep, export, track_margin_m=margin,
                               timings_s=dict(timings))
         plan = PlanResult(world=from_p0, grid_path=path, trajectory=traj, trajectory_report=trep,
                           mission=mission, waypoints_xy_m=export.waypoints_xy_m,

@@ -460,6 +460,7 @@ class FakeVehicle(MissionServer):
         if not forced:
             return False
         self._flying = False
+        self.autostart = False  # a later upload must not start a new flight from item 1
         self._event("disarmed in flight (forced)")
         return True
 
