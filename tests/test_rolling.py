@@ -452,13 +452,15 @@ def _detour(route: list[MissionItem], k: int, north_e7: int = 20_000) -> list[Mi
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 def test_a_replan_during_a_rolling_flight(sims, autopilot: str) -> None:
     """A re-plan mid-flight (``replace_ahead``): refused when it departs where the aircraft
-    already is; taken when it departs 15 items ahead, inside the stored window (ArduPilot:
+    already is; taken when it departs 25 items ahead, inside the stored window (ArduPilot:
     that slot becomes the hold first; PX4: one upload of the new ring); the aircraft flies
-    the old route up to the departure and the new one after it, item by item, to its end."""
+    the old route up to the departure and the new one after it, item by item, to its end.
+    Until the next window, the store ends where the new route departs: the lead stays over
+    the 2 minutes of the goal because the departure is 3 minutes ahead."""
     import threading
 
-    route = long_route(400)
-    sim = sims(autopilot, 100, time_scale=30.0)
+    route = long_route(260)
+    sim = sims(autopilot, 80, time_scale=40.0)
     link = connect(sim.url)
     feed = RollingUpload(link, route)
     got: dict[str, object] = {}
@@ -470,7 +472,7 @@ def test_a_replan_during_a_rolling_flight(sims, autopilot: str) -> None:
             feed.replace_ahead(_detour(route, feed.c))
         except LinkError as exc:
             got["refused"] = str(exc)
-        k = feed.c + 15
+        k = feed.c + 25  # 3 minutes of flight ahead: inside the stored window
         got["new"] = new = _detour(route, k)
         got["k"] = feed.replace_ahead(new)
         got["hi"] = feed.hi
