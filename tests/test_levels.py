@@ -171,7 +171,8 @@ def test_risk_within_reach_is_the_whole_grid_field_inside_and_zero_beyond(
         mine = np.zeros(t.shape, dtype=bool)
         mine[box] = True
         inside |= mine
-        # each radar's V_i within its reach is the whole grid's, nothing beyond
+        # each radar's V_i within its reach is the whole grid's (wide views: the window's
+        # sub-grid sweep, reach.window_viewshed, sees what the whole one does), nothing beyond
         assert np.array_equal(part.visible(i)[box], whole.visible(i)[box])
         assert not part.visible(i)[~mine].any()
         assert alone[i].rho[~mine].max() > 0  # the whole-grid field does reach beyond

@@ -23,7 +23,8 @@ from conftest import free_port
 from harness.los import sightings
 from stealthplan import link
 from stealthplan.pipeline import plan_mission
-from stealthplan.radar import Radar, extend_risk_field
+from stealthplan.radar import Radar
+from stealthplan.reach import extend_risk_field
 from stealthplan.scenario import load_scenario
 from stealthplan.vehicle import FakeVehicle, FlightParams, load_script, parse_script
 

@@ -239,7 +239,7 @@ def route_detection(polyline_xy_m: npt.ArrayLike, risk: RiskField, *, speed_mps:
             schedules[s.scan_period_s] = (lk, risk.altitude_at(lk.xy_m[:, 0], lk.xy_m[:, 1]),
                                           flat_cells(risk, lk.xy_m))
         lk, z, flat = schedules[s.scan_period_s]
-        vis = packed_bits_at(risk.visible_bits[i], flat) if r.masking else np.ones(len(flat), bool)
+        vis = risk.visible_at(i, flat) if r.masking else np.ones(len(flat), bool)
         pd = look_pd(lk, z, vis, radar_xy_m=(r.x_m, r.y_m), antenna_alt_m=risk.antenna_alt_m[i],
                      range_m=r.range_m, pfa=s.pfa, rcs=rcs)
         out.append(RadarLooks(distance_m=lk.distance_m, pd=pd))

@@ -81,17 +81,14 @@ def hazard_field(risk: RiskField, model: HazardModel, *, rows_per_block: int = 2
             q = radar.range_m * radar.range_m / r2
             h = look_hazard(model.snr_ref[i] * q * q, model.ln_pfa[i]) * model.looks_per_m[i]
             if radar.masking:  # only this block's bits: the whole row once per block is slow
-                a, b = r0 * cols, r1 * cols
-                bits = np.unpackbits(risk.visible_bits[i][a >> 3: (b + 7) >> 3])
-                vis = bits[a & 7: (a & 7) + (b - a)].reshape(r1 - r0, cols).astype(bool)
-                h = np.where(vis, h, 0.0)
+                h = np.where(risk.visible_rows(i, r0, r1), h, 0.0)
             out[r0:r1] += h
     return out.astype(np.float32)
 
 
 def hazard_at(xy_m: npt.ArrayLike, risk: RiskField, model: HazardModel) -> FloatArray:
     """Exact h at points (1/m): analytic range, V_i of the point's cell (as the looks)."""
-    from .detection import flat_cells, packed_bits_at
+    from .detection import flat_cells
 
     pts = np.asarray(xy_m, dtype=np.float64).reshape(-1, 2)
     z = risk.altitude_at(pts[:, 0], pts[:, 1])
@@ -105,7 +102,7 @@ def hazard_at(xy_m: npt.ArrayLike, risk: RiskField, model: HazardModel) -> Float
         q = radar.range_m * radar.range_m / r2
         h = look_hazard(model.snr_ref[i] * q * q, model.ln_pfa[i]) * model.looks_per_m[i]
         if radar.masking:
-            h = np.where(packed_bits_at(risk.visible_bits[i], flat), h, 0.0)
+            h = np.where(risk.visible_at(i, flat), h, 0.0)
         out += h
     return out
 

@@ -48,6 +48,7 @@ from .report import DetectionReport, Report
 from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario, TerrainSpec
 from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
+from .terrain.grid import is_compact
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
 from .trajectory.fair import UnflyableCurve
 from .trajectory.paper import plan_paper_trajectory
@@ -171,12 +172,16 @@ def _local(frame: LocalFrame, pos: Position) -> tuple[float, float]:
 
 
 def flight_altitude(scenario: Scenario, terrain: Terrain) -> FloatArray:
-    """z(p) per cell (m AMSL): the threshold, or terrain + terrain_agl_m (SPEC section 3)."""
+    """z(p) per cell (m AMSL): the threshold, or terrain + terrain_agl_m (SPEC section 3).
+    A constant z on a grid above COMPACT_MIN_CELLS is one value broadcast to the grid (a
+    read-only view, no memory: ``radar.constant_altitude`` recognises it); else an array."""
     f = scenario.flight
     if f.altitude_frame == "terrain":
         assert f.terrain_agl_m is not None
         z = terrain.elevation_m + f.terrain_agl_m
         return np.where(np.isfinite(z), z, f.threshold_altitude_m)
+    if is_compact(*terrain.shape):
+        return np.broadcast_to(np.float64(f.threshold_altitude_m), terrain.shape)
     return np.full(terrain.shape, f.threshold_altitude_m, dtype=np.float64)
 
 

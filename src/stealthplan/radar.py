@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from . import los
 from .arrays import BoolArray, FloatArray
 from .terrain import Terrain, bilinear
 from .viewshed import viewshed
@@ -71,7 +72,11 @@ class RiskField:
 
     ``rho`` (float32, rows x cols) is sum_i rho_i at cell centres; ``high_risk`` marks cells
     where any single rho_i >= ``high_risk_ratio``; ``visible_bits`` packs V_i per radar
-    (``np.packbits`` along the flattened grid) so 20 radars on an SRTM tile stay small.
+    (``np.packbits`` along the flattened grid) so 20 radars on an SRTM tile stay small. With
+    ``los_windows`` (grids above WINDOW_MIN_CELLS) it packs each radar's V_i over its reach
+    window only, flat, radar after radar (:mod:`stealthplan.los`); read V_i through
+    :meth:`visible`, :meth:`visible_at` and :meth:`visible_rows`, which take either layout.
+    ``altitude_m`` may be a broadcast view (a constant z on a large grid).
     """
 
     terrain: Terrain
@@ -82,12 +87,37 @@ class RiskField:
     visible_bits: npt.NDArray[np.uint8]
     antenna_alt_m: tuple[float, ...]
     high_risk_ratio: float
+    #: each radar's window (row0, row1, col0, col1, inclusive: radars x 4) where
+    #: ``visible_bits`` is the windowed layout; None: the whole-grid layout
+    los_windows: npt.NDArray[np.int64] | None = None
+
+    def los_layout(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.int64],
+                                  npt.NDArray[np.int64]]:
+        """(flat bits, byte offsets, windows) of V_i in either layout (:func:`los.layout`)."""
+        return los.layout(self.visible_bits, self.los_windows, self.terrain.shape)
 
     def visible(self, i: int) -> BoolArray:
         """V_i on the grid (bool, rows x cols)."""
         rows, cols = self.terrain.shape
-        bits = np.unpackbits(self.visible_bits[i], count=rows * cols)
-        return bits.reshape(rows, cols).astype(bool)
+        if self.los_windows is None:
+            bits = np.unpackbits(self.visible_bits[i], count=rows * cols)
+            return bits.reshape(rows, cols).astype(bool)
+        return self.visible_rows(i, 0, rows)
+
+    def visible_rows(self, i: int, row0: int, row1: int) -> BoolArray:
+        """V_i on grid rows row0..row1 - 1 (bool, (row1 - row0) x cols)."""
+        return los.rows_of(*self.los_layout(), i, self.terrain.shape, row0, row1)
+
+    def visible_at(self, i: int, flat_index: npt.ArrayLike) -> BoolArray:
+        """V_i at flat cell indices (row * cols + col)."""
+        return los.bits_at(*self.los_layout(), i, self.terrain.shape[1], flat_index)
+
+    def whole_visible_bits(self) -> npt.NDArray[np.uint8]:
+        """``visible_bits`` in the whole-grid layout (made, one bit per radar and cell, from
+        the windowed one): for kernels that read V_i anywhere on the grid."""
+        if self.los_windows is None:
+            return self.visible_bits
+        return los.whole_bits(*self.los_layout(), self.terrain.shape)
 
     def sample(self, x_m: npt.ArrayLike, y_m: npt.ArrayLike) -> FloatArray:
         """rho bilinear between cell centres: the field the search's eq. 11 edge costs use."""
@@ -124,23 +154,25 @@ class RiskField:
         z = self.altitude_at(x, y)
         row, col = self.terrain.cell_of(x, y)
         rows, cols = self.terrain.shape
-        flat = np.clip(row, 0, rows - 1) * cols + np.clip(col, 0, cols - 1)
+        row = np.clip(row, 0, rows - 1).astype(np.int64)
+        col = np.clip(col, 0, cols - 1).astype(np.int64)
         par = np.array([[r.x_m, r.y_m, self.antenna_alt_m[i], r.range_m, r.weight,
                          float(r.masking)] for i, r in enumerate(self.radars)])
-        _rho_points(x, y, np.ascontiguousarray(z, dtype=np.float64), flat.astype(np.int64),
-                    par, self.visible_bits, summed, out)
+        bits, offsets, windows = self.los_layout()
+        _rho_points(x, y, np.ascontiguousarray(z, dtype=np.float64), row, col, par, bits,
+                    offsets, windows, summed, out)
         return out
 
 
 @njit(cache=True, nogil=True)
-def _rho_points(x, y, z, flat, par, bits, summed, out):  # type: ignore[no-untyped-def]
+def _rho_points(x, y, z, row, col, par, bits, offsets, windows, summed, out):  # type: ignore[no-untyped-def]
     """rho_i = alpha_i V_i (R_max_i / R_i)^4 per radar and point (eq. 8), into ``out`` (radars
     x points), or summed over the radars in their order into ``out[0]``; ``par`` rows are
-    (x, y, antenna altitude, R_max, alpha, masking)."""
+    (x, y, antenna altitude, R_max, alpha, masking); V_i of the point's cell (``row``,
+    ``col``) from the flat bits of either layout (:func:`stealthplan.los.layout`: 0 outside
+    radar i's window)."""
     min2 = MIN_RANGE_M * MIN_RANGE_M
     for k in range(x.shape[0]):
-        byte = flat[k] >> 3
-        bit = 7 - (flat[k] & 7)
         acc = 0.0
         for i in range(par.shape[0]):
             dx = x[k] - par[i, 0]
@@ -151,8 +183,14 @@ def _rho_points(x, y, z, flat, par, bits, summed, out):  # type: ignore[no-untyp
                 d2 = min2 if d2 == d2 else d2
             q = par[i, 3] * par[i, 3] / d2
             ratio = par[i, 4] * (q * q)
-            if par[i, 5] != 0.0 and ((bits[i, byte] >> bit) & 1) == 0:
-                ratio = ratio * 0.0
+            if par[i, 5] != 0.0:
+                r0, r1, c0, c1 = windows[i, 0], windows[i, 1], windows[i, 2], windows[i, 3]
+                seen = False
+                if r0 <= row[k] <= r1 and c0 <= col[k] <= c1:
+                    idx = (row[k] - r0) * (c1 - c0 + 1) + (col[k] - c0)
+                    seen = ((bits[offsets[i] + (idx >> 3)] >> (7 - (idx & 7))) & 1) == 1
+                if not seen:
+                    ratio = ratio * 0.0
             if summed:
                 acc = ratio if i == 0 else acc + ratio
             else:
@@ -229,36 +267,33 @@ def risk_field(
     still added here, in the same order, so the field is bitwise the same either way.
     """
     radars = tuple(radars)
-    alt = np.ascontiguousarray(altitude_m, dtype=np.float64)
-    rho, high, bits, ant = _radar_layers(terrain, radars, alt, high_risk_ratio=high_risk_ratio,
-                                         curvature=curvature, workers=workers,
-                                         on_radar=on_radar, visibility=visibility)
+    alt = altitude_grid(altitude_m)
+    windows = None
+    if terrain.shape[0] * terrain.shape[1] > WINDOW_MIN_CELLS:
+        from .reach import windowed_layers
+
+        rho, high, bits, windows, ant = windowed_layers(
+            terrain, radars, alt, high_risk_ratio=high_risk_ratio, curvature=curvature,
+            workers=workers, on_radar=on_radar, visibility=visibility)
+    else:
+        rho, high, bits, ant = _radar_layers(terrain, radars, alt,
+                                             high_risk_ratio=high_risk_ratio,
+                                             curvature=curvature, workers=workers,
+                                             on_radar=on_radar, visibility=visibility)
     return RiskField(
         terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
         visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
+        los_windows=windows,
     )
 
 
-def extend_risk_field(
-    risk: RiskField, radars: tuple[Radar, ...] | list[Radar], *, curvature: bool = True,
-    workers: int | None = None,
-) -> RiskField:
-    """``risk`` plus ``radars`` (eqs. 5-9): only the new radars' viewsheds and rho_i are
-    computed, and added to a copy of the field (the re-plan's pop-up radars). Equal to
-    ``risk_field`` over all the radars up to float32 rounding of the sum's order."""
-    radars = tuple(radars)
-    if not radars:
-        return risk
-    rho, high, bits, ant = _radar_layers(risk.terrain, radars, risk.altitude_m,
-                                         high_risk_ratio=risk.high_risk_ratio,
-                                         curvature=curvature, workers=workers)
-    rho += risk.rho
-    high |= risk.high_risk
-    return RiskField(
-        terrain=risk.terrain, radars=risk.radars + radars, altitude_m=risk.altitude_m, rho=rho,
-        high_risk=high, visible_bits=np.concatenate([risk.visible_bits, bits]),
-        antenna_alt_m=risk.antenna_alt_m + tuple(ant), high_risk_ratio=risk.high_risk_ratio,
-    )
+def altitude_grid(altitude_m: npt.ArrayLike) -> FloatArray:
+    """z per cell as float64, C-contiguous; a broadcast view (every stride 0: a constant z
+    on a large grid, ``pipeline.flight_altitude``) is kept as it is (no grid of copies)."""
+    a = np.asarray(altitude_m)
+    if a.ndim == 2 and a.dtype == np.float64 and all(st == 0 for st in a.strides):
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def reach_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None:
@@ -291,10 +326,11 @@ def layer_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None
     return reach_window(terrain, r) if rows * cols > WINDOW_MIN_CELLS else None
 
 
-def _flight_target(alt: FloatArray) -> tuple[FloatArray | float, FloatArray, float]:
+def flight_target(alt: FloatArray) -> tuple[FloatArray | float, FloatArray, float]:
     """The viewshed's target altitude (a scalar where z is constant, the usual case) and
     the kernel's (z grid, z scalar) pair for it."""
-    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    broadcast = alt.ndim == 2 and all(st == 0 for st in alt.strides)
+    constant = alt.size > 0 and (broadcast or bool(alt.min() == alt.max()))
     target: FloatArray | float = float(alt.flat[0]) if constant else alt
     alt_grid = np.zeros((1, 1)) if constant else alt
     alt_scalar = float(alt.flat[0]) if constant else 0.0
@@ -324,13 +360,20 @@ class ViewshedResult:
     visible_z: bytes
     worker: str
 
-    def visible(self) -> BoolArray:
-        """V_i on the whole grid (False outside the window), as ``viewshed`` returns it."""
+    def window_visible(self) -> BoolArray:
+        """V_i on the window's cells (the whole grid without a window)."""
         rows, cols = self.shape
         r0, r1, c0, c1 = self.window or (0, rows - 1, 0, cols - 1)
         h, w = r1 - r0 + 1, c1 - c0 + 1
         bits = np.frombuffer(zlib.decompress(self.visible_z), dtype=np.uint8)
-        part = np.unpackbits(bits, count=h * w).reshape(h, w).astype(bool)
+        part: BoolArray = np.unpackbits(bits, count=h * w).reshape(h, w).astype(bool)
+        return part
+
+    def visible(self) -> BoolArray:
+        """V_i on the whole grid (False outside the window), as ``viewshed`` returns it."""
+        rows, cols = self.shape
+        r0, r1, c0, c1 = self.window or (0, rows - 1, 0, cols - 1)
+        part = self.window_visible()
         if self.window is None:
             return part
         out = np.zeros((rows, cols), dtype=bool)
@@ -349,27 +392,29 @@ def viewshed_pieces(terrain: Terrain, radars: tuple[Radar, ...], *, curvature: b
 
 def compute_viewshed(grid: GridContext, piece: ViewshedPiece) -> ViewshedResult:
     """A masked radar's viewshed on ``grid`` (terrain and z loaded where it runs), bitwise
-    the one :func:`risk_field` computes in this process (the same float32 terrain copies)."""
+    the one :func:`risk_field` computes in this process (the same float32 terrain copies;
+    a windowed piece on its window's sub-grid, :func:`stealthplan.reach.window_viewshed`)."""
     from .distributed import where
+    from .reach import window_viewshed
 
     terrain = grid.terrain
     key = "radar.elev32"
     if key not in grid.memo:
-        e32 = np.ascontiguousarray(terrain.elevation_m, dtype=np.float32)
-        grid.memo[key] = (e32, np.ascontiguousarray(e32.T),
-                          _flight_target(np.ascontiguousarray(grid.altitude_m,
-                                                              dtype=np.float64))[0])
-    elev32, elev32_t, target = cast(
-        tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], FloatArray | float],
-        grid.memo[key])
+        grid.memo[key] = (np.ascontiguousarray(terrain.elevation_m, dtype=np.float32),
+                          flight_target(altitude_grid(grid.altitude_m))[0])
+    elev32, target = cast(tuple[npt.NDArray[np.float32], FloatArray | float],
+                          grid.memo[key])
     r = piece.radar
-    fr, fc = terrain.fractional_index(r.x_m, r.y_m)
-    vis = viewshed(elev32, terrain.cell_size_m, float(fr), float(fc), piece.antenna_alt_m,
-                   target, curvature=piece.curvature, elevation_t_m=elev32_t,
-                   window=piece.window)
     if piece.window is not None:
-        r0, r1, c0, c1 = piece.window
-        vis = vis[r0:r1 + 1, c0:c1 + 1]
+        vis = window_viewshed(terrain, elev32, r, piece.antenna_alt_m, target, piece.window,
+                              curvature=piece.curvature)
+    else:
+        if "radar.elev32_t" not in grid.memo:
+            grid.memo["radar.elev32_t"] = np.ascontiguousarray(elev32.T)
+        fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+        vis = viewshed(elev32, terrain.cell_size_m, float(fr), float(fc), piece.antenna_alt_m,
+                       target, curvature=piece.curvature,
+                       elevation_t_m=cast(npt.NDArray[np.float32], grid.memo["radar.elev32_t"]))
     packed = zlib.compress(np.packbits(np.ascontiguousarray(vis)).tobytes(), 1)
     return ViewshedResult(index=piece.index, shape=terrain.shape, window=piece.window,
                           visible_z=packed, worker=where())
@@ -401,7 +446,7 @@ def _radar_layers(
               if visibility is None else np.zeros((1, 1), dtype=np.float32))
     elev32_t = (np.ascontiguousarray(elev32.T)
                 if visibility is None and any(r.masking for r in radars) else elev32)
-    target, alt_grid, alt_scalar = _flight_target(alt)
+    target, alt_grid, alt_scalar = flight_target(alt)
     n_workers = max(1, min(workers or os.cpu_count() or 1, len(radars), 2))
 
     def run(indices: list[int]) -> tuple[npt.NDArray[np.float32], BoolArray]:

@@ -84,7 +84,7 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     ("stealthplan.trajectory.objective", "_fair_backward",
      (_I8_1, _I8_1, _F8_2, _F8_2, _F8_2, _F8_2, _F8_2)),
     ("stealthplan.radar", "_rho_points",
-     (_F8_1, _F8_1, _F8_1, _I8_1, _F8_2, _U1_2, _B, _F8_2)),
+     (_F8_1, _F8_1, _F8_1, _I8_1, _I8_1, _F8_2, _U1_1, _I8_1, _I8_2, _B, _F8_2)),
     # export (SPEC section 6)
     ("stealthplan.mission.sampling", "_min_hop_dp",
      (_F8_2, _F8, _F8, _I8_1, _B_2, _F8, _F8, _B_2, _I8)),

@@ -2,7 +2,7 @@
 
 ``Planner(scenario)`` loads the terrain, the flyable mask and the briefed radars' viewsheds and
 risk once (``pipeline.prepare``). ``replan(start, radars=...)`` then adds only the new radars'
-viewsheds and rho_i to the kept field (``radar.extend_risk_field``, eqs. 5-9, cached per radar),
+viewsheds and rho_i to the kept field (``reach.extend_risk_field``, eqs. 5-9, cached per radar),
 searches (eq. 10) from the end of a lead-in to the goal inside a window around the start and
 the goal (the whole grid if the window has no path), and runs the same trajectory and export
 stages as ``plan`` (``pipeline.trajectory_stage``, ``mission.export_mission``,
@@ -41,7 +41,8 @@ from ..pipeline import (
     trajectory_stage,
 )
 from ..plan_report import build_report
-from ..radar import Radar, RiskField, extend_risk_field
+from ..radar import Radar, RiskField
+from ..reach import extend_risk_field
 from ..scenario.spec import RadarSpec, Scenario
 from ..search import GridPath, search
 

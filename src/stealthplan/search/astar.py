@@ -296,13 +296,13 @@ def _expand(  # type: ignore[no-untyped-def]
             v = u + off[k]
             gv = g[v]
             if not gv > gu:
-                continue  # impassable (NaN), closed (-inf), or no cheaper via u (costs > 0)
+                continue  # impassable (0.0), closed (-inf), or no cheaper via u (costs > 0)
             if k >= 4:
                 s1 = u + dc_[k]
                 s2 = u + dr_[k] * pc
                 g1 = g[s1]
                 g2 = g[s2]
-                if g1 != g1 or g2 != g2:
+                if g1 == 0.0 or g2 == 0.0:
                     continue  # a side cell is impassable: no corner cutting
                 if dirs is not None:
                     _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
@@ -358,9 +358,12 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     pc = cols + 2
     n = (rows + 2) * pc
     # One array holds g and the node state, so the inner loop needs a single load per
-    # neighbour: NaN = impassable (every comparison fails), +inf = not reached yet,
-    # -inf = closed (never improvable), else the tentative g of an open node.
-    g = np.full(n, np.nan)
+    # neighbour: 0.0 = impassable (no tentative g is 0: every edge costs > 0, and the start,
+    # the one node at 0, is closed before any node expands), +inf = not reached yet, -inf =
+    # closed (never improvable), else the tentative g of an open node. Zeros, not a NaN
+    # fill: np.zeros maps pages lazily, so on a corridor's bounding box (search/levels.py)
+    # only the pages of its rows' passable cells become resident.
+    g = np.zeros(n)
     rp = np.zeros(n, dtype=rho.dtype)
     for r in range(rows):
         for c in range(cols):
@@ -471,12 +474,12 @@ def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True,
     elev = rcs.elevation_deg if rcs.elevation_deg.size else np.zeros(1)
     aspects = np.arange(_LUT_N + 1, dtype=np.float64) / LUT_PER_DEG
     lut = np.stack([rcs.ratio(aspects, 0.0, elevation_deg=e) for e in elev])
-    alt = np.ascontiguousarray(risk.altitude_m, dtype=np.float64)
-    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    from ..radar import altitude_grid, flight_target
+
+    _, alt_grid, alt_scalar = flight_target(altitude_grid(risk.altitude_m))
     return AspectField(
-        radar_par=par, visible_bits=risk.visible_bits,
-        altitude_m=np.zeros((1, 1)) if constant else alt,
-        altitude_scalar_m=float(alt.flat[0]) if constant else 0.0,
+        radar_par=par, visible_bits=risk.whole_visible_bits(),
+        altitude_m=alt_grid, altitude_scalar_m=alt_scalar,
         lut=np.ascontiguousarray(lut), elevation_deg=np.ascontiguousarray(elev, dtype=float),
         curvature_m=2.0 * K_FACTOR * EARTH_RADIUS_M if curvature else 0.0,
         detection_par=hazard.columns() if hazard is not None else np.zeros((0, 3)))

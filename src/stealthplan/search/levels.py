@@ -194,11 +194,7 @@ def _corridor_search(passable: BoolArray, rho: npt.NDArray[np.floating], cell_si
         c0, c1 = int(bc.min()) * k, min(cols, (int(bc.max()) + 1) * k)
     else:
         r0, r1, c0, c1 = 0, rows, 0, cols
-    sub_band = band[r0 // k:-(-r1 // k), c0 // k:-(-c1 // k)]
-    fine_band = np.repeat(np.repeat(sub_band, k, axis=0), k, axis=1)
-    off_r, off_c = r0 - (r0 // k) * k, c0 - (c0 // k) * k
-    mask = passable[r0:r1, c0:c1] & fine_band[off_r:off_r + r1 - r0, off_c:off_c + c1 - c0]
-    sub_rho = np.asarray(rho)[r0:r1, c0:c1]
+    mask, sub_rho = _band_cells(passable, np.asarray(rho), band, k, (r0, r1, c0, c1))
     s = (int(start[0]) - r0, int(start[1]) - c0)
     g = (int(goal[0]) - r0, int(goal[1]) - c0)
     p = search(mask, sub_rho, cell_size_m, s, g, aspect=aspect,
@@ -208,3 +204,25 @@ def _corridor_search(passable: BoolArray, rho: npt.NDArray[np.floating], cell_si
     cells_ = p.cells + np.array([r0, c0], dtype=np.intp)
     return GridPath(cells=cells_, xy_m=cell_centres_m(cells_, rows, cell_size_m),
                     explored_nodes=p.explored_nodes, path_cost=p.path_cost, length_m=p.length_m)
+
+
+def _band_cells(passable: BoolArray, rho: npt.NDArray[np.floating], band: BoolArray, k: int,
+                box: tuple[int, int, int, int]
+                ) -> tuple[BoolArray, npt.NDArray[np.floating]]:
+    """The passable mask and rho of the cells of ``box`` (row0, row1, col0, col1: exclusive
+    ends, on block edges) inside the band's blocks, zero elsewhere. Filled run of blocks by
+    run of blocks into zeros, whose pages are mapped lazily: on the bounding box of a
+    diagonal corridor (the whole grid) only the corridor's rows' pages become resident, and
+    the search's own arrays (astar: zeros too) likewise."""
+    r0, r1, c0, c1 = box
+    mask = np.zeros((r1 - r0, c1 - c0), dtype=np.bool_)
+    sub_rho = np.zeros((r1 - r0, c1 - c0), dtype=rho.dtype)
+    sub = band[r0 // k:-(-r1 // k), c0 // k:-(-c1 // k)]
+    for i in range(sub.shape[0]):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], sub[i].view(np.int8), [0]])))
+        a, b = i * k, min((i + 1) * k, r1 - r0)
+        for j0, j1 in zip(edges[0::2], edges[1::2], strict=True):
+            c_a, c_b = j0 * k, min(j1 * k, c1 - c0)
+            mask[a:b, c_a:c_b] = passable[r0 + a:r0 + b, c0 + c_a:c0 + c_b]
+            sub_rho[a:b, c_a:c_b] = rho[r0 + a:r0 + b, c0 + c_a:c0 + c_b]
+    return mask, sub_rho

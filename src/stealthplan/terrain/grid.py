@@ -20,11 +20,23 @@ from ..geodesy import LocalFrame
 
 #: Largest grid side (m): a local metric frame stops making sense beyond half the Earth.
 MAX_EXTENT_M = 2.0e7
+#: Planning grids above this many cells (long range: the levelled search's and the reach
+#: windows' threshold, ``search.levels.LEVELS_MIN_CELLS`` = ``radar.WINDOW_MIN_CELLS``) hold
+#: their elevation in float32 (4 B a cell: 0.1 mm steps at 1 km, far below a DEM's accuracy)
+#: and a constant flight altitude as one broadcast value; smaller grids are float64 as they
+#: always were, so their plans do not change.
+COMPACT_MIN_CELLS = 16_000_000
+
+
+def is_compact(rows: int, cols: int) -> bool:
+    """Whether a rows x cols planning grid takes the compact dtypes (COMPACT_MIN_CELLS)."""
+    return rows * cols > COMPACT_MIN_CELLS
 
 
 @dataclass(frozen=True, eq=False)
 class Terrain:
-    """Elevation grid (m AMSL, NaN = NODATA), square cells of ``cell_size_m``, in ``frame``."""
+    """Elevation grid (m AMSL, NaN = NODATA), square cells of ``cell_size_m``, in ``frame``.
+    ``elevation_m`` is float64, or float32 on grids above COMPACT_MIN_CELLS (as loaded)."""
 
     elevation_m: FloatArray
     cell_size_m: float

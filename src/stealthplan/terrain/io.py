@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..geodesy import LocalFrame
-from .grid import MAX_EXTENT_M, FloatArray, Terrain
+from .grid import MAX_EXTENT_M, FloatArray, Terrain, is_compact
 
 
 def load_terrain_file(
@@ -246,6 +246,7 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
     square-celled metric raster as it is, any other resampled once to a local AEQD grid at
     about its native resolution, or at ``cell_size_m`` where that is given and differs
     from the raster's own metric cell."""
+    import rasterio
     from rasterio._err import CPLE_BaseError
     from rasterio.errors import RasterioError
     from rasterio.warp import Resampling, reproject, transform_bounds
@@ -283,10 +284,10 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
     if is_metric_projected(src_crs) and square and keep_cell:
         check_cells(p, ds.height, ds.width, max_cells)
         try:
-            band = ds.read(1, masked=True).astype(np.float64)
+            elev = (_read_compact(ds) if is_compact(ds.height, ds.width)
+                    else np.ma.filled(ds.read(1, masked=True).astype(np.float64), np.nan))
         except (RasterioError, OSError) as exc:
             raise TerrainError(f"cannot read band 1 ({_one_line(exc)})", file=str(p)) from None
-        elev = np.ma.filled(band, np.nan)
         if t.e > 0:  # south-up raster: make rows run north to south
             elev = elev[::-1]
         left, bottom = ds.bounds.left, ds.bounds.bottom
@@ -333,12 +334,16 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
     from rasterio.transform import from_origin
 
     dst_t = from_origin(xmin, ymin + rows * cell, cell, cell)
-    dst = np.full((rows, cols), np.nan, dtype=np.float64)
+    compact = is_compact(rows, cols)
+    dst = np.full((rows, cols), np.nan, dtype=np.float32 if compact else np.float64)
     try:
-        src = ds.read(1, masked=True).astype(np.float64)
+        # compact: GDAL warps from the band by chunks in the file's own dtype (no float copy
+        # of the source); else from its float64 copy, as always
+        src: Any = (rasterio.band(ds, 1) if compact
+                    else np.ma.filled(ds.read(1, masked=True).astype(np.float64), np.nan))
         reproject(
-            source=np.ma.filled(src, np.nan), destination=dst, src_transform=t,
-            src_crs=ds.crs, src_nodata=np.nan, dst_transform=dst_t, dst_crs=dst_rio,
+            source=src, destination=dst, src_transform=t, src_crs=ds.crs,
+            src_nodata=ds.nodata if compact else np.nan, dst_transform=dst_t, dst_crs=dst_rio,
             dst_nodata=np.nan, resampling=Resampling.bilinear, num_threads=2,
             # exact per-pixel transforms: the default approximation (0.125 px)
             # shifts a 90 m grid by up to ~10 m
@@ -348,6 +353,14 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
         raise TerrainError(f"cannot resample to a metric grid ({_one_line(exc)})",
                            file=str(p)) from None
     return _finish(p, dst, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))
+
+
+def _read_compact(ds: Any) -> Any:
+    """Band 1 as float32 with NaN for nodata (its values: a large grid's compact elevation)."""
+    elev = ds.read(1, out_dtype=np.float32)
+    if ds.nodata is not None:
+        elev[elev == np.float32(ds.nodata)] = np.nan
+    return elev
 
 
 def _check_crs_to_wgs84(p: Path, crs: object, bounds: tuple[float, float, float, float]) -> None:

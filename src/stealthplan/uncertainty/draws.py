@@ -51,7 +51,6 @@ from ..detection import (
     flat_cells,
     look_pd,
     look_schedule,
-    packed_bits_at,
     route_detection,
 )
 from ..radar import Radar, RiskField, accumulate_rho, risk_field
@@ -438,6 +437,7 @@ class Ensemble:
         return ExpectedRiskField(terrain=nominal.terrain, radars=nominal.radars,
                                  altitude_m=nominal.altitude_m, rho=rho, high_risk=high,
                                  visible_bits=nominal.visible_bits,
+                                 los_windows=nominal.los_windows,
                                  antenna_alt_m=nominal.antenna_alt_m,
                                  high_risk_ratio=nominal.high_risk_ratio)
 
@@ -449,8 +449,7 @@ class Ensemble:
         unc = set(self.plan.uncertain_indices)
         for i in range(len(nominal.radars)):
             if i not in unc:
-                fixed_seen |= np.unpackbits(nominal.visible_bits[i], count=rows * cols
-                                            ).astype(bool)
+                fixed_seen |= nominal.visible(i).reshape(-1)
         share = self.seen_count.astype(np.float32) / np.float32(max(self.samples, 1))
         out: npt.NDArray[np.float32] = np.where(fixed_seen.reshape(rows, cols),
                                                 np.float32(1.0), share)
@@ -487,7 +486,7 @@ class Ensemble:
                 lk, z, row, col = cache[s.scan_period_s]
                 if i not in far:  # looks beyond the window: the nominal radar (constant)
                     n = nominal.radars[i]
-                    vis_n = (packed_bits_at(nominal.visible_bits[i], row * cols + col)
+                    vis_n = (nominal.visible_at(i, row * cols + col)
                              if n.masking else np.ones(len(row), dtype=bool))
                     far[i] = look_pd(lk, z, vis_n, radar_xy_m=(n.x_m, n.y_m),
                                      antenna_alt_m=nominal.antenna_alt_m[i],

@@ -1,0 +1,220 @@
+"""Long range in little memory (issue 24): windowed line-of-sight bits (los.py), the risk
+field within each radar's reach on its window's sub-grid (reach.py), the compact dtypes of
+a large grid (float32 elevation, a broadcast constant altitude) and the corridor's lazily
+filled cells (search/levels.py). Large grids are simulated by lowering the thresholds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rasterio.transform import from_origin
+
+from stealthplan import los
+from stealthplan import radar as radar_mod
+from stealthplan.geodesy import LocalFrame
+from stealthplan.radar import Radar, risk_field
+from stealthplan.terrain import Terrain, synthetic_terrain
+from stealthplan.terrain import grid as grid_mod
+
+FRAME = LocalFrame.centred(36.5, -84.4)
+ROOT = Path(__file__).resolve().parents[1]
+DEM = ROOT / "missions" / "terrain" / "jacksboro.tif"
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 5))
+def test_windowed_bits_read_back_what_was_packed(seed: int, n: int) -> None:
+    """Each window's V_i packed flat reads back through bits_at, rows_of and whole_bits as
+    the grid that is V_i inside the window and False outside."""
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(1, 30)), int(rng.integers(1, 30))
+    wins, grids = [], []
+    for _ in range(n):
+        r0, c0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+        r1, c1 = int(rng.integers(r0, rows)), int(rng.integers(c0, cols))
+        g = np.zeros((rows, cols), dtype=bool)
+        g[r0:r1 + 1, c0:c1 + 1] = rng.random((r1 - r0 + 1, c1 - c0 + 1)) < 0.5
+        wins.append((r0, r1, c0, c1))
+        grids.append(g)
+    windows = np.array(wins, dtype=np.int64)
+    offsets = los.window_offsets(windows)
+    bits = np.concatenate([np.packbits(g[r0:r1 + 1, c0:c1 + 1])
+                           for g, (r0, r1, c0, c1) in zip(grids, wins, strict=True)])
+    assert offsets[-1] == bits.size
+    flat = rng.integers(0, rows * cols, 50)
+    a, b = sorted(int(v) for v in rng.integers(0, rows + 1, 2))
+    whole = los.whole_bits(bits, offsets, windows, (rows, cols))
+    for i, g in enumerate(grids):
+        assert np.array_equal(los.bits_at(bits, offsets, windows, i, cols, flat),
+                              g.reshape(-1)[flat])
+        assert np.array_equal(los.rows_of(bits, offsets, windows, i, (rows, cols), a, b),
+                              g[a:b])
+        assert np.array_equal(np.unpackbits(whole[i], count=rows * cols).astype(bool),
+                              g.reshape(-1))
+    # the whole-grid layout through the same readers: views of the same bits
+    full = np.stack([np.packbits(g.reshape(-1)) for g in grids])
+    fb, fo, fw = los.layout(full, None, (rows, cols))
+    for i, g in enumerate(grids):
+        assert np.array_equal(los.bits_at(fb, fo, fw, i, cols, flat), g.reshape(-1)[flat])
+
+
+def hills(n: int = 160, cell: float = 30.0) -> Terrain:
+    return synthetic_terrain("hills", seed=3, size=(n, n + 20), cell_size_m=cell, frame=FRAME)
+
+
+RADARS = (Radar(x_m=1500.0, y_m=2000.0, range_m=150.0, height_agl_m=15.0, name="a"),
+          Radar(x_m=3600.0, y_m=3000.0, range_m=120.0, name="b", masking=False),
+          Radar(x_m=2500.0, y_m=2600.0, range_m=200.0, weight=2.0, height_agl_m=5.0, name="c"))
+
+
+@pytest.fixture
+def windowed(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every grid counts as large: windowed layers and bits."""
+    monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
+
+
+def test_windowed_field_is_each_window_sub_grid_field(windowed: None) -> None:
+    """On the windowed path each radar's V_i is the viewshed of its reach window's sub-grid
+    and rho, high risk and the point risk are eq. 8 with it; the bits hold only the windows."""
+    from stealthplan.reach import radar_window
+
+    t = hills()
+    alt = np.full(t.shape, float(np.nanmean(t.elevation_m)) + 40.0)
+    rf = risk_field(t, RADARS, alt)
+    assert rf.los_windows is not None
+    assert rf.visible_bits.ndim == 1
+    assert rf.visible_bits.size < len(RADARS) * t.shape[0] * t.shape[1] / 8 / 4
+    want_rho = np.zeros(t.shape, dtype=np.float32)
+    for i, r in enumerate(RADARS):
+        r0, r1, c0, c1 = radar_window(t, r)
+        sub = Terrain(elevation_m=t.elevation_m[r0:r1 + 1, c0:c1 + 1].copy(),
+                      cell_size_m=t.cell_size_m, frame=FRAME)
+        shift_x, shift_y = c0 * t.cell_size_m, (t.shape[0] - 1 - r1) * t.cell_size_m
+        local = Radar(x_m=r.x_m - shift_x, y_m=r.y_m - shift_y, range_m=r.range_m,
+                      height_agl_m=r.height_agl_m, weight=r.weight, masking=r.masking)
+        with pytest.MonkeyPatch.context() as mp:  # the sub-grid computed whole
+            mp.setattr(radar_mod, "WINDOW_MIN_CELLS", 10**12)
+            alone = risk_field(sub, [local], alt[r0:r1 + 1, c0:c1 + 1])
+        vis = rf.visible(i)
+        assert np.array_equal(vis[r0:r1 + 1, c0:c1 + 1], alone.visible(0))
+        outside = np.ones(t.shape, dtype=bool)
+        outside[r0:r1 + 1, c0:c1 + 1] = False
+        assert not vis[outside].any()
+        want_rho[r0:r1 + 1, c0:c1 + 1] += alone.rho
+    assert not rf.visible(0).all()  # the terrain masks something
+    assert np.allclose(rf.rho, want_rho, rtol=1e-6, atol=0)
+    # the point risk reads the windowed bits: eq. 8 with the cell's V_i
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, t.width_m, 400)
+    y = rng.uniform(0, t.height_m, 400)
+    row, col = t.cell_of(x, y)
+    per = rf.per_radar_at(x, y)
+    for i, r in enumerate(RADARS):
+        d2 = (x - r.x_m) ** 2 + (y - r.y_m) ** 2 + (rf.altitude_at(x, y)
+                                                       - rf.antenna_alt_m[i]) ** 2
+        want = r.weight * (r.range_m ** 2 / np.maximum(d2, 1.0)) ** 2
+        seen = rf.visible(i)[np.clip(row, 0, t.shape[0] - 1), np.clip(col, 0, t.shape[1] - 1)]
+        if r.masking:  # (an unmasked radar's point risk is the range equation anywhere)
+            want = np.where(seen, want, 0.0)
+            assert (want > 0).any() and (want == 0).any()
+        assert np.allclose(per[i], want, rtol=1e-12, atol=0)
+
+
+def test_windowed_field_does_not_depend_on_threads(windowed: None) -> None:
+    """rho is summed in radar order whatever the worker threads' timing: bitwise equal."""
+    t = hills()
+    alt = np.full(t.shape, float(np.nanmax(t.elevation_m)))
+    one = risk_field(t, RADARS * 3, alt, workers=1)
+    two = risk_field(t, RADARS * 3, alt, workers=2)
+    assert one.rho.tobytes() == two.rho.tobytes()
+    assert one.visible_bits.tobytes() == two.visible_bits.tobytes()
+    assert np.array_equal(one.high_risk, two.high_risk)
+
+
+def test_a_broadcast_altitude_gives_the_array_s_field_bitwise(windowed: None) -> None:
+    """A constant z as a broadcast view (no memory) gives the field of the full array."""
+    t = hills()
+    z = float(np.nanmax(t.elevation_m)) - 30.0
+    view = np.broadcast_to(np.float64(z), t.shape)
+    a = risk_field(t, RADARS, view)
+    b = risk_field(t, RADARS, np.full(t.shape, z))
+    assert a.altitude_m.strides == (0, 0)  # kept as the view
+    assert a.rho.tobytes() == b.rho.tobytes()
+    assert a.visible_bits.tobytes() == b.visible_bits.tobytes()
+    x, y = np.array([100.0, 2000.0, 4000.0]), np.array([300.0, 2500.0, 4500.0])
+    assert np.array_equal(a.rho_at(x, y), b.rho_at(x, y))
+
+
+def write_dem(path: Path, data: np.ndarray, *, nodata: float = -32768.0) -> None:
+    """An int16 EPSG:4326 GeoTIFF of ``data`` (1/1200 degree posts) through rasterio."""
+    step = 1.0 / 1200
+    with rasterio.open(path, "w", driver="GTiff", height=data.shape[0], width=data.shape[1],
+                       count=1, dtype="int16", crs="EPSG:4326",
+                       transform=from_origin(-84.5, 36.6, step, step), nodata=nodata) as out:
+        out.write(data.astype(np.int16), 1)
+
+
+def test_a_large_grid_loads_float32_within_a_millimetre(tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
+    """Above COMPACT_MIN_CELLS a GeoTIFF's planning grid is float32, warped from the band:
+    the float64 grid's values to float32 rounding, the same voids."""
+    from stealthplan.terrain import load_terrain_file
+
+    with rasterio.open(DEM) as ds:
+        data = ds.read(1).astype(np.int16)
+    data[100:110, 50:70] = -32768  # a void
+    p = tmp_path / "dem.tif"
+    write_dem(p, data)
+    wide = load_terrain_file(p)
+    monkeypatch.setattr(grid_mod, "COMPACT_MIN_CELLS", 0)
+    compact = load_terrain_file(p)
+    assert wide.elevation_m.dtype == np.float64
+    assert compact.elevation_m.dtype == np.float32
+    assert compact.shape == wide.shape and compact.cell_size_m == wide.cell_size_m
+    void = np.isnan(wide.elevation_m)
+    assert void.any()
+    assert np.array_equal(np.isnan(compact.elevation_m), void)
+    diff = np.abs(compact.elevation_m.astype(np.float64) - wide.elevation_m)[~void]
+    assert diff.max() < 1e-3
+
+
+def test_a_large_grid_flies_a_constant_altitude_as_a_view(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    from stealthplan.pipeline import flight_altitude
+    from stealthplan.scenario import load_scenario
+
+    sc = load_scenario(ROOT / "missions" / "demo.toml")
+    t = hills()
+    small = flight_altitude(sc, t)
+    monkeypatch.setattr(grid_mod, "COMPACT_MIN_CELLS", 0)
+    big = flight_altitude(sc, t)
+    assert small.strides != (0, 0) and big.strides == (0, 0)
+    assert np.array_equal(small, big)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(2, 6))
+def test_band_cells_are_the_passable_cells_in_the_band(seed: int, k: int) -> None:
+    """The corridor's lazily filled mask and rho: the band's blocks of passable and rho on
+    the bounding box, zero elsewhere (what the repeated block mask gave)."""
+    from stealthplan.search.levels import _band_cells
+
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(k, 40)), int(rng.integers(k, 40))
+    passable = rng.random((rows, cols)) < 0.7
+    rho = rng.random((rows, cols)).astype(np.float32)
+    band = rng.random((-(-rows // k), -(-cols // k))) < 0.4
+    band[0, 0] = True
+    br, bc = np.nonzero(band)
+    r0, r1 = int(br.min()) * k, min(rows, (int(br.max()) + 1) * k)
+    c0, c1 = int(bc.min()) * k, min(cols, (int(bc.max()) + 1) * k)
+    mask, sub = _band_cells(passable, rho, band, k, (r0, r1, c0, c1))
+    fine = np.repeat(np.repeat(band, k, axis=0), k, axis=1)[:rows, :cols][r0:r1, c0:c1]
+    assert np.array_equal(mask, passable[r0:r1, c0:c1] & fine)
+    assert np.array_equal(sub, np.where(fine, rho[r0:r1, c0:c1], 0.0).astype(np.float32))
