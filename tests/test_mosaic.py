@@ -304,6 +304,7 @@ def test_a_mosaic_over_the_memory_limit_is_exit_2_before_reading(
 
 
 def test_the_estimate_is_per_cell_by_level() -> None:
+    from stealthplan.memory import LEVELLED_BASE_BYTES
     from stealthplan.pipeline import (
         BYTES_PER_CELL,
         BYTES_PER_CELL_LEVELLED,
@@ -315,7 +316,8 @@ def test_the_estimate_is_per_cell_by_level() -> None:
     small, big = (3000, 3000), (6000, 6000)
     assert small[0] * small[1] <= LEVELS_MIN_CELLS < big[0] * big[1]
     assert estimate_memory_bytes(*small, 8) == 9_000_000 * (BYTES_PER_CELL + 1)
-    assert estimate_memory_bytes(*big, 8) == 36_000_000 * (BYTES_PER_CELL_LEVELLED + 1)
+    assert estimate_memory_bytes(*big, 8) == (LEVELLED_BASE_BYTES
+                                              + 36_000_000 * (BYTES_PER_CELL_LEVELLED + 1))
     # every grid up to the limit's cells fits under it, on both sides of the threshold
     for limit in (2**30, 2**31, 2**33):
         cells = memory_limit_cells(limit, 100)

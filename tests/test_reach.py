@@ -218,3 +218,52 @@ def test_band_cells_are_the_passable_cells_in_the_band(seed: int, k: int) -> Non
     fine = np.repeat(np.repeat(band, k, axis=0), k, axis=1)[:rows, :cols][r0:r1, c0:c1]
     assert np.array_equal(mask, passable[r0:r1, c0:c1] & fine)
     assert np.array_equal(sub, np.where(fine, rho[r0:r1, c0:c1], 0.0).astype(np.float32))
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    raise AssertionError("no VmRSS")
+
+
+def test_lazy_zeros_are_resident_only_where_written() -> None:
+    """Above LAZY_MIN_ELEMENTS the zeros are an mmap: a band of cells in each row of a
+    64 MiB grid makes a few pages a row resident, not the grid (numpy's own zeros ask for
+    2 MiB huge pages and become resident whole); below, plain numpy zeros."""
+    from stealthplan.arrays import LAZY_MIN_ELEMENTS, lazy_zeros
+
+    small = lazy_zeros((10, 7), dtype=np.float32)
+    assert small.dtype == np.float32 and small.shape == (10, 7) and not small.any()
+    rows, cols = 4096, 16384
+    assert rows * cols > LAZY_MIN_ELEMENTS
+    before = _rss_bytes()
+    big = lazy_zeros((rows, cols), dtype=np.bool_)
+    assert big.shape == (rows, cols) and big.flags.writeable and big.flags.c_contiguous
+    for r in range(rows):
+        big[r, 3 * r % cols:3 * r % cols + 40] = True
+    grown = _rss_bytes() - before
+    assert grown < 2 * rows * 4096 + 8 * 2**20  # at most two 4 KiB pages a row
+    assert int(big.sum()) == 40 * rows
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), windowed_=st.booleans())
+def test_a_viewshed_in_two_threads_is_the_one_thread_viewshed(seed: int, windowed_: bool
+                                                              ) -> None:
+    """The east/west and north/south cones swept in two threads fill the same cells."""
+    from stealthplan.viewshed import viewshed
+
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(3, 60)), int(rng.integers(3, 60))
+    elev = (100.0 + 300.0 * rng.random((rows, cols))).astype(np.float32)
+    ro, co = float(rng.uniform(-0.5, rows - 0.5)), float(rng.uniform(-0.5, cols - 0.5))
+    own_r, own_c = int(np.floor(ro + 0.5)), int(np.floor(co + 0.5))
+    win = ((max(own_r - 5, 0), min(own_r + 5, rows - 1), max(own_c - 7, 0),
+            min(own_c + 7, cols - 1)) if windowed_ else None)
+    target = float(rng.uniform(150.0, 450.0))
+    one = viewshed(elev, 30.0, ro, co, 420.0, target, window=win)
+    two = viewshed(elev, 30.0, ro, co, 420.0, target, window=win, threads=2)
+    assert np.array_equal(one, two)
+    assert one.any()

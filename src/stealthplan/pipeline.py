@@ -38,6 +38,7 @@ from .memory import DEFAULT_MEMORY_SHARE as DEFAULT_MEMORY_SHARE
 from .memory import available_memory_bytes as available_memory_bytes
 from .memory import estimate_memory_bytes as estimate_memory_bytes
 from .memory import memory_limit_cells as memory_limit_cells
+from .memory import release_freed_memory
 from .mission import Mission, MissionExport, export_mission
 from .plan_report import build_report as build_report
 from .plan_report import radar_names as radar_names
@@ -304,6 +305,9 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             scenario.zones, terrain, altitude_m=altitude, flyable=flyable,
             margin_m=scenario.mission.track_margin_m,
             endpoints={"start": start_xy, "goal": goal_xy}, source=scenario.source)
+        large = is_compact(*terrain.shape)
+        if large:  # the merge's and the warp's freed memory, before the risk field's
+            release_freed_memory()
     with _stage("risk", timings, on_stage):
         from .progress import callback
 
@@ -319,6 +323,8 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
                               high_risk_ratio=scenario.search.high_risk_ratio,
                               on_radar=callback("viewsheds"))
         passable = flyable & ~risk.high_risk
+        if large:  # the viewsheds' windows, before the search's corridor
+            release_freed_memory()
     start_cell = _endpoint(scenario, "start", start_xy, terrain, flyable, risk)
     goal_cell = _endpoint(scenario, "goal", goal_xy, terrain, flyable, risk)
     return World(scenario=scenario, terrain=terrain, altitude_m=altitude, flyable=flyable,

@@ -8,14 +8,14 @@ level at R_max and is left 0), and its viewshed runs on the window's own sub-gri
 about half the rays of a whole-grid sweep clipped to it; V_i differs from the whole grid's
 only where two neighbouring rays interpolate a horizon differently). What the field holds:
 
-- rho as one float32 grid, summed in radar order in this thread (the viewsheds run in
-  worker threads; the sum, and so the field, is the same whatever the threads' timing);
+- rho as one float32 grid, summed in radar order by one thread while the next radar's
+  viewshed runs (its cones in two threads): the field is the same whatever the timing;
 - the high-risk mask, one bool grid;
 - V_i bit-packed per window (:mod:`stealthplan.los`): ~0.1 GiB for 100 radars of R_max
   3-15 km at 28 m cells, against 1.5 GiB over the 1.2e8-cell grid;
 - no float32 copy of the elevation where it is float32 already (a large grid's is), no
   transposed copy of the whole grid: each viewshed crops its window (two float32 copies of
-  the window while it runs, at most ``workers`` + 1 radars at a time).
+  the window while it runs, one radar at a time, and the V_i of the one being added).
 
 Smaller grids keep the whole-grid layers of ``radar._radar_layers``: their fields, and so
 the shipped missions' plans, do not change. :func:`extend_risk_field` (the re-plan's
@@ -25,7 +25,6 @@ pop-up radars) adds radars to a field of either layout.
 from __future__ import annotations
 
 import os
-from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
@@ -33,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import los
-from .arrays import BoolArray, FloatArray
+from .arrays import BoolArray, FloatArray, lazy_zeros
 from .radar import (
     Radar,
     RiskField,
@@ -57,19 +56,20 @@ def radar_window(terrain: Terrain, r: Radar) -> Window:
 
 def window_viewshed(terrain: Terrain, elev32: npt.NDArray[np.float32], r: Radar,
                     antenna_alt_m: float, target: FloatArray | float, win: Window, *,
-                    curvature: bool = True) -> BoolArray:
+                    curvature: bool = True, threads: int = 1) -> BoolArray:
     """Radar ``r``'s V_i on the cells of ``win`` (row0, row1, col0, col1, inclusive; a
     window-shaped bool array): the viewshed of the window's sub-grid of ``elev32`` (the
     terrain's elevation as float32; ``target`` a scalar or the whole grid's z per cell).
-    The local and the cluster's viewsheds both run this."""
+    The local and the cluster's viewsheds both run this (``threads``: ``viewshed``'s, the
+    same result)."""
     r0, r1, c0, c1 = win
     sub = np.ascontiguousarray(elev32[r0:r1 + 1, c0:c1 + 1], dtype=np.float32)
     sub_t = np.ascontiguousarray(sub.T)
     tgt: FloatArray | float = (target if isinstance(target, float)
                                else np.ascontiguousarray(target[r0:r1 + 1, c0:c1 + 1]))
     fr, fc = terrain.fractional_index(r.x_m, r.y_m)
-    return viewshed(sub, terrain.cell_size_m, float(fr) - r0, float(fc) - c0, antenna_alt_m, tgt,
-                    curvature=curvature, elevation_t_m=sub_t)
+    return viewshed(sub, terrain.cell_size_m, float(fr) - r0, float(fc) - c0, antenna_alt_m,
+                    tgt, curvature=curvature, elevation_t_m=sub_t, threads=threads)
 
 
 def windowed_layers(
@@ -96,22 +96,22 @@ def windowed_layers(
     target, alt_grid, alt_scalar = flight_target(alt)
     no_bits = np.zeros(0, dtype=np.uint8)
 
-    def part(i: int) -> BoolArray | None:
+    def part(i: int, threads: int) -> BoolArray | None:
         r, (r0, r1, c0, c1) = radars[i], wins[i]
         if not r.masking:
             return None
         if visibility is not None:
             return np.ascontiguousarray(visibility(i)[r0:r1 + 1, c0:c1 + 1])
         return window_viewshed(terrain, elev32, r, ant[i], target, wins[i],
-                               curvature=curvature)
+                               curvature=curvature, threads=threads)
 
     def add(i: int, vis: BoolArray | None) -> None:
         r, (r0, r1, c0, c1) = radars[i], wins[i]
         if vis is None:
             grid_vis = np.ones((1, 1), dtype=np.bool_)
             vis = np.ones((r1 - r0 + 1, c1 - c0 + 1), dtype=bool)
-        else:  # zeros map pages lazily: only the window's rows become resident
-            grid_vis = np.zeros((rows, cols), dtype=np.bool_)
+        else:  # lazily resident: only the window's cells' pages
+            grid_vis = lazy_zeros((rows, cols), dtype=np.bool_)
             grid_vis[r0:r1 + 1, c0:c1 + 1] = vis
         accumulate_rho(rho, high, no_bits, grid_vis, alt_grid, alt_scalar, cell, r.x_m,
                        r.y_m, ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
@@ -121,15 +121,18 @@ def windowed_layers(
         if on_radar is not None:
             on_radar(i + 1, len(radars))
 
-    n_workers = max(1, min(workers or os.cpu_count() or 1, len(radars), 2))
-    with ThreadPoolExecutor(max_workers=n_workers) as pool:
-        pending: deque[Future[BoolArray | None]] = deque()
-        nxt = 0
+    # one radar's viewshed at a time on both cores (its cones in two threads), while one
+    # thread adds the previous radar's rho_i: one window's terrain in memory at a time
+    threads = max(1, min(workers or os.cpu_count() or 1, 2))
+    with ThreadPoolExecutor(max_workers=1) as adder:
+        last: Future[None] | None = None
         for i in range(len(radars)):
-            while nxt < len(radars) and len(pending) <= n_workers:
-                pending.append(pool.submit(part, nxt))
-                nxt += 1
-            add(i, pending.popleft().result())
+            vis = part(i, threads)
+            if last is not None:
+                last.result()
+            last = adder.submit(add, i, vis)
+        if last is not None:
+            last.result()
     return rho, high, bits, windows, ant
 
 

@@ -51,6 +51,7 @@ def viewshed(
     k_factor: float = 4.0 / 3.0,
     elevation_t_m: npt.NDArray[np.floating] | None = None,
     window: tuple[int, int, int, int] | None = None,
+    threads: int = 1,
 ) -> BoolArray:
     """Line of sight from an antenna at fractional (``obs_row``, ``obs_col``), ``obs_alt_m`` m AMSL,
     to a target at ``target_alt_m`` (m AMSL, per cell or scalar) above each cell centre.
@@ -66,6 +67,10 @@ def viewshed(
     only the cells inside it, bitwise as the whole grid would (same rays, spaced for the whole
     grid; a window cell depends only on the rays within a cell of the window, which never
     leave it on their way in); cells outside it are False.
+
+    ``threads = 2`` sweeps the east/west and the north/south cones in two threads (they fill
+    disjoint cells: the same result, bit for bit); one viewshed then uses both cores, so a
+    caller can compute radars one after another, one window in memory at a time.
     """
     elev = np.asarray(elevation_m)
     if elev.ndim != 2 or elev.size == 0:
@@ -120,10 +125,21 @@ def viewshed(
                              f"the antenna's cell ({own_r}, {own_c})")
         win = np.array([r0, r1, c0, c1], dtype=np.int64)
         vis = np.zeros((rows, cols), dtype=np.bool_)
-    _sweep(
-        elev, elev_t, float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m),
-        tz_grid, tz_scalar, use_scalar, curv_per_m2, vis, RAYS_PER_CELL, HALF_REACH, win,
-    )
+    args = (float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m), tz_grid,
+            tz_scalar, use_scalar, curv_per_m2, vis)
+    if threads <= 1:
+        _sweep(elev, elev_t, *args, RAYS_PER_CELL, HALF_REACH, win)
+        return vis
+    from concurrent.futures import ThreadPoolExecutor
+
+    def cones(along_rows: bool) -> None:
+        for step in (1, -1):
+            _cone(elev, elev if along_rows else elev_t, *args, along_rows, step, RAYS_PER_CELL,
+                  HALF_REACH, win)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        list(pool.map(cones, (False, True)))
+    _own_cells(vis, float(obs_row), float(obs_col), win)
     return vis
 
 
@@ -328,6 +344,12 @@ def _sweep(
             _cone(elev, elev if along_rows else elev_t, cell_m, ro, co, obs, tz_grid,
                   tz_scalar, use_scalar, curv, vis, along_rows, step, rays_per_cell, half_reach,
                   win)
+    _own_cells(vis, ro, co, win)
+
+
+@njit(cache=True, nogil=True)
+def _own_cells(vis: BoolArray, ro: float, co: float, win: npt.NDArray[np.int64]) -> None:
+    """The antenna's own cell and its 8 neighbours (inside ``win``) are visible."""
     r_own = int(math.floor(ro + 0.5))
     c_own = int(math.floor(co + 0.5))
     for r in range(max(r_own - 1, win[0]), min(r_own + 2, win[1] + 1)):

@@ -63,7 +63,7 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     # search (eq. 10)
     ("stealthplan.search.astar", "_first_bad_rho", (_U1_1, _F4_1)),
     ("stealthplan.search.astar", "_astar_kernel",
-     (_U1_1, _F4_1, _I8, _I8, _F8, _I8, _I8, _F8, _F8, _F8, _F8, _I8, _F8_2, _U1_2,
+     (_U1_1, _F4_1, _F8_1, _F4_1, _I8, _I8, _F8, _I8, _I8, _F8, _F8, _F8, _F8, _I8, _F8_2, _U1_2,
       _F8_2, _F8, _F8_2, _F8_1, _F8, _F8_2, nt.none, nt.none)),
     # trajectory (eqs. 11-12)
     ("stealthplan.trajectory.raster", "_blocks_all", (_B_2, _I8, _I8, _B_2)),

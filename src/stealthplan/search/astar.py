@@ -59,7 +59,7 @@ import numpy.typing as npt
 from numba import njit
 from scipy import ndimage
 
-from ..arrays import BoolArray, FloatArray
+from ..arrays import BoolArray, FloatArray, lazy_zeros
 from ..errors import NoPathError
 
 if TYPE_CHECKING:
@@ -343,13 +343,15 @@ def _expand(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, nogil=True)
 def _astar_kernel(  # type: ignore[no-untyped-def]
-    passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
+    passable, rho, g, rp, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
     par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
     """Listing 1 on the flat grid, one kernel for every edge-cost model: rho (or the hazard)
     at the nodes (``dirs``, ``done`` None), or each edge at its heading (par ... det: an
     AspectField; ``dirs`` (padded nodes x 8, float32) and ``done`` (uint8) its per-node
-    cache, allocated by the caller and touched lazily).
+    cache, allocated by the caller and touched lazily). ``g`` (float64) and ``rp`` (rho's
+    dtype) are the padded grid's zeros, allocated by the caller (``arrays.lazy_zeros``:
+    resident only where written; numba's zeros write every page).
     Returns (found, explored, g_goal, path as flat indices, nodes whose headings were priced).
 
     ``cap`` is the heap's initial capacity; it doubles whenever it runs short.
@@ -361,10 +363,8 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     # neighbour: 0.0 = impassable (no tentative g is 0: every edge costs > 0, and the start,
     # the one node at 0, is closed before any node expands), +inf = not reached yet, -inf =
     # closed (never improvable), else the tentative g of an open node. Zeros, not a NaN
-    # fill: np.zeros maps pages lazily, so on a corridor's bounding box (search/levels.py)
-    # only the pages of its rows' passable cells become resident.
-    g = np.zeros(n)
-    rp = np.zeros(n, dtype=rho.dtype)
+    # fill: lazily resident zeros, so on a corridor's bounding box (search/levels.py) only
+    # the pages of its passable cells become resident.
     for r in range(rows):
         for c in range(cols):
             if passable[r * cols + c]:
@@ -578,16 +578,17 @@ def search(
     g_flat = gr * cols + gc
     model = aspect if aspect is not None else _UNIFORM
     dirs = done = None
+    n_pad = (rows + 2) * (cols + 2)
     if aspect is not None:
         if aspect.visible_bits.shape[1] * 8 < rows * cols:
             raise ValueError("aspect field's visibility bits do not cover the grid")
         # touched lazily: only the pages of nodes the search reaches become resident
-        n_pad = (rows + 2) * (cols + 2)
-        dirs = np.empty((n_pad, 8), dtype=np.float32)
-        done = np.zeros(n_pad, dtype=np.uint8)
+        dirs = lazy_zeros((n_pad, 8), dtype=np.float32)
+        done = lazy_zeros(n_pad, dtype=np.uint8)
     found, explored, cost, flat_path, _ = _astar_kernel(
-        flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
-        wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
+        flat_pass, flat_rho, lazy_zeros(n_pad), lazy_zeros(n_pad, dtype=flat_rho.dtype), rows,
+        cols, float(cell_size_m), s_flat, g_flat, wg, wh, node_c, float(risk_weight),
+        _HEAP_CAPACITY,
         model.radar_par, model.visible_bits, model.altitude_m, model.altitude_scalar_m,
         model.lut, model.elevation_deg, model.curvature_m, model.detection_par, dirs, done,
     )

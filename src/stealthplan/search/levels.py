@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy import ndimage
 
-from ..arrays import BoolArray
+from ..arrays import BoolArray, lazy_zeros
 from ..errors import NoPathError
 from .astar import AspectField, GridPath, cell_centres_m, search
 
@@ -211,12 +211,12 @@ def _band_cells(passable: BoolArray, rho: npt.NDArray[np.floating], band: BoolAr
                 ) -> tuple[BoolArray, npt.NDArray[np.floating]]:
     """The passable mask and rho of the cells of ``box`` (row0, row1, col0, col1: exclusive
     ends, on block edges) inside the band's blocks, zero elsewhere. Filled run of blocks by
-    run of blocks into zeros, whose pages are mapped lazily: on the bounding box of a
-    diagonal corridor (the whole grid) only the corridor's rows' pages become resident, and
-    the search's own arrays (astar: zeros too) likewise."""
+    run of blocks into :func:`~stealthplan.arrays.lazy_zeros`: on the bounding box of a
+    diagonal corridor (the whole grid) only the pages of the corridor's cells become
+    resident, and the search's own arrays (astar: lazy zeros too) likewise."""
     r0, r1, c0, c1 = box
-    mask = np.zeros((r1 - r0, c1 - c0), dtype=np.bool_)
-    sub_rho = np.zeros((r1 - r0, c1 - c0), dtype=rho.dtype)
+    mask = lazy_zeros((r1 - r0, c1 - c0), dtype=np.bool_)
+    sub_rho = lazy_zeros((r1 - r0, c1 - c0), dtype=rho.dtype)
     sub = band[r0 // k:-(-r1 // k), c0 // k:-(-c1 // k)]
     for i in range(sub.shape[0]):
         edges = np.flatnonzero(np.diff(np.concatenate([[0], sub[i].view(np.int8), [0]])))

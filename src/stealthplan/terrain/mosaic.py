@@ -75,13 +75,9 @@ def load_mosaic(paths: Sequence[Path], *, origin: tuple[float, float] | None = N
     :class:`TerrainError` naming it; ``max_cells`` refuses a mosaic (or its planning grid)
     larger than that before anything is read."""
     import rasterio
-    from rasterio.enums import Resampling
-    from rasterio.errors import RasterioError
     from rasterio.io import MemoryFile
-    from rasterio.merge import merge
-    from rasterio.vrt import WarpedVRT
 
-    from .io import check_cells, load_raster_dataset
+    from .io import load_raster_dataset
 
     if not paths:
         raise TerrainError("no terrain files given")
@@ -91,6 +87,28 @@ def load_mosaic(paths: Sequence[Path], *, origin: tuple[float, float] | None = N
         return load_terrain_file(paths[0], origin=origin, cell_size_m=cell_size_m,
                                  max_cells=max_cells)
     label = mosaic_label(paths)
+    with MemoryFile() as mem:
+        _merge_into(mem, paths, label, max_cells=max_cells, on_progress=on_progress)
+        # the tiles are closed by now (GDAL drops their cached blocks); the warp's block
+        # cache is capped at 256 MB (by default 5 % of RAM: it would keep the merged
+        # raster's decoded blocks beside the planning grid; at 64 MB reads slow down)
+        with rasterio.Env(GDAL_CACHEMAX=256), mem.open() as merged:
+            return load_raster_dataset(Path(label), merged, origin=origin,
+                                       cell_size_m=cell_size_m, max_cells=max_cells)
+
+
+def _merge_into(mem: Any, paths: Sequence[Path], label: str, *, max_cells: int | None,
+                on_progress: ProgressCallback | None) -> None:
+    """The tiles ``paths`` merged by window (``rasterio.merge.merge``) into the GeoTIFF
+    MemoryFile ``mem``; TerrainError naming a file that does not open or will not merge."""
+    import rasterio
+    from rasterio.enums import Resampling
+    from rasterio.errors import RasterioError
+    from rasterio.merge import merge
+    from rasterio.vrt import WarpedVRT
+
+    from .io import check_cells
+
     with ExitStack() as stack:
         opened: list[Any] = []
         for p in paths:
@@ -159,13 +177,10 @@ def load_mosaic(paths: Sequence[Path], *, origin: tuple[float, float] | None = N
             on_progress("tiles read", len(paths), len(paths))
         profile = dict(driver="GTiff", height=arr.shape[1], width=arr.shape[2], count=1,
                        dtype=arr.dtype.name, crs=crs0, transform=transform, nodata=nodata)
-        with MemoryFile() as mem:
-            with mem.open(**profile) as dst:
-                dst.write(arr)
-            del arr
-            with mem.open() as merged:
-                return load_raster_dataset(Path(label), merged, origin=origin,
-                                           cell_size_m=cell_size_m, max_cells=max_cells)
+        with mem.open(**profile) as dst:
+            dst.write(arr)
+
+
 
 
 def _common_nodata(sources: Sequence[Any], dtype: np.dtype[Any]) -> float | int:
