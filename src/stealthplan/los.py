@@ -5,7 +5,7 @@
 - Windowed (larger grids: long range): ``bits`` is one flat byte array holding, radar after
   radar, ``np.packbits`` of V_i over the cells of that radar's reach window (row-major, from
   byte ``offsets[i]``); V_i is False outside the window. 100 radars of R_max 3-15 km on a
-  1.2e8-cell mosaic hold 0.1 GiB so, against 1.5 GiB over the whole grid.
+  1.2e8-cell mosaic hold at most 0.14 GiB so, against 1.5 GiB over the whole grid.
 
 Both read through the same arrays (:func:`layout`: flat bits, byte offsets, windows), so the
 compiled kernels (``radar._rho_points``) take either.

@@ -44,7 +44,7 @@ def estimate_memory_bytes(rows: int, cols: int, n_radars: int) -> int:
     """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``: one
     level (BYTES_PER_CELL a cell), or coarse to fine (LEVELLED_BASE_BYTES plus
     BYTES_PER_CELL_LEVELLED a cell), plus one line-of-sight bit per radar and cell (an upper
-    bound on a large grid, whose bits cover each radar's reach window only: 0.1 GiB for
+    bound on a large grid, whose bits cover each radar's reach window only: <= 0.14 GiB for
     the 100 radars above, against the 1.4 GiB counted)."""
     from .search.levels import LEVELS_MIN_CELLS
 

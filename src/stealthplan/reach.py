@@ -11,7 +11,7 @@ only where two neighbouring rays interpolate a horizon differently). What the fi
 - rho as one float32 grid, summed in radar order by one thread while the next radar's
   viewshed runs (its cones in two threads): the field is the same whatever the timing;
 - the high-risk mask, one bool grid;
-- V_i bit-packed per window (:mod:`stealthplan.los`): ~0.1 GiB for 100 radars of R_max
+- V_i bit-packed per window (:mod:`stealthplan.los`): <= 0.14 GiB for 100 radars of R_max
   3-15 km at 28 m cells, against 1.5 GiB over the 1.2e8-cell grid;
 - no float32 copy of the elevation where it is float32 already (a large grid's is), no
   transposed copy of the whole grid: each viewshed crops its window (two float32 copies of
