@@ -34,8 +34,8 @@ def available_memory_bytes() -> int:
 BYTES_PER_CELL_LEVELLED = 12
 #: And whatever the grid's size: the interpreter and its libraries (~0.3 GiB), one radar's
 #: viewshed window at a time (~10 B a window cell: 0.3 GiB for R_max 15 km on 28 m cells),
-#: the corridor's search and the fairing's fields. Measured: 1.87 GiB at peak (in the
-#: search) on the 3 x 3 mosaic of 3601^2 tiles of bench_longrange.py (1.2e8 cells, 100
+#: the corridor's search and the fairing's fields. Measured: 1.89-1.94 GiB peak RSS (in
+#: the search) on the 3 x 3 mosaic of 3601^2 tiles of bench_longrange.py (1.2e8 cells, 100
 #: radars), where this estimates 1 GiB + 1.2e8 x 12 B = 2.34 GiB besides the bits.
 LEVELLED_BASE_BYTES = 2**30
 
