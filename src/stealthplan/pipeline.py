@@ -38,6 +38,7 @@ from .memory import DEFAULT_MEMORY_SHARE as DEFAULT_MEMORY_SHARE
 from .memory import available_memory_bytes as available_memory_bytes
 from .memory import estimate_memory_bytes as estimate_memory_bytes
 from .memory import memory_limit_cells as memory_limit_cells
+from .memory import release_freed_memory
 from .mission import Mission, MissionExport, export_mission
 from .radar import Radar, RiskField, ViewshedResult, risk_field
 from .rcs import RcsTable
@@ -47,6 +48,7 @@ from .report import search_levels_of as search_levels_of
 from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenario, TerrainSpec
 from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
+from .terrain.grid import is_compact
 from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
 from .trajectory.fair import UnflyableCurve
 from .trajectory.paper import plan_paper_trajectory
@@ -170,12 +172,16 @@ def _local(frame: LocalFrame, pos: Position) -> tuple[float, float]:
 
 
 def flight_altitude(scenario: Scenario, terrain: Terrain) -> FloatArray:
-    """z(p) per cell (m AMSL): the threshold, or terrain + terrain_agl_m (SPEC section 3)."""
+    """z(p) per cell (m AMSL): the threshold, or terrain + terrain_agl_m (SPEC section 3).
+    A constant z on a grid above COMPACT_MIN_CELLS is one value broadcast to the grid (a
+    read-only view, no memory: ``radar.constant_altitude`` recognises it); else an array."""
     f = scenario.flight
     if f.altitude_frame == "terrain":
         assert f.terrain_agl_m is not None
         z = terrain.elevation_m + f.terrain_agl_m
         return np.where(np.isfinite(z), z, f.threshold_altitude_m)
+    if is_compact(*terrain.shape):
+        return np.broadcast_to(np.float64(f.threshold_altitude_m), terrain.shape)
     return np.full(terrain.shape, f.threshold_altitude_m, dtype=np.float64)
 
 
@@ -298,6 +304,9 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             scenario.zones, terrain, altitude_m=altitude, flyable=flyable,
             margin_m=scenario.mission.track_margin_m,
             endpoints={"start": start_xy, "goal": goal_xy}, source=scenario.source)
+        large = is_compact(*terrain.shape)
+        if large:  # the merge's and the warp's freed memory, before the risk field's
+            release_freed_memory()
     with _stage("risk", timings, on_stage):
         from .progress import callback
 
@@ -313,6 +322,8 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
                               high_risk_ratio=scenario.search.high_risk_ratio,
                               on_radar=callback("viewsheds"))
         passable = flyable & ~risk.high_risk
+        if large:  # the viewsheds' windows, before the search's corridor
+            release_freed_memory()
     start_cell = _endpoint(scenario, "start", start_xy, terrain, flyable, risk)
     goal_cell = _endpoint(scenario, "goal", goal_xy, terrain, flyable, risk)
     return World(scenario=scenario, terrain=terrain, altitude_m=altitude, flyable=flyable,

@@ -59,7 +59,7 @@ import numpy.typing as npt
 from numba import njit
 from scipy import ndimage
 
-from ..arrays import BoolArray, FloatArray
+from ..arrays import BoolArray, FloatArray, lazy_zeros
 from ..errors import NoPathError
 
 if TYPE_CHECKING:
@@ -296,13 +296,13 @@ def _expand(  # type: ignore[no-untyped-def]
             v = u + off[k]
             gv = g[v]
             if not gv > gu:
-                continue  # impassable (NaN), closed (-inf), or no cheaper via u (costs > 0)
+                continue  # impassable (0.0), closed (-inf), or no cheaper via u (costs > 0)
             if k >= 4:
                 s1 = u + dc_[k]
                 s2 = u + dr_[k] * pc
                 g1 = g[s1]
                 g2 = g[s2]
-                if g1 != g1 or g2 != g2:
+                if g1 == 0.0 or g2 == 0.0:
                     continue  # a side cell is impassable: no corner cutting
                 if dirs is not None:
                     _node_dirs(v, pc, cols, cell, rows, par, bits, alt, alt_scalar, lut,
@@ -343,13 +343,15 @@ def _expand(  # type: ignore[no-untyped-def]
 
 @njit(cache=True, nogil=True)
 def _astar_kernel(  # type: ignore[no-untyped-def]
-    passable, rho, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
+    passable, rho, g, rp, rows, cols, cell, start, goal, wg, wh, node_c, lam, cap,
     par, bits, alt, alt_scalar, lut, elev_ax, curv, det, dirs, done
 ):
     """Listing 1 on the flat grid, one kernel for every edge-cost model: rho (or the hazard)
     at the nodes (``dirs``, ``done`` None), or each edge at its heading (par ... det: an
     AspectField; ``dirs`` (padded nodes x 8, float32) and ``done`` (uint8) its per-node
-    cache, allocated by the caller and touched lazily).
+    cache, allocated by the caller and touched lazily). ``g`` (float64) and ``rp`` (rho's
+    dtype) are the padded grid's zeros, allocated by the caller (``arrays.lazy_zeros``:
+    resident only where written; numba's zeros write every page).
     Returns (found, explored, g_goal, path as flat indices, nodes whose headings were priced).
 
     ``cap`` is the heap's initial capacity; it doubles whenever it runs short.
@@ -358,10 +360,11 @@ def _astar_kernel(  # type: ignore[no-untyped-def]
     pc = cols + 2
     n = (rows + 2) * pc
     # One array holds g and the node state, so the inner loop needs a single load per
-    # neighbour: NaN = impassable (every comparison fails), +inf = not reached yet,
-    # -inf = closed (never improvable), else the tentative g of an open node.
-    g = np.full(n, np.nan)
-    rp = np.zeros(n, dtype=rho.dtype)
+    # neighbour: 0.0 = impassable (no tentative g is 0: every edge costs > 0, and the start,
+    # the one node at 0, is closed before any node expands), +inf = not reached yet, -inf =
+    # closed (never improvable), else the tentative g of an open node. Zeros, not a NaN
+    # fill: lazily resident zeros, so on a corridor's bounding box (search/levels.py) only
+    # the pages of its passable cells become resident.
     for r in range(rows):
         for c in range(cols):
             if passable[r * cols + c]:
@@ -471,12 +474,12 @@ def aspect_field(risk: RiskField, rcs: RcsTable, *, curvature: bool = True,
     elev = rcs.elevation_deg if rcs.elevation_deg.size else np.zeros(1)
     aspects = np.arange(_LUT_N + 1, dtype=np.float64) / LUT_PER_DEG
     lut = np.stack([rcs.ratio(aspects, 0.0, elevation_deg=e) for e in elev])
-    alt = np.ascontiguousarray(risk.altitude_m, dtype=np.float64)
-    constant = alt.size > 0 and bool(alt.min() == alt.max())
+    from ..radar import altitude_grid, flight_target
+
+    _, alt_grid, alt_scalar = flight_target(altitude_grid(risk.altitude_m))
     return AspectField(
-        radar_par=par, visible_bits=risk.visible_bits,
-        altitude_m=np.zeros((1, 1)) if constant else alt,
-        altitude_scalar_m=float(alt.flat[0]) if constant else 0.0,
+        radar_par=par, visible_bits=risk.whole_visible_bits(),
+        altitude_m=alt_grid, altitude_scalar_m=alt_scalar,
         lut=np.ascontiguousarray(lut), elevation_deg=np.ascontiguousarray(elev, dtype=float),
         curvature_m=2.0 * K_FACTOR * EARTH_RADIUS_M if curvature else 0.0,
         detection_par=hazard.columns() if hazard is not None else np.zeros((0, 3)))
@@ -575,16 +578,17 @@ def search(
     g_flat = gr * cols + gc
     model = aspect if aspect is not None else _UNIFORM
     dirs = done = None
+    n_pad = (rows + 2) * (cols + 2)
     if aspect is not None:
         if aspect.visible_bits.shape[1] * 8 < rows * cols:
             raise ValueError("aspect field's visibility bits do not cover the grid")
         # touched lazily: only the pages of nodes the search reaches become resident
-        n_pad = (rows + 2) * (cols + 2)
-        dirs = np.empty((n_pad, 8), dtype=np.float32)
-        done = np.zeros(n_pad, dtype=np.uint8)
+        dirs = lazy_zeros((n_pad, 8), dtype=np.float32)
+        done = lazy_zeros(n_pad, dtype=np.uint8)
     found, explored, cost, flat_path, _ = _astar_kernel(
-        flat_pass, flat_rho, rows, cols, float(cell_size_m), s_flat, g_flat,
-        wg, wh, node_c, float(risk_weight), _HEAP_CAPACITY,
+        flat_pass, flat_rho, lazy_zeros(n_pad), lazy_zeros(n_pad, dtype=flat_rho.dtype), rows,
+        cols, float(cell_size_m), s_flat, g_flat, wg, wh, node_c, float(risk_weight),
+        _HEAP_CAPACITY,
         model.radar_par, model.visible_bits, model.altitude_m, model.altitude_scalar_m,
         model.lut, model.elevation_deg, model.curvature_m, model.detection_par, dirs, done,
     )
