@@ -8,9 +8,10 @@ bench_fence.py) is the benchmark's reference only, not an oracle here."""
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path as MplPath
 from scipy import ndimage
@@ -158,6 +159,7 @@ def _exact_inputs(rng: np.random.Generator, n: int, scale: float):
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10**6), n=st.integers(3, 12), scale=st.sampled_from(SCALES))
+@example(seed=817976, n=3, scale=0.1)
 def test_simplicity_clearance_and_containment_are_exact(seed, n, scale):
     rng = np.random.default_rng(seed)
     poly, path, rows, cols = _exact_inputs(rng, n, scale)
@@ -168,18 +170,27 @@ def test_simplicity_clearance_and_containment_are_exact(seed, n, scale):
     # the cells' south-west corners: column * c east, (n_rows - 1 - row) * c north
     lo = np.ascontiguousarray(polygon.cell_lo(rows, cols, 6, scale))
     assert np.array_equal(lo, np.column_stack([cols * scale, (6 - 1 - rows) * scale]))
+    # Containment is decided in floats (Liang-Barsky divisions): it agrees with the exact
+    # answer except for a cell within rounding (1e-9 of a cell) of an edge, where it may
+    # only say "not contained", the safe side for a fence (seed 817976: a cell whose corner
+    # is 1e-17 from an edge)
+    ulp = Fraction(1, 10**9) * Fraction(scale)
     for r, c in ((rows, cols), (rows[:1], cols[:1])):
         if simple:  # containment is defined for a simple polygon
-            want = geo.contains_squares(P, geo.exact(np.column_stack(
-                [c * scale, (6 - 1 - r) * scale])), scale)
-            assert polygon.contains_cells(poly, r, c, n_rows=6, cell_size_m=scale) == want
+            sq = geo.exact(np.column_stack([c * scale, (6 - 1 - r) * scale]))
+            want = geo.contains_squares(P, sq, scale)
+            got = polygon.contains_cells(poly, r, c, n_rows=6, cell_size_m=scale)
+            assert got == want or (want and not got
+                                   and not geo.contains_squares(P, sq, scale, grow=ulp))
     # the whole verdict, compiled and vectorised (small grids), on the same inputs
     corners = polygon.cell_corners(lo, scale)
     want = 0
     if simple and geo.contains_squares(P, geo.exact(lo), scale):
         want = 2 if geo.clear_of(P, geo.exact(path)) else 1
-    assert polygon.verify_polygon(poly, corners, lo, scale, path) == want
-    assert polygon_vec.verify_polygon(poly, corners, lo, scale, path) == want
+    near = want > 0 and not geo.contains_squares(P, geo.exact(lo), scale, grow=ulp)
+    for verify in (polygon.verify_polygon, polygon_vec.verify_polygon):
+        got = verify(poly, corners, lo, scale, path)
+        assert got == want or (near and got == 0)
 
 
 def test_containment_agrees_on_a_fitting_and_a_crossing_polygon():

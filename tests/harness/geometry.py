@@ -86,13 +86,15 @@ def square_edges(lo: Point, c: Fraction) -> list[tuple[Point, Point]]:
     return [(q[k], q[(k + 1) % 4]) for k in range(4)]
 
 
-def contains_squares(poly: Sequence[Point], los: Sequence[Point], c: float) -> bool:
+def contains_squares(poly: Sequence[Point], los: Sequence[Point], c: float, *,
+                     grow: Fraction = Fraction(0)) -> bool:
     """Every closed square [lo, lo + c]^2 lies in the open interior of ``poly`` (simple):
     no polygon edge meets the square (its sides, or a vertex inside it) and one corner is
-    strictly inside."""
-    cc = Fraction(float(c))
+    strictly inside. ``grow`` widens each square by that much on every side."""
+    cc = Fraction(float(c)) + 2 * grow
     n = len(poly)
-    for lo in los:
+    for lo0 in los:
+        lo = (lo0[0] - grow, lo0[1] - grow)
         sides = square_edges(lo, cc)
         for i in range(n):
             a, b = poly[i], poly[(i + 1) % n]
