@@ -1,4 +1,8 @@
-"""Figures (Agg backend): the paper's Figures 7, 9 and 10, plus a route profile."""
+"""Figures (Agg backend): the paper's Figures 7, 9 and 10, plus a route profile.
+
+Why one module past 500 lines: ``plot.png`` and ``flown.png`` draw the same map (hillshade,
+coverage, zones, route, layout and legend placement) and differ only in what is laid on it;
+the shared helpers would otherwise be imported back and forth between two figure modules."""
 
 from __future__ import annotations
 

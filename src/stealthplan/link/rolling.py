@@ -14,7 +14,13 @@ the order is safe and the autopilot source lines it rests on.
 A restarted ground station reads the stored mission, recognises the ring of this route and
 its window (``recognise``) and continues; any other mission on board is refused unless
 ``replace``. The feed stops with exit 4, saying where the vehicle holds, when it can no longer
-follow the aircraft (``RollingUpload._check_following``).
+follow the aircraft (``RollingUpload._check_following``). A re-planned route ahead is taken in
+flight by ``RollingUpload.replace_ahead``.
+
+Why one module past 500 lines: the feed is one object whose state (the ring, the route and
+the index flown, the watch fed by the tapped receive path, the holds written, a pending
+route change) the window writes, the following of the aircraft and the route change all read
+and change; what is pure or stateless is in ``ring``, ``capacity``, ``slots`` and ``watch``.
 """
 
 from __future__ import annotations

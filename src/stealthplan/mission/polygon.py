@@ -1,9 +1,17 @@
-"""Exact polygon geometry for the fences (local metres): point in polygon, simplicity,
-crossings and clearance, containment of cell squares, Douglas-Peucker simplification, the
-outward offset, and how far points lie outside.
+"""Polygon geometry for the fences (local metres): point in polygon, simplicity, crossings and
+clearance, containment of cell squares, Douglas-Peucker simplification, the outward offset,
+and how far points lie outside. Decided in floating point: ``tests/test_fence.py`` checks
+each verdict against exact rational arithmetic; they agree except for a cell within rounding
+(1e-9 of a cell) of an edge, where the answer may be "not contained", the safe side for a
+fence.
 
 The compiled kernels are ports of the vectorised forms (and of matplotlib's point-in-path
 test) with the same arithmetic, so every decision is the one those make, bit for bit.
+
+Why one module past 500 lines: the kernels share a handful of predicates (crossing, segment
+hit, NaN-propagating min/max) whose arithmetic must be the same in each verdict, and the
+vectorised twins in ``polygon_vec`` mirror them by name; splitting them would put the same
+predicate behind two imports.
 """
 
 from __future__ import annotations

@@ -84,6 +84,11 @@ so that the knots do not run off sideways for free; the smoothing-knot rule is o
 default reading (:class:`PaperReading`: interpolation, chord-length u_hat, start, middle
 knots and goal, no smoothing knots) is the one that flies most often on the random set of
 docs/paper-readings.md, which lists every departure and every reading's figures.
+
+Why one module past 500 lines: it is the paper's section 5 as one method, Listing 2 from the
+contour's vertices to the fitted curve (eqs. 11-12, the knot search, the readings); each
+step is a short function a reader follows in the paper's order, and it is the comparison
+baseline that must stay recognisable as the paper.
 """
 
 from __future__ import annotations

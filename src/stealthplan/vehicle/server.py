@@ -21,6 +21,11 @@ mission messages and commands, a wrong signature, a replayed or stale timestamp)
 before it is handled and counted in ``signing.stats``. SETUP_SIGNING is taken, as ArduPilot
 takes it, from any link that passes that check (any at all while it has no key), never while
 armed (flying); an all-zero key with timestamp 0 turns signing off.
+
+Why one module past 500 lines: ``FakeVehicle`` is one autopilot's loop (receive, handle from
+the handler table, fly, send) over one state that every handler reads; the mission protocol
+(``protocol``), storage rules (``storage``), the track (``track``) and faults (``faults``)
+are already their own modules.
 """
 
 from __future__ import annotations
