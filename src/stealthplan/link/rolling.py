@@ -487,14 +487,14 @@ class RollingUpload:
             # PX4: the whole ring of the new route at once (its buffer switch is atomic);
             # ArduPilot: the slot of k becomes the hold, which makes what lies beyond it
             # unreachable, and the next windows write the new route there
-            hi = min(len(new) - 1, self.c + ring.slots - 2) if self.autopilot == "px4" \
-                else k - 1
-            hold = self.hold_for(new, hi)
             if self.autopilot == "px4":
+                hi = min(len(new) - 1, self.c + ring.slots - 2)
+                hold = self.hold_for(new, hi)
                 self._upload_ring(ring_list(new, ring, hi, hold_item(hold, self.frame),
                                             jump_repeat(ring, len(new), "px4")))
             else:
-                q = ring.slot(k)
+                hi, q = k - 1, ring.slot(k)
+                hold = self.hold_for(new, hi)
                 self._write_verified({q: replace(hold_item(hold, self.frame), seq=q)})
             self._refresh()
             if self.c >= k:
