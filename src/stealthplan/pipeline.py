@@ -482,15 +482,19 @@ def trajectory_outcome(world: World, route: FloatArray, *, method: str,
 def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
                  on_stage: StageCallback | None = None,
                  runner: Runner | None = None,
-                 on_grid: Callable[[int], None] | None = None) -> PlanResult:
+                 on_grid: Callable[[int], None] | None = None,
+                 world: World | None = None) -> PlanResult:
     """Plan ``scenario`` end to end: terrain, masked risk (eqs. 5-9), weighted A* (eq. 10),
     the trajectory (``[trajectory] method``: eqs. 11-12), waypoint sampling and MAVLink items
     (SPEC section 6), and the route's detection probability, over the draws of uncertain
     radars too (``runner`` runs the draws and the masked radars' viewsheds: this process by
     default, or a Dask cluster). An unflyable curve raises :class:`NoPathError` (nothing
-    exported). ``on_grid`` hears the grid's cell count as soon as the terrain is loaded."""
-    world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
-                    on_grid=on_grid, runner=runner)
+    exported). ``on_grid`` hears the grid's cell count as soon as the terrain is loaded.
+    ``world``: this scenario's prepared world, if one is at hand (a warm re-planning session);
+    otherwise it is prepared here."""
+    if world is None:
+        world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
+                        on_grid=on_grid, runner=runner)
     nominal = world
     timings = dict(world.timings_s)
     f = scenario.flight

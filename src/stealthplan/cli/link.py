@@ -21,8 +21,10 @@ from .console import Console
 from .signing import add_signing_key, describe, report_drops, signing_key
 
 if TYPE_CHECKING:
+    from ..link.ring import HoldChooser
     from ..mavlink.signing import SigningKey
     from ..mission import Mission
+    from ..pipeline import World
 
 
 def add_target_ids(p: argparse.ArgumentParser, *, prefix: str = "") -> None:
@@ -157,12 +159,12 @@ def scenario_holds(scenario_path: Path) -> Any:
     return hold_chooser_for(world)
 
 
-def hold_chooser_for(world: Any) -> Any:
-    from ..replan.holds import scenario_hold
+def hold_chooser_for(world: World) -> HoldChooser:
+    """The holds of a rolling upload with the scenario at hand: circles clear of its
+    terrain and radars (``replan.holds``)."""
+    from ..replan.holds import hold_radius_m, scenario_hold
 
-    sc = world.scenario
-    radius = max(float(sc.mission.loiter_radius_m), 1.5 * sc.flight.min_turn_radius_m)
-    return scenario_hold(world, radius)
+    return scenario_hold(world, hold_radius_m(world))
 
 
 def _bar(con: Console, label: str) -> Callable[[int, int], None]:

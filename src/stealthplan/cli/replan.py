@@ -60,6 +60,18 @@ def register(sub: Subcommands) -> None:
                     help="how often to look for new files (default 0.1 s)")
     gd.add_argument("--max-replans", type=int, metavar="N", help="stop after N re-plans")
     gd.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds")
+    gd.add_argument("--rolling", action="store_true",
+                    help="for a route longer than the vehicle stores: run the rolling feed "
+                    "(as upload --rolling) and hand each re-plan to it as the new route "
+                    "ahead; runs until the aircraft flies the route's last item "
+                    "(--max-replans and --duration stop only the watching)")
+    gd.add_argument("--mission", type=Path, metavar="FILE",
+                    help="with --rolling: the route being fed (.waypoints or .plan; "
+                    "default: the scenario's plan, as plan --upload --rolling put it on board)")
+    gd.add_argument("--max-items", type=int, metavar="N",
+                    help="with --rolling: the vehicle's capacity (default: learnt from it)")
+    gd.add_argument("--replace", action="store_true",
+                    help="with --rolling: overwrite another mission found on board")
     _shared(gd)
 
 
@@ -193,8 +205,48 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
         return code
 
 
+class _Watched:
+    """The threats directory of ``guard``: the files seen (by modification time), the
+    threats read so far, the re-plans made and the worst exit code of a skipped file."""
+
+    def __init__(self, args: argparse.Namespace, planner: Planner) -> None:
+        self.dir: Path = args.threats
+        self.planner = planner
+        self.seen = {p: p.stat().st_mtime for p in self.dir.glob("*.toml")}
+        self.threats: list[Radar] = []
+        self.done = 0
+        self.worst = 0
+        self.end = math.inf if args.duration is None else time.monotonic() + args.duration
+        self.max_replans: int | None = args.max_replans
+
+    def watching(self) -> bool:
+        return time.monotonic() < self.end and (self.max_replans is None
+                                                or self.done < self.max_replans)
+
+    def poll(self, con: Console) -> Path | None:
+        """Read new or changed threats files: a bad one is reported and skipped; if any
+        new radar was read, count a re-plan and return its output directory's name."""
+        from ..errors import StealthplanError
+
+        new = [p for p in sorted(self.dir.glob("*.toml")) if self.seen.get(p) != p.stat().st_mtime]
+        fresh: list[Radar] = []
+        named: list[Path] = []
+        for p in new:
+            self.seen[p] = p.stat().st_mtime
+            try:
+                fresh.extend(_radars(self.planner, [p]))
+                named.append(p)
+            except StealthplanError as exc:
+                con.error(f"{exc} (skipped; the vehicle is not touched)")
+                self.worst = max(self.worst, exc.exit_code)
+        if not fresh:
+            return None
+        self.threats.extend(fresh)
+        self.done += 1
+        return Path(f"{self.done:03d}-{named[-1].stem}")
+
+
 def cmd_guard(args: argparse.Namespace, con: Console) -> int:
-    from ..errors import StealthplanError
     from ..link import connect
     from ..link.telemetry import StateTracker
     from ..replan.session import Planner
@@ -205,49 +257,66 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
         from ..errors import InputError
 
         raise InputError("not a directory", file=str(args.threats))
+    _check_rolling_args(args)
     from .signing import describe, signing_key
 
     key = signing_key(args)
+    route = _mission_file(args)  # a bad file: exit 2 before the planner's work
     planner = Planner(scenario, on_stage=con.stage)
     con.close()
-    seen: dict[Path, float] = {p: p.stat().st_mtime for p in args.threats.glob("*.toml")}
-    threats: list[Radar] = []
+    watched = _Watched(args, planner)
     con.info(f"connecting to {args.connect}{describe(key)} ...")
-    end = math.inf if args.duration is None else time.monotonic() + args.duration
-    done = 0
-    worst = 0
     old: Any = None  # the items last put on board (None: read them from the vehicle)
     with connect(args.connect, timeout_s=args.connect_timeout, signing_key=key,
                  target_system=args.system, target_component=args.component) as link:
+        if args.rolling:
+            from .guard_rolling import guard_rolling
+
+            if not guard_rolling(link, planner, watched, args, con, route=route):
+                return watched.worst  # the feed ended: the worst of its and the re-plans'
+            # the whole route fits the vehicle: guarded as without --rolling
         tracker = StateTracker(link)
         model = _probe(link, planner, con)
         con.info(f"guarding: watching {args.threats}/ for threats files (Ctrl-C to stop)")
-        while time.monotonic() < end and (args.max_replans is None or done < args.max_replans):
-            new = [p for p in sorted(args.threats.glob("*.toml"))
-                   if seen.get(p) != p.stat().st_mtime]
-            if not new:
+        while watched.watching():
+            name = watched.poll(con)
+            if name is None:
                 msg = link.recv(args.poll)
                 if msg is not None:
                     tracker.update(msg)
                 continue
             t_event = time.monotonic()
-            fresh: list[Radar] = []
-            named: list[Path] = []
-            for p in new:
-                seen[p] = p.stat().st_mtime
-                try:
-                    fresh.extend(_radars(planner, [p]))
-                    named.append(p)
-                except StealthplanError as exc:
-                    con.error(f"{exc} (skipped; the vehicle is not touched)")
-                    worst = max(worst, exc.exit_code)
-            if not fresh:
-                continue
-            threats.extend(fresh)
-            done += 1
-            out = args.out / f"{done:03d}-{named[-1].stem}"
-            code, outcome = _run_once(link, planner, threats, model, args, con, out,
-                                      t_event=t_event, tracker=tracker, old=old)
+            code, outcome = _run_once(link, planner, watched.threats, model, args, con,
+                                      args.out / name, t_event=t_event, tracker=tracker,
+                                      old=old)
             old = outcome.items if outcome is not None else None
-            worst = max(worst, code)
-    return worst
+            watched.worst = max(watched.worst, code)
+    return watched.worst
+
+
+def _check_rolling_args(args: argparse.Namespace) -> None:
+    from ..errors import InputError
+
+    for name in ("mission", "max_items", "replace"):
+        if getattr(args, name) not in (None, False) and not args.rolling:
+            raise InputError("needs --rolling", key="--" + name.replace("_", "-"))
+    if args.max_items is not None:
+        from ..link.ring import MIN_CAPACITY
+
+        if args.max_items < MIN_CAPACITY:
+            raise InputError(f"must be >= {MIN_CAPACITY}, got {args.max_items}",
+                             key="--max-items")
+
+
+def _mission_file(args: argparse.Namespace) -> Any:
+    """The mission of ``--mission``, read before anything else (None without it)."""
+    if getattr(args, "mission", None) is None:
+        return None
+    from ..errors import InputError
+    from ..formats import read_mission
+
+    mission = read_mission(args.mission)
+    if len(mission.items) < 2:
+        raise InputError("a rolling route needs at least 2 mission items",
+                         file=str(args.mission))
+    return mission

@@ -137,7 +137,7 @@ class RollingUpload:
     def __init__(self, link: Link, route: Sequence[MissionItem], *,
                  max_items: int | None = None, hold_for: HoldChooser | None = None,
                  replace_other: bool = False, batch: int | None = None,
-                 silence_s: float = 15.0, attempts: int = 4,
+                 silence_s: float = 15.0, attempts: int = 4, follow: bool = False,
                  log: Callable[[str], None] | None = None) -> None:
         if len(route) < 2:
             raise ValueError("a rolling upload needs a route of at least 2 items")
@@ -149,6 +149,9 @@ class RollingUpload:
         self.batch = batch
         self.silence_s = silence_s
         self.attempts = attempts
+        #: keep following the aircraft after the last item is on board, until it flies the
+        #: route's last item, so that a new route ahead can still be taken (``guard``)
+        self.follow = follow
         self.log = log or (lambda _: None)
         self.frame = route_frame(self.route)
         hb = link.vehicle_heartbeat
@@ -429,13 +432,14 @@ class RollingUpload:
         # re-sends the whole ring whatever the window, so every R/2: half the windows, and
         # twice the flight time for each (R/2 ahead when one starts)
         batch = self.batch or max(1, ring.slots // (2 if self.autopilot == "px4" else 4))
-        while self.hi < (last := len(self.route) - 1):
+        while self.hi < (last := len(self.route) - 1) or (self.follow and self.c < last):
             self._pump(0.05)
             self._refresh()
             self._check_following(time.monotonic())
             if self.c > self.hi:
                 raise self._hold_reached(ring)
             self._take_change(ring)
+            last = len(self.route) - 1
             new_hi = min(last, self.c + ring.slots - 2)
             if new_hi - self.hi >= batch or (new_hi == last and new_hi > self.hi):
                 self._next_window(ring, new_hi)

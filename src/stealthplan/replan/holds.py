@@ -41,6 +41,16 @@ def circle_clear(world: World, x_m: float, y_m: float, radius_m: float) -> str |
     return None
 
 
+#: a hold circle's radius, in the aircraft's tightest turns (a loiter flown with room to spare)
+HOLD_TURN_RADII = 1.5
+
+
+def hold_radius_m(world: World) -> float:
+    """The radius (m) of the holds of ``world``'s aircraft: HOLD_TURN_RADII of its
+    tightest turn (eq. 1)."""
+    return HOLD_TURN_RADII * float(world.scenario.flight.min_turn_radius_m)
+
+
 def scenario_hold(world: World, radius_m: float, *, look_back: int = 30) -> HoldChooser:
     """Hold at the last route waypoint of the window whose circle is clear
     (``circle_clear``), looking back at most ``look_back`` waypoints; if none is, at the

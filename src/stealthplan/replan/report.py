@@ -91,7 +91,8 @@ class Outcome:
 @dataclass(frozen=True)
 class ReplanReport:
     """The ``replan`` block. Before a plan exists (the old mission could not be read) only
-    ``outcome`` is set."""
+    ``outcome`` is set. A re-plan on a rolling route (``guard --rolling``) reads no
+    ``state``: it departs from a route waypoint ahead, chosen from what the feed follows."""
 
     outcome: Outcome | None = None
     state: VehicleState | None = None
@@ -109,10 +110,10 @@ class ReplanReport:
         return replace(self, outcome=outcome, latency=latency or self.latency)
 
     def as_dict(self) -> dict[str, Any]:
-        if self.state is None or self.predicted_start is None or self.latency is None:
+        if self.predicted_start is None or self.latency is None:
             return {} if self.outcome is None else {"outcome": self.outcome.as_dict()}
-        out: dict[str, Any] = {
-            "state": self.state.as_dict(),
+        out: dict[str, Any] = {} if self.state is None else {"state": self.state.as_dict()}
+        out |= {
             "predicted_start": self.predicted_start.as_dict(),
             "kept_items": self.kept_items, "uploaded_items": self.uploaded_items,
             "rejoins_item": self.rejoins_item, "popup_radars": list(self.popup_radars),

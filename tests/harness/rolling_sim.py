@@ -1,0 +1,78 @@
+"""The rolling flights' vehicle (issue 25): a fake vehicle with one autopilot's storage,
+flying at the speed-up this machine can serve, optionally behind a lossy or hostile relay;
+and the item-by-item check of what it flew against a route."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+from conftest import free_port
+from harness.cpu import fitted_time_scale
+from harness.hostile_relay import HostileRelay, HostileScript
+from stealthplan.link.verify import item_difference
+from stealthplan.mission import MissionItem
+from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_script
+
+NAV = (16, 20, 22)  # WAYPOINT, RTL, TAKEOFF: the commands a flight completes
+
+
+class Sim:
+    """A fake vehicle (storage of ``autopilot``, ``capacity`` items) flying at ``time_scale``,
+    optionally behind a lossy relay; ``url`` is where a ground station connects."""
+
+    def __init__(self, autopilot: str, capacity: int, *, time_scale: float,
+                 loss: float = 0.0, script: dict | None = None,
+                 signing_key: object = None, hostile: HostileScript | None = None,
+                 flight_params: FlightParams | None = None, track_out: object = None) -> None:
+        # the speed-up this machine can serve now: margins are asserted in flight seconds
+        self.time_scale = fitted_time_scale(time_scale)
+        port = free_port()
+        fs = parse_script(script or {})
+        fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
+        self.vehicle = FakeVehicle(
+            f"udpin:127.0.0.1:{port}", script=fs, fly=True, autostart=True,
+            time_scale=self.time_scale, autopilot=autopilot, capacity_items=capacity,
+            flight_params=flight_params or FlightParams(speed_mps=20.0, max_bank_deg=35.0),
+            signing_key=signing_key, track_out=track_out).start()
+        self.relay: LossyRelay | HostileRelay | None = None
+        if hostile is not None:
+            hport = free_port()
+            self.relay = HostileRelay(hport, ("127.0.0.1", port), hostile).start()
+            port = hport
+        elif loss:
+            lport = free_port()
+            faults = parse_script({"seed": 7, "link": {"drop": loss, "duplicate": 0.05,
+                                                       "reorder": 0.05}})
+            self.relay = LossyRelay(lport, ("127.0.0.1", port), faults).start()
+            port = lport
+        self.url = f"udpout:127.0.0.1:{port}"
+
+    def wait_end(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            f = self.vehicle.flight
+            if f is not None and (f.done or f.holding is not None or f.mode != "AUTO"):
+                return
+            time.sleep(0.1)
+        raise AssertionError("the flight did not end in time")
+
+    def close(self) -> None:
+        if self.relay is not None:
+            self.relay.stop()
+        self.vehicle.stop()
+
+
+def flown_as_route(sim: Sim, route: list[MissionItem]) -> int:
+    """Assert the vehicle flew the route's NAV items in order with no mode change, no hold
+    and no mixed load; return how many it flew."""
+    f = sim.vehicle.flight
+    assert f is not None
+    flown = [it for _, _, it in f.reached_items]
+    want = [it for it in route[1:] if it.command in NAV]
+    assert len(flown) <= len(want)
+    for k, (a, b) in enumerate(zip(want, flown, strict=False)):
+        assert item_difference(replace(a, current=0), b) is None, f"flown item {k} differs"
+    assert f.mode_changes == []
+    assert sim.vehicle.mixed_loads == 0
+    return len(flown)
