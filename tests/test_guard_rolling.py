@@ -83,7 +83,7 @@ def test_guard_rolling_takes_a_replan_as_the_route_ahead(tmp_path: Path, autopil
     params = FlightParams(speed_mps=sc.flight.speed_mps, max_bank_deg=sc.flight.max_bank_deg,
                           dt_s=0.1)
     n_items = len(base.mission.items)
-    sim = Sim(autopilot, n_items // 3, time_scale=20.0, flight_params=params)
+    sim = Sim(autopilot, n_items // 3, time_scale=30.0, flight_params=params)
     threats, out = tmp_path / "threats", tmp_path / "guard"
     threats.mkdir()
     try:

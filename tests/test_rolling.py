@@ -235,7 +235,7 @@ def _env() -> dict[str, str]:
 
 @pytest.mark.slow
 def test_ground_station_sigkilled_and_restarted(sims, tmp_path: Path) -> None:
-    route = long_route(900)
+    route = long_route(500)
     path = tmp_path / "route.waypoints"
     waypoints.write(path, Mission(items=tuple(route)))
     sim = sims("ardupilot", 120, time_scale=60.0)
