@@ -113,6 +113,25 @@ def test_each_ardupilot_write_keeps_the_route_ahead(cap: int, extra: int,
     assert _same(new_hold, seen[-1]) and len(seen) == new_hi - c + 2
 
 
+@settings(max_examples=100, deadline=None)
+@given(slots=st.integers(3, 4000),
+       item_s=st.lists(st.floats(1e-4, 10.0), min_size=0, max_size=3))
+def test_window_size_fits_the_link(slots: int, item_s: list[float]) -> None:
+    """ArduPilot windows: R/4 on a fast link; on a slow one as many items as the slowest
+    recent per-slot time verifies in WINDOW_TARGET_S (with the hold's slot), never under
+    MIN_BATCH or over R/4."""
+    from stealthplan.link.ring import MIN_BATCH, WINDOW_TARGET_S, window_items
+
+    n = window_items(slots, item_s)
+    full = max(1, slots // 4)
+    assert 1 <= n <= full
+    assert n >= min(full, MIN_BATCH)
+    if item_s and n > min(full, MIN_BATCH):
+        assert (n + 1) * max(item_s) <= WINDOW_TARGET_S + 1e-9  # it fits the target
+    if not item_s or (full + 1) * max(item_s) <= WINDOW_TARGET_S:
+        assert n == full  # nothing gained by a smaller window
+
+
 def test_recognise_refuses_another_route() -> None:
     route = long_route(120)
     other = long_route(120, lat0=36.6)

@@ -250,3 +250,20 @@ def cumulative_m(route: Sequence[MissionItem]) -> list[float]:
         else:
             out.append(out[-1])
     return out
+
+
+#: an ArduPilot window is sized to be verified within this time (s) on the link at hand
+WINDOW_TARGET_S = 4.0
+#: and adds at least this many route items
+MIN_BATCH = 8
+
+
+def window_items(slots: int, item_s: Sequence[float]) -> int:
+    """Route items per ArduPilot window: R/4 of ``slots``, or as many as the slowest of the
+    recent per-slot verify times ``item_s`` (s) verifies in WINDOW_TARGET_S (a window writes
+    its items and the hold's slot), but at least MIN_BATCH (at most R/4)."""
+    full = max(1, slots // 4)
+    if not item_s:
+        return full
+    fit = int(WINDOW_TARGET_S / max(max(item_s), 1e-6)) - 1
+    return max(min(full, MIN_BATCH), min(full, fit))

@@ -59,6 +59,7 @@ from .ring import (
     route_alt,
     route_frame,
     waypoint_hold,
+    window_items,
 )
 from .slots import read_slots, write_slots
 from .telemetry import MAV_CMD_REQUEST_MESSAGE, MSG_ID_MISSION_CURRENT
@@ -83,6 +84,7 @@ __all__ = [
     "rolling_upload",
     "route_alt",
     "waypoint_hold",
+    "window_items",
 ]
 
 
@@ -176,6 +178,7 @@ class RollingUpload:
         self.route_changes: list[int] = []  # the first route index each change replaced
         self._rejected: list[int] = []
         self._asked_current_at = 0.0
+        self._item_s: list[float] = []  # each partial write's verify time per slot (s)
 
     # ---------------------------------------------------------------- message tap
 
@@ -235,7 +238,9 @@ class RollingUpload:
                 continue
             todo = {q: it for q, it in todo.items() if item_difference(it, got[q]) is not None}
             if not todo:
-                self.verify_s.append(time.monotonic() - t0)
+                took = time.monotonic() - t0
+                self.verify_s.append(took)
+                self._item_s.append(took / len(slots))
                 return
         raise RollingError(f"writing slots {sorted(todo)[:5]} failed after {self.attempts} "
                            f"attempts ({error or 'read-back differs'})", result="write",
@@ -428,10 +433,6 @@ class RollingUpload:
         return "fresh"
 
     def _feed(self, ring: Ring) -> None:
-        # ArduPilot writes only the new items: a window every R/4 keeps 3R/4 ahead. PX4
-        # re-sends the whole ring whatever the window, so every R/2: half the windows, and
-        # twice the flight time for each (R/2 ahead when one starts)
-        batch = self.batch or max(1, ring.slots // (2 if self.autopilot == "px4" else 4))
         while self.hi < (last := len(self.route) - 1) or (self.follow and self.c < last):
             self._pump(0.05)
             self._refresh()
@@ -441,8 +442,21 @@ class RollingUpload:
             self._take_change(ring)
             last = len(self.route) - 1
             new_hi = min(last, self.c + ring.slots - 2)
-            if new_hi - self.hi >= batch or (new_hi == last and new_hi > self.hi):
+            if new_hi - self.hi >= self._batch(ring) or (new_hi == last and new_hi > self.hi):
                 self._next_window(ring, new_hi)
+
+    def _batch(self, ring: Ring) -> int:
+        """The route items a window adds. ArduPilot writes only the new items: at most
+        every R/4 (3R/4 ahead), and fewer when the link is slow, so that a window is verified
+        within WINDOW_TARGET_S at the per-item time the last windows took (never under
+        MIN_BATCH: each window costs a partial-write handshake and a read-back). PX4 re-sends
+        the whole ring whatever the window, so every R/2: half the windows, and twice the
+        flight time for each (R/2 ahead when one starts)."""
+        if self.batch:
+            return self.batch
+        if self.autopilot == "px4":
+            return max(1, ring.slots // 2)
+        return window_items(ring.slots, self._item_s[-3:])
 
     def _end_changes(self) -> None:
         with self._change_lock:
