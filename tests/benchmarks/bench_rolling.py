@@ -12,8 +12,8 @@ reordering) takes ``rolling_upload`` of ``--items`` items (tests/harness/routes.
   (goal 0);
 - closest approach to the end of storage: the least flight time (vehicle seconds) from the
   aircraft to the hold while the route was not yet all on board (goal >= 120 s);
-- window verify time: write plus read-back of each window, median and max (goal <= 5 s at
-  20 % loss);
+- window time: the first window (the whole ring, uploaded before the flight), and each
+  later window's writes plus read-backs, median and max (goal <= 5 s at 20 % loss);
 - link bytes: mission-protocol bytes both ways over the route items' own MISSION_ITEM_INT
   bytes, and, as the reference measured in the same process, the same ratio for one plain
   verified upload of a ``--capacity``-item mission (goal <= 2x on a clean link).
@@ -107,12 +107,13 @@ def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: 
     if relay is not None:
         relay.stop()
     v.stop()
-    vs = rep.verify_s
+    ws = rep.window_s or (float("nan"),)
     print(f"{autopilot:9s} loss {loss:.0%}: {items} items on {capacity}, x{time_scale:g}: "
           f"{rep.windows} windows in {wall:.0f} s wall; gaps {gaps}; closest to the end of "
-          f"storage {rep.min_lead_s or float('nan'):.0f} s of flight; window verify median "
-          f"{statistics.median(vs):.2f} s, max {max(vs):.2f} s; link bytes "
-          f"{rep.mission_bytes / rep.item_bytes:.2f}x the items' own")
+          f"storage {rep.min_lead_s or float('nan'):.0f} s of flight; first window (the whole "
+          f"ring, before the flight) {rep.verify_s[0]:.2f} s; each later window written and "
+          f"verified in median {statistics.median(ws):.2f} s, max {max(ws):.2f} s; link "
+          f"bytes {rep.mission_bytes / rep.item_bytes:.2f}x the items' own")
 
 
 def main() -> None:

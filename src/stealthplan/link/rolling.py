@@ -91,8 +91,9 @@ __all__ = [
 @dataclass(frozen=True)
 class RollingReport:
     """What a rolling upload did: the route's items, the vehicle's capacity and kind, how it
-    started (fresh, resumed, or the route fitted), windows written and their verify times
-    (s), the closest the aircraft came to the end of what it stored (s of its flight), bytes
+    started (fresh, resumed, or the route fitted), windows written, the verify time of each
+    write (s) and the time each window after the first took, its writes and read-backs (s),
+    the closest the aircraft came to the end of what it stored (s of its flight), bytes
     of mission messages both ways and the route items' own MISSION_ITEM_INT bytes."""
 
     items: int
@@ -101,6 +102,7 @@ class RollingReport:
     start: str
     windows: int
     verify_s: tuple[float, ...]
+    window_s: tuple[float, ...]
     min_lead_s: float | None
     mission_bytes: int
     item_bytes: int
@@ -167,6 +169,7 @@ class RollingUpload:
         self.ring: Ring | None = None
         self.holds: list[Hold] = []
         self.verify_s: list[float] = []
+        self.window_s: list[float] = []
         self.windows = 0
         self.min_lead_s: float | None = None
         self._set_route(self.route)
@@ -274,6 +277,7 @@ class RollingUpload:
         self.log(f"window 1: route items 1..{hi} on board, then {hold.describe()}")
 
     def _next_window(self, ring: Ring, new_hi: int) -> None:
+        t0 = time.monotonic()
         old = self.hi
         hold = self._hold(new_hi)
         hitem = hold_item(hold, self.frame)
@@ -293,6 +297,7 @@ class RollingUpload:
         self.hi = new_hi
         self.holds.append(hold)
         self.windows += 1
+        self.window_s.append(time.monotonic() - t0)
         self.log(f"window {self.windows}: route items up to {new_hi} on board "
                  f"(aircraft at {self.c}), then {hold.describe()}")
 
@@ -571,7 +576,8 @@ class RollingUpload:
         return RollingReport(
             items=len(self.route), capacity=self.ring.capacity if self.ring else len(self.route),
             autopilot=self.autopilot, start=start, windows=self.windows,
-            verify_s=tuple(self.verify_s), min_lead_s=self.min_lead_s,
+            verify_s=tuple(self.verify_s), window_s=tuple(self.window_s),
+            min_lead_s=self.min_lead_s,
             mission_bytes=mission_bytes, item_bytes=item_bytes, holds=tuple(self.holds),
             duration_s=duration_s)
 
