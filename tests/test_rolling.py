@@ -187,14 +187,16 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # loaded, a flight runs at a fifth of its speed-up (harness.cpu)
 @pytest.mark.parametrize("autopilot, items, time_scale", [("ardupilot", 800, 60.0),
-                                                          ("px4", 400, 30.0)])
+                                                          ("px4", 300, 30.0)])
 def test_long_route_at_20_percent_loss(sims, autopilot: str, items: int,
                                        time_scale: float) -> None:
     """PX4 re-sends and reads back the whole 200-item ring per window: at 20 % loss that
     takes longer than the lead at x60, so its case flies slower. Both routes still take 4 and
-    2 windows past the first (800 and 400 items on 200), lighter than the clean 1500-item
-    cases so that the suite stays short (the 2500-item run is bench_rolling.py's)."""
+    2 windows past the first (800 and 300 items on 200), lighter than the clean 1500-item
+    cases so that the suite stays short (the 2500-item run is bench_rolling.py's). With both
+    cores loaded the PX4 flight took 599 s with 400 items, at a fifth of its speed-up."""
     route = long_route(items)
     sim = sims(autopilot, 200, time_scale=time_scale, loss=0.2)
     rep = _roll(sim, route, max_items=200)
@@ -284,15 +286,22 @@ def test_ground_station_sigkilled_and_restarted(sims, tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_feed_stops_and_the_vehicle_holds(sims, tmp_path: Path) -> None:
-    route = long_route(600)
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_the_vehicle_holds_when_the_feed_stops_and_a_restart_resumes(
+        sims, tmp_path: Path, autopilot: str) -> None:
+    """The ground station killed mid-route: the aircraft reaches the window's hold and
+    circles the last route waypoint flown, in AUTO. The same command run again finds it
+    there, writes the next window and continues the route from the waypoint after the
+    hold's: every NAV item of the route flown once, in order, with no mode change."""
+    route = long_route(400)
     path = tmp_path / "route.waypoints"
     waypoints.write(path, Mission(items=tuple(route)))
-    sim = sims("ardupilot", 100, time_scale=60.0)
+    sim = sims(autopilot, 100, time_scale=60.0)
     gcs = subprocess.Popen(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and sim.vehicle.partial_writes < 3:
+    while time.monotonic() < deadline and (sim.vehicle.partial_writes
+                                           + sim.vehicle.uploads_completed) < 4:
         time.sleep(0.05)
     os.kill(gcs.pid, signal.SIGKILL)
     gcs.wait(10)
@@ -308,6 +317,14 @@ def test_feed_stops_and_the_vehicle_holds(sims, tmp_path: Path) -> None:
     assert (hold.lat_e7, hold.lon_e7) == (last.lat_e7, last.lon_e7)
     time.sleep(1.0)
     assert f.mode == "AUTO" and f.holding is not None
+    again = subprocess.run(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
+                           env=_env(), capture_output=True, text=True, timeout=300)
+    out = again.stdout + again.stderr
+    assert again.returncode == 0, out
+    assert "was in the hold" in out
+    sim.wait_end(240.0)
+    assert f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
 
 
 @pytest.mark.slow

@@ -338,7 +338,11 @@ def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
     profile; ``seen_share`` (rows x cols, the share of uncertainty draws in which a radar
     sees each cell) shades the map where coverage is uncertain (0 < share < 1). ``curves``
     are further (points, label) trajectories drawn over the map (``compare``: the paper's
-    Figure 10 with both methods); the profile follows the first of them without a spline."""
+    Figure 10 with both methods); the profile follows the first of them without a spline.
+
+    Why one function of ~140 lines: it is the figure's drawing list, layer over layer in the
+    order they are stacked on the two axes; every layer is a few matplotlib calls, and the
+    shared pieces (the map figure, the high-risk outline) are helpers already."""
     terrain = world.terrain
     risk = world.risk
     km = 1e-3

@@ -71,6 +71,10 @@ def viewshed(
     ``threads = 2`` sweeps the east/west and the north/south cones in two threads (they fill
     disjoint cells: the same result, bit for bit); one viewshed then uses both cores, so a
     caller can compute radars one after another, one window in memory at a time.
+
+    Why one function of ~100 lines: two thirds of it check the arguments (the grid, the
+    antenna, the target, the transpose, the window), each with its own message; the sweep
+    itself is the compiled ``_cone``, run on the four cones.
     """
     elev = np.asarray(elevation_m)
     if elev.ndim != 2 or elev.size == 0:

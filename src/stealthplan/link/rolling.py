@@ -34,7 +34,7 @@ from typing import Any
 from ..errors import LinkError, RollingError
 from ..mavlink import mavlink
 from ..mavlink.wire import item_args
-from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
+from ..mission import MAV_CMD_NAV_WAYPOINT, MAV_MISSION_TYPE_MISSION, MissionItem
 from .capacity import capacity
 from .commands import set_current
 from .connection import Link
@@ -406,7 +406,7 @@ class RollingUpload:
             self.log(f"resumed: the vehicle holds this route's ring of {len(stored)} items, "
                      f"route items up to {hi}, flying item {self.c}")
             if self.c > hi:
-                raise self._hold_reached(self.ring)
+                self._leave_hold(self.ring, stored[self.ring.slot(hi + 1)])
             return "resumed"
         if len(stored) > 1 and not self.replace_other:
             raise RollingError(f"the vehicle holds another mission ({len(stored)} items) that is "
@@ -436,6 +436,41 @@ class RollingUpload:
             set_current(self.link, 1)
             self.c, self.c_at = 1, time.monotonic()
         return "fresh"
+
+    def _leave_hold(self, ring: Ring, hold: MissionItem) -> None:
+        """A restart finds the aircraft in the hold (its slot is current): continue the
+        route from the waypoint after the hold's (the hold circles a route waypoint k, at
+        or before the last item on board). If k is the last on board, the next window is
+        written first, the hold's own slot included: ArduPilot flies a RAM copy of the
+        active command (AP_Mission::replace_cmd: "replacing the current active command
+        will have no effect until the command is restarted"), PX4 takes the whole ring.
+        Then MISSION_SET_CURRENT to route item k + 1's slot restarts the mission there
+        (AP_Mission::set_current_cmd reads it from storage; it is also how
+        restart_current_nav_cmd restarts a command). The aircraft leaves the circle for
+        the route's own next waypoint, so no leg but the route's is flown."""
+        hi, last = self.hi, len(self.route) - 1
+        k = next((j for j in range(hi, max(0, hi + 1 - ring.slots), -1)
+                  if self.route[j].command == MAV_CMD_NAV_WAYPOINT
+                  and (self.route[j].lat_e7, self.route[j].lon_e7)
+                  == (hold.lat_e7, hold.lon_e7)), None)
+        if k is None or hi >= last:
+            raise self._hold_reached(ring)
+        if k == hi:
+            new_hi = min(last, hi + ring.slots - 1)
+            new_hold = self._hold(new_hi)
+            hitem = hold_item(new_hold, self.frame)
+            if self.autopilot == "px4":
+                self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)))
+            else:
+                self._write_verified(beyond_old_hold(self.route, ring, hi, new_hi, hitem))
+                self._write_verified(over_old_hold(self.route, ring, hi))
+            self.hi = new_hi
+            self.holds.append(new_hold)
+            self.windows += 1
+        set_current(self.link, ring.slot(k + 1))
+        self.c, self.c_at = k + 1, time.monotonic()
+        self.log(f"the aircraft was in the hold around route item {k}: the route continues "
+                 f"from item {k + 1}, on board up to {self.hi}")
 
     def _feed(self, ring: Ring) -> None:
         while self.hi < (last := len(self.route) - 1) or (self.follow and self.c < last):

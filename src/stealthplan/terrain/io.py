@@ -245,7 +245,11 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
     """The planning grid of an open rasterio dataset ``ds`` (named ``p`` in messages): a
     square-celled metric raster as it is, any other resampled once to a local AEQD grid at
     about its native resolution, or at ``cell_size_m`` where that is given and differs
-    from the raster's own metric cell."""
+    from the raster's own metric cell.
+
+    Why one function of ~110 lines: it is one pass over an open dataset, most of it the
+    checks that turn each rasterio or GDAL failure into one line naming the file (SPEC
+    section 4), in the order a raster is read: bands, transform, CRS, size, the warp."""
     import rasterio
     from rasterio._err import CPLE_BaseError
     from rasterio.errors import RasterioError

@@ -174,7 +174,13 @@ def fit_spline(
     returned, so the caller can settle for less (the re-plan in flight drops the track
     margin then). Without it the result is deterministic. ``warm_start``: control points to
     fair from at the coarse spacing, after the safe path and instead of the multigrid
-    levels."""
+    levels.
+
+    Why one function of ~140 lines: the candidates (multigrid levels, the safe path, the
+    warm start) and the repairs on finer polygons are one decision sequence over closures
+    that share this route's clearance fields, check margin, risk weight and the last
+    fairing's time (``took``, for the deadline); split apart, each piece would take all of
+    them as arguments. The candidates are tried in the order the comments give."""
     safe = safe_xy_m
     cell = float(terrain.cell_size_m)
     r_min = limits.min_turn_radius_m
