@@ -104,7 +104,9 @@ def test_each_ardupilot_write_keeps_the_route_ahead(cap: int, extra: int,
     for j in range(hi + 2, new_hi + 1):  # step 1
         assert ring.slot(j) != ring.slot(c)
         stored[ring.slot(j)] = route[j]
+        assert recognise(stored, route) == hi  # a restart here goes on from the old hold
     stored[ring.slot(new_hi + 1)] = new_hold
+    assert recognise(stored, route) == hi
     seen = _walk(stored, ring.slot(c), hi - c + 2)
     assert _same(hold, seen[-1]) and len(seen) == hi - c + 2  # the old hold still ends it
     stored[ring.slot(hi + 1)] = route[hi + 1]  # step 2

@@ -176,8 +176,10 @@ def ring_list(route: Sequence[MissionItem], ring: Ring, hi: int, hold: MissionIt
 
 def recognise(stored: Sequence[MissionItem], route: Sequence[MissionItem]) -> int | None:
     """``hi`` (the last route index on board) if ``stored`` is a ring of ``route``, else
-    None: home first, DO_JUMP to 1 last, one LOITER_UNLIM hold, and before it (going back
-    around the ring) the route's items in order."""
+    None: home first, DO_JUMP to 1 last, a LOITER_UNLIM hold, and before it (going back
+    around the ring) the route's items in order. The oldest of those may already hold the
+    next window's items and its hold: a ground station killed between the two writes of an
+    ArduPilot window leaves that, and the aircraft can reach only the old hold."""
     c = len(stored)
     if c < MIN_CAPACITY or c >= len(route) + 2:
         return None
@@ -191,11 +193,22 @@ def recognise(stored: Sequence[MissionItem], route: Sequence[MissionItem]) -> in
         return None
     holds = [q for q in range(1, ring.slots + 1)
              if stored[q].command == MAV_CMD_NAV_LOITER_UNLIM]
+
+    def same(j: int, q: int) -> bool:
+        return 0 <= j < len(route) and item_difference(clean_item(route[j]), stored[q]) is None
+
     for h in holds:
         before = ring.slots if h == 1 else h - 1
         for hi in range(before, len(route), ring.slots):
-            if all(item_difference(clean_item(route[j]), stored[ring.slot(j)]) is None
-                   for j in ring.on_board(hi) if j <= hi):
+            held = [j for j in ring.on_board(hi) if j <= hi]
+            # an ArduPilot window cut short after (part of) its first write: its items
+            # (route[j + R]) and its new hold over the oldest slots, which were flown and
+            # lie behind the old hold, unreachable (``beyond_old_hold``)
+            m = 0
+            while m < len(held) and (same(held[m] + ring.slots, ring.slot(held[m])) or stored[
+                    ring.slot(held[m])].command == MAV_CMD_NAV_LOITER_UNLIM):
+                m += 1
+            if m < len(held) and all(same(j, ring.slot(j)) for j in held[m:]):
                 return hi
     return None
 
