@@ -42,15 +42,12 @@ class _Holds:
     read so far (``world`` is replaced when a threat is read; the feed's thread reads it)."""
 
     def __init__(self, world: World) -> None:
-        from ..replan.holds import hold_radius_m
-
-        self.radius_m = hold_radius_m(world)
         self.world = world
 
     def __call__(self, route: Sequence[MissionItem], last: int) -> Hold:
-        from ..replan.holds import scenario_hold
+        from .link import hold_chooser_for
 
-        return scenario_hold(self.world, self.radius_m)(route, last)
+        return hold_chooser_for(self.world)(route, last)
 
 
 def guard_rolling(link: Link, planner: Planner, watched: _Watched, args: argparse.Namespace,

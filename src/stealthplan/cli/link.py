@@ -111,11 +111,13 @@ def _rolling_args(p: argparse.ArgumentParser) -> None:
                    help="with --rolling: overwrite another mission found on board")
 
 
-def check_rolling_args(args: argparse.Namespace) -> None:
-    """--max-items/--replace/--scenario need --rolling; --max-items >= 5."""
+def check_rolling_args(args: argparse.Namespace,
+                       names: tuple[str, ...] = ("max_items", "replace", "scenario")) -> None:
+    """The options ``names`` (upload's: --max-items/--replace/--scenario) need --rolling;
+    --max-items >= 5."""
     from ..link.ring import MIN_CAPACITY
 
-    for name in ("max_items", "replace", "scenario"):
+    for name in names:
         if getattr(args, name, None) not in (None, False) and not args.rolling:
             raise InputError("needs --rolling", key="--" + name.replace("_", "-"))
     if args.max_items is not None and args.max_items < MIN_CAPACITY:

@@ -257,7 +257,9 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
         from ..errors import InputError
 
         raise InputError("not a directory", file=str(args.threats))
-    _check_rolling_args(args)
+    from .link import check_rolling_args
+
+    check_rolling_args(args, ("mission", "max_items", "replace"))
     from .signing import describe, signing_key
 
     key = signing_key(args)
@@ -292,20 +294,6 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
             old = outcome.items if outcome is not None else None
             watched.worst = max(watched.worst, code)
     return watched.worst
-
-
-def _check_rolling_args(args: argparse.Namespace) -> None:
-    from ..errors import InputError
-
-    for name in ("mission", "max_items", "replace"):
-        if getattr(args, name) not in (None, False) and not args.rolling:
-            raise InputError("needs --rolling", key="--" + name.replace("_", "-"))
-    if args.max_items is not None:
-        from ..link.ring import MIN_CAPACITY
-
-        if args.max_items < MIN_CAPACITY:
-            raise InputError(f"must be >= {MIN_CAPACITY}, got {args.max_items}",
-                             key="--max-items")
 
 
 def _mission_file(args: argparse.Namespace) -> Any:
