@@ -103,7 +103,7 @@ def test_guard_rolling_takes_a_replan_as_the_route_ahead(tmp_path: Path, autopil
         err = "".join(lines) + proc.communicate(timeout=400)[1]
         assert proc.returncode == 0, err
         assert "Traceback" not in err and "departs at item" in err, err
-        sim.wait_end(120.0)
+        sim.fly_out(120.0)
         f = sim.vehicle.flight
         assert f is not None and f.done and f.holding is None
         new = list(waypoints.read(out / "001-popup" / "route.waypoints").items)
@@ -162,7 +162,7 @@ def test_rolling_holds_checked_against_the_scenario(tmp_path: Path, how: str) ->
         windows = [ln for ln in err.splitlines() if ln.startswith("window ")]
         assert len(windows) >= 3, err
         assert all("checked clear of terrain and radar coverage" in ln for ln in windows), err
-        sim.wait_end(120.0)
+        sim.fly_out(120.0)
         f = sim.vehicle.flight
         assert f is not None and f.done and f.holding is None
         route = list(base.mission.items)

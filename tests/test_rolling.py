@@ -180,7 +180,7 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
     rep = _roll(sim, route)
     assert rep.start == "fresh" and rep.capacity == 200 and rep.autopilot == autopilot
     assert rep.windows > 1 and rep.min_lead_s is not None and rep.min_lead_s > 120.0
-    sim.wait_end(240.0)
+    sim.fly_out(240.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
@@ -203,7 +203,7 @@ def test_long_route_at_20_percent_loss(sims, autopilot: str, items: int,
     sim = sims(autopilot, 200, time_scale=time_scale, loss=0.2)
     rep = _roll(sim, route, max_items=200)
     assert rep.windows > 1
-    sim.wait_end(360.0)
+    sim.fly_out(360.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
@@ -230,7 +230,7 @@ def test_rolling_through_a_hostile_link(sims) -> None:
     # the flood is another autopilot: on a shared link the user names the target (issue 30)
     rep = _roll(sim, route, max_items=100, target_system=1)
     assert rep.windows > 2
-    sim.wait_end(360.0)
+    sim.fly_out(360.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
@@ -281,7 +281,7 @@ def test_ground_station_sigkilled_and_restarted(sims, tmp_path: Path) -> None:
     assert again.returncode == 0, again.stdout + again.stderr
     assert "resumed" in again.stdout + again.stderr
     assert sim.vehicle.uploads_completed == 1  # no whole upload on the restart
-    sim.wait_end(240.0)
+    sim.fly_out(240.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
@@ -307,7 +307,7 @@ def test_the_vehicle_holds_when_the_feed_stops_and_a_restart_resumes(
         time.sleep(0.05)
     os.kill(gcs.pid, signal.SIGKILL)
     gcs.wait(10)
-    sim.wait_end(240.0)
+    sim.fly_out(240.0)
     f = sim.vehicle.flight
     assert f is not None and f.holding is not None and not f.done
     stored = sim.vehicle.mission()
@@ -324,7 +324,7 @@ def test_the_vehicle_holds_when_the_feed_stops_and_a_restart_resumes(
     out = again.stdout + again.stderr
     assert again.returncode == 0, out
     assert "was in the hold" in out
-    sim.wait_end(240.0)
+    sim.fly_out(240.0)
     assert f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
 
@@ -365,7 +365,7 @@ def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
     import threading
 
     route = long_route(200)
-    sim = sims("ardupilot", 60, time_scale=20.0)
+    sim = sims("ardupilot", 60, time_scale=40.0)
     v = sim.vehicle
 
     def hold_slot() -> int:
@@ -389,7 +389,7 @@ def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
     rep = _roll(sim, route, max_items=60)
     assert rep.windows > 3
     assert v.nacks == 1 and v.reboots == 1
-    sim.wait_end(200.0)
+    sim.fly_out(200.0)
     f = v.flight
     assert f is not None and f.done
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
@@ -464,7 +464,7 @@ def test_a_replan_during_a_rolling_flight(sims, autopilot: str) -> None:
     assert isinstance(new, list) and feed.route_changes == [got["k"]]
     assert got["k"] <= got["hi"] + 1 or autopilot == "px4"  # it replaced stored items
     assert rep.min_lead_s is not None and rep.min_lead_s > 120.0
-    sim.wait_end(240.0)
+    sim.fly_out(240.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, new) == len([it for it in new[1:] if it.command in NAV])
@@ -534,7 +534,7 @@ def test_signed_rolling_upload(sims) -> None:
     sim = sims("ardupilot", 60, time_scale=60.0, signing_key=key)
     rep = _roll(sim, route, max_items=60, signing_key=key)
     assert rep.windows > 2
-    sim.wait_end(200.0)
+    sim.fly_out(200.0)
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
 
 

@@ -15,6 +15,8 @@ from stealthplan.mission import MissionItem
 from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_script
 
 NAV = (16, 20, 22)  # WAYPOINT, RTL, TAKEOFF: the commands a flight completes
+#: the speed-up of a flight's rest once no ground station feeds it (``Sim.fly_out``)
+FLY_OUT_SCALE = 1000.0
 
 
 class Sim:
@@ -56,6 +58,19 @@ class Sim:
                 return
             time.sleep(0.1)
         raise AssertionError("the flight did not end in time")
+
+    def fly_out(self, timeout_s: float) -> None:
+        """``wait_end`` once the feed has finished (or died): nothing more is uploaded, so the
+        rest of the flight has no deadline and is flown at ``FLY_OUT_SCALE`` (the fake's
+        clock may change speed in flight, as SITL's SIM_SPEEDUP may), then the speed-up is
+        put back. It is the same flight, checked item by item, in a fraction of the wall
+        time: up to a whole store of items is left to fly after the last window."""
+        scale = self.vehicle.time_scale
+        self.vehicle.time_scale = max(scale, FLY_OUT_SCALE)
+        try:
+            self.wait_end(timeout_s)
+        finally:
+            self.vehicle.time_scale = scale
 
     def close(self) -> None:
         if self.relay is not None:

@@ -234,10 +234,12 @@ class RollingUpload:
                 write_slots(self.link, todo)
             except LinkError as exc:
                 error = exc  # the read-back says what was written
+                self._give_up_if_silent()
             try:
                 got = read_slots(self.link, sorted(todo))
             except LinkError as exc:
                 error = exc
+                self._give_up_if_silent()
                 continue
             todo = {q: it for q, it in todo.items() if item_difference(it, got[q]) is not None}
             if not todo:
@@ -259,12 +261,22 @@ class RollingUpload:
                 return
             except LinkError as exc:
                 error = exc
+                self._give_up_if_silent()
                 check = read_back(self.link, items, check_home=False, attempts=2)
                 if check.exact:
                     self.verify_s.append(time.monotonic() - t0)
                     return
         raise RollingError(f"uploading the window failed after {self.attempts} attempts "
                            f"({error})", result="write", stage="window")
+
+    def _give_up_if_silent(self) -> None:
+        """A write that failed with nothing heard from the vehicle for ``silence_s`` is not
+        retried: the rule of ``_check_following`` (exit 4 saying where it holds), applied
+        between attempts, so that a silent vehicle costs ``silence_s``, not every attempt's
+        timeouts (at 4 attempts, over two minutes)."""
+        if time.monotonic() - self.tracker.heard_at > self.silence_s:
+            raise RollingError(f"nothing heard from the vehicle for {self.silence_s:g} s",
+                               result="silence", stage="window")
 
     def _first_window(self, ring: Ring) -> None:
         hi = min(len(self.route) - 1, ring.slots - 1)

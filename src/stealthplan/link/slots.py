@@ -33,6 +33,9 @@ from .upload import Upload
 
 #: requests in flight at once during a read-back
 READ_BATCH = 8
+#: a read-back with no item back for this long fails (the devguide's 1.5 s timeout, thrice
+#: over, and more than QGroundControl's 3.5 s heartbeat loss)
+NO_ANSWER_S = 5.0
 
 
 class PartialWrite(Upload):
@@ -73,14 +76,20 @@ def read_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0
 
     After ``RESYNC_AFTER`` rounds in a row with no item back, each round is preceded by
     ``Link.resync``, as in ``transfer.run``: a stray start byte on the way up would
-    otherwise swallow the requests (LinkError "timeout" once ``timeout_s`` is spent)."""
+    otherwise swallow the requests. LinkError "timeout" once ``timeout_s`` is spent, or
+    sooner when no item has come back for ``NO_ANSWER_S`` (a vehicle that talks but does not
+    answer the mission protocol: the caller's retry, not 30 s of requests, is what helps)."""
     missing = set(seqs)
     got: dict[int, MissionItem] = {}
     deadline = time.monotonic() + timeout_s
+    answered_at = time.monotonic()
     silent_rounds = 0
     while missing:
-        if time.monotonic() > deadline:
-            raise LinkError(f"read-back of slots {sorted(missing)[:5]}... timed out",
+        now = time.monotonic()
+        if now > deadline or now - answered_at > NO_ANSWER_S:
+            why = (f"after {timeout_s:g} s" if now > deadline
+                   else f"no item back for {NO_ANSWER_S:g} s")
+            raise LinkError(f"read-back of slots {sorted(missing)[:5]}... timed out ({why})",
                             result="timeout", stage="verify")
         if silent_rounds >= RESYNC_AFTER:
             link.resync()
@@ -99,5 +108,6 @@ def read_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0
             if seq in missing:
                 got[seq] = item_from_msg(msg)
                 missing.discard(seq)
+                answered_at = time.monotonic()
         silent_rounds = silent_rounds + 1 if len(missing) == before else 0
     return got
