@@ -330,6 +330,47 @@ def test_the_vehicle_holds_when_the_feed_stops_and_a_restart_resumes(
 
 
 @pytest.mark.slow
+def test_a_px4_resume_from_the_hold_flies_no_waypoint_twice(sims, tmp_path: Path,
+                                                             monkeypatch) -> None:
+    """PX4, the ground station restarted with the aircraft in the hold: the ring re-sent
+    puts route item k + 1 in the hold's (current) slot, and the completed upload flies it.
+    A MISSION_SET_CURRENT after it, slow on a slow link (here 0.5 s late), would send the
+    aircraft back to k + 1 once it had passed it: three waypoints were flown twice."""
+    import stealthplan.link.rolling as rolling_mod
+
+    route = long_route(300)
+    path = tmp_path / "route.waypoints"
+    waypoints.write(path, Mission(items=tuple(route)))
+    sim = sims("px4", 100, time_scale=60.0)
+    gcs = subprocess.Popen(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
+                           env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and sim.vehicle.uploads_completed < 3:
+        time.sleep(0.05)
+    os.kill(gcs.pid, signal.SIGKILL)
+    gcs.wait(10)
+    sim.fly_out(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.holding is not None
+    on_time = rolling_mod.set_current
+
+    def late_set_current(link, seq):  # type: ignore[no-untyped-def]
+        time.sleep(0.5)
+        return on_time(link, seq)
+
+    monkeypatch.setattr(rolling_mod, "set_current", late_set_current)
+    link = connect(sim.url)
+    try:
+        rep = rolling_upload(link, route)
+    finally:
+        link.close()
+    assert rep.start == "resumed"
+    sim.fly_out(240.0)
+    assert f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+@pytest.mark.slow
 def test_another_mission_on_board_is_exit_4_unless_replace(sims, tmp_path: Path) -> None:
     sim = sims("ardupilot", 60, time_scale=100.0)
     other = long_route(40, lat0=36.7)

@@ -85,9 +85,18 @@ def flown_as_route(sim: Sim, route: list[MissionItem]) -> int:
     assert f is not None
     flown = [it for _, _, it in f.reached_items]
     want = [it for it in route[1:] if it.command in NAV]
-    assert len(flown) <= len(want)
+    assert len(flown) <= len(want), _first_difference(flown, want)
     for k, (a, b) in enumerate(zip(want, flown, strict=False)):
         assert item_difference(replace(a, current=0), b) is None, f"flown item {k} differs"
     assert f.mode_changes == []
     assert sim.vehicle.mixed_loads == 0
     return len(flown)
+
+
+def _first_difference(flown: list[MissionItem], want: list[MissionItem]) -> str:
+    """Where the flown NAV items first leave the route's (for an assertion's message)."""
+    k = next((k for k, (a, b) in enumerate(zip(want, flown, strict=False))
+              if item_difference(replace(a, current=0), b) is not None), min(len(want), len(flown)))
+    return (f"{len(flown)} NAV items flown, the route has {len(want)}; they differ from flown "
+            f"item {k} on: flown {[(it.seq, it.lat_e7, it.lon_e7) for it in flown[k:k + 3]]}, "
+            f"route {[(it.seq, it.lat_e7, it.lon_e7) for it in want[k:k + 3]]}")

@@ -459,7 +459,14 @@ class RollingUpload:
         Then MISSION_SET_CURRENT to route item k + 1's slot restarts the mission there
         (AP_Mission::set_current_cmd reads it from storage; it is also how
         restart_current_nav_cmd restarts a command). The aircraft leaves the circle for
-        the route's own next waypoint, so no leg but the route's is flown."""
+        the route's own next waypoint, so no leg but the route's is flown.
+
+        Except on PX4 when the ring was re-sent: the hold's slot, the current one, now holds
+        item k + 1, and the completed upload already restarts it (mission_base.cpp
+        ``updateMavlinkMission`` keeps the index, ``onMissionUpdate`` re-reads the item).
+        A MISSION_SET_CURRENT after it would send the aircraft back to k + 1 if it had
+        reached it meanwhile (7.5 s of flight at the tests' 150 m and 20 m/s; found with a
+        0.5 s delay before the command at x60: three waypoints flown twice)."""
         hi, last = self.hi, len(self.route) - 1
         k = next((j for j in range(hi, max(0, hi + 1 - ring.slots), -1)
                   if self.route[j].command == MAV_CMD_NAV_WAYPOINT
@@ -467,19 +474,22 @@ class RollingUpload:
                   == (hold.lat_e7, hold.lon_e7)), None)
         if k is None or hi >= last:
             raise self._hold_reached(ring)
+        restarted = False
         if k == hi:
             new_hi = min(last, hi + ring.slots - 1)
             new_hold = self._hold(new_hi)
             hitem = hold_item(new_hold, self.frame)
             if self.autopilot == "px4":
                 self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)))
+                restarted = True
             else:
                 self._write_verified(beyond_old_hold(self.route, ring, hi, new_hi, hitem))
                 self._write_verified(over_old_hold(self.route, ring, hi))
             self.hi = new_hi
             self.holds.append(new_hold)
             self.windows += 1
-        set_current(self.link, ring.slot(k + 1))
+        if not restarted:
+            set_current(self.link, ring.slot(k + 1))
         self.c, self.c_at = k + 1, time.monotonic()
         self.log(f"the aircraft was in the hold around route item {k}: the route continues "
                  f"from item {k + 1}, on board up to {self.hi}")
