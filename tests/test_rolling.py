@@ -220,15 +220,20 @@ HOSTILE = HostileScript(
 
 
 @pytest.mark.slow
-def test_rolling_through_a_hostile_link(sims) -> None:
+@pytest.mark.timeout(900)  # loaded, a flight runs at a fifth of its speed-up (harness.cpu)
+@pytest.mark.parametrize("autopilot, items, capacity, time_scale",
+                         [("ardupilot", 400, 100, 40.0), ("px4", 200, 60, 20.0)])
+def test_rolling_through_a_hostile_link(sims, autopilot: str, items: int, capacity: int,
+                                        time_scale: float) -> None:
     """Issue 25 item 7: a rolling flight through everything the hostile relay does ends
     exactly as on a clean link (every route item flown, in order, no hold). ArduPilot's
-    windows are partial writes; PX4's re-send the whole ring, which through this link takes
-    longer than a time-scaled ring lasts (bench_rolling.py measures it)."""
-    route = long_route(400)
-    sim = sims("ardupilot", 100, time_scale=40.0, hostile=HOSTILE)
+    windows are partial writes; PX4's re-send and read back the whole ring one item at a
+    time (stop and wait, docs/rolling.md), so its ring is smaller and its flight slower:
+    half a ring of flight must outlast a ring's upload and read-back through this link."""
+    route = long_route(items)
+    sim = sims(autopilot, capacity, time_scale=time_scale, hostile=HOSTILE)
     # the flood is another autopilot: on a shared link the user names the target (issue 30)
-    rep = _roll(sim, route, max_items=100, target_system=1)
+    rep = _roll(sim, route, max_items=capacity, target_system=1)
     assert rep.windows > 2
     sim.fly_out(360.0)
     f = sim.vehicle.flight
