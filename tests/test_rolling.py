@@ -36,6 +36,7 @@ from stealthplan.link.rolling import (
     rolling_upload,
     waypoint_hold,
 )
+from stealthplan.link.route_change import RouteChanges, departure, too_close
 from stealthplan.link.verify import item_difference
 from stealthplan.mavlink import mavlink
 from stealthplan.mission import MAV_CMD_NAV_LOITER_UNLIM, Mission, MissionItem
@@ -132,6 +133,60 @@ def test_window_size_fits_the_link(slots: int, item_s: list[float]) -> None:
         assert (n + 1) * max(item_s) <= WINDOW_TARGET_S + 1e-9  # it fits the target
     if not item_s or (full + 1) * max(item_s) <= WINDOW_TARGET_S:
         assert n == full  # nothing gained by a smaller window
+
+
+@settings(max_examples=60, deadline=None)
+@given(k=st.integers(3, 120), n=st.integers(121, 200), flying=st.integers(1, 200))
+def test_a_new_route_departs_where_it_first_differs(k: int, n: int, flying: int) -> None:
+    """``departure`` is the first index where the new route differs; ``too_close`` refuses
+    it exactly when the aircraft is less than two items short of it."""
+    old = _ROUTE[:n]
+    new = [*old[:k], *(replace(it, lat_e7=it.lat_e7 + 20_000) for it in old[k:])]
+    assert departure(old, new) == k
+    assert departure(old, old[:k]) == k  # a new route that is the old one's start
+    assert departure(old, old) == n
+    why = too_close(k, len(old), flying)
+    assert (why is None) == (flying + 2 <= k), why
+    assert too_close(n, len(old), flying) is None  # nothing of the old route replaced
+
+
+def test_route_changes_hand_over_between_threads() -> None:
+    """An offer waits until the feed takes and accepts it; a feed that ends refuses what is
+    pending and every later offer."""
+    import threading
+
+    changes = RouteChanges()
+    got: dict[str, object] = {}
+
+    def offer() -> None:
+        got["k"] = changes.offer(_ROUTE[:50], timeout_s=10.0)
+
+    t = threading.Thread(target=offer)
+    t.start()
+    deadline = time.monotonic() + 5.0
+    while (change := changes.take()) is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert change is not None and len(change.route) == 50
+    change.accept(17)
+    t.join(5.0)
+    assert got["k"] == 17
+    assert changes.take() is None
+
+    def offer_then_end() -> None:
+        try:
+            changes.offer(_ROUTE[:50], timeout_s=10.0)
+        except LinkError as exc:
+            got["refused"] = str(exc)
+
+    t = threading.Thread(target=offer_then_end)
+    t.start()
+    while not changes.pending:
+        time.sleep(0.01)
+    changes.end()
+    t.join(5.0)
+    assert "feed ended before the new route was taken" in str(got["refused"])
+    with pytest.raises(LinkError, match="has ended"):
+        changes.offer(_ROUTE[:50], timeout_s=1.0)
 
 
 def test_recognise_refuses_another_route() -> None:

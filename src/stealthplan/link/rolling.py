@@ -15,17 +15,18 @@ A restarted ground station reads the stored mission, recognises the ring of this
 its window (``recognise``) and continues; any other mission on board is refused unless
 ``replace``. The feed stops with exit 4, saying where the vehicle holds, when it can no longer
 follow the aircraft (``RollingUpload._check_following``). A re-planned route ahead is taken in
-flight by ``RollingUpload.replace_ahead``.
+flight by ``RollingUpload.replace_ahead`` (the hand-over between threads, and where a new
+route departs, in ``link.route_change``).
 
 Why one module past 500 lines: the feed is one object whose state (the ring, the route and
-the index flown, the watch fed by the tapped receive path, the holds written, a pending
-route change) the window writes, the following of the aircraft and the route change all read
-and change; what is pure or stateless is in ``ring``, ``capacity``, ``slots`` and ``watch``.
+the index flown, the watch fed by the tapped receive path, the holds written) the window
+writes, the following of the aircraft, the resume from a hold and the route change all read
+and change; what is pure or stateless is in ``ring``, ``capacity``, ``slots``, ``watch`` and
+``route_change``.
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -34,7 +35,7 @@ from typing import Any
 from ..errors import LinkError, RollingError
 from ..mavlink import mavlink
 from ..mavlink.wire import item_args
-from ..mission import MAV_CMD_NAV_WAYPOINT, MAV_MISSION_TYPE_MISSION, MissionItem
+from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .capacity import capacity
 from .commands import set_current
 from .connection import Link
@@ -61,6 +62,7 @@ from .ring import (
     waypoint_hold,
     window_items,
 )
+from .route_change import RouteChanges, departure, held_waypoint, too_close
 from .slots import read_slots, write_slots
 from .telemetry import MAV_CMD_REQUEST_MESSAGE, MSG_ID_MISSION_CURRENT
 from .upload import upload
@@ -115,25 +117,6 @@ _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_
                   "MISSION_REQUEST_LIST"}
 
 
-class _RouteChange:
-    """A new route handed to the feed by ``replace_ahead``, and what became of it."""
-
-    def __init__(self, route: list[MissionItem]) -> None:
-        self.route = route
-        self.done = threading.Event()
-        self.first: int | None = None
-        self.error: RollingError | None = None
-
-    def accept(self, first: int) -> None:
-        self.first = first
-        self.done.set()
-
-    def refuse(self, why: str) -> None:
-        self.error = RollingError(f"the new route was not taken: {why}", result="refused",
-                                  stage="replace")
-        self.done.set()
-
-
 class RollingUpload:
     """One rolling feed over ``link`` (see the module docstring); ``run()`` returns its
     report once the route's last item is on board and verified."""
@@ -175,9 +158,7 @@ class RollingUpload:
         self._set_route(self.route)
         self._max_speed_mps = 1.0
         self._seen_reports = 0
-        self._change: _RouteChange | None = None
-        self._done = False
-        self._change_lock = threading.Lock()
+        self.changes = RouteChanges()
         self.route_changes: list[int] = []  # the first route index each change replaced
         self._rejected: list[int] = []
         self._asked_current_at = 0.0
@@ -393,7 +374,7 @@ class RollingUpload:
             raise RollingError(f"{exc}; {self._where()}", result=exc.result,
                                stage=exc.stage) from exc
         finally:
-            self._end_changes()
+            self.changes.end()
             undo()
         return self._report(start, time.monotonic() - t0)
 
@@ -468,10 +449,7 @@ class RollingUpload:
         reached it meanwhile (7.5 s of flight at the tests' 150 m and 20 m/s; found with a
         0.5 s delay before the command at x60: three waypoints flown twice)."""
         hi, last = self.hi, len(self.route) - 1
-        k = next((j for j in range(hi, max(0, hi + 1 - ring.slots), -1)
-                  if self.route[j].command == MAV_CMD_NAV_WAYPOINT
-                  and (self.route[j].lat_e7, self.route[j].lon_e7)
-                  == (hold.lat_e7, hold.lon_e7)), None)
+        k = held_waypoint(self.route, ring, hi, hold)
         if k is None or hi >= last:
             raise self._hold_reached(ring)
         restarted = False
@@ -520,12 +498,6 @@ class RollingUpload:
             return max(1, ring.slots // 2)
         return window_items(ring.slots, self._item_s[-3:])
 
-    def _end_changes(self) -> None:
-        with self._change_lock:
-            change, self._change, self._done = self._change, None, True
-        if change is not None:
-            change.refuse("the feed ended before the new route was taken")
-
     # ---------------------------------------------------------------- a new route ahead
 
     def replace_ahead(self, route: Sequence[MissionItem], timeout_s: float = 60.0) -> int:
@@ -533,35 +505,19 @@ class RollingUpload:
         route up to some index k, new ones from k), called from another thread while
         ``run()`` feeds. Returns k once the vehicle's store holds the new route up to k - 1
         and then a hold (verified), from where the feed goes on with the new route; raises
-        RollingError if the aircraft is too close to k (it must be at least two items short
-        of it, so it cannot read slot k while that is written) or the feed has ended."""
-        if len(route) < 2:
-            raise ValueError("a route needs at least 2 items")
-        change = _RouteChange([clean_item(replace(it, seq=i)) for i, it in enumerate(route)])
-        with self._change_lock:
-            if self._done:
-                raise RollingError("the rolling feed has ended: no route to replace",
-                                   result="ended", stage="replace")
-            self._change = change
-        if not change.done.wait(timeout_s):
-            raise RollingError(f"the feed did not take the new route within {timeout_s:g} s",
-                               result="timeout", stage="replace")
-        if change.error is not None:
-            raise change.error
-        assert change.first is not None
-        return change.first
+        RollingError if the aircraft is too close to k (``route_change.too_close``) or the
+        feed has ended."""
+        return self.changes.offer(route, timeout_s)
 
     def _take_change(self, ring: Ring) -> None:
-        with self._change_lock:
-            change, self._change = self._change, None
+        change = self.changes.take()
         if change is None:
             return
         new = change.route
-        k = next((j for j, (a, b) in enumerate(zip(self.route, new, strict=False))
-                  if item_difference(a, b) is not None), min(len(self.route), len(new)))
-        if k < len(self.route) and k < self.c + 2:
-            change.refuse(f"the new route departs at item {k}, but the aircraft flies item "
-                          f"{self.c}: a route can be replaced from two items ahead on")
+        k = departure(self.route, new)
+        why = too_close(k, len(self.route), self.c)
+        if why is not None:
+            change.refuse(why)
             return
         if k <= self.hi:
             # PX4: the whole ring of the new route at once (its buffer switch is atomic);
