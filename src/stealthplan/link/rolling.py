@@ -250,12 +250,12 @@ class RollingUpload:
         raise RollingError(f"uploading the window failed after {self.attempts} attempts "
                            f"({error})", result="write", stage="window")
 
-    def _give_up_if_silent(self) -> None:
-        """A write that failed with nothing heard from the vehicle for ``silence_s`` is not
-        retried: the rule of ``_check_following`` (exit 4 saying where it holds), applied
-        between attempts, so that a silent vehicle costs ``silence_s``, not every attempt's
-        timeouts (at 4 attempts, over two minutes)."""
-        if time.monotonic() - self.tracker.heard_at > self.silence_s:
+    def _give_up_if_silent(self, now: float | None = None) -> None:
+        """Nothing heard from the vehicle for ``silence_s``: exit 4 saying where it holds.
+        Checked between windows (``_check_following``) and between a failed write's
+        attempts, so that a silent vehicle costs ``silence_s``, not every attempt's timeouts
+        (at 4 attempts, over two minutes)."""
+        if (time.monotonic() if now is None else now) - self.tracker.heard_at > self.silence_s:
             raise RollingError(f"nothing heard from the vehicle for {self.silence_s:g} s",
                                result="silence", stage="window")
 
@@ -271,28 +271,39 @@ class RollingUpload:
 
     def _next_window(self, ring: Ring, new_hi: int) -> None:
         t0 = time.monotonic()
+        hold = self._write_window(ring, new_hi)
+        self.window_s.append(time.monotonic() - t0)
+        self.log(f"window {self.windows}: route items up to {new_hi} on board "
+                 f"(aircraft at {self.c}), then {hold.describe()}")
+
+    def _write_window(self, ring: Ring, new_hi: int, *, in_hold: bool = False) -> Hold:
+        """Put route items up to ``new_hi`` and then their hold on board, in the order
+        docs/rolling.md proves safe. ArduPilot: beyond the old hold first (unreachable),
+        then the old hold's slot becomes the next route item, unless the aircraft has
+        reached it meanwhile (RollingError "hold"). PX4: the whole ring, if the aircraft
+        has not reached the hold. ``in_hold``: it circles there already (a resume), and
+        the write is what takes it on, so nothing is checked."""
         old = self.hi
         hold = self._hold(new_hi)
         hitem = hold_item(hold, self.frame)
+
+        def short_of_the_hold() -> None:
+            if not in_hold:
+                self._refresh()
+                if self.c > old:
+                    raise self._hold_reached(ring)
+
         if self.autopilot == "px4":
-            self._refresh()
-            if self.c > old:
-                raise self._hold_reached(ring)
+            short_of_the_hold()
             self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)))
         else:
-            # 1. beyond the old hold (unreachable): the next items and the new hold
             self._write_verified(beyond_old_hold(self.route, ring, old, new_hi, hitem))
-            # 2. the old hold's slot becomes the next route item, unless it is being flown
-            self._refresh()
-            if self.c > old:
-                raise self._hold_reached(ring)
+            short_of_the_hold()
             self._write_verified(over_old_hold(self.route, ring, old))
         self.hi = new_hi
         self.holds.append(hold)
         self.windows += 1
-        self.window_s.append(time.monotonic() - t0)
-        self.log(f"window {self.windows}: route items up to {new_hi} on board "
-                 f"(aircraft at {self.c}), then {hold.describe()}")
+        return hold
 
     # ---------------------------------------------------------------- where the aircraft is
 
@@ -452,21 +463,9 @@ class RollingUpload:
         k = held_waypoint(self.route, ring, hi, hold)
         if k is None or hi >= last:
             raise self._hold_reached(ring)
-        restarted = False
         if k == hi:
-            new_hi = min(last, hi + ring.slots - 1)
-            new_hold = self._hold(new_hi)
-            hitem = hold_item(new_hold, self.frame)
-            if self.autopilot == "px4":
-                self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)))
-                restarted = True
-            else:
-                self._write_verified(beyond_old_hold(self.route, ring, hi, new_hi, hitem))
-                self._write_verified(over_old_hold(self.route, ring, hi))
-            self.hi = new_hi
-            self.holds.append(new_hold)
-            self.windows += 1
-        if not restarted:
+            self._write_window(ring, min(last, hi + ring.slots - 1), in_hold=True)
+        if not (k == hi and self.autopilot == "px4"):  # a re-sent PX4 ring restarts itself
             set_current(self.link, ring.slot(k + 1))
         self.c, self.c_at = k + 1, time.monotonic()
         self.log(f"the aircraft was in the hold around route item {k}: the route continues "
@@ -560,9 +559,7 @@ class RollingUpload:
         again with REQUEST_MESSAGE after a third of that). A vehicle taken out of AUTO by
         its pilot is waited for: the feed keeps its store ahead and goes on when it does."""
         tr = self.tracker
-        if now - tr.heard_at > self.silence_s:
-            raise RollingError(f"nothing heard from the vehicle for {self.silence_s:g} s",
-                               result="silence", stage="window")
+        self._give_up_if_silent(now)
         if tr.landed():
             raise RollingError(f"the vehicle disarmed (in {tr.mode or 'an unknown mode'}) "
                                "before the route's end", result="landed", stage="window")
