@@ -149,11 +149,18 @@ def test_viewsheds_computed_as_pieces_give_the_same_field_bitwise(
     radars = (Radar(x_m=900.0, y_m=2100.0, range_m=400.0, height_agl_m=15.0, name="a"),
               Radar(x_m=3000.0, y_m=1000.0, range_m=450.0, name="b", masking=False),
               Radar(x_m=2000.0, y_m=1500.0, range_m=300.0, weight=2.0, name="c"),
-              Radar(x_m=4000.0, y_m=3000.0, range_m=350.0, name="d"))
+              Radar(x_m=4000.0, y_m=3000.0, range_m=350.0, name="d"),
+              # windowed, its reach the whole grid and its outer ring on blocks
+              Radar(x_m=2200.0, y_m=1800.0, range_m=1200.0, height_agl_m=10.0, name="e"))
     whole = risk_field(t, radars, alt, high_risk_ratio=1.0)
     grid = GridContext(terrain=t, altitude_m=alt)
     pieces = viewshed_pieces(t, radars)
-    assert [p.index for p in pieces] == [0, 2, 3]
+    assert [p.index for p in pieces] == [0, 2, 3, 4]
+    if windowed:
+        from stealthplan.reach import inner_window
+
+        assert pieces[3].window == (0, 69, 0, 89)
+        assert inner_window(t, radars[4], (0, 69, 0, 89)) is not None
     assert all((p.window is not None) == windowed for p in pieces)
     got = {p.index: compute_viewshed(grid, p) for p in pieces}
     assert {g.worker for g in got.values()} == {"local"}

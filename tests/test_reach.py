@@ -125,6 +125,105 @@ def test_windowed_field_is_each_window_sub_grid_field(windowed: None) -> None:
         assert np.allclose(per[i], want, rtol=1e-12, atol=0)
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), m=st.integers(2, 5))
+def test_block_means_of_a_window_are_those_of_the_grid(seed: int, m: int) -> None:
+    """reach.block_means: each m x m block's mean over its finite cells (NaN where none is),
+    the same values for a window's blocks as for the whole grid's; _spread puts each block's
+    value on its cells, from any offset."""
+    from stealthplan.reach import _spread, block_means
+
+    rng = np.random.default_rng(seed)
+    rows, cols = int(rng.integers(1, 40)), int(rng.integers(1, 40))
+    grid = rng.uniform(0.0, 500.0, (rows, cols)).astype(np.float32)
+    grid[rng.random((rows, cols)) < 0.2] = np.nan
+    whole = block_means(grid, m)
+    br, bc = -(-rows // m), -(-cols // m)
+    assert whole.shape == (br, bc) and whole.dtype == np.float32
+    for i in range(br):
+        for j in range(bc):
+            cells = grid[i * m:(i + 1) * m, j * m:(j + 1) * m]
+            fin = cells[np.isfinite(cells)]
+            if fin.size:
+                assert whole[i, j] == pytest.approx(float(fin.astype(np.float64).mean()),
+                                                    rel=1e-6)
+            else:
+                assert np.isnan(whole[i, j])
+    b0, d0 = int(rng.integers(0, br)), int(rng.integers(0, bc))
+    b1, d1 = int(rng.integers(b0, br)), int(rng.integers(d0, bc))
+    part = block_means(grid, m, (b0, b1, d0, d1))
+    assert np.array_equal(part, whole[b0:b1 + 1, d0:d1 + 1], equal_nan=True)
+    coarse = rng.random((b1 - b0 + 1, d1 - d0 + 1)) < 0.5
+    off_r, off_c = int(rng.integers(0, m)), int(rng.integers(0, m))
+    nr = int(rng.integers(1, (b1 - b0 + 1) * m - off_r + 1))
+    nc = int(rng.integers(1, (d1 - d0 + 1) * m - off_c + 1))
+    out = np.zeros((nr, nc), dtype=bool)
+    _spread(coarse, m, off_r, off_c, out)
+    want = np.repeat(np.repeat(coarse, m, axis=0), m, axis=1)[off_r:off_r + nr, off_c:off_c + nc]
+    assert np.array_equal(out, want)
+
+
+def test_outer_ring_is_swept_on_blocks_and_the_inner_disc_at_full_resolution(
+        windowed: None) -> None:
+    """A radar whose inner radius (INNER_RANGES R_max) spans OUTER_MIN_BLOCKS blocks: its
+    V_i within inner_window is that sub-grid's full-resolution viewshed, beyond it the
+    viewshed of the window's blocks (block-mean terrain, reach.block_means) on their cells;
+    it departs from the window's full-resolution sweep on few cells, and rho is eq. 8 with
+    it. A radar too small for that is swept at full resolution as before."""
+    from stealthplan.reach import (
+        INNER_RANGES,
+        OUTER_BLOCK,
+        _fine_viewshed,
+        block_means,
+        inner_window,
+        radar_window,
+    )
+    from stealthplan.viewshed import viewshed
+
+    t = synthetic_terrain("hills", seed=4, size=(420, 400), cell_size_m=30.0, frame=FRAME)
+    z = float(np.nanpercentile(t.elevation_m, 60))  # hills hide part of the ring
+    alt = np.full(t.shape, z)
+    big = Radar(x_m=6000.0, y_m=6300.0, range_m=1000.0, height_agl_m=10.0, name="big")
+    small = Radar(x_m=3000.0, y_m=3000.0, range_m=300.0, height_agl_m=10.0, name="small")
+    rf = risk_field(t, (big, small), alt)
+    win = radar_window(t, big)
+    inner = inner_window(t, big, win)
+    assert inner is not None and inner_window(t, small, radar_window(t, small)) is None
+    r0, r1, c0, c1 = win
+    i0, i1, j0, j1 = inner
+    assert (i1 - i0 + 1) * 30.0 >= 2 * INNER_RANGES * 1000.0 - 60.0
+    vis = rf.visible(0)[r0:r1 + 1, c0:c1 + 1]
+    elev32 = np.asarray(t.elevation_m, dtype=np.float32)
+    ant = rf.antenna_alt_m[0]
+    fr, fc = (float(v) for v in t.fractional_index(big.x_m, big.y_m))
+    fine = _fine_viewshed(t, elev32, fr, fc, ant, z, inner, curvature=True, threads=1,
+                          scratch=None)
+    assert np.array_equal(vis[i0 - r0:i1 - r0 + 1, j0 - c0:j1 - c0 + 1], fine)
+    m = OUTER_BLOCK
+    blk = (r0 // m, r1 // m, c0 // m, c1 // m)
+    zc = np.ascontiguousarray(block_means(elev32, m, blk))
+    vc = viewshed(zc, 30.0 * m, (fr - (m - 1) / 2) / m - blk[0], (fc - (m - 1) / 2) / m - blk[2],
+                  ant, z)
+    spread = np.repeat(np.repeat(vc, m, axis=0), m, axis=1)[r0 - blk[0] * m:, c0 - blk[2] * m:]
+    ring = np.ones(vis.shape, dtype=bool)
+    ring[i0 - r0:i1 - r0 + 1, j0 - c0:j1 - c0 + 1] = False
+    assert np.array_equal(vis[ring], spread[:vis.shape[0], :vis.shape[1]][ring])
+    assert vis[ring].any() and not vis[ring].all()  # the hills hide part of the ring
+    full = viewshed(np.ascontiguousarray(elev32[r0:r1 + 1, c0:c1 + 1]), 30.0, fr - r0,
+                    fc - c0, ant, z)
+    assert np.mean(full[ring] != vis[ring]) < 0.1
+    # rho is eq. 8 with this V_i (the small radar's window does not reach the big one's ring)
+    rows, cols = t.shape
+    yy = (rows - np.arange(rows)[:, None] - 0.5) * 30.0
+    xx = (np.arange(cols)[None, :] + 0.5) * 30.0
+    d2 = (xx - big.x_m) ** 2 + (yy - big.y_m) ** 2 + (z - ant) ** 2
+    want = np.where(rf.visible(0), (1000.0 ** 2 / d2) ** 2, 0.0)
+    sw = radar_window(t, small)
+    away = np.ones(t.shape, dtype=bool)
+    away[sw[0]:sw[1] + 1, sw[2]:sw[3] + 1] = False
+    assert np.allclose(rf.rho[away], want[away], rtol=1e-5, atol=0)
+
+
 def test_windowed_field_does_not_depend_on_threads(windowed: None) -> None:
     """rho is summed in radar order whatever the worker threads' timing: bitwise equal."""
     t = hills()
@@ -267,3 +366,13 @@ def test_a_viewshed_in_two_threads_is_the_one_thread_viewshed(seed: int, windowe
     two = viewshed(elev, 30.0, ro, co, 420.0, target, window=win, threads=2)
     assert np.array_equal(one, two)
     assert one.any()
+    # the transpose written into a reused buffer (in the east/west cones' thread): the same
+    for threads in (1, 2):
+        buf = np.full((cols, rows), np.nan, dtype=np.float32)
+        into = viewshed(elev, 30.0, ro, co, 420.0, target, window=win, threads=threads,
+                        transpose_into=buf)
+        assert np.array_equal(into, one)
+        assert np.array_equal(buf, elev.T)
+    with pytest.raises(ValueError, match="transpose_into"):
+        viewshed(elev, 30.0, ro, co, 420.0, target, transpose_into=np.zeros((rows, cols + 1),
+                                                                            np.float32))

@@ -419,6 +419,28 @@ def test_clearance_field_of_an_open_window_is_flat_and_far() -> None:
 
 
 @settings(max_examples=60, deadline=None)
+@given(x=st.floats(-3000.0, 6000.0), y=st.floats(-3000.0, 6000.0),
+       w=st.floats(0.0, 900.0), h=st.floats(0.0, 900.0), buffer=st.floats(30.0, 400.0))
+def test_clearance_field_of_a_box_anywhere_even_off_the_grid(
+        x: float, y: float, w: float, h: float, buffer: float) -> None:
+    """A polyline's box anywhere, wholly off the grid too (a fairing's control points strayed
+    3 km past a mosaic's edge: "negative dimensions"), gives a field: negative off the grid
+    (beyond it is impassable), positive on a passable cell well inside."""
+    cell = 30.0
+    passable = np.ones((100, 90), dtype=bool)
+    pts = np.array([[x, y], [x + w, y + h]])
+    g = clearance_field(passable, cell, pts, buffer)
+    val, _, _ = g(pts[:, 0], pts[:, 1])
+    assert np.all(np.isfinite(val))
+    off = (pts[:, 0] < -2 * cell) | (pts[:, 0] > 92 * cell) | (pts[:, 1] < -2 * cell) \
+        | (pts[:, 1] > 102 * cell)
+    assert np.all(val[off] < 0)
+    inside = ((pts[:, 0] > 2 * cell) & (pts[:, 0] < 88 * cell) & (pts[:, 1] > 2 * cell)
+              & (pts[:, 1] < 98 * cell))
+    assert np.all(val[inside] > 0)
+
+
+@settings(max_examples=60, deadline=None)
 @given(mask=hnp.arrays(np.bool_, st.tuples(st.integers(1, 40), st.integers(1, 40))),
        refine=st.integers(1, 3))
 @example(mask=np.eye(7, dtype=bool)[:, ::-1], refine=1)  # diagonal features only

@@ -219,12 +219,21 @@ def _decade(value: float, _pos: int | None = None) -> str:
     return f"{value:g}"
 
 
-def _contour_labels(ax: Any, cs: Any, *, fontsize: float, fmt: str, colour: str) -> FloatArray:
+def _contour_labels(ax: Any, cs: Any, *, fontsize: float, fmt: str, colour: str,
+                    min_span_widths: float | None = None) -> FloatArray:
     """Label ``cs`` where and as ``clabel`` would (its placement, rotation and inline breaks),
     but draw all labels as one collection of glyph outlines instead of one Text each: an
     SRTM tile gets ~200 labels, and creating and drawing them as Texts was a third of the
-    plot. Returns the label positions (data units)."""
+    plot. ``min_span_widths``: label only contours spanning that many label widths (clabel:
+    1.2). Returns the label positions (data units)."""
     placed: list[tuple[float, float, float, str]] = []
+    if min_span_widths is not None:
+        span = float(min_span_widths)
+
+        def long_enough(line: FloatArray, width: float) -> bool:
+            return len(line) > 0 and bool((np.ptp(line, axis=0) > span * width).any())
+
+        setattr(cs, "print_label", long_enough)  # noqa: B010 (an instance override)
 
     def record(x: float, y: float, rotation: float, lev: float, cvalue: float) -> None:
         placed.append((x, y, rotation, cs.get_text(lev, fmt)))
@@ -380,7 +389,10 @@ def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
             yc = (rows - np.arange(rows)[::kc] - 0.5) * terrain.cell_size_m * km
             cs = ax.contour(xc, yc, np.where(finite, elev_c, lo), levels=12, colors="0.35",
                             linewidths=0.5)
-            marks.append(_contour_labels(ax, cs, fontsize=6, fmt="%.0f", colour="0.35"))
+            # a map beyond one SRTM tile (a mosaic: ~2000 labels, 3-5 s of clabel) labels
+            # only the contours that span three label widths (a few hundred)
+            marks.append(_contour_labels(ax, cs, fontsize=6, fmt="%.0f", colour="0.35",
+                                         min_span_widths=3.0 if kc >= 8 else None))
     cax = fig.add_axes(_rect(fig_in, lay.cbar_in))
     if rho_norm is not None:
         cb = fig.colorbar(ScalarMappable(norm=rho_norm, cmap="Reds"), cax=cax,

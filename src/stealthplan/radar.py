@@ -201,14 +201,16 @@ def _rho_points(x, y, z, row, col, par, bits, offsets, windows, summed, out):  #
 
 @njit(cache=True, nogil=True)
 def accumulate_rho(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
-                weight, ratio_threshold, masking, win):
+                weight, ratio_threshold, masking, win, vis_r0, vis_c0):
     """Add one radar's rho_i = alpha_i V_i (R_max_i / R_i)^4 (eq. 8) to ``rho`` (in place) on
     the cells of ``win`` (row0, row1, col0, col1, inclusive: the whole grid, or the radar's
     reach), mark high-risk cells, and set the V_i bits where ``bits`` has any (an uncertain
     radar's draw keeps its line of sight apart). The one grid kernel of eq. 8: the risk field,
     its reach windows and the uncertainty draws all add through it.
 
-    ``alt`` is z per cell, or (1, 1) with ``alt_scalar`` the altitude everywhere.
+    ``alt`` is z per cell, or (1, 1) with ``alt_scalar`` the altitude everywhere. ``vis``
+    holds V_i of cell (r, c) at ``[r - vis_r0, c - vis_c0]`` (0, 0: a grid; a window's own
+    V_i at its corner).
     """
     rows, cols = rho.shape
     rmax2 = range_m * range_m
@@ -222,7 +224,7 @@ def accumulate_rho(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, rang
         dy2 = (y - ry) * (y - ry)
         base = r * cols
         for c in range(win[2], win[3] + 1):
-            if masking and not vis[r, c]:
+            if masking and not vis[r - vis_r0, c - vis_c0]:
                 continue
             x = (c + 0.5) * cell
             if per_cell:
@@ -320,10 +322,13 @@ def antenna_altitudes(terrain: Terrain, radars: tuple[Radar, ...]) -> list[float
 
 
 def layer_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None:
-    """The cells radar ``r``'s layer is computed on: its reach on grids over
-    WINDOW_MIN_CELLS, else None (the whole grid)."""
+    """The cells radar ``r``'s layer is computed on: on grids over WINDOW_MIN_CELLS its reach
+    (the whole grid's window where the reach covers it: such a layer is swept as a window,
+    its outer ring coarse, reach.window_viewshed), else None (the whole grid)."""
     rows, cols = terrain.shape
-    return reach_window(terrain, r) if rows * cols > WINDOW_MIN_CELLS else None
+    if rows * cols <= WINDOW_MIN_CELLS:
+        return None
+    return reach_window(terrain, r) or (0, rows - 1, 0, cols - 1)
 
 
 def flight_target(alt: FloatArray) -> tuple[FloatArray | float, FloatArray, float]:
@@ -395,7 +400,7 @@ def compute_viewshed(grid: GridContext, piece: ViewshedPiece) -> ViewshedResult:
     the one :func:`risk_field` computes in this process (the same float32 terrain copies;
     a windowed piece on its window's sub-grid, :func:`stealthplan.reach.window_viewshed`)."""
     from .distributed import where
-    from .reach import window_viewshed
+    from .reach import OUTER_BLOCK, block_means, window_viewshed
 
     terrain = grid.terrain
     key = "radar.elev32"
@@ -406,8 +411,11 @@ def compute_viewshed(grid: GridContext, piece: ViewshedPiece) -> ViewshedResult:
                           grid.memo[key])
     r = piece.radar
     if piece.window is not None:
+        if "radar.blocks32" not in grid.memo:  # the outer rings' terrain, once a worker
+            grid.memo["radar.blocks32"] = block_means(elev32, OUTER_BLOCK)
         vis = window_viewshed(terrain, elev32, r, piece.antenna_alt_m, target, piece.window,
-                              curvature=piece.curvature)
+                              curvature=piece.curvature,
+                              blocks32=cast(npt.NDArray[np.float32], grid.memo["radar.blocks32"]))
     else:
         if "radar.elev32_t" not in grid.memo:
             grid.memo["radar.elev32_t"] = np.ascontiguousarray(elev32.T)
@@ -466,7 +474,7 @@ def _radar_layers(
             accumulate_rho(rho, high, bits[i], vis, alt_grid, alt_scalar, c, r.x_m, r.y_m,
                         ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
                         whole_grid((rows, cols)) if win is None
-                        else np.array(win, dtype=np.int64))
+                        else np.array(win, dtype=np.int64), 0, 0)
             if on_radar is not None:
                 with done_lock:
                     done[0] += 1

@@ -24,15 +24,17 @@ pop-up radars) adds radars to a field of either layout.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from . import los
-from .arrays import BoolArray, FloatArray, lazy_zeros
+from .arrays import BoolArray, FloatArray
 from .radar import (
     Radar,
     RiskField,
@@ -54,22 +56,162 @@ def radar_window(terrain: Terrain, r: Radar) -> Window:
     return reach_window(terrain, r) or (0, rows - 1, 0, cols - 1)
 
 
+class WindowScratch:
+    """Two float32 buffers, reused from radar to radar, that :func:`window_viewshed` crops
+    a window and its transpose into (the transpose written by the viewshed's east/west thread,
+    ``viewshed(transpose_into=)``): a fresh ~0.1 GiB array per window and numpy's strided
+    transposed copy took 7-10 s of the 3 x 3 mosaic's 100 radars."""
+
+    def __init__(self) -> None:
+        self._a = np.zeros(0, dtype=np.float32)
+        self._b = np.zeros(0, dtype=np.float32)
+
+    def pair(self, rows: int, cols: int) -> tuple[npt.NDArray[np.float32],
+                                                  npt.NDArray[np.float32]]:
+        """A (rows, cols) and a (cols, rows) C-contiguous view, contents undefined."""
+        n = rows * cols
+        if self._a.size < n:
+            self._a = np.empty(n, dtype=np.float32)
+            self._b = np.empty(n, dtype=np.float32)
+        return self._a[:n].reshape(rows, cols), self._b[:n].reshape(cols, rows)
+
+
+#: V_i at full resolution within this many R_max of the site (the high-risk cells, rho_i >=
+#: 1, lie within R_max); beyond it, out to the reach, on OUTER_BLOCK x OUTER_BLOCK blocks.
+INNER_RANGES = 1.5
+#: Block side (cells) of the outer ring's viewshed: its terrain the block mean (NaN-aware).
+OUTER_BLOCK = 4
+#: The outer ring is coarsened only where the inner radius spans at least this many blocks.
+OUTER_MIN_BLOCKS = 8
+
+
+def inner_window(terrain: Terrain, r: Radar, win: Window) -> Window | None:
+    """The cells of ``win`` within INNER_RANGES * R_max of ``r``'s site that
+    :func:`window_viewshed` sweeps at full resolution, or None where it sweeps the whole
+    window so (a reach of few blocks, or a window no larger)."""
+    cell = terrain.cell_size_m
+    half = math.ceil(INNER_RANGES * r.range_m / cell)
+    if INNER_RANGES * r.range_m < OUTER_MIN_BLOCKS * OUTER_BLOCK * cell:
+        return None
+    fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+    own_r = int(math.floor(float(fr) + 0.5))
+    own_c = int(math.floor(float(fc) + 0.5))
+    r0, r1, c0, c1 = win
+    inner = (max(own_r - half, r0), min(own_r + half, r1),
+             max(own_c - half, c0), min(own_c + half, c1))
+    return None if inner == win else inner
+
+
+@njit(cache=True, nogil=True)
+def _block_mean(grid, br0, bc0, m, out):  # type: ignore[no-untyped-def]
+    """``out[i, j]`` = the mean of the finite cells of block (br0 + i, bc0 + j) of ``grid``
+    in m x m blocks from its corner (NaN where none is: NODATA never blocks)."""
+    rows, cols = grid.shape
+    br, bc = out.shape
+    tot = np.zeros(bc)
+    cnt = np.zeros(bc)
+    for bi in range(br):
+        tot[:] = 0.0
+        cnt[:] = 0.0
+        for r in range((br0 + bi) * m, min((br0 + bi + 1) * m, rows)):
+            for bj in range(bc):
+                s = 0.0
+                k = 0
+                for c in range((bc0 + bj) * m, min((bc0 + bj + 1) * m, cols)):
+                    v = grid[r, c]
+                    if v == v:  # not NaN
+                        s += v
+                        k += 1
+                tot[bj] += s
+                cnt[bj] += k
+        for bj in range(bc):
+            out[bi, bj] = tot[bj] / cnt[bj] if cnt[bj] > 0 else np.nan
+
+
+def block_means(grid: npt.NDArray[np.floating], m: int,
+                blocks: Window | None = None) -> npt.NDArray[np.floating]:
+    """The m x m block means of ``grid`` (blocks from its corner; NaN-aware), of every block
+    or of ``blocks`` (block row0, row1, col0, col1, inclusive): the same values either way."""
+    rows, cols = grid.shape
+    b0, b1, d0, d1 = blocks or (0, -(-rows // m) - 1, 0, -(-cols // m) - 1)
+    out = np.empty((b1 - b0 + 1, d1 - d0 + 1), dtype=grid.dtype)
+    _block_mean(grid, b0, d0, m, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _spread(coarse, m, off_r, off_c, out):  # type: ignore[no-untyped-def]
+    """``out[i, j] = coarse[(off_r + i) // m, (off_c + j) // m]``: each block row expanded
+    once, then copied to its cells' rows."""
+    nr, nc = out.shape
+    line = np.empty(nc, dtype=out.dtype)
+    last = -1
+    for i in range(nr):
+        bi = (off_r + i) // m
+        if bi != last:
+            for j in range(nc):
+                line[j] = coarse[bi, (off_c + j) // m]
+            last = bi
+        out[i, :] = line
+
+
 def window_viewshed(terrain: Terrain, elev32: npt.NDArray[np.float32], r: Radar,
                     antenna_alt_m: float, target: FloatArray | float, win: Window, *,
-                    curvature: bool = True, threads: int = 1) -> BoolArray:
+                    curvature: bool = True, threads: int = 1,
+                    scratch: WindowScratch | None = None,
+                    blocks32: npt.NDArray[np.float32] | None = None) -> BoolArray:
     """Radar ``r``'s V_i on the cells of ``win`` (row0, row1, col0, col1, inclusive; a
-    window-shaped bool array): the viewshed of the window's sub-grid of ``elev32`` (the
-    terrain's elevation as float32; ``target`` a scalar or the whole grid's z per cell).
-    The local and the cluster's viewsheds both run this (``threads``: ``viewshed``'s, the
-    same result)."""
+    window-shaped bool array) from ``elev32`` (the terrain's elevation as float32;
+    ``target`` a scalar or the whole grid's z per cell), in two resolutions: within
+    :func:`inner_window` (INNER_RANGES * R_max) the viewshed of that sub-grid; beyond it the
+    viewshed of the blocks of OUTER_BLOCK x OUTER_BLOCK cells that cover the window (block
+    means of terrain and z, blocks counted from the grid's corner: ``blocks32``, where
+    given, is :func:`block_means` of the whole ``elev32``, the same values), each block's
+    value on its cells. There rho_i < (1 / INNER_RANGES)^4 = 0.2 of its
+    level at R_max, and the block-mean terrain sees a little more than the cells do (on the
+    3 x 3 mosaic, 0.26 % of the ring's cells disagree with the full-resolution sweep, most of
+    them seen by the blocks only); the sweep costs a sixteenth. The local and the cluster's
+    viewsheds both run this (``threads``: ``viewshed``'s, the same result; ``scratch``:
+    buffers to crop into, the same result)."""
+    inner = inner_window(terrain, r, win)
     r0, r1, c0, c1 = win
-    sub = np.ascontiguousarray(elev32[r0:r1 + 1, c0:c1 + 1], dtype=np.float32)
-    sub_t = np.ascontiguousarray(sub.T)
+    fri, fci = terrain.fractional_index(r.x_m, r.y_m)
+    fr, fc = float(fri), float(fci)
+    cell = terrain.cell_size_m
+    vis: BoolArray
+    if inner is not None:
+        m = OUTER_BLOCK
+        blk = (r0 // m, r1 // m, c0 // m, c1 // m)
+        b0, b1, d0, d1 = blk
+        zc = np.ascontiguousarray(block_means(elev32, m, blk) if blocks32 is None
+                                  else blocks32[b0:b1 + 1, d0:d1 + 1])
+        tc = target if isinstance(target, float) else block_means(target, m, blk)
+        half = (m - 1) / 2.0
+        vc = viewshed(zc, cell * m, (fr - half) / m - b0, (fc - half) / m - d0,
+                      antenna_alt_m, tc, curvature=curvature, threads=threads)
+        vis = np.empty((r1 - r0 + 1, c1 - c0 + 1), dtype=np.bool_)
+        _spread(vc, m, r0 - b0 * m, c0 - d0 * m, vis)
+        i0, i1, j0, j1 = inner
+        vis[i0 - r0:i1 - r0 + 1, j0 - c0:j1 - c0 + 1] = _fine_viewshed(
+            terrain, elev32, fr, fc, antenna_alt_m, target, inner, curvature=curvature,
+            threads=threads, scratch=scratch)
+        return vis
+    return _fine_viewshed(terrain, elev32, fr, fc, antenna_alt_m, target, win,
+                          curvature=curvature, threads=threads, scratch=scratch)
+
+
+def _fine_viewshed(terrain: Terrain, elev32: npt.NDArray[np.float32], fr: float, fc: float,
+                   antenna_alt_m: float, target: FloatArray | float, win: Window, *,
+                   curvature: bool, threads: int, scratch: WindowScratch | None) -> BoolArray:
+    """The viewshed of ``win``'s sub-grid at full resolution (the antenna at fractional
+    grid index ``fr``, ``fc``)."""
+    r0, r1, c0, c1 = win
+    sub, sub_t = (scratch or WindowScratch()).pair(r1 - r0 + 1, c1 - c0 + 1)
+    np.copyto(sub, elev32[r0:r1 + 1, c0:c1 + 1])
     tgt: FloatArray | float = (target if isinstance(target, float)
                                else np.ascontiguousarray(target[r0:r1 + 1, c0:c1 + 1]))
-    fr, fc = terrain.fractional_index(r.x_m, r.y_m)
     return viewshed(sub, terrain.cell_size_m, float(fr) - r0, float(fc) - c0, antenna_alt_m,
-                    tgt, curvature=curvature, elevation_t_m=sub_t, threads=threads)
+                    tgt, curvature=curvature, transpose_into=sub_t, threads=threads)
 
 
 def windowed_layers(
@@ -95,6 +237,11 @@ def windowed_layers(
               else np.zeros((1, 1), dtype=np.float32))
     target, alt_grid, alt_scalar = flight_target(alt)
     no_bits = np.zeros(0, dtype=np.uint8)
+    scratch = WindowScratch()
+    blocks32 = (block_means(elev32, OUTER_BLOCK) if visibility is None and any(
+        r.masking and inner_window(terrain, r, w) is not None for r, w in zip(radars, wins,
+                                                                              strict=True))
+        else None)
 
     def part(i: int, threads: int) -> BoolArray | None:
         r, (r0, r1, c0, c1) = radars[i], wins[i]
@@ -103,19 +250,16 @@ def windowed_layers(
         if visibility is not None:
             return np.ascontiguousarray(visibility(i)[r0:r1 + 1, c0:c1 + 1])
         return window_viewshed(terrain, elev32, r, ant[i], target, wins[i],
-                               curvature=curvature, threads=threads)
+                               curvature=curvature, threads=threads, scratch=scratch,
+                               blocks32=blocks32)
 
     def add(i: int, vis: BoolArray | None) -> None:
         r, (r0, r1, c0, c1) = radars[i], wins[i]
         if vis is None:
-            grid_vis = np.ones((1, 1), dtype=np.bool_)
             vis = np.ones((r1 - r0 + 1, c1 - c0 + 1), dtype=bool)
-        else:  # lazily resident: only the window's cells' pages
-            grid_vis = lazy_zeros((rows, cols), dtype=np.bool_)
-            grid_vis[r0:r1 + 1, c0:c1 + 1] = vis
-        accumulate_rho(rho, high, no_bits, grid_vis, alt_grid, alt_scalar, cell, r.x_m,
+        accumulate_rho(rho, high, no_bits, vis, alt_grid, alt_scalar, cell, r.x_m,
                        r.y_m, ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
-                       np.array(wins[i], dtype=np.int64))
+                       np.array(wins[i], dtype=np.int64), r0, c0)
         packed = np.packbits(vis)
         bits[offsets[i]:offsets[i] + packed.size] = packed
         if on_radar is not None:

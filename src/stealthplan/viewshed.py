@@ -52,6 +52,7 @@ def viewshed(
     elevation_t_m: npt.NDArray[np.floating] | None = None,
     window: tuple[int, int, int, int] | None = None,
     threads: int = 1,
+    transpose_into: npt.NDArray[np.floating] | None = None,
 ) -> BoolArray:
     """Line of sight from an antenna at fractional (``obs_row``, ``obs_col``), ``obs_alt_m`` m AMSL,
     to a target at ``target_alt_m`` (m AMSL, per cell or scalar) above each cell centre.
@@ -61,7 +62,10 @@ def viewshed(
     own cell and its 8 neighbours are always visible; its own cell's terrain never blocks.
     ``curvature`` applies ``h - d^2 / (2 k_factor R)`` with R = 6371 km. ``elevation_t_m`` is
     the same grid transposed (C-contiguous, same dtype), if the caller has one to share:
-    the east and west cones read it along rows, not down columns.
+    the east and west cones read it along rows, not down columns. ``transpose_into``, instead,
+    is a (cols, rows) C-contiguous buffer of the same dtype to write the transpose into (with
+    ``threads = 2`` in the east/west cones' thread, while the other cones run: a caller
+    reusing one buffer from viewshed to viewshed pays neither the allocation nor the wait).
 
     ``window = (row0, row1, col0, col1)`` (inclusive, containing the antenna's cell) computes
     only the cells inside it, bitwise as the whole grid would (same rays, spaced for the whole
@@ -111,7 +115,14 @@ def viewshed(
         tz_grid = np.ascontiguousarray(target)
         tz_scalar = 0.0
         use_scalar = False
-    if elevation_t_m is None:
+    fill_t = transpose_into is not None
+    if transpose_into is not None:
+        elev_t = transpose_into
+        if (elev_t.shape != (cols, rows) or elev_t.dtype != elev.dtype
+                or not elev_t.flags.c_contiguous or elevation_t_m is not None):
+            raise ValueError(f"transpose_into must be a C-contiguous {cols}x{rows} buffer of "
+                             "the grid's dtype, without elevation_t_m")
+    elif elevation_t_m is None:
         elev_t = np.ascontiguousarray(elev.T)
     else:
         elev_t = np.asarray(elevation_t_m)
@@ -132,11 +143,15 @@ def viewshed(
     args = (float(cell_size_m), float(obs_row), float(obs_col), float(obs_alt_m), tz_grid,
             tz_scalar, use_scalar, curv_per_m2, vis)
     if threads <= 1:
+        if fill_t:
+            transpose(elev, elev_t)
         _sweep(elev, elev_t, *args, RAYS_PER_CELL, HALF_REACH, win)
         return vis
     from concurrent.futures import ThreadPoolExecutor
 
     def cones(along_rows: bool) -> None:
+        if fill_t and not along_rows:
+            transpose(elev, elev_t)
         for step in (1, -1):
             _cone(elev, elev if along_rows else elev_t, *args, along_rows, step, RAYS_PER_CELL,
                   HALF_REACH, win)
@@ -145,6 +160,19 @@ def viewshed(
         list(pool.map(cones, (False, True)))
     _own_cells(vis, float(obs_row), float(obs_col), win)
     return vis
+
+
+@njit(cache=True, nogil=True)
+def transpose(a: npt.NDArray[np.floating], out: npt.NDArray[np.floating]) -> None:
+    """``out[:] = a.T`` in 32 x 32 blocks (about 3x numpy's strided copy on a large grid)."""
+    nr, nc = a.shape
+    for bi in range(0, nr, 32):
+        ie = min(bi + 32, nr)
+        for bj in range(0, nc, 32):
+            je = min(bj + 32, nc)
+            for j in range(bj, je):
+                for i in range(bi, ie):
+                    out[j, i] = a[i, j]
 
 
 @njit(cache=True, nogil=True)

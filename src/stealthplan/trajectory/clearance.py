@@ -132,9 +132,10 @@ def clearance_field(
     r0 = int(math.floor(rows - hi[1] / cell)) - 1
     r1 = int(math.ceil(rows - lo[1] / cell)) + 1
     # beyond the grid is impassable: a huge buffer (a huge turn radius) needs no more than a
-    # two-cell rim of it
-    c0, r0 = max(c0, -2), max(r0, -2)
-    c1, r1 = min(c1, cols + 2), min(r1, rows + 2)
+    # two-cell rim of it; a box wholly off the grid (a fairing's control points can stray
+    # past its edge) gets the rim and the grid's two nearest lines, not a negative window
+    c0, r0 = min(max(c0, -2), cols - 2), min(max(r0, -2), rows - 2)
+    c1, r1 = max(min(c1, cols + 2), c0 + 4), max(min(r1, rows + 2), r0 + 4)
     win = np.zeros((r1 - r0, c1 - c0), dtype=bool)
     ra, rb = max(r0, 0), min(r1, rows)
     ca, cb = max(c0, 0), min(c1, cols)

@@ -333,7 +333,7 @@ def compute_draws(grid: GridContext, piece: tuple[DrawPlan, tuple[int, ...]]) ->
                 accumulate_rho(rho_t, high_t, NO_BITS, vis, alt_grid, alt_scalar,
                             terrain.cell_size_m, r.x_m, r.y_m, ant[k], r.range_m,
                             r.weight, plan.high_risk_ratio, r.masking,
-                            np.array(win, dtype=np.int64))
+                            np.array(win, dtype=np.int64), 0, 0)
                 seen_t[r0:r1 + 1, c0:c1 + 1] |= part
             return rho_t, high_t, seen_t
 
