@@ -178,6 +178,30 @@ def test_contour_labels_are_clabels(case: Case) -> None:
     np.testing.assert_allclose(placed[0], placed[1], atol=1e-6)
 
 
+def test_a_large_map_is_shaded_and_labels_only_long_contours(
+        case: Case, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beyond LARGE_MAP_CELLS (a mosaic) the terrain layer is shaded by a hillshade (never
+    lighter; slopes facing away from the north-west light darkest) and clabel places
+    labels only on contours spanning ``min_span_widths`` label widths: fewer of them."""
+    w = case.world
+    rows, cols = w.terrain.shape
+    flat_img, _ = plot._map_image(w, (rows, cols))
+    monkeypatch.setattr(plot, "LARGE_MAP_CELLS", 10)
+    shaded, _ = plot._map_image(w, (rows, cols))
+    darker = shaded[..., :3].astype(int).sum(axis=2) < flat_img[..., :3].astype(int).sum(axis=2)
+    assert darker.mean() > 0.3
+    assert (shaded[..., :3].astype(int) <= flat_img[..., :3].astype(int) + 1).all()
+    counts = []
+    for span in (None, 3.0):
+        fig = plt.figure(figsize=(5, 5), dpi=plot.DPI)
+        ax = fig.add_axes((0.1, 0.1, 0.8, 0.8))
+        cs = ax.contour(w.terrain.elevation_m, levels=8, colors="0.35", linewidths=0.5)
+        counts.append(len(plot._contour_labels(ax, cs, fontsize=6, fmt="%.0f", colour="0.35",
+                                               min_span_widths=span)))
+        plt.close(fig)
+    assert 0 < counts[1] < counts[0]
+
+
 def test_legend_goes_where_points_are_fewest() -> None:
     rng = np.random.default_rng(1)
     pts = rng.uniform(0, 1, (500, 2))

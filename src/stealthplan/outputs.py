@@ -141,10 +141,13 @@ def write_fields_geotiff(path: Path, result: PlanResult) -> None:
 
 def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = False,
                        plot: bool = True, kml: bool = False,
-                       on_file: Callable[[Path], None] | None = None) -> list[Path]:
+                       on_file: Callable[[Path], None] | None = None,
+                       on_note: Callable[[str], None] | None = None) -> list[Path]:
     """Write mission.waypoints, mission.plan, path.geojson, report.json, plot.png (and
     fields.npz with fields.tif, the fence file, mission.kml when asked) into ``out``; returns
-    the paths. ``on_file(path)`` is called after each file is written."""
+    the paths. ``on_file(path)`` is called after each file is written, ``on_note(line)``
+    with what the user should know of one (a mosaic's fields: which cells are at full
+    resolution)."""
     from .formats import geojson, plan, waypoints
 
     w = result.world
@@ -186,12 +189,22 @@ def write_plan_outputs(result: PlanResult, out: Path, *, save_fields: bool = Fal
                   seen_share=share)
         done(p)
     if save_fields:
-        p = out / "fields.npz"
-        np.savez_compressed(p, **fields_arrays(result))
-        done(p)
-        p = out / "fields.tif"
-        write_fields_geotiff(p, result)
-        done(p)
+        from .formats.fields_cog import levelled, write_levelled_fields
+
+        lv = levelled(result)
+        if lv is not None:  # a mosaic: the corridor at full resolution, elsewhere its blocks
+            tif, npz, says = write_levelled_fields(out, result, *lv)
+            if on_note is not None:
+                on_note(f"fields.tif, fields.npz: {says}")
+            done(npz)
+            done(tif)
+        else:
+            p = out / "fields.npz"
+            np.savez_compressed(p, **fields_arrays(result))
+            done(p)
+            p = out / "fields.tif"
+            write_fields_geotiff(p, result)
+            done(p)
     if layers_gpkg_available():
         from .formats import gpkg
 

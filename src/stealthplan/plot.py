@@ -142,12 +142,19 @@ def _over(rgb: npt.NDArray[np.float32], colour: npt.ArrayLike,
     rgb += alpha[..., None] * (np.asarray(colour, dtype=np.float32) - rgb)
 
 
+#: Maps more cells across than this (beyond one SRTM1 tile's planning grid: a mosaic) are
+#: drawn over a hillshade, with half the contour levels, labelled where long.
+LARGE_MAP_CELLS = 4200
+
+
 def _map_image(world: World, shape_px: tuple[int, int]
                ) -> tuple[npt.NDArray[np.uint8], LogNorm | None]:
     """The map's raster layers at ``shape_px`` (rows, cols; nearest cell per pixel) blended
     over white as three translucent images would be: terrain ("terrain" colours, alpha 0.55),
     unflyable cells (grey, 0.45) and the masked risk rho above its 5th percentile (log
-    "Reds", 0.45). Returns RGBA bytes and the risk colour scale (None when no cell has risk)."""
+    "Reds", 0.45); on a large map (LARGE_MAP_CELLS) the terrain is shaded by a hillshade of
+    the pixels' elevations (light from the north-west). Returns RGBA bytes and the risk
+    colour scale (None when no cell has risk)."""
     terrain, risk = world.terrain, world.risk
     rows, cols = terrain.shape
     h, w = shape_px
@@ -162,6 +169,13 @@ def _map_image(world: World, shape_px: tuple[int, int]
         z = np.where(ok, (elev - lo) / (hi - lo) if hi > lo else 0.0, 0.0)
         _over(rgb, _colours("terrain", z), np.where(ok, np.float32(_TERRAIN_ALPHA),
                                                      np.float32(0.0)))
+        if max(rows, cols) > LARGE_MAP_CELLS and hi > lo:
+            from matplotlib.colors import LightSource
+
+            px_m = terrain.cell_size_m * max(rows / h, cols / w)
+            shade = LightSource(azdeg=315, altdeg=45).hillshade(
+                np.where(ok, elev, lo), vert_exag=1.0, dx=px_m, dy=px_m)
+            rgb *= (0.45 + 0.55 * shade.astype(np.float32))[..., None]
     unfly = ~np.asarray(world.flyable)[cells]
     if unfly.any():
         _over(rgb, plt.get_cmap("Greys")(1.0 / 2.5)[:3],
@@ -387,12 +401,13 @@ def plot_plan(path: str | Path, *, world: World, grid_xy_m: FloatArray,
         if hi > lo:
             xc = (np.arange(cols)[::kc] + 0.5) * terrain.cell_size_m * km
             yc = (rows - np.arange(rows)[::kc] - 0.5) * terrain.cell_size_m * km
-            cs = ax.contour(xc, yc, np.where(finite, elev_c, lo), levels=12, colors="0.35",
-                            linewidths=0.5)
+            large = max(rows, cols) > LARGE_MAP_CELLS  # over a hillshade
+            cs = ax.contour(xc, yc, np.where(finite, elev_c, lo), levels=6 if large else 12,
+                            colors="0.35", linewidths=0.4 if large else 0.5)
             # a map beyond one SRTM tile (a mosaic: ~2000 labels, 3-5 s of clabel) labels
             # only the contours that span three label widths (a few hundred)
             marks.append(_contour_labels(ax, cs, fontsize=6, fmt="%.0f", colour="0.35",
-                                         min_span_widths=3.0 if kc >= 8 else None))
+                                         min_span_widths=3.0 if large else None))
     cax = fig.add_axes(_rect(fig_in, lay.cbar_in))
     if rho_norm is not None:
         cb = fig.colorbar(ScalarMappable(norm=rho_norm, cmap="Reds"), cax=cax,

@@ -125,10 +125,14 @@ def cmd_plan(args: argparse.Namespace, con: Console) -> int:
     if args.explain is not None:
         _explain(args.explain, result.world, con)
     con.stage("writing files")
+    notes: list[str] = []
     with atomic_dir(args.out, on_commit=con.committed) as tmp:
         write_plan_outputs(result, tmp, save_fields=args.save_fields, plot=not args.no_plot,
-                           kml=args.kml, on_file=lambda p: events.emit(f"file {p.name}"))
+                           kml=args.kml, on_file=lambda p: events.emit(f"file {p.name}"),
+                           on_note=notes.append)
     con.close()
+    for note in notes:
+        con.info(note)
     r = result.report.as_dict()
     s = r["search"]
     t = r.get("trajectory", {})

@@ -64,9 +64,12 @@ class SearchLevel:
 @dataclass(frozen=True, eq=False)
 class LevelledPath(GridPath):
     """A :class:`GridPath` of the full-resolution grid with the levels that found it;
-    ``explored_nodes`` is their sum."""
+    ``explored_nodes`` is their sum. Searched coarse to fine: ``corridor`` the blocks of
+    ``block`` x ``block`` cells the full-resolution search ran in (None: the whole grid)."""
 
     levels: tuple[SearchLevel, ...] = ()
+    block: int = 1
+    corridor: BoolArray | None = None
 
 
 def coarse_factor(cells: int, target_cells: int = COARSE_TARGET_CELLS) -> int:
@@ -167,7 +170,7 @@ def search_levels(
                                       fine.explored_nodes))
             if on_progress is not None:
                 on_progress("search levels", 2, 2)
-            return _levelled(fine, tuple(levels))
+            return _levelled(fine, tuple(levels), block=k, corridor=band)
     # no coarse route, or every corridor failed: the whole grid decides (its error is exact)
     p = run(passable, rho, cell_size_m, start, goal, aspect)
     levels.append(SearchLevel(float(cell_size_m), cells, p.explored_nodes))
@@ -176,10 +179,12 @@ def search_levels(
     return _levelled(p, tuple(levels))
 
 
-def _levelled(p: GridPath, levels: tuple[SearchLevel, ...]) -> LevelledPath:
+def _levelled(p: GridPath, levels: tuple[SearchLevel, ...], *, block: int = 1,
+              corridor: BoolArray | None = None) -> LevelledPath:
     return LevelledPath(cells=p.cells, xy_m=p.xy_m,
                         explored_nodes=sum(lv.explored_nodes for lv in levels),
-                        path_cost=p.path_cost, length_m=p.length_m, levels=levels)
+                        path_cost=p.path_cost, length_m=p.length_m, levels=levels,
+                        block=block, corridor=corridor)
 
 
 def _corridor_search(passable: BoolArray, rho: npt.NDArray[np.floating], cell_size_m: float,
