@@ -59,7 +59,8 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
     ("stealthplan.viewshed", "_sweep",
      (_F4_2, _F4_2, _F8, _F8, _F8, _F8, _F8_2, _F8, _B, _F8, _B_2, _F8, _F8, _I8_1)),
     ("stealthplan.radar", "accumulate_rho",
-     (_F4_2, _B_2, _U1_1, _B_2, _F8_2, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _B, _I8_1)),
+     (_F4_2, _B_2, _U1_1, _B_2, _F8_2, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _F8, _B, _I8_1, _I8,
+      _I8)),
     # search (eq. 10)
     ("stealthplan.search.astar", "_first_bad_rho", (_U1_1, _F4_1)),
     ("stealthplan.search.astar", "_astar_kernel",
