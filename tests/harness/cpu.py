@@ -34,3 +34,27 @@ def fitted_time_scale(time_scale: float, share: float | None = None) -> float:
     more, lowered in proportion below it (at most to ``MIN_FACTOR`` of it)."""
     s = cpu_share() if share is None else share
     return time_scale * min(1.0, max(MIN_FACTOR, s / FULL_SHARE))
+
+
+def runnable_tasks() -> int | None:
+    """Tasks running or ready to run on the machine now (Linux ``/proc/stat``'s
+    ``procs_running``), or None where that is not known."""
+    try:
+        with open("/proc/stat") as fh:
+            for line in fh:
+                if line.startswith("procs_running"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def core_share(samples: list[int]) -> float:
+    """The share of a core a runnable task gets with ``samples`` tasks runnable on average
+    (each sample from :func:`runnable_tasks`) on this machine's cores: 1 while they fit."""
+    import os
+
+    if not samples:
+        return 1.0
+    cores = os.cpu_count() or 1
+    return min(1.0, cores / max(1e-9, sum(samples) / len(samples)))

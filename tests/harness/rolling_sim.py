@@ -4,11 +4,12 @@ and the item-by-item check of what it flew against a route."""
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import replace
 
 from conftest import free_port
-from harness.cpu import fitted_time_scale
+from harness.cpu import core_share, fitted_time_scale, runnable_tasks
 from harness.hostile_relay import HostileRelay, HostileScript
 from stealthplan.link.verify import item_difference
 from stealthplan.mission import MissionItem
@@ -17,6 +18,10 @@ from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_scr
 NAV = (16, 20, 22)  # WAYPOINT, RTL, TAKEOFF: the commands a flight completes
 #: the speed-up of a flight's rest once no ground station feeds it (``Sim.fly_out``)
 FLY_OUT_SCALE = 1000.0
+#: how often (s) the governor samples the machine's runnable tasks, and over how long (s)
+#: it averages them (``Sim._govern``)
+GOVERN_S = 0.25
+GOVERN_WINDOW_S = 2.0
 
 
 class Sim:
@@ -29,6 +34,7 @@ class Sim:
                  flight_params: FlightParams | None = None, track_out: object = None) -> None:
         # the speed-up this machine can serve now: margins are asserted in flight seconds
         self.time_scale = fitted_time_scale(time_scale)
+        self._asked_scale = time_scale
         port = free_port()
         fs = parse_script(script or {})
         fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
@@ -49,6 +55,33 @@ class Sim:
             self.relay = LossyRelay(lport, ("127.0.0.1", port), faults).start()
             port = lport
         self.url = f"udpout:127.0.0.1:{port}"
+        self._flying_out = False
+        self._stop = threading.Event()
+        self._governor = threading.Thread(target=self._govern, name="sim-governor",
+                                          daemon=True)
+        self._governor.start()
+
+    def _govern(self) -> None:
+        """Follow the machine's load in flight, slowing only: every GOVERN_S the speed-up is
+        fitted again (``fitted_time_scale``) to the share of a core a runnable task got over
+        the last GOVERN_WINDOW_S (``core_share`` of the machine's runnable tasks, sampled
+        without a busy loop: one would take the GIL from the feed it measures for), and
+        lowered where that share has fallen. A suite run found the machine's load rising
+        mid-flight (I11: the ArduPilot flight through the hostile link, fitted once at its
+        start, ran out of store at x40)."""
+        samples: list[int] = []
+        n = max(1, round(GOVERN_WINDOW_S / GOVERN_S))
+        while not self._stop.wait(GOVERN_S):
+            running = runnable_tasks()
+            if running is None:
+                return
+            samples = (samples + [running])[-n:]
+            if self._flying_out or len(samples) < n:
+                continue
+            fit = fitted_time_scale(self._asked_scale, core_share(samples))
+            if fit < self.time_scale:
+                self.time_scale = fit
+                self.vehicle.time_scale = fit
 
     def wait_end(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -65,14 +98,18 @@ class Sim:
         clock may change speed in flight, as SITL's SIM_SPEEDUP may), then the speed-up is
         put back. It is the same flight, checked item by item, in a fraction of the wall
         time: up to a whole store of items is left to fly after the last window."""
+        self._flying_out = True
         scale = self.vehicle.time_scale
         self.vehicle.time_scale = max(scale, FLY_OUT_SCALE)
         try:
             self.wait_end(timeout_s)
         finally:
             self.vehicle.time_scale = scale
+            self._flying_out = False
 
     def close(self) -> None:
+        self._stop.set()
+        self._governor.join(timeout=2.0)
         if self.relay is not None:
             self.relay.stop()
         self.vehicle.stop()
