@@ -35,6 +35,7 @@ class Sim:
         # the speed-up this machine can serve now: margins are asserted in flight seconds
         self.time_scale = fitted_time_scale(time_scale)
         self._asked_scale = time_scale
+        self._start_scale = self.time_scale
         port = free_port()
         fs = parse_script(script or {})
         fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
@@ -62,13 +63,14 @@ class Sim:
         self._governor.start()
 
     def _govern(self) -> None:
-        """Follow the machine's load in flight, slowing only: every GOVERN_S the speed-up is
-        fitted again (``fitted_time_scale``) to the share of a core a runnable task got over
-        the last GOVERN_WINDOW_S (``core_share`` of the machine's runnable tasks, sampled
-        without a busy loop: one would take the GIL from the feed it measures for), and
-        lowered where that share has fallen. A suite run found the machine's load rising
-        mid-flight (I11: the ArduPilot flight through the hostile link, fitted once at its
-        start, ran out of store at x40)."""
+        """Follow the machine's load in flight, never faster than fitted at the start: every
+        GOVERN_S the speed-up is fitted again (``fitted_time_scale``) to the share of a core
+        a runnable task got over the last GOVERN_WINDOW_S (``core_share`` of the machine's
+        runnable tasks, sampled without a busy loop: one would take the GIL from the feed it
+        measures for): lowered while that share is down, back up (to the start's) when it
+        recovers. A suite run found the machine's load rising mid-flight (I11: the ArduPilot
+        flight through the hostile link, fitted once at its start, ran out of store at x40);
+        slowing only, the loaded suite took 1216 s instead of ~1000 s (L16)."""
         samples: list[int] = []
         n = max(1, round(GOVERN_WINDOW_S / GOVERN_S))
         while not self._stop.wait(GOVERN_S):
@@ -78,8 +80,9 @@ class Sim:
             samples = (samples + [running])[-n:]
             if self._flying_out or len(samples) < n:
                 continue
-            fit = fitted_time_scale(self._asked_scale, core_share(samples))
-            if fit < self.time_scale:
+            fit = min(self._start_scale,
+                      fitted_time_scale(self._asked_scale, core_share(samples)))
+            if fit != self.time_scale:
                 self.time_scale = fit
                 self.vehicle.time_scale = fit
 
