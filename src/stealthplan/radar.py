@@ -325,10 +325,10 @@ def layer_window(terrain: Terrain, r: Radar) -> tuple[int, int, int, int] | None
     """The cells radar ``r``'s layer is computed on: on grids over WINDOW_MIN_CELLS its reach
     (the whole grid's window where the reach covers it: such a layer is swept as a window,
     its outer ring coarse, reach.window_viewshed), else None (the whole grid)."""
+    from .reach import radar_window
+
     rows, cols = terrain.shape
-    if rows * cols <= WINDOW_MIN_CELLS:
-        return None
-    return reach_window(terrain, r) or (0, rows - 1, 0, cols - 1)
+    return radar_window(terrain, r) if rows * cols > WINDOW_MIN_CELLS else None
 
 
 def flight_target(alt: FloatArray) -> tuple[FloatArray | float, FloatArray, float]:

@@ -11,6 +11,7 @@ the share of a core a short busy loop gets (``cpu_share``), never up, never belo
 
 from __future__ import annotations
 
+import os
 import time
 
 #: the share of a core below which a flight's speed-up is lowered in proportion
@@ -52,8 +53,6 @@ def runnable_tasks() -> int | None:
 def core_share(samples: list[int]) -> float:
     """The share of a core a runnable task gets with ``samples`` tasks runnable on average
     (each sample from :func:`runnable_tasks`) on this machine's cores: 1 while they fit."""
-    import os
-
     if not samples:
         return 1.0
     cores = os.cpu_count() or 1

@@ -33,15 +33,14 @@ class Sim:
                  signing_key: object = None, hostile: HostileScript | None = None,
                  flight_params: FlightParams | None = None, track_out: object = None) -> None:
         # the speed-up this machine can serve now: margins are asserted in flight seconds
-        self.time_scale = fitted_time_scale(time_scale)
         self._asked_scale = time_scale
-        self._start_scale = self.time_scale
+        self._start_scale = fitted_time_scale(time_scale)
         port = free_port()
         fs = parse_script(script or {})
         fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
         self.vehicle = FakeVehicle(
             f"udpin:127.0.0.1:{port}", script=fs, fly=True, autostart=True,
-            time_scale=self.time_scale, autopilot=autopilot, capacity_items=capacity,
+            time_scale=self._start_scale, autopilot=autopilot, capacity_items=capacity,
             flight_params=flight_params or FlightParams(speed_mps=20.0, max_bank_deg=35.0),
             signing_key=signing_key, track_out=track_out).start()
         self.relay: LossyRelay | HostileRelay | None = None
@@ -61,6 +60,11 @@ class Sim:
         self._governor = threading.Thread(target=self._govern, name="sim-governor",
                                           daemon=True)
         self._governor.start()
+
+    @property
+    def time_scale(self) -> float:
+        """The flight's speed-up now (the fake vehicle's clock)."""
+        return float(self.vehicle.time_scale)
 
     def _govern(self) -> None:
         """Follow the machine's load in flight, never faster than fitted at the start: every
@@ -82,8 +86,7 @@ class Sim:
                 continue
             fit = min(self._start_scale,
                       fitted_time_scale(self._asked_scale, core_share(samples)))
-            if fit != self.time_scale:
-                self.time_scale = fit
+            if fit != self.vehicle.time_scale:
                 self.vehicle.time_scale = fit
 
     def wait_end(self, timeout_s: float) -> None:

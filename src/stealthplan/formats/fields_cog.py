@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ..arrays import BoolArray
+from ..reach import block_means
 
 if TYPE_CHECKING:
     from ..pipeline import PlanResult
@@ -47,23 +48,6 @@ def levelled(result: PlanResult) -> tuple[int, BoolArray] | None:
     if isinstance(p, LevelledPath) and p.corridor is not None and p.block > 1:
         return p.block, p.corridor
     return None
-
-
-def _block_sums(a: npt.NDArray[Any], k: int, bc: int) -> tuple[npt.NDArray[np.float64],
-                                                                npt.NDArray[np.float64]]:
-    """Per block column of a strip (rows x cols, NaN ignored): sums and counts."""
-    rows, cols = a.shape
-    pad = np.full((rows, bc * k), np.nan)
-    pad[:, :cols] = a
-    blocks = pad.reshape(rows, bc, k)
-    fin = np.isfinite(blocks)
-    return np.where(fin, blocks, 0.0).sum(axis=(0, 2)), fin.sum(axis=(0, 2)).astype(float)
-
-
-def _strip_means(a: npt.NDArray[Any], k: int, bc: int) -> npt.NDArray[np.float64]:
-    s, n = _block_sums(a, k, bc)
-    out: npt.NDArray[np.float64] = np.where(n > 0, s / np.maximum(n, 1.0), np.nan)
-    return out
 
 
 def _strip_visibility(result: PlanResult, r0: int, r1: int, k: int, bc: int
@@ -117,32 +101,33 @@ def write_levelled_fields(out: Path, result: PlanResult, k: int, corridor: BoolA
             dtype="float32", crs=crs, transform=transform, nodata=float("nan"), tiled=True,
             blockxsize=TILE, blockysize=TILE, interleave="band", BIGTIFF="YES") as ds:
         # one tile row (TILE rows) at a time, each tile written once: the strips of blocks
-        # it meets (one on its edge computed for both tile rows)
-        done_strips: set[int] = set()
+        # it meets, in order (one on its edge computed once, kept for the next tile row)
+        last: tuple[int, dict[str, Any]] | None = None
         for t0 in range(0, rows, TILE):
             t1 = min(t0 + TILE, rows)
             chunk = np.empty((len(names), t1 - t0, cols), dtype=np.float32)
             for i in range(t0 // k, (t1 - 1) // k + 1):
                 r0, r1 = i * k, min((i + 1) * k, rows)
-                inside = np.repeat(corridor[i], k)[:cols]
-                seen_by, seen = _strip_visibility(result, r0, r1, k, bc)
-                layers = {
-                    "elevation_m": np.asarray(terrain.elevation_m[r0:r1], dtype=np.float64),
-                    "flyable": w.flyable[r0:r1].astype(np.float64),
-                    "rho": np.asarray(w.risk.rho[r0:r1], dtype=np.float64),
-                    "seen_by": seen_by,
-                }
-                a0, a1 = max(r0, t0), min(r1, t1)
-                for b, name in enumerate(names[:4]):
-                    means = _strip_means(layers[name], k, bc)
-                    strip = np.where(inside, layers[name], np.repeat(means, k)[:cols])
-                    chunk[b, a0 - t0:a1 - t0] = strip[a0 - r0:a1 - r0]
-                    if i not in done_strips:
+                if last is None or last[0] != i:
+                    seen_by, visible[:, i] = _strip_visibility(result, r0, r1, k, bc)
+                    layers: dict[str, Any] = {
+                        "elevation_m": np.asarray(terrain.elevation_m[r0:r1],
+                                                  dtype=np.float64),
+                        "flyable": w.flyable[r0:r1].astype(np.float64),
+                        "rho": np.asarray(w.risk.rho[r0:r1], dtype=np.float64),
+                        "seen_by": seen_by,
+                    }
+                    inside = np.repeat(corridor[i], k)[:cols]
+                    for name in names[:4]:
+                        means = block_means(layers[name], k)[0]
                         coarse[name][i] = means
-                chunk[4, a0 - t0:a1 - t0] = inside
-                if i not in done_strips:
-                    visible[:, i] = seen
-                    done_strips.add(i)
+                        layers[name] = np.where(inside, layers[name],
+                                                np.repeat(means, k)[:cols])
+                    layers["full_resolution"] = np.broadcast_to(inside, (r1 - r0, cols))
+                    last = (i, layers)
+                a0, a1 = max(r0, t0), min(r1, t1)
+                for b, name in enumerate(names):
+                    chunk[b, a0 - t0:a1 - t0] = last[1][name][a0 - r0:a1 - r0]
             ds.write(chunk, window=Window(0, t0, cols, t1 - t0))
         for b, name in enumerate(names, start=1):
             ds.set_band_description(b, name)
