@@ -19,6 +19,7 @@ from scipy.ndimage import distance_transform_edt
 from harness.worlds import FRAME, corners, flat, grid_path, independent_check, scenario
 from stealthplan.envelope import FlightEnvelope
 from stealthplan.errors import NoPathError
+from stealthplan.pipeline import run_method
 from stealthplan.radar import Radar, risk_field
 from stealthplan.rcs import read_rcs_csv
 from stealthplan.scenario import FlightSpec
@@ -651,6 +652,44 @@ def test_track_margin_is_kept_around_convex_corners(seed: int, cell: float) -> N
             inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
             assert inside.all()
             assert passable[r, c].all(), (dx, dy)
+
+
+def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
+    """A 60 m gap in a wall cannot be flown with 25 m each side; the block the route rounds
+    can. The curve faired for the margin is repaired without it, so the margin is kept
+    everywhere more than 400 m from the gap (probed on a lattice, independently of the
+    planner's check), and the outcome reports the margin as 0. Fairing again from scratch
+    without the margin (before this) cut the block's corner: 114 samples within 25 m."""
+    n, cell, margin = 200, 30.0, 25.0
+    t = flat(n, cell)
+    passable = np.ones((n, n), dtype=bool)
+    passable[60:110, 70:120] = False  # a block whose corner the route rounds
+    passable[30:32, :] = False  # a wall across the north...
+    passable[30:32, 150:152] = True  # ...with a 60 m gap
+    lim = FlightEnvelope(speed_mps=20.0, max_bank_deg=40.0, threshold_altitude_m=500.0,
+                         clearance_m=20.0)
+    risk = risk_field(t, [], np.full(t.shape, 500.0))
+    xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
+    assert xy is not None
+    out = run_method(xy, method="fair", terrain=t, risk=risk, passable=passable, limits=lim,
+                     track_margin_m=margin)
+    assert out.problem is None and out.trajectory is not None
+    assert out.track_margin_m == 0.0
+    traj = out.trajectory
+    assert independent_check(traj, passable, cell, lim.min_turn_radius_m, 2.0) == []
+    spl = BSpline(traj.knots, traj.control_points_xy_m, 3)
+    pts = spl(np.linspace(traj.u_min, traj.u_max, 60 * traj.n_ctrl))
+    gap = np.array([151.0 * cell, (n - 31.0) * cell])
+    far = np.hypot(*(pts - gap).T) > 400.0
+    off = np.linspace(-margin, margin, 9)
+    within = np.zeros(len(pts), dtype=bool)
+    for dx in off:
+        for dy in off:
+            r = np.clip(np.floor(n - (pts[:, 1] + dy) / cell).astype(int), 0, n - 1)
+            c = np.clip(np.floor((pts[:, 0] + dx) / cell).astype(int), 0, n - 1)
+            within |= ~passable[r, c]
+    assert within[~far].any()  # the gap itself is too narrow for the margin
+    assert not within[far].any()
 
 
 @settings(max_examples=40, deadline=None)

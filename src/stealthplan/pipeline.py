@@ -423,13 +423,16 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
     and without it where the terrain is too tight for it (as ``plan`` does).
     ``margin_budget_s`` bounds the fairing's time with the margin (``"fair"``: no repair
     starts after it); then the curve faired so far is kept, with margin 0, where it is
-    flyable so, and else faired again without the margin from it (not bounded).
+    flyable so, and else faired again without the margin from it. Not bounded (``"fair"``):
+    the curve faired for the margin has its faults repaired without it (the margin is
+    dropped round them only); if that fails, the curve is faired again without the margin.
     ``paper`` is the reading of ``"paper"`` (default PaperReading()), ``start_heading_rad``
     the aircraft's heading at the route's start where known (``"paper"`` only)."""
     kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
                               rcs=rcs, risk_weight=risk_weight)
     out: TrajectoryOutcome | None = None
     warm = None  # bounded: the curve faired for the margin starts the fairing without it
+    repair = None  # not bounded: the curve faired for the margin, repaired without it first
     for margin in [track_margin_m] + ([0.0] if track_margin_m > 0 else []):
         if method == "paper":
             res = plan_paper_trajectory(route, track_margin_m=margin, reading=paper,
@@ -441,9 +444,12 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
             deadline = (None if margin_budget_s is None or margin == 0.0
                         else time.monotonic() + margin_budget_s)
             try:
-                traj, trep = plan_trajectory(route, track_margin_m=margin, deadline=deadline,
-                                             warm_start=warm, **kw)
-                out = TrajectoryOutcome(method, traj, trep, None, margin)
+                got = (_repaired(route, repair, **kw) if repair is not None and margin == 0.0
+                       else None)
+                if got is None:
+                    got = plan_trajectory(route, track_margin_m=margin, deadline=deadline,
+                                          warm_start=warm, **kw)
+                out = TrajectoryOutcome(method, got[0], got[1], None, margin)
             except UnflyableCurve as exc:
                 # bounded: the curve faired for the margin, where flyable without it, is
                 # taken as it is (no second fairing)
@@ -453,6 +459,8 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
                     break
                 if deadline is not None:
                     warm = exc.control_points
+                else:
+                    repair = exc.repair_points
                 out = TrajectoryOutcome(method, None, None, str(exc), margin)
             except NoPathError as exc:
                 out = TrajectoryOutcome(method, None, None, str(exc), margin)
@@ -460,6 +468,16 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
             break
     assert out is not None
     return out
+
+
+def _repaired(route: FloatArray, ctrl: FloatArray, **kw: Any
+              ) -> tuple[Trajectory, TrajectoryReport] | None:
+    """The curve faired for the track margin (``ctrl``), its faults repaired without the
+    margin: the margin is dropped only round them (None if the repairs fail)."""
+    try:
+        return plan_trajectory(route, track_margin_m=0.0, repair_from=ctrl, **kw)
+    except UnflyableCurve:
+        return None
 
 
 def trajectory_outcome(world: World, route: FloatArray, *, method: str,

@@ -80,14 +80,17 @@ RADIUS_MARGIN = 1.02
 class UnflyableCurve(NoPathError):
     """No flyable spline with the track margin asked for; ``as_faired(margin_m)`` gives the
     faired curve and its report if it is flyable with ``margin_m`` instead, else None;
-    ``control_points`` are that curve's (a warm start for another fairing)."""
+    ``control_points`` are that curve's (a warm start for another fairing), and
+    ``repair_points`` the last curve repaired from the cost-optimised one (before any restart
+    from the safe path: what ``plan_trajectory(repair_from=)`` repairs with a smaller margin)."""
 
     def __init__(self, message: str, *,
                  as_faired: Callable[[float], tuple[Trajectory, TrajectoryReport] | None],
-                 control_points: FloatArray) -> None:
+                 control_points: FloatArray, repair_points: FloatArray | None = None) -> None:
         super().__init__(message)
         self.as_faired = as_faired
         self.control_points = control_points
+        self.repair_points = control_points if repair_points is None else repair_points
 
 
 def plan_trajectory(
@@ -102,6 +105,7 @@ def plan_trajectory(
     track_margin_m: float = 0.0,
     deadline: float | None = None,
     warm_start: FloatArray | None = None,
+    repair_from: FloatArray | None = None,
 ) -> tuple[Trajectory, TrajectoryReport]:
     """Flyable risk-aware cubic B-spline along a grid path (section 5.2), with its report.
 
@@ -109,7 +113,9 @@ def plan_trajectory(
     autopilot's cross-track error. ``deadline`` (``time.monotonic()``) stops the repairs that
     would start after it (a re-plan in flight bounds its time so; see ``fit_spline``), and
     ``warm_start`` control points (an earlier fairing's, e.g. ``UnflyableCurve``'s) replace
-    the coarse-to-fine levels.
+    the coarse-to-fine levels. ``repair_from`` control points (``UnflyableCurve``'s
+    ``repair_points``, faired for a wider margin) skip the fairing for cost: only their
+    faults are repaired, so the curve keeps the wider margin away from them.
 
     Raises :class:`NoPathError` naming the place and the reason if no flyable spline is found.
     """
@@ -130,9 +136,10 @@ def plan_trajectory(
     edges = shortcut_path(xy, risk=risk, passable=passable, risk_weight=risk_weight)
     safe = middle_knots(edges, risk=risk, passable=passable, risk_weight=risk_weight)
 
+    repaired: list[FloatArray] = []
     ctrl, viol = fit_spline(safe, terrain=terrain, risk=risk, passable=passable, limits=limits,
                             risk_weight=risk_weight, margin_m=track_margin_m, deadline=deadline,
-                            warm_start=warm_start)
+                            warm_start=warm_start, repair_from=repair_from, repaired=repaired)
     if viol:
         worst = viol[0]
         kinds = sorted({v.kind for v in viol})
@@ -153,7 +160,7 @@ def plan_trajectory(
             f"no flyable trajectory near ({worst.x_m:.0f}, {worst.y_m:.0f}) m: {worst.detail}"
             f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
             f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m",
-            as_faired=as_faired, control_points=ctrl,
+            as_faired=as_faired, control_points=ctrl, repair_points=repaired[0],
         )
     traj = Trajectory.from_control_points(ctrl)
     return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
@@ -164,6 +171,7 @@ def fit_spline(
     safe_xy_m: FloatArray, *, terrain: Terrain, risk: RiskField, passable: BoolArray,
     limits: FlightEnvelope, risk_weight: float, margin_m: float = 0.0,
     deadline: float | None = None, warm_start: FloatArray | None = None,
+    repair_from: FloatArray | None = None, repaired: list[FloatArray] | None = None,
 ) -> tuple[FloatArray, list[Violation]]:
     """Control points of a faired spline over a safe polyline and its remaining violations
     (empty when flyable with a 2 % turn-radius margin and ``margin_m`` lateral clearance).
@@ -174,7 +182,8 @@ def fit_spline(
     returned, so the caller can settle for less (the re-plan in flight drops the track
     margin then). Without it the result is deterministic. ``warm_start``: control points to
     fair from at the coarse spacing, after the safe path and instead of the multigrid
-    levels.
+    levels. ``repair_from``: control points only to repair (the candidates are skipped).
+    ``repaired`` (a list) receives the last curve repaired from the cost-optimised one.
 
     Why one function of ~140 lines: the candidates (multigrid levels, the safe path, the
     warm start) and the repairs on finer polygons are one decision sequence over closures
@@ -276,7 +285,9 @@ def fit_spline(
     exposed_u = exposed(start)
     ok = False
     levels = [coarse * 2.0**k for k in range(5, 0, -1) if total / (coarse * 2.0**k) >= 16]
-    if warm_start is not None:
+    if repair_from is not None:
+        ctrl, ok = repair_from, False
+    elif warm_start is not None:
         # the safe path first (cheap where it works), then an earlier fairing of this route
         # (with a wider margin), which has done the levels' work
         ctrl, ok = fair(start, coarse, exposed_u)
@@ -297,7 +308,8 @@ def fit_spline(
             alt, alt_ok = fair(start, coarse, exposed_u)
             if alt_ok and path_cost(Trajectory.from_control_points(alt)) < cost:
                 ctrl = alt
-    if not ok and not late() and warm_start is None:  # start again from the safe path
+    if not ok and not late() and warm_start is None and repair_from is None:
+        # start again from the safe path
         ctrl, ok = fair(start, coarse, exposed_u)
     # Repairs of what is left, on finer control polygons: first resampled from the faired
     # curve (keeping what the cost optimisation gained), then restarted from the safe path.
@@ -305,10 +317,14 @@ def fit_spline(
     for spacing, restart in ((fine, False), (finest, False), (finest, True)):
         if ok or late():
             break
-        if spacing >= coarse and not restart:
+        if (spacing >= coarse and not restart) or (restart and repair_from is not None):
             continue
         ctrl = resample_polyline(safe, spacing) if restart else resampled(ctrl, spacing)
         ctrl, ok = fair(ctrl, spacing, ctrl[:0, 0])
+        if repaired is not None and not restart:
+            repaired[:] = [ctrl]
+    if repaired is not None and not repaired:
+        repaired.append(ctrl)
     return ctrl, ([] if ok else violations(ctrl))
 
 
