@@ -261,8 +261,8 @@ def write_dem(path: Path, data: np.ndarray, *, nodata: float = -32768.0) -> None
 def test_a_large_grid_loads_float32_within_a_millimetre(tmp_path: Path,
                                                          monkeypatch: pytest.MonkeyPatch
                                                          ) -> None:
-    """Above COMPACT_MIN_CELLS a GeoTIFF's planning grid is float32, warped from the band:
-    the float64 grid's values to float32 rounding, the same voids."""
+    """Above COMPACT_MIN_CELLS a GeoTIFF's planning grid is float32, warped by our kernel
+    (terrain.warp): GDAL's float64 grid's values to 1 mm, the same voids."""
     from stealthplan.terrain import load_terrain_file
 
     with rasterio.open(DEM) as ds:

@@ -339,6 +339,23 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
 
     dst_t = from_origin(xmin, ymin + rows * cell, cell, cell)
     compact = is_compact(rows, cols)
+    if compact:  # our compiled bilinear kernel (terrain.warp: GDAL's warper takes 5x longer)
+        from .warp import warp_bilinear
+
+        try:
+            band = ds.read(1)
+        except (RasterioError, OSError) as exc:
+            raise TerrainError(f"cannot read band 1 ({_one_line(exc)})", file=str(p)) from None
+        from pyproj.exceptions import ProjError
+
+        try:
+            warped: Any = warp_bilinear(band, ds.nodata, t, src_crs, (rows, cols), dst_t,
+                                        dst_crs)
+        except ProjError:  # no exact transform: GDAL's warper below says what is wrong
+            warped = None
+        del band
+        if warped is not None:
+            return _finish(p, warped, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))
     dst = np.full((rows, cols), np.nan, dtype=np.float32 if compact else np.float64)
     try:
         # compact: GDAL warps from the band by chunks in the file's own dtype (no float copy
