@@ -258,11 +258,19 @@ def write_dem(path: Path, data: np.ndarray, *, nodata: float = -32768.0) -> None
         out.write(data.astype(np.int16), 1)
 
 
-def test_a_large_grid_loads_float32_within_a_millimetre(tmp_path: Path,
-                                                         monkeypatch: pytest.MonkeyPatch
-                                                         ) -> None:
+def test_a_large_grid_loads_float32_as_an_exact_bilinear(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
     """Above COMPACT_MIN_CELLS a GeoTIFF's planning grid is float32, warped by our kernel
-    (terrain.warp): GDAL's float64 grid's values to 1 mm, the same voids."""
+    (terrain.warp): GDAL's grid's geometry and voids (but on the void's edge: a cell whose
+    centre is within 1e-5 px of a void post's line keeps or loses its last valid post's
+    sliver of weight by where the transform puts it; our lattice is within 1e-3 px of
+    exact, not 1e-5), and an exact bilinear's values (pyproj at every cell, numpy) to 3 cm:
+    GDAL's own departs by up to 4.5 m here (docs/longrange.md)."""
+    from pyproj import CRS
+    from scipy import ndimage
+
+    from harness.bilinear import independent
     from stealthplan.terrain import load_terrain_file
 
     with rasterio.open(DEM) as ds:
@@ -276,11 +284,22 @@ def test_a_large_grid_loads_float32_within_a_millimetre(tmp_path: Path,
     assert wide.elevation_m.dtype == np.float64
     assert compact.elevation_m.dtype == np.float32
     assert compact.shape == wide.shape and compact.cell_size_m == wide.cell_size_m
+    assert compact.frame == wide.frame
     void = np.isnan(wide.elevation_m)
     assert void.any()
-    assert np.array_equal(np.isnan(compact.elevation_m), void)
-    diff = np.abs(compact.elevation_m.astype(np.float64) - wide.elevation_m)[~void]
-    assert diff.max() < 1e-3
+    edge = ndimage.binary_dilation(void, np.ones((3, 3), bool)) & ~ndimage.binary_erosion(
+        void, np.ones((3, 3), bool))
+    differ = np.isnan(compact.elevation_m) != void
+    assert not (differ & ~edge).any()
+    assert differ.sum() < 0.5 * edge.sum()
+    with rasterio.open(p) as ds:
+        src, src_t = ds.read(1), ds.transform
+    rows, cell = compact.shape[0], compact.cell_size_m
+    dst_t = from_origin(compact.frame.x0_m, compact.frame.y0_m + rows * cell, cell, cell)
+    want, *_ = independent(src, src_t, compact.shape, dst_t, CRS.from_wkt(compact.frame.crs_wkt))
+    both = ~np.isnan(want) & ~np.isnan(compact.elevation_m)
+    assert np.array_equal(np.isnan(want)[~edge], np.isnan(compact.elevation_m)[~edge])
+    assert np.max(np.abs(compact.elevation_m[both] - want[both])) < 0.03
 
 
 def test_a_large_grid_flies_a_constant_altitude_as_a_view(monkeypatch: pytest.MonkeyPatch
@@ -300,23 +319,21 @@ def test_a_large_grid_flies_a_constant_altitude_as_a_view(monkeypatch: pytest.Mo
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), k=st.integers(2, 6))
 def test_band_cells_are_the_passable_cells_in_the_band(seed: int, k: int) -> None:
-    """The corridor's lazily filled mask and rho: the band's blocks of passable and rho on
-    the bounding box, zero elsewhere (what the repeated block mask gave)."""
+    """The corridor's lazily filled mask: the band's blocks of passable on the bounding
+    box, False elsewhere (what the repeated block mask gave)."""
     from stealthplan.search.levels import _band_cells
 
     rng = np.random.default_rng(seed)
     rows, cols = int(rng.integers(k, 40)), int(rng.integers(k, 40))
     passable = rng.random((rows, cols)) < 0.7
-    rho = rng.random((rows, cols)).astype(np.float32)
     band = rng.random((-(-rows // k), -(-cols // k))) < 0.4
     band[0, 0] = True
     br, bc = np.nonzero(band)
     r0, r1 = int(br.min()) * k, min(rows, (int(br.max()) + 1) * k)
     c0, c1 = int(bc.min()) * k, min(cols, (int(bc.max()) + 1) * k)
-    mask, sub = _band_cells(passable, rho, band, k, (r0, r1, c0, c1))
+    mask = _band_cells(passable, band, k, (r0, r1, c0, c1))
     fine = np.repeat(np.repeat(band, k, axis=0), k, axis=1)[:rows, :cols][r0:r1, c0:c1]
     assert np.array_equal(mask, passable[r0:r1, c0:c1] & fine)
-    assert np.array_equal(sub, np.where(fine, rho[r0:r1, c0:c1], 0.0).astype(np.float32))
 
 
 def _rss_bytes() -> int:

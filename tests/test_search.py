@@ -305,6 +305,33 @@ def test_unreachable_goal_raises_no_path_with_region_size() -> None:
         run(passable, np.zeros((20, 20)), (5, 2), (5, 15), 1.0)
 
 
+def test_the_corridor_search_fails_without_labelling_the_grid(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """goal_region=False (the corridor search, which only widens its corridor on failure):
+    the same failure, its start region counted, and no label of the grid (0.5 GB on the
+    3 x 3 mosaic)."""
+    from stealthplan.search import astar
+
+    passable = np.ones((20, 20), dtype=bool)
+    passable[:, 12] = False
+    labelled: list[int] = []
+    real = astar.ndimage.label
+
+    def counting(*a: object, **k: object) -> object:
+        labelled.append(1)
+        return real(*a, **k)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(astar.ndimage, "label", counting)
+    with pytest.raises(NoPathError, match=r"region of 240 passable cells does not contain it$"):
+        astar.search(passable, np.zeros((20, 20)), 30.0, (5, 2), (5, 15), w=1.0,
+                     risk_weight=50.0, node_risk_weight=0.0, goal_region=False)
+    assert labelled == []
+    with pytest.raises(NoPathError, match=r"goal's region has 140"):
+        astar.search(passable, np.zeros((20, 20)), 30.0, (5, 2), (5, 15), w=1.0,
+                     risk_weight=50.0, node_risk_weight=0.0)
+    assert labelled == [1]
+
+
 def test_diagonal_gap_is_no_passage() -> None:
     # Two cells touching only at a corner: 8-connected, yet no edge (no corner cutting).
     passable = np.array([[True, False], [False, True]])

@@ -524,6 +524,7 @@ def search(
     node_risk_weight: float,
     plain_astar: bool = False,
     aspect: AspectField | None = None,
+    goal_region: bool = True,
 ) -> GridPath:
     """Weighted A* of eq. 10 from ``start`` to ``goal`` (row, col) over the passable cells.
 
@@ -533,7 +534,9 @@ def search(
     rho is each visible radar's rho_i times sigma at the edge's heading relative to that
     radar (mu = 0 on a straight edge), the eq. 11 mean as above; beta's node term keeps the
     field's rho (sigma_ref). Raises :class:`NoPathError` when start or goal is
-    outside the grid or not passable, or the goal is unreachable.
+    outside the grid or not passable, or the goal is unreachable; that message counts the
+    goal's region (a label of the whole grid) unless ``goal_region`` is False (the corridor
+    search, which widens its corridor and tries again: 0.5 GB and a second on the mosaic).
     """
     passable = np.asarray(passable)
     rho = np.asarray(rho)
@@ -596,12 +599,16 @@ def search(
         # The search exhausted the start's component, so `explored` is its exact size. Without
         # corner cutting a diagonal step joins cells already joined through its two side cells,
         # so the graph's components are exactly the 4-connected ones that ndimage labels.
+        if not goal_region:
+            raise NoPathError(f"goal ({gr}, {gc}) unreachable from start ({sr}, {sc}): the "
+                              f"start's connected region of {int(explored)} passable cells "
+                              "does not contain it")
         labels, _ = ndimage.label(passable)
-        goal_region = int(np.count_nonzero(labels == labels[gr, gc]))
+        size = int(np.count_nonzero(labels == labels[gr, gc]))
         raise NoPathError(
             f"goal ({gr}, {gc}) unreachable from start ({sr}, {sc}): the start's connected "
             f"region of {int(explored)} passable cells does not contain it (the goal's region "
-            f"has {goal_region})"
+            f"has {size})"
         )
     r_idx, c_idx = np.divmod(flat_path, cols)
     cells = np.stack([r_idx, c_idx], axis=1).astype(np.intp)

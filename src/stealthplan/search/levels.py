@@ -191,37 +191,39 @@ def _corridor_search(passable: BoolArray, rho: npt.NDArray[np.floating], cell_si
                      start: tuple[int, int], goal: tuple[int, int], band: BoolArray, k: int,
                      *, aspect: AspectField | None, kw: dict[str, float | bool]) -> GridPath:
     """:func:`.astar.search` on the passable cells inside the block mask ``band``: on the
-    band's bounding box (the whole grid with an RCS table, whose fields are not cropped)."""
+    band's rows, the grid's whole width (the whole grid with an RCS table, whose fields are
+    not cropped). Whole rows make rho's rows a view the search reads as it is: it reads rho
+    at the mask's cells only, so no masked copy is made (0.1 GB of pages on the 3 x 3
+    mosaic); the box's other cells cost nothing (the mask is lazily resident)."""
     rows, cols = passable.shape
-    br, bc = np.nonzero(band)
+    br, _ = np.nonzero(band)
     if aspect is None:
         r0, r1 = int(br.min()) * k, min(rows, (int(br.max()) + 1) * k)
-        c0, c1 = int(bc.min()) * k, min(cols, (int(bc.max()) + 1) * k)
     else:
-        r0, r1, c0, c1 = 0, rows, 0, cols
-    mask, sub_rho = _band_cells(passable, np.asarray(rho), band, k, (r0, r1, c0, c1))
+        r0, r1 = 0, rows
+    c0, c1 = 0, cols
+    mask = _band_cells(passable, band, k, (r0, r1, c0, c1))
+    sub_rho = np.asarray(rho)[r0:r1]
     s = (int(start[0]) - r0, int(start[1]) - c0)
     g = (int(goal[0]) - r0, int(goal[1]) - c0)
     p = search(mask, sub_rho, cell_size_m, s, g, aspect=aspect,
                w=float(kw["w"]), risk_weight=float(kw["risk_weight"]),
                node_risk_weight=float(kw["node_risk_weight"]),
-               plain_astar=bool(kw["plain_astar"]))
+               plain_astar=bool(kw["plain_astar"]), goal_region=False)
     cells_ = p.cells + np.array([r0, c0], dtype=np.intp)
     return GridPath(cells=cells_, xy_m=cell_centres_m(cells_, rows, cell_size_m),
                     explored_nodes=p.explored_nodes, path_cost=p.path_cost, length_m=p.length_m)
 
 
-def _band_cells(passable: BoolArray, rho: npt.NDArray[np.floating], band: BoolArray, k: int,
-                box: tuple[int, int, int, int]
-                ) -> tuple[BoolArray, npt.NDArray[np.floating]]:
-    """The passable mask and rho of the cells of ``box`` (row0, row1, col0, col1: exclusive
-    ends, on block edges) inside the band's blocks, zero elsewhere. Filled run of blocks by
-    run of blocks into :func:`~stealthplan.arrays.lazy_zeros`: on the bounding box of a
-    diagonal corridor (the whole grid) only the pages of the corridor's cells become
-    resident, and the search's own arrays (astar: lazy zeros too) likewise."""
+def _band_cells(passable: BoolArray, band: BoolArray, k: int, box: tuple[int, int, int, int]
+                ) -> BoolArray:
+    """The passable mask of the cells of ``box`` (row0, row1, col0, col1: exclusive ends, on
+    block edges) inside the band's blocks, False elsewhere. Filled run of blocks by run of
+    blocks into :func:`~stealthplan.arrays.lazy_zeros`: on the bounding box of a diagonal
+    corridor (the whole grid) only the pages of the corridor's cells become resident, and
+    the search's own arrays (astar: lazy zeros too) likewise."""
     r0, r1, c0, c1 = box
     mask = lazy_zeros((r1 - r0, c1 - c0), dtype=np.bool_)
-    sub_rho = lazy_zeros((r1 - r0, c1 - c0), dtype=rho.dtype)
     sub = band[r0 // k:-(-r1 // k), c0 // k:-(-c1 // k)]
     for i in range(sub.shape[0]):
         edges = np.flatnonzero(np.diff(np.concatenate([[0], sub[i].view(np.int8), [0]])))
@@ -229,5 +231,4 @@ def _band_cells(passable: BoolArray, rho: npt.NDArray[np.floating], band: BoolAr
         for j0, j1 in zip(edges[0::2], edges[1::2], strict=True):
             c_a, c_b = j0 * k, min(j1 * k, c1 - c0)
             mask[a:b, c_a:c_b] = passable[r0 + a:r0 + b, c0 + c_a:c0 + c_b]
-            sub_rho[a:b, c_a:c_b] = rho[r0 + a:r0 + b, c0 + c_a:c0 + c_b]
-    return mask, sub_rho
+    return mask
