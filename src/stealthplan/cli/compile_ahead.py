@@ -67,6 +67,8 @@ MANIFEST: tuple[tuple[str, str, tuple[Any, ...]], ...] = (
      (_U1_1, _F4_1, _F8_1, _F4_1, _I8, _I8, _F8, _I8, _I8, _F8, _F8, _F8, _F8, _I8, _F8_2, _U1_2,
       _F8_2, _F8, _F8_2, _F8_1, _F8, _F8_2, nt.none, nt.none)),
     # trajectory (eqs. 11-12)
+    ("stealthplan.trajectory.flyability", "_box_kernel",
+     (_B_2, _F8, _F8_1, _F8_1, _F8_1, _B_1, _I8_1, _I8_1)),
     ("stealthplan.trajectory.raster", "_blocks_all", (_B_2, _I8, _I8, _B_2)),
     ("stealthplan.trajectory.shortcut", "_shortcut_serial",
      (_F8_2, _B_2, _B_2, _I8, _F4_2, _F8, _F8)),

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from ..arrays import BoolArray, FloatArray
 from ..envelope import FlightEnvelope
@@ -42,24 +43,40 @@ def _box_cells_ok(
 
     Returns (ok, row, col) with row/col the first failing cell (or the point's own cell).
     """
-    rows, cols = terrain.shape
     ok = np.ones(x.shape, dtype=bool)
     bad_r, bad_c = terrain.cell_of(x, y)
     # the box's corners, and for boxes wider than a cell the points between them at most a
     # cell apart, so that every cell the box meets is looked at
     n_off = max(1, int(math.ceil(2.0 * half_m / terrain.cell_size_m)))
     offsets = np.linspace(-half_m, half_m, n_off + 1)
-    for dx in offsets:
-        for dy in offsets:
-            r, k = terrain.cell_of(x + dx, y + dy)
-            inside = (r >= 0) & (r < rows) & (k >= 0) & (k < cols)
-            good = np.zeros(x.shape, dtype=bool)
-            good[inside] = passable[r[inside], k[inside]]
-            newly = ok & ~good
-            bad_r = np.where(newly, r, bad_r)
-            bad_c = np.where(newly, k, bad_c)
-            ok &= good
+    _box_kernel(passable, float(terrain.cell_size_m), np.ascontiguousarray(x, dtype=np.float64),
+                np.ascontiguousarray(y, dtype=np.float64), offsets, ok, bad_r, bad_c)
     return ok, bad_r, bad_c
+
+
+@njit(cache=True, nogil=True)
+def _box_kernel(passable: BoolArray, cell: float, x: FloatArray, y: FloatArray,
+                offsets: FloatArray, ok: BoolArray, bad_r: npt.NDArray[np.intp],
+                bad_c: npt.NDArray[np.intp]) -> None:
+    """Per point, the box's probes (dx outer, dy inner, as ``Terrain.cell_of`` locates them):
+    ``ok`` False and the first failing cell in ``bad_r``/``bad_c`` where one is impassable or
+    off the grid (the numpy passes over every probe took 1.3 s of a 440 km fairing)."""
+    rows, cols = passable.shape
+    for i in range(x.shape[0]):
+        for dx in offsets:
+            for dy in offsets:
+                fr = math.floor(rows - (y[i] + dy) / cell)
+                fc = math.floor((x[i] + dx) / cell)
+                good = False
+                if fr >= 0 and fr < rows and fc >= 0 and fc < cols:  # False for NaN
+                    good = passable[int(fr), int(fc)]
+                if not good:
+                    if math.isfinite(fr) and math.isfinite(fc):
+                        bad_r[i], bad_c[i] = int(fr), int(fc)
+                    ok[i] = False
+                    break
+            if not ok[i]:
+                break
 
 
 def true_runs(mask: BoolArray) -> list[tuple[int, int]]:
