@@ -654,6 +654,36 @@ def test_track_margin_is_kept_around_convex_corners(seed: int, cell: float) -> N
             assert passable[r, c].all(), (dx, dy)
 
 
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), half=st.floats(0.0, 90.0), cell=st.sampled_from([10.0, 30.0]))
+def test_the_box_check_is_the_numpy_probe_passes(seed: int, half: float, cell: float) -> None:
+    """flyability's compiled box check against the numpy passes it replaced (a pass per
+    probe, dx outer and dy inner): the same verdicts and the same first failing cell."""
+    from stealthplan.trajectory.flyability import _box_cells_ok
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 30))
+    t = flat(n, cell)
+    passable = rng.random((n, n)) < 0.8
+    x = rng.uniform(-2 * cell, (n + 2) * cell, 200)
+    y = rng.uniform(-2 * cell, (n + 2) * cell, 200)
+    ok, br, bc = _box_cells_ok(passable, t, x, y, half)
+    want = np.ones(x.shape, dtype=bool)
+    wr, wc = t.cell_of(x, y)
+    offsets = np.linspace(-half, half, max(1, int(math.ceil(2.0 * half / cell))) + 1)
+    for dx in offsets:
+        for dy in offsets:
+            r, k = t.cell_of(x + dx, y + dy)
+            inside = (r >= 0) & (r < n) & (k >= 0) & (k < n)
+            good = np.zeros(x.shape, dtype=bool)
+            good[inside] = passable[r[inside], k[inside]]
+            newly = want & ~good
+            wr, wc = np.where(newly, r, wr), np.where(newly, k, wc)
+            want &= good
+    assert np.array_equal(ok, want)
+    assert np.array_equal(br, wr) and np.array_equal(bc, wc)
+
+
 def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
     """A 60 m gap in a wall cannot be flown with 25 m each side; the block the route rounds
     can. The curve faired for the margin is repaired without it, so the margin is kept
