@@ -344,3 +344,96 @@ def test_loading_reports_tiles(tiles: list[Path]) -> None:
     got: list[tuple[str, int, int]] = []
     load_mosaic(tiles, on_progress=lambda what, k, n: got.append((what, k, n)))
     assert got == [("tiles opened", k, 9) for k in range(1, 10)] + [("tiles read", 9, 9)]
+
+
+CROP = """name = "crop"
+[terrain]
+file = {file}
+[flight]
+threshold_altitude_m = 900.0
+clearance_m = 30.0
+speed_mps = 25.0
+max_bank_deg = 30.0
+[start]
+lat = 36.50
+lon = -84.27
+[goal]
+lat = 36.59
+lon = -84.16
+[[radar]]
+name = "mid"
+lat = 36.545
+lon = -84.215
+height_agl_m = 15.0
+detection_range_m = 3000.0
+[search]
+w = 0.2
+"""
+
+
+@pytest.fixture(scope="module")
+def crop_pair(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A 150 x 180-post crop of the demo's DEM as one file and as 3 x 3 tiles, with a
+    scenario on each (a small one: compare and the re-plan run in seconds)."""
+    from rasterio.windows import Window
+
+    d = tmp_path_factory.mktemp("crop")
+    with rasterio.open(DEM) as ds:
+        win = Window(150, 150, 180, 150)
+        data = ds.read(1, window=win)
+        prof = ds.profile
+        prof.update(width=180, height=150, transform=ds.window_transform(win))
+    with rasterio.open(d / "crop.tif", "w", **prof) as out:
+        out.write(data, 1)
+    tiles = cut_tiles(d / "crop.tif", d / "tiles")
+    single, mosaic = d / "single.toml", d / "mosaic.toml"
+    single.write_text(CROP.format(file=f'"{d / "crop.tif"}"'))
+    mosaic.write_text(CROP.format(file=f'"{tiles[0].parent}/tile_*.tif"'))
+    return single, mosaic
+
+
+def test_compare_on_a_mosaic_gives_the_single_files_rows(crop_pair: tuple[Path, Path],
+                                                        run_cli) -> None:
+    import json
+
+    rows = []
+    for sc in crop_pair:
+        code, out, err = run_cli("compare", sc, "--format", "json", "-q")
+        assert code == 0, err
+        rows.append([{k: v for k, v in r.items() if k != "time_s"} for r in json.loads(out)])
+    assert len(rows[0]) == 9 and rows[0][0]["flyable"]
+    assert rows[0] == rows[1]
+
+
+def test_a_warm_replan_on_a_mosaic_is_the_single_files(crop_pair: tuple[Path, Path]) -> None:
+    """The warm Planner on the tiles: the same briefed plan and the same re-plan round a
+    pop-up radar as on the one file, and the same again from the fields it keeps."""
+    from stealthplan.pipeline import plan_mission
+    from stealthplan.radar import Radar
+    from stealthplan.replan.session import Departure, Planner
+    from stealthplan.scenario import load_scenario
+
+    got = []
+    for path in crop_pair:
+        sc = load_scenario(path)
+        route = np.asarray(plan_mission(sc).waypoints_xy_m)
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
+        i0 = int(np.searchsorted(cum, 0.2 * cum[-1]))
+        d = route[i0 + 1] - route[i0]
+        dep = Departure(x_m=float(route[i0][0]), y_m=float(route[i0][1]),
+                        course_rad=float(np.arctan2(d[1], d[0])), speed_mps=25.0)
+        x, y = route[int(np.searchsorted(cum, 0.5 * cum[-1]))]
+        popup = Radar(x_m=float(x), y_m=float(y), range_m=1500.0, height_agl_m=15.0,
+                      name="pop-up")
+        planner = Planner(sc, margin_budget_s=None)
+        rp = planner.replan(dep, radars=[popup],
+                            route_ahead=[(k, route[k]) for k in range(i0 + 1, len(route))])
+        again = planner.replan(dep, radars=[popup],
+                               route_ahead=[(k, route[k]) for k in range(i0 + 1, len(route))])
+        got.append((route, np.asarray(rp.plan.waypoints_xy_m),
+                    np.asarray(again.plan.waypoints_xy_m)))
+    (r0, p0, a0), (r1, p1, a1) = got
+    assert np.array_equal(r0, r1)
+    assert np.array_equal(p0, p1) and np.array_equal(a0, p0) and np.array_equal(a1, p1)
+    # the re-plan is a new way (round the pop-up), not the briefed route's rest
+    assert all(not np.array_equal(p0, r0[k:]) for k in range(len(r0)))
