@@ -327,6 +327,39 @@ def test_the_estimate_is_per_cell_by_level() -> None:
         assert one_level * (BYTES_PER_CELL + 100 / 8) <= limit * 1.0001
 
 
+def test_a_large_grid_s_estimate_counts_its_windows_bits(tiles: list[Path]) -> None:
+    """Above WINDOW_MIN_CELLS the bits are each radar's reach window's, at most the grid's:
+    on the benchmark's mosaic (12009 x 9969 cells of 27.8 m, 100 radars of 3-15 km) 0.13
+    GiB, not the 1.39 GiB of a bit per radar and cell; the limit's grids fit under it; the
+    cell a mosaic's headers give is the one it loads at."""
+    from stealthplan.memory import los_bits_bytes
+    from stealthplan.pipeline import estimate_memory_bytes, memory_limit_cells
+    from stealthplan.radar import REACH_RANGES
+    from stealthplan.terrain.io import planning_cell_m
+
+    rows, cols, cell = 12009, 9969, 27.807
+    ranges = list(np.linspace(3000.0, 15000.0, 100))
+    bits = los_bits_bytes(rows * cols, ranges, cell)
+    want = sum(min(rows * cols, (2 * int(np.ceil(REACH_RANGES * r / cell)) + 1) ** 2)
+               for r in ranges) // 8
+    assert bits == want and 0.1 * 2**30 < bits < 0.2 * 2**30
+    flat = estimate_memory_bytes(rows, cols, 100)
+    windowed = estimate_memory_bytes(rows, cols, 100, ranges_m=ranges, cell_size_m=cell)
+    assert flat - windowed == rows * cols * 100 // 8 - bits
+    assert windowed < 2.0 * 2**30  # the 1.83 GiB measured fits the estimate's 1.97
+    # a radar reaching over the whole grid counts the grid's cells once, not its window
+    assert los_bits_bytes(rows * cols, [1e7], cell) == rows * cols // 8
+    for limit in (2**31, 2**32, 2**34):
+        cells = memory_limit_cells(limit, 100, ranges_m=ranges, cell_size_m=cell)
+        assert cells >= memory_limit_cells(limit, 100)
+        side = int(cells**0.5)
+        assert estimate_memory_bytes(side, side, 100, ranges_m=ranges,
+                                     cell_size_m=cell) <= limit
+    loaded = load_mosaic(tiles)
+    got = planning_cell_m(tiles)
+    assert got is not None and got == pytest.approx(loaded.cell_size_m, rel=0.01)
+
+
 def test_sweep_on_a_mosaic_gives_the_single_files_rows(tiles: list[Path], tmp_path: Path,
                                                       run_cli) -> None:
     import json

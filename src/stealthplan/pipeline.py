@@ -121,7 +121,10 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
     if spec.origin is not None:
         assert spec.origin.lat_deg is not None and spec.origin.lon_deg is not None
         origin = (spec.origin.lat_deg, spec.origin.lon_deg)
-    max_cells = memory_limit_cells(max_memory_bytes, len(scenario.radars))
+    ranges = [r.detection_range_m for r in scenario.radars]
+    cell = _planning_cell(spec)
+    max_cells = memory_limit_cells(max_memory_bytes, len(ranges), ranges_m=ranges,
+                                   cell_size_m=cell)
     if spec.file is not None:
         try:
             return _load_terrain_files(spec, origin, max_cells)
@@ -129,7 +132,8 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
             shape = getattr(exc, "grid_shape", None)
             if shape is None:
                 raise
-            need = estimate_memory_bytes(int(shape[0]), int(shape[1]), len(scenario.radars))
+            need = estimate_memory_bytes(int(shape[0]), int(shape[1]), len(ranges),
+                                         ranges_m=ranges, cell_size_m=cell)
             limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
             raise ResourceError(
                 f"{exc}: this plan would hold about {need / 2**30:.2f} GiB "
@@ -138,7 +142,8 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
     assert spec.synthetic is not None
     rows, cols = spec.size
     if rows * cols > max_cells:
-        need = estimate_memory_bytes(rows, cols, len(scenario.radars))
+        need = estimate_memory_bytes(rows, cols, len(ranges), ranges_m=ranges,
+                                     cell_size_m=cell)
         raise ResourceError(
             f"{scenario.source}: terrain.size: {rows} x {cols} = {rows * cols:,} cells needs "
             f"about {need / 2**30:.1f} GiB, over the limit; use a smaller size or a larger "
@@ -147,6 +152,18 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
     return synthetic_terrain(spec.synthetic, seed=spec.seed, size=spec.size,
                              cell_size_m=spec.cell_size_m, frame=frame, base_m=spec.base_m,
                              relief_m=spec.relief_m)
+
+
+def _planning_cell(spec: TerrainSpec) -> float | None:
+    """The planning cell (m) the terrain will load at, where known before reading it (the
+    memory estimate's windows): ``cell_size_m``, else the rasters' headers'."""
+    if spec.cell_size_m:
+        return float(spec.cell_size_m)
+    if spec.file is None:
+        return None
+    from .terrain.io import planning_cell_m
+
+    return planning_cell_m(list(spec.files) if spec.files else [spec.file])
 
 
 def _load_terrain_files(spec: TerrainSpec, origin: tuple[float, float] | None,

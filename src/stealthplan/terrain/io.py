@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -310,12 +311,7 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
         e += 360.0
     lat0, lon0 = (s + n) / 2.0, (w + e) / 2.0
     dst_crs = aeqd_crs(lat0, lon0)
-    if src_crs.is_geographic:
-        lat_c = math.radians(lat0)
-        cell = math.sqrt((dx * 111_320.0 * math.cos(lat_c)) * (dy * 110_574.0))
-    else:
-        unit = src_crs.axis_info[0].unit_conversion_factor or 1.0
-        cell = math.sqrt(dx * dy) * unit
+    cell = native_cell_m(src_crs, dx, dy, lat0)
     from rasterio.crs import CRS as RioCRS
 
     dst_rio = RioCRS.from_wkt(dst_crs.to_wkt())
@@ -374,6 +370,39 @@ def load_raster_dataset(p: Path, ds: Any, *, origin: tuple[float, float] | None,
         raise TerrainError(f"cannot resample to a metric grid ({_one_line(exc)})",
                            file=str(p)) from None
     return _finish(p, dst, cell, LocalFrame(dst_crs.to_wkt(), xmin, ymin))
+
+
+def native_cell_m(crs: Any, dx: float, dy: float, lat_deg: float) -> float:
+    """The square planning cell (m) of a raster of dx x dy pixels in ``crs`` (pyproj) at
+    latitude ``lat_deg``: the geometric mean of the pixel's sides in metres."""
+    if crs.is_geographic:
+        lat_c = math.radians(lat_deg)
+        return math.sqrt((dx * 111_320.0 * math.cos(lat_c)) * (dy * 110_574.0))
+    unit = crs.axis_info[0].unit_conversion_factor or 1.0
+    return float(math.sqrt(dx * dy) * unit)
+
+
+def planning_cell_m(paths: Sequence[Path]) -> float | None:
+    """The planning grid's cell (m) that the rasters ``paths`` load at (the finest; from
+    their headers, at each one's own centre), for the memory estimate before reading;
+    None where one is not a raster GDAL opens with a CRS (the estimate's bound then)."""
+    import rasterio
+    from pyproj import CRS
+
+    cells = []
+    for p in paths:
+        if p.suffix.lower() in (".asc", ".npz"):
+            return None
+        try:
+            with rasterio.open(p) as ds:
+                if ds.crs is None:
+                    return None
+                t, b = ds.transform, ds.bounds
+                cells.append(native_cell_m(CRS.from_user_input(ds.crs.to_wkt()), abs(t.a),
+                                           abs(t.e), (b.top + b.bottom) / 2.0))
+        except Exception:  # any failure: the load that follows names it
+            return None
+    return min(cells) if cells else None
 
 
 def _read_compact(ds: Any) -> Any:
