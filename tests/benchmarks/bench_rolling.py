@@ -13,10 +13,15 @@ reordering) takes ``rolling_upload`` of ``--items`` items (tests/harness/routes.
 - closest approach to the end of storage: the least flight time (vehicle seconds) from the
   aircraft to the hold while the route was not yet all on board (goal >= 120 s);
 - window time: the first window (the whole ring, uploaded before the flight), and each
-  later window's writes plus read-backs, median and max (goal <= 5 s at 20 % loss);
+  later window's writes plus their verification (read-backs; on PX4 the MISSION_ACK's
+  ``opaque_id`` against the ring's CRC32 where it matches), median and max (goal <= 5 s at
+  20 % loss); on PX4 also how many ring uploads were verified by the CRC and how many read
+  back;
 - link bytes: mission-protocol bytes both ways over the route items' own MISSION_ITEM_INT
-  bytes, and, as the reference measured in the same process, the same ratio for one plain
-  verified upload of a ``--capacity``-item mission (goal <= 2x on a clean link).
+  bytes, then those the vehicle sent alone (all that was counted until the CRC check came:
+  the taps measured a message before it was packed, 0 bytes), and, as the reference
+  measured in the same process, the same ratios for one plain verified upload of a
+  ``--capacity``-item mission (goal <= 2x on a clean link).
 """
 
 from __future__ import annotations
@@ -59,8 +64,9 @@ def _vehicle(autopilot: str, capacity: int, time_scale: float, loss: float,
     return v, relay, f"udpout:127.0.0.1:{port}"
 
 
-def _reference_ratio(capacity: int) -> float:
-    """Mission bytes over item bytes of one plain verified upload of ``capacity`` items."""
+def _reference_ratio(capacity: int) -> tuple[float, float]:
+    """Mission bytes over item bytes of one plain verified upload of ``capacity`` items:
+    both ways, and those the vehicle sent."""
     v, _, url = _vehicle("ardupilot", capacity, 1.0, 0.0, fly=False)
     link = connect(url)
     counted: dict[str, int] = {"in": 0, "out": 0}
@@ -73,9 +79,9 @@ def _reference_ratio(capacity: int) -> float:
         return m
 
     def tap_send(m):  # type: ignore[no-untyped-def]
+        send_raw(m)  # packed (its bytes known) only once sent
         if m.get_type().startswith("MISSION_"):
             counted["out"] += len(m.get_msgbuf())
-        send_raw(m)
 
     setattr(link, "recv", tap_recv)  # noqa: B010
     setattr(link, "send_raw", tap_send)  # noqa: B010
@@ -88,7 +94,7 @@ def _reference_ratio(capacity: int) -> float:
     enc = link.conn.mav
     own = sum(len(enc.mission_item_int_encode(1, 1, *item_args(it, i, 0)).pack(enc))
               for i, it in enumerate(items))
-    return (counted["in"] + counted["out"]) / own
+    return (counted["in"] + counted["out"]) / own, counted["in"] / own
 
 
 def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: float) -> None:
@@ -108,12 +114,17 @@ def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: 
         relay.stop()
     v.stop()
     ws = rep.window_s or (float("nan"),)
+    received = rep.mission_bytes - rep.mission_bytes_sent
+    how = ("" if autopilot != "px4" else
+           f"; ring uploads verified by the CRC {rep.crc_verified}, read back "
+           f"{rep.read_back_verified}, ids that differed {rep.crc_mismatches}")
     print(f"{autopilot:9s} loss {loss:.0%}: {items} items on {capacity}, x{time_scale:g}: "
           f"{rep.windows} windows in {wall:.0f} s wall; gaps {gaps}; closest to the end of "
           f"storage {rep.min_lead_s or float('nan'):.0f} s of flight; first window (the whole "
           f"ring, before the flight) {rep.verify_s[0]:.2f} s; each later window written and "
-          f"verified in median {statistics.median(ws):.2f} s, max {max(ws):.2f} s; link "
-          f"bytes {rep.mission_bytes / rep.item_bytes:.2f}x the items' own")
+          f"verified in median {statistics.median(ws):.2f} s, max {max(ws):.2f} s{how}; link "
+          f"bytes {rep.mission_bytes / rep.item_bytes:.2f}x the items' own both ways, "
+          f"{received / rep.item_bytes:.2f}x sent by the vehicle")
 
 
 def main() -> None:
@@ -127,8 +138,9 @@ def main() -> None:
     a = ap.parse_args()
     print(f"{platform.node()} {platform.processor() or platform.machine()} "
           f"Python {platform.python_version()}")
+    both, received = _reference_ratio(a.capacity)
     print(f"reference: one plain verified upload of {a.capacity} items: link bytes "
-          f"{_reference_ratio(a.capacity):.2f}x the items' own")
+          f"{both:.2f}x the items' own both ways, {received:.2f}x sent by the vehicle")
     kinds = ("ardupilot", "px4") if a.autopilot == "both" else (a.autopilot,)
     losses = (0.0, 0.2) if a.loss is None else (a.loss,)
     for kind in kinds:

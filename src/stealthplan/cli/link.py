@@ -145,9 +145,11 @@ def rolling_result(mission: Mission, url: str, con: Console, *, max_items: int |
         link.close()
     lead = ("" if rep.min_lead_s is None
             else f"; closest to the end of storage: {rep.min_lead_s:.0f} s of flight")
+    how = "read-back" if rep.crc_verified == 0 else (
+        f"the vehicle's CRC32 of the ring ({rep.crc_verified}) or read-back "
+        f"({rep.read_back_verified})")
     con.info(f"rolling upload done ({rep.start}): {rep.items} items on a {rep.capacity}-item "
-             f"{rep.autopilot} vehicle in {rep.windows} windows, the last verified by "
-             f"read-back{lead}")
+             f"{rep.autopilot} vehicle in {rep.windows} windows, each verified by {how}{lead}")
     return 0
 
 

@@ -6,9 +6,11 @@ The stored mission is a ring (``link.ring``: the slot layout, the hold that ends
 the items and the order of the writes, all pure). This module is the feed, the part that
 talks to the link: it learns the vehicle's capacity (``link.capacity``: MISSION_COUNT probes),
 writes each window (ArduPilot: MISSION_WRITE_PARTIAL_LIST in place, in the order ``link.ring``
-gives, through ``link.slots``; PX4: the whole ring uploaded), reads every write back, and
-follows the aircraft along the ring (``link.watch``: MISSION_CURRENT, its position and speed)
-to write the next window before it reaches the hold. ``docs/rolling.md`` has the proof that
+gives, through ``link.slots``; PX4: the whole ring uploaded), verifies every write (ArduPilot:
+read back; PX4: the MISSION_ACK's ``opaque_id`` against the ring's CRC32, read back when it
+is absent or differs, ``RollingUpload._upload_ring``), and follows the aircraft along the
+ring (``link.watch``: MISSION_CURRENT, its position and speed) to write the next window
+before it reaches the hold. ``docs/rolling.md`` has the proof that
 the order is safe and the autopilot source lines it rests on.
 
 A restarted ground station reads the stored mission, recognises the ring of this route and
@@ -66,7 +68,7 @@ from .route_change import RouteChanges, departure, held_waypoint, too_close
 from .slots import read_slots, write_slots
 from .telemetry import MAV_CMD_REQUEST_MESSAGE, MSG_ID_MISSION_CURRENT
 from .upload import upload
-from .verify import item_difference, read_back
+from .verify import item_difference, mission_crc32, read_back
 from .watch import Watch
 
 #: the feed, and the ring's names as importers knew them here before ``link.ring``
@@ -96,7 +98,10 @@ class RollingReport:
     started (fresh, resumed, or the route fitted), windows written, the verify time of each
     write (s) and the time each window after the first took, its writes and read-backs (s),
     the closest the aircraft came to the end of what it stored (s of its flight), bytes
-    of mission messages both ways and the route items' own MISSION_ITEM_INT bytes."""
+    of mission messages both ways (and of those sent) and the route items' own
+    MISSION_ITEM_INT bytes; of the whole-ring uploads (PX4), how many were verified by the
+    MISSION_ACK's ``opaque_id`` and how many by a read-back, and how many ``opaque_id``s
+    differed from the ring's CRC32 (each then read back)."""
 
     items: int
     capacity: int
@@ -110,6 +115,10 @@ class RollingReport:
     item_bytes: int
     holds: tuple[Hold, ...]
     duration_s: float
+    mission_bytes_sent: int = 0
+    crc_verified: int = 0
+    read_back_verified: int = 0
+    crc_mismatches: int = 0
 
 
 _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_INT",
@@ -163,6 +172,7 @@ class RollingUpload:
         self._rejected: list[int] = []
         self._asked_current_at = 0.0
         self._item_s: list[float] = []  # each partial write's verify time per slot (s)
+        self.crc_verified = self.read_back_verified = self.crc_mismatches = 0
 
     # ---------------------------------------------------------------- message tap
 
@@ -179,9 +189,9 @@ class RollingUpload:
             return msg
 
         def tapped_send(msg: Any) -> None:
-            t = msg.get_type()
-            self.bytes_out[t] = self.bytes_out.get(t, 0) + len(msg.get_msgbuf())
             send_raw(msg)
+            t = msg.get_type()  # its bytes exist once packed, i.e. sent (signature included)
+            self.bytes_out[t] = self.bytes_out.get(t, 0) + len(msg.get_msgbuf())
 
         setattr(link, "recv", tapped_recv)  # noqa: B010 (an instance hook, undone below)
         setattr(link, "send_raw", tapped_send)  # noqa: B010
@@ -233,22 +243,57 @@ class RollingUpload:
                            stage="window")
 
     def _upload_ring(self, items: list[MissionItem]) -> None:
+        """Upload the whole ring (PX4) until the vehicle is known to hold exactly it.
+
+        A PX4 answers the last item of an upload with MISSION_ACK ACCEPTED carrying
+        ``opaque_id``, the CRC32 of the items it received, and only after writing every one
+        to the inactive buffer and making it the active mission (``mavlink_mission.cpp``
+        ``handle_mission_item_both``; ``mavlink.mission_crc`` has the lines). An id equal to
+        the ring's own CRC32 (``mission_crc32``) verifies the window without reading its
+        items back. No id (0: an older PX4, a MAVLink 1 link, a lost ACK) or a different
+        one (a stale ACK, another CRC, another list) is never taken: the ring is read back,
+        as it always was before, and written again if that differs."""
         t0 = time.monotonic()
+        want = mission_crc32(items)
         error: LinkError | None = None
         for _ in range(self.attempts):
             try:
-                upload(self.link, items, verify=True, check_home=False)
-                self.verify_s.append(time.monotonic() - t0)
-                return
+                res = upload(self.link, items, verify=False, check_home=False)
             except LinkError as exc:
                 error = exc
                 self._give_up_if_silent()
                 check = read_back(self.link, items, check_home=False, attempts=2)
-                if check.exact:
-                    self.verify_s.append(time.monotonic() - t0)
+            else:
+                if res.verified:  # its last ACK was lost: upload() read the ring back
+                    self._ring_verified(t0, by_crc=False)
                     return
+                if res.opaque_id != 0 and res.opaque_id == want:
+                    self._ring_verified(t0, by_crc=True)
+                    return
+                if res.opaque_id != 0:
+                    self.crc_mismatches += 1
+                    self.log(f"the vehicle acknowledged the ring with opaque_id "
+                             f"{res.opaque_id:#010x}, not its CRC32 {want:#010x}: reading "
+                             "it back")
+                check = read_back(self.link, items, check_home=False, attempts=3)
+                if check.error is not None:
+                    error = check.error
+                elif check.difference is not None:
+                    seq, why = check.difference
+                    error = LinkError(f"the ring read back differs at item {seq}: {why}",
+                                      result="mismatch", stage="verify")
+            if check.exact:
+                self._ring_verified(t0, by_crc=False)
+                return
         raise RollingError(f"uploading the window failed after {self.attempts} attempts "
                            f"({error})", result="write", stage="window")
+
+    def _ring_verified(self, t0: float, *, by_crc: bool) -> None:
+        self.verify_s.append(time.monotonic() - t0)
+        if by_crc:
+            self.crc_verified += 1
+        else:
+            self.read_back_verified += 1
 
     def _give_up_if_silent(self, now: float | None = None) -> None:
         """Nothing heard from the vehicle for ``silence_s``: exit 4 saying where it holds.
@@ -576,8 +621,9 @@ class RollingUpload:
                            0, 0, 0, 0, 0, 0)
 
     def _report(self, start: str, duration_s: float) -> RollingReport:
-        mission_bytes = sum(n for t, n in self.bytes_out.items() if t in _MISSION_TYPES)
-        mission_bytes += sum(n for t, n in self.tracker.bytes_in.items() if t in _MISSION_TYPES)
+        sent = sum(n for t, n in self.bytes_out.items() if t in _MISSION_TYPES)
+        mission_bytes = sent + sum(n for t, n in self.tracker.bytes_in.items()
+                                   if t in _MISSION_TYPES)
         enc = self.link.conn.mav
         item_bytes = sum(len(enc.mission_item_int_encode(
             self.link.target_system, self.link.target_component,
@@ -589,7 +635,8 @@ class RollingUpload:
             verify_s=tuple(self.verify_s), window_s=tuple(self.window_s),
             min_lead_s=self.min_lead_s,
             mission_bytes=mission_bytes, item_bytes=item_bytes, holds=tuple(self.holds),
-            duration_s=duration_s)
+            duration_s=duration_s, mission_bytes_sent=sent, crc_verified=self.crc_verified,
+            read_back_verified=self.read_back_verified, crc_mismatches=self.crc_mismatches)
 
 
 def rolling_upload(link: Link, route: Sequence[MissionItem], **kw: Any) -> RollingReport:

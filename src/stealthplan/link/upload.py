@@ -37,7 +37,10 @@ from .verify import read_back
 
 @dataclass(frozen=True)
 class UploadResult:
-    """What one upload did: items, requests answered, resends, time (s), read-back check."""
+    """What one upload did: items, requests answered, resends, time (s), read-back check,
+    and the ``opaque_id`` of the vehicle's MISSION_ACK that completed it (PX4: the CRC32
+    of the list it received, ``verify.mission_crc32``; 0 if it sent none, or none was
+    heard)."""
 
     mission_type: int
     count: int
@@ -47,6 +50,7 @@ class UploadResult:
     duration_s: float
     verified: bool
     final_ack_lost: bool = False
+    opaque_id: int = 0
 
 
 class UploadPhase(enum.Enum):
@@ -103,6 +107,7 @@ class Upload(ListTransfer):
         self.requests = self.resends = self.invalid_seq = self.silent = 0
         self.unconfirmed_how = ""
         self.unconfirmed_result = ""
+        self.opaque_id = 0  # of the MISSION_ACK ACCEPTED that ended the upload
         self.reboots_before = link.stats.reboots_seen
         self.handlers = {
             "MISSION_REQUEST_INT": self.on_request,
@@ -207,6 +212,8 @@ class Upload(ListTransfer):
             # one is a stale or duplicated answer to something else.
             if self.n == 0 or self._final_out():
                 self.phase = UploadPhase.ACCEPTED
+                # an extension field: absent (0) from an ArduPilot, an older PX4, MAVLink 1
+                self.opaque_id = int(getattr(msg, "opaque_id", 0) or 0)
                 return Step.DONE
             return Step.CONTINUE
         if code == mavlink.MAV_MISSION_INVALID_SEQUENCE:
@@ -359,4 +366,5 @@ def upload(
         mission_type=mission_type, count=up.n, requests=requests, resends=resends,
         invalid_sequence_acks=invalid_seq, duration_s=time.monotonic() - t0,
         verified=verify or unconfirmed, final_ack_lost=unconfirmed,
+        opaque_id=0 if unconfirmed else up.opaque_id,
     )

@@ -1,5 +1,6 @@
-"""What the vehicle holds: the comparison rules (SPEC section 6) and the read-back step that
-every verified upload and every failure report uses (``read_back``)."""
+"""What the vehicle holds: the comparison rules (SPEC section 6), the read-back step that
+every verified upload and every failure report uses (``read_back``), and PX4's CRC32 of a
+mission (``mission_crc32``), which its MISSION_ACK returns as ``opaque_id``."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from ..errors import LinkError
+from ..mavlink.mission_crc import crc32_for_mission_item
+from ..mavlink.wire import item_args
 from ..mission import (
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_INT,
@@ -95,6 +98,25 @@ def compare_items(
         if why is not None:
             return i, why
     return None
+
+
+# --------------------------------------------------------------------------- PX4's CRC
+
+
+def mission_crc32(items: Sequence[MissionItem]) -> int:
+    """PX4's CRC32 of ``items`` uploaded as MISSION_ITEM_INT in this order (seq 0..n-1): the
+    ``opaque_id`` a PX4 answers the upload's last item with (``mavlink_mission.cpp``
+    ``crc32_for_mission_item``, chained from 0 over every item received;
+    ``mavlink.mission_crc`` has the source lines). Hashed per item: frame, command,
+    autocontinue, param1..4 (float32), x and y (the int32 degE7), z (float32); not seq,
+    current or mission_type. A uint32; 0 only by chance (PX4's 0 means "no id")."""
+    crc = 0
+    for seq, it in enumerate(items):
+        (_, frame, command, _current, autocontinue, p1, p2, p3, p4, x, y, z,
+         _mt) = item_args(it, seq, it.mission_type)
+        crc = crc32_for_mission_item(frame, command, autocontinue, (p1, p2, p3, p4), x, y, z,
+                                     crc)
+    return crc
 
 
 # --------------------------------------------------------------------------- read-back

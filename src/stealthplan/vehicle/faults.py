@@ -22,6 +22,8 @@ A script looks like::
     give_up_s = 8.0        # ... and cancels the upload after 8 s without an item
     storage = "atomic"     # or "in_place": items written as they arrive (ArduPilot)
     corrupt_at = 3         # store item 3 with its latitude 100 degE7 off (yet ACK it)
+    opaque_id = "crc"      # a PX4's plan id (--autopilot px4): the mission's CRC32, as PX4;
+                           # "none": 0, as a PX4 before the ids; "wrong": the CRC32 xor 1
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ class VehicleFaults:
     give_up_s: float = 8.0
     storage: str = "atomic"
     corrupt_at: int | None = None
+    opaque_id: str = "crc"
 
 
 @dataclass(frozen=True)
@@ -126,6 +129,8 @@ def _link(path: str, section: str, table: Any, base: LinkFaults) -> LinkFaults:
 
 
 _MISSION_TYPES = {"mission": 0, "fence": 1, "rally": 2}
+#: what a PX4 fake vehicle reports as its plan id (``vehicle.opaque_id``)
+OPAQUE_ID_MODES = ("crc", "none", "wrong")
 
 
 def _vehicle(path: str, table: Any) -> VehicleFaults:
@@ -160,6 +165,11 @@ def _vehicle(path: str, table: Any) -> VehicleFaults:
         elif key == "storage":
             if value not in ("atomic", "in_place"):
                 raise InputError(f"must be 'atomic' or 'in_place', got {value!r}",
+                                 file=path, key=k)
+            out[key] = value
+        elif key == "opaque_id":
+            if not isinstance(value, str) or value not in OPAQUE_ID_MODES:
+                raise InputError(f"must be one of {list(OPAQUE_ID_MODES)}, got {value!r}",
                                  file=path, key=k)
             out[key] = value
         else:

@@ -37,6 +37,14 @@ libraries/GCS_MAVLink/GCS_Common.cpp), and what ``storage = "in_place"`` and the
 
 ``mixed_loads`` counts every time the flight read an item from storage that came from neither
 the last complete upload nor matched it: flying a mixed mission.
+
+With PX4 storage the mission server also keeps PX4's plan id (``mavlink_mission.cpp``,
+``mavlink.mission_crc`` has the lines): the CRC32 of each upload's items as they arrive
+(``crc32_for_mission_item`` over the message, before the item is stored), sent as
+``opaque_id`` in the MISSION_ACK that completes it and in a download's MISSION_COUNT, and as
+MISSION_CURRENT ``mission_id``; a repeated last item after the upload completed is answered
+ACCEPTED with it again. ``vehicle.opaque_id`` in the fault script makes it 0 (a PX4 before
+the ids, which also switched its buffer on every upload) or wrong (the CRC32 xor 1).
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..mavlink import mavlink
+from ..mavlink.mission_crc import crc32_for_message
 from ..mavlink.wire import item_args, item_from_msg
 from ..mission import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript
@@ -67,6 +76,7 @@ class _Upload:
     start: int = 0  # MISSION_WRITE_PARTIAL_LIST's start index (0 for a whole upload)
     flagged_current: int | None = None  # the item sent with current = 1 (PX4 takes it)
     is_partial: bool = False
+    crc32: int = 0  # PX4's _transfer_current_crc32 of the items received so far
 
     @property
     def next_seq(self) -> int:
@@ -109,6 +119,8 @@ class MissionServer:
         self._upload: _Upload | None = None
         self._idle = threading.Condition()
         self._rebooted_once = False
+        #: PX4: the last upload completed (sender, item count, CRC32), for a repeated last item
+        self._completed: tuple[tuple[int, int], int, int] | None = None
 
     @property
     def _rx(self) -> _Upload | None:
@@ -128,8 +140,12 @@ class MissionServer:
             return self._idle.wait_for(lambda: self._upload is None, timeout_s)
 
     def _store(self, mt: int, items: list[MissionItem]) -> None:
-        """Replace the stored list of ``mt`` (the flight reads the mission list as it flies)."""
+        """Replace the stored list of ``mt`` (the flight reads the mission list as it flies);
+        an empty mission list empties the autopilot's storage too (and its plan id)."""
         with self._lock:
+            if mt == MAV_MISSION_TYPE_MISSION and self.storage is not None and not items:
+                self.storage.clear()
+                items = self.storage.items
             self.missions[mt] = items
         if mt == MAV_MISSION_TYPE_FENCE:
             self._fence_shapes = fence_shapes(items)
@@ -166,15 +182,31 @@ class MissionServer:
         name = "mission_request" if self.script.vehicle.legacy_requests else "mission_request_int"
         self._send(name, rx.sysid, rx.compid, rx.next_seq, rx.mission_type)
 
-    def _ack(self, m: Any, code: int, mission_type: int) -> None:
-        self._send("mission_ack", m.get_srcSystem(), m.get_srcComponent(), code, mission_type)
+    def _ack(self, m: Any, code: int, mission_type: int, opaque_id: int = 0) -> None:
+        self._send("mission_ack", m.get_srcSystem(), m.get_srcComponent(), code, mission_type,
+                   opaque_id)
+
+    def plan_id(self, crc32: int | None = None) -> int:
+        """The plan id this vehicle reports for a mission of CRC32 ``crc32`` (default: the
+        stored mission's): PX4's CRC32 (``vehicle.opaque_id`` "crc"), 0 ("none", and for
+        an ArduPilot or the legacy storage), or the CRC32 xor 1 ("wrong")."""
+        st = self.storage
+        if st is None or st.kind != "px4":
+            return 0
+        crc = st.crc32 if crc32 is None else crc32
+        mode = self.script.vehicle.opaque_id
+        if mode == "none" or crc == 0:
+            return 0
+        return crc ^ 1 if mode == "wrong" else crc
 
     def _on_request_list(self, m: Any, mt: int, now: float) -> None:
         if self._rx is not None:
             self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
             return
+        # PX4's handle_mission_request_list: send_mission_count(..., get_current_mission_type_crc())
         self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
-                   len(self.missions[mt]), mt)
+                   len(self.missions[mt]), mt,
+                   self.plan_id() if mt == MAV_MISSION_TYPE_MISSION else 0)
 
     def _on_request_item(self, m: Any, mt: int, now: float) -> None:
         if self._rx is not None:
@@ -266,6 +298,7 @@ class MissionServer:
                 self._last_complete = []
             self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
             return
+        self._completed = None  # PX4: _transfer_seq = 0, a new transfer
         self._rx = _Upload(mt, count, m.get_srcSystem(), m.get_srcComponent(),
                            last_item_t=now, last_request_t=now)
         self._request(self._rx, now)
@@ -273,6 +306,14 @@ class MissionServer:
     def _on_item(self, m: Any, mt: int, now: float) -> None:
         v = self.script.vehicle
         rx = self._rx
+        done = self._completed
+        if (rx is None and done is not None and mt == MAV_MISSION_TYPE_MISSION
+                and int(m.seq) == done[1] - 1
+                and (m.get_srcSystem(), m.get_srcComponent()) == done[0]):
+            # PX4 in IDLE, _transfer_seq == wp.seq + 1: "the GCS did not receive the last
+            # ack and sent the same item again": ACCEPTED with the upload's CRC32 again
+            self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt, self.plan_id(done[2]))
+            return
         if rx is None or rx.mission_type != mt:
             self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
             return
@@ -298,6 +339,7 @@ class MissionServer:
             item = replace(item, lat_e7=item.lat_e7 + 100)
         if int(getattr(m, "current", 0)):
             rx.flagged_current = seq
+        rx.crc32 = crc32_for_message(m, rx.crc32)  # of the item received, not as stored
         rx.items.append(item)
         rx.last_item_t = now
         st = self.storage if mt == MAV_MISSION_TYPE_MISSION else None
@@ -333,8 +375,10 @@ class MissionServer:
         """The last item of an upload (or partial write) arrived: PX4 switches its buffer and
         sets the current index; ArduPilot holds what was written as it arrived."""
         mt = MAV_MISSION_TYPE_MISSION
+        # a PX4 before the ids (vehicle.opaque_id "none") switched on every complete upload
+        crc = 0 if self.script.vehicle.opaque_id == "none" else rx.crc32
         with self._lock:
-            switched = st.complete(rx.items) if not rx.is_partial else False
+            switched = st.complete(rx.items, crc) if not rx.is_partial else False
             self.missions[mt] = st.items
         if switched:
             new = new_current_index(st.kind, flagged=rx.flagged_current,
@@ -355,7 +399,11 @@ class MissionServer:
         else:
             self.uploads_completed += 1
             self._event(f"accepted {rx.count} items of mission_type {mt}")
-        self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt)
+        opaque_id = 0
+        if st.kind == "px4" and not rx.is_partial:
+            self._completed = ((rx.sysid, rx.compid), rx.count, rx.crc32)
+            opaque_id = self.plan_id(rx.crc32)
+        self._ack(m, mavlink.MAV_MISSION_ACCEPTED, mt, opaque_id)
         if self.autostart and self.fly and not self._flying:
             self.start_flight()
         elif self._flying:

@@ -286,8 +286,10 @@ class FakeVehicle(MissionServer):
         return self.flight.mode
 
     def _send_mission_current(self) -> None:
+        # PX4's send_mission_current: wpc.mission_id = _crc32[MAV_MISSION_TYPE_MISSION]
         self._send("mission_current", self.current_seq,
-                   max(len(self.missions[MAV_MISSION_TYPE_MISSION]) - 1, 0))
+                   max(len(self.missions[MAV_MISSION_TYPE_MISSION]) - 1, 0), 0, 0,
+                   self.plan_id())
 
     def _periodic(self, now: float) -> None:
         if now < self._booting_until:
@@ -381,6 +383,7 @@ class FakeVehicle(MissionServer):
         v = self.script.vehicle
         self.reboots += 1
         self._rx = None
+        self._completed = None
         if self.flight is not None:
             self.flight.reload()
         self._in.clear()

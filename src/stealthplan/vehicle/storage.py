@@ -23,6 +23,11 @@ PX4 (``src/modules/mavlink/mavlink_mission.cpp``, ``src/modules/navigator/missio
   restarts its current item from where the vehicle is (``reset_triplets``,
   ``set_mission_items``). MISSION_WRITE_PARTIAL_LIST is not handled at all.
 - Past the last item the mission is finished and the vehicle loiters where it is.
+- The plan id (``mavlink_mission.cpp``; ``mavlink.mission_crc`` has the lines): the CRC32 of
+  the items as received (``_transfer_current_crc32``) is the new mission's id; the upload is
+  made active only if it differs from the active one's ("Only need to update if the mission
+  actually changed"), and its MISSION_ACK ACCEPTED carries it as ``opaque_id``. A download's
+  MISSION_COUNT and MISSION_CURRENT carry the active mission's id; a cleared mission's is 0.
 """
 
 from __future__ import annotations
@@ -59,6 +64,13 @@ class MissionStorage:
             raise ValueError(f"invalid value for 'capacity'; must be >= 1, got {capacity}")
         self.capacity = capacity
         self.items: list[MissionItem] = []
+        #: the active mission's plan id (PX4: its CRC32; 0: none, as ArduPilot has)
+        self.crc32 = 0
+
+    def clear(self) -> None:
+        """MISSION_CLEAR_ALL or a MISSION_COUNT of 0: no mission, and no plan id."""
+        self.items = []
+        self.crc32 = 0
 
     def refuse_count(self, count: int) -> Refusal | None:
         raise NotImplementedError
@@ -69,8 +81,9 @@ class MissionStorage:
     def write(self, seq: int, item: MissionItem) -> None:
         raise NotImplementedError
 
-    def complete(self, received: list[MissionItem]) -> bool:
-        """The upload's last item arrived; True if the list flown was switched (PX4)."""
+    def complete(self, received: list[MissionItem], crc32: int = 0) -> bool:
+        """The upload's last item arrived (``crc32``: PX4's CRC32 of the items as received);
+        True if the list flown was switched (PX4)."""
         raise NotImplementedError
 
     def partial_ok(self, start: int, end: int) -> bool:
@@ -102,7 +115,7 @@ class ArduPilotStorage(MissionStorage):
         elif seq == len(self.items) and seq < self.capacity:
             self.items.append(item)  # add_cmd
 
-    def complete(self, received: list[MissionItem]) -> bool:
+    def complete(self, received: list[MissionItem], crc32: int = 0) -> bool:
         return False  # already written, slot by slot
 
     def partial_ok(self, start: int, end: int) -> bool:
@@ -133,9 +146,13 @@ class PX4Storage(MissionStorage):
     def write(self, seq: int, item: MissionItem) -> None:
         self.staging.append(item)
 
-    def complete(self, received: list[MissionItem]) -> bool:
-        self.items = list(received)
+    def complete(self, received: list[MissionItem], crc32: int = 0) -> bool:
+        """``crc32`` 0: a PX4 without plan ids, which switched on every complete upload."""
         self.staging = []
+        if crc32 != 0 and crc32 == self.crc32:
+            return False  # "Only need to update if the mission actually changed"
+        self.items = list(received)
+        self.crc32 = crc32
         return True
 
 

@@ -1,0 +1,101 @@
+"""PX4 rolling windows verified by the vehicle's CRC32 (issue 25, ``RollingUpload._upload_ring``),
+end to end over loopback against the fake vehicle's PX4 storage: a PX4 that returns the
+ring's CRC32 as the MISSION_ACK's ``opaque_id`` has no window read back; one that returns a
+wrong id, or none (a PX4 before the ids), has every window read back. Each flight is checked
+item by item (``flown_as_route``).
+
+Read-backs are counted where the ground station sends them: MISSION_REQUEST_LIST starts every
+download (the start's, of what is on board, is the one a CRC-verified feed sends) and
+MISSION_REQUEST_INT asks for each item of one."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from harness.rolling_sim import NAV, Sim, flown_as_route
+from harness.routes import long_route
+from stealthplan.link import connect
+from stealthplan.link.rolling import RollingReport, RollingUpload
+
+ROUTE_ITEMS, CAPACITY, TIME_SCALE = 160, 50, 40.0
+
+
+@pytest.fixture
+def sims():
+    made: list[Sim] = []
+
+    def make(*a: Any, **kw: Any) -> Sim:
+        s = Sim(*a, **kw)
+        made.append(s)
+        return s
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def _fly(sim: Sim) -> tuple[RollingReport, dict[str, int], list[str]]:
+    """Feed the route; return the report, the messages the ground station sent by type,
+    and the feed's log lines."""
+    route = long_route(ROUTE_ITEMS)
+    link = connect(sim.url)
+    sent: dict[str, int] = {}
+    send_raw = link.send_raw
+
+    def counted(msg: Any) -> None:
+        sent[msg.get_type()] = sent.get(msg.get_type(), 0) + 1
+        send_raw(msg)
+
+    setattr(link, "send_raw", counted)  # noqa: B010 (under the feed's own tap)
+    log: list[str] = []
+    try:
+        rep = RollingUpload(link, route, log=log.append).run()
+    finally:
+        link.close()
+    sim.fly_out(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+    assert rep.windows > 3 and rep.crc_verified + rep.read_back_verified == rep.windows
+    return rep, sent, log
+
+
+@pytest.mark.slow
+def test_px4_windows_verified_by_crc_are_not_read_back(sims) -> None:
+    sim = sims("px4", CAPACITY, time_scale=TIME_SCALE)
+    rep, sent, log = _fly(sim)
+    assert rep.crc_verified == rep.windows and rep.crc_mismatches == 0
+    # no item read back: the start's download of an empty vehicle asks for none, and it is
+    # the only download (asked for twice at most, if a loaded machine made it time out)
+    assert sent.get("MISSION_REQUEST_INT", 0) == 0
+    assert 1 <= sent.get("MISSION_REQUEST_LIST", 0) <= 2
+    assert not any("opaque_id" in line for line in log)
+
+
+@pytest.mark.slow
+def test_a_wrong_opaque_id_is_never_taken(sims) -> None:
+    """A PX4 acknowledging each ring with an id that is not its CRC32 (the CRC xor 1): every
+    window is read back, item by item, and says so; none is verified by the id. Skipping the
+    comparison (any non-zero id taken) fails here: no window would be read back."""
+    sim = sims("px4", CAPACITY, time_scale=TIME_SCALE, script={"vehicle": {"opaque_id": "wrong"}})
+    rep, sent, log = _fly(sim)
+    assert rep.crc_verified == 0 and rep.read_back_verified == rep.windows
+    assert rep.crc_mismatches == rep.windows
+    assert sent.get("MISSION_REQUEST_LIST", 0) >= 1 + rep.windows
+    assert sent.get("MISSION_REQUEST_INT", 0) >= rep.windows * CAPACITY
+    assert sum("not its CRC32" in line for line in log) == rep.windows
+
+
+@pytest.mark.slow
+def test_a_px4_without_opaque_id_is_read_back(sims) -> None:
+    """A PX4 before the plan ids (its ACK's opaque_id 0, as over MAVLink 1 or from a dialect
+    without the field): every window read back, as before the CRC check, the flight the same."""
+    sim = sims("px4", CAPACITY, time_scale=TIME_SCALE, script={"vehicle": {"opaque_id": "none"}})
+    rep, sent, log = _fly(sim)
+    assert rep.crc_verified == 0 and rep.crc_mismatches == 0
+    assert rep.read_back_verified == rep.windows
+    assert sent.get("MISSION_REQUEST_LIST", 0) >= 1 + rep.windows
+    assert sent.get("MISSION_REQUEST_INT", 0) >= rep.windows * CAPACITY
+    assert not any("opaque_id" in line for line in log)
