@@ -91,11 +91,9 @@ def test_still_air_plan_in_a_tailwind_overshoots() -> None:
     assert windy.ok and still_in_tail.ok and calm.ok
     assert still_in_tail.cross_track_max_m > 1.5 * calm.cross_track_max_m
     # the plan made for the wind strays less; by how much depends on the fairing's optimum
-    # (14.9 vs 11.9 m with numpy 2.4 / scipy 1.17; the ratio was above 1.5 on older stacks;
-    # 14.9 vs 13.3 m since the curve faired for the track margin, which this wind's wider
-    # turns cannot keep everywhere, is repaired without it instead of faired again from
-    # scratch): ask for a margin well above the simulation's noise (cm), not for a ratio
-    assert still_in_tail.cross_track_max_m > windy.cross_track_max_m + 1.0
+    # (14.9 vs 11.9 m with numpy 2.4 / scipy 1.17; the ratio was above 1.5 on older stacks):
+    # ask for a margin well above the simulation's noise (cm), not for a ratio
+    assert still_in_tail.cross_track_max_m > windy.cross_track_max_m + 2.0
     assert still_in_tail.cross_track_p95_m > windy.cross_track_p95_m
     # the plan for the wind turns no tighter than the ground radius in that wind
     r = planned_for_wind("table1").report.as_dict()["trajectory"]
