@@ -42,6 +42,7 @@ from stealthplan.trajectory import (
 )
 from stealthplan.trajectory import objective as objective_mod
 from stealthplan.trajectory.clearance import _edt, clearance_field
+from stealthplan.trajectory.fair import UnflyableCurve
 from stealthplan.trajectory.fairing import _design_matrices, _fault_windows, _points_along
 from stealthplan.trajectory.fields import Grid, Grids
 from stealthplan.trajectory.objective import FairingObjective
@@ -685,31 +686,37 @@ def test_the_box_check_is_the_numpy_probe_passes(seed: int, half: float, cell: f
 
 
 def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
-    """A 60 m gap in a wall cannot be flown with 25 m each side; the block the route rounds
-    can. The curve faired for the margin is repaired without it, so the margin is kept
-    everywhere more than 400 m from the gap (probed on a lattice, independently of the
-    planner's check), and the outcome reports the margin as 0. Fairing again from scratch
-    without the margin (before this) cut the block's corner: 114 samples within 25 m."""
-    n, cell, margin = 200, 30.0, 25.0
+    """A long route (8.5 km on 5 m control spacing: over 1500 spacings, ``fit_spline``'s
+    long-route rule) through a 40 m gap in a wall, which 25 m each side cannot fly, and round
+    a block, which it can. The curve faired for the margin is repaired without it, so the
+    margin is kept everywhere more than 400 m from the gap (probed on a lattice,
+    independently of the planner's check), and the outcome reports the margin as 0. Faired
+    again from scratch without the margin (before this), 988 samples came within 25 m of
+    the block or the wall away from the gap."""
+    n, cell, margin = 600, 10.0, 25.0
     t = flat(n, cell)
     passable = np.ones((n, n), dtype=bool)
-    passable[60:110, 70:120] = False  # a block whose corner the route rounds
-    passable[30:32, :] = False  # a wall across the north...
-    passable[30:32, 150:152] = True  # ...with a 60 m gap
-    lim = FlightEnvelope(speed_mps=20.0, max_bank_deg=40.0, threshold_altitude_m=500.0,
+    passable[200:366, 233:400] = False  # a block whose corner the route rounds
+    passable[100:106, :] = False  # a wall across the north...
+    passable[100:106, 500:504] = True  # ...with a 40 m gap
+    lim = FlightEnvelope(speed_mps=10.0, max_bank_deg=45.0, threshold_altitude_m=500.0,
                          clearance_m=20.0)
     risk = risk_field(t, [], np.full(t.shape, 500.0))
     xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
     assert xy is not None
+    with pytest.raises(UnflyableCurve) as err:
+        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                        track_margin_m=margin)
+    assert err.value.repair_points is not None  # a long route: repaired, not faired again
     out = run_method(xy, method="fair", terrain=t, risk=risk, passable=passable, limits=lim,
                      track_margin_m=margin)
     assert out.problem is None and out.trajectory is not None
     assert out.track_margin_m == 0.0
     traj = out.trajectory
-    assert independent_check(traj, passable, cell, lim.min_turn_radius_m, 2.0) == []
+    assert independent_check(traj, passable, cell, lim.min_turn_radius_m, 1.0) == []
     spl = BSpline(traj.knots, traj.control_points_xy_m, 3)
     pts = spl(np.linspace(traj.u_min, traj.u_max, 60 * traj.n_ctrl))
-    gap = np.array([151.0 * cell, (n - 31.0) * cell])
+    gap = np.array([502.0 * cell, (n - 103.0) * cell])
     far = np.hypot(*(pts - gap).T) > 400.0
     off = np.linspace(-margin, margin, 9)
     within = np.zeros(len(pts), dtype=bool)
@@ -720,6 +727,28 @@ def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
             within |= ~passable[r, c]
     assert within[~far].any()  # the gap itself is too narrow for the margin
     assert not within[far].any()
+
+
+def test_a_short_route_s_margin_failure_is_faired_again() -> None:
+    """On a short route (6 km on 24 m spacings) the curve is not kept for a repair: dropping
+    the margin fairs it again from scratch, as before (fit_spline says why)."""
+    n, cell = 200, 30.0
+    t = flat(n, cell)
+    passable = np.ones((n, n), dtype=bool)
+    passable[30:32, :] = False
+    passable[30:32, 150:151] = True  # a 30 m gap
+    lim = FlightEnvelope(speed_mps=20.0, max_bank_deg=40.0, threshold_altitude_m=500.0,
+                         clearance_m=20.0)
+    risk = risk_field(t, [], np.full(t.shape, 500.0))
+    xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
+    assert xy is not None
+    with pytest.raises(UnflyableCurve) as err:
+        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                        track_margin_m=25.0)
+    assert err.value.repair_points is None
+    out = run_method(xy, method="fair", terrain=t, risk=risk, passable=passable, limits=lim,
+                     track_margin_m=25.0)
+    assert out.problem is None and out.track_margin_m == 0.0
 
 
 @settings(max_examples=40, deadline=None)

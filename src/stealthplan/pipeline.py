@@ -440,9 +440,10 @@ def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskFi
     and without it where the terrain is too tight for it (as ``plan`` does).
     ``margin_budget_s`` bounds the fairing's time with the margin (``"fair"``: no repair
     starts after it); then the curve faired so far is kept, with margin 0, where it is
-    flyable so, and else faired again without the margin from it. Not bounded (``"fair"``):
-    the curve faired for the margin has its faults repaired without it (the margin is
-    dropped round them only); if that fails, the curve is faired again without the margin.
+    flyable so, and else faired again without the margin from it. Not bounded (``"fair"``),
+    on a long route (``UnflyableCurve.repair_points``): the curve faired for the margin has
+    its faults repaired without it (the margin is dropped round them only); on a short one,
+    or if that fails, the curve is faired again without the margin.
     ``paper`` is the reading of ``"paper"`` (default PaperReading()), ``start_heading_rad``
     the aircraft's heading at the route's start where known (``"paper"`` only)."""
     kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,

@@ -80,9 +80,10 @@ RADIUS_MARGIN = 1.02
 class UnflyableCurve(NoPathError):
     """No flyable spline with the track margin asked for; ``as_faired(margin_m)`` gives the
     faired curve and its report if it is flyable with ``margin_m`` instead, else None;
-    ``control_points`` are that curve's (a warm start for another fairing), and
-    ``repair_points`` the last curve repaired from the cost-optimised one (before any restart
-    from the safe path: what ``plan_trajectory(repair_from=)`` repairs with a smaller margin)."""
+    ``control_points`` are that curve's (a warm start for another fairing), and on a long
+    route ``repair_points`` the last curve repaired from the cost-optimised one (before any
+    restart from the safe path: what ``plan_trajectory(repair_from=)`` repairs with a smaller
+    margin; None on a short route, see ``fit_spline``)."""
 
     def __init__(self, message: str, *,
                  as_faired: Callable[[float], tuple[Trajectory, TrajectoryReport] | None],
@@ -90,7 +91,7 @@ class UnflyableCurve(NoPathError):
         super().__init__(message)
         self.as_faired = as_faired
         self.control_points = control_points
-        self.repair_points = control_points if repair_points is None else repair_points
+        self.repair_points = repair_points
 
 
 def plan_trajectory(
@@ -160,7 +161,8 @@ def plan_trajectory(
             f"no flyable trajectory near ({worst.x_m:.0f}, {worst.y_m:.0f}) m: {worst.detail}"
             f" ({len(viol)} problem spot(s): {', '.join(kinds)}); min turn radius "
             f"{limits.min_turn_radius_m:.0f} m, cell {terrain.cell_size_m:.0f} m",
-            as_faired=as_faired, control_points=ctrl, repair_points=repaired[0],
+            as_faired=as_faired, control_points=ctrl,
+            repair_points=repaired[0] if repaired else None,
         )
     traj = Trajectory.from_control_points(ctrl)
     return traj, trajectory_report(traj, xy, terrain=terrain, risk=risk, limits=limits,
@@ -183,7 +185,12 @@ def fit_spline(
     margin then). Without it the result is deterministic. ``warm_start``: control points to
     fair from at the coarse spacing, after the safe path and instead of the multigrid
     levels. ``repair_from``: control points only to repair (the candidates are skipped).
-    ``repaired`` (a list) receives the last curve repaired from the cost-optimised one.
+    ``repaired`` (a list) receives, on a long route (its cost optimised on a coarser polygon
+    than the repairs', over ~1500 x the fine spacing: 120 km at R_min 160 m), the last curve
+    repaired from the cost-optimised one. There a second fairing from scratch with a smaller
+    margin costs a whole route's optimisation (6-7 s of a 440 km one); on a short route it
+    is cheap, and flew better: table1 planned for a 10 m/s tailwind, its margin's curve
+    repaired, flew with a cross-track p95 of 7.3 m against 5.9 m faired again.
 
     Why one function of ~140 lines: the candidates (multigrid levels, the safe path, the
     warm start) and the repairs on finer polygons are one decision sequence over closures
@@ -321,9 +328,9 @@ def fit_spline(
             continue
         ctrl = resample_polyline(safe, spacing) if restart else resampled(ctrl, spacing)
         ctrl, ok = fair(ctrl, spacing, ctrl[:0, 0])
-        if repaired is not None and not restart:
+        if repaired is not None and not restart and coarse > fine:
             repaired[:] = [ctrl]
-    if repaired is not None and not repaired:
+    if repaired is not None and not repaired and coarse > fine:
         repaired.append(ctrl)
     return ctrl, ([] if ok else violations(ctrl))
 
