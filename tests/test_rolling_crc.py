@@ -66,11 +66,14 @@ def _fly(sim: Sim) -> tuple[RollingReport, dict[str, int], list[str]]:
 def test_px4_windows_verified_by_crc_are_not_read_back(sims) -> None:
     sim = sims("px4", CAPACITY, time_scale=TIME_SCALE)
     rep, sent, log = _fly(sim)
-    assert rep.crc_verified == rep.windows and rep.crc_mismatches == 0
-    # no item read back: the start's download of an empty vehicle asks for none, and it is
-    # the only download (asked for twice at most, if a loaded machine made it time out)
-    assert sent.get("MISSION_REQUEST_INT", 0) == 0
-    assert 1 <= sent.get("MISSION_REQUEST_LIST", 0) <= 2
+    # every window but the last, which holds the route's end and is read back as well
+    # (issue 25: the last item on board, verified by read-back)
+    assert rep.crc_verified == rep.windows - 1 and rep.crc_mismatches == 0
+    assert rep.read_back_verified == 1
+    # one ring's items read back (twice at most, if a loaded machine made it time out); the
+    # start's download of an empty vehicle asks for none
+    assert 0 < sent.get("MISSION_REQUEST_INT", 0) <= 2 * CAPACITY
+    assert 2 <= sent.get("MISSION_REQUEST_LIST", 0) <= 4
     assert not any("opaque_id" in line for line in log)
 
 

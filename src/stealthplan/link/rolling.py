@@ -242,8 +242,11 @@ class RollingUpload:
                            f"attempts ({error or 'read-back differs'})", result="write",
                            stage="window")
 
-    def _upload_ring(self, items: list[MissionItem]) -> None:
+    def _upload_ring(self, items: list[MissionItem], *, last: bool = False) -> None:
         """Upload the whole ring (PX4) until the vehicle is known to hold exactly it.
+        ``last``: the ring holds the route's last item, which issue 25 asks to be verified
+        on board by read-back: its CRC, where it matches, is then read back too (the CRC
+        says what the vehicle received, a read-back what it stores).
 
         A PX4 answers the last item of an upload with MISSION_ACK ACCEPTED carrying
         ``opaque_id``, the CRC32 of the items it received, and only after writing every one
@@ -267,10 +270,10 @@ class RollingUpload:
                 if res.verified:  # its last ACK was lost: upload() read the ring back
                     self._ring_verified(t0, by_crc=False)
                     return
-                if res.opaque_id != 0 and res.opaque_id == want:
+                if res.opaque_id != 0 and res.opaque_id == want and not last:
                     self._ring_verified(t0, by_crc=True)
                     return
-                if res.opaque_id != 0:
+                if res.opaque_id not in (0, want):
                     self.crc_mismatches += 1
                     self.log(f"the vehicle acknowledged the ring with opaque_id "
                              f"{res.opaque_id:#010x}, not its CRC32 {want:#010x}: reading "
@@ -308,7 +311,7 @@ class RollingUpload:
         hi = min(len(self.route) - 1, ring.slots - 1)
         hold = self._hold(hi)
         items = ring_list(self.route, ring, hi, hold_item(hold, self.frame), self._repeat(ring))
-        self._upload_ring(items)
+        self._upload_ring(items, last=hi == len(self.route) - 1)
         self.hi = hi
         self.holds.append(hold)
         self.windows += 1
@@ -340,7 +343,8 @@ class RollingUpload:
 
         if self.autopilot == "px4":
             short_of_the_hold()
-            self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)))
+            self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)),
+                              last=new_hi == len(self.route) - 1)
         else:
             self._write_verified(beyond_old_hold(self.route, ring, old, new_hi, hitem))
             short_of_the_hold()
@@ -571,7 +575,8 @@ class RollingUpload:
                 hi = min(len(new) - 1, self.c + ring.slots - 2)
                 hold = self.hold_for(new, hi)
                 self._upload_ring(ring_list(new, ring, hi, hold_item(hold, self.frame),
-                                            jump_repeat(ring, len(new), "px4")))
+                                            jump_repeat(ring, len(new), "px4")),
+                                  last=hi == len(new) - 1)
             else:
                 hi, q = k - 1, ring.slot(k)
                 hold = self.hold_for(new, hi)
