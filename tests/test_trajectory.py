@@ -729,6 +729,49 @@ def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
     assert not within[far].any()
 
 
+def test_a_long_route_s_detouring_levels_are_not_faired(monkeypatch: pytest.MonkeyPatch
+                                                       ) -> None:
+    """On a long route (8.5 km on 5 m spacings) with a radar, LONG_DETOUR decides whether
+    the multigrid levels' polygon gets its fairing at the coarse spacing: at 0 (every
+    polygon a detour) the first such fairing starts from another polygon (the safe path's)
+    than at infinity, and the route is still planned, flyable."""
+    from stealthplan.trajectory import fair as fair_mod
+
+    n, cell = 600, 10.0
+    t = flat(n, cell)
+    passable = np.ones((n, n), dtype=bool)
+    passable[200:366, 233:400] = False
+    lim = FlightEnvelope(speed_mps=10.0, max_bank_deg=45.0, threshold_altitude_m=500.0,
+                         clearance_m=20.0)
+    radar = Radar(x_m=4500.0, y_m=1500.0, range_m=1500.0, height_agl_m=10.0, masking=False)
+    risk = risk_field(t, [radar], np.full(t.shape, 500.0))
+    passable &= ~risk.high_risk
+    xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
+    assert xy is not None
+    real = fair_mod.fair_control_points
+    first: dict[float, np.ndarray] = {}
+    for detour in (math.inf, 0.0):
+        calls: list[tuple[float, bool, np.ndarray]] = []
+
+        def counted(ctrl0: np.ndarray, _calls: list[tuple[float, bool, np.ndarray]] = calls,
+                    **k: object) -> object:
+            _calls.append((float(k["spacing_m"]),  # type: ignore[arg-type]
+                           k["faults"] is not None, ctrl0.copy()))
+            return real(ctrl0, **k)  # type: ignore[arg-type]
+
+        monkeypatch.setattr(fair_mod, "fair_control_points", counted)
+        monkeypatch.setattr(fair_mod, "LONG_DETOUR", detour)
+        traj, _ = plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim)
+        assert independent_check(traj, passable, cell, lim.min_turn_radius_m, 1.0) == []
+        levels = [sp for sp, faulted, _ in calls if not faulted]
+        assert levels  # the multigrid ran
+        coarse = min(levels) / 2.0
+        first[detour] = next(p for sp, faulted, p in calls
+                             if faulted and abs(sp - coarse) < 1e-6 * coarse)
+    a, b = first[math.inf], first[0.0]
+    assert a.shape != b.shape or not np.array_equal(a, b)
+
+
 def test_a_short_route_s_margin_failure_is_faired_again() -> None:
     """On a short route (6 km on 24 m spacings) the curve is not kept for a repair: dropping
     the margin fairs it again from scratch, as before (fit_spline says why)."""

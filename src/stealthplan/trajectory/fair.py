@@ -73,6 +73,11 @@ class TrajectoryReport:
         return out
 
 
+#: On a long route (see ``fit_spline``), a multigrid levels' polygon costing more than this
+#: times the safe polyline is not faired further: the fairing at the coarse spacing only
+#: moves it locally, and the safe path's fairing is the candidate then.
+LONG_DETOUR = 1.2
+
 #: a faired curve's turn radius is accepted from R_min times this
 RADIUS_MARGIN = 1.02
 
@@ -307,7 +312,13 @@ def fit_spline(
         for spacing in levels:
             ctrl, _ = fair(resampled(ctrl, spacing), spacing, exposed_u, level=True)
         ctrl = resampled(ctrl, coarse)
-        ctrl, ok = fair(ctrl, coarse, exposed(ctrl))
+        if coarse > fine and path_cost(ctrl) > LONG_DETOUR * path_cost(safe):
+            # a long route whose levels went far round (the mosaic's 440 km route: 627 km,
+            # 1.78x the safe path's cost): its fairing (1.6-1.9 s there) is not tried, the
+            # safe path's below is; kept, it was never the cheaper
+            ok = False
+        else:
+            ctrl, ok = fair(ctrl, coarse, exposed(ctrl))
         cost = path_cost(Trajectory.from_control_points(ctrl)) if ok else math.inf
         if ok and cost > DETOUR * path_cost(safe) and not late():
             # the coarse levels went round what the finer path threads: a detour. The
