@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -685,6 +686,22 @@ def test_the_box_check_is_the_numpy_probe_passes(seed: int, half: float, cell: f
     assert np.array_equal(br, wr) and np.array_equal(bc, wc)
 
 
+def _margin_case(t: Terrain, passable: np.ndarray, lim: FlightEnvelope, margin: float
+                 ) -> tuple[UnflyableCurve, Any]:
+    """A radar-free route corner to corner whose margin fails: the failure the margin's
+    fairing raises, and the outcome ``run_method`` plans."""
+    n, cell = passable.shape[0], t.cell_size_m
+    risk = risk_field(t, [], np.full(t.shape, 500.0))
+    xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
+    assert xy is not None
+    with pytest.raises(UnflyableCurve) as err:
+        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
+                        track_margin_m=margin)
+    out = run_method(xy, method="fair", terrain=t, risk=risk, passable=passable, limits=lim,
+                     track_margin_m=margin)
+    return err.value, out
+
+
 def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
     """A long route (8.5 km on 5 m control spacing: over 1500 spacings, ``fit_spline``'s
     long-route rule) through a 40 m gap in a wall, which 25 m each side cannot fly, and round
@@ -701,15 +718,8 @@ def test_a_margin_too_wide_for_one_gap_is_dropped_only_round_it() -> None:
     passable[100:106, 500:504] = True  # ...with a 40 m gap
     lim = FlightEnvelope(speed_mps=10.0, max_bank_deg=45.0, threshold_altitude_m=500.0,
                          clearance_m=20.0)
-    risk = risk_field(t, [], np.full(t.shape, 500.0))
-    xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
-    assert xy is not None
-    with pytest.raises(UnflyableCurve) as err:
-        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
-                        track_margin_m=margin)
-    assert err.value.repair_points is not None  # a long route: repaired, not faired again
-    out = run_method(xy, method="fair", terrain=t, risk=risk, passable=passable, limits=lim,
-                     track_margin_m=margin)
+    err, out = _margin_case(t, passable, lim, margin)
+    assert err.repair_points is not None  # a long route: repaired, not faired again
     assert out.problem is None and out.trajectory is not None
     assert out.track_margin_m == 0.0
     traj = out.trajectory
@@ -782,15 +792,8 @@ def test_a_short_route_s_margin_failure_is_faired_again() -> None:
     passable[30:32, 150:151] = True  # a 30 m gap
     lim = FlightEnvelope(speed_mps=20.0, max_bank_deg=40.0, threshold_altitude_m=500.0,
                          clearance_m=20.0)
-    risk = risk_field(t, [], np.full(t.shape, 500.0))
-    xy = grid_path(passable, risk.rho.astype(float), cell, (n - 5, 5), (5, n - 5))
-    assert xy is not None
-    with pytest.raises(UnflyableCurve) as err:
-        plan_trajectory(xy, terrain=t, risk=risk, passable=passable, limits=lim,
-                        track_margin_m=25.0)
-    assert err.value.repair_points is None
-    out = run_method(xy, method="fair", terrain=t, risk=risk, passable=passable, limits=lim,
-                     track_margin_m=25.0)
+    err, out = _margin_case(t, passable, lim, 25.0)
+    assert err.repair_points is None
     assert out.problem is None and out.track_margin_m == 0.0
 
 
