@@ -441,28 +441,21 @@ def test_compare_on_a_mosaic_gives_the_single_files_rows(crop_pair: tuple[Path, 
 def test_a_warm_replan_on_a_mosaic_is_the_single_files(crop_pair: tuple[Path, Path]) -> None:
     """The warm Planner on the tiles: the same briefed plan and the same re-plan round a
     pop-up radar as on the one file, and the same again from the fields it keeps."""
+    from harness.popup import departure_and_site
     from stealthplan.pipeline import plan_mission
     from stealthplan.radar import Radar
-    from stealthplan.replan.session import Departure, Planner
+    from stealthplan.replan.session import Planner
     from stealthplan.scenario import load_scenario
 
     got = []
     for path in crop_pair:
         sc = load_scenario(path)
         route = np.asarray(plan_mission(sc).waypoints_xy_m)
-        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
-        i0 = int(np.searchsorted(cum, 0.2 * cum[-1]))
-        d = route[i0 + 1] - route[i0]
-        dep = Departure(x_m=float(route[i0][0]), y_m=float(route[i0][1]),
-                        course_rad=float(np.arctan2(d[1], d[0])), speed_mps=25.0)
-        x, y = route[int(np.searchsorted(cum, 0.5 * cum[-1]))]
-        popup = Radar(x_m=float(x), y_m=float(y), range_m=1500.0, height_agl_m=15.0,
-                      name="pop-up")
+        dep, (x, y), ahead, _ = departure_and_site(route, 0.2, 0.5)
+        popup = Radar(x_m=x, y_m=y, range_m=1500.0, height_agl_m=15.0, name="pop-up")
         planner = Planner(sc, margin_budget_s=None)
-        rp = planner.replan(dep, radars=[popup],
-                            route_ahead=[(k, route[k]) for k in range(i0 + 1, len(route))])
-        again = planner.replan(dep, radars=[popup],
-                               route_ahead=[(k, route[k]) for k in range(i0 + 1, len(route))])
+        rp = planner.replan(dep, radars=[popup], route_ahead=ahead)
+        again = planner.replan(dep, radars=[popup], route_ahead=ahead)
         got.append((route, np.asarray(rp.plan.waypoints_xy_m),
                     np.asarray(again.plan.waypoints_xy_m)))
     (r0, p0, a0), (r1, p1, a1) = got

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from harness.popup import departure_and_site
 from harness.worlds import corners, grid_path, independent_check, scenario
 from stealthplan.radar import Radar
 from stealthplan.replan.inflight import PLAN_SAFETY, LatencyModel
@@ -33,15 +34,10 @@ def demo() -> tuple[Any, np.ndarray]:
 def _popup_case(route: np.ndarray) -> tuple[Departure, Radar, list[tuple[int, np.ndarray]]]:
     # the vehicle at 20 % of the demo's route, a pop-up on the route at 43 % (a case where the
     # 25 m track margin cannot be kept round the new coverage)
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(route, axis=0).T))])
-    i0 = int(np.searchsorted(cum, 0.2 * cum[-1]))
-    d = route[i0 + 1] - route[i0]
-    dep = Departure(x_m=float(route[i0][0]), y_m=float(route[i0][1]),
-                    course_rad=float(np.arctan2(d[1], d[0])), speed_mps=25.0)
-    x, y = route[int(np.searchsorted(cum, 0.43 * cum[-1]))]
-    radar = Radar(x_m=float(x), y_m=float(y), range_m=float(min(0.03 * cum[-1], 4000.0)),
+    dep, (x, y), ahead, length = departure_and_site(route, 0.2, 0.43)
+    radar = Radar(x_m=x, y_m=y, range_m=float(min(0.03 * length, 4000.0)),
                   height_agl_m=15.0, name="pop-up")
-    return dep, radar, [(k, route[k]) for k in range(i0 + 1, len(route))]
+    return dep, radar, ahead
 
 
 def _count_fairings(monkeypatch: pytest.MonkeyPatch) -> list[float]:
