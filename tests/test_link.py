@@ -11,6 +11,7 @@ import socket
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -559,3 +560,48 @@ def test_slot_read_back_resyncs_after_silent_rounds() -> None:
             assert same(items[1:], [got[q] for q in range(1, 30)])
         finally:
             lk.close()
+
+
+def test_read_back_of_the_first_items_ends_with_a_cancel(udp_vehicle) -> None:
+    """``read_back(first=n)`` (the rolling feed's check of a PX4 ring's last window, which
+    PX4 answers in order only): the count and the first n items, compared; nothing past
+    them asked for; the download ended with MISSION_ACK OPERATION_CANCELLED, which ends
+    PX4's SENDLIST (``handle_mission_ack``), after which a whole download works."""
+    from stealthplan.link.verify import read_back
+    from stealthplan.mavlink import mavlink
+
+    vehicle, url = udp_vehicle()
+    items = make_items(30)
+    lk = link.connect(url)
+    try:
+        link.upload(lk, items, verify=False, **FAST)
+        sent: list[Any] = []
+        send_raw = lk.send_raw
+
+        def tap(msg: Any) -> None:
+            sent.append(msg)
+            send_raw(msg)
+
+        setattr(lk, "send_raw", tap)  # noqa: B010
+        rb = read_back(lk, items, first=6)
+        assert rb.exact and rb.items is not None and len(rb.items) == 6
+        asked = [int(m.seq) for m in sent if m.get_type() == "MISSION_REQUEST_INT"]
+        assert asked == list(range(6))
+        acks = [int(m.type) for m in sent if m.get_type() == "MISSION_ACK"]
+        assert acks == [mavlink.MAV_MISSION_OPERATION_CANCELLED]
+        # the count is compared whatever the prefix
+        rb = read_back(lk, [*items, items[-1]], first=6)
+        assert not rb.exact and rb.difference is not None
+        assert "holds 30 items, the file has 31" in rb.difference[1]
+        # an item inside the prefix is compared, one beyond it is not
+        moved = [replace(it, lat_e7=it.lat_e7 + 1000) if i == 3 else it
+                 for i, it in enumerate(items)]
+        rb = read_back(lk, moved, first=6)
+        assert rb.difference is not None and rb.difference[0] == 3
+        moved = [replace(it, lat_e7=it.lat_e7 + 1000) if i == 10 else it
+                 for i, it in enumerate(items)]
+        assert read_back(lk, moved, first=6).exact
+        setattr(lk, "send_raw", send_raw)  # noqa: B010
+        assert same(items, link.download(lk))
+    finally:
+        lk.close()

@@ -244,6 +244,30 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
 
 
 @pytest.mark.slow
+def test_px4_windows_wait_for_the_lead_and_send_fewer_rings(sims) -> None:
+    """PX4 re-sends the whole ring per window, so a window waits until the aircraft's lead
+    to the hold falls to the spare (two minutes and room for the upload,
+    ``RollingUpload._px4_spare_s``) and then adds all the ring holds: 500 items on 300 take
+    the first ring and one more window, where one every R/2 items took three. What the
+    ground station sends is 1.35x the items' own bytes (the old schedule: 900 items, 2x);
+    both ways it is 2.16x, of which the read-back of the last window up to the route's end
+    (slot 201 of 300 here) is 0.54x. The lead stays over the two minutes, the flight the
+    route's."""
+    route = long_route(500)
+    sim = sims("px4", 300, time_scale=30.0)
+    rep = _roll(sim, route)
+    assert rep.start == "fresh" and rep.capacity == 300
+    assert rep.windows == 2
+    assert rep.min_lead_s is not None and rep.min_lead_s > 120.0
+    assert rep.mission_bytes_sent / rep.item_bytes < 1.5
+    assert rep.mission_bytes / rep.item_bytes < 2.4
+    sim.fly_out(240.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
+
+
+@pytest.mark.slow
 @pytest.mark.timeout(900)  # loaded, a flight runs at a fifth of its speed-up (harness.cpu)
 @pytest.mark.parametrize("autopilot, items, time_scale", [("ardupilot", 800, 60.0),
                                                           ("px4", 300, 30.0)])

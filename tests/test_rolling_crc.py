@@ -17,6 +17,7 @@ import pytest
 from harness.rolling_sim import NAV, Sim, flown_as_route
 from harness.routes import long_route
 from stealthplan.link import connect
+from stealthplan.link.ring import Ring
 from stealthplan.link.rolling import RollingReport, RollingUpload
 
 ROUTE_ITEMS, CAPACITY, TIME_SCALE = 160, 50, 40.0
@@ -70,9 +71,12 @@ def test_px4_windows_verified_by_crc_are_not_read_back(sims) -> None:
     # (issue 25: the last item on board, verified by read-back)
     assert rep.crc_verified == rep.windows - 1 and rep.crc_mismatches == 0
     assert rep.read_back_verified == 1
-    # one ring's items read back (twice at most, if a loaded machine made it time out); the
+    # read back up to the route's last item and its hold (PX4 answers requests in order):
+    # 17 of the 50 slots here, twice at most if a loaded machine made it time out; the
     # start's download of an empty vehicle asks for none
-    assert 0 < sent.get("MISSION_REQUEST_INT", 0) <= 2 * CAPACITY
+    prefix = Ring(CAPACITY).slot(ROUTE_ITEMS - 1) + 2
+    assert prefix == 17
+    assert prefix <= sent.get("MISSION_REQUEST_INT", 0) <= 2 * prefix
     assert 2 <= sent.get("MISSION_REQUEST_LIST", 0) <= 4
     assert not any("opaque_id" in line for line in log)
 

@@ -60,11 +60,13 @@ class Download(ListTransfer):
     """The ground station's side of one list download."""
 
     def __init__(self, link: Link, *, mission_type: int, count_timeout_s: float,
-                 item_timeout_s: float, retries: int, progress: Progress | None) -> None:
+                 item_timeout_s: float, retries: int, progress: Progress | None,
+                 first: int | None = None) -> None:
         super().__init__(link, mission_type=mission_type, count_timeout_s=count_timeout_s,
                          item_timeout_s=item_timeout_s, retries=retries, progress=progress)
         self.phase = DownloadPhase.LIST
         self.count = 0
+        self.first = first  # read only the first items (None: all)
         self.items: list[MissionItem] = []
         self.tries = 0  # timeouts in a row of the current request
         self.misses = 0  # timeouts since the last new item
@@ -117,6 +119,12 @@ class Download(ListTransfer):
         self.asking = self.anchor = len(self.items)
         if len(self.items) >= self.count:
             self.link.send("mission_ack", mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
+            return Step.DONE
+        if self.first is not None and len(self.items) >= self.first:
+            # the items wanted are read: any ACK ends PX4's SENDLIST (mavlink_mission.cpp
+            # handle_mission_ack, "MISSION_ACK CANCELLED, switch to state IDLE")
+            self.link.send("mission_ack", mavlink.MAV_MISSION_OPERATION_CANCELLED,
+                           self.mission_type)
             return Step.DONE
         self._request()
         return Step.CONTINUE
@@ -213,3 +221,22 @@ def download(
                         item_timeout_s=item_timeout_s, retries=retries, progress=progress)
     run(transfer, Budget(timeout_s))
     return transfer.items
+
+
+def download_first(
+    link: Link,
+    first: int,
+    *,
+    mission_type: int = MAV_MISSION_TYPE_MISSION,
+    timeout_s: float | None = None,
+    count_timeout_s: float = DEFAULT_TIMEOUT_S,
+    item_timeout_s: float = DEFAULT_ITEM_TIMEOUT_S,
+    retries: int = DEFAULT_RETRIES,
+) -> tuple[int, list[MissionItem]]:
+    """The vehicle's item count and its first ``first`` items (all, if it holds fewer): a
+    download that ends with MISSION_ACK OPERATION_CANCELLED once they are read."""
+    transfer = Download(link, mission_type=mission_type, count_timeout_s=count_timeout_s,
+                        item_timeout_s=item_timeout_s, retries=retries, progress=None,
+                        first=first)
+    run(transfer, Budget(timeout_s))
+    return transfer.count, transfer.items

@@ -121,6 +121,16 @@ class RollingReport:
     crc_mismatches: int = 0
 
 
+#: the least flight time (s) the aircraft should keep to the end of what it stores
+#: (issue 25's goal; ``RollingReport.min_lead_s`` measures it)
+LEAD_GOAL_S = 120.0
+#: a PX4 window waits past R/2 only while the lead exceeds LEAD_GOAL_S by this many times
+#: the slowest recent ring upload ...
+PX4_SPARE_FACTOR = 4.0
+#: ... and by at least this (s, our clock): a loaded ground station stalls for seconds
+PX4_MIN_SPARE_S = 10.0
+
+
 _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_INT",
                   "MISSION_REQUEST", "MISSION_ACK", "MISSION_WRITE_PARTIAL_LIST",
                   "MISSION_REQUEST_LIST"}
@@ -242,11 +252,13 @@ class RollingUpload:
                            f"attempts ({error or 'read-back differs'})", result="write",
                            stage="window")
 
-    def _upload_ring(self, items: list[MissionItem], *, last: bool = False) -> None:
+    def _upload_ring(self, items: list[MissionItem], *, last: int | None = None) -> None:
         """Upload the whole ring (PX4) until the vehicle is known to hold exactly it.
-        ``last``: the ring holds the route's last item, which issue 25 asks to be verified
-        on board by read-back: its CRC, where it matches, is then read back too (the CRC
-        says what the vehicle received, a read-back what it stores).
+        ``last``: the ring holds the route's last item at this slot, which issue 25 asks to
+        be verified on board by read-back: where its CRC matches, the ring is then read
+        back up to that slot and the hold's (the CRC says what the vehicle received, a
+        read-back what it stores; PX4 answers requests in order only, so a read-back is a
+        prefix of the list).
 
         A PX4 answers the last item of an upload with MISSION_ACK ACCEPTED carrying
         ``opaque_id``, the CRC32 of the items it received, and only after writing every one
@@ -270,7 +282,8 @@ class RollingUpload:
                 if res.verified:  # its last ACK was lost: upload() read the ring back
                     self._ring_verified(t0, by_crc=False)
                     return
-                if res.opaque_id != 0 and res.opaque_id == want and not last:
+                crc_ok = res.opaque_id != 0 and res.opaque_id == want
+                if crc_ok and last is None:
                     self._ring_verified(t0, by_crc=True)
                     return
                 if res.opaque_id not in (0, want):
@@ -278,7 +291,8 @@ class RollingUpload:
                     self.log(f"the vehicle acknowledged the ring with opaque_id "
                              f"{res.opaque_id:#010x}, not its CRC32 {want:#010x}: reading "
                              "it back")
-                check = read_back(self.link, items, check_home=False, attempts=3)
+                check = read_back(self.link, items, check_home=False, attempts=3,
+                                  first=self._through_hold(last) if crc_ok else None)
                 if check.error is not None:
                     error = check.error
                 elif check.difference is not None:
@@ -290,6 +304,17 @@ class RollingUpload:
                 return
         raise RollingError(f"uploading the window failed after {self.attempts} attempts "
                            f"({error})", result="write", stage="window")
+
+    def _last_slot(self, ring: Ring, hi: int) -> int | None:
+        """The slot of the route's last item if ``hi`` is it, else None."""
+        return ring.slot(hi) if hi == len(self.route) - 1 else None
+
+    def _through_hold(self, slot: int | None) -> int | None:
+        """Items to read back to see the route's last item (at ``slot``) and the hold after
+        it (the next slot, or slot 1 after the ring's last route slot)."""
+        if slot is None or self.ring is None:
+            return None
+        return slot + 2 if slot < self.ring.slots else self.ring.slots + 1
 
     def _ring_verified(self, t0: float, *, by_crc: bool) -> None:
         self.verify_s.append(time.monotonic() - t0)
@@ -311,7 +336,7 @@ class RollingUpload:
         hi = min(len(self.route) - 1, ring.slots - 1)
         hold = self._hold(hi)
         items = ring_list(self.route, ring, hi, hold_item(hold, self.frame), self._repeat(ring))
-        self._upload_ring(items, last=hi == len(self.route) - 1)
+        self._upload_ring(items, last=self._last_slot(ring, hi))
         self.hi = hi
         self.holds.append(hold)
         self.windows += 1
@@ -344,7 +369,7 @@ class RollingUpload:
         if self.autopilot == "px4":
             short_of_the_hold()
             self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)),
-                              last=new_hi == len(self.route) - 1)
+                              last=self._last_slot(ring, new_hi))
         else:
             self._write_verified(beyond_old_hold(self.route, ring, old, new_hi, hitem))
             short_of_the_hold()
@@ -387,12 +412,14 @@ class RollingUpload:
         self.c, self.c_at = j, now
         self._lead()
 
-    def _lead(self) -> None:
-        """The aircraft's flight time (s) to the end of what is stored (the hold)."""
+    def _lead(self) -> float | None:
+        """The aircraft's flight time (s, the vehicle's) to the end of what is stored (the
+        hold), kept as ``min_lead_s`` while the route is not all on board; None while its
+        speed or position is unknown."""
         tr = self.tracker
         if tr.speed_mps < 1.0 or tr.lat_deg is None or tr.lon_deg is None \
                 or not 1 <= self.c <= self.hi:
-            return
+            return None
         target = self.route[min(self.c, len(self.route) - 1)]
         to_target = dist_m(tr.lat_deg, tr.lon_deg, target.lat_deg, target.lon_deg) \
             if has_position(target) else 0.0
@@ -400,6 +427,7 @@ class RollingUpload:
         lead = (to_target + ahead) / tr.speed_mps
         if self.hi < len(self.route) - 1:
             self.min_lead_s = lead if self.min_lead_s is None else min(self.min_lead_s, lead)
+        return lead
 
     def _hold_reached(self, ring: Ring) -> RollingError:
         hold = self.holds[-1] if self.holds else None
@@ -530,21 +558,39 @@ class RollingUpload:
             self._take_change(ring)
             last = len(self.route) - 1
             new_hi = min(last, self.c + ring.slots - 2)
-            if new_hi - self.hi >= self._batch(ring) or (new_hi == last and new_hi > self.hi):
+            if new_hi > self.hi and self._window_due(ring, new_hi - self.hi, new_hi == last):
                 self._next_window(ring, new_hi)
 
-    def _batch(self, ring: Ring) -> int:
-        """The route items a window adds. ArduPilot writes only the new items: at most
-        every R/4 (3R/4 ahead), and fewer when the link is slow, so that a window is verified
-        within WINDOW_TARGET_S at the per-item time the last windows took (never under
-        MIN_BATCH: each window costs a partial-write handshake and a read-back). PX4 re-sends
-        the whole ring whatever the window, so every R/2: half the windows, and twice the
-        flight time for each (R/2 ahead when one starts)."""
+    def _window_due(self, ring: Ring, gain: int, final: bool) -> bool:
+        """Whether a window adding ``gain`` route items (``final``: up to the route's last)
+        is written now. ArduPilot writes only the new items: at most every R/4 (3R/4
+        ahead), and fewer when the link is slow, so that a window is verified within
+        WINDOW_TARGET_S at the per-item time the last windows took (never under MIN_BATCH:
+        each window costs a partial-write handshake and a read-back); the final one at
+        once. PX4 re-sends the whole ring whatever the window, so the fewer its windows,
+        the fewer bytes: one when the aircraft's lead to the hold falls to ``px4_spare_s``
+        (the goal's two minutes and room for the upload), adding all the ring then holds;
+        never more often than every R/2 items but for the final one; every R/2 (R/2
+        ahead) while its speed or position is unknown."""
         if self.batch:
-            return self.batch
-        if self.autopilot == "px4":
-            return max(1, ring.slots // 2)
-        return window_items(ring.slots, self._item_s[-3:])
+            return gain >= self.batch or final
+        if self.autopilot != "px4":
+            return gain >= window_items(ring.slots, self._item_s[-3:]) or final
+        if gain < ring.slots // 2 and not final:
+            return False
+        lead = self._lead()
+        if lead is None:
+            return gain >= ring.slots // 2 or final
+        return lead <= self._px4_spare_s()
+
+    def _px4_spare_s(self) -> float:
+        """The least lead (s of the vehicle's flight) at which a PX4 window may still wait:
+        LEAD_GOAL_S, plus PX4_SPARE_FACTOR times the slowest of the last three ring uploads
+        (at least PX4_MIN_SPARE_S of our time), in the vehicle's seconds (a SITL or the fake
+        vehicle may fly faster than our clock)."""
+        rate = max(self.tracker.clock_rate(), 1e-3)
+        slowest = max(self.verify_s[-3:], default=0.0)
+        return LEAD_GOAL_S + rate * max(PX4_MIN_SPARE_S, PX4_SPARE_FACTOR * slowest)
 
     # ---------------------------------------------------------------- a new route ahead
 
@@ -576,7 +622,7 @@ class RollingUpload:
                 hold = self.hold_for(new, hi)
                 self._upload_ring(ring_list(new, ring, hi, hold_item(hold, self.frame),
                                             jump_repeat(ring, len(new), "px4")),
-                                  last=hi == len(new) - 1)
+                                  last=ring.slot(hi) if hi == len(new) - 1 else None)
             else:
                 hi, q = k - 1, ring.slot(k)
                 hold = self.hold_for(new, hi)

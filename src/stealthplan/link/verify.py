@@ -23,7 +23,7 @@ from ..mission import (
     MissionItem,
 )
 from .connection import Link
-from .download import download
+from .download import download, download_first
 from .transfer import DEFAULT_ITEM_TIMEOUT_S, DEFAULT_RETRIES, DEFAULT_TIMEOUT_S
 
 # Frames that mean the same altitude reference, float and _INT variants (SPEC section 6).
@@ -156,19 +156,36 @@ def read_back(
     count_timeout_s: float = DEFAULT_TIMEOUT_S,
     item_timeout_s: float = DEFAULT_ITEM_TIMEOUT_S,
     retries: int = DEFAULT_RETRIES,
+    first: int | None = None,
 ) -> ReadBack:
     """Download the vehicle's ``mission_type`` list (up to ``attempts`` times: a vehicle may
     abandon its side of a download, MAVSDK does) and compare it with ``items``
-    (resequenced 0..n-1). Never raises LinkError: a failed download is in the result."""
+    (resequenced 0..n-1). ``first``: its count and only its first items are read and
+    compared (``ReadBack.items`` then holds those). Never raises LinkError: a failed
+    download is in the result."""
     error: LinkError | None = None
+    want = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
     for _ in range(attempts):
         try:
-            got = download(link, mission_type=mission_type, timeout_s=timeout_s,
-                           count_timeout_s=count_timeout_s, item_timeout_s=item_timeout_s,
-                           retries=retries)
+            if first is None:
+                got = download(link, mission_type=mission_type, timeout_s=timeout_s,
+                               count_timeout_s=count_timeout_s,
+                               item_timeout_s=item_timeout_s, retries=retries)
+            else:
+                count, got = download_first(link, first, mission_type=mission_type,
+                                            timeout_s=timeout_s,
+                                            count_timeout_s=count_timeout_s,
+                                            item_timeout_s=item_timeout_s, retries=retries)
         except LinkError as exc:
             error = exc
             continue
-        want = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
-        return ReadBack(mission_type, tuple(got), compare_items(want, got, check_home=check_home))
+        if first is None:
+            return ReadBack(mission_type, tuple(got),
+                            compare_items(want, got, check_home=check_home))
+        if count != len(want):
+            return ReadBack(mission_type, tuple(got), (
+                min(count, len(want)),
+                f"the vehicle holds {count} items, the file has {len(want)}"))
+        return ReadBack(mission_type, tuple(got),
+                        compare_items(want[:len(got)], got, check_home=check_home))
     return ReadBack(mission_type, None, None, error)

@@ -293,6 +293,7 @@ def fit_spline(
     # The cost optimisation moves whole exposed stretches: on long routes it runs on a
     # coarser polygon (at most ~1500 points); repairs are local and may be finer.
     coarse = max(fine, total / 1500.0)
+    long_route = coarse > fine  # over ~1500 fine spacings: faired coarse first
     start = resample_polyline(safe, coarse)
     exposed_u = exposed(start)
     ok = False
@@ -312,7 +313,7 @@ def fit_spline(
         for spacing in levels:
             ctrl, _ = fair(resampled(ctrl, spacing), spacing, exposed_u, level=True)
         ctrl = resampled(ctrl, coarse)
-        if coarse > fine and path_cost(ctrl) > LONG_DETOUR * path_cost(safe):
+        if long_route and path_cost(ctrl) > LONG_DETOUR * path_cost(safe):
             # a long route whose levels went far round (the mosaic's 440 km route: 627 km,
             # 1.78x the safe path's cost): its fairing (1.6-1.9 s there) is not tried, the
             # safe path's below is; kept, it was never the cheaper
@@ -339,9 +340,9 @@ def fit_spline(
             continue
         ctrl = resample_polyline(safe, spacing) if restart else resampled(ctrl, spacing)
         ctrl, ok = fair(ctrl, spacing, ctrl[:0, 0])
-        if repaired is not None and not restart and coarse > fine:
+        if repaired is not None and not restart and long_route:
             repaired[:] = [ctrl]
-    if repaired is not None and not repaired and coarse > fine:
+    if repaired is not None and not repaired and long_route:
         repaired.append(ctrl)
     return ctrl, ([] if ok else violations(ctrl))
 
