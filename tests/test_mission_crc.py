@@ -22,7 +22,7 @@ from conftest import free_port
 from harness.routes import long_route
 from stealthplan.errors import InputError
 from stealthplan.link import connect, upload
-from stealthplan.link.verify import mission_crc32
+from stealthplan.link.verify import compare_items, mission_crc32
 from stealthplan.mavlink import mavlink
 from stealthplan.mavlink.mission_crc import (
     CRC_ITEM_SIZE,
@@ -250,6 +250,47 @@ def test_fake_px4_reports_its_missions_crc(mode: str) -> None:
         while v.mission() and time.monotonic() < deadline:
             link.recv(0.1)
         assert _mission_count_id(link) == (0, 0)
+    finally:
+        link.close()
+        v.stop()
+
+
+def test_a_lost_final_ack_is_answered_again_by_the_repeated_last_item() -> None:
+    """The final MISSION_ACK of a PX4 upload lost on its way to the ground station: the
+    upload's quick resend of the last item reaches the PX4 in IDLE, which answers it
+    ACCEPTED with the same CRC32 (``mavlink_mission.cpp``: "the GCS did not receive the last
+    ack and sent the same item again"), so the upload ends with the id and no read-back
+    (no MISSION_REQUEST_LIST sent)."""
+    port = free_port()
+    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=50,
+                    script=parse_script({}), fly=False).start()
+    link = connect(f"udpout:127.0.0.1:{port}")
+    try:
+        items = long_route(40)
+        recv, send_raw = link.recv, link.send_raw
+        dropped: list[int] = []
+        sent: list[str] = []
+
+        def lossy_recv(timeout_s: float):  # type: ignore[no-untyped-def]
+            m = recv(timeout_s)
+            if (m is not None and m.get_type() == "MISSION_ACK" and not dropped
+                    and int(m.type) == mavlink.MAV_MISSION_ACCEPTED):
+                dropped.append(int(m.opaque_id))
+                return None
+            return m
+
+        def counted(m):  # type: ignore[no-untyped-def]
+            sent.append(m.get_type())
+            send_raw(m)
+
+        setattr(link, "recv", lossy_recv)  # noqa: B010
+        setattr(link, "send_raw", counted)  # noqa: B010
+        res = upload(link, items, verify=False, check_home=False)
+        assert dropped == [mission_crc32(items)]
+        assert res.opaque_id == mission_crc32(items) and not res.verified
+        assert sent.count("MISSION_ITEM_INT") == len(items) + 1  # the last one twice
+        assert "MISSION_REQUEST_LIST" not in sent
+        assert compare_items(items, v.mission(), check_home=False) is None
     finally:
         link.close()
         v.stop()
