@@ -26,6 +26,7 @@ from harness.routes import long_route
 from stealthplan.errors import LinkError
 from stealthplan.formats import waypoints
 from stealthplan.link import connect, upload
+from stealthplan.link.ring import window_items
 from stealthplan.link.rolling import (
     MAV_CMD_DO_JUMP,
     Ring,
@@ -241,6 +242,30 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
     # the vehicle never held more than it stores
     assert len(sim.vehicle.mission()) == 200
+
+
+@pytest.mark.slow
+def test_the_first_window_in_flight_is_sized_by_the_first_rings_time(sims) -> None:
+    """ArduPilot's windows are sized so that one is verified within WINDOW_TARGET_S at the
+    per-slot time of the last writes; before the first partial write, that is the first
+    ring's (its upload and read-back over its slots). On a slow link (every message held
+    up to 0.1 s each way: 0.1 s a round trip on average) the first window in flight is then
+    fewer than R/4 slots; it was R/4 whatever the link (29.6 s at 20 % loss on a loaded
+    machine, where it should have been 12 slots). The aircraft flies while the first ring
+    goes up (ArduPilot stores each item as it arrives), so the feed is behind when it
+    starts: it catches up in windows of that size (all it could take was 58 items in one
+    window of 8 s), and the route is all on board in them."""
+    route = long_route(260)
+    sim = sims("ardupilot", 200, time_scale=20.0, link={"delay": 1.0, "delay_s": 0.1})
+    rep = _roll(sim, route)
+    ring = Ring(200)
+    per_slot_s = rep.verify_s[0] / 200
+    assert per_slot_s > 0.08  # slow enough that R/4 takes over WINDOW_TARGET_S
+    assert rep.added[0] == ring.slots - 1
+    assert rep.added[1] == window_items(ring.slots, [per_slot_s]) < ring.slots // 4
+    assert rep.windows > 3 and max(rep.added[1:]) < ring.slots // 4
+    assert sum(rep.added) == len(route) - 1
+    assert rep.min_lead_s is not None and rep.min_lead_s > 120.0
 
 
 @pytest.mark.slow

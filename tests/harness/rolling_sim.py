@@ -26,10 +26,11 @@ GOVERN_WINDOW_S = 2.0
 
 class Sim:
     """A fake vehicle (storage of ``autopilot``, ``capacity`` items) flying at ``time_scale``,
-    optionally behind a lossy relay; ``url`` is where a ground station connects."""
+    optionally behind a lossy relay (``loss`` each way with duplicates and reordering, or the
+    ``link`` faults of a script's [link] table); ``url`` is where a ground station connects."""
 
     def __init__(self, autopilot: str, capacity: int, *, time_scale: float,
-                 loss: float = 0.0, script: dict | None = None,
+                 loss: float = 0.0, link: dict | None = None, script: dict | None = None,
                  signing_key: object = None, hostile: HostileScript | None = None,
                  flight_params: FlightParams | None = None, track_out: object = None) -> None:
         # the speed-up this machine can serve now: margins are asserted in flight seconds
@@ -48,10 +49,10 @@ class Sim:
             hport = free_port()
             self.relay = HostileRelay(hport, ("127.0.0.1", port), hostile).start()
             port = hport
-        elif loss:
+        elif loss or link:
             lport = free_port()
-            faults = parse_script({"seed": 7, "link": {"drop": loss, "duplicate": 0.05,
-                                                       "reorder": 0.05}})
+            faults = parse_script({"seed": 7, "link": link or {"drop": loss, "duplicate": 0.05,
+                                                               "reorder": 0.05}})
             self.relay = LossyRelay(lport, ("127.0.0.1", port), faults).start()
             port = lport
         self.url = f"udpout:127.0.0.1:{port}"

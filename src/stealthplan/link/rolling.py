@@ -119,6 +119,8 @@ class RollingReport:
     crc_verified: int = 0
     read_back_verified: int = 0
     crc_mismatches: int = 0
+    #: the route items each window put on board (the first: the ring's first R - 1)
+    added: tuple[int, ...] = ()
 
 
 #: the least flight time (s) the aircraft should keep to the end of what it stores
@@ -173,6 +175,7 @@ class RollingUpload:
         self.verify_s: list[float] = []
         self.window_s: list[float] = []
         self.windows = 0
+        self.added: list[int] = []
         self.min_lead_s: float | None = None
         self._set_route(self.route)
         self._max_speed_mps = 1.0
@@ -337,9 +340,16 @@ class RollingUpload:
         hold = self._hold(hi)
         items = ring_list(self.route, ring, hi, hold_item(hold, self.frame), self._repeat(ring))
         self._upload_ring(items, last=self._last_slot(ring, hi))
+        if self.autopilot != "px4":
+            # the link's per-slot time so far, until the first partial write measures it:
+            # without it the first window in flight was R/4 slots whatever the link (29.6 s
+            # at 20 % loss on a loaded machine, where the ring's upload and read-back took
+            # 0.29 s a slot and the window should have been 12 slots)
+            self._item_s.append(self.verify_s[-1] / len(items))
         self.hi = hi
         self.holds.append(hold)
         self.windows += 1
+        self.added.append(hi)
         self.log(f"window 1: route items 1..{hi} on board, then {hold.describe()}")
 
     def _next_window(self, ring: Ring, new_hi: int) -> None:
@@ -377,6 +387,7 @@ class RollingUpload:
         self.hi = new_hi
         self.holds.append(hold)
         self.windows += 1
+        self.added.append(new_hi - old)
         return hold
 
     # ---------------------------------------------------------------- where the aircraft is
@@ -558,6 +569,11 @@ class RollingUpload:
             self._take_change(ring)
             last = len(self.route) - 1
             new_hi = min(last, self.c + ring.slots - 2)
+            if self.autopilot != "px4":
+                # at most one window's items at a time: an aircraft that flew on while the
+                # feed was busy (the first ring, a slow write) gets several windows, each
+                # verified within WINDOW_TARGET_S, not one that takes all it has flown
+                new_hi = min(new_hi, self.hi + self._ap_window(ring))
             if new_hi > self.hi and self._window_due(ring, new_hi - self.hi, new_hi == last):
                 self._next_window(ring, new_hi)
 
@@ -572,16 +588,20 @@ class RollingUpload:
         (the goal's two minutes and room for the upload), adding all the ring then holds;
         never more often than every R/2 items but for the final one; every R/2 (R/2
         ahead) while its speed or position is unknown."""
+        if self.autopilot != "px4":
+            return gain >= self._ap_window(ring) or final
         if self.batch:
             return gain >= self.batch or final
-        if self.autopilot != "px4":
-            return gain >= window_items(ring.slots, self._item_s[-3:]) or final
         if gain < ring.slots // 2 and not final:
             return False
         lead = self._lead()
         if lead is None:
             return gain >= ring.slots // 2 or final
         return lead <= self._px4_spare_s()
+
+    def _ap_window(self, ring: Ring) -> int:
+        """The route items an ArduPilot window adds (``batch``, else ``window_items``)."""
+        return self.batch or window_items(ring.slots, self._item_s[-3:])
 
     def _px4_spare_s(self) -> float:
         """The least lead (s of the vehicle's flight) at which a PX4 window may still wait:
@@ -687,7 +707,8 @@ class RollingUpload:
             min_lead_s=self.min_lead_s,
             mission_bytes=mission_bytes, item_bytes=item_bytes, holds=tuple(self.holds),
             duration_s=duration_s, mission_bytes_sent=sent, crc_verified=self.crc_verified,
-            read_back_verified=self.read_back_verified, crc_mismatches=self.crc_mismatches)
+            read_back_verified=self.read_back_verified, crc_mismatches=self.crc_mismatches,
+            added=tuple(self.added))
 
 
 def rolling_upload(link: Link, route: Sequence[MissionItem], **kw: Any) -> RollingReport:
