@@ -293,16 +293,16 @@ def test_px4_windows_wait_for_the_lead_and_send_fewer_rings(sims) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # loaded, a flight runs at a fifth of its speed-up (harness.cpu)
-@pytest.mark.parametrize("autopilot, items, time_scale", [("ardupilot", 800, 60.0),
-                                                          ("px4", 300, 30.0)])
+@pytest.mark.timeout(1500)  # loaded, a flight runs at a fifth of its speed-up (harness.cpu)
+@pytest.mark.parametrize("autopilot, items, time_scale", [("ardupilot", 1500, 60.0),
+                                                          ("px4", 1500, 60.0)])
 def test_long_route_at_20_percent_loss(sims, autopilot: str, items: int,
                                        time_scale: float) -> None:
-    """PX4 re-sends and reads back the whole 200-item ring per window: at 20 % loss that
-    takes longer than the lead at x60, so its case flies slower. Both routes still take 4 and
-    2 windows past the first (800 and 300 items on 200), lighter than the clean 1500-item
-    cases so that the suite stays short (the 2500-item run is bench_rolling.py's). With both
-    cores loaded the PX4 flight took 599 s with 400 items, at a fifth of its speed-up."""
+    """The issue's 1500 items on a 200-item vehicle at 20 % loss (with duplicates and
+    reordering), both autopilots, every item flown in order, no hold. PX4's rings are
+    verified by their CRC, not read back (only the last, up to the route's end), so its case
+    flies at x60 too (it flew 300 items at x30 while every ring was read back). 173 s and
+    187 s on an idle machine; loaded, a flight runs at a fifth of its speed-up."""
     route = long_route(items)
     sim = sims(autopilot, 200, time_scale=time_scale, loss=0.2)
     rep = _roll(sim, route, max_items=200)

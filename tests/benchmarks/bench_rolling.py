@@ -14,9 +14,9 @@ reordering) takes ``rolling_upload`` of ``--items`` items (tests/harness/routes.
   aircraft to the hold while the route was not yet all on board (goal >= 120 s);
 - window time: the first window (the whole ring, uploaded before the flight), and each
   later window's writes plus their verification (read-backs; on PX4 the MISSION_ACK's
-  ``opaque_id`` against the ring's CRC32 where it matches), median and max (goal <= 5 s at
-  20 % loss); on PX4 also how many ring uploads were verified by the CRC and how many read
-  back;
+  ``opaque_id`` against the ring's CRC32 where it matches), median, max and how many took
+  over 5 s (goal <= 5 s at 20 % loss); on PX4 also how many ring uploads were verified by
+  the CRC and how many read back;
 - link bytes: mission-protocol bytes both ways over the route items' own MISSION_ITEM_INT
   bytes, then those the vehicle sent alone (all that was counted until the CRC check came:
   the taps measured a message before it was packed, 0 bytes), and, as the reference
@@ -122,7 +122,8 @@ def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: 
           f"{rep.windows} windows in {wall:.0f} s wall; gaps {gaps}; closest to the end of "
           f"storage {rep.min_lead_s or float('nan'):.0f} s of flight; first window (the whole "
           f"ring, before the flight) {rep.verify_s[0]:.2f} s; each later window written and "
-          f"verified in median {statistics.median(ws):.2f} s, max {max(ws):.2f} s{how}; link "
+          f"verified in median {statistics.median(ws):.2f} s, max {max(ws):.2f} s, "
+          f"{sum(w > 5.0 for w in ws)} of {len(ws)} over 5 s{how}; link "
           f"bytes {rep.mission_bytes / rep.item_bytes:.2f}x the items' own both ways, "
           f"{received / rep.item_bytes:.2f}x sent by the vehicle")
 
