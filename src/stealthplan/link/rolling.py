@@ -119,7 +119,8 @@ class RollingReport:
     crc_verified: int = 0
     read_back_verified: int = 0
     crc_mismatches: int = 0
-    #: the route items each window put on board (the first: the ring's first R - 1)
+    #: the route items each window put on board beyond the last (the first: up to R - 1;
+    #: a new route's window, negative where it cut what was on board back to its departure)
     added: tuple[int, ...] = ()
 
 
@@ -652,6 +653,7 @@ class RollingUpload:
                 change.refuse(f"the aircraft reached item {k} while the new route was written")
                 raise RollingError(f"the aircraft reached route item {k} of the old route while "
                                    "the new one was written", result="hold", stage="replace")
+            self.added.append(hi - self.hi)
             self.hi = hi
             self.holds.append(hold)
             self.windows += 1
