@@ -102,3 +102,32 @@ def test_latency_model_floor() -> None:
     assert m.predict_s(0, plan_floor_s=0.5) == pytest.approx(PLAN_SAFETY * 0.8 + 0.05)
     m.update_plan(0.4)  # a shorter one by the EWMA (alpha 0.5)
     assert m.plan_s == pytest.approx(0.6)
+
+
+def test_the_planner_keeps_the_briefed_field_and_the_last_sets_only(demo) -> None:
+    """A guard's threats grow one file at a time: each set extends the last one's field,
+    and only the briefed field and the last set's are kept (each is a whole field). Every
+    field is bitwise the last one's extended by the new radar, and a set seen before and
+    dropped is computed again to the same field."""
+    from stealthplan.reach import extend_risk_field
+
+    sc, route = demo
+    planner = Planner(sc, margin_budget_s=None)
+    base = planner.world.risk
+    sites = [departure_and_site(route, 0.2, f)[1] for f in (0.3, 0.5, 0.7)]
+    pops = [Radar(x_m=x, y_m=y, range_m=1500.0, height_agl_m=15.0, name=f"pop-up {i}")
+            for i, (x, y) in enumerate(sites)]
+    fields = []
+    want = base
+    for n in (1, 2, 3):
+        got = planner.risk_with(pops[:n])
+        assert set(planner._fields) == {(), tuple(pops[:n])}
+        assert planner._fields[()] is base
+        want = extend_risk_field(want, pops[n - 1:n])  # the last set's, extended
+        assert np.array_equal(got.rho, want.rho)
+        assert np.array_equal(got.high_risk, want.high_risk)
+        fields.append(got)
+    assert planner.risk_with(pops[:3]) is fields[2]  # the last set: kept
+    again = planner.risk_with(pops[:1])  # dropped: computed again
+    assert again is not fields[0] and np.array_equal(again.rho, fields[0].rho)
+    assert planner.risk_with([]) is base

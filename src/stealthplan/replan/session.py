@@ -126,14 +126,19 @@ class Planner:
         return local_radars(specs, self.world.terrain, source=source)
 
     def risk_with(self, radars: Sequence[Radar]) -> RiskField:
-        """The briefed field plus ``radars``: only radars not seen before are computed."""
+        """The briefed field plus ``radars``: only radars not seen before are computed.
+
+        The briefed field and the last set's are kept, no others: each is a whole field
+        (rho, the high-risk mask, the bits; 0.6 GiB on a 10^8-cell mosaic), and a guard's
+        threats grow one file at a time, so the next set extends the last one. Every set
+        kept made memory grow by a field per threats file."""
         key = tuple(radars)
         if key in self._fields:
             return self._fields[key]
         # the longest cached prefix of these radars, extended by the rest
         k = max(n for n in range(len(key) + 1) if key[:n] in self._fields)
         risk = extend_risk_field(self._fields[key[:k]], key[k:])
-        self._fields[key] = risk
+        self._fields = {(): self.world.risk, key: risk}
         return risk
 
     def world_with(self, radars: Sequence[Radar]) -> World:
