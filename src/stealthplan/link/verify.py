@@ -80,6 +80,11 @@ def item_difference(sent: MissionItem, got: MissionItem) -> str | None:
     return None
 
 
+def count_difference(sent: int, held: int) -> tuple[int, str]:
+    """The first difference (seq, reason) of a list of ``sent`` items held as ``held``."""
+    return min(sent, held), f"the vehicle holds {held} items, the file has {sent}"
+
+
 def compare_items(
     sent: Sequence[MissionItem], got: Sequence[MissionItem], *, check_home: bool = True
 ) -> tuple[int, str] | None:
@@ -89,8 +94,7 @@ def compare_items(
     overwrites with its actual home once it has a position fix.
     """
     if len(sent) != len(got):
-        return (min(len(sent), len(got)),
-                f"the vehicle holds {len(got)} items, the file has {len(sent)}")
+        return count_difference(len(sent), len(got))
     for i, (a, b) in enumerate(zip(sent, got, strict=True)):
         if i == 0 and not check_home and a.mission_type == MAV_MISSION_TYPE_MISSION:
             b = replace(b, lat_e7=a.lat_e7, lon_e7=a.lon_e7, alt_m=a.alt_m, frame=a.frame)
@@ -183,9 +187,7 @@ def read_back(
             return ReadBack(mission_type, tuple(got),
                             compare_items(want, got, check_home=check_home))
         if count != len(want):
-            return ReadBack(mission_type, tuple(got), (
-                min(count, len(want)),
-                f"the vehicle holds {count} items, the file has {len(want)}"))
+            return ReadBack(mission_type, tuple(got), count_difference(len(want), count))
         return ReadBack(mission_type, tuple(got),
                         compare_items(want[:len(got)], got, check_home=check_home))
     return ReadBack(mission_type, None, None, error)
