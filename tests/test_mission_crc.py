@@ -294,3 +294,43 @@ def test_a_lost_final_ack_is_answered_again_by_the_repeated_last_item() -> None:
     finally:
         link.close()
         v.stop()
+
+
+@pytest.mark.parametrize("read_back_unconfirmed", [True, False])
+def test_an_unacknowledged_upload_is_read_back_unless_the_caller_checks(
+        read_back_unconfirmed: bool) -> None:
+    """Every MISSION_ACK ACCEPTED lost: the upload ends unconfirmed. By default it reads the
+    list back (MISSION_REQUEST_LIST sent, ``verified``); with ``read_back_unconfirmed=False``
+    it says ``final_ack_lost`` and leaves the check to the caller (the rolling feed's plan
+    id), sending no MISSION_REQUEST_LIST and claiming nothing."""
+    port = free_port()
+    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=50,
+                    script=parse_script({}), fly=False).start()
+    link = connect(f"udpout:127.0.0.1:{port}")
+    try:
+        items = long_route(30)
+        recv, send_raw = link.recv, link.send_raw
+        sent: list[str] = []
+
+        def no_accepted(timeout_s: float):  # type: ignore[no-untyped-def]
+            m = recv(timeout_s)
+            if (m is not None and m.get_type() == "MISSION_ACK"
+                    and int(m.type) == mavlink.MAV_MISSION_ACCEPTED):
+                return None
+            return m
+
+        def counted(m):  # type: ignore[no-untyped-def]
+            sent.append(m.get_type())
+            send_raw(m)
+
+        setattr(link, "recv", no_accepted)  # noqa: B010
+        setattr(link, "send_raw", counted)  # noqa: B010
+        res = upload(link, items, verify=False, check_home=False,
+                     read_back_unconfirmed=read_back_unconfirmed)
+        assert res.final_ack_lost and res.opaque_id == 0
+        assert res.verified is read_back_unconfirmed
+        assert ("MISSION_REQUEST_LIST" in sent) is read_back_unconfirmed
+        assert compare_items(items, v.mission(), check_home=False) is None
+    finally:
+        link.close()
+        v.stop()

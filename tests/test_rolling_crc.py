@@ -19,6 +19,7 @@ from harness.routes import long_route
 from stealthplan.link import connect
 from stealthplan.link.ring import Ring
 from stealthplan.link.rolling import RollingReport, RollingUpload
+from stealthplan.mavlink import mavlink
 
 ROUTE_ITEMS, CAPACITY, TIME_SCALE = 160, 50, 40.0
 
@@ -37,19 +38,33 @@ def sims():
         s.close()
 
 
-def _fly(sim: Sim) -> tuple[RollingReport, dict[str, int], list[str]]:
+def _fly(sim: Sim, *, lose_acks: bool = False
+         ) -> tuple[RollingReport, dict[str, int], list[str]]:
     """Feed the route; return the report, the messages the ground station sent by type,
-    and the feed's log lines."""
+    and the feed's log lines. ``lose_acks``: every MISSION_ACK ACCEPTED after the first
+    ring's is lost on its way to the ground station."""
     route = long_route(ROUTE_ITEMS)
     link = connect(sim.url)
     sent: dict[str, int] = {}
-    send_raw = link.send_raw
+    send_raw, recv = link.send_raw, link.recv
+    accepted: list[int] = []
 
     def counted(msg: Any) -> None:
         sent[msg.get_type()] = sent.get(msg.get_type(), 0) + 1
         send_raw(msg)
 
+    def losing(timeout_s: float) -> Any:
+        m = recv(timeout_s)
+        if (m is not None and m.get_type() == "MISSION_ACK"
+                and int(m.type) == mavlink.MAV_MISSION_ACCEPTED):
+            accepted.append(int(m.opaque_id))
+            if len(accepted) > 1:
+                return None
+        return m
+
     setattr(link, "send_raw", counted)  # noqa: B010 (under the feed's own tap)
+    if lose_acks:
+        setattr(link, "recv", losing)  # noqa: B010
     log: list[str] = []
     try:
         rep = RollingUpload(link, route, log=log.append).run()
@@ -106,3 +121,20 @@ def test_a_px4_without_opaque_id_is_read_back(sims) -> None:
     assert sent.get("MISSION_REQUEST_LIST", 0) >= 1 + rep.windows
     assert sent.get("MISSION_REQUEST_INT", 0) >= rep.windows * CAPACITY
     assert not any("opaque_id" in line for line in log)
+
+
+@pytest.mark.slow
+def test_a_lost_ack_is_stood_in_for_by_the_plan_id(sims) -> None:
+    """Every MISSION_ACK ACCEPTED after the first ring's lost: each later ring's upload ends
+    unconfirmed, and the vehicle's plan id in MISSION_CURRENT (PX4's active mission CRC32)
+    verifies it instead of a whole read-back (16-26 s at 20 % loss). Only the last window
+    is read back, up to the route's end, as with its ACKs; dropping the plan-id check reads
+    every window back and fails the request counts here."""
+    sim = sims("px4", CAPACITY, time_scale=TIME_SCALE)
+    rep, sent, log = _fly(sim, lose_acks=True)
+    assert rep.crc_verified == rep.windows - 1 and rep.crc_mismatches == 0
+    assert rep.read_back_verified == 1
+    assert sum("is the vehicle's plan id" in line for line in log) == rep.windows - 1
+    prefix = Ring(CAPACITY).slot(ROUTE_ITEMS - 1) + 2
+    assert prefix <= sent.get("MISSION_REQUEST_INT", 0) <= 2 * prefix
+    assert 2 <= sent.get("MISSION_REQUEST_LIST", 0) <= 4

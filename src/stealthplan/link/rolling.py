@@ -124,6 +124,11 @@ class RollingReport:
     added: tuple[int, ...] = ()
 
 
+#: how long (s) a PX4 ring whose last MISSION_ACK was lost waits for the vehicle to report
+#: the ring's CRC32 as its plan id, or how many gaps between its MISSION_CURRENT reports
+#: (the longer; ``RollingUpload._plan_id_becomes``)
+PLAN_ID_WAIT_S = 2.0
+PLAN_ID_GAPS = 3.0
 #: the least flight time (s) the aircraft should keep to the end of what it stores
 #: (issue 25's goal; ``RollingReport.min_lead_s`` measures it)
 LEAD_GOAL_S = 120.0
@@ -269,24 +274,25 @@ class RollingUpload:
         to the inactive buffer and making it the active mission (``mavlink_mission.cpp``
         ``handle_mission_item_both``; ``mavlink.mission_crc`` has the lines). An id equal to
         the ring's own CRC32 (``mission_crc32``) verifies the window without reading its
-        items back. No id (0: an older PX4, a MAVLink 1 link, a lost ACK) or a different
-        one (a stale ACK, another CRC, another list) is never taken: the ring is read back,
-        as it always was before, and written again if that differs."""
+        items back. Where the ACK was lost, the vehicle's plan id in MISSION_CURRENT stands
+        in for it (``_plan_id_becomes``). No id (0: an older PX4, a MAVLink 1 link) or a
+        different one (a stale ACK, another CRC, another list) is never taken: the ring is
+        read back, as it always was before, and written again if that differs."""
         t0 = time.monotonic()
         want = mission_crc32(items)
         error: LinkError | None = None
         for _ in range(self.attempts):
             try:
-                res = upload(self.link, items, verify=False, check_home=False)
+                res = upload(self.link, items, verify=False, check_home=False,
+                             read_back_unconfirmed=False)
             except LinkError as exc:
                 error = exc
                 self._give_up_if_silent()
                 check = read_back(self.link, items, check_home=False, attempts=2)
             else:
-                if res.verified:  # its last ACK was lost: upload() read the ring back
-                    self._ring_verified(t0, by_crc=False)
-                    return
                 crc_ok = res.opaque_id != 0 and res.opaque_id == want
+                if res.final_ack_lost and self._reports_plan_ids():
+                    crc_ok = self._plan_id_becomes(want)
                 if crc_ok and last is None:
                     self._ring_verified(t0, by_crc=True)
                     return
@@ -308,6 +314,34 @@ class RollingUpload:
                 return
         raise RollingError(f"uploading the window failed after {self.attempts} attempts "
                            f"({error})", result="write", stage="window")
+
+    def _reports_plan_ids(self) -> bool:
+        """A PX4 that has shown plan ids (an ACK's ``opaque_id`` matched, or MISSION_CURRENT
+        carries one): an ArduPilot or an older PX4 would only make us wait."""
+        return self.autopilot == "px4" and (self.crc_verified > 0
+                                            or self.tracker.mission_id != 0)
+
+    def _plan_id_becomes(self, want: int) -> bool:
+        """Whether the vehicle reports ``want`` as its plan id (MISSION_CURRENT
+        ``mission_id``) within PLAN_ID_WAIT_S, or PLAN_ID_GAPS of its reports' gaps if they
+        are further apart. An upload whose last MISSION_ACK was lost ends unconfirmed; a
+        PX4 then sends its active mission's CRC32 in every MISSION_CURRENT
+        (``mavlink_mission.cpp`` ``send_mission_current``: ``wpc.mission_id =
+        _crc32[MAV_MISSION_TYPE_MISSION]``), so the ring's own CRC32 there says that the
+        vehicle holds the ring, as the ACK's ``opaque_id`` would have (a whole read-back of
+        the ring took 16-26 s at 20 % loss, and let the aircraft within 12 s of its hold).
+        An id that differs proves nothing (a late report from before the switch): the
+        caller reads back."""
+        tr = self.tracker
+        gap_s = max(0.0, tr.current_at - tr.previous_current_at)
+        end = time.monotonic() + max(PLAN_ID_WAIT_S, PLAN_ID_GAPS * min(gap_s, 10.0))
+        while tr.mission_id != want or want == 0:
+            if (left := end - time.monotonic()) <= 0:
+                return False
+            self.link.recv(min(left, 0.05))
+        self.log(f"the last MISSION_ACK of the ring was lost; its CRC32 {want:#010x} is the "
+                 "vehicle's plan id (MISSION_CURRENT)")
+        return True
 
     def _last_slot(self, ring: Ring, hi: int) -> int | None:
         """The slot of the route's last item if ``hi`` is it, else None."""
@@ -586,15 +620,15 @@ class RollingUpload:
         each window costs a partial-write handshake and a read-back); the final one at
         once. PX4 re-sends the whole ring whatever the window, so the fewer its windows,
         the fewer bytes: one when the aircraft's lead to the hold falls to ``px4_spare_s``
-        (the goal's two minutes and room for the upload), adding all the ring then holds;
-        never more often than every R/2 items but for the final one; every R/2 (R/2
-        ahead) while its speed or position is unknown."""
+        (the goal's two minutes and room for the upload), adding all the ring then holds,
+        however few items that is (the lead decides, not the gain: where an upload takes
+        longer than R/2 items of flight, as at 20 % loss at x60 on 200 slots, a window held
+        back to R/2 items let the lead fall to 7.5 s, and a loaded run reached the hold);
+        every R/2 (R/2 ahead) while its speed or position is unknown."""
         if self.autopilot != "px4":
             return gain >= self._ap_window(ring) or final
         if self.batch:
             return gain >= self.batch or final
-        if gain < ring.slots // 2 and not final:
-            return False
         lead = self._lead()
         if lead is None:
             return gain >= ring.slots // 2 or final

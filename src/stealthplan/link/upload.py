@@ -318,9 +318,15 @@ def upload(
     verify: bool = True,
     check_home: bool = True,
     progress: Progress | None = None,
+    read_back_unconfirmed: bool = True,
 ) -> UploadResult:
     """Upload ``items`` (resequenced 0..n-1) as ``mission_type`` and, with ``verify``, read
     them back and compare. Raises LinkError unless the vehicle holds exactly these items.
+
+    A last item that was never acknowledged is read back whatever ``verify`` says, unless
+    ``read_back_unconfirmed`` is False: then the result says ``final_ack_lost`` (and not
+    ``verified``), and the caller finds out what the vehicle holds (the rolling feed reads
+    PX4's plan id from MISSION_CURRENT, a whole read-back's work in no transfer at all).
 
     ``retries`` bounds consecutive timeouts with nothing heard from the vehicle about this
     transfer; ``timeout_s`` bounds the whole upload (default 20 s + 0.5 s per item).
@@ -336,7 +342,7 @@ def upload(
         requests, resends = requests + up.requests, resends + up.resends
         invalid_seq += up.invalid_seq
         unconfirmed = up.phase is UploadPhase.UNCONFIRMED
-        if not (verify or unconfirmed):
+        if not (verify or (unconfirmed and read_back_unconfirmed)):
             break
         check = read_back(link, items, mission_type=mission_type, check_home=check_home,
                           attempts=3, timeout_s=max(budget.left(), 5.0),
@@ -365,6 +371,6 @@ def upload(
     return UploadResult(
         mission_type=mission_type, count=up.n, requests=requests, resends=resends,
         invalid_sequence_acks=invalid_seq, duration_s=time.monotonic() - t0,
-        verified=verify or unconfirmed, final_ack_lost=unconfirmed,
+        verified=verify or (unconfirmed and read_back_unconfirmed), final_ack_lost=unconfirmed,
         opaque_id=0 if unconfirmed else up.opaque_id,
     )

@@ -1,12 +1,13 @@
 """What the vehicle says while a rolling feed runs (``link.rolling``): fed by every message
 the feed receives, in any transfer.
 
-MISSION_CURRENT gives the slot flown (and how often it is said), HEARTBEAT the mode and
-whether the vehicle is armed, GLOBAL_POSITION_INT its position, ground speed and clock (its
-``time_boot_ms`` against ours: the speed-up of a SITL or of the fake vehicle), STATUSTEXT what
-it says in words (ArduPilot's capacity). It also counts the bytes received by message type
-(the link use in ``RollingReport``). ``link.telemetry.StateTracker`` is the re-planner's
-reader of the same messages; this one keeps what the feed needs over a whole flight.
+MISSION_CURRENT gives the slot flown (and how often it is said) and PX4's plan id,
+HEARTBEAT the mode and whether the vehicle is armed, GLOBAL_POSITION_INT its position,
+ground speed and clock (its ``time_boot_ms`` against ours: the speed-up of a SITL or of the
+fake vehicle), STATUSTEXT what it says in words (ArduPilot's capacity). It also counts the
+bytes received by message type (the link use in ``RollingReport``).
+``link.telemetry.StateTracker`` is the re-planner's reader of the same messages; this one
+keeps what the feed needs over a whole flight.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ class Watch:
     current_at: float = 0.0
     previous_current_at: float = 0.0
     reports: int = 0
+    #: MISSION_CURRENT ``mission_id`` (PX4: the active mission's CRC32; 0 where none is
+    #: sent) and when it last came
+    mission_id: int = 0
+    mission_id_at: float = 0.0
     heard_at: float = field(default_factory=time.monotonic)
     mode: str = ""
     armed: bool = False
@@ -54,6 +59,8 @@ class Watch:
             self.current_slot = int(msg.seq)
             self.previous_current_at, self.current_at = self.current_at, now
             self.reports += 1
+            self.mission_id = int(getattr(msg, "mission_id", 0) or 0)
+            self.mission_id_at = now
         elif t == "STATUSTEXT":
             self.statustexts.append(str(msg.text))
         elif t == "HEARTBEAT" and int(msg.type) != mavlink.MAV_TYPE_GCS:
