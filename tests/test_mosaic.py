@@ -303,6 +303,32 @@ def test_a_mosaic_over_the_memory_limit_is_exit_2_before_reading(
     assert len(err.strip().splitlines()) == 1
 
 
+def test_a_re_plan_session_counts_one_more_field(tiles: list[Path], tmp_path: Path,
+                                                 run_cli) -> None:
+    """``replan`` and ``guard`` keep the briefed field and a pop-up set's
+    (``replan.session.Planner``): their guard counts WARM_BYTES_PER_CELL a cell more, on both
+    sides of the levels' threshold, so a grid that fits a plan may be refused for a session;
+    ``replan --max-memory`` refuses before the terrain is read or the link touched (exit 2,
+    one line naming the tile and the session's estimate; a link would have been exit 4)."""
+    from stealthplan.memory import WARM_BYTES_PER_CELL, estimate_memory_bytes, memory_limit_cells
+
+    for shape in ((3000, 3000), (6000, 6000)):
+        cold = estimate_memory_bytes(*shape, 8)
+        assert estimate_memory_bytes(*shape, 8, warm=True) == \
+            cold + shape[0] * shape[1] * WARM_BYTES_PER_CELL
+    for limit in (2**30, 2**31, 2**33):
+        cells = memory_limit_cells(limit, 100, warm=True)
+        assert cells < memory_limit_cells(limit, 100)
+        side = int(cells**0.5)
+        assert estimate_memory_bytes(side, side, 100, warm=True) <= limit
+    value = "[" + ", ".join(f'"{p}"' for p in tiles) + "]"
+    code, _, err = run_cli("replan", demo_with(tmp_path, value), "--connect",
+                           "udpout:127.0.0.1:9", "--out", tmp_path / "o", "--max-memory", "1M")
+    assert code == 2, err
+    assert "tile_00.tif" in err and "this re-plan session would hold about" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
 def test_the_estimate_is_per_cell_by_level() -> None:
     from stealthplan.memory import LEVELLED_BASE_BYTES
     from stealthplan.pipeline import (

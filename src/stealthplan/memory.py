@@ -40,6 +40,12 @@ BYTES_PER_CELL_LEVELLED = 12
 #: mosaic of 3601^2 tiles of bench_longrange.py (1.2e8 cells at 27.8 m, 100 radars of R_max
 #: 3-15 km), where this estimates 0.5 + 1.34 (cells) + 0.13 (the windows' bits) = 1.97 GiB.
 LEVELLED_BASE_BYTES = 2**29
+#: And a warm re-plan session (``replan``, ``guard``: ``replan.session.Planner``) holds one
+#: more field a cell on top: the pop-up radar set's rho (float32), its high-risk and passable
+#: masks, and the re-plan's search and fairing over them. Measured on the same mosaic: 3.19
+#: GiB peak RSS after two re-plans with a pop-up radar, against 1.97 GiB estimated for the
+#: plan: 11.2 B a cell more.
+WARM_BYTES_PER_CELL = 12
 
 
 def los_bits_bytes(cells: int, ranges_m: Sequence[float], cell_size_m: float | None) -> int:
@@ -56,38 +62,43 @@ def los_bits_bytes(cells: int, ranges_m: Sequence[float], cell_size_m: float | N
 
 def estimate_memory_bytes(rows: int, cols: int, n_radars: int, *,
                           ranges_m: Sequence[float] | None = None,
-                          cell_size_m: float | None = None) -> int:
+                          cell_size_m: float | None = None, warm: bool = False) -> int:
     """Peak working memory (bytes) of planning a rows x cols grid with ``n_radars``: one
     level (BYTES_PER_CELL a cell), or coarse to fine (LEVELLED_BASE_BYTES plus
     BYTES_PER_CELL_LEVELLED a cell), plus the line-of-sight bits (:func:`los_bits_bytes`
     with the radars' R_max ``ranges_m`` and the planning cell where known; else one bit per
-    radar and cell, an upper bound)."""
+    radar and cell, an upper bound); ``warm``: a re-plan session's, WARM_BYTES_PER_CELL a
+    cell more."""
     from .search.levels import LEVELS_MIN_CELLS
 
     cells = rows * cols
     ranges = [math.inf] * n_radars if ranges_m is None else list(ranges_m)
     bits = los_bits_bytes(cells, ranges, None if ranges_m is None else cell_size_m)
+    extra = cells * WARM_BYTES_PER_CELL if warm else 0
     if cells > LEVELS_MIN_CELLS:
-        return LEVELLED_BASE_BYTES + cells * BYTES_PER_CELL_LEVELLED + bits
-    return cells * BYTES_PER_CELL + bits
+        return LEVELLED_BASE_BYTES + cells * BYTES_PER_CELL_LEVELLED + bits + extra
+    return cells * BYTES_PER_CELL + bits + extra
 
 
 def memory_limit_cells(max_memory_bytes: int | None, n_radars: int, *,
                        ranges_m: Sequence[float] | None = None,
-                       cell_size_m: float | None = None) -> int:
+                       cell_size_m: float | None = None, warm: bool = False) -> int:
     """Largest grid (cells) allowed under ``max_memory_bytes`` (default: a safe share of RAM);
-    with the radars' R_max and the planning cell, a large grid's bits are its windows'."""
+    with the radars' R_max and the planning cell, a large grid's bits are its windows';
+    ``warm``: for a re-plan session (:func:`estimate_memory_bytes`)."""
     from .search.levels import LEVELS_MIN_CELLS
 
     limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
-    one_level = max(4, int(limit / (BYTES_PER_CELL + n_radars / 8)))
+    extra = WARM_BYTES_PER_CELL if warm else 0
+    one_level = max(4, int(limit / (BYTES_PER_CELL + extra + n_radars / 8)))
     if ranges_m is not None and cell_size_m is not None and cell_size_m > 0:
         # the windows' bits, each at most its window (whatever the grid's size)
         windows = los_bits_bytes(2**62, ranges_m, cell_size_m)
-        levelled = int((limit - LEVELLED_BASE_BYTES - windows) / BYTES_PER_CELL_LEVELLED)
+        levelled = int((limit - LEVELLED_BASE_BYTES - windows)
+                       / (BYTES_PER_CELL_LEVELLED + extra))
     else:
         levelled = int((limit - LEVELLED_BASE_BYTES)
-                       / (BYTES_PER_CELL_LEVELLED + n_radars / 8))
+                       / (BYTES_PER_CELL_LEVELLED + extra + n_radars / 8))
     # grids past LEVELS_MIN_CELLS hold less a cell: the allowed sizes run on to `levelled`
     # where every one-level grid fits (else the one-level bound, conservatively)
     return levelled if one_level >= LEVELS_MIN_CELLS else one_level

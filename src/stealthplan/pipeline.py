@@ -114,8 +114,10 @@ def _stage(name: str, timings: dict[str, float], on_stage: StageCallback | None)
         timings[name] = timings.get(name, 0.0) + time.perf_counter() - t0
 
 
-def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> Terrain:
-    """The scenario's terrain, refusing grids that would not fit in memory."""
+def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None,
+                 warm: bool = False) -> Terrain:
+    """The scenario's terrain, refusing grids that would not fit in memory (``warm``: with a
+    re-plan session's field on top, ``memory.WARM_BYTES_PER_CELL``)."""
     spec = scenario.terrain
     origin = None
     if spec.origin is not None:
@@ -124,7 +126,8 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
     ranges = [r.detection_range_m for r in scenario.radars]
     cell = _planning_cell(spec)
     max_cells = memory_limit_cells(max_memory_bytes, len(ranges), ranges_m=ranges,
-                                   cell_size_m=cell)
+                                   cell_size_m=cell, warm=warm)
+    what = "this re-plan session" if warm else "this plan"
     if spec.file is not None:
         try:
             return _load_terrain_files(spec, origin, max_cells)
@@ -133,17 +136,17 @@ def load_terrain(scenario: Scenario, *, max_memory_bytes: int | None = None) -> 
             if shape is None:
                 raise
             need = estimate_memory_bytes(int(shape[0]), int(shape[1]), len(ranges),
-                                         ranges_m=ranges, cell_size_m=cell)
+                                         ranges_m=ranges, cell_size_m=cell, warm=warm)
             limit = max_memory_bytes or int(available_memory_bytes() * DEFAULT_MEMORY_SHARE)
             raise ResourceError(
-                f"{exc}: this plan would hold about {need / 2**30:.2f} GiB "
+                f"{exc}: {what} would hold about {need / 2**30:.2f} GiB "
                 f"({len(scenario.radars)} radars), over the limit of {limit / 2**30:.2f} GiB"
             ) from None
     assert spec.synthetic is not None
     rows, cols = spec.size
     if rows * cols > max_cells:
         need = estimate_memory_bytes(rows, cols, len(ranges), ranges_m=ranges,
-                                     cell_size_m=cell)
+                                     cell_size_m=cell, warm=warm)
         raise ResourceError(
             f"{scenario.source}: terrain.size: {rows} x {cols} = {rows * cols:,} cells needs "
             f"about {need / 2**30:.1f} GiB, over the limit; use a smaller size or a larger "
@@ -303,13 +306,14 @@ def _on_cluster(runner: Runner | None) -> bool:
 def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             on_stage: StageCallback | None = None,
             on_grid: Callable[[int], None] | None = None,
-            runner: Runner | None = None) -> World:
+            runner: Runner | None = None, warm: bool = False) -> World:
     """Terrain, flight altitude, flyable nodes and the masked risk field (eqs. 5-9). With
     ``runner`` a Dask cluster the masked radars' viewsheds run there
-    (:func:`cluster_viewsheds`) and rho is summed here as without it: bitwise the same field."""
+    (:func:`cluster_viewsheds`) and rho is summed here as without it: bitwise the same field.
+    ``warm``: for a re-plan session, whose memory guard counts one more field."""
     timings: dict[str, float] = {}
     with _stage("terrain", timings, on_stage):
-        terrain = load_terrain(scenario, max_memory_bytes=max_memory_bytes)
+        terrain = load_terrain(scenario, max_memory_bytes=max_memory_bytes, warm=warm)
         if on_grid is not None:  # the grid's size, as soon as it is known (the CLI's compiles)
             on_grid(terrain.shape[0] * terrain.shape[1])
         altitude = flight_altitude(scenario, terrain)

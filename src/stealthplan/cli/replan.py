@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import NoPathError
-from .args import Subcommands, add_command, add_connect, positive_float
+from .args import Subcommands, add_command, add_connect, add_max_memory, positive_float
 from .console import Console
 
 if TYPE_CHECKING:
@@ -83,6 +83,7 @@ def _shared(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect-timeout", type=positive_float, default=5.0, metavar="S",
                    help="wait this long for the vehicle's heartbeat (default 5 s)")
     p.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    add_max_memory(p)  # the warm session's: the briefed field and one pop-up set's
     from .link import add_target_ids
 
     add_target_ids(p)
@@ -193,7 +194,7 @@ def cmd_replan(args: argparse.Namespace, con: Console) -> int:
     from .signing import describe, signing_key
 
     key = signing_key(args)  # a bad key file: exit 2 before the link is touched
-    planner = Planner(scenario, on_stage=con.stage)
+    planner = Planner(scenario, on_stage=con.stage, max_memory_bytes=args.max_memory)
     radars = _radars(planner, args.radar)
     con.close()
     con.info(f"connecting to {args.connect}{describe(key)} ...")
@@ -264,7 +265,7 @@ def cmd_guard(args: argparse.Namespace, con: Console) -> int:
 
     key = signing_key(args)
     route = _mission_file(args)  # a bad file: exit 2 before the planner's work
-    planner = Planner(scenario, on_stage=con.stage)
+    planner = Planner(scenario, on_stage=con.stage, max_memory_bytes=args.max_memory)
     con.close()
     watched = _Watched(args, planner)
     con.info(f"connecting to {args.connect}{describe(key)} ...")

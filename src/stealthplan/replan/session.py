@@ -111,8 +111,11 @@ class Planner:
         #: and deterministic); past it the curve is faired without the margin, which the
         #: report's ``track_margin_m`` shows
         self.margin_budget_s = margin_budget_s
+        # the guard counts the pop-up set's field too (``memory.WARM_BYTES_PER_CELL``): a
+        # session that fits only the briefed field would run out of memory at its first
+        # re-plan, in flight
         self.world: World = prepare(scenario, max_memory_bytes=max_memory_bytes,
-                                    on_stage=on_stage)
+                                    on_stage=on_stage, warm=True)
         self.limits = flight_limits(scenario)
         self._fields: dict[tuple[Radar, ...], RiskField] = {(): self.world.risk}
         self.home_xy_m = self.world.start_xy_m
