@@ -3,6 +3,7 @@ exactly what the single file plans, as a list, a glob and a .vrt; bad tiles are 
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -135,6 +136,8 @@ def test_a_cut_dem_plans_what_the_single_file_plans(form: str, tiles: list[Path]
         else:
             exe = shutil.which("gdalbuildvrt")
             if exe is None:
+                # .ci/run installs gdal-bin where it is missing: under CI this is a failure
+                assert not os.environ.get("CI"), "gdalbuildvrt (gdal-bin) is not installed"
                 pytest.skip("gdalbuildvrt (gdal-bin) is not installed")
             subprocess.run([exe, "-q", str(vrt), *map(str, tiles)], check=True)
         value = f'"{vrt}"'
