@@ -12,7 +12,10 @@ from __future__ import annotations
 import math
 import struct
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -255,45 +258,56 @@ def test_fake_px4_reports_its_missions_crc(mode: str) -> None:
         v.stop()
 
 
+@contextmanager
+def _px4_losing_acks(lose: int | None) -> Iterator[tuple[Any, FakeVehicle, list[str],
+                                                         list[int]]]:
+    """A fake PX4 (50 items, not flying) and a link to it whose first ``lose`` MISSION_ACK
+    ACCEPTED (all, if None) are lost on their way to the ground station; yields the link,
+    the vehicle, the message types the ground station sent and the lost ACKs' opaque_ids."""
+    port = free_port()
+    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=50,
+                    script=parse_script({}), fly=False).start()
+    link = connect(f"udpout:127.0.0.1:{port}")
+    recv, send_raw = link.recv, link.send_raw
+    dropped: list[int] = []
+    sent: list[str] = []
+
+    def lossy_recv(timeout_s: float) -> Any:
+        m = recv(timeout_s)
+        if (m is not None and m.get_type() == "MISSION_ACK"
+                and int(m.type) == mavlink.MAV_MISSION_ACCEPTED
+                and (lose is None or len(dropped) < lose)):
+            dropped.append(int(m.opaque_id))
+            return None
+        return m
+
+    def counted(m: Any) -> None:
+        sent.append(m.get_type())
+        send_raw(m)
+
+    setattr(link, "recv", lossy_recv)  # noqa: B010
+    setattr(link, "send_raw", counted)  # noqa: B010
+    try:
+        yield link, v, sent, dropped
+    finally:
+        link.close()
+        v.stop()
+
+
 def test_a_lost_final_ack_is_answered_again_by_the_repeated_last_item() -> None:
     """The final MISSION_ACK of a PX4 upload lost on its way to the ground station: the
     upload's quick resend of the last item reaches the PX4 in IDLE, which answers it
     ACCEPTED with the same CRC32 (``mavlink_mission.cpp``: "the GCS did not receive the last
     ack and sent the same item again"), so the upload ends with the id and no read-back
     (no MISSION_REQUEST_LIST sent)."""
-    port = free_port()
-    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=50,
-                    script=parse_script({}), fly=False).start()
-    link = connect(f"udpout:127.0.0.1:{port}")
-    try:
+    with _px4_losing_acks(1) as (link, v, sent, dropped):
         items = long_route(40)
-        recv, send_raw = link.recv, link.send_raw
-        dropped: list[int] = []
-        sent: list[str] = []
-
-        def lossy_recv(timeout_s: float):  # type: ignore[no-untyped-def]
-            m = recv(timeout_s)
-            if (m is not None and m.get_type() == "MISSION_ACK" and not dropped
-                    and int(m.type) == mavlink.MAV_MISSION_ACCEPTED):
-                dropped.append(int(m.opaque_id))
-                return None
-            return m
-
-        def counted(m):  # type: ignore[no-untyped-def]
-            sent.append(m.get_type())
-            send_raw(m)
-
-        setattr(link, "recv", lossy_recv)  # noqa: B010
-        setattr(link, "send_raw", counted)  # noqa: B010
         res = upload(link, items, verify=False, check_home=False)
         assert dropped == [mission_crc32(items)]
         assert res.opaque_id == mission_crc32(items) and not res.verified
         assert sent.count("MISSION_ITEM_INT") == len(items) + 1  # the last one twice
         assert "MISSION_REQUEST_LIST" not in sent
         assert compare_items(items, v.mission(), check_home=False) is None
-    finally:
-        link.close()
-        v.stop()
 
 
 @pytest.mark.parametrize("read_back_unconfirmed", [True, False])
@@ -303,34 +317,11 @@ def test_an_unacknowledged_upload_is_read_back_unless_the_caller_checks(
     list back (MISSION_REQUEST_LIST sent, ``verified``); with ``read_back_unconfirmed=False``
     it says ``final_ack_lost`` and leaves the check to the caller (the rolling feed's plan
     id), sending no MISSION_REQUEST_LIST and claiming nothing."""
-    port = free_port()
-    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=50,
-                    script=parse_script({}), fly=False).start()
-    link = connect(f"udpout:127.0.0.1:{port}")
-    try:
+    with _px4_losing_acks(None) as (link, v, sent, dropped):
         items = long_route(30)
-        recv, send_raw = link.recv, link.send_raw
-        sent: list[str] = []
-
-        def no_accepted(timeout_s: float):  # type: ignore[no-untyped-def]
-            m = recv(timeout_s)
-            if (m is not None and m.get_type() == "MISSION_ACK"
-                    and int(m.type) == mavlink.MAV_MISSION_ACCEPTED):
-                return None
-            return m
-
-        def counted(m):  # type: ignore[no-untyped-def]
-            sent.append(m.get_type())
-            send_raw(m)
-
-        setattr(link, "recv", no_accepted)  # noqa: B010
-        setattr(link, "send_raw", counted)  # noqa: B010
         res = upload(link, items, verify=False, check_home=False,
                      read_back_unconfirmed=read_back_unconfirmed)
-        assert res.final_ack_lost and res.opaque_id == 0
+        assert res.final_ack_lost and res.opaque_id == 0 and dropped
         assert res.verified is read_back_unconfirmed
         assert ("MISSION_REQUEST_LIST" in sent) is read_back_unconfirmed
         assert compare_items(items, v.mission(), check_home=False) is None
-    finally:
-        link.close()
-        v.stop()
