@@ -1,4 +1,4 @@
-"""PX4 rolling windows verified by the vehicle's CRC32 (issue 25, ``RollingUpload._upload_ring``),
+"""PX4 rolling windows verified by the vehicle's CRC32 (issue 25, ``WindowWrites.upload_ring``),
 end to end over loopback against the fake vehicle's PX4 storage: a PX4 that returns the
 ring's CRC32 as the MISSION_ACK's ``opaque_id`` has no window read back; one that returns a
 wrong id, or none (a PX4 before the ids), has every window read back. Each flight is checked

@@ -6,9 +6,10 @@ The stored mission is a ring (``link.ring``: the slot layout, the hold that ends
 the items and the order of the writes, all pure). This module is the feed, the part that
 talks to the link: it learns the vehicle's capacity (``link.capacity``: MISSION_COUNT probes),
 writes each window (ArduPilot: MISSION_WRITE_PARTIAL_LIST in place, in the order ``link.ring``
-gives, through ``link.slots``; PX4: the whole ring uploaded), verifies every write (ArduPilot:
-read back; PX4: the MISSION_ACK's ``opaque_id`` against the ring's CRC32, read back when it
-is absent or differs, ``RollingUpload._upload_ring``), and follows the aircraft along the
+gives, through ``link.slots``; PX4: the whole ring uploaded), has every write verified
+(``link.window_writes``: ArduPilot's read back; PX4's by the MISSION_ACK's ``opaque_id``
+against the ring's CRC32, or its plan id where that ACK was lost, read back when it is
+absent or differs), and follows the aircraft along the
 ring (``link.watch``: MISSION_CURRENT, its position and speed) to write the next window
 before it reaches the hold. ``docs/rolling.md`` has the proof that
 the order is safe and the autopilot source lines it rests on.
@@ -24,7 +25,8 @@ Why one module past 500 lines: the feed is one object whose state (the ring, the
 the index flown, the watch fed by the tapped receive path, the holds written) the window
 writes, the following of the aircraft, the resume from a hold and the route change all read
 and change; what is pure or stateless is in ``ring``, ``capacity``, ``slots``, ``watch`` and
-``route_change``.
+``route_change``, and the verified writes, which only count what they did, in
+``window_writes``.
 """
 
 from __future__ import annotations
@@ -65,11 +67,11 @@ from .ring import (
     window_items,
 )
 from .route_change import RouteChanges, departure, held_waypoint, too_close
-from .slots import read_slots, write_slots
 from .telemetry import MAV_CMD_REQUEST_MESSAGE, MSG_ID_MISSION_CURRENT
 from .upload import upload
-from .verify import item_difference, mission_crc32, read_back
+from .verify import item_difference
 from .watch import Watch
+from .window_writes import WindowWrites
 
 #: the feed, and the ring's names as importers knew them here before ``link.ring``
 __all__ = [
@@ -124,11 +126,6 @@ class RollingReport:
     added: tuple[int, ...] = ()
 
 
-#: how long (s) a PX4 ring whose last MISSION_ACK was lost waits for the vehicle to report
-#: the ring's CRC32 as its plan id, or how many gaps between its MISSION_CURRENT reports
-#: (the longer; ``RollingUpload._plan_id_becomes``)
-PLAN_ID_WAIT_S = 2.0
-PLAN_ID_GAPS = 3.0
 #: the least flight time (s) the aircraft should keep to the end of what it stores
 #: (issue 25's goal; ``RollingReport.min_lead_s`` measures it)
 LEAD_GOAL_S = 120.0
@@ -178,7 +175,6 @@ class RollingUpload:
         self.hi = 0
         self.ring: Ring | None = None
         self.holds: list[Hold] = []
-        self.verify_s: list[float] = []
         self.window_s: list[float] = []
         self.windows = 0
         self.added: list[int] = []
@@ -190,8 +186,13 @@ class RollingUpload:
         self.route_changes: list[int] = []  # the first route index each change replaced
         self._rejected: list[int] = []
         self._asked_current_at = 0.0
-        self._item_s: list[float] = []  # each partial write's verify time per slot (s)
-        self.crc_verified = self.read_back_verified = self.crc_mismatches = 0
+        self.writes = WindowWrites(link, self.tracker, self.autopilot, attempts, self.log,
+                                   self._give_up_if_silent)
+
+    @property
+    def verify_s(self) -> list[float]:
+        """Each verified write's time (s): the rings' uploads, ArduPilot's partial writes."""
+        return self.writes.verify_s
 
     # ---------------------------------------------------------------- message tap
 
@@ -235,113 +236,13 @@ class RollingUpload:
         return jump_repeat(ring, len(self.route), self.autopilot)
 
     def _write_verified(self, slots: dict[int, MissionItem]) -> None:
-        """Write ``slots`` in place and read them back until they hold exactly that."""
-        t0 = time.monotonic()
-        todo = dict(slots)
-        error: LinkError | None = None
-        for _ in range(self.attempts):
-            try:
-                write_slots(self.link, todo)
-            except LinkError as exc:
-                error = exc  # the read-back says what was written
-                self._give_up_if_silent()
-            try:
-                got = read_slots(self.link, sorted(todo))
-            except LinkError as exc:
-                error = exc
-                self._give_up_if_silent()
-                continue
-            todo = {q: it for q, it in todo.items() if item_difference(it, got[q]) is not None}
-            if not todo:
-                took = time.monotonic() - t0
-                self.verify_s.append(took)
-                self._item_s.append(took / len(slots))
-                return
-        raise RollingError(f"writing slots {sorted(todo)[:5]} failed after {self.attempts} "
-                           f"attempts ({error or 'read-back differs'})", result="write",
-                           stage="window")
+        self.writes.write_verified(slots)
 
     def _upload_ring(self, items: list[MissionItem], *, last: int | None = None) -> None:
-        """Upload the whole ring (PX4) until the vehicle is known to hold exactly it.
-        ``last``: the ring holds the route's last item at this slot, which issue 25 asks to
-        be verified on board by read-back: where its CRC matches, the ring is then read
-        back up to that slot and the hold's (the CRC says what the vehicle received, a
-        read-back what it stores; PX4 answers requests in order only, so a read-back is a
-        prefix of the list).
-
-        A PX4 answers the last item of an upload with MISSION_ACK ACCEPTED carrying
-        ``opaque_id``, the CRC32 of the items it received, and only after writing every one
-        to the inactive buffer and making it the active mission (``mavlink_mission.cpp``
-        ``handle_mission_item_both``; ``mavlink.mission_crc`` has the lines). An id equal to
-        the ring's own CRC32 (``mission_crc32``) verifies the window without reading its
-        items back. Where the ACK was lost, the vehicle's plan id in MISSION_CURRENT stands
-        in for it (``_plan_id_becomes``). No id (0: an older PX4, a MAVLink 1 link) or a
-        different one (a stale ACK, another CRC, another list) is never taken: the ring is
-        read back, as it always was before, and written again if that differs."""
-        t0 = time.monotonic()
-        want = mission_crc32(items)
-        error: LinkError | None = None
-        for _ in range(self.attempts):
-            try:
-                res = upload(self.link, items, verify=False, check_home=False,
-                             read_back_unconfirmed=False)
-            except LinkError as exc:
-                error = exc
-                self._give_up_if_silent()
-                check = read_back(self.link, items, check_home=False, attempts=2)
-            else:
-                crc_ok = res.opaque_id != 0 and res.opaque_id == want
-                if res.final_ack_lost and self._reports_plan_ids():
-                    crc_ok = self._plan_id_becomes(want)
-                if crc_ok and last is None:
-                    self._ring_verified(t0, by_crc=True)
-                    return
-                if res.opaque_id not in (0, want):
-                    self.crc_mismatches += 1
-                    self.log(f"the vehicle acknowledged the ring with opaque_id "
-                             f"{res.opaque_id:#010x}, not its CRC32 {want:#010x}: reading "
-                             "it back")
-                check = read_back(self.link, items, check_home=False, attempts=3,
-                                  first=self._through_hold(last) if crc_ok else None)
-                if check.error is not None:
-                    error = check.error
-                elif check.difference is not None:
-                    seq, why = check.difference
-                    error = LinkError(f"the ring read back differs at item {seq}: {why}",
-                                      result="mismatch", stage="verify")
-            if check.exact:
-                self._ring_verified(t0, by_crc=False)
-                return
-        raise RollingError(f"uploading the window failed after {self.attempts} attempts "
-                           f"({error})", result="write", stage="window")
-
-    def _reports_plan_ids(self) -> bool:
-        """A PX4 that has shown plan ids (an ACK's ``opaque_id`` matched, or MISSION_CURRENT
-        carries one): an ArduPilot or an older PX4 would only make us wait."""
-        return self.autopilot == "px4" and (self.crc_verified > 0
-                                            or self.tracker.mission_id != 0)
-
-    def _plan_id_becomes(self, want: int) -> bool:
-        """Whether the vehicle reports ``want`` as its plan id (MISSION_CURRENT
-        ``mission_id``) within PLAN_ID_WAIT_S, or PLAN_ID_GAPS of its reports' gaps if they
-        are further apart. An upload whose last MISSION_ACK was lost ends unconfirmed; a
-        PX4 then sends its active mission's CRC32 in every MISSION_CURRENT
-        (``mavlink_mission.cpp`` ``send_mission_current``: ``wpc.mission_id =
-        _crc32[MAV_MISSION_TYPE_MISSION]``), so the ring's own CRC32 there says that the
-        vehicle holds the ring, as the ACK's ``opaque_id`` would have (a whole read-back of
-        the ring took 16-26 s at 20 % loss, and let the aircraft within 12 s of its hold).
-        An id that differs proves nothing (a late report from before the switch): the
-        caller reads back."""
-        tr = self.tracker
-        gap_s = max(0.0, tr.current_at - tr.previous_current_at)
-        end = time.monotonic() + max(PLAN_ID_WAIT_S, PLAN_ID_GAPS * min(gap_s, 10.0))
-        while tr.mission_id != want or want == 0:
-            if (left := end - time.monotonic()) <= 0:
-                return False
-            self.link.recv(min(left, 0.05))
-        self.log(f"the last MISSION_ACK of the ring was lost; its CRC32 {want:#010x} is the "
-                 "vehicle's plan id (MISSION_CURRENT)")
-        return True
+        """The whole ring (PX4, and every autopilot's first), verified
+        (``WindowWrites.upload_ring``); ``last``: the ring holds the route's last item at
+        this slot, read back up to it and the hold after it."""
+        self.writes.upload_ring(items, read_back_first=self._through_hold(last))
 
     def _last_slot(self, ring: Ring, hi: int) -> int | None:
         """The slot of the route's last item if ``hi`` is it, else None."""
@@ -353,13 +254,6 @@ class RollingUpload:
         if slot is None or self.ring is None:
             return None
         return slot + 2 if slot < self.ring.slots else self.ring.slots + 1
-
-    def _ring_verified(self, t0: float, *, by_crc: bool) -> None:
-        self.verify_s.append(time.monotonic() - t0)
-        if by_crc:
-            self.crc_verified += 1
-        else:
-            self.read_back_verified += 1
 
     def _give_up_if_silent(self, now: float | None = None) -> None:
         """Nothing heard from the vehicle for ``silence_s``: exit 4 saying where it holds.
@@ -380,7 +274,7 @@ class RollingUpload:
             # without it the first window in flight was R/4 slots whatever the link (29.6 s
             # at 20 % loss on a loaded machine, where the ring's upload and read-back took
             # 0.29 s a slot and the window should have been 12 slots)
-            self._item_s.append(self.verify_s[-1] / len(items))
+            self.writes.item_s.append(self.verify_s[-1] / len(items))
         self.hi = hi
         self.holds.append(hold)
         self.windows += 1
@@ -636,7 +530,7 @@ class RollingUpload:
 
     def _ap_window(self, ring: Ring) -> int:
         """The route items an ArduPilot window adds (``batch``, else ``window_items``)."""
-        return self.batch or window_items(ring.slots, self._item_s[-3:])
+        return self.batch or window_items(ring.slots, self.writes.item_s[-3:])
 
     def _px4_spare_s(self) -> float:
         """The least lead (s of the vehicle's flight) at which a PX4 window may still wait:
@@ -742,8 +636,10 @@ class RollingUpload:
             verify_s=tuple(self.verify_s), window_s=tuple(self.window_s),
             min_lead_s=self.min_lead_s,
             mission_bytes=mission_bytes, item_bytes=item_bytes, holds=tuple(self.holds),
-            duration_s=duration_s, mission_bytes_sent=sent, crc_verified=self.crc_verified,
-            read_back_verified=self.read_back_verified, crc_mismatches=self.crc_mismatches,
+            duration_s=duration_s, mission_bytes_sent=sent,
+            crc_verified=self.writes.crc_verified,
+            read_back_verified=self.writes.read_back_verified,
+            crc_mismatches=self.writes.crc_mismatches,
             added=tuple(self.added))
 
 
