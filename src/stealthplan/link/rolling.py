@@ -235,9 +235,6 @@ class RollingUpload:
     def _repeat(self, ring: Ring) -> int:
         return jump_repeat(ring, len(self.route), self.autopilot)
 
-    def _write_verified(self, slots: dict[int, MissionItem]) -> None:
-        self.writes.write_verified(slots)
-
     def _upload_ring(self, items: list[MissionItem], *, last: int | None = None) -> None:
         """The whole ring (PX4, and every autopilot's first), verified
         (``WindowWrites.upload_ring``); ``last``: the ring holds the route's last item at
@@ -268,13 +265,9 @@ class RollingUpload:
         hi = min(len(self.route) - 1, ring.slots - 1)
         hold = self._hold(hi)
         items = ring_list(self.route, ring, hi, hold_item(hold, self.frame), self._repeat(ring))
+        # its per-slot time sizes ArduPilot's windows until the first partial write
+        # measures one (``WindowWrites.item_s``)
         self._upload_ring(items, last=self._last_slot(ring, hi))
-        if self.autopilot != "px4":
-            # the link's per-slot time so far, until the first partial write measures it:
-            # without it the first window in flight was R/4 slots whatever the link (29.6 s
-            # at 20 % loss on a loaded machine, where the ring's upload and read-back took
-            # 0.29 s a slot and the window should have been 12 slots)
-            self.writes.item_s.append(self.verify_s[-1] / len(items))
         self.hi = hi
         self.holds.append(hold)
         self.windows += 1
@@ -310,9 +303,9 @@ class RollingUpload:
             self._upload_ring(ring_list(self.route, ring, new_hi, hitem, self._repeat(ring)),
                               last=self._last_slot(ring, new_hi))
         else:
-            self._write_verified(beyond_old_hold(self.route, ring, old, new_hi, hitem))
+            self.writes.write_verified(beyond_old_hold(self.route, ring, old, new_hi, hitem))
             short_of_the_hold()
-            self._write_verified(over_old_hold(self.route, ring, old))
+            self.writes.write_verified(over_old_hold(self.route, ring, old))
         self.hi = new_hi
         self.holds.append(hold)
         self.windows += 1
@@ -575,7 +568,7 @@ class RollingUpload:
             else:
                 hi, q = k - 1, ring.slot(k)
                 hold = self.hold_for(new, hi)
-                self._write_verified({q: replace(hold_item(hold, self.frame), seq=q)})
+                self.writes.write_verified({q: replace(hold_item(hold, self.frame), seq=q)})
             self._refresh()
             if self.c >= k:
                 change.refuse(f"the aircraft reached item {k} while the new route was written")

@@ -28,10 +28,9 @@ class Watch:
     current_at: float = 0.0
     previous_current_at: float = 0.0
     reports: int = 0
-    #: MISSION_CURRENT ``mission_id`` (PX4: the active mission's CRC32; 0 where none is
-    #: sent) and when it last came
+    #: the last MISSION_CURRENT's ``mission_id`` (PX4: the active mission's CRC32; 0 where
+    #: none is sent)
     mission_id: int = 0
-    mission_id_at: float = 0.0
     heard_at: float = field(default_factory=time.monotonic)
     mode: str = ""
     armed: bool = False
@@ -60,7 +59,6 @@ class Watch:
             self.previous_current_at, self.current_at = self.current_at, now
             self.reports += 1
             self.mission_id = int(getattr(msg, "mission_id", 0) or 0)
-            self.mission_id_at = now
         elif t == "STATUSTEXT":
             self.statustexts.append(str(msg.text))
         elif t == "HEARTBEAT" and int(msg.type) != mavlink.MAV_TYPE_GCS:

@@ -42,7 +42,10 @@ class WindowWrites:
     give_up_if_silent: Callable[[], None]
     #: each verified write's time (s)
     verify_s: list[float] = field(default_factory=list)
-    #: each partial write's verify time per slot (s), and the first ring's
+    #: each verified write's time per slot (s): ArduPilot's partial writes, and before the
+    #: first of them its first ring's (without it the first window in flight was R/4 slots
+    #: whatever the link: 29.6 s at 20 % loss on a loaded machine, where the ring's upload
+    #: and read-back took 0.29 s a slot and the window should have been 12 slots)
     item_s: list[float] = field(default_factory=list)
     crc_verified: int = 0
     read_back_verified: int = 0
@@ -109,7 +112,7 @@ class WindowWrites:
                 if res.final_ack_lost and self.reports_plan_ids():
                     crc_ok = self.plan_id_becomes(want)
                 if crc_ok and read_back_first is None:
-                    self._ring_verified(t0, by_crc=True)
+                    self._ring_verified(t0, len(items), by_crc=True)
                     return
                 if res.opaque_id not in (0, want):
                     self.crc_mismatches += 1
@@ -125,7 +128,7 @@ class WindowWrites:
                     error = LinkError(f"the ring read back differs at item {seq}: {why}",
                                       result="mismatch", stage="verify")
             if check.exact:
-                self._ring_verified(t0, by_crc=False)
+                self._ring_verified(t0, len(items), by_crc=False)
                 return
         raise RollingError(f"uploading the window failed after {self.attempts} attempts "
                            f"({error})", result="write", stage="window")
@@ -147,10 +150,12 @@ class WindowWrites:
         the ring took 16-26 s at 20 % loss, and let the aircraft within 12 s of its hold).
         An id that differs proves nothing (a late report from before the switch): the
         caller reads back."""
+        if want == 0:  # a cleared mission's id: it would prove nothing
+            return False
         tr = self.tracker
         gap_s = max(0.0, tr.current_at - tr.previous_current_at)
         end = time.monotonic() + max(PLAN_ID_WAIT_S, PLAN_ID_GAPS * min(gap_s, 10.0))
-        while tr.mission_id != want or want == 0:
+        while tr.mission_id != want:
             if (left := end - time.monotonic()) <= 0:
                 return False
             self.link.recv(min(left, 0.05))
@@ -158,8 +163,10 @@ class WindowWrites:
                  "vehicle's plan id (MISSION_CURRENT)")
         return True
 
-    def _ring_verified(self, t0: float, *, by_crc: bool) -> None:
-        self.verify_s.append(time.monotonic() - t0)
+    def _ring_verified(self, t0: float, items: int, *, by_crc: bool) -> None:
+        took = time.monotonic() - t0
+        self.verify_s.append(took)
+        self.item_s.append(took / items)
         if by_crc:
             self.crc_verified += 1
         else:
