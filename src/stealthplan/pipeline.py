@@ -6,8 +6,9 @@ The module holds the stages themselves (terrain, risk, the uncertainty draws' st
 the trajectory by method) so that ``plan_mission``, ``studies.sweep``, the method comparison
 (``studies.compare_methods``) and the warm re-planner (``replan.session.Planner``) chain the
 same ones; the concepts each stage runs live in their own modules. The memory budget
-(``memory``) is its own module and report.json's assembly is ``report.Report.of``; their
-names are still importable from here.
+(``memory``) is its own module, report.json's assembly is ``report.Report.of``, and one
+trajectory method on a route (``run_method``, which needs no ``World``) is
+``trajectory.method``; their names are still importable from here.
 
 Why it stays one module past 500 lines: the stages are one sequence over one ``World``, and
 each is written once here so that every caller runs the same ones; split by stage, each
@@ -23,7 +24,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,9 +50,9 @@ from .scenario.spec import FlightSpec, PaperReading, Position, RadarSpec, Scenar
 from .search import GridPath, aspect_field
 from .terrain import Terrain, load_terrain_file, synthetic_terrain
 from .terrain.grid import is_compact
-from .trajectory import Trajectory, TrajectoryReport, Violation, exposure, plan_trajectory
-from .trajectory.fair import UnflyableCurve
-from .trajectory.paper import plan_paper_trajectory
+from .trajectory import Trajectory, TrajectoryReport, exposure
+from .trajectory.method import TrajectoryOutcome as TrajectoryOutcome
+from .trajectory.method import run_method as run_method
 from .uncertainty import (
     Ensemble,
 )
@@ -408,98 +409,6 @@ def grid_route(world: World, path: GridPath) -> FloatArray:
 def flight_limits(scenario: Scenario) -> FlightSpec:
     """The flight envelope the trajectory keeps to: the scenario's [flight] table."""
     return scenario.flight
-
-
-@dataclass(frozen=True, eq=False)
-class TrajectoryOutcome:
-    """One trajectory method's result on a route: the curve and its report (None if the
-    method found none), ``problem`` (None when flyable: the first violation or the reason),
-    and the track margin it was checked with."""
-
-    method: str
-    trajectory: Trajectory | None
-    report: TrajectoryReport | None
-    problem: str | None
-    track_margin_m: float
-    reading: PaperReading | None = None  # method "paper": the reading of section 5.2
-
-
-def _paper_problem(violations: list[Violation], limits: FlightEnvelope) -> str | None:
-    if not violations:
-        return None
-    v = violations[0]
-    kinds = sorted({x.kind for x in violations})
-    return (f"the paper's section 5.2 curve is not flyable near ({v.x_m:.0f}, {v.y_m:.0f}) m: "
-            f"{v.detail} ({len(violations)} problem spot(s): {', '.join(kinds)}; min turn "
-            f"radius {limits.min_turn_radius_m:.0f} m); nothing exported: [trajectory] "
-            "method = \"fair\" repairs it")
-
-
-def run_method(route: FloatArray, *, method: str, terrain: Terrain, risk: RiskField,
-               passable: BoolArray, limits: FlightEnvelope, rcs: RcsTable | None = None,
-               risk_weight: float = 50.0, track_margin_m: float = 0.0,
-               margin_budget_s: float | None = None, paper: PaperReading | None = None,
-               start_heading_rad: float | None = None) -> TrajectoryOutcome:
-    """One trajectory method (``"fair"`` or ``"paper"``) on a route, with the track margin,
-    and without it where the terrain is too tight for it (as ``plan`` does).
-    ``margin_budget_s`` bounds the fairing's time with the margin (``"fair"``: no repair
-    starts after it); then the curve faired so far is kept, with margin 0, where it is
-    flyable so, and else faired again without the margin from it. Not bounded (``"fair"``),
-    on a long route (``UnflyableCurve.repair_points``): the curve faired for the margin has
-    its faults repaired without it (the margin is dropped round them only); on a short one,
-    or if that fails, the curve is faired again without the margin.
-    ``paper`` is the reading of ``"paper"`` (default PaperReading()), ``start_heading_rad``
-    the aircraft's heading at the route's start where known (``"paper"`` only)."""
-    kw: dict[str, Any] = dict(terrain=terrain, risk=risk, passable=passable, limits=limits,
-                              rcs=rcs, risk_weight=risk_weight)
-    out: TrajectoryOutcome | None = None
-    warm = None  # bounded: the curve faired for the margin starts the fairing without it
-    repair = None  # not bounded: the curve faired for the margin, repaired without it first
-    for margin in [track_margin_m] + ([0.0] if track_margin_m > 0 else []):
-        if method == "paper":
-            res = plan_paper_trajectory(route, track_margin_m=margin, reading=paper,
-                                        start_heading_rad=start_heading_rad, **kw)
-            out = TrajectoryOutcome(method, res.trajectory, res.report,
-                                    _paper_problem(res.violations, limits), margin,
-                                    reading=res.reading)
-        else:
-            deadline = (None if margin_budget_s is None or margin == 0.0
-                        else time.monotonic() + margin_budget_s)
-            try:
-                got = (_repaired(route, repair, **kw) if repair is not None and margin == 0.0
-                       else None)
-                if got is None:
-                    got = plan_trajectory(route, track_margin_m=margin, deadline=deadline,
-                                          warm_start=warm, **kw)
-                out = TrajectoryOutcome(method, got[0], got[1], None, margin)
-            except UnflyableCurve as exc:
-                # bounded: the curve faired for the margin, where flyable without it, is
-                # taken as it is (no second fairing)
-                got = exc.as_faired(0.0) if deadline is not None else None
-                if got is not None:
-                    out = TrajectoryOutcome(method, got[0], got[1], None, 0.0)
-                    break
-                if deadline is not None:
-                    warm = exc.control_points
-                else:
-                    repair = exc.repair_points
-                out = TrajectoryOutcome(method, None, None, str(exc), margin)
-            except NoPathError as exc:
-                out = TrajectoryOutcome(method, None, None, str(exc), margin)
-        if out.problem is None:
-            break
-    assert out is not None
-    return out
-
-
-def _repaired(route: FloatArray, ctrl: FloatArray, **kw: Any
-              ) -> tuple[Trajectory, TrajectoryReport] | None:
-    """The curve faired for the track margin (``ctrl``), its faults repaired without the
-    margin: the margin is dropped only round them (None if the repairs fail)."""
-    try:
-        return plan_trajectory(route, track_margin_m=0.0, repair_from=ctrl, **kw)
-    except UnflyableCurve:
-        return None
 
 
 def trajectory_outcome(world: World, route: FloatArray, *, method: str,

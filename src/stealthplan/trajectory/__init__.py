@@ -16,10 +16,12 @@ One concept per module, the compiled kernels beside the concept they serve:
 - :mod:`.shortcut`: string pulling, eq. 11 middle knots, polyline resampling
 - :mod:`.fields`: bilinear grid fields with gradients; :mod:`.clearance`: the clearance field
 - :mod:`.objective`, :mod:`.lbfgs`, :mod:`.fairing`: the penalty optimisation
-- :mod:`.planner`: :func:`plan_trajectory`, the thin layer chaining the above
+- :mod:`.fair`: :func:`plan_trajectory`, the thin layer chaining the above
 - :mod:`.paper`: the paper's own section 5.2 method as written (``[trajectory] method =
   "paper"``): thirds of each edge, middle knots by graph search on eq. 11, the interpolating
   cubic on the eq. 12 knots; checked by :func:`check_flyable`, never repaired
+- :mod:`.method`: one method on a route with the mission's track margin
+  (:func:`~.method.run_method`, what ``plan``, ``compare`` and the re-planner run)
 """
 
 from .bspline import BLENDING, DEGREE, Trajectory, basis_derivatives, clamped_knots
