@@ -26,6 +26,8 @@ INITIAL_S = 1.0
 #: Never resend sooner than this (s): a scheduler hiccup on a busy ground station is longer
 #: than a loopback round trip, and a resend it causes costs the vehicle a duplicate.
 FLOOR_S = 0.02
+#: Back-offs ended by progress alone (``progressed``) before a clean sample must come.
+RESETS_UNSAMPLED = 16
 
 
 @dataclass
@@ -36,6 +38,7 @@ class RttEstimator:
     rttvar_s: float = 0.0
     samples: int = 0
     backoff: int = 0
+    unsampled_resets: int = 0
 
     def sample(self, rtt_s: float) -> None:
         """Add one round trip of a request sent once (Karn's rule is the caller's)."""
@@ -48,6 +51,18 @@ class RttEstimator:
             self.srtt_s = (1 - ALPHA) * self.srtt_s + ALPHA * r
         self.samples += 1
         self.backoff = 0
+        self.unsampled_resets = 0
+
+    def progressed(self) -> None:
+        """The vehicle asked for an item it had not asked for before: the link carries
+        again, so the back-off ends, as TCP's does on an ACK of new data (the estimate
+        itself waits for a clean sample, Karn's rule). Only ``RESETS_UNSAMPLED`` times in
+        a row without a clean sample: a vehicle slower than the timeout has every item
+        resent, never gives a clean sample, and would be resent to for ever; the back-off
+        then grows until it waits long enough to be measured."""
+        if self.backoff and self.unsampled_resets < RESETS_UNSAMPLED:
+            self.unsampled_resets += 1
+            self.backoff = 0
 
     def expired(self) -> None:
         """A timeout ran out: the next ones are twice as long (up to the ceiling)."""

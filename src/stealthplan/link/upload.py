@@ -65,6 +65,14 @@ class UploadPhase(enum.Enum):
 QUICK_RESENDS = 3
 #: Longest run of items offered at once after a timeout.
 MAX_OFFER = 4
+#: Items a PX4 is sent ahead of its request (``ahead``): it takes the item it waits for
+#: and ignores any other, silently (``mavlink_mission.cpp`` ``handle_mission_item_both``:
+#: "Item sequence not expected, ignore item"), so a lost request costs nothing and the
+#: link is not bound to one round trip per item.
+PX4_AHEAD = 4
+#: The shortest wait for a request when sending ahead (s): a needless resend costs a PX4
+#: nothing but the bytes (``rtt.FLOOR_S`` otherwise).
+AHEAD_FLOOR_S = 0.01
 
 
 def default_timeout(count: int) -> float:
@@ -84,16 +92,27 @@ class Upload(ListTransfer):
     MAVSDK ignores it) instead of waiting for its own re-request timer. After the last item
     only silence can tell a lost MISSION_ACK; 1.5 x the vehicle's timer of it, with our
     resends in it, ends the transfer unconfirmed, and a read-back decides.
+
+    With ``ahead`` = k > 0 (for a PX4 only, ``PX4_AHEAD``) each request is answered with
+    the item and the k after it that have not gone out yet, and an item asked for while it
+    is still on its way (sent less than an RTO ago) is not sent again. A lost request then
+    costs nothing (the vehicle already has the next item), only a lost or reordered item
+    waits for a timeout, after which everything from the item the vehicle last asked for
+    to one past the last sent goes out again. On a clean link each item goes out once, as
+    without it. An ArduPilot would answer every item it did not ask for with
+    MAV_MISSION_INVALID_SEQUENCE, so it is never sent ahead.
     """
 
     def __init__(self, link: Link, items: Sequence[MissionItem], *, mission_type: int,
                  count_timeout_s: float, item_timeout_s: float, retries: int,
-                 progress: Progress | None, budget: Budget) -> None:
+                 progress: Progress | None, budget: Budget, ahead: int = 0) -> None:
         super().__init__(link, mission_type=mission_type, count_timeout_s=count_timeout_s,
                          item_timeout_s=item_timeout_s, retries=retries, progress=progress)
         self.items = items
         self.n = len(items)
         self.budget = budget
+        self.ahead = max(0, ahead)
+        self.last_sent_at: dict[int, float] = {}
         self.vehicle.new_transfer()
         self.phase = UploadPhase.COUNT
         self.requested: set[int] = set()
@@ -124,8 +143,10 @@ class Upload(ListTransfer):
         self.arm(self.link.rtt.rto(self.count_timeout_s))
 
     def _send_item(self, seq: int) -> None:
+        now = time.monotonic()
         if seq not in self.sends:
-            self.first_sent_at[seq] = time.monotonic()
+            self.first_sent_at[seq] = now
+        self.last_sent_at[seq] = now
         self.sends[seq] = self.sends.get(seq, 0) + 1
         self.link.send("mission_item_int", *item_args(self.items[seq], seq, self.mission_type))
 
@@ -139,6 +160,19 @@ class Upload(ListTransfer):
         elif seq > 0 and self.sends.get(seq - 1) == 1:
             self.link.rtt.sample(now - self.first_sent_at[seq - 1])
 
+    def _item_rto(self) -> float:
+        """The wait for the next request; sent ahead, to a vehicle that ignores a needless
+        resend without an answer, it may be shorter (``AHEAD_FLOOR_S``)."""
+        if self.ahead:
+            return self.link.rtt.rto(self.item_timeout_s, floor_s=AHEAD_FLOOR_S)
+        return self.link.rtt.rto(self.item_timeout_s)
+
+    def _on_its_way(self, seq: int, now: float) -> bool:
+        """Sent ahead less than an RTO ago: the request crossed it (``ahead`` only)."""
+        sent = self.last_sent_at.get(seq)
+        return (self.ahead > 0 and sent is not None
+                and now - sent < self._item_rto())
+
     def _final_out(self) -> bool:
         return self.n > 0 and (self.n - 1) in self.sends
 
@@ -148,7 +182,7 @@ class Upload(ListTransfer):
         return since + self.vehicle.silence_s()
 
     def _arm_item_timer(self, *, at_least_s: float = 0.0) -> None:
-        wait = max(at_least_s, self.link.rtt.rto(self.item_timeout_s))
+        wait = max(at_least_s, self._item_rto())
         if self._final_out():
             wait = min(wait, max(0.0, self._silence_deadline() - time.monotonic()))
         self.arm(wait)
@@ -196,8 +230,15 @@ class Upload(ListTransfer):
             self.resends += 1
         self.requested.add(seq)
         self.wanted = seq
+        if seq > self.highest:
+            self.link.rtt.progressed()
         self.highest = max(self.highest, seq)
-        self._send_item(seq)
+        if not self._on_its_way(seq, now):
+            self._send_item(seq)
+        if self.ahead:
+            top = max(self.sends)
+            for q in range(top + 1, min(self.n, seq + 1 + self.ahead)):
+                self._send_item(q)
         self._arm_item_timer()
         if self.progress is not None:
             self.progress(len(self.requested), self.n)
@@ -292,6 +333,10 @@ class Upload(ListTransfer):
         offer = {self.wanted, self.wanted + 1, self.highest, self.highest + 1, top, top + 1}
         if top + 1 - self.wanted <= MAX_OFFER:
             offer.update(range(self.wanted, top + 2))
+        if self.ahead:
+            # a PX4 waits for the item it last asked for (it asks in order only); it may
+            # have taken all we sent, if the requests were what got lost
+            offer = set(range(self.highest, top + 2))
         for seq in sorted(offer):
             if seq < self.n:
                 self._send_item(seq)
@@ -319,6 +364,7 @@ def upload(
     check_home: bool = True,
     progress: Progress | None = None,
     read_back_unconfirmed: bool = True,
+    ahead: int | None = None,
 ) -> UploadResult:
     """Upload ``items`` (resequenced 0..n-1) as ``mission_type`` and, with ``verify``, read
     them back and compare. Raises LinkError unless the vehicle holds exactly these items.
@@ -330,14 +376,20 @@ def upload(
 
     ``retries`` bounds consecutive timeouts with nothing heard from the vehicle about this
     transfer; ``timeout_s`` bounds the whole upload (default 20 s + 0.5 s per item).
+    ``ahead``: items sent ahead of each request (``Upload``); by default ``PX4_AHEAD`` to a
+    vehicle whose heartbeat says PX4, none to any other.
     """
     t0 = time.monotonic()
+    if ahead is None:
+        hb = link.vehicle_heartbeat
+        ahead = (PX4_AHEAD if hb is not None
+                 and int(getattr(hb, "autopilot", -1)) == mavlink.MAV_AUTOPILOT_PX4 else 0)
     budget = Budget(default_timeout(len(items)) if timeout_s is None else timeout_s)
     requests = resends = invalid_seq = 0
     for attempt in (1, 2):
         up = Upload(link, items, mission_type=mission_type, count_timeout_s=count_timeout_s,
                     item_timeout_s=item_timeout_s, retries=retries, progress=progress,
-                    budget=budget)
+                    budget=budget, ahead=ahead)
         run(up, budget)
         requests, resends = requests + up.requests, resends + up.resends
         invalid_seq += up.invalid_seq

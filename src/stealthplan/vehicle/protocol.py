@@ -44,7 +44,9 @@ With PX4 storage the mission server also keeps PX4's plan id (``mavlink_mission.
 ``opaque_id`` in the MISSION_ACK that completes it and in a download's MISSION_COUNT, and as
 MISSION_CURRENT ``mission_id``; a repeated last item after the upload completed is answered
 ACCEPTED with it again. ``vehicle.opaque_id`` in the fault script makes it 0 (a PX4 before
-the ids, which also switched its buffer on every upload) or wrong (the CRC32 xor 1).
+the ids, which also switched its buffer on every upload) or wrong (the CRC32 xor 1). An item
+out of sequence during an upload PX4 ignores without an answer ("Item sequence not
+expected, ignore item"), where ArduPilot NACKs it.
 """
 
 from __future__ import annotations
@@ -319,6 +321,10 @@ class MissionServer:
             return
         seq = int(m.seq)
         if seq != rx.next_seq:
+            if self.storage is not None and self.storage.kind == "px4":
+                # PX4 in GETLIST: "Item sequence not expected, ignore item", no answer
+                # (mavlink_mission.cpp handle_mission_item_both)
+                return
             self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
             return
         if (m.get_srcSystem(), m.get_srcComponent()) != (rx.sysid, rx.compid):
