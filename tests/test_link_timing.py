@@ -63,6 +63,12 @@ def test_vehicle_timer_prior_by_autopilot() -> None:
     assert ardupilot.stateless_downloads and not mavsdk.stateless_downloads
     assert mavsdk.request_floor_s > ardupilot.request_floor_s
     assert mavsdk.silence_s() == SILENCE_FACTOR * 0.5
+    # PX4 keeps a pointer (not stateless) but answers a repeated request for the item it
+    # last sent as often as it comes: its requests are resent soonest, and a stuck
+    # download never walks back on it (that request would abort it); MAVSDK's does
+    assert not other.stateless_downloads and other.repeats_answered
+    assert other.request_floor_s < ardupilot.request_floor_s < mavsdk.request_floor_s
+    assert mavsdk.walks_pointer and not other.walks_pointer and not ardupilot.walks_pointer
 
 
 def test_vehicle_timer_learns_the_shortest_re_request() -> None:

@@ -252,7 +252,8 @@ def run_gdal(work: Path, tiles: list[Path], sites: list[dict[str, float]]) -> fl
     subprocess.run(["gdalbuildvrt", "-q", str(vrt), *map(str, tiles)], check=True)
     # gdal_viewshed wants a projected grid: gdalwarp the mosaic to one UTM zone first
     utm = work / "mosaic_utm.tif"
-    if not utm.exists():
+    kept = utm.exists()
+    if not kept:
         subprocess.run(["gdalwarp", "-q", "-t_srs", "EPSG:32617", "-r", "bilinear", "-co",
                         "TILED=YES", "-multi", str(vrt), str(utm)], check=True)
     t1 = time.perf_counter()
@@ -265,7 +266,9 @@ def run_gdal(work: Path, tiles: list[Path], sites: list[dict[str, float]]) -> fl
                         f"{s['range_m']:.0f}", "-ox", f"{x:.1f}", "-oy", f"{y:.1f}",
                         str(utm), str(work / f"vs{i}.tif")], check=True)
     t2 = time.perf_counter()
-    print(f"GDAL: gdalbuildvrt + gdalwarp to UTM {t1 - t0:.1f} s, {len(sites)} x gdal_viewshed "
+    warp = ("gdalbuildvrt (gdalwarp's UTM grid kept from an earlier run in the workdir: "
+            "the reference is the smaller for it)" if kept else "gdalbuildvrt + gdalwarp to UTM")
+    print(f"GDAL: {warp} {t1 - t0:.1f} s, {len(sites)} x gdal_viewshed "
           f"(R_max as max distance) {t2 - t1:.1f} s")
     return t2 - t0
 

@@ -126,6 +126,8 @@ def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: 
           f"{sum(w > 5.0 for w in ws)} of {len(ws)} over 5 s{how}; link "
           f"bytes {rep.mission_bytes / rep.item_bytes:.2f}x the items' own both ways, "
           f"{received / rep.item_bytes:.2f}x sent by the vehicle")
+    print(f"  later windows in order (s; the last holds the route's last item, read back): "
+          f"{' '.join(f'{w:.2f}' for w in rep.window_s)}")
 
 
 def main() -> None:

@@ -32,6 +32,12 @@ from .transfer import (
 WALK_BACK_AFTER = 2
 #: Timeouts allowed per retry between two new items (walking back costs a few).
 MISSES_PER_RETRY = 3
+#: Downloads begun again from MISSION_REQUEST_LIST (a PX4 that aborted its side) at most.
+MAX_RESTARTS = 8
+#: Timeouts in a row of one request after which a PX4 is taken to have aborted (its
+#: MAV_MISSION_ERROR lost): 0.36**5 = 0.6 % of requests at 20 % loss each way time out so
+#: often while it still serves.
+RESTART_AFTER = 5
 
 
 def walk_back(held: int, step: int) -> int:
@@ -78,6 +84,10 @@ class Download(ListTransfer):
         # A NACK may be a late answer to something earlier (a repeated upload item), so it
         # is remembered for the error message, not fatal: the request is resent.
         self.nack = ""
+        # PX4 aborts its side on a request out of order (a late copy of an earlier one):
+        # MAV_MISSION_ERROR, then it ignores every request until a new REQUEST_LIST
+        self.restarts = 0
+        self.walk_from_start = False
         self.handlers = {
             "MISSION_COUNT": self.on_count,
             "MISSION_ITEM_INT": self.on_item,
@@ -145,16 +155,42 @@ class Download(ListTransfer):
                 self._request()
             return Step.CONTINUE
         self._answered()
-        self.count = int(msg.count)
+        count = int(msg.count)
+        if self.walk_from_start and count != self.count:
+            self.items = []  # another list since the restart: read it all
+        self.count = count
         self.phase = DownloadPhase.ITEMS
+        if self.walk_from_start and self.items:
+            # the vehicle's pointer is at item 0 again: walk up to the items in hand
+            self.walk_from_start = False
+            self.tries = self.misses = self.sends = 0
+            self.asking = self.anchor = 0
+            self._request()
+            return Step.CONTINUE
+        self.walk_from_start = False
         return self._next()
+
+    def _restart(self) -> Outcome:
+        """Begin again from MISSION_REQUEST_LIST (PX4 aborted or went idle), keeping the
+        items read; the walk from item 0 back to them costs a round trip each."""
+        if self.restarts >= MAX_RESTARTS:
+            return LinkError(
+                f"{self.kind} download failed: the vehicle ended its side {self.restarts} "
+                f"times at item {len(self.items)}{self._said()}",
+                result=self.nack or "timeout", stage="download", seq=self.seq)
+        self.restarts += 1
+        self.walk_from_start = True
+        self.phase = DownloadPhase.LIST
+        self.tries = self.sends = 0
+        self._request()
+        return Step.CONTINUE
 
     def on_item(self, msg: Any) -> Outcome:
         if self.phase is not DownloadPhase.ITEMS or not self.mine(msg, self.mission_type):
             return Step.CONTINUE
         seq = int(msg.seq)
         if seq != self.asking:
-            if (not self.vehicle.stateless_downloads and seq + 1 < len(self.items)
+            if (self.vehicle.walks_pointer and seq + 1 < len(self.items)
                     and seq + 1 != self.asking):
                 # an earlier item, unasked: a late copy of an earlier request reached the
                 # vehicle, whose pointer is now past this item, behind the one we want
@@ -168,9 +204,12 @@ class Download(ListTransfer):
             self.asking += 1
             self.anchor = self.asking
             self.tries = self.sends = 0
+            if self.vehicle.repeats_answered:
+                self.misses = 0  # walking up from a restart: every step is progress
             self._request()
             return Step.CONTINUE
         self.items.append(item_from_msg(msg))
+        self.link.rtt.progressed()  # a new item: the link carries (ends a back-off)
         if self.progress is not None:
             self.progress(len(self.items), self.count)
         return self._next()
@@ -178,6 +217,10 @@ class Download(ListTransfer):
     def on_ack(self, msg: Any) -> Outcome:
         if self.mine(msg, self.mission_type) and int(msg.type) != mavlink.MAV_MISSION_ACCEPTED:
             self.nack = result_name(int(msg.type))
+            if (self.vehicle.repeats_answered and self.phase is DownloadPhase.ITEMS
+                    and int(msg.type) == mavlink.MAV_MISSION_ERROR):
+                # PX4's "Unexpected waypoint index, aborting transfer": it is IDLE now
+                return self._restart()
         return Step.CONTINUE
 
     def on_timeout(self) -> Outcome:
@@ -190,8 +233,13 @@ class Download(ListTransfer):
                 f"retries{self._said()}",
                 result=self.nack or "timeout", stage="download", seq=self.seq,
             )
+        if (self.phase is DownloadPhase.ITEMS and self.tries >= RESTART_AFTER
+                and self.vehicle.repeats_answered):
+            # a PX4 answers the item it is at or the one before; silence that long means
+            # it aborted (its MAV_MISSION_ERROR lost) or timed out: it is IDLE
+            return self._restart()
         if (self.phase is DownloadPhase.ITEMS and self.tries >= WALK_BACK_AFTER
-                and not self.vehicle.stateless_downloads):
+                and self.vehicle.walks_pointer):
             self.asking = self.anchor - walk_back(self.anchor, self.tries - WALK_BACK_AFTER)
             self.sends = 0
         self._request()

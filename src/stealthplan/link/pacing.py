@@ -36,6 +36,12 @@ REREQUEST_S = {
 #: way took a median of 8.2-10.6 s over 3 x 10 seeded uploads (all exact), 11-13 s with 100 ms.
 STATELESS_DOWNLOADS = {mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA}
 CAREFUL_REQUEST_FLOOR_S = 0.05
+#: Autopilots with a pointer that answer a repeated request for the item they last sent
+#: as often as it comes (PX4: ``mavlink_mission.cpp`` ``handle_mission_request_both``,
+#: ``wpr.seq == _transfer_seq - 1``, "again"): an early resend costs them one item's bytes,
+#: so their requests are resent after ``EAGER_REQUEST_FLOOR_S``, not the careful floor.
+REPEATS_ANSWERED = {mavlink.MAV_AUTOPILOT_PX4}
+EAGER_REQUEST_FLOOR_S = 0.01
 #: Re-requests closer together than this are a duplicated packet, not the vehicle's timer.
 MIN_TIMER_S = 0.2
 #: How many vehicle timers of silence after the last item mean its ACK was lost.
@@ -50,6 +56,7 @@ class VehicleTimer:
 
     prior_s: float
     stateless_downloads: bool = False
+    repeats_answered: bool = False
     measured_s: float | None = None
     seen: dict[tuple[int, int], float] = field(default_factory=dict)
 
@@ -57,11 +64,21 @@ class VehicleTimer:
     def for_heartbeat(cls, heartbeat: Any, default_s: float) -> VehicleTimer:
         autopilot = getattr(heartbeat, "autopilot", None)
         return cls(prior_s=REREQUEST_S.get(autopilot, default_s),
-                   stateless_downloads=autopilot in STATELESS_DOWNLOADS)
+                   stateless_downloads=autopilot in STATELESS_DOWNLOADS,
+                   repeats_answered=autopilot in REPEATS_ANSWERED)
+
+    @property
+    def walks_pointer(self) -> bool:
+        """A stuck download walks back to find the vehicle's pointer (MAVSDK): not for a
+        stateless vehicle, nor for a PX4, which answers only the item at its pointer or
+        the one before and aborts on any other (``handle_mission_request_both``)."""
+        return not (self.stateless_downloads or self.repeats_answered)
 
     @property
     def request_floor_s(self) -> float:
         """Shortest resend timeout of a download request (s)."""
+        if self.repeats_answered:
+            return EAGER_REQUEST_FLOOR_S
         return FLOOR_S if self.stateless_downloads else CAREFUL_REQUEST_FLOOR_S
 
     @property

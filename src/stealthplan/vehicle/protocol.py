@@ -85,6 +85,21 @@ class _Upload:
         return self.start + len(self.items)
 
 
+@dataclass
+class _SendList:
+    """PX4's download in progress (``MAVLINK_WPM_STATE_SENDLIST``)."""
+
+    partner: tuple[int, int]
+    mission_type: int
+    transfer_seq: int = 0
+    last_recv: float = 0.0
+
+
+#: PX4's MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (s; 5 s in mavlink_mission.h): a download
+#: with nothing received for this long goes back to IDLE.
+PX4_PROTOCOL_TIMEOUT_S = 5.0
+
+
 class MissionServer:
     """The mission server: its handlers and the upload in progress, mixed into ``FakeVehicle``.
 
@@ -123,6 +138,10 @@ class MissionServer:
         self._rebooted_once = False
         #: PX4: the last upload completed (sender, item count, CRC32), for a repeated last item
         self._completed: tuple[tuple[int, int], int, int] | None = None
+        #: PX4 in SENDLIST: the download's partner, mission type and ``_transfer_seq``
+        self._sendlist: _SendList | None = None
+        #: PX4 downloads aborted on a request out of order
+        self.downloads_aborted = 0
 
     @property
     def _rx(self) -> _Upload | None:
@@ -201,10 +220,17 @@ class MissionServer:
             return 0
         return crc ^ 1 if mode == "wrong" else crc
 
+    def _px4(self) -> bool:
+        return self.storage is not None and self.storage.kind == "px4"
+
     def _on_request_list(self, m: Any, mt: int, now: float) -> None:
         if self._rx is not None:
             self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
             return
+        if self._px4():
+            # handle_mission_request_list: SENDLIST from item 0 (again, if one ran)
+            self._sendlist = _SendList((m.get_srcSystem(), m.get_srcComponent()), mt,
+                                       last_recv=now)
         # PX4's handle_mission_request_list: send_mission_count(..., get_current_mission_type_crc())
         self._send("mission_count", m.get_srcSystem(), m.get_srcComponent(),
                    len(self.missions[mt]), mt,
@@ -216,6 +242,8 @@ class MissionServer:
             return
         seq = int(m.seq)
         items = self.missions[mt]
+        if self._px4() and not self._px4_serves(m, mt, seq, len(items), now):
+            return
         if not 0 <= seq < len(items):
             self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
             return
@@ -224,6 +252,30 @@ class MissionServer:
         self._send("mission_item" if legacy else "mission_item_int", m.get_srcSystem(),
                    m.get_srcComponent(),
                    *item_args(replace(items[seq], current=current), seq, mt, legacy=legacy))
+
+    def _px4_serves(self, m: Any, mt: int, seq: int, count: int, now: float) -> bool:
+        """PX4's handle_mission_request_both: in SENDLIST it answers the next item
+        (``_transfer_seq``) or the one it last sent again ("again"); any other aborts the
+        download (MAV_MISSION_ERROR, IDLE). In IDLE a request is ignored without an answer
+        ("Silently ignore this as some OSDs have buggy mission protocol implementations").
+        A download with nothing received for ``PX4_PROTOCOL_TIMEOUT_S`` is IDLE again."""
+        sl = self._sendlist
+        if sl is not None and now - sl.last_recv > PX4_PROTOCOL_TIMEOUT_S:
+            sl = self._sendlist = None
+        if sl is None or sl.partner != (m.get_srcSystem(), m.get_srcComponent()) \
+                or sl.mission_type != mt:
+            return False
+        sl.last_recv = now
+        if seq == sl.transfer_seq and sl.transfer_seq < count:
+            sl.transfer_seq += 1
+            return True
+        if seq == sl.transfer_seq - 1:
+            return True
+        self._sendlist = None
+        self.downloads_aborted += 1
+        self._event(f"download aborted: item {seq} requested, {sl.transfer_seq} expected")
+        self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
+        return False
 
     def _on_clear_all(self, m: Any, mt: int, now: float) -> None:
         if self._rx is not None:
@@ -242,8 +294,11 @@ class MissionServer:
         """A ground station's MISSION_ACK: OPERATION_CANCELLED during its upload ends it (PX4's
         handle_mission_ack in GETLIST); anything else ends a download (nothing to do)."""
         rx = self._rx
-        if self.storage is None or self.storage.kind != "px4":
+        if not self._px4():
             return
+        sl = self._sendlist
+        if sl is not None and (m.get_srcSystem(), m.get_srcComponent()) == sl.partner:
+            self._sendlist = None  # handle_mission_ack in SENDLIST: IDLE, whatever the type
         if (rx is not None and int(m.type) == mavlink.MAV_MISSION_OPERATION_CANCELLED
                 and (m.get_srcSystem(), m.get_srcComponent()) == (rx.sysid, rx.compid)):
             self._rx = None
