@@ -7,10 +7,10 @@ PX4 (that request would abort it) and begins again from MISSION_REQUEST_LIST whe
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from conftest import free_port
+from harness.messages import next_message
 from harness.routes import long_route
 from stealthplan.link import connect, upload
 from stealthplan.link.download import download
@@ -28,33 +28,24 @@ def _px4(items: int) -> tuple[FakeVehicle, Any]:
     return v, link
 
 
-def _next(link: Any, kind: str, within_s: float) -> Any:
-    deadline = time.monotonic() + within_s
-    while time.monotonic() < deadline:
-        m = link.recv(0.05)
-        if m is not None and m.get_type() == kind:
-            return m
-    return None
-
-
 def test_fake_px4_answers_the_next_item_or_the_last_again_and_aborts_on_any_other() -> None:
     v, link = _px4(6)
     try:
         link.send("mission_request_list", 0)
-        assert int(_next(link, "MISSION_COUNT", 3.0).count) == 6
+        assert int(next_message(link, "MISSION_COUNT", 3.0).count) == 6
         for seq in (0, 1, 1, 2):  # the next, the next, again, the next
             link.send("mission_request_int", seq, 0)
-            assert int(_next(link, "MISSION_ITEM_INT", 3.0).seq) == seq
+            assert int(next_message(link, "MISSION_ITEM_INT", 3.0).seq) == seq
         link.send("mission_request_int", 0, 0)  # two behind its pointer: aborted
-        ack = _next(link, "MISSION_ACK", 3.0)
+        ack = next_message(link, "MISSION_ACK", 3.0)
         assert ack is not None and int(ack.type) == mavlink.MAV_MISSION_ERROR
         assert v.downloads_aborted == 1
         link.send("mission_request_int", 3, 0)  # IDLE now: no answer
-        assert _next(link, "MISSION_ITEM_INT", 0.5) is None
+        assert next_message(link, "MISSION_ITEM_INT", 0.5) is None
         link.send("mission_request_list", 0)  # a new download starts from item 0
-        assert int(_next(link, "MISSION_COUNT", 3.0).count) == 6
+        assert int(next_message(link, "MISSION_COUNT", 3.0).count) == 6
         link.send("mission_request_int", 0, 0)
-        assert int(_next(link, "MISSION_ITEM_INT", 3.0).seq) == 0
+        assert int(next_message(link, "MISSION_ITEM_INT", 3.0).seq) == 0
     finally:
         link.close()
         v.stop()

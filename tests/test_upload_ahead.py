@@ -9,7 +9,6 @@ item"); ArduPilot answers it MAV_MISSION_INVALID_SEQUENCE
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -17,6 +16,7 @@ from typing import Any
 import pytest
 
 from conftest import free_port
+from harness.messages import next_message
 from harness.routes import long_route
 from stealthplan.link import connect, upload
 from stealthplan.link.rtt import RESETS_UNSAMPLED, RttEstimator
@@ -94,25 +94,17 @@ def test_an_item_not_asked_for_is_ignored_by_px4_and_nacked_by_ardupilot(
         items = long_route(5)
         link.send("mission_count", len(items), 0)
 
-        def next_of(kind: str, within_s: float) -> Any:
-            deadline = time.monotonic() + within_s
-            while time.monotonic() < deadline:
-                m = link.recv(0.05)
-                if m is not None and m.get_type() == kind:
-                    return m
-            return None
-
-        assert int(next_of("MISSION_REQUEST_INT", 3.0).seq) == 0
+        assert int(next_message(link, "MISSION_REQUEST_INT", 3.0).seq) == 0
         link.send("mission_item_int", *item_args(items[2], 2, 0))
-        ack = next_of("MISSION_ACK", 0.5)
+        ack = next_message(link, "MISSION_ACK", 0.5)
         if autopilot == "px4":
             assert ack is None
         else:
             assert ack is not None and int(ack.type) == mavlink.MAV_MISSION_INVALID_SEQUENCE
         link.send("mission_item_int", *item_args(items[0], 0, 0))
-        req = next_of("MISSION_REQUEST_INT", 3.0)
+        req = next_message(link, "MISSION_REQUEST_INT", 3.0)
         while req is not None and int(req.seq) == 0:  # a re-request crossing item 0
-            req = next_of("MISSION_REQUEST_INT", 3.0)
+            req = next_message(link, "MISSION_REQUEST_INT", 3.0)
         assert req is not None and int(req.seq) == 1
 
 
