@@ -69,6 +69,9 @@ def test_vehicle_timer_prior_by_autopilot() -> None:
     assert not other.stateless_downloads and other.repeats_answered
     assert other.request_floor_s < ardupilot.request_floor_s < mavsdk.request_floor_s
     assert mavsdk.walks_pointer and not other.walks_pointer and not ardupilot.walks_pointer
+    # only PX4 ignores an upload item it did not ask for: only it is sent items ahead
+    assert other.ignores_unasked_items
+    assert not (ardupilot.ignores_unasked_items or mavsdk.ignores_unasked_items)
 
 
 def test_vehicle_timer_learns_the_shortest_re_request() -> None:

@@ -41,6 +41,13 @@ CAREFUL_REQUEST_FLOOR_S = 0.05
 #: ``wpr.seq == _transfer_seq - 1``, "again"): an early resend costs them one item's bytes,
 #: so their requests are resent after ``EAGER_REQUEST_FLOOR_S``, not the careful floor.
 REPEATS_ANSWERED = {mavlink.MAV_AUTOPILOT_PX4}
+#: Autopilots that ignore an upload item they did not ask for without an answer (PX4:
+#: ``handle_mission_item_both``, "Item sequence not expected, ignore item"): items may be
+#: sent ahead of their requests (``upload.PX4_AHEAD``); ArduPilot NACKs them instead.
+IGNORES_UNASKED_ITEMS = {mavlink.MAV_AUTOPILOT_PX4}
+#: The shortest resend timeout (s) where a needless resend costs the vehicle only bytes: a
+#: repeated download request (``REPEATS_ANSWERED``) or an item sent again ahead
+#: (``IGNORES_UNASKED_ITEMS``); ``rtt.FLOOR_S`` otherwise.
 EAGER_REQUEST_FLOOR_S = 0.01
 #: Re-requests closer together than this are a duplicated packet, not the vehicle's timer.
 MIN_TIMER_S = 0.2
@@ -57,6 +64,7 @@ class VehicleTimer:
     prior_s: float
     stateless_downloads: bool = False
     repeats_answered: bool = False
+    ignores_unasked_items: bool = False
     measured_s: float | None = None
     seen: dict[tuple[int, int], float] = field(default_factory=dict)
 
@@ -65,7 +73,8 @@ class VehicleTimer:
         autopilot = getattr(heartbeat, "autopilot", None)
         return cls(prior_s=REREQUEST_S.get(autopilot, default_s),
                    stateless_downloads=autopilot in STATELESS_DOWNLOADS,
-                   repeats_answered=autopilot in REPEATS_ANSWERED)
+                   repeats_answered=autopilot in REPEATS_ANSWERED,
+                   ignores_unasked_items=autopilot in IGNORES_UNASKED_ITEMS)
 
     @property
     def walks_pointer(self) -> bool:

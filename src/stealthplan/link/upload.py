@@ -19,6 +19,7 @@ from ..mavlink import mavlink
 from ..mavlink.wire import item_args
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .connection import Link
+from .pacing import EAGER_REQUEST_FLOOR_S
 from .transfer import (
     DEFAULT_ITEM_TIMEOUT_S,
     DEFAULT_RETRIES,
@@ -70,9 +71,6 @@ MAX_OFFER = 4
 #: "Item sequence not expected, ignore item"), so a lost request costs nothing and the
 #: link is not bound to one round trip per item.
 PX4_AHEAD = 4
-#: The shortest wait for a request when sending ahead (s): a needless resend costs a PX4
-#: nothing but the bytes (``rtt.FLOOR_S`` otherwise).
-AHEAD_FLOOR_S = 0.01
 
 
 def default_timeout(count: int) -> float:
@@ -162,9 +160,9 @@ class Upload(ListTransfer):
 
     def _item_rto(self) -> float:
         """The wait for the next request; sent ahead, to a vehicle that ignores a needless
-        resend without an answer, it may be shorter (``AHEAD_FLOOR_S``)."""
+        resend without an answer, it may be shorter (``pacing.EAGER_REQUEST_FLOOR_S``)."""
         if self.ahead:
-            return self.link.rtt.rto(self.item_timeout_s, floor_s=AHEAD_FLOOR_S)
+            return self.link.rtt.rto(self.item_timeout_s, floor_s=EAGER_REQUEST_FLOOR_S)
         return self.link.rtt.rto(self.item_timeout_s)
 
     def _on_its_way(self, seq: int, now: float) -> bool:
@@ -377,13 +375,13 @@ def upload(
     ``retries`` bounds consecutive timeouts with nothing heard from the vehicle about this
     transfer; ``timeout_s`` bounds the whole upload (default 20 s + 0.5 s per item).
     ``ahead``: items sent ahead of each request (``Upload``); by default ``PX4_AHEAD`` to a
-    vehicle whose heartbeat says PX4, none to any other.
+    vehicle that ignores items it did not ask for (``pacing.IGNORES_UNASKED_ITEMS``: PX4),
+    none to any other.
     """
     t0 = time.monotonic()
     if ahead is None:
-        hb = link.vehicle_heartbeat
-        ahead = (PX4_AHEAD if hb is not None
-                 and int(getattr(hb, "autopilot", -1)) == mavlink.MAV_AUTOPILOT_PX4 else 0)
+        ahead = (PX4_AHEAD if link.vehicle_timer(count_timeout_s).ignores_unasked_items
+                 else 0)
     budget = Budget(default_timeout(len(items)) if timeout_s is None else timeout_s)
     requests = resends = invalid_seq = 0
     for attempt in (1, 2):
