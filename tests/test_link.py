@@ -240,14 +240,16 @@ def test_lossy_link_gives_exact_mission(udp_vehicle, seed: int) -> None:
 
 @pytest.mark.parametrize("clear_on_failure", [False, True])
 def test_lossy_failure_keeps_previous_or_clears(clear_on_failure: bool) -> None:
-    """An upload that fails on a lossy link (its overall timeout is too short for 60 items
-    at 20 % loss): the vehicle keeps the mission it had, or with ``clear_on_failure``
-    holds none, and the error's read-back says which."""
+    """An upload that fails on a lossy link (its overall timeout is too short for 200 items
+    at 20 % loss: they took 3.7-4.3 s; 60 items, as here before, sometimes went up within the
+    0.6 s once a request's first two timeouts stopped doubling, ``rtt.FREE_EXPIRIES``): the
+    vehicle keeps the mission it had, or with ``clear_on_failure`` holds none, and the
+    error's read-back says which."""
     from stealthplan.vehicle import LossyRelay
 
     vport, rport = free_port(), free_port()
     script = replace(load_script(FIXTURES / "lossy_20.toml"), seed=7)
-    previous, new = make_items(6, lat0=35.0), make_items(60)
+    previous, new = make_items(6, lat0=35.0), make_items(200)
     with FakeVehicle(f"udpin:127.0.0.1:{vport}", script=fast_vehicle(FaultScript())) as vehicle, \
             LossyRelay(rport, ("127.0.0.1", vport), script) as relay:
         link.upload_mission(f"udpout:127.0.0.1:{vport}", Mission(items=tuple(previous)), **FAST)

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from stealthplan.link.pacing import SILENCE_FACTOR, VehicleTimer
-from stealthplan.link.rtt import FLOOR_S, INITIAL_S, RttEstimator
+from stealthplan.link.rtt import FLOOR_S, FREE_EXPIRIES, INITIAL_S, RttEstimator
 from stealthplan.mavlink import mavlink
 
 
@@ -18,6 +18,9 @@ def test_rto_follows_rfc6298() -> None:
     est = RttEstimator()
     assert est.rto(1.5) == INITIAL_S  # no sample yet: RFC 6298's initial 1 s
     assert est.rto(0.25) == 0.25  # ... never above the devguide ceiling
+    est.expired()
+    assert est.rto(5.0) == 2 * INITIAL_S  # ... doubled at once while nothing is measured
+    est.backoff = 0
     est.sample(0.2)  # first sample: SRTT = R, RTTVAR = R / 2
     assert (est.srtt_s, est.rttvar_s) == (0.2, 0.1)
     assert est.rto(1.5) == pytest.approx(0.2 + 4 * 0.1)
@@ -31,8 +34,13 @@ def test_backoff_doubles_to_the_ceiling_and_a_sample_resets_it() -> None:
     est = RttEstimator()
     est.sample(0.05)
     base = est.rto(1.5)
+    for _ in range(FREE_EXPIRIES):  # lost messages, not a slow vehicle: the RTO stays
+        est.expired()
+        assert est.rto(1.5) == pytest.approx(base)
     est.expired()
     assert est.rto(1.5) == pytest.approx(2 * base)
+    est.expired()
+    assert est.rto(1.5) == pytest.approx(4 * base)
     for _ in range(10):
         est.expired()
     assert est.rto(1.5) == 1.5

@@ -9,23 +9,43 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
 from conftest import free_port
 from harness.messages import next_message
 from harness.routes import long_route
 from stealthplan.link import connect, upload
-from stealthplan.link.download import download
-from stealthplan.link.verify import compare_items
+from stealthplan.link.download import PX4_ABORT_SAID, RESTART_AFTER, Download, download
+from stealthplan.link.transfer import Budget, run
+from stealthplan.link.verify import compare_items, read_back
 from stealthplan.mavlink import mavlink
-from stealthplan.vehicle import FakeVehicle, parse_script
+from stealthplan.mission import MAV_MISSION_TYPE_MISSION
+from stealthplan.vehicle import FakeVehicle, LossyRelay, parse_script
 
 
-def _px4(items: int) -> tuple[FakeVehicle, Any]:
+def _px4(items: int, *, capacity: int = 100, loss: float = 0.0) -> tuple[FakeVehicle, Any]:
     port = free_port()
-    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=100,
+    v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=capacity,
                     script=parse_script({}), fly=False).start()
     link = connect(f"udpout:127.0.0.1:{port}")
     upload(link, long_route(items), verify=False, check_home=False)
+    if loss:
+        link.close()
+        rport = free_port()
+        script = parse_script({"seed": 3, "link": {"drop": loss, "duplicate": 0.05,
+                                                   "reorder": 0.05}})
+        relay = LossyRelay(rport, ("127.0.0.1", port), script).start()
+        v.relay = relay  # type: ignore[attr-defined]  # stopped with the vehicle below
+        link = connect(f"udpout:127.0.0.1:{rport}")
     return v, link
+
+
+def _stop(v: FakeVehicle, link: Any) -> None:
+    link.close()
+    relay = getattr(v, "relay", None)
+    if relay is not None:
+        relay.stop()
+    v.stop()
 
 
 def test_fake_px4_answers_the_next_item_or_the_last_again_and_aborts_on_any_other() -> None:
@@ -39,6 +59,9 @@ def test_fake_px4_answers_the_next_item_or_the_last_again_and_aborts_on_any_othe
         link.send("mission_request_int", 0, 0)  # two behind its pointer: aborted
         ack = next_message(link, "MISSION_ACK", 3.0)
         assert ack is not None and int(ack.type) == mavlink.MAV_MISSION_ERROR
+        said = next_message(link, "STATUSTEXT", 3.0)  # and says so, as PX4 does
+        assert said is not None and PX4_ABORT_SAID in said.text
+        assert int(said.severity) == mavlink.MAV_SEVERITY_CRITICAL
         assert v.downloads_aborted == 1
         link.send("mission_request_int", 3, 0)  # IDLE now: no answer
         assert next_message(link, "MISSION_ITEM_INT", 0.5) is None
@@ -73,3 +96,58 @@ def test_a_download_that_px4_aborted_begins_again_and_reads_the_whole_list() -> 
     finally:
         link.close()
         v.stop()
+
+
+def test_an_abort_whose_ack_was_lost_is_heard_in_its_statustext() -> None:
+    """The MAV_MISSION_ERROR of the abort is lost: PX4's STATUSTEXT after it starts the
+    download again at once, not ``RESTART_AFTER`` timeouts later."""
+    v, link = _px4(30)
+    send_raw, recv = link.send_raw, link.recv
+    injected: list[int] = []
+
+    def stale_copy(m: Any) -> None:
+        send_raw(m)
+        if (m.get_type() == "MISSION_REQUEST_INT" and int(m.seq) == 12 and not injected):
+            injected.append(12)
+            link.send("mission_request_int", 9, 0)
+
+    def no_error_ack(timeout_s: float) -> Any:
+        m = recv(timeout_s)
+        if m is not None and m.get_type() == "MISSION_ACK":
+            return None if timeout_s <= 0 else recv(0.0)
+        return m
+
+    setattr(link, "send_raw", stale_copy)  # noqa: B010
+    setattr(link, "recv", no_error_ack)  # noqa: B010
+    timeouts: list[int] = []
+    try:
+        t = Download(link, mission_type=MAV_MISSION_TYPE_MISSION, count_timeout_s=1.5,
+                     item_timeout_s=0.25, retries=10, progress=None)
+        on_timeout = t.on_timeout
+
+        def counted() -> Any:
+            timeouts.append(t.tries)
+            return on_timeout()
+
+        setattr(t, "on_timeout", counted)  # noqa: B010
+        run(t, Budget(30.0))
+        assert injected and v.downloads_aborted == 1 and t.restarts == 1
+        assert max(timeouts, default=0) < RESTART_AFTER - 1
+        assert compare_items(long_route(30), t.items, check_home=False) is None
+    finally:
+        _stop(v, link)
+
+
+@pytest.mark.slow
+def test_a_500_item_px4_read_back_at_20_percent_loss_is_exact() -> None:
+    """PX4's default store, read back whole through a relay losing 20 % each way with
+    duplicates and reordering (stale request copies abort it now and then). It failed 3
+    times in 3: every 5 timeouts in a row (0.6 % of requests) began it again from item 0,
+    and the walk back up kept the back-off of each lost answer."""
+    items = long_route(500)
+    v, link = _px4(500, capacity=500, loss=0.2)
+    try:
+        r = read_back(link, items, check_home=False, attempts=1, timeout_s=120.0)
+        assert r.exact, r.error
+    finally:
+        _stop(v, link)

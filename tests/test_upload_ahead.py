@@ -19,7 +19,7 @@ from conftest import free_port
 from harness.messages import next_message
 from harness.routes import long_route
 from stealthplan.link import connect, upload
-from stealthplan.link.rtt import RESETS_UNSAMPLED, RttEstimator
+from stealthplan.link.rtt import FREE_EXPIRIES, RESETS_UNSAMPLED, RttEstimator
 from stealthplan.link.upload import PX4_AHEAD
 from stealthplan.link.verify import compare_items, mission_crc32
 from stealthplan.mavlink import mavlink
@@ -127,12 +127,16 @@ def test_progress_ends_the_back_off_a_bounded_number_of_times_without_a_sample()
     est = RttEstimator()
     est.sample(0.005)
     base = est.rto(0.25)
+    def expire(times: int) -> None:
+        for _ in range(times):
+            est.expired()
+
     for _ in range(RESETS_UNSAMPLED):
-        est.expired()
+        expire(FREE_EXPIRIES + 1)
         assert est.rto(0.25) == pytest.approx(2 * base)
         est.progressed()
         assert est.rto(0.25) == pytest.approx(base)
-    est.expired()
+    expire(FREE_EXPIRIES + 1)
     est.progressed()
     assert est.rto(0.25) == pytest.approx(2 * base)  # no longer ended
     est.expired()

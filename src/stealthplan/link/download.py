@@ -35,9 +35,15 @@ MISSES_PER_RETRY = 3
 #: Downloads begun again from MISSION_REQUEST_LIST (a PX4 that aborted its side) at most.
 MAX_RESTARTS = 8
 #: Timeouts in a row of one request after which a PX4 is taken to have aborted (its
-#: MAV_MISSION_ERROR lost): 0.36**5 = 0.6 % of requests at 20 % loss each way time out so
-#: often while it still serves.
-RESTART_AFTER = 5
+#: MAV_MISSION_ERROR and its STATUSTEXT both lost: 4 % of aborts at 20 % loss). At 20 % loss
+#: each way 0.36**9 = 0.01 % of requests time out so often while it still serves. It was 5
+#: (0.6 %): a 500-item download then began again 7 times in 9 on a PX4 still serving, each
+#: time walking back up from item 0, and failed 3 times in 3 (``test_px4_download``).
+RESTART_AFTER = 9
+#: What PX4 says after the MAV_MISSION_ERROR of a download it aborted
+#: (``mavlink_mission.cpp``, ``handle_mission_request_both``: "WPM: REJ. CMD: Req. WP was
+#: unexpected")
+PX4_ABORT_SAID = "Req. WP was unexpected"
 
 
 def walk_back(held: int, step: int) -> int:
@@ -93,6 +99,7 @@ class Download(ListTransfer):
             "MISSION_ITEM_INT": self.on_item,
             "MISSION_ITEM": self.on_item,
             "MISSION_ACK": self.on_ack,
+            "STATUSTEXT": self.on_statustext,
         }
 
     # ------------------------------------------------------------------ sending
@@ -201,6 +208,10 @@ class Download(ListTransfer):
             return Step.CONTINUE
         self._answered()
         if self.asking < len(self.items):  # walking back: on to the item after it
+            # an answer to the walk's request is progress too: without this the back-off
+            # of one lost answer lasted the whole walk (a PX4's walk from item 0 after a
+            # restart: its requests waited 2-256 times the RTO, 19-26 s for 500 items)
+            self.link.rtt.progressed()
             self.asking += 1
             self.anchor = self.asking
             self.tries = self.sends = 0
@@ -221,6 +232,15 @@ class Download(ListTransfer):
                     and int(msg.type) == mavlink.MAV_MISSION_ERROR):
                 # PX4's "Unexpected waypoint index, aborting transfer": it is IDLE now
                 return self._restart()
+        return Step.CONTINUE
+
+    def on_statustext(self, msg: Any) -> Outcome:
+        """PX4 follows the MAV_MISSION_ERROR of an aborted download with a STATUSTEXT: when
+        the ACK was lost, this says it is IDLE (both lost: ``RESTART_AFTER``)."""
+        if (self.vehicle.repeats_answered and self.phase is DownloadPhase.ITEMS
+                and PX4_ABORT_SAID in str(getattr(msg, "text", ""))):
+            self.nack = self.nack or result_name(mavlink.MAV_MISSION_ERROR)
+            return self._restart()
         return Step.CONTINUE
 
     def on_timeout(self) -> Outcome:

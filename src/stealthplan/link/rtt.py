@@ -3,9 +3,11 @@
 SRTT and RTTVAR are smoothed from request-to-answer samples (alpha 1/8, beta 1/4); the
 timeout is RTO = SRTT + max(G, 4 RTTVAR), clamped to [floor, ceiling]. Karn's rule: a
 request that was sent more than once gives no sample (which copy was answered is unknown).
-Without samples the timeout is RFC 6298's initial 1 s (at most the ceiling); each expiry
-doubles it up to the ceiling (RFC 6298 section 5.5), and the next clean sample resets the
-back-off.
+Without samples the timeout is RFC 6298's initial 1 s (at most the ceiling), doubled by each
+expiry up to the ceiling (RFC 6298 section 5.5). With samples, a departure from RFC 6298:
+the first ``FREE_EXPIRIES`` expiries in a row keep the timeout and only the later ones double
+it (the link loses messages; a congested TCP path is not what a MAVLink request meets). A
+clean sample, or progress (``progressed``), ends the back-off.
 
 The ceiling is the devguide's timeout for the message concerned (1.5 s for a list or
 command, 0.25 s for an item), so a silent link is never waited on longer than the devguide
@@ -28,6 +30,12 @@ INITIAL_S = 1.0
 FLOOR_S = 0.02
 #: Back-offs ended by progress alone (``progressed``) before a clean sample must come.
 RESETS_UNSAMPLED = 16
+#: Expiries in a row that keep a measured RTO before it doubles. A lost message, not a slow
+#: vehicle, is what times out a request waited on for several round trips: at 20 % loss
+#: each way 36 % of requests time out once and 13 % twice by loss alone. Doubling from the
+#: first expiry made those waits 2 and 4 times the RTO; a PX4's stop-and-wait read-back of
+#: 500 items at 20 % loss took 13.2-13.5 s that way and 7.6-9.3 s with 2 here.
+FREE_EXPIRIES = 2
 
 
 @dataclass
@@ -65,13 +73,13 @@ class RttEstimator:
             self.backoff = 0
 
     def expired(self) -> None:
-        """A timeout ran out: the next ones are twice as long (up to the ceiling)."""
-        self.backoff = min(self.backoff + 1, 8)
+        """A timeout ran out: once ``FREE_EXPIRIES`` have in a row (at once without a sample),
+        the next ones are twice as long each time (up to the ceiling)."""
+        self.backoff = min(self.backoff + 1, 8 + FREE_EXPIRIES)
 
     def rto(self, ceiling_s: float, *, floor_s: float = FLOOR_S) -> float:
         """The retransmission timeout (s), at most ``ceiling_s``."""
         if self.srtt_s is None:
-            base = INITIAL_S
-        else:
-            base = max(floor_s, self.srtt_s + max(GRANULARITY_S, K * self.rttvar_s))
-        return min(ceiling_s, base * 2**self.backoff)
+            return min(ceiling_s, INITIAL_S * 2 ** min(self.backoff, 8))
+        base = max(floor_s, self.srtt_s + max(GRANULARITY_S, K * self.rttvar_s))
+        return min(ceiling_s, base * 2 ** max(0, self.backoff - FREE_EXPIRIES))

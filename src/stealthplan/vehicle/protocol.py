@@ -98,6 +98,10 @@ class _SendList:
 #: PX4's MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT (s; 5 s in mavlink_mission.h): a download
 #: with nothing received for this long goes back to IDLE.
 PX4_PROTOCOL_TIMEOUT_S = 5.0
+#: What PX4 says after the MAV_MISSION_ERROR of an aborted download (``mavlink_mission.cpp``,
+#: ``handle_mission_request_both``: ``send_statustext_critical("WPM: REJ. CMD: Req. WP was
+#: unexpected\t")``); ``link.download.PX4_ABORT_SAID`` listens for it.
+PX4_ABORT_TEXT = "WPM: REJ. CMD: Req. WP was unexpected\t"
 
 
 class MissionServer:
@@ -258,6 +262,7 @@ class MissionServer:
         (``_transfer_seq``) or the one it last sent again ("again"); any other aborts the
         download (MAV_MISSION_ERROR, IDLE). In IDLE a request is ignored without an answer
         ("Silently ignore this as some OSDs have buggy mission protocol implementations").
+        An abort is answered MAV_MISSION_ERROR and then STATUSTEXT ``PX4_ABORT_TEXT``.
         A download with nothing received for ``PX4_PROTOCOL_TIMEOUT_S`` is IDLE again."""
         sl = self._sendlist
         if sl is not None and now - sl.last_recv > PX4_PROTOCOL_TIMEOUT_S:
@@ -275,6 +280,8 @@ class MissionServer:
         self.downloads_aborted += 1
         self._event(f"download aborted: item {seq} requested, {sl.transfer_seq} expected")
         self._ack(m, mavlink.MAV_MISSION_ERROR, mt)
+        # and, as PX4 does after that ACK, a STATUSTEXT: a second chance to hear of it
+        self._send("statustext", mavlink.MAV_SEVERITY_CRITICAL, PX4_ABORT_TEXT.encode())
         return False
 
     def _on_clear_all(self, m: Any, mt: int, now: float) -> None:
