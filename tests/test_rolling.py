@@ -26,7 +26,7 @@ from harness.routes import long_route
 from stealthplan.errors import LinkError
 from stealthplan.formats import waypoints
 from stealthplan.link import connect, upload
-from stealthplan.link.ring import window_items
+from stealthplan.link.ring import ring_capacity, window_items
 from stealthplan.link.rolling import (
     MAV_CMD_DO_JUMP,
     Ring,
@@ -136,6 +136,36 @@ def test_window_size_fits_the_link(slots: int, item_s: list[float]) -> None:
         assert n == full  # nothing gained by a smaller window
 
 
+@settings(max_examples=200, deadline=None)
+@given(cap=st.integers(5, 2000), extra=st.integers(1, 20000))
+def test_a_px4_ring_puts_the_route_end_early(cap: int, extra: int) -> None:
+    """PX4 reads back in order only, so the last window's read-back is as long as the
+    slot of the route's end: the ring is the largest from PX4_RING_FLOOR of the store up
+    with that slot within PX4_SHORT_PREFIX, else the one with the earliest slot.
+    ArduPilot (random access) keeps its whole store."""
+    from stealthplan.link.ring import (
+        MIN_CAPACITY,
+        PX4_RING_FLOOR,
+        PX4_SHORT_PREFIX,
+        Ring,
+        ring_capacity,
+    )
+
+    n = cap + extra  # more route items than the vehicle stores
+    assert ring_capacity(cap, n, "ardupilot") == cap
+    c = ring_capacity(cap, n, "px4")
+    lo = max(MIN_CAPACITY, min(cap, -(-PX4_RING_FLOOR * cap // 1)))
+    assert lo <= c <= cap
+    end = Ring(c).slot(n - 1)
+    others = [Ring(d).slot(n - 1) for d in range(int(lo), cap + 1)]
+    if end <= PX4_SHORT_PREFIX:
+        assert all(e > PX4_SHORT_PREFIX for d, e in zip(range(int(lo), cap + 1), others,
+                                                        strict=True) if d > c)
+    else:
+        assert end == min(others)  # no size in range does better
+    assert end <= Ring(cap).slot(n - 1)  # never later than the whole store's
+
+
 @settings(max_examples=60, deadline=None)
 @given(k=st.integers(3, 120), n=st.integers(121, 200), flying=st.integers(1, 200))
 def test_a_new_route_departs_where_it_first_differs(k: int, n: int, flying: int) -> None:
@@ -240,8 +270,9 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None
     assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
-    # the vehicle never held more than it stores
-    assert len(sim.vehicle.mission()) == 200
+    # the vehicle never held more than it stores: its whole store (ArduPilot) or a ring
+    # that puts the route's end in an early slot (PX4: 189 items, the end in slot 3)
+    assert len(sim.vehicle.mission()) == rep.ring_items == ring_capacity(200, 1500, autopilot)
 
 
 @pytest.mark.slow
@@ -272,20 +303,22 @@ def test_the_first_window_in_flight_is_sized_by_the_first_rings_time(sims) -> No
 def test_px4_windows_wait_for_the_lead_and_send_fewer_rings(sims) -> None:
     """PX4 re-sends the whole ring per window, so a window waits until the aircraft's lead
     to the hold falls to the spare (two minutes and room for the upload,
-    ``RollingUpload._px4_spare_s``) and then adds all the ring holds: 500 items on 300 take
-    the first ring and one more window, where one every R/2 items took three. What the
-    ground station sends is 1.35x the items' own bytes (the old schedule: 900 items, 2x);
-    both ways it is 2.16x, of which the read-back of the last window up to the route's end
-    (slot 201 of 300 here) is 0.54x. The lead stays over the two minutes, the flight the
-    route's."""
+    ``RollingUpload._px4_spare_s``) and then adds all the ring holds. 500 items on 300 go
+    in a ring of 251 (``ring_capacity``: the route's end in slot 1, not 201, so the last
+    window reads back 3 items, not 202): the first ring and two more windows, where one
+    every R/2 items took four. What the ground station sends is 1.53x the items' own bytes
+    (the old schedule: 2x); both ways 2.03x. In the whole 300-item ring it was 2 windows,
+    1.35x sent and 2.16x both ways, of which the last window's read-back was 0.54x. The lead
+    stays over the two minutes, the flight the route's."""
     route = long_route(500)
     sim = sims("px4", 300, time_scale=30.0)
     rep = _roll(sim, route)
     assert rep.start == "fresh" and rep.capacity == 300
-    assert rep.windows == 2
+    assert rep.ring_items == ring_capacity(300, 500, "px4") == 251
+    assert rep.windows <= 3
     assert rep.min_lead_s is not None and rep.min_lead_s > 120.0
-    assert rep.mission_bytes_sent / rep.item_bytes < 1.5
-    assert rep.mission_bytes / rep.item_bytes < 2.4
+    assert rep.mission_bytes_sent / rep.item_bytes < 1.6
+    assert rep.mission_bytes / rep.item_bytes < 2.1
     sim.fly_out(240.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None

@@ -135,6 +135,32 @@ class Ring:
         return j if j in self.on_board(hi) else None
 
 
+#: a PX4 ring may be this much of the vehicle's store, at least (``ring_capacity``)
+PX4_RING_FLOOR = 0.8
+#: a route end in this slot or earlier is read back soon enough: the ring stays as large
+PX4_SHORT_PREFIX = 16
+
+
+def ring_capacity(capacity: int, route_items: int, autopilot: str) -> int:
+    """The ring's size on a ``capacity``-item vehicle, for a route of ``route_items``.
+
+    ArduPilot: all of it. PX4: the largest size from ``PX4_RING_FLOOR`` of it up that puts
+    the route's last item within the first ``PX4_SHORT_PREFIX`` slots, or if none does,
+    the one that puts it in the earliest slot (ties: the largest). The window that
+    carries the route's last item is read back up to it and the hold after it, and PX4
+    answers requests only in order (``mavlink_mission.cpp`` ``handle_mission_request_both``:
+    the next item or the last again, any other aborts): a read-back of the ring's prefix,
+    as long as the slot is far. On 500 items a 1200-item route's end fell in slot 203 of
+    498 (that window: 11 s at 20 % loss); a ring of 401 puts it in slot 2."""
+    if autopilot != "px4":
+        return capacity
+    lo = max(MIN_CAPACITY, min(capacity, math.ceil(PX4_RING_FLOOR * capacity)))
+    last = route_items - 1
+    sizes = range(capacity, lo - 1, -1)
+    short = [c for c in sizes if Ring(c).slot(last) <= PX4_SHORT_PREFIX]
+    return short[0] if short else min(sizes, key=lambda c: (Ring(c).slot(last), -c))
+
+
 def hold_item(hold: Hold, frame: int) -> MissionItem:
     """The LOITER_UNLIM of ``hold`` (param3 the radius, counter-clockwise: negative)."""
     return MissionItem(seq=0, command=MAV_CMD_NAV_LOITER_UNLIM, frame=frame,

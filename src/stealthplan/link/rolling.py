@@ -60,6 +60,7 @@ from .ring import (
     jump_repeat,
     over_old_hold,
     recognise,
+    ring_capacity,
     ring_list,
     route_alt,
     route_frame,
@@ -124,6 +125,9 @@ class RollingReport:
     #: the route items each window put on board beyond the last (the first: up to R - 1;
     #: a new route's window, negative where it cut what was on board back to its departure)
     added: tuple[int, ...] = ()
+    #: the ring's size (``ring.ring_capacity``: on PX4 it may be less than ``capacity``);
+    #: 0 where the route fitted whole
+    ring_items: int = 0
 
 
 #: the least flight time (s) the aircraft should keep to the end of what it stores
@@ -174,6 +178,7 @@ class RollingUpload:
         self.c_at = time.monotonic()
         self.hi = 0
         self.ring: Ring | None = None
+        self.vehicle_items: int | None = None  # the vehicle's capacity, where learnt
         self.holds: list[Hold] = []
         self.window_s: list[float] = []
         self.windows = 0
@@ -435,9 +440,14 @@ class RollingUpload:
         if cap < MIN_CAPACITY:
             raise RollingError(f"the vehicle stores {cap} items: a rolling upload needs at "
                                f"least {MIN_CAPACITY}", result="NO_SPACE", stage="count")
-        self.ring = Ring(cap)
+        self.vehicle_items = cap
+        self.ring = Ring(ring_capacity(cap, len(self.route), self.autopilot))
+        smaller = (f" in a ring of {self.ring.capacity} (the route's last item in slot "
+                   f"{self.ring.slot(len(self.route) - 1)}, read back in order)"
+                   if self.ring.capacity < cap else "")
         self.log(f"the vehicle ({self.autopilot}) stores {cap} items; the route has "
-                 f"{len(self.route)}: rolling windows of {self.ring.slots - 1} route items")
+                 f"{len(self.route)}: rolling windows of {self.ring.slots - 1} route "
+                 f"items{smaller}")
         self._first_window(self.ring)
         uploaded = time.monotonic()
         deadline = uploaded + 2.5
@@ -624,7 +634,9 @@ class RollingUpload:
             *item_args(it, i, MAV_MISSION_TYPE_MISSION)).pack(enc))
             for i, it in enumerate(self.route))
         return RollingReport(
-            items=len(self.route), capacity=self.ring.capacity if self.ring else len(self.route),
+            items=len(self.route),
+            capacity=self.vehicle_items or (self.ring.capacity if self.ring else len(self.route)),
+            ring_items=self.ring.capacity if self.ring else 0,
             autopilot=self.autopilot, start=start, windows=self.windows,
             verify_s=tuple(self.verify_s), window_s=tuple(self.window_s),
             min_lead_s=self.min_lead_s,
