@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from conftest import free_port  # noqa: E402
 from harness.routes import long_route  # noqa: E402
 from stealthplan.link import connect, upload  # noqa: E402
+from stealthplan.link.ring import Ring  # noqa: E402
 from stealthplan.link.rolling import RollingUpload  # noqa: E402
 from stealthplan.mavlink.wire import item_args  # noqa: E402
 from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_script  # noqa: E402
@@ -117,7 +118,9 @@ def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: 
     received = rep.mission_bytes - rep.mission_bytes_sent
     how = ("" if autopilot != "px4" else
            f"; ring uploads verified by the CRC {rep.crc_verified}, read back "
-           f"{rep.read_back_verified}, ids that differed {rep.crc_mismatches}")
+           f"{rep.read_back_verified}, ids that differed {rep.crc_mismatches}; a ring of "
+           f"{rep.ring_items} items (the route's last in slot "
+           f"{Ring(rep.ring_items).slot(items - 1)})")
     print(f"{autopilot:9s} loss {loss:.0%}: {items} items on {capacity}, x{time_scale:g}: "
           f"{rep.windows} windows in {wall:.0f} s wall; gaps {gaps}; closest to the end of "
           f"storage {rep.min_lead_s or float('nan'):.0f} s of flight; first window (the whole "
