@@ -97,7 +97,8 @@ __all__ = [
 
 @dataclass(frozen=True)
 class RollingReport:
-    """What a rolling upload did: the route's items, the vehicle's capacity and kind, how it
+    """What a rolling upload did: the route's items, the vehicle's capacity (on a resumed
+    feed the size of the ring it found, the vehicle is not asked again) and kind, how it
     started (fresh, resumed, or the route fitted), windows written, the verify time of each
     write (s) and the time each window after the first took, its writes and read-backs (s),
     the closest the aircraft came to the end of what it stored (s of its flight), bytes

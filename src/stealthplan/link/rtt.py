@@ -34,7 +34,7 @@ RESETS_UNSAMPLED = 16
 #: vehicle, is what times out a request waited on for several round trips: at 20 % loss
 #: each way 36 % of requests time out once and 13 % twice by loss alone. Doubling from the
 #: first expiry made those waits 2 and 4 times the RTO; a PX4's stop-and-wait read-back of
-#: 500 items at 20 % loss took 13.2-13.5 s that way and 7.6-9.3 s with 2 here.
+#: 500 items at 20 % loss took 13.2-20.0 s that way and 7.6-9.3 s with 2 here.
 FREE_EXPIRIES = 2
 
 
