@@ -15,7 +15,7 @@ from conftest import free_port
 from harness.messages import next_message
 from harness.routes import long_route
 from stealthplan.link import connect, upload
-from stealthplan.link.download import PX4_ABORT_SAID, RESTART_AFTER, Download, download
+from stealthplan.link.download import PX4_ABORT_SAID, RESTART_AFTER, Download
 from stealthplan.link.transfer import Budget, run
 from stealthplan.link.verify import compare_items, read_back
 from stealthplan.mavlink import mavlink
@@ -90,9 +90,12 @@ def test_a_download_that_px4_aborted_begins_again_and_reads_the_whole_list() -> 
 
     setattr(link, "send_raw", stale_copy)  # noqa: B010
     try:
-        got = download(link)
-        assert injected and v.downloads_aborted == 1
-        assert compare_items(long_route(30), got, check_home=False) is None
+        t = Download(link, mission_type=MAV_MISSION_TYPE_MISSION, count_timeout_s=1.5,
+                     item_timeout_s=0.25, retries=10, progress=None)
+        run(t, Budget(30.0))
+        # its MAV_MISSION_ERROR and its STATUSTEXT both arrive: one restart, not two
+        assert injected and v.downloads_aborted == 1 and t.restarts == 1
+        assert compare_items(long_route(30), t.items, check_home=False) is None
     finally:
         link.close()
         v.stop()
