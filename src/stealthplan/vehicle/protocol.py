@@ -383,7 +383,7 @@ class MissionServer:
             return
         seq = int(m.seq)
         if seq != rx.next_seq:
-            if self.storage is not None and self.storage.kind == "px4":
+            if self._px4():
                 # PX4 in GETLIST: "Item sequence not expected, ignore item", no answer
                 # (mavlink_mission.cpp handle_mission_item_both)
                 return

@@ -305,7 +305,7 @@ class FakeVehicle(MissionServer):
             base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             if self._flying:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-            px4 = self.storage is not None and self.storage.kind == "px4"
+            px4 = self._px4()
             self._send("heartbeat", mavlink.MAV_TYPE_FIXED_WING,
                        mavlink.MAV_AUTOPILOT_PX4 if px4 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
                        base, (PX4_MODES if px4 else PLANE_MODES)[self.mode],
