@@ -228,17 +228,21 @@ class Download(ListTransfer):
     def on_ack(self, msg: Any) -> Outcome:
         if self.mine(msg, self.mission_type) and int(msg.type) != mavlink.MAV_MISSION_ACCEPTED:
             self.nack = result_name(int(msg.type))
-            if (self.vehicle.repeats_answered and self.phase is DownloadPhase.ITEMS
-                    and int(msg.type) == mavlink.MAV_MISSION_ERROR):
-                # PX4's "Unexpected waypoint index, aborting transfer": it is IDLE now
-                return self._restart()
+            if int(msg.type) == mavlink.MAV_MISSION_ERROR:
+                return self._px4_aborted()  # "Unexpected waypoint index, aborting transfer"
         return Step.CONTINUE
 
     def on_statustext(self, msg: Any) -> Outcome:
         """PX4 follows the MAV_MISSION_ERROR of an aborted download with a STATUSTEXT: when
         the ACK was lost, this says it is IDLE (both lost: ``RESTART_AFTER``)."""
-        if (self.vehicle.repeats_answered and self.phase is DownloadPhase.ITEMS
-                and PX4_ABORT_SAID in str(getattr(msg, "text", ""))):
+        if PX4_ABORT_SAID in str(getattr(msg, "text", "")):
+            return self._px4_aborted()
+        return Step.CONTINUE
+
+    def _px4_aborted(self) -> Outcome:
+        """A PX4 said it ended its side (IDLE now): begin again, if items are being asked
+        for (one abort's ACK and STATUSTEXT thus begin it again once)."""
+        if self.vehicle.repeats_answered and self.phase is DownloadPhase.ITEMS:
             self.nack = self.nack or result_name(mavlink.MAV_MISSION_ERROR)
             return self._restart()
         return Step.CONTINUE
