@@ -23,29 +23,14 @@ from stealthplan.mission import MAV_MISSION_TYPE_MISSION
 from stealthplan.vehicle import FakeVehicle, LossyRelay, parse_script
 
 
-def _px4(items: int, *, capacity: int = 100, loss: float = 0.0) -> tuple[FakeVehicle, Any]:
-    port = free_port()
+def _px4(items: int, *, capacity: int = 100, port: int | None = None
+         ) -> tuple[FakeVehicle, Any]:
+    port = port or free_port()
     v = FakeVehicle(f"udpin:127.0.0.1:{port}", autopilot="px4", capacity_items=capacity,
                     script=parse_script({}), fly=False).start()
     link = connect(f"udpout:127.0.0.1:{port}")
     upload(link, long_route(items), verify=False, check_home=False)
-    if loss:
-        link.close()
-        rport = free_port()
-        script = parse_script({"seed": 3, "link": {"drop": loss, "duplicate": 0.05,
-                                                   "reorder": 0.05}})
-        relay = LossyRelay(rport, ("127.0.0.1", port), script).start()
-        v.relay = relay  # type: ignore[attr-defined]  # stopped with the vehicle below
-        link = connect(f"udpout:127.0.0.1:{rport}")
     return v, link
-
-
-def _stop(v: FakeVehicle, link: Any) -> None:
-    link.close()
-    relay = getattr(v, "relay", None)
-    if relay is not None:
-        relay.stop()
-    v.stop()
 
 
 def test_fake_px4_answers_the_next_item_or_the_last_again_and_aborts_on_any_other() -> None:
@@ -138,7 +123,8 @@ def test_an_abort_whose_ack_was_lost_is_heard_in_its_statustext() -> None:
         assert max(timeouts, default=0) < RESTART_AFTER - 1
         assert compare_items(long_route(30), t.items, check_home=False) is None
     finally:
-        _stop(v, link)
+        link.close()
+        v.stop()
 
 
 @pytest.mark.slow
@@ -148,9 +134,18 @@ def test_a_500_item_px4_read_back_at_20_percent_loss_is_exact() -> None:
     times in 3: every 5 timeouts in a row (0.6 % of requests) began it again from item 0,
     and the walk back up kept the back-off of each lost answer."""
     items = long_route(500)
-    v, link = _px4(500, capacity=500, loss=0.2)
+    port, rport = free_port(), free_port()
+    v, link = _px4(500, capacity=500, port=port)
+    link.close()
+    script = parse_script({"seed": 3, "link": {"drop": 0.2, "duplicate": 0.05,
+                                               "reorder": 0.05}})
     try:
-        r = read_back(link, items, check_home=False, attempts=1, timeout_s=120.0)
-        assert r.exact, r.error
+        with LossyRelay(rport, ("127.0.0.1", port), script):
+            link = connect(f"udpout:127.0.0.1:{rport}")
+            try:
+                r = read_back(link, items, check_home=False, attempts=1, timeout_s=120.0)
+                assert r.exact, r.error
+            finally:
+                link.close()
     finally:
-        _stop(v, link)
+        v.stop()
