@@ -492,3 +492,40 @@ def test_a_warm_replan_on_a_mosaic_is_the_single_files(crop_pair: tuple[Path, Pa
     assert np.array_equal(p0, p1) and np.array_equal(a0, p0) and np.array_equal(a1, p1)
     # the re-plan is a new way (round the pop-up), not the briefed route's rest
     assert all(not np.array_equal(p0, r0[k:]) for k in range(len(r0)))
+
+
+def test_a_warm_replan_on_a_two_level_field_is_the_one_pass_fields(
+        crop_pair: tuple[Path, Path], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tiles planned as a long-range grid (thresholds lowered): the warm Planner's
+    re-plan without a pop-up searches a window of the two-level field (refined there first,
+    corridor_rho) and with one sums full-resolution fields; both give the one-pass field's
+    waypoints."""
+    from harness.popup import departure_and_site
+    from stealthplan import pipeline
+    from stealthplan import radar as radar_mod
+    from stealthplan.radar import Radar
+    from stealthplan.replan.session import Planner
+    from stealthplan.scenario import load_scenario
+    from stealthplan.search import levels as levels_mod
+
+    monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
+    monkeypatch.setattr(levels_mod, "LEVELS_MIN_CELLS", 0)
+    monkeypatch.setattr(levels_mod, "COARSE_TARGET_CELLS", 400)
+    sc = load_scenario(crop_pair[1])
+    got = []
+    for blocks in (True, False):
+        if not blocks:
+            monkeypatch.setattr(pipeline, "_rho_blocks", lambda terrain: False)
+        route = np.asarray(pipeline.plan_mission(sc).waypoints_xy_m)
+        dep, (x, y), ahead, _ = departure_and_site(route, 0.2, 0.5)
+        popup = Radar(x_m=x, y_m=y, range_m=1500.0, height_agl_m=15.0, name="pop-up")
+        planner = Planner(sc, margin_budget_s=None)
+        levels = planner.world.risk.rho_levels
+        plain = planner.replan(dep, route_ahead=ahead)
+        rp = planner.replan(dep, radars=[popup], route_ahead=ahead)
+        got.append((route, np.asarray(plain.plan.waypoints_xy_m),
+                    np.asarray(rp.plan.waypoints_xy_m), levels))
+    (r0, q0, p0, lv0), (r1, q1, p1, lv1) = got
+    assert lv0 is not None and lv0.refined.any() and lv1 is None
+    assert np.array_equal(r0, r1) and np.array_equal(q0, q1) and np.array_equal(p0, p1)
+    assert not np.array_equal(q0, p0)  # the pop-up moved the re-plan

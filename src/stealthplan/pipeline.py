@@ -304,6 +304,16 @@ def _on_cluster(runner: Runner | None) -> bool:
     return isinstance(runner, DaskRunner)
 
 
+def _rho_blocks(terrain: Terrain) -> bool:
+    """Whether this grid's rho is computed in two levels (:mod:`.corridor_rho`): a grid
+    searched coarse to fine, whose radars' fields are windowed."""
+    from .radar import WINDOW_MIN_CELLS
+    from .search.levels import LEVELS_MIN_CELLS
+
+    cells = terrain.shape[0] * terrain.shape[1]
+    return cells > LEVELS_MIN_CELLS and cells > WINDOW_MIN_CELLS
+
+
 def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             on_stage: StageCallback | None = None,
             on_grid: Callable[[int], None] | None = None,
@@ -332,18 +342,27 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
     with _stage("risk", timings, on_stage):
         from .progress import callback
 
+        blocks = _rho_blocks(terrain) and bool(radars)
         if _on_cluster(runner) and any(r.masking for r in radars):
             assert runner is not None
             remote = cluster_viewsheds(scenario, terrain, radars, runner=runner,
                                        on_radar=callback("viewsheds"))
             risk = risk_field(terrain, radars, altitude,
                               high_risk_ratio=scenario.search.high_risk_ratio,
-                              visibility=lambda i: remote[i].visible())
+                              visibility=lambda i: remote[i].visible(), rho_blocks=blocks)
         else:
             risk = risk_field(terrain, radars, altitude,
                               high_risk_ratio=scenario.search.high_risk_ratio,
-                              on_radar=callback("viewsheds"))
+                              on_radar=callback("viewsheds"), rho_blocks=blocks)
         passable = flyable & ~risk.high_risk
+        if blocks:  # rho's coarse level now; full resolution where the search refines it
+            from .corridor_rho import CorridorRho
+            from .search.levels import coarse_factor
+
+            rows, cols = terrain.shape
+            levels = CorridorRho(risk, passable, coarse_factor(rows * cols),
+                                 lattice=risk.rho_lattice)
+            risk = replace(risk, rho_levels=levels, rho_lattice=None)
         if large:  # the viewsheds' windows, before the search's corridor
             release_freed_memory()
     start_cell = _endpoint(scenario, "start", start_xy, terrain, flyable, risk)
@@ -370,7 +389,8 @@ def run_search(world: World, *, w: float | None = None, beta: float | None = Non
                              world.start_cell, world.goal_cell, w=s.w if w is None else w,
                              risk_weight=s.risk_weight,
                              node_risk_weight=s.node_risk_weight if beta is None else beta,
-                             plain_astar=plain_astar, aspect=aspect, on_progress=report)
+                             plain_astar=plain_astar, aspect=aspect, on_progress=report,
+                             rho_levels=world.risk.rho_levels)
     except NoPathError:
         from .blockage import find_blockage, unreachable_message
 

@@ -29,6 +29,7 @@ from .terrain import Terrain, bilinear
 from .viewshed import viewshed
 
 if TYPE_CHECKING:
+    from .corridor_rho import CorridorRho
     from .uncertainty.draws import GridContext
 
 #: Ranges below this (m) are clamped: a radar exactly on a node must not divide by zero.
@@ -90,6 +91,12 @@ class RiskField:
     #: each radar's window (row0, row1, col0, col1, inclusive: radars x 4) where
     #: ``visible_bits`` is the windowed layout; None: the whole-grid layout
     los_windows: npt.NDArray[np.int64] | None = None
+    #: computed with ``rho_blocks``: ``rho`` is full resolution only where this has refined
+    #: it, its blocks' coarse level elsewhere (:mod:`stealthplan.corridor_rho`)
+    rho_levels: CorridorRho | None = None
+    #: computed with ``rho_blocks``, until the pipeline makes ``rho_levels`` from it: sum_i
+    #: rho_i on the coarse level's lattice (``corridor_rho.lattice_shape``)
+    rho_lattice: npt.NDArray[np.float64] | None = None
 
     def los_layout(self) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.int64],
                                   npt.NDArray[np.int64]]:
@@ -200,6 +207,18 @@ def _rho_points(x, y, z, row, col, par, bits, offsets, windows, summed, out):  #
 
 
 @njit(cache=True, nogil=True)
+def rho_ratio(dx, dy2, dz2, rmax2, weight):  # type: ignore[no-untyped-def]
+    """rho_i = alpha_i (R_max_i / R_i)^4 (eq. 8) from the offsets to the antenna (dx, and
+    dy^2, dz^2), R_i clamped to MIN_RANGE_M: the one expression every grid kernel of eq. 8
+    evaluates, so that their values agree bit for bit."""
+    d2 = dx * dx + dy2 + dz2
+    if d2 < MIN_RANGE_M * MIN_RANGE_M:
+        d2 = MIN_RANGE_M * MIN_RANGE_M
+    q = rmax2 / d2
+    return weight * q * q
+
+
+@njit(cache=True, nogil=True)
 def accumulate_rho(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, range_m,  # type: ignore[no-untyped-def]
                 weight, ratio_threshold, masking, win, vis_r0, vis_c0):
     """Add one radar's rho_i = alpha_i V_i (R_max_i / R_i)^4 (eq. 8) to ``rho`` (in place) on
@@ -214,7 +233,6 @@ def accumulate_rho(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, rang
     """
     rows, cols = rho.shape
     rmax2 = range_m * range_m
-    min2 = MIN_RANGE_M * MIN_RANGE_M
     per_cell = alt.shape[0] == rows and alt.shape[1] == cols
     set_bits = bits.shape[0] > 0
     dz = alt_scalar - rz
@@ -230,11 +248,7 @@ def accumulate_rho(rho, high, bits, vis, alt, alt_scalar, cell, rx, ry, rz, rang
             if per_cell:
                 dz = alt[r, c] - rz
                 dz2 = dz * dz
-            d2 = (x - rx) * (x - rx) + dy2 + dz2
-            if d2 < min2:
-                d2 = min2
-            q = rmax2 / d2
-            ratio = weight * q * q
+            ratio = rho_ratio(x - rx, dy2, dz2, rmax2, weight)
             if set_bits:
                 idx = base + c
                 bits[idx >> 3] |= np.uint8(1 << (7 - (idx & 7)))
@@ -258,6 +272,7 @@ def risk_field(
     workers: int | None = None,
     on_radar: Callable[[int, int], None] | None = None,
     visibility: Callable[[int], BoolArray] | None = None,
+    rho_blocks: bool = False,
 ) -> RiskField:
     """Masked risk field of ``radars`` over ``terrain`` for a UAV at ``altitude_m`` (eqs. 5-9).
 
@@ -267,16 +282,18 @@ def risk_field(
     ``visibility(i)``, where given, is masked radar i's V_i computed elsewhere (a cluster's
     :func:`compute_viewshed`, bitwise the viewshed this function would compute); rho_i is
     still added here, in the same order, so the field is bitwise the same either way.
+    ``rho_blocks`` (a grid above WINDOW_MIN_CELLS only): V_i and the high-risk mask as
+    without it, rho left zero for :class:`~stealthplan.corridor_rho.CorridorRho` to fill.
     """
     radars = tuple(radars)
     alt = altitude_grid(altitude_m)
-    windows = None
+    windows = lattice = None
     if terrain.shape[0] * terrain.shape[1] > WINDOW_MIN_CELLS:
         from .reach import windowed_layers
 
-        rho, high, bits, windows, ant = windowed_layers(
+        rho, high, bits, windows, ant, lattice = windowed_layers(
             terrain, radars, alt, high_risk_ratio=high_risk_ratio, curvature=curvature,
-            workers=workers, on_radar=on_radar, visibility=visibility)
+            workers=workers, on_radar=on_radar, visibility=visibility, rho_blocks=rho_blocks)
     else:
         rho, high, bits, ant = _radar_layers(terrain, radars, alt,
                                              high_risk_ratio=high_risk_ratio,
@@ -285,7 +302,7 @@ def risk_field(
     return RiskField(
         terrain=terrain, radars=radars, altitude_m=alt, rho=rho, high_risk=high,
         visible_bits=bits, antenna_alt_m=tuple(ant), high_risk_ratio=high_risk_ratio,
-        los_windows=windows,
+        los_windows=windows, rho_lattice=lattice,
     )
 
 

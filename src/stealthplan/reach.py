@@ -35,6 +35,7 @@ from numba import njit
 
 from . import los
 from .arrays import BoolArray, FloatArray
+from .corridor_rho import lattice_add, lattice_shape, mark_high, touch_pages
 from .radar import (
     Radar,
     RiskField,
@@ -217,12 +218,16 @@ def _fine_viewshed(terrain: Terrain, elev32: npt.NDArray[np.float32], fr: float,
 def windowed_layers(
     terrain: Terrain, radars: tuple[Radar, ...], alt: FloatArray, *, high_risk_ratio: float,
     curvature: bool, workers: int | None, on_radar: Callable[[int, int], None] | None = None,
-    visibility: Callable[[int], BoolArray] | None = None,
+    visibility: Callable[[int], BoolArray] | None = None, rho_blocks: bool = False,
 ) -> tuple[npt.NDArray[np.float32], BoolArray, npt.NDArray[np.uint8], npt.NDArray[np.int64],
-           list[float]]:
-    """sum_i rho_i, the high-risk mask, the windowed V_i bits, the windows (radars x 4) and
-    the antenna altitudes of ``radars`` (module docstring); ``on_radar(k, n)`` after each
-    radar; ``visibility(i)`` a masked radar's V_i on the grid where computed elsewhere."""
+           list[float], npt.NDArray[np.float64] | None]:
+    """sum_i rho_i, the high-risk mask, the windowed V_i bits, the windows (radars x 4),
+    the antenna altitudes of ``radars`` (module docstring) and None; ``on_radar(k, n)`` after
+    each radar; ``visibility(i)`` a masked radar's V_i on the grid where computed elsewhere.
+    ``rho_blocks``: rho is left zero, each radar's high-risk cells are found within
+    ``corridor_rho.high_box`` only, and the last value is sum_i rho_i on the coarse level's
+    lattice (``corridor_rho.lattice_add``), from which
+    :class:`~stealthplan.corridor_rho.CorridorRho` makes rho's two levels."""
     rows, cols = terrain.shape
     cell = terrain.cell_size_m
     ant = antenna_altitudes(terrain, radars)
@@ -237,6 +242,8 @@ def windowed_layers(
               else np.zeros((1, 1), dtype=np.float32))
     target, alt_grid, alt_scalar = flight_target(alt)
     no_bits = np.zeros(0, dtype=np.uint8)
+    lattice = (np.zeros(lattice_shape(terrain.shape), dtype=np.float64) if rho_blocks
+               else None)
     scratch = WindowScratch()
     blocks32 = (block_means(elev32, OUTER_BLOCK) if visibility is None and any(
         r.masking and inner_window(terrain, r, w) is not None for r, w in zip(radars, wins,
@@ -257,9 +264,18 @@ def windowed_layers(
         r, (r0, r1, c0, c1) = radars[i], wins[i]
         if vis is None:
             vis = np.ones((r1 - r0 + 1, c1 - c0 + 1), dtype=bool)
-        accumulate_rho(rho, high, no_bits, vis, alt_grid, alt_scalar, cell, r.x_m,
-                       r.y_m, ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
-                       np.array(wins[i], dtype=np.int64), r0, c0)
+        if lattice is not None:
+            fr, fc = terrain.fractional_index(r.x_m, r.y_m)
+            mark_high(high, vis, wins[i], fr=float(fr), fc=float(fc), cell_m=cell,
+                      alt=alt_grid, alt_scalar=alt_scalar, site=(r.x_m, r.y_m, ant[i]),
+                      range_m=r.range_m, weight=r.weight, ratio_threshold=high_risk_ratio,
+                      masking=r.masking)
+            lattice_add(lattice, vis, wins[i], terrain, alt_grid, alt_scalar,
+                        (r.x_m, r.y_m, ant[i]), r)
+        else:
+            accumulate_rho(rho, high, no_bits, vis, alt_grid, alt_scalar, cell, r.x_m,
+                           r.y_m, ant[i], r.range_m, r.weight, high_risk_ratio, r.masking,
+                           np.array(wins[i], dtype=np.int64), r0, c0)
         packed = np.packbits(vis)
         bits[offsets[i]:offsets[i] + packed.size] = packed
         if on_radar is not None:
@@ -270,6 +286,8 @@ def windowed_layers(
     threads = max(1, min(workers or os.cpu_count() or 1, 2))
     with ThreadPoolExecutor(max_workers=1) as adder:
         last: Future[None] | None = None
+        if rho_blocks:  # rho's pages become resident beside the first viewshed, not later
+            last = adder.submit(touch_pages, rho)
         for i in range(len(radars)):
             vis = part(i, threads)
             if last is not None:
@@ -277,7 +295,7 @@ def windowed_layers(
             last = adder.submit(add, i, vis)
         if last is not None:
             last.result()
-    return rho, high, bits, windows, ant
+    return rho, high, bits, windows, ant, lattice
 
 
 def extend_risk_field(
@@ -286,10 +304,13 @@ def extend_risk_field(
 ) -> RiskField:
     """``risk`` plus ``radars`` (eqs. 5-9): only the new radars' viewsheds and rho_i are
     computed, and added to a copy of the field (the re-plan's pop-up radars). Equal to
-    ``risk_field`` over all the radars up to float32 rounding of the sum's order."""
+    ``risk_field`` over all the radars up to float32 rounding of the sum's order. A field
+    in two levels (``rho_levels``) is refined everywhere first."""
     radars = tuple(radars)
     if not radars:
         return risk
+    if risk.rho_levels is not None:  # the sum below is of full-resolution fields
+        risk.rho_levels.refine_all()
     new = risk_field(risk.terrain, radars, risk.altitude_m,
                      high_risk_ratio=risk.high_risk_ratio, curvature=curvature,
                      workers=workers)

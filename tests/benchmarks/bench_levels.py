@@ -10,9 +10,13 @@ degree: 3601 = SRTM1, 1201 = SRTM3), and per seed a scenario with ``--radars`` m
 pipeline (loader, masked risk field), then runs the eq. 10 search with w = 1 on the whole
 grid and through search/levels.py forced to two levels (min_cells = 0), and prints per seed:
 both costs, the ratio, explored nodes and CPU times, then the worst and mean ratio (a
-Markdown table). Seeds whose start or goal is unflyable are skipped (and said so) until
-``--scenarios`` ran. ``--coarse-factor 11`` uses the block side the 3x3 mosaic of 3601^2
-tiles gets.
+Markdown table). The levels run as the pipeline's plans do, on rho in two levels
+(corridor_rho.py: the coarse level estimated on a lattice, rho refined only in the corridor
+and its margin: "refined share" of the blocks); "ratio, coarse mean" is the same search on
+the coarse mean of the full-resolution field (search/levels.py's coarsen), for comparison.
+"levels CPU s" includes the two-level rho's construction. Seeds whose start or goal is
+unflyable are skipped (and said so) until ``--scenarios`` ran. ``--coarse-factor 11`` uses
+the block side the 3x3 mosaic of 3601^2 tiles gets.
 """
 
 from __future__ import annotations
@@ -71,20 +75,25 @@ def main() -> None:
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/bench_levels"))
     args = ap.parse_args()
 
+    from dataclasses import replace
+
+    from stealthplan.corridor_rho import CorridorRho
     from stealthplan.errors import NoPathError, ScenarioError
     from stealthplan.pipeline import prepare
     from stealthplan.scenario import load_scenario
     from stealthplan.search import search
-    from stealthplan.search.levels import search_levels
+    from stealthplan.search.levels import coarse_factor, search_levels
 
     args.workdir.mkdir(parents=True, exist_ok=True)
     tif = args.workdir / f"tile_{args.size}.tif"
     if not tif.exists():
         make_tile(tif, args.size, seed=7)
-    print("| seed | grid | full cost (m) | corridor cost (m) | ratio | full explored | "
-          "levels explored (coarse + fine) | full CPU s | levels CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    ratios = []
+    print("| seed | grid | full cost (m) | corridor cost (m) | ratio | ratio, coarse mean | "
+          "full explored | levels explored (coarse + fine) | refined share | full CPU s | "
+          "levels CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    ratios: list[float] = []
+    ratios_mean: list[float] = []
     for seed in range(3 * args.scenarios):
         if len(ratios) >= args.scenarios:
             break
@@ -105,23 +114,32 @@ def main() -> None:
             t1 = time.process_time()
             cells = world.passable.size
             target = cells // args.coarse_factor**2 if args.coarse_factor else None
-            lv = (search_levels(*args_, min_cells=0, coarse_target_cells=target, **kw)
-                  if target else search_levels(*args_, min_cells=0, **kw))
+            # the pipeline's two-level rho (corridor_rho): the coarse level estimated on
+            # its lattice, full resolution only where refined; on a copy of the field
+            k = coarse_factor(cells, target)
+            two = replace(world.risk, rho=np.zeros_like(world.risk.rho))
+            levels = CorridorRho(two, world.passable, k)
+            lv = search_levels(world.passable, two.rho, *args_[2:], min_cells=0,
+                               coarse_target_cells=target, rho_levels=levels, **kw)
             t2 = time.process_time()
+            mean = search_levels(*args_, min_cells=0, coarse_target_cells=target, **kw)
         except NoPathError as exc:
             print(f"| {seed} | no path: {exc} |")
             continue
         ratio = lv.path_cost / full.path_cost
         ratios.append(ratio)
+        ratios_mean.append(mean.path_cost / full.path_cost)
         rows, cols = world.terrain.shape
         print(f"| {seed} | {rows}x{cols} | {full.path_cost:.0f} | {lv.path_cost:.0f} | "
-              f"{ratio:.5f} | {full.explored_nodes:,} | "
+              f"{ratio:.5f} | {ratios_mean[-1]:.5f} | {full.explored_nodes:,} | "
               f"{' + '.join(f'{x.explored_nodes:,}' for x in lv.levels)} | "
-              f"{t1 - t0:.2f} | {t2 - t1:.2f} |", flush=True)
+              f"{levels.refined.mean():.3f} | {t1 - t0:.2f} | {t2 - t1:.2f} |", flush=True)
     if ratios:
-        r = np.array(ratios)
-        print(f"\n{len(r)} scenarios: worst ratio {r.max():.5f}, mean {r.mean():.5f}, "
-              f"within 1 %: {int((r <= 1.01).sum())}/{len(r)}")
+        for name, rs in (("two-level rho", ratios), ("coarse mean of the full field",
+                                                      ratios_mean)):
+            r = np.array(rs)
+            print(f"\n{len(r)} scenarios, {name}: worst ratio {r.max():.5f}, mean "
+                  f"{r.mean():.5f}, within 1 %: {int((r <= 1.01).sum())}/{len(r)}")
 
 
 if __name__ == "__main__":

@@ -318,6 +318,8 @@ class Planner:
         tries = [window] if window != (0, rows, 0, cols) else []
         tries.append((0, rows, 0, cols))
         for k, (r0, r1, c0, c1) in enumerate(tries):
+            if world.risk.rho_levels is not None:  # a long-range field: rho where searched
+                world.risk.rho_levels.refine_box(r0, r1, c0, c1)
             passable = np.ascontiguousarray(world.passable[r0:r1, c0:c1])
             rho = np.ascontiguousarray(world.risk.rho[r0:r1, c0:c1])
             try:

@@ -5,7 +5,9 @@ Below :data:`LEVELS_MIN_CELLS` the grid is searched in one level, exactly as
 :func:`.astar.search` does. Above it:
 
 1. a coarse grid of ``k x k`` blocks over the whole area, its rho the mean of rho over each
-   block's passable cells; :func:`.astar.search` runs on it at cell size ``k *
+   block's passable cells (given ``rho_levels``, as the pipeline's plans are: that mean
+   estimated on a lattice, and rho full resolution only where refined,
+   :mod:`stealthplan.corridor_rho`); :func:`.astar.search` runs on it at cell size ``k *
    cell_size_m`` between the blocks holding start and goal twice: with a block passable where
    at least half its cells are (few false shortcuts) and where any is (no way lost);
 2. the full-resolution search runs inside a corridor: both coarse routes' blocks dilated by
@@ -24,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -32,6 +35,9 @@ from scipy import ndimage
 from ..arrays import BoolArray, lazy_zeros
 from ..errors import NoPathError
 from .astar import AspectField, GridPath, cell_centres_m, search
+
+if TYPE_CHECKING:
+    from ..corridor_rho import CorridorRho
 
 #: Grids up to this many cells are searched in one level (every shipped mission; one 3601^2
 #: SRTM tile, 1.3e7 cells, too).
@@ -72,19 +78,21 @@ class LevelledPath(GridPath):
     corridor: BoolArray | None = None
 
 
-def coarse_factor(cells: int, target_cells: int = COARSE_TARGET_CELLS) -> int:
-    """Block side k (>= 2) for a coarse level of about ``target_cells`` blocks."""
-    return max(2, math.ceil(math.sqrt(cells / max(1, target_cells))))
+def coarse_factor(cells: int, target_cells: int | None = None) -> int:
+    """Block side k (>= 2) for a coarse level of about ``target_cells`` blocks (None:
+    COARSE_TARGET_CELLS)."""
+    target = COARSE_TARGET_CELLS if target_cells is None else target_cells
+    return max(2, math.ceil(math.sqrt(cells / max(1, target))))
 
 
 def coarsen(passable: BoolArray, rho: npt.NDArray[np.floating], k: int, *,
             min_fraction: float = 0.0) -> tuple[BoolArray, npt.NDArray[np.float32]]:
     """The ``k x k`` block grid: passable where more than ``min_fraction`` of its cells
-    (of those on the grid) are (0: any), rho the mean of rho over the passable cells (0
-    where none). Computed a strip of k rows at a time (float64 sums)."""
+    (of those on the grid) are (0: any; :func:`coarse_passable`), rho the mean of rho over
+    the passable cells (0 where none). Computed a strip of k rows at a time (float64
+    sums)."""
     rows, cols = passable.shape
     br, bc = -(-rows // k), -(-cols // k)
-    cp = np.zeros((br, bc), dtype=np.bool_)
     crho = np.zeros((br, bc), dtype=np.float32)
     starts = np.arange(0, cols, k)
     for i in range(br):
@@ -92,10 +100,22 @@ def coarsen(passable: BoolArray, rho: npt.NDArray[np.floating], k: int, *,
         r = np.where(p, rho[i * k:(i + 1) * k], 0.0).astype(np.float64)
         cnt = np.add.reduceat(p.sum(axis=0), starts)
         tot = np.add.reduceat(r.sum(axis=0), starts)
-        size = np.add.reduceat(np.full(cols, p.shape[0]), starts)
-        cp[i] = (cnt > 0) & (cnt >= min_fraction * size)
         crho[i] = np.where(cnt > 0, tot / np.maximum(cnt, 1), 0.0)
-    return cp, crho
+    return coarse_passable(passable, k, min_fraction=min_fraction), crho
+
+
+def coarse_passable(passable: BoolArray, k: int, *, min_fraction: float = 0.0) -> BoolArray:
+    """:func:`coarsen`'s passable blocks alone (no rho), a strip of k rows at a time."""
+    rows, cols = passable.shape
+    br, bc = -(-rows // k), -(-cols // k)
+    cp = np.zeros((br, bc), dtype=np.bool_)
+    starts = np.arange(0, cols, k)
+    size = np.add.reduceat(np.ones(cols, dtype=np.int64), starts)
+    for i in range(br):
+        p = passable[i * k:(i + 1) * k]
+        cnt = np.add.reduceat(p.sum(axis=0), starts)
+        cp[i] = (cnt > 0) & (cnt >= min_fraction * size * p.shape[0])
+    return cp
 
 
 def search_levels(
@@ -110,13 +130,18 @@ def search_levels(
     node_risk_weight: float,
     plain_astar: bool = False,
     aspect: AspectField | None = None,
-    min_cells: int = LEVELS_MIN_CELLS,
-    coarse_target_cells: int = COARSE_TARGET_CELLS,
+    min_cells: int | None = None,
+    coarse_target_cells: int | None = None,
     corridor_blocks: int = CORRIDOR_BLOCKS,
     on_progress: ProgressCallback | None = None,
+    rho_levels: CorridorRho | None = None,
 ) -> LevelledPath:
     """The eq. 10 search of :func:`.astar.search` (same arguments), in one level up to
-    ``min_cells`` cells and coarse to fine above (module docstring)."""
+    ``min_cells`` cells (None: LEVELS_MIN_CELLS) and coarse to fine above (module
+    docstring). ``rho_levels``: ``rho``
+    is full resolution only where that refines it (:mod:`stealthplan.corridor_rho`); the
+    coarse level's rho is its ``coarse``, and each corridor (with its margin), or the whole
+    grid, is refined before it is searched."""
     kw: dict[str, float | bool] = dict(w=w, risk_weight=risk_weight,
                                        node_risk_weight=node_risk_weight,
                                        plain_astar=plain_astar)
@@ -128,21 +153,26 @@ def search_levels(
 
     rows, cols = passable.shape
     cells = rows * cols
-    if cells <= min_cells:
+    if cells <= (LEVELS_MIN_CELLS if min_cells is None else min_cells):
+        if rho_levels is not None:
+            rho_levels.refine_all()
         p = run(passable, rho, cell_size_m, start, goal, aspect)
         return _levelled(p, (SearchLevel(float(cell_size_m), cells, p.explored_nodes),))
-    k = coarse_factor(cells, coarse_target_cells)
+    k = coarse_factor(cells, coarse_target_cells) if rho_levels is None else rho_levels.k
     cs = (int(start[0]) // k, int(start[1]) // k)
     cg = (int(goal[0]) // k, int(goal[1]) // k)
     if not (0 <= start[0] < rows and 0 <= start[1] < cols and passable[start]
             and 0 <= goal[0] < rows and 0 <= goal[1] < cols and passable[goal]):
-        run(passable, rho, cell_size_m, start, goal, aspect)  # raises its error
+        run(passable, rho, cell_size_m, start, goal, aspect)  # raises its error (rho unread)
     levels: list[SearchLevel] = []
     on_route: BoolArray | None = None
     # two coarse routes, on blocks at least half passable (few false shortcuts) and on blocks
     # with any passable cell (no way lost); the corridor holds both, the fine search picks
     for frac in COARSE_MIN_FRACTIONS:
-        cp, crho = coarsen(passable, np.asarray(rho), k, min_fraction=frac)
+        if rho_levels is None:
+            cp, crho = coarsen(passable, np.asarray(rho), k, min_fraction=frac)
+        else:
+            cp, crho = coarse_passable(passable, k, min_fraction=frac), rho_levels.coarse.copy()
         cp[cs] = cp[cg] = True  # the end blocks hold passable end cells
         try:
             coarse = run(cp, crho, cell_size_m * k, cs, cg, None)
@@ -159,6 +189,8 @@ def search_levels(
         while radius < max(cp.shape):
             band = ndimage.binary_dilation(on_route, structure=np.ones((3, 3), bool),
                                            iterations=radius)
+            if rho_levels is not None:
+                rho_levels.refine_corridor(band)
             try:
                 fine = _corridor_search(passable, rho, cell_size_m, start, goal, band, k,
                                         aspect=aspect, kw=kw)
@@ -172,6 +204,8 @@ def search_levels(
                 on_progress("search levels", 2, 2)
             return _levelled(fine, tuple(levels), block=k, corridor=band)
     # no coarse route, or every corridor failed: the whole grid decides (its error is exact)
+    if rho_levels is not None:
+        rho_levels.refine_all()
     p = run(passable, rho, cell_size_m, start, goal, aspect)
     levels.append(SearchLevel(float(cell_size_m), cells, p.explored_nodes))
     if on_progress is not None:
