@@ -252,3 +252,62 @@ def test_a_pop_up_added_to_a_two_level_field_sums_full_resolution_fields(
     b = extend_risk_field(two, popup)
     assert np.array_equal(a.rho, b.rho) and np.array_equal(a.high_risk, b.high_risk)
     assert b.rho_levels is None
+
+
+def test_points_outside_the_refined_blocks_refine_their_neighbourhood(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    t, one, two = fields(monkeypatch)
+    k = 10
+    levels = CorridorRho(two, ~one.high_risk, k)
+    inside = np.argwhere(levels.refined)
+    fresh = np.argwhere(~levels.refined)
+    bi, bj = (int(v) for v in fresh[len(fresh) // 2])
+    x, y = t.cell_centre(bi * k + 2, bj * k + 3)
+    n = levels.refine_along(t, np.array([[float(x), float(y)]]))
+    m = cr.REFINE_MARGIN_BLOCKS
+    want = np.zeros_like(levels.refined)
+    want[max(0, bi - m):bi + m + 1, max(0, bj - m):bj + m + 1] = True
+    assert levels.refined[want].all() and n > 0
+    assert levels.refine_along(t, np.array([[float(x), float(y)]])) == 0
+    assert len(inside) + n == int(levels.refined.sum())
+    got = two.rho[want.repeat(k, 0).repeat(k, 1)[:t.shape[0], :t.shape[1]]]
+    exact = one.rho[want.repeat(k, 0).repeat(k, 1)[:t.shape[0], :t.shape[1]]]
+    assert np.array_equal(got, exact)
+
+
+def test_a_curve_that_leaves_the_refined_blocks_is_faired_again_on_them(
+        monkeypatch: pytest.MonkeyPatch, run_cli, tmp_path: Path) -> None:
+    """A narrow corridor (1 block) and no margin: the unseen mission's curve leaves the
+    refined blocks, which are refined around it, and the trajectory is faired once more."""
+    import functools
+
+    from stealthplan import pipeline
+    from stealthplan.search import levels as levels_mod
+
+    monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
+    monkeypatch.setattr(levels_mod, "LEVELS_MIN_CELLS", 0)
+    monkeypatch.setattr(levels_mod, "COARSE_TARGET_CELLS", 2500)
+    monkeypatch.setattr(cr, "REFINE_MARGIN_BLOCKS", 0)
+    monkeypatch.setattr(levels_mod, "search_levels",
+                        functools.partial(levels_mod.search_levels, corridor_blocks=1))
+    fairings: list[object] = []
+    real = pipeline.trajectory_outcome
+
+    def counted(*a, **k):  # type: ignore[no-untyped-def]
+        out = real(*a, **k)
+        fairings.append((a[0].risk.rho_levels, out.trajectory))
+        return out
+
+    monkeypatch.setattr(pipeline, "trajectory_outcome", counted)
+    sc = DEMO.parent / "unseen.toml"
+    code, _, err = run_cli("plan", sc, "--out", tmp_path / "o", "-q")
+    assert code == 0, err
+    assert len(fairings) == 2
+    levels, traj = fairings[-1]
+    assert isinstance(levels, CorridorRho)
+    from stealthplan.scenario import load_scenario
+
+    terrain = pipeline.load_terrain(load_scenario(sc))
+    pts = traj.sample(terrain.cell_size_m)  # type: ignore[attr-defined]
+    r, c = terrain.cell_of(pts[:, 0], pts[:, 1])
+    assert levels.refined[r // levels.k, c // levels.k].all()

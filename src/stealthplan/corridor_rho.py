@@ -37,9 +37,11 @@ from .terrain import Terrain
 
 #: The coarse level's lattice: one cell in SAMPLE_STEP x SAMPLE_STEP.
 SAMPLE_STEP = 4
-#: The full-resolution rho is filled this many blocks beyond the corridor (the fairing's
-#: curve leaves the grid path by less).
-REFINE_MARGIN_BLOCKS = 2
+#: The full-resolution rho is filled this many blocks beyond the corridor. The fairing's
+#: curve on the 3 x 3 mosaic left the corridor by up to 4 blocks (1.2 km) where the grid path
+#: runs along its edge; one that leaves this margin is refined around and faired again
+#: (``pipeline.trajectory_stage``).
+REFINE_MARGIN_BLOCKS = 4
 
 
 def lattice_shape(shape: tuple[int, int], step: int = 0) -> tuple[int, int]:
@@ -250,6 +252,20 @@ class CorridorRho:
         grown = ndimage.binary_dilation(band, structure=np.ones((3, 3), bool),
                                         iterations=REFINE_MARGIN_BLOCKS)
         return self.refine(grown)
+
+    def refine_along(self, terrain: Terrain, xy_m: npt.NDArray[np.float64]) -> int:
+        """:meth:`refine` on the blocks within REFINE_MARGIN_BLOCKS of the points ``xy_m``
+        (N x 2, local metres) where any of them lies in a block not refined yet; 0 (nothing
+        done) where every point's block is."""
+        row, col = terrain.cell_of(xy_m[:, 0], xy_m[:, 1])
+        br, bc = self.refined.shape
+        bi = np.clip(row // self.k, 0, br - 1)
+        bj = np.clip(col // self.k, 0, bc - 1)
+        if self.refined[bi, bj].all():
+            return 0
+        hit = np.zeros_like(self.refined)
+        hit[bi, bj] = True
+        return self.refine_corridor(hit)
 
     def refine_box(self, row0: int, row1: int, col0: int, col1: int) -> int:
         """:meth:`refine` on the blocks holding cells row0..row1 - 1, col0..col1 - 1."""

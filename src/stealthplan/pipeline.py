@@ -563,12 +563,21 @@ def trajectory_stage(world: World, path: GridPath, *, margin_budget_s: float | N
     5.2) with its report and the track margin kept (m): the scenario's, or 0 where the route
     is too tight for it (the report says so). An unflyable curve raises NoPathError. ``plan``
     and the re-plan (``planner.Planner``, with ``margin_budget_s``: see :func:`run_method`)
-    both call it."""
-    outcome = trajectory_outcome(world, grid_route(world, path),
-                                 method=world.scenario.trajectory.method,
-                                 limits=flight_limits(world.scenario),
-                                 margin_budget_s=margin_budget_s,
-                                 start_heading_rad=start_heading_rad)
+    both call it. On a field whose rho is full resolution only where refined
+    (:mod:`.corridor_rho`), a curve that leaves the refined blocks has them refined around it
+    and is faired once more: what it flies through is priced cell by cell."""
+    def fair() -> TrajectoryOutcome:
+        return trajectory_outcome(world, grid_route(world, path),
+                                  method=world.scenario.trajectory.method,
+                                  limits=flight_limits(world.scenario),
+                                  margin_budget_s=margin_budget_s,
+                                  start_heading_rad=start_heading_rad)
+
+    outcome = fair()
+    levels = world.risk.rho_levels
+    if levels is not None and outcome.trajectory is not None and levels.refine_along(
+            world.terrain, outcome.trajectory.sample(world.terrain.cell_size_m)):
+        outcome = fair()
     if outcome.problem is not None:
         raise NoPathError(outcome.problem)
     assert outcome.trajectory is not None and outcome.report is not None

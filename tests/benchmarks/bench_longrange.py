@@ -19,7 +19,7 @@ run:
   distance), where gdal-bin is installed;
 - scikit-image's ``MCP_Geometric`` (Dijkstra, 8-connected) on the full-resolution cost
   ``1 + risk_weight * rho`` of the same risk field (a child process that prepares the world
-  itself), with the cost of our route on the same field: our corridor route against the
+  itself and refines its rho everywhere, corridor_rho.py: the one-pass field), with the cost of our route on the same field: our corridor route against the
   full-resolution optimum.
 """
 
@@ -146,6 +146,8 @@ from stealthplan.trajectory import exposure
 sc = load_scenario(sys.argv[1])
 t0 = time.perf_counter()
 w = prepare(sc)
+if w.risk.rho_levels is not None:  # MCP's optimum on the full-resolution field
+    w.risk.rho_levels.refine_all()
 t1 = time.perf_counter()
 lam = sc.search.risk_weight
 cost = (1.0 + lam * w.risk.rho.astype(np.float64)) * w.terrain.cell_size_m
