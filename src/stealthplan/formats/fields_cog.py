@@ -8,7 +8,8 @@ Here:
   deflate with the floating-point predictor, overviews by averaging, halving down to one
   tile) on the planning grid: inside the corridor the
   full-resolution search ran in (``search.levels``) each cell's own value, elsewhere the
-  mean over its coarse block (k x k cells: the coarse search's level). Bands: elevation_m,
+  mean over its coarse block (k x k cells: the coarse search's level; a plan's rho there
+  is already its coarse level, estimated on a lattice: ``corridor_rho``). Bands: elevation_m,
   flyable (0/1; elsewhere the block's flyable share), rho, seen_by (how many radars' lines
   of sight reach the cell) and full_resolution (1 in the corridor, 0 where block means), and
   the dataset's ``STEALTHPLAN_RESOLUTION`` tag says the same in words;
