@@ -19,8 +19,9 @@ run:
   distance), where gdal-bin is installed;
 - scikit-image's ``MCP_Geometric`` (Dijkstra, 8-connected) on the full-resolution cost
   ``1 + risk_weight * rho`` of the same risk field (a child process that prepares the world
-  itself and refines its rho everywhere, corridor_rho.py: the one-pass field), with the cost of our route on the same field: our corridor route against the
-  full-resolution optimum.
+  itself and refines its rho everywhere, corridor_rho.py: the one-pass field), with the
+  cost of our route on the same field: our corridor route against the full-resolution
+  optimum.
 """
 
 from __future__ import annotations
