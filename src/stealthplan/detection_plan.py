@@ -77,9 +77,10 @@ def detection_search(world: World, hz: HazardGrid, mu: float, *, w: float | None
 
 def fairing_world(world: World, hz: HazardGrid, mu: float) -> World:
     """The world the fairing reads for the detection objective: the hazard in place of rho and
-    mu in place of lambda (every exact figure, exposure included, still reads the radars)."""
+    mu in place of lambda (every exact figure, exposure included, still reads the radars); the
+    hazard is full resolution everywhere, so no two-level rho (corridor_rho) goes with it."""
     sc = world.scenario
-    return replace(world, risk=replace(world.risk, rho=hz.h),
+    return replace(world, risk=replace(world.risk, rho=hz.h, rho_levels=None),
                    scenario=replace(sc, search=replace(sc.search, risk_weight=mu)))
 
 
