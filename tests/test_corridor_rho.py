@@ -276,38 +276,43 @@ def test_points_outside_the_refined_blocks_refine_their_neighbourhood(
 
 
 def test_a_curve_that_leaves_the_refined_blocks_is_faired_again_on_them(
-        monkeypatch: pytest.MonkeyPatch, run_cli, tmp_path: Path) -> None:
-    """A narrow corridor (1 block) and no margin: the unseen mission's curve leaves the
-    refined blocks, which are refined around it, and the trajectory is faired once more."""
-    import functools
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The demo's world as a long-range grid, its rho refined only on the blocks of the
+    grid path's cells (no corridor, no margin): the faired curve leaves them, they are
+    refined around it, the trajectory is faired again, and the result is the one-pass
+    field's curve."""
+    from dataclasses import replace
 
     from stealthplan import pipeline
-    from stealthplan.search import levels as levels_mod
+    from stealthplan.scenario import load_scenario
 
     monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
-    monkeypatch.setattr(levels_mod, "LEVELS_MIN_CELLS", 0)
-    monkeypatch.setattr(levels_mod, "COARSE_TARGET_CELLS", 2500)
-    monkeypatch.setattr(cr, "REFINE_MARGIN_BLOCKS", 0)
-    monkeypatch.setattr(levels_mod, "search_levels",
-                        functools.partial(levels_mod.search_levels, corridor_blocks=1))
+    monkeypatch.setattr(cr, "REFINE_MARGIN_BLOCKS", 1)
+    world = pipeline.prepare(load_scenario(DEMO))  # below LEVELS_MIN_CELLS: one pass
+    assert world.risk.rho_levels is None
+    path = pipeline.run_search(world)
+    ref, _, _ = pipeline.trajectory_stage(world, path)
+    k = 4
+    risk = replace(world.risk, rho=np.zeros_like(world.risk.rho))
+    levels = CorridorRho(risk, world.passable, k)
+    on_path = np.zeros_like(levels.refined)
+    on_path[path.cells[:, 0] // k, path.cells[:, 1] // k] = True
+    levels.refine(on_path)
+    before = levels.refined.copy()
+    two = replace(world, risk=replace(risk, rho_levels=levels))
     fairings: list[object] = []
     real = pipeline.trajectory_outcome
 
-    def counted(*a, **k):  # type: ignore[no-untyped-def]
-        out = real(*a, **k)
-        fairings.append((a[0].risk.rho_levels, out.trajectory))
+    def counted(*a, **kw):  # type: ignore[no-untyped-def]
+        out = real(*a, **kw)
+        fairings.append(out.trajectory)
         return out
 
     monkeypatch.setattr(pipeline, "trajectory_outcome", counted)
-    sc = DEMO.parent / "unseen.toml"
-    code, _, err = run_cli("plan", sc, "--out", tmp_path / "o", "-q")
-    assert code == 0, err
-    assert len(fairings) == 2
-    levels, traj = fairings[-1]
-    assert isinstance(levels, CorridorRho)
-    from stealthplan.scenario import load_scenario
-
-    terrain = pipeline.load_terrain(load_scenario(sc))
-    pts = traj.sample(terrain.cell_size_m)  # type: ignore[attr-defined]
-    r, c = terrain.cell_of(pts[:, 0], pts[:, 1])
-    assert levels.refined[r // levels.k, c // levels.k].all()
+    traj, _, _ = pipeline.trajectory_stage(two, path)
+    assert len(fairings) == 2  # the first curve left the path's blocks
+    assert levels.refined.sum() > before.sum()
+    pts = traj.sample(world.terrain.cell_size_m)
+    r, c = world.terrain.cell_of(pts[:, 0], pts[:, 1])
+    assert levels.refined[r // k, c // k].all()
+    assert traj.length_m == pytest.approx(ref.length_m, rel=1e-9)
