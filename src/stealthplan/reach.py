@@ -222,11 +222,11 @@ def windowed_layers(
 ) -> tuple[npt.NDArray[np.float32], BoolArray, npt.NDArray[np.uint8], npt.NDArray[np.int64],
            list[float], npt.NDArray[np.float64] | None]:
     """sum_i rho_i, the high-risk mask, the windowed V_i bits, the windows (radars x 4),
-    the antenna altitudes of ``radars`` (module docstring) and None; ``on_radar(k, n)`` after
-    each radar; ``visibility(i)`` a masked radar's V_i on the grid where computed elsewhere.
-    ``rho_blocks``: rho is left zero, each radar's high-risk cells are found within
-    ``corridor_rho.high_box`` only, and the last value is sum_i rho_i on the coarse level's
-    lattice (``corridor_rho.lattice_add``), from which
+    the antenna altitudes of ``radars`` (module docstring) and the lattice (None without
+    ``rho_blocks``); ``on_radar(k, n)`` after each radar; ``visibility(i)`` a masked radar's
+    V_i on the grid where computed elsewhere. ``rho_blocks``: rho is left zero, each radar's
+    high-risk cells are found within ``corridor_rho.high_box`` only, and the lattice holds
+    sum_i rho_i on the coarse level's lattice (``corridor_rho.lattice_add``), from which
     :class:`~stealthplan.corridor_rho.CorridorRho` makes rho's two levels."""
     rows, cols = terrain.shape
     cell = terrain.cell_size_m
