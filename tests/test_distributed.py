@@ -271,6 +271,39 @@ def test_plan_viewsheds_on_the_cluster_equal_the_local_run(cluster, tmp_path: Pa
     _plan_locally_and_on(address, sc, tmp_path, run_cli)  # and through the CLI
 
 
+def test_a_long_range_plan_on_the_cluster_equals_the_local_run(  # type: ignore[no-untyped-def]
+        cluster, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same plan as a long-range grid would be (the thresholds lowered here: windowed
+    viewsheds on the workers, rho in two levels, coarse to fine): the two-level rho, its
+    refined blocks and the report are the local run's, bit for bit."""
+    from stealthplan import radar as radar_mod
+    from stealthplan.search import levels as levels_mod
+
+    address, _ = cluster
+    monkeypatch.setattr(radar_mod, "WINDOW_MIN_CELLS", 0)
+    monkeypatch.setattr(levels_mod, "LEVELS_MIN_CELLS", 0)
+    monkeypatch.setattr(levels_mod, "COARSE_TARGET_CELLS", 900)
+    sc = tmp_path / "masked.toml"
+    sc.write_text(BASE_SCENARIO + MASKED_RADARS)
+    scenario = load_scenario(str(sc))
+    distributed.clear_cache()
+    local = plan_mission(scenario)
+    distributed.clear_cache()
+    with distributed.DaskRunner(address) as runner:
+        remote = plan_mission(scenario, runner=runner)
+    la, ra = local.world.risk.rho_levels, remote.world.risk.rho_levels
+    assert la is not None and ra is not None
+    assert la.refined.any() and not la.refined.all()
+    assert local.world.risk.los_windows is not None  # the windowed layout
+    _same_risk(local.world.risk, remote.world.risk)
+    assert la.coarse.tobytes() == ra.coarse.tobytes()
+    assert np.array_equal(la.refined, ra.refined)
+    a, b = local.report.as_dict(), remote.report.as_dict()
+    a.pop("timings_s")
+    b.pop("timings_s")
+    assert a == b and len(a["search"]["levels"]) == 3
+
+
 def test_a_worker_dying_mid_run_still_gives_the_same_viewsheds(tmp_path: Path) -> None:
     sc = tmp_path / "masked.toml"
     sc.write_text(BASE_SCENARIO + MASKED_RADARS)
