@@ -66,20 +66,24 @@ def heartbeat(autopilot: int) -> SimpleNamespace:
 def test_vehicle_timer_prior_by_autopilot() -> None:
     ardupilot = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA), 1.5)
     mavsdk = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_GENERIC), 1.5)
-    other = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_PX4), 1.5)
-    assert (ardupilot.timer_s, mavsdk.timer_s, other.timer_s) == (1.0, 0.5, 1.5)
+    px4 = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_PX4), 1.5)
+    other = VehicleTimer.for_heartbeat(heartbeat(mavlink.MAV_AUTOPILOT_INVALID), 1.5)
+    # PX4's MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT (250 ms); an unknown autopilot: the default
+    assert (ardupilot.timer_s, mavsdk.timer_s, px4.timer_s, other.timer_s) == (1.0, 0.5, 0.25,
+                                                                               1.5)
     assert ardupilot.stateless_downloads and not mavsdk.stateless_downloads
     assert mavsdk.request_floor_s > ardupilot.request_floor_s
     assert mavsdk.silence_s() == SILENCE_FACTOR * 0.5
     # PX4 keeps a pointer (not stateless) but answers a repeated request for the item it
     # last sent as often as it comes: its requests are resent soonest, and a stuck
     # download never walks back on it (that request would abort it); MAVSDK's does
-    assert not other.stateless_downloads and other.repeats_answered
-    assert other.request_floor_s < ardupilot.request_floor_s < mavsdk.request_floor_s
-    assert mavsdk.walks_pointer and not other.walks_pointer and not ardupilot.walks_pointer
+    assert not px4.stateless_downloads and px4.repeats_answered
+    assert px4.request_floor_s < ardupilot.request_floor_s < mavsdk.request_floor_s
+    assert mavsdk.walks_pointer and not px4.walks_pointer and not ardupilot.walks_pointer
     # only PX4 ignores an upload item it did not ask for: only it is sent items ahead
-    assert other.ignores_unasked_items
-    assert not (ardupilot.ignores_unasked_items or mavsdk.ignores_unasked_items)
+    assert px4.ignores_unasked_items
+    assert not (ardupilot.ignores_unasked_items or mavsdk.ignores_unasked_items
+                or other.ignores_unasked_items)
 
 
 def test_vehicle_timer_learns_the_shortest_re_request() -> None:
@@ -112,3 +116,4 @@ def test_a_stuck_walk_goes_back_in_rounds_that_cover_every_depth(held: int, step
         assert one_round[:-1] == [min(2**j, held) for j in range(depth)]
         assert 2 * max(one_round) > held
     assert walk_back(held, step + depth + 1) == back  # the rounds repeat
+

@@ -9,8 +9,12 @@ again when its timer runs out). Silence for 1.5 x the vehicle's timer, with our 
 it, tells them apart, so that is how long we wait before reading back.
 
 Known timers (s): ArduPilot's MissionItemProtocol re-requests after 1 s (our fake vehicle
-does the same); MAVSDK's MissionRawServer (a generic autopilot) after 0.5 s, measured
-(5 requests, then it gives up). Others: the devguide's 1.5 s until a re-request is seen.
+does the same); PX4 after 0.25 s (``mavlink_mission.h``,
+``MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT = 250000`` us, which ``send()`` in
+``mavlink_mission.cpp`` applies since its last message; older PX4s had 500000: their first
+silence is then too short, and costs a read-back); MAVSDK's MissionRawServer (a generic
+autopilot) after 0.5 s, measured (5 requests, then it gives up). Others: the devguide's
+1.5 s until a re-request is seen.
 Every re-request seen on the link (the same item asked for again) refines the estimate.
 """
 
@@ -25,6 +29,7 @@ from .rtt import FLOOR_S
 #: The vehicle's re-request timer by MAV_AUTOPILOT (s).
 REREQUEST_S = {
     mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: 1.0,
+    mavlink.MAV_AUTOPILOT_PX4: 0.25,
     mavlink.MAV_AUTOPILOT_GENERIC: 0.5,
 }
 #: Autopilots that answer any download request on its own (ArduPilot). Others may keep a

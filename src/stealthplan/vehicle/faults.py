@@ -18,8 +18,9 @@ A script looks like::
     reboot_s = 1.0         # silent this long while "booting"
     legacy_requests = true # ask with MISSION_REQUEST instead of MISSION_REQUEST_INT
     silent = false         # heartbeat but never answer the mission protocol
-    rerequest_s = 1.0      # ArduPilot re-requests the awaited item after 1 s ...
-    give_up_s = 8.0        # ... and cancels the upload after 8 s without an item
+    rerequest_s = 1.0      # re-request the awaited item after 1 s (ArduPilot's; a PX4's
+                           # default is PX4's own 0.25 s) ...
+    give_up_s = 8.0        # ... and cancel the upload after 8 s without an item (PX4: 5 s)
     storage = "atomic"     # or "in_place": items written as they arrive (ArduPilot)
     corrupt_at = 3         # store item 3 with its latitude 100 degE7 off (yet ACK it)
     opaque_id = "crc"      # a PX4's plan id (--autopilot px4): the mission's CRC32, as PX4;
@@ -72,8 +73,9 @@ class VehicleFaults:
     reboot_s: float = 1.0
     legacy_requests: bool = False
     silent: bool = False
-    rerequest_s: float = 1.0
-    give_up_s: float = 8.0
+    #: None: the autopilot's own (``protocol.REREQUEST_S``, ``protocol.GIVE_UP_S``)
+    rerequest_s: float | None = None
+    give_up_s: float | None = None
     storage: str = "atomic"
     corrupt_at: int | None = None
     opaque_id: str = "crc"

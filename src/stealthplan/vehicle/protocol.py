@@ -47,6 +47,14 @@ ACCEPTED with it again. ``vehicle.opaque_id`` in the fault script makes it 0 (a 
 the ids, which also switched its buffer on every upload) or wrong (the CRC32 xor 1). An item
 out of sequence during an upload PX4 ignores without an answer ("Item sequence not
 expected, ignore item"), where ArduPilot NACKs it.
+
+The upload's timers, unless the fault script sets them: ArduPilot's (re-request after 1 s,
+cancel after 8 s) and PX4's (``mavlink_mission.h``: ``MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT
+= 250000`` us, ``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT = 5000000`` us; ``send()`` in
+``mavlink_mission.cpp`` re-requests ``_transfer_seq`` while GETLIST once 250 ms passed since
+its last message, and gives the transfer up 5 s after the last one it received). Giving
+up, the fake answers MAV_MISSION_OPERATION_CANCELLED as ArduPilot does; PX4 only says
+"Operation timeout" in a STATUSTEXT.
 """
 
 from __future__ import annotations
@@ -64,6 +72,11 @@ from .faults import FaultScript
 from .flight import Flight
 from .geofence import FenceShape, fence_shapes
 from .storage import MissionStorage, new_current_index
+
+#: The awaited item is re-requested after this long (s), by autopilot.
+REREQUEST_S = {"ardupilot": 1.0, "px4": 0.25}
+#: An upload without an item for this long (s) is cancelled, by autopilot.
+GIVE_UP_S = {"ardupilot": 8.0, "px4": 5.0}
 
 
 @dataclass
@@ -189,17 +202,25 @@ class MissionServer:
             self.mixed_seqs.append(seq)
             self._event(f"flying item {seq} of a mixed mission")
 
+    def _timers(self) -> tuple[float, float]:
+        """(re-request, give-up) seconds: the script's, else this autopilot's."""
+        v = self.script.vehicle
+        kind = "px4" if self._px4() else "ardupilot"
+        return (REREQUEST_S[kind] if v.rerequest_s is None else v.rerequest_s,
+                GIVE_UP_S[kind] if v.give_up_s is None else v.give_up_s)
+
     def _check_upload(self, now: float) -> None:
-        """Re-request the awaited item every ``rerequest_s``; cancel after ``give_up_s``."""
+        """Re-request the awaited item every re-request period; cancel after the give-up
+        one (:meth:`_timers`)."""
         rx = self._rx
         if rx is not None and not self.script.vehicle.silent:
-            v = self.script.vehicle
-            if now - rx.last_item_t > v.give_up_s:
+            rerequest_s, give_up_s = self._timers()
+            if now - rx.last_item_t > give_up_s:
                 self._rx = None
-                self._event(f"upload of {rx.count} items cancelled after {v.give_up_s} s")
+                self._event(f"upload of {rx.count} items cancelled after {give_up_s} s")
                 self._send("mission_ack", rx.sysid, rx.compid,
                            mavlink.MAV_MISSION_OPERATION_CANCELLED, rx.mission_type)
-            elif now - rx.last_request_t > v.rerequest_s:
+            elif now - rx.last_request_t > rerequest_s:
                 self._request(rx, now)
 
     def _request(self, rx: _Upload, now: float) -> None:
