@@ -32,7 +32,7 @@ from numba import njit
 from scipy import ndimage
 
 from .arrays import BoolArray
-from .radar import Radar, RiskField, flight_target, rho_ratio
+from .radar import Radar, RiskField, flight_target, rho_ratio, seen_bit
 from .terrain import Terrain
 
 #: The coarse level's lattice: one cell in SAMPLE_STEP x SAMPLE_STEP.
@@ -133,10 +133,8 @@ def _fill_blocks(rho, todo, bits, offsets, windows, par, alt, alt_scalar, cell, 
                 y = (rows - r - 0.5) * cell
                 dy2 = (y - ry) * (y - ry)
                 for c in range(ca, cb + 1):
-                    if masking:
-                        idx = (r - r0) * wc + (c - c0)
-                        if ((bits[offsets[i] + (idx >> 3)] >> (7 - (idx & 7))) & 1) == 0:
-                            continue
+                    if masking and not seen_bit(bits, offsets[i], (r - r0) * wc + (c - c0)):
+                        continue
                     x = (c + 0.5) * cell
                     if per_cell:
                         dz = alt[r, c] - rz
@@ -179,13 +177,6 @@ def lattice_add(lat: npt.NDArray[np.float64], vis: BoolArray, win: tuple[int, in
                  r.masking, rows, cols)
 
 
-def coarse_passable_any(passable: BoolArray, k: int) -> BoolArray:
-    """Blocks of ``k`` x ``k`` cells with any passable cell."""
-    from .search.levels import coarse_passable
-
-    return coarse_passable(passable, k)
-
-
 class CorridorRho:
     """The two levels of rho of a risk field computed with ``rho_blocks`` (module
     docstring): ``coarse`` (float32, blocks of ``k`` x ``k`` cells) and the field's ``rho``
@@ -218,7 +209,9 @@ class CorridorRho:
         _spread_blocks(risk.rho, self.coarse, self.k)
         # a block with passable cells but none on the lattice: its exact mean, from its
         # cells refined (coarsen's mean over the passable cells of the full field)
-        lone = coarse_passable_any(passable, self.k) & (n == 0)
+        from .search.levels import coarse_passable  # blocks with any passable cell
+
+        lone = coarse_passable(passable, self.k) & (n == 0)
         if lone.any():
             self.refine(lone)
             for bi, bj in np.argwhere(lone):

@@ -171,6 +171,14 @@ class RiskField:
         return out
 
 
+@njit(cache=True, nogil=True, inline="always")
+def seen_bit(bits, offset, idx):  # type: ignore[no-untyped-def]
+    """V_i of the window cell ``idx`` (row-major in the window) from the flat bits whose
+    window starts at byte ``offset`` (:mod:`stealthplan.los`'s layout: ``np.packbits``,
+    most significant bit first)."""
+    return ((bits[offset + (idx >> 3)] >> (7 - (idx & 7))) & 1) == 1
+
+
 @njit(cache=True, nogil=True)
 def _rho_points(x, y, z, row, col, par, bits, offsets, windows, summed, out):  # type: ignore[no-untyped-def]
     """rho_i = alpha_i V_i (R_max_i / R_i)^4 per radar and point (eq. 8), into ``out`` (radars
@@ -194,8 +202,8 @@ def _rho_points(x, y, z, row, col, par, bits, offsets, windows, summed, out):  #
                 r0, r1, c0, c1 = windows[i, 0], windows[i, 1], windows[i, 2], windows[i, 3]
                 seen = False
                 if r0 <= row[k] <= r1 and c0 <= col[k] <= c1:
-                    idx = (row[k] - r0) * (c1 - c0 + 1) + (col[k] - c0)
-                    seen = ((bits[offsets[i] + (idx >> 3)] >> (7 - (idx & 7))) & 1) == 1
+                    seen = seen_bit(bits, offsets[i],
+                                    (row[k] - r0) * (c1 - c0 + 1) + (col[k] - c0))
                 if not seen:
                     ratio = ratio * 0.0
             if summed:
