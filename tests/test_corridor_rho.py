@@ -316,3 +316,50 @@ def test_a_curve_that_leaves_the_refined_blocks_is_faired_again_on_them(
     r, c = world.terrain.cell_of(pts[:, 0], pts[:, 1])
     assert levels.refined[r // k, c // k].all()
     assert traj.length_m == pytest.approx(ref.length_m, rel=1e-9)
+
+
+@pytest.mark.parametrize("per_cell_alt", [False, True])
+def test_tiles_run_as_pieces_refine_bit_for_bit_what_the_client_refines(
+        monkeypatch: pytest.MonkeyPatch, per_cell_alt: bool) -> None:
+    """The cluster's path (one TilePiece per tile, each filled by fill_tile from a grid the
+    runner loads by key) through the local runner: the same cells, bit for bit, as refining
+    in the client. Small tiles, so a corridor spans many and a tile holds a partial block
+    at the grid's edge."""
+    from stealthplan import distributed
+    from stealthplan.uncertainty.draws import GridContext
+    from stealthplan.uncertainty.stage import load_grid
+
+    monkeypatch.setattr(cr, "TILE_BLOCKS", 3)
+    t, one, direct = fields(monkeypatch, per_cell_alt=per_cell_alt)
+    _, _, tiled = fields(monkeypatch, per_cell_alt=per_cell_alt)
+    key = "test-tiles-grid"
+    distributed.clear_cache()
+    distributed.prime(load_grid, key, GridContext(terrain=t, altitude_m=one.altitude_m))
+    passable = ~one.high_risk
+    k = 7
+    a = CorridorRho(direct, passable, k)
+    b = CorridorRho(tiled, passable, k, runner=distributed.LocalRunner(), grid_key=key)
+    rng = np.random.default_rng(3)
+    band = rng.random(a.refined.shape) < 0.15
+    band[-1, -1] = True  # the corner block: partial in both directions (330 = 47 * 7 + 1)
+    assert a.refine(band) == b.refine(band) > 0
+    assert np.array_equal(a.refined, b.refined)
+    assert direct.rho.tobytes() == tiled.rho.tobytes()
+    assert sum(b.tile_workers.values()) > 1 and set(b.tile_workers) == {"local"}
+    assert not a.tile_workers  # refined in the client, no pieces
+    b.detach()
+    b.refine_all()
+    assert np.array_equal(tiled.rho, one.rho)  # detached: in the client, the same values
+    distributed.clear_cache()
+
+
+def test_a_tile_on_a_different_grid_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    from stealthplan.uncertainty.draws import GridContext
+
+    t, one, two = fields(monkeypatch)
+    levels = CorridorRho(two, ~one.high_risk, 7)
+    piece = levels.tile_pieces(np.array([[0, 0]], dtype=np.int64))[0]
+    small = synthetic_terrain("hills", seed=1, size=(40, 40), cell_size_m=30.0,
+                              frame=LocalFrame.centred(36.5, -84.4))
+    with pytest.raises(ValueError, match="corridor tile ran on a"):
+        cr.fill_tile(GridContext(terrain=small, altitude_m=np.zeros((40, 40))), piece)

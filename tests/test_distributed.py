@@ -291,9 +291,13 @@ def test_a_long_range_plan_on_the_cluster_equals_the_local_run(  # type: ignore[
     distributed.clear_cache()
     with distributed.DaskRunner(address) as runner:
         remote = plan_mission(scenario, runner=runner)
+        workers = set(runner.workers())
     la, ra = local.world.risk.rho_levels, remote.world.risk.rho_levels
     assert la is not None and ra is not None
     assert la.refined.any() and not la.refined.all()
+    # the corridor's tiles ran as tasks on the workers, none here; the local run made none
+    assert sum(ra.tile_workers.values()) > 0 and set(ra.tile_workers) <= workers
+    assert not la.tile_workers and distributed.cached_keys() == []
     assert local.world.risk.los_windows is not None  # the windowed layout
     _same_risk(local.world.risk, remote.world.risk)
     assert la.coarse.tobytes() == ra.coarse.tobytes()
@@ -302,6 +306,11 @@ def test_a_long_range_plan_on_the_cluster_equals_the_local_run(  # type: ignore[
     a.pop("timings_s")
     b.pop("timings_s")
     assert a == b and len(a["search"]["levels"]) == 3
+    # the runner closed with the plan: a later refinement runs here, to the same values
+    ra.refine_all()
+    la.refine_all()
+    assert local.world.risk.rho.tobytes() == remote.world.risk.rho.tobytes()
+    assert set(ra.tile_workers) <= workers
 
 
 def test_a_worker_dying_mid_run_still_gives_the_same_viewsheds(tmp_path: Path) -> None:

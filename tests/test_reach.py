@@ -56,6 +56,21 @@ def test_windowed_bits_read_back_what_was_packed(seed: int, n: int) -> None:
                               g[a:b])
         assert np.array_equal(np.unpackbits(whole[i], count=rows * cols).astype(bool),
                               g.reshape(-1))
+    # a window cut to a box (a corridor tile's): the bits of that part of V_i, or None
+    br0, bc0 = int(rng.integers(0, rows)), int(rng.integers(0, cols))
+    box = (br0, int(rng.integers(br0, rows)), bc0, int(rng.integers(bc0, cols)))
+    for i, g in enumerate(grids):
+        r0, r1, c0, c1 = wins[i]
+        got = los.cut(bits, offsets, windows, i, box)
+        meets = max(r0, box[0]) <= min(r1, box[1]) and max(c0, box[2]) <= min(c1, box[3])
+        assert (got is not None) == meets
+        if got is not None:
+            cut_bits, (a0, a1, d0, d1) = got
+            assert (a0, a1, d0, d1) == (max(r0, box[0]), min(r1, box[1]),
+                                        max(c0, box[2]), min(c1, box[3]))
+            n_cut = (a1 - a0 + 1) * (d1 - d0 + 1)
+            assert np.array_equal(np.unpackbits(cut_bits, count=n_cut).astype(bool),
+                                  g[a0:a1 + 1, d0:d1 + 1].reshape(-1))
     # the whole-grid layout through the same readers: views of the same bits
     full = np.stack([np.packbits(g.reshape(-1)) for g in grids])
     fb, fo, fw = los.layout(full, None, (rows, cols))

@@ -22,18 +22,34 @@ The field's ``rho`` grid holds a refined block's cells and, elsewhere, its block
 value on every cell (what the map, the fields' export and the fairing's coarse levels read
 there). On the 3 x 3 mosaic this replaces the sum over 1.1e9 window cells (2.6 s of a thread
 beside the viewsheds) and the coarse level's mean over the 1.2e8-cell grid.
+
+With a cluster (``--scheduler``) the refinement runs there too: one task per tile of
+blocks (:class:`TilePiece`), which carries the V_i of the radars reaching it, cut to the
+tile from the client's bits (the client computed or gathered them for the risk stage), while
+the worker reads the DEM files itself for the flight altitude (the draws' ``load_grid``). The
+tile's cells are the same kernel's, so they are bitwise the local refinement's.
 """
 
 from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit
 from scipy import ndimage
 
+from . import los
 from .arrays import BoolArray
-from .radar import Radar, RiskField, flight_target, rho_ratio, seen_bit
+from .radar import Radar, RiskField, altitude_grid, flight_target, rho_ratio, seen_bit
 from .terrain import Terrain
+
+if TYPE_CHECKING:
+    from .distributed import Runner
+    from .uncertainty.draws import GridContext
 
 #: The coarse level's lattice: one cell in SAMPLE_STEP x SAMPLE_STEP.
 SAMPLE_STEP = 4
@@ -42,6 +58,9 @@ SAMPLE_STEP = 4
 #: runs along its edge; one that leaves this margin is refined around and faired again
 #: (``pipeline.trajectory_stage``).
 REFINE_MARGIN_BLOCKS = 4
+#: On a cluster (``--scheduler``) the blocks to refine go out as one task per tile of
+#: TILE_BLOCKS x TILE_BLOCKS blocks (:func:`fill_tile`; 704 x 704 cells on the 3 x 3 mosaic).
+TILE_BLOCKS = 64
 
 
 def lattice_shape(shape: tuple[int, int], step: int = 0) -> tuple[int, int]:
@@ -100,12 +119,13 @@ def _block_sums(lat, lat_pass, k, s, total, n):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, nogil=True)
-def _fill_blocks(rho, todo, bits, offsets, windows, par, alt, alt_scalar, cell, k):  # type: ignore[no-untyped-def]
+def _fill_blocks(rho, todo, bits, offsets, windows, par, alt, alt_scalar, cell, k,  # type: ignore[no-untyped-def]
+                 r_off, c_off, rows, cols):
     """rho at full resolution on the cells of the blocks ``todo`` (block row, block col:
     n x 2), each cell zeroed and then summed over the radars in their order exactly as
     ``radar.accumulate_rho`` adds them (``par`` rows: x, y, antenna altitude, R_max, alpha,
-    masking)."""
-    rows, cols = rho.shape
+    masking). ``rho[0, 0]`` is grid cell (``r_off``, ``c_off``) of a ``rows`` x ``cols``
+    grid: the whole grid, or a tile's box (:func:`fill_tile`)."""
     per_cell = alt.shape[0] == rows and alt.shape[1] == cols
     for t in range(todo.shape[0]):
         a = todo[t, 0] * k
@@ -114,7 +134,7 @@ def _fill_blocks(rho, todo, bits, offsets, windows, par, alt, alt_scalar, cell, 
         cb = min(ca + k, cols)
         for r in range(a, b):
             for c in range(ca, cb):
-                rho[r, c] = 0.0
+                rho[r - r_off, c - c_off] = 0.0
     for i in range(par.shape[0]):
         r0, r1, c0, c1 = windows[i, 0], windows[i, 1], windows[i, 2], windows[i, 3]
         wc = c1 - c0 + 1
@@ -139,7 +159,7 @@ def _fill_blocks(rho, todo, bits, offsets, windows, par, alt, alt_scalar, cell, 
                     if per_cell:
                         dz = alt[r, c] - rz
                         dz2 = dz * dz
-                    rho[r, c] += rho_ratio(x - rx, dy2, dz2, rmax2, weight)
+                    rho[r - r_off, c - c_off] += rho_ratio(x - rx, dy2, dz2, rmax2, weight)
 
 
 @njit(cache=True, nogil=True)
@@ -177,18 +197,91 @@ def lattice_add(lat: npt.NDArray[np.float64], vis: BoolArray, win: tuple[int, in
                  r.masking, rows, cols)
 
 
+@dataclass(frozen=True, eq=False)
+class TilePiece:
+    """One tile's blocks to refine where it runs (a Dask worker): the blocks (block row,
+    block col: n x 2) and the box of their cells (rows r0..r1, cols c0..c1, inclusive) on a
+    grid of ``shape``; for each radar whose window meets the box, in radar order, its row of
+    ``par`` (x, y, antenna altitude, R_max, alpha, masking), its window cut to the box and
+    the packed V_i of the cut (:func:`stealthplan.los.cut`; empty for an unmasked radar)."""
+
+    index: int
+    shape: tuple[int, int]
+    k: int
+    todo: npt.NDArray[np.int64]
+    box: tuple[int, int, int, int]
+    par: npt.NDArray[np.float64]
+    windows: npt.NDArray[np.int64]
+    bits: npt.NDArray[np.uint8]
+    offsets: npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class TileRho:
+    """A tile's rho (float32, the box's shape; its blocks' cells filled) and who filled it
+    (``distributed.where()``)."""
+
+    index: int
+    rho: npt.NDArray[np.float32]
+    worker: str
+
+
+def fill_tile(grid: GridContext, piece: TilePiece) -> TileRho:
+    """rho on a tile's blocks (:class:`TilePiece`) where it runs: the flight altitude from
+    ``grid`` (the terrain the worker loaded itself), V_i from the piece. Bitwise the
+    refinement :meth:`CorridorRho.refine` makes in the client."""
+    from .distributed import where
+
+    rows, cols = grid.terrain.shape
+    if (rows, cols) != piece.shape:
+        raise ValueError(f"a corridor tile ran on a {(rows, cols)} grid, expected "
+                         f"{piece.shape} (is the scenario the same file where it ran?)")
+    key = "corridor_rho.alt"
+    if key not in grid.memo:
+        grid.memo[key] = flight_target(altitude_grid(grid.altitude_m))[1:]
+    alt, alt_scalar = cast(tuple[npt.NDArray[np.float64], float], grid.memo[key])
+    r0, r1, c0, c1 = piece.box
+    rho = np.zeros((r1 - r0 + 1, c1 - c0 + 1), dtype=np.float32)
+    _fill_blocks(rho, piece.todo, piece.bits, piece.offsets, piece.windows, piece.par, alt,
+                 alt_scalar, float(grid.terrain.cell_size_m), piece.k, r0, c0, rows, cols)
+    return TileRho(index=piece.index, rho=rho, worker=where())
+
+
+@njit(cache=True, nogil=True)
+def _paste_blocks(rho, tile, todo, k, r_off, c_off):  # type: ignore[no-untyped-def]
+    """Copy the cells of the blocks ``todo`` from ``tile`` (grid cell (r_off, c_off) at its
+    [0, 0]) into the grid ``rho``."""
+    rows, cols = rho.shape
+    for t in range(todo.shape[0]):
+        a = todo[t, 0] * k
+        ca = todo[t, 1] * k
+        for r in range(a, min(a + k, rows)):
+            for c in range(ca, min(ca + k, cols)):
+                rho[r, c] = tile[r - r_off, c - c_off]
+
+
 class CorridorRho:
     """The two levels of rho of a risk field computed with ``rho_blocks`` (module
     docstring): ``coarse`` (float32, blocks of ``k`` x ``k`` cells) and the field's ``rho``
     grid, refined in place where asked. A cache: what a refined cell holds does not depend
-    on which request refined it, or when."""
+    on which request refined it, or when, or where it was computed."""
 
     def __init__(self, risk: RiskField, passable: BoolArray, k: int,
-                 lattice: npt.NDArray[np.float64] | None = None) -> None:
+                 lattice: npt.NDArray[np.float64] | None = None, *,
+                 runner: Runner | None = None, grid_key: str = "") -> None:
         """``lattice``: sum_i rho_i on the lattice (:func:`lattice_add`, as the risk stage
-        adds it radar by radar); None: computed here from the field's V_i."""
+        adds it radar by radar); None: computed here from the field's V_i. ``runner``: the
+        corridors' refinements (every :meth:`refine` after this one) through it, one
+        :class:`TilePiece` per tile, each worker loading its grid by ``grid_key`` (the
+        scenario's path: ``uncertainty.stage.load_grid``), until :meth:`detach`; None: in
+        this process."""
         rows, cols = risk.terrain.shape
         self.k = int(k)
+        self._shape = (rows, cols)
+        self._runner: Runner | None = None  # the coarse level's own blocks: here (below)
+        self._grid_key = grid_key
+        #: corridor tiles filled, by who filled them ("local" or a Dask worker's address)
+        self.tile_workers: Counter[str] = Counter()
         self._rho = risk.rho  # refined in place; the field itself is not kept
         self._cell_m = float(risk.terrain.cell_size_m)
         self._par = np.array([[r.x_m, r.y_m, risk.antenna_alt_m[i], r.range_m, r.weight,
@@ -218,6 +311,10 @@ class CorridorRho:
                 box = (slice(bi * k, (bi + 1) * k), slice(bj * k, (bj + 1) * k))
                 self.coarse[bi, bj] = np.float32(
                     risk.rho[box][passable[box]].astype(np.float64).mean())
+        # from here on through the runner: the corridors. Not the blocks above, scattered
+        # over the whole grid (6,919 on the 3 x 3 mosaic, 256 tiles): 0.07 s here, 1.4 s as
+        # tasks beside two workers on this 2-core machine
+        self._runner = runner
 
     def _lattice(self, risk: RiskField) -> npt.NDArray[np.float64]:
         lat = np.zeros(lattice_shape(risk.terrain.shape), dtype=np.float64)
@@ -234,11 +331,70 @@ class CorridorRho:
         """Full-resolution rho on the blocks of the mask ``blocks`` (the coarse grid's
         shape) not refined yet; returns how many blocks that was."""
         todo = np.argwhere(blocks & ~self.refined).astype(np.int64)
-        if len(todo):
+        if len(todo) and self._runner is not None:
+            self._fill_on(self._runner, todo)
+        elif len(todo):
+            rows, cols = self._shape
             _fill_blocks(self._rho, todo, self._bits, self._offsets, self._windows,
-                         self._par, self._alt, self._alt_scalar, self._cell_m, self.k)
+                         self._par, self._alt, self._alt_scalar, self._cell_m, self.k,
+                         0, 0, rows, cols)
+        if len(todo):
             self.refined[todo[:, 0], todo[:, 1]] = True
         return len(todo)
+
+    def detach(self) -> None:
+        """Refine in this process from now on (the command's cluster is closing)."""
+        self._runner = None
+
+    def tile_pieces(self, todo: npt.NDArray[np.int64]) -> list[TilePiece]:
+        """The blocks ``todo`` (n x 2) as one :class:`TilePiece` per tile of TILE_BLOCKS x
+        TILE_BLOCKS blocks, in tile order."""
+        rows, cols = self._shape
+        k = self.k
+        _, inverse = np.unique(todo // TILE_BLOCKS, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        order = np.argsort(inverse, kind="stable")
+        splits = np.flatnonzero(np.diff(inverse[order])) + 1
+        pieces: list[TilePiece] = []
+        for j, sel in enumerate(np.split(order, splits)):
+            blocks = np.ascontiguousarray(todo[sel])
+            box = (int(blocks[:, 0].min()) * k, min(int(blocks[:, 0].max() + 1) * k, rows) - 1,
+                   int(blocks[:, 1].min()) * k, min(int(blocks[:, 1].max() + 1) * k, cols) - 1)
+            which: list[int] = []
+            windows: list[tuple[int, int, int, int]] = []
+            chunks: list[npt.NDArray[np.uint8]] = []
+            for i in range(self._par.shape[0]):
+                got = los.cut(self._bits, self._offsets, self._windows, i, box)
+                if got is None:
+                    continue
+                which.append(i)
+                windows.append(got[1])
+                chunks.append(got[0] if self._par[i, 5] != 0.0 else np.zeros(0, np.uint8))
+            sizes = [len(c) for c in chunks]
+            pieces.append(TilePiece(
+                index=j, shape=(rows, cols), k=k, todo=blocks, box=box,
+                par=np.ascontiguousarray(self._par[which]).reshape(-1, 6),
+                windows=np.array(windows, dtype=np.int64).reshape(-1, 4),
+                bits=np.concatenate([np.zeros(0, np.uint8), *chunks]),
+                offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)))
+        return pieces
+
+    def _fill_on(self, runner: Runner, todo: npt.NDArray[np.int64]) -> None:
+        from .progress import callback
+        from .uncertainty.stage import load_grid
+
+        pieces: Sequence[TilePiece] = self.tile_pieces(todo)
+        on_tile = callback("corridor tiles")
+        for n, res in enumerate(runner.map(fill_tile, pieces, loader=load_grid,
+                                           key=self._grid_key), 1):
+            piece = pieces[res.index]
+            if res.rho.shape != (piece.box[1] - piece.box[0] + 1,
+                                 piece.box[3] - piece.box[2] + 1):
+                raise ValueError(f"corridor tile {res.index} came back {res.rho.shape}")
+            _paste_blocks(self._rho, res.rho, piece.todo, self.k, piece.box[0], piece.box[2])
+            self.tile_workers[res.worker] += 1
+            if on_tile is not None:
+                on_tile(n, len(pieces))
 
     def refine_corridor(self, band: BoolArray) -> int:
         """:meth:`refine` on the corridor's blocks and REFINE_MARGIN_BLOCKS beyond."""

@@ -1,4 +1,5 @@
-"""Independent pieces (radar viewsheds, uncertainty draws, sweep rows) here or on a Dask cluster.
+"""Independent pieces (radar viewsheds, corridor tiles, uncertainty draws, sweep rows) here or on
+a Dask cluster.
 
 The only module that knows Dask. A piece is ``fn(context, piece)``: ``context`` is what every
 piece shares and is too large to send (the terrain, a world), built by ``loader(key)`` where

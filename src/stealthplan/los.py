@@ -74,6 +74,23 @@ def rows_of(bits: Bits, offsets: IntArray64, windows: IntArray64, i: int,
     return out
 
 
+def cut(bits: Bits, offsets: IntArray64, windows: IntArray64, i: int,
+        box: tuple[int, int, int, int]) -> tuple[Bits, tuple[int, int, int, int]] | None:
+    """Radar i's V_i on its window cut to ``box`` (rows r0..r1, cols c0..c1, inclusive): the
+    packed bits of the cut (row-major, ``np.packbits``: the layout of one window) and the cut
+    window; None where the two do not meet. What a corridor tile sent to a worker carries."""
+    r0, r1, c0, c1 = (int(v) for v in windows[i])
+    a, b = max(r0, box[0]), min(r1, box[1])
+    ca, cb = max(c0, box[2]), min(c1, box[3])
+    if a > b or ca > cb:
+        return None
+    w = c1 - c0 + 1
+    first, stop = (a - r0) * w, (b + 1 - r0) * w
+    chunk = np.unpackbits(bits[offsets[i] + (first >> 3): offsets[i] + ((stop + 7) >> 3)])
+    part = chunk[first & 7: (first & 7) + stop - first].reshape(b + 1 - a, w)
+    return np.packbits(part[:, ca - c0: cb + 1 - c0]), (a, b, ca, cb)
+
+
 def whole_bits(bits: Bits, offsets: IntArray64, windows: IntArray64,
                shape: tuple[int, int]) -> Bits:
     """The whole-grid layout (radars x ceil(cells / 8)) of any layout: what the kernels that

@@ -280,10 +280,7 @@ def cluster_viewsheds(scenario: Scenario, terrain: Terrain, radars: tuple[Radar,
     from .radar import compute_viewshed, viewshed_pieces
     from .uncertainty.stage import load_grid
 
-    key = scenario_key(scenario)
-    if not Path(key).is_file():
-        raise ScenarioError("the scenario must be a file the cluster's workers can read",
-                            file=scenario.source)
+    key = _cluster_key(scenario)
     pieces = viewshed_pieces(terrain, radars)
     out: dict[int, ViewshedResult] = {}
     for res in runner.map(compute_viewshed, pieces, loader=load_grid, key=key):
@@ -294,6 +291,15 @@ def cluster_viewsheds(scenario: Scenario, terrain: Terrain, radars: tuple[Radar,
         if on_radar is not None:
             on_radar(len(out), len(pieces))
     return out
+
+
+def _cluster_key(scenario: Scenario) -> str:
+    """:func:`scenario_key`, which must name a file, since the workers load it themselves."""
+    key = scenario_key(scenario)
+    if not Path(key).is_file():
+        raise ScenarioError("the scenario must be a file the cluster's workers can read",
+                            file=scenario.source)
+    return key
 
 
 def _on_cluster(runner: Runner | None) -> bool:
@@ -320,7 +326,9 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             runner: Runner | None = None, warm: bool = False) -> World:
     """Terrain, flight altitude, flyable nodes and the masked risk field (eqs. 5-9). With
     ``runner`` a Dask cluster the masked radars' viewsheds run there
-    (:func:`cluster_viewsheds`) and rho is summed here as without it: bitwise the same field.
+    (:func:`cluster_viewsheds`) and rho is summed here as without it: bitwise the same field;
+    on a two-level field the corridor's refinement goes there too, tile by tile, until
+    ``rho_levels.detach()`` (:mod:`.corridor_rho`; :func:`plan_mission` detaches it).
     ``warm``: for a re-plan session, whose memory guard counts one more field."""
     timings: dict[str, float] = {}
     with _stage("terrain", timings, on_stage):
@@ -360,8 +368,10 @@ def prepare(scenario: Scenario, *, max_memory_bytes: int | None = None,
             from .search.levels import coarse_factor
 
             rows, cols = terrain.shape
+            tiles = runner if _on_cluster(runner) else None  # the corridor's tiles there too
             levels = CorridorRho(risk, passable, coarse_factor(rows * cols),
-                                 lattice=risk.rho_lattice)
+                                 lattice=risk.rho_lattice, runner=tiles,
+                                 grid_key=_cluster_key(scenario) if tiles else "")
             risk = replace(risk, rho_levels=levels, rho_lattice=None)
         if large:  # the viewsheds' windows, before the search's corridor
             release_freed_memory()
@@ -464,6 +474,12 @@ def plan_mission(scenario: Scenario, *, max_memory_bytes: int | None = None,
     if world is None:
         world = prepare(scenario, max_memory_bytes=max_memory_bytes, on_stage=on_stage,
                         on_grid=on_grid, runner=runner)
+        try:
+            return plan_mission(scenario, max_memory_bytes=max_memory_bytes,
+                                on_stage=on_stage, runner=runner, world=world)
+        finally:  # the runner closes with the command; later refinements run here
+            if world.risk.rho_levels is not None:
+                world.risk.rho_levels.detach()
     nominal = world
     timings = dict(world.timings_s)
     f = scenario.flight

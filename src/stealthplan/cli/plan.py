@@ -69,8 +69,9 @@ def register(sub: Subcommands) -> None:
 
 def _scheduler_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run the independent pieces (uncertainty draws, sweep rows) on this "
-                   "Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: on this machine)")
+                   help="run the independent pieces (radar viewsheds, corridor tiles, "
+                   "uncertainty draws, sweep rows) on this Dask scheduler, e.g. "
+                   "tcp://10.0.0.5:8786 (default: on this machine)")
     p.add_argument("--scheduler-timeout", type=positive_float, metavar="S", default=10.0,
                    help="with --scheduler: seconds to wait for it (default 10; exit 4)")
 
