@@ -607,3 +607,67 @@ def test_read_back_of_the_first_items_ends_with_a_cancel(udp_vehicle) -> None:
         assert same(items, link.download(lk))
     finally:
         lk.close()
+
+
+class _Blackout:
+    """Both directions cut for ``span_s`` from the first MISSION_ITEM_INT of seq ``at``
+    the ground station sends (that one is lost too)."""
+
+    def __init__(self, at: int, span_s: float) -> None:
+        self.at, self.span_s = at, span_s
+        from stealthplan.mavlink import mavlink
+
+        self.since: float | None = None
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+
+    def cut(self, data: bytes, now: float, *, from_gcs: bool) -> bool:
+        if self.since is None and from_gcs:
+            for msg in self.parser.parse_buffer(data) or []:
+                if msg.get_type() == "MISSION_ITEM_INT" and int(msg.seq) == self.at:
+                    self.since = now
+        return self.since is not None and now - self.since < self.span_s
+
+
+def test_an_upload_across_a_px4_give_up_is_exact_or_says_what_the_vehicle_holds() -> None:
+    """The link goes dark for 6 s as the last item goes out, longer than PX4's 5 s
+    protocol timeout: the fake PX4 gives the upload up as PX4 does ("Operation timeout",
+    no MISSION_ACK, its _transfer_seq kept: vehicle/protocol.py). The upload either ends
+    with the vehicle holding exactly the new list, or fails saying what it holds (its
+    previous list: PX4 switches no buffer for an upload it gave up); never a success on the
+    partial CRC32 a late item can draw."""
+    from stealthplan.vehicle.relay import UdpForwarder
+
+    class Relay(UdpForwarder):
+        def __init__(self, *a: Any, cut: _Blackout, **kw: Any) -> None:
+            super().__init__(*a, **kw)
+            self.blackout = cut
+
+        def _from_gcs(self, data: bytes, now: float) -> None:
+            if not self.blackout.cut(data, now, from_gcs=True):
+                self.to_vehicle(data)
+
+        def _from_vehicle(self, data: bytes, now: float) -> None:
+            if not self.blackout.cut(data, now, from_gcs=False):
+                self.to_gcs(data)
+
+    vport, rport = free_port(), free_port()
+    previous, new = make_items(6, lat0=35.0), make_items(30)
+    cut = _Blackout(at=len(new) - 1, span_s=6.0)
+    with FakeVehicle(f"udpin:127.0.0.1:{vport}", autopilot="px4",
+                     capacity_items=100) as vehicle, \
+            Relay(rport, ("127.0.0.1", vport), cut=cut):
+        link.upload_mission(f"udpout:127.0.0.1:{vport}", Mission(items=tuple(previous)),
+                            timeout_s=20)
+        assert same(previous, vehicle.mission())
+        try:
+            link.upload_mission(f"udpout:127.0.0.1:{rport}", Mission(items=tuple(new)),
+                                timeout_s=40)
+        except LinkError as exc:
+            held = assert_failure_left(vehicle, exc, previous=previous, new=new)
+            if "keeps its previous" in str(exc):
+                assert same(previous, held), str(exc)
+        else:
+            assert same(new, vehicle.mission())
+        assert cut.since is not None  # the blackout happened
+        assert any("cancelled after 5.0 s" in e for e in vehicle.events), vehicle.events

@@ -53,8 +53,12 @@ cancel after 8 s) and PX4's (``mavlink_mission.h``: ``MAVLINK_MISSION_RETRY_TIME
 = 250000`` us, ``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT = 5000000`` us; ``send()`` in
 ``mavlink_mission.cpp`` re-requests ``_transfer_seq`` while GETLIST once 250 ms passed since
 its last message, and gives the transfer up 5 s after the last one it received). Giving
-up, the fake answers MAV_MISSION_OPERATION_CANCELLED as ArduPilot does; PX4 only says
-"Operation timeout" in a STATUSTEXT.
+up, an ArduPilot answers MAV_MISSION_OPERATION_CANCELLED; a PX4 only says "Operation
+timeout" in a STATUSTEXT, and keeps its ``_transfer_seq``: a late copy of the item before the
+one it awaited is then answered ACCEPTED with the CRC32 of the items it received (the
+ground station's check of that id against the whole list's catches it), any other item
+MAV_MISSION_ERROR. PX4 counts its 5 s from the last message of the transfer, an item it
+ignored too; the fake counts from the last item it received, or ignored, on a PX4.
 """
 
 from __future__ import annotations
@@ -115,6 +119,10 @@ PX4_PROTOCOL_TIMEOUT_S = 5.0
 #: ``handle_mission_request_both``: ``send_statustext_critical("WPM: REJ. CMD: Req. WP was
 #: unexpected\t")``); ``link.download.PX4_ABORT_SAID`` listens for it.
 PX4_ABORT_TEXT = "WPM: REJ. CMD: Req. WP was unexpected\t"
+#: What PX4 says when it gives a transfer up, MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT after
+#: the last message it received (``mavlink_mission.cpp`` ``send()``:
+#: ``send_statustext_critical("Operation timeout\t")``), and all it says.
+PX4_TIMEOUT_TEXT = "Operation timeout\t"
 
 
 class MissionServer:
@@ -218,8 +226,19 @@ class MissionServer:
             if now - rx.last_item_t > give_up_s:
                 self._rx = None
                 self._event(f"upload of {rx.count} items cancelled after {give_up_s} s")
-                self._send("mission_ack", rx.sysid, rx.compid,
-                           mavlink.MAV_MISSION_OPERATION_CANCELLED, rx.mission_type)
+                if self._px4():
+                    # send(): "Operation timeout" and switch_to_idle_state(), no MISSION_ACK;
+                    # _transfer_seq and the CRC32 so far stay, so a late copy of the item
+                    # before the one awaited is answered ACCEPTED with that partial CRC32
+                    # (handle_mission_item_both in IDLE), any other item MAV_MISSION_ERROR
+                    self._completed = (((rx.sysid, rx.compid), rx.next_seq, rx.crc32)
+                                       if rx.mission_type == MAV_MISSION_TYPE_MISSION
+                                       and rx.next_seq > 0 else None)
+                    self._send("statustext", mavlink.MAV_SEVERITY_CRITICAL,
+                               PX4_TIMEOUT_TEXT.encode())
+                else:
+                    self._send("mission_ack", rx.sysid, rx.compid,
+                               mavlink.MAV_MISSION_OPERATION_CANCELLED, rx.mission_type)
             elif now - rx.last_request_t > rerequest_s:
                 self._request(rx, now)
 
@@ -406,7 +425,9 @@ class MissionServer:
         if seq != rx.next_seq:
             if self._px4():
                 # PX4 in GETLIST: "Item sequence not expected, ignore item", no answer
-                # (mavlink_mission.cpp handle_mission_item_both)
+                # (mavlink_mission.cpp handle_mission_item_both), after it set
+                # _time_last_recv: the transfer's give-up timer starts again
+                rx.last_item_t = now
                 return
             self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)
             return
