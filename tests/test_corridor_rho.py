@@ -341,7 +341,7 @@ def test_tiles_run_as_pieces_refine_bit_for_bit_what_the_client_refines(
     b = CorridorRho(tiled, passable, k, runner=distributed.LocalRunner(), grid_key=key)
     rng = np.random.default_rng(3)
     band = rng.random(a.refined.shape) < 0.15
-    band[-1, -1] = True  # the corner block: partial in both directions (330 = 47 * 7 + 1)
+    band[-1, -1] = True  # the corner block, partial both ways (330 x 290 cells, blocks of 7)
     assert a.refine(band) == b.refine(band) > 0
     assert np.array_equal(a.refined, b.refined)
     assert direct.rho.tobytes() == tiled.rho.tobytes()
