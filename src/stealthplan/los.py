@@ -66,12 +66,20 @@ def rows_of(bits: Bits, offsets: IntArray64, windows: IntArray64, i: int,
     a, b = max(row0, r0), min(row1, r1 + 1)
     if a >= b:
         return out
+    out[a - row0:b - row0, c0:c1 + 1] = _window_rows(bits, offsets, windows, i, a, b)
+    return out
+
+
+def _window_rows(bits: Bits, offsets: IntArray64, windows: IntArray64, i: int, a: int,
+                 b: int) -> Bits:
+    """V_i (0/1, uint8) on grid rows a..b - 1 of radar i's window, all its columns; the
+    rows must lie in the window."""
+    r0, _, c0, c1 = (int(v) for v in windows[i])
     w = c1 - c0 + 1
     first, stop = (a - r0) * w, (b - r0) * w  # bit range of those rows in the window
     chunk = np.unpackbits(bits[offsets[i] + (first >> 3): offsets[i] + ((stop + 7) >> 3)])
-    part = chunk[first & 7: (first & 7) + stop - first].reshape(b - a, w)
-    out[a - row0:b - row0, c0:c1 + 1] = part.astype(bool)
-    return out
+    part: Bits = chunk[first & 7: (first & 7) + stop - first].reshape(b - a, w)
+    return part
 
 
 def cut(bits: Bits, offsets: IntArray64, windows: IntArray64, i: int,
@@ -84,10 +92,7 @@ def cut(bits: Bits, offsets: IntArray64, windows: IntArray64, i: int,
     ca, cb = max(c0, box[2]), min(c1, box[3])
     if a > b or ca > cb:
         return None
-    w = c1 - c0 + 1
-    first, stop = (a - r0) * w, (b + 1 - r0) * w
-    chunk = np.unpackbits(bits[offsets[i] + (first >> 3): offsets[i] + ((stop + 7) >> 3)])
-    part = chunk[first & 7: (first & 7) + stop - first].reshape(b + 1 - a, w)
+    part = _window_rows(bits, offsets, windows, i, a, b + 1)
     return np.packbits(part[:, ca - c0: cb + 1 - c0]), (a, b, ca, cb)
 
 
