@@ -257,14 +257,29 @@ def _roll(sim: Sim, route: list[MissionItem], **kw: object):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
+@pytest.mark.parametrize("autopilot, ftp", [("ardupilot", True), ("ardupilot", False),
+                                            ("px4", False)])
+def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str, ftp: bool) -> None:
+    """Both autopilots; ArduPilot with MAVLink FTP (its windows through the mission file)
+    and without (by the mission protocol, as on a vehicle that does not serve FTP). The
+    link bytes of the two ArduPilot runs: the protocol's, which pulls every item and reads
+    it back one request at a time, over 2.6x the items' own (the plain verified upload's
+    2.66x is the least it can do); the file's 2.05x here (windows of 49 items, each with
+    its four FTP sessions' frames and the old hold's slot by the protocol; the goal's
+    2500 items on 500, in windows of 124, measured 1.94x in bench_rolling.py)."""
     route = long_route(1500)
     # PX4 re-sends the whole ring per window: at x150 with both cores loaded the lead fell to
     # 95 s (the goal is 120 s); x100 gives each window 1.5 times the wall time
-    sim = sims(autopilot, 200, time_scale=150.0 if autopilot == "ardupilot" else 100.0)
+    sim = sims(autopilot, 200, time_scale=150.0 if autopilot == "ardupilot" else 100.0,
+               ftp=ftp)
     rep = _roll(sim, route)
     assert rep.start == "fresh" and rep.capacity == 200 and rep.autopilot == autopilot
+    assert rep.mission_file is (autopilot == "ardupilot" and ftp)
+    if autopilot == "ardupilot":
+        ratio = rep.mission_bytes / rep.item_bytes
+        assert (ratio < 2.15) if ftp else (ratio > 2.6)
+        applied = [e for e in sim.vehicle.events if e.startswith("mission file applied")]
+        assert (len(applied) >= rep.windows) if ftp else not applied
     assert rep.windows > 1 and rep.min_lead_s is not None and rep.min_lead_s > 120.0
     sim.fly_out(240.0)
     f = sim.vehicle.flight
@@ -273,6 +288,28 @@ def test_1500_items_on_a_200_item_vehicle(sims, autopilot: str) -> None:
     # the vehicle never held more than it stores: its whole store (ArduPilot) or a ring
     # that puts the route's end in an early slot (PX4: 189 items, the end in slot 3)
     assert len(sim.vehicle.mission()) == rep.ring_items == ring_capacity(200, 1500, autopilot)
+
+
+def test_a_mission_file_the_vehicle_does_not_apply_sends_the_feed_back_to_the_protocol(
+        sims) -> None:
+    """An ArduPilot that serves FTP and the file's header but applies no file (as one whose
+    ``finish_upload`` refuses this layout would: its TerminateSession is ACKed all the
+    same): the first ring's read-back finds nothing written, twice, and the feed goes on by
+    the mission protocol; every item is flown in order."""
+    route = long_route(300)
+    sim = sims("ardupilot", 100, time_scale=100.0)
+    ftp = sim.vehicle.ftp
+    assert ftp is not None
+    setattr(ftp, "_finish_upload", lambda data: "refused (the test's vehicle)")  # noqa: B010
+    said: list[str] = []
+    rep = _roll(sim, route, log=said.append)
+    assert not rep.mission_file and ftp.rejected == 2 and ftp.applied == 0
+    assert any("did not apply the mission file twice" in s for s in said)
+    assert any("windows are written and read back through it" in s for s in said)
+    sim.fly_out(120.0)
+    f = sim.vehicle.flight
+    assert f is not None and f.done and f.holding is None
+    assert flown_as_route(sim, route) == len([it for it in route[1:] if it.command in NAV])
 
 
 @pytest.mark.slow
@@ -287,7 +324,10 @@ def test_the_first_window_in_flight_is_sized_by_the_first_rings_time(sims) -> No
     starts: it catches up in windows of that size (all it could take was 58 items in one
     window of 8 s), and the route is all on board in them."""
     route = long_route(260)
-    sim = sims("ardupilot", 200, time_scale=20.0, link={"delay": 1.0, "delay_s": 0.1})
+    # by the mission protocol: through the mission file the ring takes 0.02 s a slot on
+    # this link, and every window is R/4
+    sim = sims("ardupilot", 200, time_scale=20.0, link={"delay": 1.0, "delay_s": 0.1},
+               ftp=False)
     rep = _roll(sim, route)
     ring = Ring(200)
     per_slot_s = rep.verify_s[0] / 200
@@ -541,14 +581,16 @@ def _set_vehicle_faults(sim: Sim, **kw: object) -> None:
 
 
 @pytest.mark.slow
-def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
+@pytest.mark.parametrize("ftp", [True, False])
+def test_nack_and_reboot_mid_window_are_retried(sims, ftp: bool) -> None:
     """A NACK of the first slot a window writes (after the hold), then a reboot in a later
     window's write: each write is retried and read back; the aircraft never leaves the
-    route."""
+    route. Through the mission file (``ftp``), the NACK is the NAK of the write chunk that
+    carries the slot and the reboot loses the open file; the feed keeps to the file."""
     import threading
 
     route = long_route(200)
-    sim = sims("ardupilot", 60, time_scale=40.0)
+    sim = sims("ardupilot", 60, time_scale=40.0, ftp=ftp)
     v = sim.vehicle
 
     def hold_slot() -> int:
@@ -572,6 +614,9 @@ def test_nack_and_reboot_mid_window_are_retried(sims) -> None:
     rep = _roll(sim, route, max_items=60)
     assert rep.windows > 3
     assert v.nacks == 1 and v.reboots == 1
+    assert rep.mission_file is ftp
+    if ftp:
+        assert any(e.startswith("refused the mission file's write") for e in v.events)
     sim.fly_out(200.0)
     f = v.flight
     assert f is not None and f.done

@@ -2,6 +2,7 @@
 
 Run: PYTHONPATH=src nice python3 tests/benchmarks/bench_rolling.py [--items 2500]
      [--capacity 500] [--time-scale 20] [--autopilot ardupilot|px4|both] [--loss 0.2]
+     [--no-ftp]
 
 Each run: the fake vehicle (``--autopilot`` storage, ``--capacity`` items, flying at
 ``--time-scale``) behind the LossyRelay (``--loss`` drop each way, 5 % duplicates and
@@ -17,11 +18,13 @@ reordering) takes ``rolling_upload`` of ``--items`` items (tests/harness/routes.
   ``opaque_id`` against the ring's CRC32 where it matches), median, max and how many took
   over 5 s (goal <= 5 s at 20 % loss); on PX4 also how many ring uploads were verified by
   the CRC and how many read back;
-- link bytes: mission-protocol bytes both ways over the route items' own MISSION_ITEM_INT
-  bytes, then those the vehicle sent alone (all that was counted until the CRC check came:
-  the taps measured a message before it was packed, 0 bytes), and, as the reference
-  measured in the same process, the same ratios for one plain verified upload of a
-  ``--capacity``-item mission (goal <= 2x on a clean link).
+- link bytes: the transfers' bytes both ways (the mission protocol's, and MAVLink FTP's
+  where an ArduPilot serves its mission file: ``--no-ftp`` makes it a board without FTP)
+  over the route items' own MISSION_ITEM_INT bytes, then those the vehicle sent alone (all
+  that was counted until the CRC check came: the taps measured a message before it was
+  packed, 0 bytes), and, as the reference measured in the same process, the same ratios
+  for one plain verified upload of a ``--capacity``-item mission (goal <= 2x on a clean
+  link).
 """
 
 from __future__ import annotations
@@ -48,13 +51,14 @@ from stealthplan.vehicle import FakeVehicle, FlightParams, LossyRelay, parse_scr
 
 
 def _vehicle(autopilot: str, capacity: int, time_scale: float, loss: float,
-             fly: bool = True) -> tuple[FakeVehicle, LossyRelay | None, str]:
+             fly: bool = True, ftp: bool = True) -> tuple[FakeVehicle, LossyRelay | None, str]:
     port = free_port()
     fs = parse_script({})
     fs = replace(fs, vehicle=replace(fs.vehicle, rerequest_s=0.3, give_up_s=3.0))
     v = FakeVehicle(f"udpin:127.0.0.1:{port}", script=fs, fly=fly, autostart=fly,
                     time_scale=time_scale, autopilot=autopilot, capacity_items=capacity,
-                    flight_params=FlightParams(speed_mps=20.0, max_bank_deg=35.0)).start()
+                    flight_params=FlightParams(speed_mps=20.0, max_bank_deg=35.0),
+                    ftp=ftp).start()
     relay = None
     if loss:
         lport = free_port()
@@ -98,9 +102,10 @@ def _reference_ratio(capacity: int) -> tuple[float, float]:
     return (counted["in"] + counted["out"]) / own, counted["in"] / own
 
 
-def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: float) -> None:
+def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: float,
+            ftp: bool = True) -> None:
     route = long_route(items)
-    v, relay, url = _vehicle(autopilot, capacity, time_scale, loss)
+    v, relay, url = _vehicle(autopilot, capacity, time_scale, loss, ftp=ftp)
     link = connect(url)
     t0 = time.monotonic()
     try:
@@ -116,7 +121,8 @@ def run_one(autopilot: str, items: int, capacity: int, time_scale: float, loss: 
     v.stop()
     ws = rep.window_s or (float("nan"),)
     received = rep.mission_bytes - rep.mission_bytes_sent
-    how = ("" if autopilot != "px4" else
+    how = (("; by the mission file over FTP" if rep.mission_file else
+             "; by the mission protocol") if autopilot != "px4" else
            f"; ring uploads verified by the CRC {rep.crc_verified}, read back "
            f"{rep.read_back_verified}, ids that differed {rep.crc_mismatches}; a ring of "
            f"{rep.ring_items} items (the route's last in slot "
@@ -141,6 +147,8 @@ def main() -> None:
     ap.add_argument("--autopilot", choices=("ardupilot", "px4", "both"), default="both")
     ap.add_argument("--loss", type=float, default=None,
                     help="only this loss (default: 0 and 0.2)")
+    ap.add_argument("--no-ftp", dest="ftp", action="store_false",
+                    help="an ArduPilot without MAVLink FTP (windows by the mission protocol)")
     a = ap.parse_args()
     print(f"{platform.node()} {platform.processor() or platform.machine()} "
           f"Python {platform.python_version()}")
@@ -151,7 +159,7 @@ def main() -> None:
     losses = (0.0, 0.2) if a.loss is None else (a.loss,)
     for kind in kinds:
         for loss in losses:
-            run_one(kind, a.items, a.capacity, a.time_scale, loss)
+            run_one(kind, a.items, a.capacity, a.time_scale, loss, a.ftp)
 
 
 if __name__ == "__main__":

@@ -27,12 +27,14 @@ GOVERN_WINDOW_S = 2.0
 class Sim:
     """A fake vehicle (storage of ``autopilot``, ``capacity`` items) flying at ``time_scale``,
     optionally behind a lossy relay (``loss`` each way with duplicates and reordering, or the
-    ``link`` faults of a script's [link] table); ``url`` is where a ground station connects."""
+    ``link`` faults of a script's [link] table); ``url`` is where a ground station connects.
+    ``ftp`` False: an ArduPilot without MAVLink FTP (windows by the mission protocol)."""
 
     def __init__(self, autopilot: str, capacity: int, *, time_scale: float,
                  loss: float = 0.0, link: dict | None = None, script: dict | None = None,
                  signing_key: object = None, hostile: HostileScript | None = None,
-                 flight_params: FlightParams | None = None, track_out: object = None) -> None:
+                 flight_params: FlightParams | None = None, track_out: object = None,
+                 ftp: bool = True) -> None:
         # the speed-up this machine can serve now: margins are asserted in flight seconds
         self._asked_scale = time_scale
         self._start_scale = fitted_time_scale(time_scale)
@@ -43,7 +45,7 @@ class Sim:
             f"udpin:127.0.0.1:{port}", script=fs, fly=True, autostart=True,
             time_scale=self._start_scale, autopilot=autopilot, capacity_items=capacity,
             flight_params=flight_params or FlightParams(speed_mps=20.0, max_bank_deg=35.0),
-            signing_key=signing_key, track_out=track_out).start()
+            signing_key=signing_key, track_out=track_out, ftp=ftp).start()
         self.relay: LossyRelay | HostileRelay | None = None
         if hostile is not None:
             hport = free_port()

@@ -57,6 +57,10 @@ def register(sub: Subcommands) -> None:
                     "partial writes, DO_JUMP, mission end -> RTL) or px4 (double buffer "
                     "switched by a complete upload, mission end -> loiter); default: the "
                     "fault script's legacy storage")
+    fv.add_argument("--no-ftp", dest="ftp", action="store_false",
+                    help="with --autopilot ardupilot: serve no MAVLink FTP (and so no "
+                    "@MISSION/mission.dat), as a board with FTP disabled; rolling windows "
+                    "then go by the mission protocol")
     fv.add_argument("--capacity", type=int, default=None, metavar="N",
                     help="mission items the vehicle stores (with --autopilot; default the "
                     "script's max_items, 1000)")
@@ -105,7 +109,7 @@ def cmd_fake_vehicle(args: argparse.Namespace, con: Console) -> int:
         flight_model=FlightModel(fdm=args.fdm, aircraft=args.aircraft, wind=wind),
         track_out=args.track_out, record=args.record, on_event=con.debug,
         signing_key=key, signing_store=store, autopilot=args.autopilot,
-        capacity_items=args.capacity, system_id=args.system_id)
+        capacity_items=args.capacity, system_id=args.system_id, ftp=args.ftp)
     v = run_vehicle(args.connect, options, duration_s=args.duration,
                     exit_after_flight=args.exit_after_flight,
                     on_ready=lambda _: con.info(listening))  # once its socket is bound

@@ -39,11 +39,13 @@ if TYPE_CHECKING:
 #: MAVLink system id a ground station uses by convention.
 GCS_SYSTEM_ID = 255
 
-#: Messages that count only from the target's own component: the mission protocol and
-#: command answers (a companion computer on the vehicle's system id may run its own).
+#: Messages that count only from the target's own component: the mission protocol, command
+#: answers, FTP and the version that says whether FTP is served (a companion computer or a
+#: camera on the vehicle's system id may run its own).
 TARGET_COMPONENT_ONLY = frozenset({
     "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM",
     "MISSION_ITEM_INT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "COMMAND_ACK",
+    "FILE_TRANSFER_PROTOCOL", "AUTOPILOT_VERSION",
 })
 #: Bound on the autopilots remembered (a spoofer may cycle through every id).
 MAX_AUTOPILOTS_KEPT = 64

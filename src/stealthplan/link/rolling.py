@@ -44,6 +44,7 @@ from .capacity import capacity
 from .commands import set_current
 from .connection import Link
 from .download import download
+from .mission_ftp import MissionFile
 from .ring import (
     MAV_CMD_DO_JUMP,
     MIN_CAPACITY,
@@ -129,6 +130,9 @@ class RollingReport:
     #: the ring's size (``ring.ring_capacity``: on PX4 it may be less than ``capacity``);
     #: 0 where the route fitted whole
     ring_items: int = 0
+    #: ArduPilot: the windows went through its mission file over FTP (``link.mission_ftp``)
+    #: to the end, rather than by the mission protocol
+    mission_file: bool = False
 
 
 #: the least flight time (s) the aircraft should keep to the end of what it stores
@@ -141,9 +145,11 @@ PX4_SPARE_FACTOR = 4.0
 PX4_MIN_SPARE_S = 10.0
 
 
+#: the messages a window's transfer costs: the mission protocol's, MAVLink FTP's (the
+#: mission file) and the AUTOPILOT_VERSION that says whether FTP is served
 _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_INT",
                   "MISSION_REQUEST", "MISSION_ACK", "MISSION_WRITE_PARTIAL_LIST",
-                  "MISSION_REQUEST_LIST"}
+                  "MISSION_REQUEST_LIST", "FILE_TRANSFER_PROTOCOL", "AUTOPILOT_VERSION"}
 
 
 class RollingUpload:
@@ -406,6 +412,8 @@ class RollingUpload:
         return self._report(start, time.monotonic() - t0)
 
     def _start(self) -> str:
+        if self.autopilot != "px4":
+            self.writes.files = MissionFile.probe(self.link, self.log)
         stored = download(self.link)
         if len(stored) == len(self.route) and all(
                 item_difference(a, b) is None
@@ -646,7 +654,7 @@ class RollingUpload:
             crc_verified=self.writes.crc_verified,
             read_back_verified=self.writes.read_back_verified,
             crc_mismatches=self.writes.crc_mismatches,
-            added=tuple(self.added))
+            added=tuple(self.added), mission_file=self.writes.files is not None)
 
 
 def rolling_upload(link: Link, route: Sequence[MissionItem], **kw: Any) -> RollingReport:

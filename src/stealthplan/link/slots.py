@@ -7,6 +7,11 @@ slots and serves the items the vehicle pulls (``GCS_MAVLink/MissionItemProtocol.
 count is unchanged). ``read_slots`` asks for the stored items at given slots with
 MISSION_REQUEST_INT, a few at a time, resent until answered: unlike a download it needs no
 MISSION_COUNT first, so a window's read-back costs its own items only.
+
+Given the vehicle's mission file (``link.mission_ftp.MissionFile``), a run of at least
+``FILE_MIN_ITEMS`` slots is written and read through it instead, 6.3 items a frame with no
+request per item; shorter runs, and any run with a DO_JUMP (``finish_upload`` checks a
+jump's target against the file's own item count, not the mission's), keep to the protocol.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from ..errors import LinkError
 from ..mavlink.wire import item_from_msg
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .connection import Link
-from .ring import slot_runs
+from .mission_ftp import MissionFile
+from .ring import MAV_CMD_DO_JUMP, slot_runs
 from .transfer import (
     DEFAULT_ITEM_TIMEOUT_S,
     DEFAULT_TIMEOUT_S,
@@ -36,6 +42,15 @@ READ_BATCH = 8
 #: a read-back with no item back for this long fails (the devguide's 1.5 s timeout, thrice
 #: over, and more than QGroundControl's 3.5 s heartbeat loss)
 NO_ANSWER_S = 5.0
+#: the fewest slots in a run written or read through the mission file: below it the
+#: file's sessions (open, close: four small frames each way) outweigh the requests saved
+FILE_MIN_ITEMS = 8
+
+
+def by_file(files: MissionFile | None, items: Sequence[MissionItem]) -> bool:
+    """Whether a run of ``items`` goes through the mission file ``files``."""
+    return (files is not None and len(items) >= FILE_MIN_ITEMS
+            and all(it.command != MAV_CMD_DO_JUMP for it in items))
 
 
 class PartialWrite(Upload):
@@ -61,17 +76,50 @@ class PartialWrite(Upload):
         return super().on_request(msg)
 
 
-def write_slots(link: Link, slots: dict[int, MissionItem]) -> None:
-    """Write ``slots`` (slot -> item) in place, one partial write per run of slots."""
+def write_slots(link: Link, slots: dict[int, MissionItem],
+                files: MissionFile | None = None) -> None:
+    """Write ``slots`` (slot -> item) in place, one partial write per run of slots (or one
+    mission file, ``by_file``)."""
     for start, items in slot_runs(slots):
+        if by_file(files, items):
+            assert files is not None
+            files.write(start, items)
+            continue
         budget = Budget(20.0 + 0.5 * len(items))
         run(PartialWrite(link, start, items, count_timeout_s=DEFAULT_TIMEOUT_S,
                          item_timeout_s=DEFAULT_ITEM_TIMEOUT_S, retries=10,
                          progress=None, budget=budget), budget)
 
 
-def read_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0
-               ) -> dict[int, MissionItem]:
+def read_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0,
+               files: MissionFile | None = None) -> dict[int, MissionItem]:
+    """The stored items at ``seqs``: runs of at least FILE_MIN_ITEMS read from the mission
+    file ``files`` where given, the rest by ``request_slots``."""
+    got: dict[int, MissionItem] = {}
+    rest: list[int] = []
+    for start, n in seq_runs(seqs):
+        if files is not None and n >= FILE_MIN_ITEMS:
+            got.update({it.seq: it for it in files.read(start, n)})
+        else:
+            rest.extend(range(start, start + n))
+    if rest:
+        got.update(request_slots(link, rest, timeout_s))
+    return got
+
+
+def seq_runs(seqs: Sequence[int]) -> list[tuple[int, int]]:
+    """Contiguous runs (start, length) of the distinct ``seqs``, in order."""
+    out: list[tuple[int, int]] = []
+    for q in sorted(set(seqs)):
+        if out and q == out[-1][0] + out[-1][1]:
+            out[-1] = (out[-1][0], out[-1][1] + 1)
+        else:
+            out.append((q, 1))
+    return out
+
+
+def request_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0
+                  ) -> dict[int, MissionItem]:
     """The stored items at ``seqs`` (MISSION_REQUEST_INT each, resent until answered).
 
     After ``RESYNC_AFTER`` rounds in a row with no item back, each round is preceded by

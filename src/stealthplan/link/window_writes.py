@@ -1,5 +1,8 @@
 """The writes of a rolling feed's windows (issue 25, ``link.rolling``), each until the vehicle
-is known to hold it: ArduPilot's partial writes read back slot by slot; a whole ring's upload
+is known to hold it: ArduPilot's partial writes read back slot by slot (runs of slots
+through its mission file over MAVLink FTP where it serves one, ``link.mission_ftp``, and its
+first ring as one file on the ground; the protocol where it does not, or once the file
+failed); a whole ring's upload
 (PX4's every window, every autopilot's first) verified by PX4's CRC32 of what it received,
 the MISSION_ACK's ``opaque_id`` or, where that ACK was lost, its plan id in MISSION_CURRENT,
 else read back. It keeps what the feed's schedule and report need: each write's verify time,
@@ -16,9 +19,12 @@ from dataclasses import dataclass, field
 from ..errors import LinkError, RollingError
 from ..mission import MissionItem
 from .connection import Link
-from .slots import read_slots, write_slots
+from .ftp import BUSY, OP_CREATE_FILE, OP_OPEN_FILE_RO, FtpNak
+from .mission_ftp import MissionFile
+from .ring import slot_runs
+from .slots import by_file, read_slots, write_slots
 from .upload import upload
-from .verify import item_difference, mission_crc32, read_back
+from .verify import compare_items, item_difference, mission_crc32, read_back
 from .watch import Watch
 
 #: how long (s) a ring whose last MISSION_ACK was lost waits for the vehicle to report the
@@ -50,6 +56,11 @@ class WindowWrites:
     crc_verified: int = 0
     read_back_verified: int = 0
     crc_mismatches: int = 0
+    #: ArduPilot's mission file over FTP (``link.mission_ftp``), where the vehicle serves
+    #: it: bulk writes and read-backs go through it until it fails (``_file_failed``)
+    files: MissionFile | None = None
+    #: writes through the file that the read-back found not applied
+    file_unapplied: int = 0
 
     def write_verified(self, slots: dict[int, MissionItem]) -> None:
         """Write ``slots`` in place and read them back until they hold exactly that."""
@@ -57,18 +68,27 @@ class WindowWrites:
         todo = dict(slots)
         error: LinkError | None = None
         for _ in range(self.attempts):
+            files = self.files
+            by_files = files is not None and any(by_file(files, run)
+                                                 for _, run in slot_runs(todo))
             try:
-                write_slots(self.link, todo)
+                write_slots(self.link, todo, files)
             except LinkError as exc:
                 error = exc  # the read-back says what was written
+                by_files = False  # a write seen to fail is not one silently not applied
+                self._file_failed(exc)
                 self.give_up_if_silent()
             try:
-                got = read_slots(self.link, sorted(todo))
+                got = read_slots(self.link, sorted(todo), files=self.files)
             except LinkError as exc:
                 error = exc
+                self._file_failed(exc)
                 self.give_up_if_silent()
                 continue
+            before = todo
             todo = {q: it for q, it in todo.items() if item_difference(it, got[q]) is not None}
+            if by_files and todo and len(todo) == len(before):
+                self._file_unapplied()
             if not todo:
                 took = time.monotonic() - t0
                 self.verify_s.append(took)
@@ -77,6 +97,55 @@ class WindowWrites:
         raise RollingError(f"writing slots {sorted(todo)[:5]} failed after {self.attempts} "
                            f"attempts ({error or 'read-back differs'})", result="write",
                            stage="window")
+
+    def _file_failed(self, exc: LinkError) -> None:
+        """The mission file refused to open, other than as busy (no @MISSION backend, a
+        board that refuses uploads): the protocol from now on. A refusal inside a session
+        (a write refused, a session lost to a reboot) is retried like a lost frame."""
+        if (self.files is not None and isinstance(exc, FtpNak)
+                and exc.opcode in (OP_OPEN_FILE_RO, OP_CREATE_FILE) and exc.code not in BUSY):
+            self.log(f"the mission file failed ({exc}): the mission protocol from now on")
+            self.files = None
+
+    def _file_unapplied(self) -> None:
+        """A write through the file that changed none of its slots: ArduPilot answers a
+        session's end with ACK whatever ``finish_upload`` made of the file; twice, and the
+        file is not used again."""
+        self.file_unapplied += 1
+        if self.file_unapplied >= 2 and self.files is not None:
+            self.log("the vehicle did not apply the mission file twice: the mission protocol "
+                     "from now on")
+            self.files = None
+
+    def ring_by_file(self, items: list[MissionItem]) -> bool:
+        """Upload the whole ring through the mission file and read it back through it, on
+        a vehicle that is not armed (``clear`` is refused while the mission runs, and the
+        file would then leave whatever lies beyond it). True once it holds exactly the
+        ring; False if the file failed (the caller uploads by the protocol)."""
+        if self.files is None or self.tracker.armed:
+            return False
+        t0 = time.monotonic()
+        for _ in range(self.attempts):
+            files = self.files
+            if files is None:
+                return False
+            try:
+                files.write(0, items, in_place=False)
+                got = files.read(0, len(items))
+                head = files.header()
+            except LinkError as exc:
+                if exc.result == "mismatch":  # fewer items stored than the ring's
+                    self._file_unapplied()
+                else:
+                    self._file_failed(exc)
+                    self.give_up_if_silent()
+                continue
+            if head.num_items == len(items) and compare_items(items, got,
+                                                              check_home=False) is None:
+                self._ring_verified(t0, len(items), by_crc=False)
+                return True
+            self._file_unapplied()
+        return False
 
     def upload_ring(self, items: list[MissionItem], *, read_back_first: int | None = None
                     ) -> None:
@@ -96,6 +165,8 @@ class WindowWrites:
         in for it (``plan_id_becomes``). No id (0: an older PX4, a MAVLink 1 link) or a
         different one (a stale ACK, another CRC, another list) is never taken: the ring is
         read back, as it always was before, and written again if that differs."""
+        if self.autopilot != "px4" and self.ring_by_file(items):
+            return
         t0 = time.monotonic()
         want = mission_crc32(items)
         error: LinkError | None = None

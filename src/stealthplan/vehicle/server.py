@@ -53,6 +53,7 @@ from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .faults import FaultScript, FaultyPipe
 from .fdm import FlightModel
 from .flight import PLANE_MODES, Flight, FlightParams
+from .ftp_server import FtpServer
 from .geofence import FenceShape, breaches
 from .protocol import MissionServer
 from .storage import MissionStorage, make_storage
@@ -91,6 +92,9 @@ class VehicleOptions:
     signing_store: TimestampStore | None = None
     autopilot: str | None = None
     capacity_items: int | None = None
+    #: with ``autopilot`` "ardupilot": serve MAVLink FTP and the mission as
+    #: ``@MISSION/mission.dat`` (:mod:`.ftp_server`), advertised in AUTOPILOT_VERSION
+    ftp: bool = True
 
 
 class FakeVehicle(MissionServer):
@@ -137,6 +141,10 @@ class FakeVehicle(MissionServer):
                 options.capacity_items if options.capacity_items is not None
                 else self.script.vehicle.max_items)
             self.missions[MAV_MISSION_TYPE_MISSION] = self.storage.items
+        self.ftp: FtpServer | None = None
+        if self.storage is not None and self.storage.kind == "ardupilot" and options.ftp:
+            self.ftp = FtpServer(self.storage, lambda: self._flying, self._send_ftp,
+                                 self._event, self._ftp_fault)
         #: fence breaches flown: (flight time s, lat, lon) where the track entered the stored
         #: fence's forbidden area (vehicle.geofence)
         self.fence_breaches: list[tuple[float, float, float]] = []
@@ -384,6 +392,8 @@ class FakeVehicle(MissionServer):
         self.reboots += 1
         self._rx = None
         self._completed = None
+        if self.ftp is not None:
+            self.ftp.reset()
         if self.flight is not None:
             self.flight.reload()
         self._in.clear()
@@ -481,8 +491,68 @@ class FakeVehicle(MissionServer):
         self._event(f"mode {name}")
         return True
 
+    def _send_ftp(self, payload: list[int], sysid: int, compid: int) -> None:
+        self._send("file_transfer_protocol", 0, sysid, compid, payload)
+
+    def _file_transfer(self, m: Any, now: float) -> None:
+        if self.ftp is None or self.script.vehicle.silent:
+            return  # no FTP server: the message is not known here
+        with self._lock:  # the file's close writes the stored mission
+            self.ftp.handle(list(m.payload), m.get_srcSystem(), m.get_srcComponent(), now)
+            done, self.ftp.done = self.ftp.done, []
+        for start, n, cleared in done:
+            self._mission_file_applied(start, n, cleared)
+
+    def _ftp_fault(self, slots: range) -> str | None:
+        """The fault script on a mission file's write chunk carrying ``slots``: its
+        ``reboot_at`` and ``nack_at`` slots act on the chunk that carries them, once (a
+        reboot) or ``nack_times`` (a NAK), as on the item of a partial write."""
+        v = self.script.vehicle
+        if v.reboot_at is not None and v.reboot_at in slots and not self._rebooted_once:
+            self._rebooted_once = True
+            self._reboot(time.monotonic())
+            return "reboot"
+        if (v.nack_at is not None and v.nack_at in slots
+                and v.nack_mission_type == MAV_MISSION_TYPE_MISSION
+                and (v.nack_times is None or self.nacks < v.nack_times)):
+            self.nacks += 1
+            self._event(f"refused the mission file's write of slots {slots.start}.."
+                        f"{slots.stop - 1}")
+            return "nak"
+        return None
+
+    def _mission_file_applied(self, start: int, n: int, cleared: bool) -> None:
+        """A mission file was applied: as a partial write's end, or (cleared first) an
+        upload's; the flight reads the same list."""
+        st = self.storage
+        assert st is not None
+        if self.flight is not None:
+            self.flight.items = st.items
+        self._last_complete = list(st.items)
+        if cleared:
+            self.uploads_completed += 1
+            self._event(f"mission file applied: {n} items, the mission cleared first")
+        else:
+            self.partial_writes += 1
+            self._event(f"mission file applied: items {start}..{start + n - 1} in place")
+        if self.autostart and self.fly and not self._flying:
+            self.start_flight()
+        elif self._flying:
+            self._send_mission_current()
+
+    def _autopilot_version(self) -> None:
+        """AUTOPILOT_VERSION: MISSION_INT and MAVLink 2, and FTP where it is served
+        (ArduPilot's ``GCS_MAVLINK::capabilities``: FTP unless the board disables it)."""
+        caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | (mavlink.MAV_PROTOCOL_CAPABILITY_FTP if self.ftp is not None else 0))
+        self._send("autopilot_version", caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                   0)
+
     def _request_message(self, msg_id: int, now: float) -> int:
-        if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION and self.storage is not None:
+            self._autopilot_version()
+        elif msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
             self._send("system_time", int(time.time() * 1e6), self._boot_ms(now))
         elif msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             self._send_mission_current()
@@ -497,6 +567,7 @@ class FakeVehicle(MissionServer):
         "MISSION_SET_CURRENT": lambda v, m, now: None if v._set_current(int(m.seq)) else None,
         "SET_MODE": lambda v, m, now: None if v._set_mode(int(m.custom_mode)) else None,
         "SETUP_SIGNING": lambda v, m, now: v._setup_signing(m),
+        "FILE_TRANSFER_PROTOCOL": lambda v, m, now: v._file_transfer(m, now),
     }
 
 def run_vehicle(
