@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import free_port
+from harness.relays import lossy_relay
 from harness.routes import long_route
 from stealthplan.errors import LinkError
 from stealthplan.link import connect
@@ -47,7 +48,7 @@ from stealthplan.mavlink.mission_file import (
     unpack_mission,
 )
 from stealthplan.mission import MissionItem
-from stealthplan.vehicle import FakeVehicle, LossyRelay, parse_script
+from stealthplan.vehicle import FakeVehicle
 from stealthplan.vehicle.ftp_server import SESSION_TIMEOUT_S, FtpServer
 from stealthplan.vehicle.storage import ArduPilotStorage
 
@@ -273,10 +274,7 @@ def _vehicle(ftp: bool = True, loss: float = 0.0):
                     ftp=ftp).start()
     relay = None
     if loss:
-        lport = free_port()
-        relay = LossyRelay(lport, ("127.0.0.1", port), parse_script(
-            {"seed": 5, "link": {"drop": loss, "duplicate": 0.05, "reorder": 0.05}})).start()
-        port = lport
+        relay, port = lossy_relay(port, loss, seed=5)
     return v, relay, f"udpout:127.0.0.1:{port}"
 
 
@@ -314,8 +312,10 @@ def test_a_vehicle_without_ftp_is_not_asked_for_files() -> None:
         assert not ftp_capable(link)
         assert MissionFile.probe(link, lambda _: None) is None
         # asked anyway, it stays silent (the message is unknown to it): a timeout, no answer
-        with pytest.raises(LinkError, match="no answer"):
-            MissionFile(link).header()
+        mf = MissionFile(link)
+        mf.ftp.no_answer_s, mf.ftp.no_answer_sends = 1.0, 3
+        with pytest.raises(LinkError, match=r"no answer for .* \(3 sends\)"):
+            mf.header()
     finally:
         link.close()
         v.stop()
@@ -348,7 +348,7 @@ def test_a_vehicle_that_says_ftp_but_does_not_answer_it_keeps_to_the_protocol() 
         assert ftp_capable(link)
         assert MissionFile.probe(link, said.append) is None
         assert said and "but not its mission" in said[0] and "no answer" in said[0]
-        assert "(4 sends)" in said[0]
+        assert "(6 sends)" in said[0]
     finally:
         link.close()
         v.stop()

@@ -17,6 +17,7 @@ import pytest
 
 from conftest import free_port
 from harness.messages import next_message
+from harness.relays import lossy_relay
 from harness.routes import long_route
 from stealthplan.link import connect, upload
 from stealthplan.link.rtt import FREE_EXPIRIES, RESETS_UNSAMPLED, RttEstimator
@@ -24,7 +25,7 @@ from stealthplan.link.upload import PX4_AHEAD
 from stealthplan.link.verify import compare_items, mission_crc32
 from stealthplan.mavlink import mavlink
 from stealthplan.mavlink.wire import item_args
-from stealthplan.vehicle import FakeVehicle, LossyRelay, parse_script
+from stealthplan.vehicle import FakeVehicle, parse_script
 
 
 @contextmanager
@@ -38,10 +39,7 @@ def _tapped(autopilot: str, *, loss: float = 0.0) -> Iterator[tuple[Any, FakeVeh
                     script=parse_script({}), fly=False).start()
     relay = None
     if loss:
-        lport = free_port()
-        relay = LossyRelay(lport, ("127.0.0.1", port), parse_script(
-            {"seed": 11, "link": {"drop": loss, "duplicate": 0.05, "reorder": 0.05}})).start()
-        port = lport
+        relay, port = lossy_relay(port, loss, seed=11)
     link = connect(f"udpout:127.0.0.1:{port}")
     recv, send_raw = link.recv, link.send_raw
     log: list[tuple[str, int]] = []

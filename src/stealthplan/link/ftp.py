@@ -70,11 +70,13 @@ DATA_BYTES = PAYLOAD_BYTES - HEADER.size  # 239
 #: requests outstanding at once (ArduPilot queues 5)
 IN_FLIGHT = 4
 #: an FTP exchange with nothing back for this long fails (as ``slots.NO_ANSWER_S``), once
-#: its oldest request went out NO_ANSWER_SENDS times
+#: its oldest request went out NO_ANSWER_SENDS times: at 20 % loss each way a round trip
+#: fails 36 % of the time, 8 in a row once in 3,600 (a 250-item write and read-back makes
+#: about 100 exchanges: the suite saw it), 12 once in 200,000
 NO_ANSWER_S = 5.0
-NO_ANSWER_SENDS = 8
+NO_ANSWER_SENDS = 12
 #: a request is resent after at most this long (s) without its reply
-RESEND_CEILING_S = 1.5
+RESEND_CEILING_S = 1.0
 #: an open refused as busy (another session's file is open: a stale copy of an open may
 #: have opened one) waits this long in silence before it asks again, at most BUSY_RETRIES
 #: times: ArduPilot closes a session's file once its last reply is 3 s old, and every reply

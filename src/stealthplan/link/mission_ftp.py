@@ -52,7 +52,7 @@ MAV_PROTOCOL_CAPABILITY_FTP = 32
 VERSION_WAIT_S = 1.0
 #: the header's read, the probe, gives up sooner than a transfer (s, sends)
 PROBE_NO_ANSWER_S = 2.0
-PROBE_NO_ANSWER_SENDS = 4
+PROBE_NO_ANSWER_SENDS = 6
 
 
 def ftp_capable(link: Link, wait_s: float = VERSION_WAIT_S) -> bool:
