@@ -458,11 +458,14 @@ def test_ground_station_sigkilled_and_restarted(sims, tmp_path: Path) -> None:
     gcs.wait(10)
     writes_before = sim.vehicle.partial_writes
     assert writes_before > 0
+    lists_before = sim.vehicle.request_lists
     again = subprocess.run(_cli("upload", str(path), "--connect", sim.url, "--rolling"),
                            env=_env(), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stdout + again.stderr
     assert "resumed" in again.stdout + again.stderr
     assert sim.vehicle.uploads_completed == 1  # no whole upload on the restart
+    # the restart read the ring through the mission file, not by a download
+    assert sim.vehicle.request_lists == lists_before
     sim.fly_out(240.0)
     f = sim.vehicle.flight
     assert f is not None and f.done and f.holding is None

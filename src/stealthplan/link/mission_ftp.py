@@ -121,6 +121,20 @@ class MissionFile:
             raise ValueError(f"the file holds mission type {head.data_type}")
         return head
 
+    def read_all(self) -> list[MissionItem]:
+        """The whole stored mission, in one session: its header, then its items."""
+        session, _ = self.ftp.open(MISSION_FILE, write=False)
+        try:
+            head = unpack_header(self.ftp.read(session, 0, HEADER.size))
+            data = self.ftp.read(session, item_offset(0), head.num_items * ITEM_BYTES)
+        finally:
+            self.ftp.terminate(session)
+        items = unpack_items(data)
+        if len(items) != head.num_items:
+            raise LinkError(f"the vehicle's mission file ended after {len(items)} of its "
+                            f"{head.num_items} items", result="mismatch", stage="download")
+        return items
+
     def read(self, start: int, count: int) -> list[MissionItem]:
         """Stored items ``start`` .. ``start + count - 1``; LinkError "mismatch" if the
         vehicle holds fewer."""

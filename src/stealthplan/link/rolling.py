@@ -414,7 +414,7 @@ class RollingUpload:
     def _start(self) -> str:
         if self.autopilot != "px4":
             self.writes.files = MissionFile.probe(self.link, self.log)
-        stored = download(self.link)
+        stored = self._stored()
         if len(stored) == len(self.route) and all(
                 item_difference(a, b) is None
                 for a, b in zip(self.route[1:], stored[1:], strict=True)):
@@ -469,6 +469,18 @@ class RollingUpload:
             set_current(self.link, 1)
             self.c, self.c_at = 1, time.monotonic()
         return "fresh"
+
+    def _stored(self) -> list[MissionItem]:
+        """What the vehicle stores: through its mission file where it serves one (a
+        restart's ring of 500 items: 0.95x their bytes, not 1.33x), else downloaded; a
+        file that fails is downloaded instead. ValueError: a header not the layout's."""
+        files = self.writes.files
+        if files is not None:
+            try:
+                return files.read_all()
+            except (LinkError, ValueError) as exc:
+                self.log(f"reading the mission file failed ({exc}): downloading instead")
+        return download(self.link)
 
     def _leave_hold(self, ring: Ring, hold: MissionItem) -> None:
         """A restart finds the aircraft in the hold (its slot is current): continue the

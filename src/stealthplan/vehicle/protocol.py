@@ -167,6 +167,8 @@ class MissionServer:
         self._sendlist: _SendList | None = None
         #: PX4 downloads aborted on a request out of order
         self.downloads_aborted = 0
+        #: MISSION_REQUEST_LISTs heard (downloads begun by the mission protocol)
+        self.request_lists = 0
 
     @property
     def _rx(self) -> _Upload | None:
@@ -268,6 +270,7 @@ class MissionServer:
         return self.storage is not None and self.storage.kind == "px4"
 
     def _on_request_list(self, m: Any, mt: int, now: float) -> None:
+        self.request_lists += 1
         if self._rx is not None:
             self._ack(m, mavlink.MAV_MISSION_DENIED, mt)
             return
