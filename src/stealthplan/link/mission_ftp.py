@@ -27,7 +27,8 @@ layout in ``mavlink.mission_file``):
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 from ..errors import LinkError
 from ..mavlink import mavlink
@@ -44,10 +45,8 @@ from ..mavlink.mission_file import (
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .connection import Link
 from .ftp import NO_ANSWER_S, NO_ANSWER_SENDS, FtpClient
+from .telemetry import MAV_CMD_REQUEST_MESSAGE
 
-MAV_CMD_REQUEST_MESSAGE = 512
-MSG_ID_AUTOPILOT_VERSION = 148
-MAV_PROTOCOL_CAPABILITY_FTP = 32
 #: how long AUTOPILOT_VERSION is waited for (s): a vehicle that sends none has no FTP here
 VERSION_WAIT_S = 1.0
 #: the header's read, the probe, gives up sooner than a transfer (s, sends)
@@ -64,8 +63,8 @@ def ftp_capable(link: Link, wait_s: float = VERSION_WAIT_S) -> bool:
     next_ask = 0.0
     while (now := time.monotonic()) < end:
         if now >= next_ask and asked < 2:
-            link.send("command_long", MAV_CMD_REQUEST_MESSAGE, 0, MSG_ID_AUTOPILOT_VERSION,
-                      0, 0, 0, 0, 0, 0)
+            link.send("command_long", MAV_CMD_REQUEST_MESSAGE, 0,
+                      mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
             asked += 1
             next_ask = now + wait_s / 2
         msg = link.recv(min(0.05, max(0.0, end - now)))
@@ -73,7 +72,7 @@ def ftp_capable(link: Link, wait_s: float = VERSION_WAIT_S) -> bool:
             continue
         t = msg.get_type()
         if t == "AUTOPILOT_VERSION":
-            return bool(int(msg.capabilities) & MAV_PROTOCOL_CAPABILITY_FTP)
+            return bool(int(msg.capabilities) & mavlink.MAV_PROTOCOL_CAPABILITY_FTP)
         if (t == "COMMAND_ACK" and int(msg.command) == MAV_CMD_REQUEST_MESSAGE
                 and int(msg.result) not in (mavlink.MAV_RESULT_ACCEPTED,
                                             mavlink.MAV_RESULT_IN_PROGRESS)):
@@ -109,26 +108,29 @@ class MissionFile:
             "items): windows are written and read back through it")
         return mf
 
-    def header(self) -> FileHeader:
-        """The stored mission's header (its item count)."""
-        session, _ = self.ftp.open(MISSION_FILE, write=False)
+    @contextmanager
+    def _session(self, *, write: bool) -> Iterator[int]:
+        """An FTP session with the mission file open (for ``write``: created), terminated
+        on leaving, whatever happened (ArduPilot applies a written file then)."""
+        session, _ = self.ftp.open(MISSION_FILE, write=write)
         try:
-            data = self.ftp.read(session, 0, HEADER.size)
+            yield session
         finally:
             self.ftp.terminate(session)
-        head = unpack_header(data)
+
+    def header(self) -> FileHeader:
+        """The stored mission's header (its item count)."""
+        with self._session(write=False) as session:
+            head = unpack_header(self.ftp.read(session, 0, HEADER.size))
         if head.data_type != MAV_MISSION_TYPE_MISSION:
             raise ValueError(f"the file holds mission type {head.data_type}")
         return head
 
     def read_all(self) -> list[MissionItem]:
         """The whole stored mission, in one session: its header, then its items."""
-        session, _ = self.ftp.open(MISSION_FILE, write=False)
-        try:
+        with self._session(write=False) as session:
             head = unpack_header(self.ftp.read(session, 0, HEADER.size))
             data = self.ftp.read(session, item_offset(0), head.num_items * ITEM_BYTES)
-        finally:
-            self.ftp.terminate(session)
         items = unpack_items(data)
         if len(items) != head.num_items:
             raise LinkError(f"the vehicle's mission file ended after {len(items)} of its "
@@ -138,11 +140,8 @@ class MissionFile:
     def read(self, start: int, count: int) -> list[MissionItem]:
         """Stored items ``start`` .. ``start + count - 1``; LinkError "mismatch" if the
         vehicle holds fewer."""
-        session, _ = self.ftp.open(MISSION_FILE, write=False)
-        try:
+        with self._session(write=False) as session:
             data = self.ftp.read(session, item_offset(start), count * ITEM_BYTES)
-        finally:
-            self.ftp.terminate(session)
         items = unpack_items(data, start)
         if len(items) < count:
             raise LinkError(f"the vehicle holds items up to {start + len(items) - 1}, not "
@@ -156,8 +155,5 @@ class MissionFile:
         data = pack_mission(items, start=start, in_place=in_place,
                             target_system=self.link.target_system,
                             target_component=self.link.target_component)
-        session, _ = self.ftp.open(MISSION_FILE, write=True)
-        try:
+        with self._session(write=True) as session:
             self.ftp.write(session, 0, data)
-        finally:
-            self.ftp.terminate(session)

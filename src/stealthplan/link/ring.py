@@ -26,7 +26,7 @@ autopilot source lines it rests on):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 
 from ..mission import (
@@ -256,19 +256,21 @@ def over_old_hold(route: Sequence[MissionItem], ring: Ring, old: int) -> dict[in
     return {q: replace(route[old + 1], seq=q)}
 
 
+def seq_runs(seqs: Iterable[int]) -> list[tuple[int, int]]:
+    """Contiguous runs (start, length) of the distinct ``seqs``, in order."""
+    out: list[tuple[int, int]] = []
+    for q in sorted(set(seqs)):
+        if out and q == out[-1][0] + out[-1][1]:
+            out[-1] = (out[-1][0], out[-1][1] + 1)
+        else:
+            out.append((q, 1))
+    return out
+
+
 def slot_runs(slots: dict[int, MissionItem]) -> Iterator[tuple[int, list[MissionItem]]]:
     """Contiguous runs (start, items) of ``slots``, in slot order."""
-    run_start: int | None = None
-    items: list[MissionItem] = []
-    for q in sorted(slots):
-        if run_start is not None and q == run_start + len(items):
-            items.append(slots[q])
-            continue
-        if run_start is not None:
-            yield run_start, items
-        run_start, items = q, [slots[q]]
-    if run_start is not None:
-        yield run_start, items
+    for start, n in seq_runs(slots):
+        yield start, [slots[q] for q in range(start, start + n)]
 
 
 def dist_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:

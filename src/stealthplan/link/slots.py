@@ -25,7 +25,7 @@ from ..mavlink.wire import item_from_msg
 from ..mission import MAV_MISSION_TYPE_MISSION, MissionItem
 from .connection import Link
 from .mission_ftp import MissionFile
-from .ring import MAV_CMD_DO_JUMP, slot_runs
+from .ring import MAV_CMD_DO_JUMP, seq_runs, slot_runs
 from .transfer import (
     DEFAULT_ITEM_TIMEOUT_S,
     DEFAULT_TIMEOUT_S,
@@ -105,17 +105,6 @@ def read_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0,
     if rest:
         got.update(request_slots(link, rest, timeout_s))
     return got
-
-
-def seq_runs(seqs: Sequence[int]) -> list[tuple[int, int]]:
-    """Contiguous runs (start, length) of the distinct ``seqs``, in order."""
-    out: list[tuple[int, int]] = []
-    for q in sorted(set(seqs)):
-        if out and q == out[-1][0] + out[-1][1]:
-            out[-1] = (out[-1][0], out[-1][1] + 1)
-        else:
-            out.append((q, 1))
-    return out
 
 
 def request_slots(link: Link, seqs: Sequence[int], timeout_s: float = 30.0

@@ -50,6 +50,7 @@ from ..link.ftp import (
     OP_WRITE_FILE,
     FtpPacket,
 )
+from ..link.ring import MAV_CMD_DO_JUMP
 from ..mavlink.mission_file import (
     HEADER,
     ITEM_BYTES,
@@ -66,7 +67,6 @@ from .storage import MissionStorage
 SESSION_TIMEOUT_S = 3.0
 #: AP_Filesystem_Mission::stat: "give fixed size to avoid needing to scan entire file"
 STAT_SIZE = 1024 * 1024
-MAV_CMD_DO_JUMP = 177
 ENOSPC = 28
 
 
